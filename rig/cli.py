@@ -1,0 +1,69 @@
+"""The `rig` command line: one entry point, one module per subcommand.
+
+Each module in `rig.commands` provides ``add_parser(subparsers)`` and ``run(args) -> int``.
+This module turns every `RigError` into one line on stderr (``rig: error: ...``) and its
+exit code, Ctrl-C into exit 130; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from rig import __version__
+from rig.errors import RigError
+
+COMMANDS = (
+    "sim",
+    "status",
+    "record",
+    "recover",
+    "export",
+    "identify",
+    "lqr",
+    "balance",
+    "diagnose",
+    "demo",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rig",
+        description=(
+            "Host software for the inverted-pendulum rig: record free vibrations, identify "
+            "friction, design and run an LQR balance loop, diagnose model gaps. Every "
+            "command runs against hardware (--port) or the simulated rig (--sim)."
+        ),
+        epilog="Start with `rig demo`: the whole pipeline on the simulated rig.",
+    )
+    parser.add_argument("--version", action="version", version=f"rig {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        module = importlib.import_module(f"rig.commands.{name}")
+        sub = module.add_parser(subparsers)
+        sub.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except RigError as exc:
+        print(f"rig: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("rig: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

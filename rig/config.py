@@ -1,0 +1,281 @@
+"""Typed configuration: YAML files in `configs/` validated into frozen dataclasses.
+
+`load(path, Type)` reads a YAML mapping with `yaml.safe_load` and builds ``Type`` from
+it, recursively for nested dataclasses. Unknown keys, missing required keys and wrong
+types are `ConfigError`s whose message names the file, the dotted key and the problem,
+e.g. ``configs/sim.yaml: plant.length_m: expected a number, got 'half a metre'``.
+`find_config(name)` locates a named config (``sim`` -> ``configs/sim.yaml``) in the
+current directory's ``configs/`` or the project's own; a missing file falls back to the
+dataclass defaults, which the shipped YAML files mirror.
+
+The rig and simulator configurations live here; each later stage (recorder, balance)
+declares its own dataclass next to its code and loads it through the same `load`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from rig.errors import ConfigError
+
+T = TypeVar("T")
+
+PROJECT_CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def find_config(name: str) -> Path | None:
+    """The path of config ``name`` (``configs/NAME.yaml``), or None if there is none."""
+    for directory in (Path.cwd() / "configs", PROJECT_CONFIG_DIR):
+        candidate = directory / f"{name}.yaml"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def load(path: str | Path | None, cls: type[T], *, default_name: str | None = None) -> T:
+    """Load ``path`` (or the named default config, or the defaults) into ``cls``."""
+    if path is None and default_name is not None:
+        path = find_config(default_name)
+    if path is None:
+        return from_mapping({}, cls, source="defaults")
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        data = {}
+    return from_mapping(data, cls, source=str(path))
+
+
+def from_mapping(data: Any, cls: type[T], *, source: str = "config", key: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping, checking keys and types."""
+    where = f"{source}: {key}: " if key else f"{source}: "
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}expected a mapping, got {_describe(data)}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(map(str, data)) - set(known))
+    if unknown:
+        prefix = f"{key}." if key else ""
+        raise ConfigError(
+            f"{source}: {prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(known))})"
+        )
+    values = {}
+    for name, f in known.items():
+        dotted = f"{key}.{name}" if key else name
+        if name in data:
+            values[name] = _convert(data[name], hints[name], source, dotted)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"{source}: {dotted}: required key is missing")
+    try:
+        return cls(**values)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{where}{exc}") from None
+
+
+def to_mapping(obj: Any) -> Any:
+    """The plain-YAML form of a config dataclass (inverse of `from_mapping`)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_mapping(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_mapping(v) for k, v in obj.items()}
+    return obj
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for option in args:
+            if option is type(None):
+                continue
+            try:
+                return _convert(value, option, source, key)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{source}: {key}: unexpected null")
+    if dataclasses.is_dataclass(hint):
+        return from_mapping(value, hint, source=source, key=key)
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{source}: {key}: expected a list, got {_describe(value)}")
+        item = args[0] if args else Any
+        items = [_convert(v, item, source, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{source}: {key}: expected a mapping, got {_describe(value)}")
+        return {str(k): _convert(v, args[1] if args else Any, source, f"{key}.{k}") for k, v in value.items()}
+    if hint is Any:
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: {key}: expected true or false, got {_describe(value)}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: {key}: expected an integer, got {_describe(value)}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: {key}: expected a number, got {_describe(value)}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: {key}: expected a string, got {_describe(value)}")
+        return value
+    if isinstance(hint, type) and issubclass(hint, __import__("enum").Enum):
+        try:
+            return hint(value)
+        except ValueError:
+            names = ", ".join(str(m.value) for m in hint)
+            raise ConfigError(f"{source}: {key}: expected one of {names}, got {_describe(value)}") from None
+    raise ConfigError(f"{source}: {key}: unsupported type {hint!r}")  # pragma: no cover
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RigConfig:
+    """How the host talks to the rig and the limits it keeps (configs/rig.yaml).
+
+    port: serial device path or pyserial URL. baud: line rate, bit/s. telemetry_rate_hz:
+    the rate asked of the device. max_velocity_m_s: the safe maximum every velocity
+    command is clipped to (also capped by the device's own maximum). travel_margin_m:
+    distance from a travel limit at which the supervisor stops. answer_timeout_s: how long
+    to wait for a reply before calling the rig silent.
+    """
+
+    port: str = "/dev/ttyUSB0"
+    baud: int = 1_000_000
+    telemetry_rate_hz: int = 1000
+    max_velocity_m_s: float = 1.0
+    travel_margin_m: float = 0.05
+    answer_timeout_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive("baud", self.baud)
+        _positive("telemetry_rate_hz", self.telemetry_rate_hz)
+        _positive("max_velocity_m_s", self.max_velocity_m_s)
+        _positive("answer_timeout_s", self.answer_timeout_s)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimPlantConfig:
+    """The simulated rig's true plant (rig.plant's parameters, SI units).
+
+    Give length_m (a uniform bar, k = 3g/2l) or stiffness_per_s2, not both. friction:
+    linear (viscous only), coulomb, cubic or a combination through the coefficients.
+    """
+
+    length_m: float | None = 0.5
+    stiffness_per_s2: float | None = None
+    drive_per_s: float = 20.0
+    viscous_per_s: float = 0.06151
+    coulomb_rad_s2: float = 0.04273
+    cubic_s_rad2: float = 0.0
+    quadratic_per_rad: float = 0.0
+    stribeck_rad_s2: float = 0.0
+    stribeck_velocity_rad_s: float = 0.1
+    torque_bias_rad_s2: float = 0.0
+    angle_offset_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if (self.length_m is None) == (self.stiffness_per_s2 is None):
+            raise ValueError("give exactly one of length_m and stiffness_per_s2")
+        if self.length_m is not None:
+            _positive("length_m", self.length_m)
+        if self.stiffness_per_s2 is not None:
+            _positive("stiffness_per_s2", self.stiffness_per_s2)
+        _positive("drive_per_s", self.drive_per_s)
+        _positive("stribeck_velocity_rad_s", self.stribeck_velocity_rad_s)
+
+    def parameters(self):
+        """The plant's `PlantParameters`."""
+        from rig.plant import PlantParameters, stiffness_from_length
+
+        k = self.stiffness_per_s2 if self.stiffness_per_s2 is not None else stiffness_from_length(self.length_m)
+        return PlantParameters(
+            stiffness_per_s2=k,
+            drive_per_s=self.drive_per_s,
+            viscous_per_s=self.viscous_per_s,
+            coulomb_rad_s2=self.coulomb_rad_s2,
+            cubic_s_rad2=self.cubic_s_rad2,
+            quadratic_per_rad=self.quadratic_per_rad,
+            stribeck_rad_s2=self.stribeck_rad_s2,
+            stribeck_velocity_rad_s=self.stribeck_velocity_rad_s,
+            torque_bias_rad_s2=self.torque_bias_rad_s2,
+            angle_offset_rad=self.angle_offset_rad,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """The simulated rig (configs/sim.yaml): true plant, sensors, device behaviour.
+
+    counts_per_turn: encoder resolution. angle_noise_rad: standard deviation of white
+    noise added to the angle before quantisation. cart_position_noise_m: likewise for the
+    cart. travel_min_m/travel_max_m: cart limits (the travel-limit fault latches there).
+    max_velocity_m_s: the drive's own maximum. watchdog_s: device watchdog time.
+    latency_s: one-way link latency added to every frame. telemetry_rates_hz: rates the
+    device offers. physics_rate_hz: integration rate. hold_angle_rad: where the simulated
+    operator holds the bar while the cart is clamped, until SimRelease. start_angle_rad:
+    the encoder angle at power-up when not held (pi - 0.05 starts near upright).
+    push_rad_s: size of a `push` fault. seed: noise seed.
+    """
+
+    plant: SimPlantConfig = dataclasses.field(default_factory=SimPlantConfig)
+    firmware_id: str = "rig-sim 0.1"
+    counts_per_turn: int = 4096 * 4
+    angle_noise_rad: float = 2e-4
+    cart_position_noise_m: float = 0.0
+    travel_min_m: float = -0.4
+    travel_max_m: float = 0.4
+    max_velocity_m_s: float = 1.5
+    watchdog_s: float = 0.1
+    latency_s: float = 0.0
+    telemetry_rates_hz: tuple[int, ...] = (100, 200, 500, 1000)
+    physics_rate_hz: int = 4000
+    hold_angle_rad: float = 1.0
+    start_angle_rad: float = 0.0
+    push_rad_s: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _positive("counts_per_turn", self.counts_per_turn)
+        _positive("watchdog_s", self.watchdog_s)
+        _positive("physics_rate_hz", self.physics_rate_hz)
+        if not self.travel_min_m < self.travel_max_m:
+            raise ValueError("travel_min_m must be below travel_max_m")
+        if self.angle_noise_rad < 0 or self.latency_s < 0:
+            raise ValueError("angle_noise_rad and latency_s must not be negative")
+        if not self.telemetry_rates_hz:
+            raise ValueError("telemetry_rates_hz must list at least one rate")

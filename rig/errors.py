@@ -1,0 +1,58 @@
+"""The project's exception hierarchy.
+
+Every error a user can cause or meet at the rig is a `RigError`; the CLI prints its
+message as one line and exits with its `exit_code`. Messages say what went wrong and the
+likely cause ("no answer from /dev/ttyUSB0 within 1.0 s: is the rig powered and the
+firmware running?"), never just a type name. Anything that is not a RigError is a bug
+and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class RigError(Exception):
+    """Base of every expected failure; ``exit_code`` is what the CLI returns."""
+
+    exit_code = 1
+
+
+class UsageError(RigError):
+    """Bad input from the user: arguments, files, data that cannot be used."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """A configuration file is missing, malformed, or has unknown keys or wrong types."""
+
+
+class DataError(UsageError):
+    """A recording cannot be used: missing columns, NaNs, non-monotonic time, too short."""
+
+
+class ModelError(RigError):
+    """A model cannot do what was asked (e.g. linearise a discontinuous friction law)."""
+
+
+class RigConnectionError(RigError):
+    """The rig cannot be reached or stopped answering: port missing, busy, or silent."""
+
+
+class ProtocolError(RigError):
+    """The rig answered, but not in a way this software understands (e.g. version)."""
+
+
+class DeviceFault(RigError):
+    """The device reports a latched fault (watchdog, travel limit, e-stop)."""
+
+    def __init__(self, message: str, faults: int = 0):
+        super().__init__(message)
+        self.faults = faults
+
+
+class SafetyStop(RigError):
+    """The safety supervisor stopped a run; ``reason`` names why."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
