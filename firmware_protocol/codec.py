@@ -1,0 +1,608 @@
+"""Message layer of the rig's wire protocol: typed messages to frames and back.
+
+A payload is ``[type u8][seq u16 LE][body]``; the body layouts are in PROTOCOL.md. The
+wire carries fixed-point integers (micrometres, micrometres per second, microradians,
+microseconds, milliseconds, encoder counts); the dataclasses in `messages` carry SI
+floats. Decoding divides by the scale exactly (``raw / 1_000_000``), encoding rounds to
+the nearest step, so ``decode(encode(m))`` equals `quantize` (m) and re-encoding a
+decoded message gives the same bytes.
+
+How it fails: `encode` raises `ValueError` for a value the wire cannot carry (out of
+range, not finite, too long, not an integer where one is needed) and `TypeError` for an
+object that is not a protocol message. `decode_payload` raises `DecodeError` (a
+`ValueError`) for a payload too short for its header, an unknown type code, a body of
+the wrong length or a field value outside its set (e.g. an unknown NackReason); the
+error carries the `NackReason` a device answers it with. `MessageDecoder.feed` never
+raises: it counts what it drops.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import struct
+from dataclasses import dataclass, fields
+from typing import Callable
+
+from firmware_protocol.framing import FrameCounters, FrameDecoder, encode_frame
+from firmware_protocol.messages import (
+    Ack,
+    Clamp,
+    ClearFaults,
+    EStop,
+    Fault,
+    Hello,
+    HelloReply,
+    Message,
+    MessageType,
+    Nack,
+    NackReason,
+    Ping,
+    SetVelocity,
+    SimFault,
+    SimFaultKind,
+    SimHold,
+    SimRelease,
+    StartTelemetry,
+    Status,
+    StopTelemetry,
+    Telemetry,
+    ZeroEncoder,
+)
+
+HEADER = struct.Struct("<BH")
+"""type u8, seq u16: the first three bytes of every payload."""
+
+MICRO = 1_000_000
+"""Scale of metres, m/s, radians and SimFault values on the wire (1 unit = 1e-6)."""
+
+VELOCITY_NONE = 0x7FFFFFFF
+"""Telemetry cart_velocity raw value meaning "not measured" (``cart_velocity_m_s=None``)."""
+
+FIRMWARE_ID_SIZE = 16
+MAX_TELEMETRY_RATES = 8
+
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+
+_TELEMETRY = struct.Struct("<BHQiiiiHH")
+_HELLO_REPLY_FIXED = struct.Struct("<BHH16sIiiiHB")
+_HELLO = struct.Struct("<BHH")
+_I32 = struct.Struct("<BHi")
+_U8 = struct.Struct("<BHB")
+_U16 = struct.Struct("<BHH")
+_SIM_FAULT = struct.Struct("<BHBi")
+_ACK = struct.Struct("<BHHB")
+_NACK = struct.Struct("<BHHBB")
+
+COMMAND_TYPES = frozenset(
+    {
+        MessageType.HELLO,
+        MessageType.PING,
+        MessageType.SET_VELOCITY,
+        MessageType.CLAMP,
+        MessageType.START_TELEMETRY,
+        MessageType.STOP_TELEMETRY,
+        MessageType.ZERO_ENCODER,
+        MessageType.CLEAR_FAULTS,
+        MessageType.ESTOP,
+        MessageType.SIM_HOLD,
+        MessageType.SIM_RELEASE,
+        MessageType.SIM_FAULT,
+    }
+)
+"""Host-to-device type codes."""
+
+SIM_TYPES = frozenset({MessageType.SIM_HOLD, MessageType.SIM_RELEASE, MessageType.SIM_FAULT})
+"""Commands only the simulated rig carries out (real firmware: Nack(UNSUPPORTED))."""
+
+DEVICE_TYPES = frozenset(
+    {MessageType.HELLO_REPLY, MessageType.TELEMETRY, MessageType.ACK, MessageType.NACK}
+)
+"""Device-to-host type codes."""
+
+TYPE_OF: dict[type, MessageType] = {
+    Hello: MessageType.HELLO,
+    Ping: MessageType.PING,
+    SetVelocity: MessageType.SET_VELOCITY,
+    Clamp: MessageType.CLAMP,
+    StartTelemetry: MessageType.START_TELEMETRY,
+    StopTelemetry: MessageType.STOP_TELEMETRY,
+    ZeroEncoder: MessageType.ZERO_ENCODER,
+    ClearFaults: MessageType.CLEAR_FAULTS,
+    EStop: MessageType.ESTOP,
+    SimHold: MessageType.SIM_HOLD,
+    SimRelease: MessageType.SIM_RELEASE,
+    SimFault: MessageType.SIM_FAULT,
+    HelloReply: MessageType.HELLO_REPLY,
+    Telemetry: MessageType.TELEMETRY,
+    Ack: MessageType.ACK,
+    Nack: MessageType.NACK,
+}
+"""The type code of each message class."""
+
+CLASS_OF: dict[int, type] = {int(code): cls for cls, code in TYPE_OF.items()}
+"""The message class of each type code."""
+
+
+class DecodeError(ValueError):
+    """A CRC-valid payload that is not a valid message.
+
+    msg_type and seq are the header's values (None if the payload is shorter than the
+    header); nack_reason is what a device answers such a command with.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        nack_reason: NackReason,
+        msg_type: int | None = None,
+        seq: int | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.nack_reason = nack_reason
+        self.msg_type = msg_type
+        self.seq = seq
+
+
+# -- encoding ------------------------------------------------------------------------
+
+
+def _int(value: object, name: str, lo: int, hi: int) -> int:
+    try:
+        value = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer, got {value!r}") from None
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} = {value} outside the wire range {lo}..{hi}")
+    return value
+
+
+def _fixed(value: float, name: str, scale: int, lo: int = INT32_MIN, hi: int = INT32_MAX) -> int:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    raw = round(value * scale)
+    if not lo <= raw <= hi:
+        raise ValueError(
+            f"{name} = {value!r} outside the wire range {lo / scale!r}..{hi / scale!r}"
+        )
+    return raw
+
+
+def _check_seq(seq: int) -> int:
+    return _int(seq, "seq", 0, 0xFFFF)
+
+
+def _enc_empty(code: int) -> Callable[[object, int], bytes]:
+    def enc(message: object, seq: int) -> bytes:
+        return HEADER.pack(code, seq)
+
+    return enc
+
+
+def _enc_hello(m: Hello, seq: int) -> bytes:
+    return _HELLO.pack(MessageType.HELLO, seq, _int(m.protocol_version, "protocol_version", 0, 0xFFFF))
+
+
+def _enc_set_velocity(m: SetVelocity, seq: int) -> bytes:
+    return _I32.pack(MessageType.SET_VELOCITY, seq, _fixed(m.velocity_m_s, "velocity_m_s", MICRO))
+
+
+def _enc_clamp(m: Clamp, seq: int) -> bytes:
+    if m.clamped not in (True, False):
+        raise ValueError(f"clamped must be a bool, got {m.clamped!r}")
+    return _U8.pack(MessageType.CLAMP, seq, 1 if m.clamped else 0)
+
+
+def _enc_start_telemetry(m: StartTelemetry, seq: int) -> bytes:
+    return _U16.pack(MessageType.START_TELEMETRY, seq, _int(m.rate_hz, "rate_hz", 0, 0xFFFF))
+
+
+def _enc_sim_hold(m: SimHold, seq: int) -> bytes:
+    return _I32.pack(MessageType.SIM_HOLD, seq, _fixed(m.angle_rad, "angle_rad", MICRO))
+
+
+def _enc_sim_fault(m: SimFault, seq: int) -> bytes:
+    try:
+        kind = SimFaultKind(m.kind)
+    except ValueError:
+        raise ValueError(f"kind must be a SimFaultKind, got {m.kind!r}") from None
+    return _SIM_FAULT.pack(MessageType.SIM_FAULT, seq, kind, _fixed(m.value, "value", MICRO))
+
+
+def _enc_hello_reply(m: HelloReply, seq: int) -> bytes:
+    fid = m.firmware_id
+    if not isinstance(fid, str) or not fid.isascii() or "\x00" in fid:
+        raise ValueError(f"firmware_id must be ASCII without NUL, got {fid!r}")
+    if len(fid) > FIRMWARE_ID_SIZE:
+        raise ValueError(f"firmware_id {fid!r} longer than {FIRMWARE_ID_SIZE} characters")
+    rates = tuple(m.telemetry_rates_hz)
+    if len(rates) > MAX_TELEMETRY_RATES:
+        raise ValueError(f"telemetry_rates_hz has {len(rates)} entries, at most {MAX_TELEMETRY_RATES}")
+    raw_rates = [_int(r, "telemetry_rates_hz[]", 0, 0xFFFF) for r in rates]
+    head = _HELLO_REPLY_FIXED.pack(
+        MessageType.HELLO_REPLY,
+        seq,
+        _int(m.protocol_version, "protocol_version", 0, 0xFFFF),
+        fid.encode("ascii"),
+        _int(m.counts_per_turn, "counts_per_turn", 0, 0xFFFFFFFF),
+        _fixed(m.travel_min_m, "travel_min_m", MICRO),
+        _fixed(m.travel_max_m, "travel_max_m", MICRO),
+        _fixed(m.max_velocity_m_s, "max_velocity_m_s", MICRO),
+        _fixed(m.watchdog_s, "watchdog_s", 1000, 0, 0xFFFF),
+        len(raw_rates),
+    )
+    return head + struct.pack(f"<{len(raw_rates)}H", *raw_rates)
+
+
+def _enc_telemetry(m: Telemetry, seq: int) -> bytes:
+    cart_v = m.cart_velocity_m_s
+    try:
+        if cart_v is None:
+            raw_v = VELOCITY_NONE
+        else:
+            raw_v = round(cart_v * MICRO)
+            if raw_v == VELOCITY_NONE:
+                raise ValueError("cart_velocity_m_s collides with the None sentinel")
+        return _TELEMETRY.pack(
+            MessageType.TELEMETRY,
+            seq,
+            m.device_time_us,
+            m.encoder_counts,
+            round(m.cart_position_m * MICRO),
+            raw_v,
+            round(m.commanded_velocity_m_s * MICRO),
+            m.status,
+            m.faults,
+        )
+    except (struct.error, ValueError, OverflowError, TypeError):
+        pass
+    # slow path: check every field, name the one at fault
+    if cart_v is None:
+        raw_v = VELOCITY_NONE
+    else:
+        raw_v = _fixed(cart_v, "cart_velocity_m_s", MICRO, INT32_MIN, VELOCITY_NONE - 1)
+    return _TELEMETRY.pack(
+        MessageType.TELEMETRY,
+        seq,
+        _int(m.device_time_us, "device_time_us", 0, 2**64 - 1),
+        _int(m.encoder_counts, "encoder_counts", INT32_MIN, INT32_MAX),
+        _fixed(m.cart_position_m, "cart_position_m", MICRO),
+        raw_v,
+        _fixed(m.commanded_velocity_m_s, "commanded_velocity_m_s", MICRO),
+        _int(m.status, "status", 0, 0xFFFF),
+        _int(m.faults, "faults", 0, 0xFFFF),
+    )
+
+
+def _enc_ack(m: Ack, seq: int) -> bytes:
+    return _ACK.pack(
+        MessageType.ACK, seq, _int(m.acked_seq, "acked_seq", 0, 0xFFFF), _int(m.acked_type, "acked_type", 0, 0xFF)
+    )
+
+
+def _enc_nack(m: Nack, seq: int) -> bytes:
+    try:
+        reason = NackReason(m.reason)
+    except ValueError:
+        raise ValueError(f"reason must be a NackReason, got {m.reason!r}") from None
+    return _NACK.pack(
+        MessageType.NACK,
+        seq,
+        _int(m.acked_seq, "acked_seq", 0, 0xFFFF),
+        _int(m.acked_type, "acked_type", 0, 0xFF),
+        reason,
+    )
+
+
+_ENCODERS: dict[type, Callable[[object, int], bytes]] = {
+    Hello: _enc_hello,
+    Ping: _enc_empty(MessageType.PING),
+    SetVelocity: _enc_set_velocity,
+    Clamp: _enc_clamp,
+    StartTelemetry: _enc_start_telemetry,
+    StopTelemetry: _enc_empty(MessageType.STOP_TELEMETRY),
+    ZeroEncoder: _enc_empty(MessageType.ZERO_ENCODER),
+    ClearFaults: _enc_empty(MessageType.CLEAR_FAULTS),
+    EStop: _enc_empty(MessageType.ESTOP),
+    SimHold: _enc_sim_hold,
+    SimRelease: _enc_empty(MessageType.SIM_RELEASE),
+    SimFault: _enc_sim_fault,
+    HelloReply: _enc_hello_reply,
+    Telemetry: _enc_telemetry,
+    Ack: _enc_ack,
+    Nack: _enc_nack,
+}
+
+
+def encode_payload(message: Message, seq: int) -> bytes:
+    """The payload (header + body, without CRC and COBS) of ``message`` with sequence ``seq``.
+
+    Raises `ValueError` for values the wire cannot carry, `TypeError` for a non-message.
+    """
+    try:
+        enc = _ENCODERS[type(message)]
+    except KeyError:
+        raise TypeError(f"not a protocol message: {message!r}") from None
+    if seq.__class__ is not int or not 0 <= seq <= 0xFFFF:
+        seq = _check_seq(seq)
+    return enc(message, seq)
+
+
+def encode(message: Message, seq: int) -> bytes:
+    """The complete wire frame of ``message`` with sequence number ``seq`` (0..65535).
+
+    Ready to write to the port: COBS-encoded payload + CRC-32, ending in 0x00. Raises
+    `ValueError` for values the wire cannot carry (e.g. a velocity beyond the int32
+    range of micrometres per second, a firmware_id over 16 characters), `TypeError` for
+    an object that is not a protocol message.
+    """
+    return encode_frame(encode_payload(message, seq))
+
+
+# -- decoding ------------------------------------------------------------------------
+
+
+def _length_error(code: int, seq: int, size: int, expected: int | str) -> DecodeError:
+    name = MessageType(code).name
+    return DecodeError(
+        f"{name} payload of {size} bytes, expected {expected}", NackReason.BAD_LENGTH, code, seq
+    )
+
+
+def _value_error(code: int, seq: int, what: str) -> DecodeError:
+    return DecodeError(
+        f"{MessageType(code).name}: {what}", NackReason.OUT_OF_RANGE, code, seq
+    )
+
+
+def _fixed_size(struct_: struct.Struct) -> Callable[[Callable], Callable]:
+    def wrap(build: Callable) -> Callable:
+        def dec(payload: bytes, code: int, seq: int) -> Message:
+            if len(payload) != struct_.size:
+                raise _length_error(code, seq, len(payload), struct_.size)
+            return build(struct_.unpack(payload)[2:], code, seq)
+
+        return dec
+
+    return wrap
+
+
+def _dec_empty(cls: type) -> Callable:
+    def dec(payload: bytes, code: int, seq: int) -> Message:
+        if len(payload) != HEADER.size:
+            raise _length_error(code, seq, len(payload), HEADER.size)
+        return cls()
+
+    return dec
+
+
+@_fixed_size(_HELLO)
+def _dec_hello(v: tuple, code: int, seq: int) -> Message:
+    return Hello(protocol_version=v[0])
+
+
+@_fixed_size(_I32)
+def _dec_set_velocity(v: tuple, code: int, seq: int) -> Message:
+    return SetVelocity(velocity_m_s=v[0] / MICRO)
+
+
+@_fixed_size(_U8)
+def _dec_clamp(v: tuple, code: int, seq: int) -> Message:
+    if v[0] > 1:
+        raise _value_error(code, seq, f"clamped byte {v[0]} is neither 0 nor 1")
+    return Clamp(clamped=v[0] == 1)
+
+
+@_fixed_size(_U16)
+def _dec_start_telemetry(v: tuple, code: int, seq: int) -> Message:
+    return StartTelemetry(rate_hz=v[0])
+
+
+@_fixed_size(_I32)
+def _dec_sim_hold(v: tuple, code: int, seq: int) -> Message:
+    return SimHold(angle_rad=v[0] / MICRO)
+
+
+@_fixed_size(_SIM_FAULT)
+def _dec_sim_fault(v: tuple, code: int, seq: int) -> Message:
+    try:
+        kind = SimFaultKind(v[0])
+    except ValueError:
+        raise _value_error(code, seq, f"unknown SimFaultKind {v[0]}") from None
+    return SimFault(kind=kind, value=v[1] / MICRO)
+
+
+def _dec_hello_reply(payload: bytes, code: int, seq: int) -> Message:
+    size = len(payload)
+    if size < _HELLO_REPLY_FIXED.size:
+        raise _length_error(code, seq, size, f"{_HELLO_REPLY_FIXED.size} + 2 * rates")
+    (_, _, version, fid, cpt, tmin, tmax, vmax, wd_ms, count) = _HELLO_REPLY_FIXED.unpack_from(payload)
+    if count > MAX_TELEMETRY_RATES:
+        raise _value_error(code, seq, f"{count} telemetry rates, at most {MAX_TELEMETRY_RATES}")
+    expected = _HELLO_REPLY_FIXED.size + 2 * count
+    if size != expected:
+        raise _length_error(code, seq, size, expected)
+    rates = struct.unpack_from(f"<{count}H", payload, _HELLO_REPLY_FIXED.size)
+    text = fid.rstrip(b"\x00")
+    if 0 in text or any(b > 0x7F for b in text):
+        raise _value_error(code, seq, f"firmware_id {fid!r} is not NUL-padded ASCII")
+    return HelloReply(
+        protocol_version=version,
+        firmware_id=text.decode("ascii"),
+        counts_per_turn=cpt,
+        travel_min_m=tmin / MICRO,
+        travel_max_m=tmax / MICRO,
+        max_velocity_m_s=vmax / MICRO,
+        telemetry_rates_hz=rates,
+        watchdog_s=wd_ms / 1000,
+    )
+
+
+def _dec_telemetry(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) != _TELEMETRY.size:
+        raise _length_error(code, seq, len(payload), _TELEMETRY.size)
+    _, _, t_us, counts, x, v, u, status, faults = _TELEMETRY.unpack(payload)
+    return Telemetry(
+        device_time_us=t_us,
+        encoder_counts=counts,
+        cart_position_m=x / MICRO,
+        cart_velocity_m_s=None if v == VELOCITY_NONE else v / MICRO,
+        commanded_velocity_m_s=u / MICRO,
+        status=Status(status),
+        faults=Fault(faults),
+    )
+
+
+@_fixed_size(_ACK)
+def _dec_ack(v: tuple, code: int, seq: int) -> Message:
+    return Ack(acked_seq=v[0], acked_type=v[1])
+
+
+@_fixed_size(_NACK)
+def _dec_nack(v: tuple, code: int, seq: int) -> Message:
+    try:
+        reason = NackReason(v[2])
+    except ValueError:
+        raise _value_error(code, seq, f"unknown NackReason {v[2]}") from None
+    return Nack(acked_seq=v[0], acked_type=v[1], reason=reason)
+
+
+_DECODERS: dict[int, Callable[[bytes, int, int], Message]] = {
+    MessageType.HELLO: _dec_hello,
+    MessageType.PING: _dec_empty(Ping),
+    MessageType.SET_VELOCITY: _dec_set_velocity,
+    MessageType.CLAMP: _dec_clamp,
+    MessageType.START_TELEMETRY: _dec_start_telemetry,
+    MessageType.STOP_TELEMETRY: _dec_empty(StopTelemetry),
+    MessageType.ZERO_ENCODER: _dec_empty(ZeroEncoder),
+    MessageType.CLEAR_FAULTS: _dec_empty(ClearFaults),
+    MessageType.ESTOP: _dec_empty(EStop),
+    MessageType.SIM_HOLD: _dec_sim_hold,
+    MessageType.SIM_RELEASE: _dec_empty(SimRelease),
+    MessageType.SIM_FAULT: _dec_sim_fault,
+    MessageType.HELLO_REPLY: _dec_hello_reply,
+    MessageType.TELEMETRY: _dec_telemetry,
+    MessageType.ACK: _dec_ack,
+    MessageType.NACK: _dec_nack,
+}
+
+
+def decode_payload(payload: bytes) -> tuple[int, Message]:
+    """``(seq, message)`` from one CRC-verified payload.
+
+    Raises `DecodeError` if the payload is shorter than the 3-byte header, its type code
+    is unknown, its length does not match the type, or a field is outside its set.
+    """
+    payload = bytes(payload)
+    if len(payload) < HEADER.size:
+        raise DecodeError(
+            f"payload of {len(payload)} bytes is shorter than the {HEADER.size}-byte header",
+            NackReason.BAD_LENGTH,
+        )
+    code, seq = HEADER.unpack_from(payload)
+    dec = _DECODERS.get(code)
+    if dec is None:
+        raise DecodeError(f"unknown message type 0x{code:02X}", NackReason.UNKNOWN_TYPE, code, seq)
+    return seq, dec(payload, code, seq)
+
+
+def quantize(message: Message) -> Message:
+    """What ``message`` becomes after a trip over the wire (values on the fixed-point grid).
+
+    Raises like `encode`.
+    """
+    return decode_payload(encode_payload(message, 0))[1]
+
+
+# -- stream decoder ------------------------------------------------------------------
+
+
+@dataclass
+class MessageCounters(FrameCounters):
+    """`FrameCounters` plus the message layer's.
+
+    messages_ok: messages returned. unknown_type, bad_length, bad_value: CRC-valid
+    payloads dropped by `decode_payload` (bad_length includes payloads shorter than the
+    header). sequence_gaps: frames missing from the peer's sequence (a jump from the
+    expected seq forward by n counts n). sequence_restarts: backward jumps of the
+    sequence (a repeated frame or a peer that restarted its count); they reset the
+    expectation without counting gaps.
+    """
+
+    messages_ok: int = 0
+    unknown_type: int = 0
+    bad_length: int = 0
+    bad_value: int = 0
+    sequence_gaps: int = 0
+    sequence_restarts: int = 0
+
+
+class MessageDecoder:
+    """Byte stream in, ``(seq, message)`` out, for one direction of one link; never raises.
+
+    Tracks the peer's sequence numbers: the first frame with a header sets the
+    expectation, every later one is compared with it (u16 wrap-around). Frames that pass
+    the CRC but fail `decode_payload` still count in the sequence (the peer sent them).
+    """
+
+    def __init__(self) -> None:
+        self._frames = FrameDecoder()
+        self.counters = MessageCounters()
+        self._frames.counters = self.counters
+        self._expected_seq: int | None = None
+
+    def reset(self) -> None:
+        """Forget a partial frame and the expected sequence number (a new session)."""
+        self._frames.reset()
+        self._expected_seq = None
+
+    @property
+    def expected_seq(self) -> int | None:
+        """The sequence number the next frame should carry, None before the first frame."""
+        return self._expected_seq
+
+    def feed(self, data: bytes) -> list[tuple[int, Message]]:
+        """The ``(seq, message)`` pairs completed by ``data``, in order; bad frames are counted."""
+        return [item for item in self.feed_items(data) if type(item) is tuple]
+
+    def feed_items(self, data: bytes) -> list[tuple[int, Message] | DecodeError]:
+        """Like `feed`, but CRC-valid payloads that fail to decode come out as `DecodeError`.
+
+        For a device, which answers such commands with ``Nack(error.nack_reason)``.
+        """
+        out: list[tuple[int, Message] | DecodeError] = []
+        c = self.counters
+        for payload in self._frames.feed(data):
+            if len(payload) >= HEADER.size:
+                self._track(payload[1] | (payload[2] << 8))
+            try:
+                item = decode_payload(payload)
+            except DecodeError as err:
+                if err.nack_reason == NackReason.UNKNOWN_TYPE:
+                    c.unknown_type += 1
+                elif err.nack_reason == NackReason.BAD_LENGTH:
+                    c.bad_length += 1
+                else:
+                    c.bad_value += 1
+                out.append(err)
+                continue
+            c.messages_ok += 1
+            out.append(item)
+        return out
+
+    def _track(self, seq: int) -> None:
+        expected = self._expected_seq
+        if expected is not None and seq != expected:
+            jump = (seq - expected) & 0xFFFF
+            if jump < 0x8000:
+                self.counters.sequence_gaps += jump
+            else:
+                self.counters.sequence_restarts += 1
+        self._expected_seq = (seq + 1) & 0xFFFF
+
+
+def message_fields(message: Message) -> dict[str, object]:
+    """The fields of ``message`` by name (for logs and test vectors)."""
+    return {f.name: getattr(message, f.name) for f in fields(message)}
