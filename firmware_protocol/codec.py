@@ -440,18 +440,24 @@ def _dec_hello_reply(payload: bytes, code: int, seq: int) -> Message:
     )
 
 
+_STATUS: dict[int, Status] = {}
+_FAULT: dict[int, Fault] = {}
+
+
 def _dec_telemetry(payload: bytes, code: int, seq: int) -> Message:
     if len(payload) != _TELEMETRY.size:
         raise _length_error(code, seq, len(payload), _TELEMETRY.size)
     _, _, t_us, counts, x, v, u, status, faults = _TELEMETRY.unpack(payload)
+    status = _STATUS.get(status) or _STATUS.setdefault(status, Status(status))
+    faults = _FAULT.get(faults) or _FAULT.setdefault(faults, Fault(faults))
     return Telemetry(
         device_time_us=t_us,
         encoder_counts=counts,
         cart_position_m=x / MICRO,
         cart_velocity_m_s=None if v == VELOCITY_NONE else v / MICRO,
         commanded_velocity_m_s=u / MICRO,
-        status=Status(status),
-        faults=Fault(faults),
+        status=status,
+        faults=faults,
     )
 
 

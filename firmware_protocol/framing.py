@@ -64,14 +64,26 @@ def crc32(data: bytes) -> int:
     return zlib.crc32(data)
 
 
+_CODE = [bytes((i,)) for i in range(256)]
+
+
 def cobs_encode(data: bytes) -> bytes:
     """COBS-encode ``data`` (any length); the result contains no 0x00 and no delimiter."""
+    if type(data) is not bytes:
+        data = bytes(data)
+    code = _CODE
+    if len(data) < 254:  # no group can reach 254 bytes: one code byte per zero, plus one
+        return b"".join([code[len(part) + 1] + part for part in data.split(b"\x00")])
     out = bytearray()
-    for part in bytes(data).split(b"\x00"):
+    parts = data.split(b"\x00")
+    last = len(parts) - 1
+    for index, part in enumerate(parts):
         while len(part) >= 254:
             out.append(0xFF)
             out += part[:254]
             part = part[254:]
+            if not part and index == last:
+                return bytes(out)  # data ends with a full group: no final code byte
         out.append(len(part) + 1)
         out += part
     return bytes(out)
@@ -79,18 +91,33 @@ def cobs_encode(data: bytes) -> bytes:
 
 def cobs_decode(data: bytes) -> bytes:
     """Invert `cobs_encode`; raise `ValueError` if ``data`` is not valid COBS."""
-    out = bytearray()
-    i = 0
+    if type(data) is not bytes:
+        data = bytes(data)
+    if 0 in data:
+        raise ValueError(f"invalid COBS: 0x00 at offset {data.index(0)}")
+    return _cobs_decode_no_zero(data)
+
+
+def _cobs_decode_no_zero(data: bytes) -> bytes:
+    # data holds no 0x00 (the frame decoder splits at them)
     n = len(data)
+    i = 0
+    if n < 255:  # a 0xFF code would need 254 more bytes: every group ends in a zero
+        parts = []
+        while i < n:
+            end = i + data[i]
+            if end > n:
+                raise ValueError(f"invalid COBS: code byte {data[i]} at offset {i} of {n}")
+            parts.append(data[i + 1 : end])
+            i = end
+        return b"\x00".join(parts)
+    out = bytearray()
     while i < n:
         code = data[i]
         end = i + code
-        if code == 0 or end > n:
+        if end > n:
             raise ValueError(f"invalid COBS: code byte {code} at offset {i} of {n}")
-        chunk = data[i + 1 : end]
-        if 0 in chunk:
-            raise ValueError(f"invalid COBS: 0x00 inside the group at offset {i}")
-        out += chunk
+        out += data[i + 1 : end]
         i = end
         if code != 0xFF and i < n:
             out.append(0)
@@ -160,62 +187,61 @@ class FrameDecoder:
     def feed(self, data: bytes) -> list[bytes]:
         """Take the next bytes of the stream; return the payloads of the frames they complete."""
         out: list[bytes] = []
-        data = bytes(data)
+        if type(data) is not bytes:
+            data = bytes(data)
         start = 0
         n = len(data)
         while start < n:
             end = data.find(0, start)
             if end < 0:
-                self._take(data, start, n)
+                self._take(data[start:])
                 break
-            self._take(data, start, end)
-            self._finish(out)
+            if self._buf or self._skipping:
+                self._take(data[start:end])
+                chunk = bytes(self._buf)
+                self._buf.clear()
+            else:
+                chunk = data[start:end]
             start = end + 1
+            if self._skipping:
+                self._skipping = False
+                self.counters.resyncs += 1
+            elif chunk:  # an empty chunk is an idle line or a sender's extra delimiter
+                self._frame(chunk, out)
         return out
 
-    def _take(self, data: bytes, start: int, end: int) -> None:
-        if start == end:
+    def _take(self, piece: bytes) -> None:
+        if not piece:
             return
         c = self.counters
         if self._skipping:
-            c.bytes_discarded += end - start
+            c.bytes_discarded += len(piece)
             return
-        self._buf += data[start:end]
+        self._buf += piece
         if len(self._buf) > MAX_ENCODED:
             c.oversized += 1
             c.bytes_discarded += len(self._buf)
             self._buf.clear()
             self._skipping = True
 
-    def _finish(self, out: list[bytes]) -> None:
+    def _frame(self, chunk: bytes, out: list[bytes]) -> None:
         c = self.counters
-        if self._skipping:
-            self._skipping = False
-            c.resyncs += 1
-            return
-        buf = self._buf
-        if not buf:
-            return  # empty frame: idle line or a sender's extra delimiter
-        try:
-            body = cobs_decode(buf)
-        except ValueError:
-            c.cobs_errors += 1
-            self._drop()
-            return
-        if len(body) < CRC_SIZE + MIN_PAYLOAD:
-            c.too_short += 1
-            self._drop()
-            return
-        payload = body[:-CRC_SIZE]
-        if zlib.crc32(payload) != int.from_bytes(body[-CRC_SIZE:], "little"):
-            c.crc_errors += 1
-            self._drop()
-            return
-        c.frames_ok += 1
-        buf.clear()
-        out.append(payload)
-
-    def _drop(self) -> None:
-        self.counters.bytes_discarded += len(self._buf)
-        self.counters.resyncs += 1
-        self._buf.clear()
+        if len(chunk) > MAX_ENCODED:
+            c.oversized += 1
+        else:
+            try:
+                body = _cobs_decode_no_zero(chunk)
+            except ValueError:
+                c.cobs_errors += 1
+            else:
+                if len(body) < CRC_SIZE + MIN_PAYLOAD:
+                    c.too_short += 1
+                else:
+                    payload = body[:-CRC_SIZE]
+                    if zlib.crc32(payload) == int.from_bytes(body[-CRC_SIZE:], "little"):
+                        c.frames_ok += 1
+                        out.append(payload)
+                        return
+                    c.crc_errors += 1
+        c.bytes_discarded += len(chunk)
+        c.resyncs += 1
