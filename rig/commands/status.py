@@ -1,11 +1,76 @@
-"""`rig status`: not built yet (its issue has not landed)."""
+"""`rig status`: handshake with the rig and print what it says about itself.
+
+Shows the device information from the handshake, one telemetry sample (angle, cart,
+status and latched faults) and the link counters. Exit code 0 when the rig answered,
+nonzero with a one-line reason when it did not.
+"""
 
 from __future__ import annotations
 
-from rig.commands._notbuilt import not_built
+import json
+import math
 
-run = not_built("status")
+from rig.connect import add_connection_arguments, rig_from_args
+from rig.driver.protocol_rig import describe_faults
+from rig.errors import RigError
 
 
 def add_parser(subparsers):
-    return subparsers.add_parser("status", help="(not built yet)", description="Not built yet.")
+    parser = subparsers.add_parser(
+        "status",
+        help="handshake with the rig and print its information",
+        description="Handshake with the rig (hardware on --port, or --sim) and print the device "
+        "information, one telemetry sample and the link counters.",
+    )
+    add_connection_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def run(args) -> int:
+    with rig_from_args(args, need_port_default=True) as rig:
+        info = rig.info
+        sample = None
+        try:
+            rig.start_telemetry(min(info.telemetry_rates_hz))
+            sample = rig.wait_for_sample(1.0)
+            rig.stop_telemetry()
+        except RigError:
+            sample = None
+        counters = rig.counters()
+        report = {
+            "port": info.port,
+            "protocol_version": info.protocol_version,
+            "firmware_id": info.firmware_id,
+            "simulated": rig.is_simulated,
+            "counts_per_turn": info.counts_per_turn,
+            "travel_m": [info.travel_min_m, info.travel_max_m],
+            "max_velocity_m_s": info.max_velocity_m_s,
+            "telemetry_rates_hz": list(info.telemetry_rates_hz),
+            "watchdog_s": info.watchdog_s,
+            "sample": None
+            if sample is None
+            else {
+                "device_time_s": sample.device_time_s,
+                "angle_rad": sample.angle_rad,
+                "cart_position_m": sample.cart_position_m,
+                "status": [s.name.lower() for s in type(sample.status) if s and sample.status & s],
+                "faults": [f.name.lower() for f in type(sample.faults) if f and sample.faults & f],
+            },
+            "counters": counters.__dict__,
+        }
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"rig on {info.port}: {info.firmware_id} (protocol {info.protocol_version}{', simulated' if report['simulated'] else ''})")
+    print(f"  encoder        {info.counts_per_turn} counts/turn ({math.degrees(info.radians_per_count) * 60:.2f} arcmin)")
+    print(f"  cart travel    {info.travel_min_m:+.3f} .. {info.travel_max_m:+.3f} m, max {info.max_velocity_m_s:g} m/s")
+    print(f"  telemetry      {', '.join(map(str, info.telemetry_rates_hz))} Hz; watchdog {info.watchdog_s * 1e3:g} ms")
+    if sample is not None:
+        print(f"  now            angle {sample.angle_rad:+.4f} rad, cart {sample.cart_position_m:+.4f} m, "
+              f"status {', '.join(report['sample']['status']) or '-'}, faults {describe_faults(sample.faults)}")
+    else:
+        print("  now            no telemetry sample received")
+    print(f"  link           {counters.frames_received} frames, {counters.crc_errors} CRC errors, "
+          f"{counters.sequence_gaps} sequence gaps, {counters.resyncs} resyncs")
+    return 0

@@ -1,0 +1,1 @@
+"""The protocol driver and its transports (serial port, pty)."""

@@ -1,0 +1,134 @@
+"""Transports under the protocol driver: how bytes reach the device and come back.
+
+A `Link` moves raw bytes; it knows nothing of frames or messages. `start(on_bytes,
+on_idle)` begins delivering received bytes to ``on_bytes`` and calls ``on_idle(now)``
+regularly (at least every few milliseconds) so the driver can run its keepalive.
+
+- `SerialLink`: a pyserial port (device path or URL such as ``loop://``), with a
+  background reader thread, so the control loop never blocks on I/O.
+- `rig.sim.inprocess.InProcessLink`: the simulated device in the same process, driven by
+  a virtual clock.
+
+Failure modes: `SerialLink.open` raises `RigConnectionError` with the likely cause for a
+missing port, a busy port and a permission problem. A read or write error later marks
+the link lost (`lost` holds the reason) and stops the reader; `send` then raises
+`RigConnectionError`.
+"""
+
+from __future__ import annotations
+
+import errno
+import threading
+import time
+from abc import ABC, abstractmethod
+from typing import Callable
+
+from rig.errors import RigConnectionError
+from rig.interface import Clock, RealClock
+
+
+class Link(ABC):
+    """Bytes to and from the device, on a clock."""
+
+    name: str
+    clock: Clock
+    lost: str | None = None
+
+    @abstractmethod
+    def start(self, on_bytes: Callable[[bytes], None], on_idle: Callable[[float], None]) -> None:
+        """Begin delivering received bytes and idle calls."""
+
+    @abstractmethod
+    def send(self, data: bytes) -> None:
+        """Write ``data`` to the device (RigConnectionError if the link is lost)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop delivering and release the port. Safe to call twice."""
+
+
+def _open_error(port: str, exc: Exception) -> RigConnectionError:
+    text = str(exc)
+    code = getattr(exc, "errno", None)
+    lowered = text.lower()
+    if code == errno.ENOENT or "no such file" in lowered or "could not open port" in lowered and "errno 2" in lowered:
+        return RigConnectionError(
+            f"no such port {port}: is the rig plugged in and powered? "
+            "(try `ls /dev/ttyUSB* /dev/ttyACM*`, or `rig sim --pty` for the simulated rig)"
+        )
+    if code == errno.EBUSY or "busy" in lowered or "exclusively lock" in lowered or "errno 11" in lowered:
+        return RigConnectionError(
+            f"port {port} is busy: another program (a second rig command, a serial monitor) has it open"
+        )
+    if code == errno.EACCES or "permission denied" in lowered or "errno 13" in lowered:
+        return RigConnectionError(
+            f"permission denied on {port}: add your user to the 'dialout' group (then log in again)"
+        )
+    return RigConnectionError(f"cannot open port {port}: {text}")
+
+
+class SerialLink(Link):
+    """A pyserial port with a background reader thread (see the module docstring)."""
+
+    def __init__(self, port: str, baud: int = 1_000_000):
+        import serial  # pyserial: imported here so in-process use does not need it loaded
+
+        self.name = port
+        self.clock = RealClock()
+        self._serial_exception = serial.SerialException
+        try:
+            try:
+                self._port = serial.serial_for_url(port, baudrate=baud, timeout=0.002, exclusive=True)
+            except (TypeError, ValueError) as exc:
+                if "exclusive" not in str(exc):
+                    raise
+                self._port = serial.serial_for_url(port, baudrate=baud, timeout=0.002)
+        except (serial.SerialException, OSError) as exc:
+            raise _open_error(port, exc) from None
+        try:  # FTDI adapters buffer 16 ms by default; ptys and URLs do not support this
+            self._port.set_low_latency_mode(True)
+        except (AttributeError, ValueError, OSError, NotImplementedError):
+            pass
+        self._port.reset_input_buffer()
+        self._running = False
+        self._thread: threading.Thread | None = None
+        self._write_lock = threading.Lock()
+
+    def start(self, on_bytes, on_idle) -> None:
+        self._running = True
+        self._thread = threading.Thread(target=self._reader, args=(on_bytes, on_idle), name=f"rig-reader {self.name}", daemon=True)
+        self._thread.start()
+
+    def _reader(self, on_bytes, on_idle) -> None:
+        port = self._port
+        while self._running:
+            try:
+                waiting = port.in_waiting
+                data = port.read(waiting if waiting > 0 else 1)
+            except (self._serial_exception, OSError, TypeError, AttributeError) as exc:
+                if self._running:
+                    self.lost = f"read failed: {exc}"
+                self._running = False
+                break
+            if data:
+                on_bytes(data)
+            on_idle(time.monotonic())
+
+    def send(self, data: bytes) -> None:
+        if self.lost:
+            raise RigConnectionError(f"lost the connection to {self.name}: {self.lost}")
+        try:
+            with self._write_lock:
+                self._port.write(data)
+        except (self._serial_exception, OSError) as exc:
+            self.lost = f"write failed: {exc}"
+            raise RigConnectionError(f"lost the connection to {self.name}: {self.lost}") from None
+
+    def close(self) -> None:
+        self._running = False
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=0.5)
+        try:
+            self._port.close()
+        except (self._serial_exception, OSError):
+            pass

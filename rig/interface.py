@@ -1,0 +1,214 @@
+"""The one `Rig` interface every command drives, and the clocks it runs on.
+
+Two implementations stand behind it, chosen in one place (`rig.connect.open_rig`): the
+protocol driver over a serial port or pty (real time), and the same driver over an
+in-process link to the simulated rig (virtual time in lockstep, for fast tests). Commands
+and tests only ever see this interface, so a test suite runs unchanged against both.
+
+Units: angles in radians in the encoder frame (0 = hanging, pi = upright), positions in
+m, velocities in m/s, times in seconds of the `Clock` (monotonic) unless a name says us.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from firmware_protocol.messages import Fault, SimFaultKind, Status
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One telemetry sample, converted to SI.
+
+    device_time_us: the device clock. angle_rad: pendulum angle, encoder frame.
+    cart_position_m, cart_velocity_m_s (None if the drive does not measure it),
+    commanded_velocity_m_s: what the drive is following. received_s: host clock time at
+    arrival. sequence: the device's frame sequence number.
+    """
+
+    device_time_us: int
+    angle_rad: float
+    cart_position_m: float
+    cart_velocity_m_s: float | None
+    commanded_velocity_m_s: float
+    status: Status
+    faults: Fault
+    received_s: float
+    sequence: int
+
+    @property
+    def device_time_s(self) -> float:
+        return self.device_time_us * 1e-6
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What the handshake told us about the device, plus where it is."""
+
+    port: str
+    protocol_version: int
+    firmware_id: str
+    counts_per_turn: int
+    travel_min_m: float
+    travel_max_m: float
+    max_velocity_m_s: float
+    telemetry_rates_hz: tuple[int, ...]
+    watchdog_s: float
+
+    @property
+    def radians_per_count(self) -> float:
+        return 2.0 * math.pi / self.counts_per_turn
+
+
+@dataclass(frozen=True)
+class LinkCounters:
+    """Link health since the connection opened."""
+
+    frames_received: int
+    telemetry_samples: int
+    crc_errors: int
+    malformed_frames: int
+    sequence_gaps: int
+    resyncs: int
+    bytes_discarded: int
+    nacks: int
+
+
+class Clock(ABC):
+    """Monotonic time in seconds, and sleeping on it."""
+
+    @abstractmethod
+    def now(self) -> float:
+        """Seconds on a monotonic clock."""
+
+    @abstractmethod
+    def sleep_until(self, deadline_s: float) -> None:
+        """Return at (not before) ``deadline_s``."""
+
+    def sleep(self, duration_s: float) -> None:
+        self.sleep_until(self.now() + duration_s)
+
+    @property
+    def is_virtual(self) -> bool:
+        return False
+
+
+class RealClock(Clock):
+    """`time.monotonic`; sleeps with the OS and spins the last ``spin_s`` for precision."""
+
+    def __init__(self, spin_s: float = 0.0):
+        self.spin_s = spin_s
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, deadline_s: float) -> None:
+        remaining = deadline_s - time.monotonic()
+        if remaining > self.spin_s:
+            time.sleep(remaining - self.spin_s)
+        while time.monotonic() < deadline_s:
+            pass
+
+
+class Rig(ABC):
+    """A connected rig: commands out, the newest telemetry in.
+
+    Implementations clip every velocity command to the safe maximum right before it is
+    sent, and zero the drive on `close` (also when leaving a ``with`` block by an error or
+    Ctrl-C). Methods raise `RigConnectionError` when the link is gone, `DeviceFault` or
+    `RigError` when the device refuses a command.
+    """
+
+    info: DeviceInfo
+    clock: Clock
+
+    # -- telemetry -----------------------------------------------------------------
+    @abstractmethod
+    def start_telemetry(self, rate_hz: int) -> None:
+        """Ask the device to stream telemetry at ``rate_hz`` (one of info.telemetry_rates_hz)."""
+
+    @abstractmethod
+    def stop_telemetry(self) -> None:
+        """Stop the telemetry stream."""
+
+    @abstractmethod
+    def latest(self) -> tuple[Sample | None, float]:
+        """The newest sample and its age in seconds (None, inf before the first)."""
+
+    @abstractmethod
+    def collect(self, enabled: bool) -> None:
+        """Start (True) or stop keeping every sample for `drain`."""
+
+    @abstractmethod
+    def drain(self) -> list[Sample]:
+        """Every sample received since the last drain (while collecting), oldest first."""
+
+    @abstractmethod
+    def wait_for_sample(self, timeout_s: float) -> Sample:
+        """Block until a sample newer than the present newest arrives; RigConnectionError on timeout."""
+
+    # -- commands ------------------------------------------------------------------
+    @abstractmethod
+    def set_velocity(self, velocity_m_s: float) -> float:
+        """Command the cart velocity, clipped to the safe maximum; returns what was sent."""
+
+    @abstractmethod
+    def clamp(self, clamped: bool) -> None:
+        """Clamp (True) or release (False) the cart."""
+
+    @abstractmethod
+    def zero_encoder(self) -> None:
+        """Make the present pendulum angle read zero."""
+
+    @abstractmethod
+    def clear_faults(self) -> None:
+        """Clear latched faults (DeviceFault if a cause is still present)."""
+
+    @abstractmethod
+    def estop(self) -> None:
+        """Emergency stop: drive zero, cart clamped, fault latched."""
+
+    @abstractmethod
+    def keepalive(self, enabled: bool) -> None:
+        """Ping the device in the background so its watchdog stays fed while idle.
+
+        Only for phases with the drive at rest (recording with the cart clamped): a
+        control loop must feed the watchdog with its own commands, so that a stalled
+        loop trips it.
+        """
+
+    # -- simulated rig only --------------------------------------------------------
+    @abstractmethod
+    def sim_hold(self, angle_rad: float) -> None:
+        """Simulated rig: the operator holds the bar at ``angle_rad``. UsageError on hardware."""
+
+    @abstractmethod
+    def sim_release(self) -> None:
+        """Simulated rig: the operator lets go."""
+
+    @abstractmethod
+    def sim_fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
+        """Simulated rig: inject a fault."""
+
+    # -- state ---------------------------------------------------------------------
+    @property
+    @abstractmethod
+    def is_simulated(self) -> bool:
+        """True when the device says it is the simulated rig."""
+
+    @abstractmethod
+    def counters(self) -> LinkCounters:
+        """Link health counters."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Zero the drive, stop telemetry, close the link. Safe to call twice."""
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()

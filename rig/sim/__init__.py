@@ -1,0 +1,1 @@
+"""The simulated rig: firmware + physics (device), in-process link, pty server."""

@@ -1,0 +1,82 @@
+"""The driver's one-line errors: no such port, busy port, no answer, version mismatch, lost link."""
+
+from __future__ import annotations
+
+import os
+import tty
+
+import pytest
+
+from rig.config import RigConfig
+from rig.connect import open_rig
+from rig.driver.link import SerialLink
+from rig.driver.protocol_rig import ProtocolRig
+from rig.errors import ProtocolError, RigConnectionError, UsageError
+from rig.sim.device import SimulatedDevice
+from rig.sim.inprocess import InProcessLink
+from rig.sim.pty_server import PtyServer
+
+FAST = RigConfig(answer_timeout_s=0.3)
+
+
+def test_no_such_port():
+    with pytest.raises(RigConnectionError, match=r"no such port /dev/ttyNOPE0: is the rig plugged in"):
+        open_rig(port="/dev/ttyNOPE0")
+
+
+def test_busy_port():
+    with PtyServer() as server:
+        with open_rig(port=server.port):
+            with pytest.raises(RigConnectionError, match="is busy"):
+                SerialLink(server.port)
+
+
+def test_silent_port_is_no_answer():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        with pytest.raises(RigConnectionError, match=r"no answer from .* within 0.3 s: is the rig powered"):
+            open_rig(port=os.ttyname(slave), rig_config=FAST)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_protocol_version_mismatch():
+    device = SimulatedDevice()
+    device.protocol_version = 2
+    with pytest.raises(ProtocolError, match="speaks protocol version 2, this software speaks 1"):
+        ProtocolRig(InProcessLink(device), FAST)
+
+
+def test_port_and_sim_are_exclusive():
+    with pytest.raises(UsageError, match="either --port or --sim"):
+        open_rig(port="/dev/null", sim=True)
+    with pytest.raises(UsageError, match="no rig given"):
+        open_rig()
+
+
+def test_server_gone_mid_session_raises_on_next_command():
+    server = PtyServer().start()
+    rig = open_rig(port=server.port, rig_config=FAST)
+    rig.start_telemetry(1000)
+    rig.wait_for_sample(1.0)
+    server.stop()
+    with pytest.raises(RigConnectionError):
+        rig.clamp(True)
+    rig.close()
+
+
+def test_handshake_after_garbage_on_the_line(make_rig):
+    rig = make_rig("pty")
+    port = rig.server.port
+    rig.close()
+    with open(port, "wb", buffering=0) as raw:
+        raw.write(os.urandom(4096))
+    again = open_rig(port=port)
+    try:
+        again.start_telemetry(1000)
+        again.wait_for_sample(1.0)
+        assert again.info.protocol_version == 1
+    finally:
+        again.close()
