@@ -1,0 +1,89 @@
+"""Hypothesis strategies for protocol messages (values the wire can carry)."""
+
+from hypothesis import strategies as st
+
+from firmware_protocol.codec import INT32_MAX, INT32_MIN, MICRO, VELOCITY_NONE
+from firmware_protocol.messages import (
+    Ack,
+    Clamp,
+    ClearFaults,
+    EStop,
+    Fault,
+    Hello,
+    HelloReply,
+    Nack,
+    NackReason,
+    Ping,
+    SetVelocity,
+    SimFault,
+    SimFaultKind,
+    SimHold,
+    SimRelease,
+    StartTelemetry,
+    Status,
+    StopTelemetry,
+    Telemetry,
+    ZeroEncoder,
+)
+
+u8 = st.integers(0, 0xFF)
+u16 = st.integers(0, 0xFFFF)
+seqs = u16
+
+
+def micro(lo: int = INT32_MIN, hi: int = INT32_MAX) -> st.SearchStrategy[float]:
+    """Floats exactly on the wire's 1e-6 grid, raw values in lo..hi."""
+    return st.integers(lo, hi).map(lambda raw: raw / MICRO)
+
+
+def near_micro(lo: int = INT32_MIN, hi: int = INT32_MAX) -> st.SearchStrategy[float]:
+    """Any float that rounds into lo..hi on the 1e-6 grid (kept half a step inside)."""
+    return st.floats((lo + 0.5) / MICRO, (hi - 0.5) / MICRO, allow_nan=False)
+
+
+firmware_ids = st.text(st.characters(min_codepoint=1, max_codepoint=0x7F), max_size=16)
+
+
+def messages(value: st.SearchStrategy[float] | None = None, velocity_none_safe=None):
+    """Any protocol message; ``value`` draws the fixed-point floats (default: on the grid)."""
+    fx = value if value is not None else micro()
+    fx_v = velocity_none_safe if velocity_none_safe is not None else (
+        micro(INT32_MIN, VELOCITY_NONE - 1) if value is None else near_micro(INT32_MIN, VELOCITY_NONE - 1)
+    )
+    return st.one_of(
+        st.builds(Hello, u16),
+        st.just(Ping()),
+        st.builds(SetVelocity, fx),
+        st.builds(Clamp, st.booleans()),
+        st.builds(StartTelemetry, u16),
+        st.just(StopTelemetry()),
+        st.just(ZeroEncoder()),
+        st.just(ClearFaults()),
+        st.just(EStop()),
+        st.builds(SimHold, fx),
+        st.just(SimRelease()),
+        st.builds(SimFault, st.sampled_from(SimFaultKind), fx),
+        st.builds(
+            HelloReply,
+            u16,
+            firmware_ids,
+            st.integers(0, 2**32 - 1),
+            fx,
+            fx,
+            fx,
+            st.lists(u16, max_size=8).map(tuple),
+            st.integers(0, 0xFFFF).map(lambda ms: ms / 1000),
+        ),
+        st.builds(
+            Telemetry,
+            st.integers(0, 2**64 - 1),
+            st.integers(INT32_MIN, INT32_MAX),
+            fx,
+            st.none() | fx_v,
+            fx,
+            u16.map(Status),
+            u16.map(Fault),
+        ),
+        st.builds(Ack, u16, u8),
+        st.builds(Nack, u16, u8, st.sampled_from(NackReason)),
+    )
