@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from rig import __version__
-from rig.errors import RigError
+from rig.errors import RigError, Terminated
 
 COMMANDS = (
     "sim",
@@ -53,16 +54,24 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return int(args._run(args) or 0)
     except RigError as exc:
         print(f"rig: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except Terminated:
+        print("rig: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 1
+
+
+def _raise_terminated(_signum, _frame):
+    raise Terminated()
 
 
 if __name__ == "__main__":  # pragma: no cover

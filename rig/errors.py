@@ -56,3 +56,8 @@ class SafetyStop(RigError):
     def __init__(self, reason: str, message: str):
         super().__init__(message)
         self.reason = reason
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived; raised like Ctrl-C so every ``finally`` (zero the drive, finish
+    the log) runs. The CLI installs the handler and exits with 143."""

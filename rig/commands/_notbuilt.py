@@ -15,4 +15,5 @@ def not_built(name: str):
     def run(args) -> int:
         raise NotBuiltError(f"`rig {name}` is not built yet")
 
+    run.not_built = True
     return run

@@ -1,11 +1,180 @@
-"""`rig demo`: not built yet (its issue has not landed)."""
+"""`rig demo`: the whole pipeline on the simulated rig, the first thing a newcomer runs.
+
+Runs, each as the real subcommand would run (in this process, against the in-process
+simulated rig in virtual time): record a free vibration and drive steps, identify the
+friction models and the drive constant, design the LQR on the cubic fit, balance, and
+diagnose the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
+and a summary says what each step found. A step that fails is reported with its error
+and the steps that need its output are skipped; the exit code is nonzero then. Steps
+whose command is not built yet are listed as such and do not fail the demo.
+"""
 
 from __future__ import annotations
 
-from rig.commands._notbuilt import not_built
+import contextlib
+import io
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
-run = not_built("demo")
+from rig.errors import UsageError
+
+
+@dataclass
+class Step:
+    name: str
+    argv: list[str]
+    needs: list[str] = field(default_factory=list)
+    outcome: str = "not run"
+    summary: str = ""
+    data: dict | list | None = None
+    seconds: float = 0.0
 
 
 def add_parser(subparsers):
-    return subparsers.add_parser("demo", help="(not built yet)", description="Not built yet.")
+    parser = subparsers.add_parser(
+        "demo",
+        help="the whole pipeline on the simulated rig",
+        description=(
+            "Record a free vibration on the simulated rig (true friction: the paper's "
+            "Coulomb model), identify the linear, Coulomb and cubic models and the drive "
+            "constant, design the LQR on the cubic model's linearisation, balance for a "
+            "while with a push, and diagnose the recording. Prints what each step found; "
+            "every file lands in --out-dir."
+        ),
+    )
+    parser.add_argument("--out-dir", metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
+    parser.add_argument("--balance-seconds", type=float, default=10.0, metavar="S", help="length of the balance run (default 10)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object with every step's result")
+    return parser
+
+
+def _steps(out: Path, balance_seconds: float) -> list[Step]:
+    free = str(out / "free_vibration.mcap")
+    drive = str(out / "drive_steps.mcap")
+    results = str(out / "results.yaml")
+    return [
+        Step("record", ["record", "--sim", "--out", free, "--force", "--json", "--note", "rig demo"]),
+        Step("record drive steps", ["record", "--sim", "--drive-step", "--out", drive, "--force", "--json"]),
+        Step(
+            "identify",
+            ["identify", free, "--drive", drive, "--out", results, "--plots", str(out / "plots"), "--json"],
+            needs=["record", "record drive steps"],
+        ),
+        Step("lqr", ["lqr", "--params", results, "--json"], needs=["identify"]),
+        Step(
+            "balance",
+            ["balance", "--sim", "--params", results, "--duration", f"{balance_seconds:g}", "--fault", f"push@{balance_seconds / 2:g}",
+             "--log", str(out / "balance.mcap"), "--json"],
+            needs=["lqr"],
+        ),
+        Step("diagnose", ["diagnose", free, "--report", str(out / "diagnosis"), "--json"], needs=["record"]),
+    ]
+
+
+def _run_step(step: Step) -> None:
+    from rig import cli
+    from rig.commands._notbuilt import NotBuiltError
+
+    import importlib
+
+    module = importlib.import_module(f"rig.commands.{step.argv[0]}")
+    if getattr(module.run, "not_built", False):
+        step.outcome = "not built"
+        step.summary = "not built yet"
+        return
+    stdout, stderr = io.StringIO(), io.StringIO()
+    start = time.perf_counter()
+    try:
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            code = cli.main(step.argv)
+    except SystemExit as exc:  # argparse: an option this step's command does not know yet
+        code = exc.code if isinstance(exc.code, int) else 2
+    step.seconds = time.perf_counter() - start
+    errors = [line for line in stderr.getvalue().splitlines() if line.startswith("rig: error:")]
+    if code == NotBuiltError.exit_code and any("not built yet" in line for line in errors):
+        step.outcome = "not built"
+        step.summary = "not built yet"
+        return
+    if code != 0:
+        step.outcome = "failed"
+        last = errors[-1] if errors else (stderr.getvalue().strip().splitlines() or ["(no message)"])[-1]
+        step.summary = last.removeprefix("rig: error: ")
+        return
+    step.outcome = "ok"
+    text = stdout.getvalue().strip()
+    try:
+        step.data = json.loads(text) if text else None
+    except json.JSONDecodeError:
+        step.data = None
+    step.summary = _summarise(step)
+
+
+def _summarise(step: Step) -> str:
+    d = step.data
+    if not isinstance(d, dict):
+        return "done"
+    if step.name.startswith("record"):
+        return f"{d.get('samples')} samples at {d.get('rate_hz')} Hz, {d.get('duration_s', 0):.1f} s -> {d.get('path')}"
+    if step.name == "identify":
+        models = d.get("models", {})
+        parts = []
+        for name in ("linear", "coulomb", "cubic"):
+            m = models.get(name)
+            if m:
+                params = ", ".join(f"{k} {v:.4g}" for k, v in m.get("params", {}).items())
+                parts.append(f"{name}: {params}, sigma {m.get('sigma', float('nan')):.3g} rad")
+        length = d.get("equivalent_length")
+        head = f"k {d.get('k', float('nan')):.3f} 1/s^2 (l = {length:.3f} m); " if length else ""
+        drive = d.get("drive")
+        if isinstance(drive, dict) and "a" in drive:
+            head += f"drive a {drive['a']:.3g} 1/s; "
+        return head + "; ".join(parts)
+    if step.name == "lqr":
+        return f"K = {d.get('K')}, {d.get('verdict', '')}"
+    if step.name == "balance":
+        return (f"{d.get('outcome')} ({d.get('reason')}), {d.get('achieved_hz', 0):.0f} Hz, "
+                f"max |alpha| {d.get('max_abs_alpha', 0):.3f} rad, max |x| {d.get('max_abs_x', 0):.3f} m")
+    if step.name == "diagnose":
+        steps = d.get("steps", [])
+        named = ", ".join(s.get("effect", "?") for s in steps) or "nothing missing"
+        return f"from {d.get('start_model')}: {named}; sigma {d.get('sigma_start', 0):.3g} -> {d.get('sigma_final', 0):.3g} rad"
+    return "done"
+
+
+def run(args) -> int:
+    out = Path(args.out_dir) if args.out_dir else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {out}: {exc.strerror}") from None
+    steps = _steps(out, args.balance_seconds)
+    by_name = {s.name: s for s in steps}
+    for step in steps:
+        blocked = [n for n in step.needs if by_name[n].outcome != "ok"]
+        if blocked:
+            step.outcome = "skipped"
+            step.summary = f"needs {', '.join(blocked)}"
+        else:
+            if not args.json:
+                print(f"[demo] {step.name} ...", file=sys.stderr, flush=True)
+            _run_step(step)
+        if not args.json:
+            print(f"[demo] {step.name:<20} {step.outcome:<9} {step.summary}", file=sys.stderr, flush=True)
+    ok = not any(s.outcome == "failed" for s in steps)
+    complete = all(s.outcome == "ok" for s in steps)
+    if args.json:
+        print(json.dumps({"out_dir": str(out), "ok": ok, "complete": complete, "steps": [
+            {"name": s.name, "outcome": s.outcome, "summary": s.summary, "seconds": round(s.seconds, 3), "result": s.data}
+            for s in steps
+        ]}))
+    else:
+        print(f"\nrig demo: {'every step ran' if complete else ('what exists ran' if ok else 'a step failed')}; files in {out}/")
+        for s in steps:
+            print(f"  {s.name:<20} {s.outcome:<9} {s.summary}")
+        missing = [s.name for s in steps if s.outcome == "not built"]
+        if missing:
+            print(f"  (not built yet: {', '.join(missing)}; the steps after them were skipped)")
+    return 0 if ok else 1
