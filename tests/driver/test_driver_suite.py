@@ -138,3 +138,39 @@ def test_link_down_is_noticed(any_rig):
     assert age > 0.03
     with pytest.raises(RigConnectionError, match="no answer"):
         any_rig.clamp(True)
+
+
+def _device(rig):
+    return rig.server.device if rig.server is not None else rig.link.device
+
+
+def test_close_zeroes_the_drive(any_rig):
+    import time
+
+    any_rig.start_telemetry(1000)
+    any_rig.set_velocity(0.2)
+    settle(any_rig, 0.02)
+    assert _device(any_rig).commanded_velocity_m_s == pytest.approx(0.2)
+    any_rig.close()
+    if any_rig.server is not None:
+        time.sleep(0.05)  # the pty server handles the last frames in real time
+    else:
+        any_rig.clock.sleep(0.01)
+    assert _device(any_rig).commanded_velocity_m_s == 0.0
+    assert _device(any_rig).telemetry_rate_hz == 0
+
+
+def test_error_inside_with_block_zeroes_the_drive(any_rig):
+    import time
+
+    any_rig.start_telemetry(1000)
+    with pytest.raises(ZeroDivisionError):
+        with any_rig:
+            any_rig.set_velocity(-0.3)
+            settle(any_rig, 0.02)
+            1 / 0
+    if any_rig.server is not None:
+        time.sleep(0.05)
+    else:
+        any_rig.clock.sleep(0.01)
+    assert _device(any_rig).commanded_velocity_m_s == 0.0
