@@ -1,0 +1,48 @@
+"""`export_csv`: a recording's telemetry as CSV, for people and tools that want CSV.
+
+The CSV holds what `load_mcap_record` returns (the identifier's view: from the release,
+or the first step, to the end of the recording) with the header ``t,alpha,u,x[,v]``:
+t in s from the first row, alpha in rad (0 = hanging), u the commanded cart velocity in
+m/s, x the cart position in m, v the measured cart velocity in m/s when the drive
+reports it. `rig.records.load_record` reads it back to the same arrays (to the printed
+precision: t to 1 us, the rest to 10 significant digits). ``whole=True`` exports every
+sample instead.
+
+Failure modes: the reader's `DataError`s for the input; `LogPathError` for an output
+that exists (without ``overwrite``) or cannot be created. The CSV is written to a
+temporary name and renamed into place, so a failure leaves no partial CSV behind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rig.logio.reader import load_mcap_record
+from rig.logio.writer import LogPathError, open_for_writing, path_error
+
+
+def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False) -> int:
+    """Write the recording at ``mcap_path`` as CSV to ``csv_path``; returns the row count."""
+    csv_path = Path(csv_path)
+    if csv_path.exists() and not overwrite:
+        raise LogPathError(f"{csv_path}: already exists; refusing to overwrite it")
+    record = load_mcap_record(mcap_path, whole=whole)
+    columns = [("t", record.t, "%.6f"), ("alpha", record.alpha, "%.10g"), ("u", record.u, "%.10g"), ("x", record.x, "%.10g")]
+    if record.v is not None:
+        columns.append(("v", record.v, "%.10g"))
+    table = np.column_stack([c[1] for c in columns])
+    temporary = csv_path.with_name(f".{csv_path.name}.writing-{os.getpid()}")
+    try:
+        with open_for_writing(temporary, overwrite=True) as stream:
+            stream.write((",".join(c[0] for c in columns) + "\n").encode())
+            np.savetxt(stream, table, fmt=[c[2] for c in columns], delimiter=",")
+        os.replace(temporary, csv_path)
+    except OSError as exc:
+        raise path_error(csv_path, exc) from None
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+    return int(table.shape[0])

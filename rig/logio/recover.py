@@ -1,0 +1,169 @@
+"""`recover`: rebuild a complete, indexed MCAP file from one that was cut short.
+
+A log whose writer was killed (SIGKILL, power loss, a crash) has no summary, indexes or
+footer, and its last chunk may be partial; the seeking reader then fails with a
+misleading error. `recover` reads the damaged file as a stream, in file order, with
+chunk CRCs checked, and copies every schema, channel, message (keeping log time, publish
+time and sequence), metadata record and attachment it can read into a new file, until
+the stream ends or breaks. The new file is written next to the output and renamed into
+place only when complete, so a failed recovery leaves nothing half-written. A
+``recovery`` metadata record says what was copied and why reading stopped. A complete
+input is copied whole (``complete`` is then True).
+
+Failure modes: `DataError` naming the input when it is missing, unreadable, empty, not
+an MCAP file, or holds no message at all (killed before its first flush); the output's
+path problems are `LogPathError`s (exists without ``overwrite``, no directory,
+permission); `UsageError` when input and output are the same file.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from rig.errors import DataError, UsageError
+from rig.logio.writer import LIBRARY, LogPathError, metadata_strings, new_writer, open_for_writing, path_error
+
+try:  # the decompressors raise their own errors on a cut-off chunk
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard comes with mcap
+    ZstdError = McapError
+
+_STREAM_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, ZstdError, RuntimeError)
+
+
+@dataclass
+class RecoveryReport:
+    """What `recover` copied: messages per topic, the time span, and how reading ended."""
+
+    source: str
+    output: str
+    messages: int = 0
+    per_topic: dict[str, int] = field(default_factory=dict)
+    metadata: int = 0
+    attachments: int = 0
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+    complete: bool = False
+    stopped_by: str = ""
+    """Empty for a complete input; else the error that ended the stream."""
+
+
+def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False) -> RecoveryReport:
+    """Copy every readable record of ``in_path`` into a new complete file ``out_path``."""
+    in_path, out_path = Path(in_path), Path(out_path)
+    try:
+        size = in_path.stat().st_size
+    except FileNotFoundError:
+        raise DataError(f"{in_path}: no such recording") from None
+    except OSError as exc:
+        raise DataError(f"{in_path}: cannot read: {exc.strerror}") from None
+    if out_path.exists() and os.path.samefile(in_path, out_path):
+        raise UsageError(f"{out_path}: the output must be a new file, not the input itself")
+    if size == 0:
+        raise DataError(f"{in_path}: empty file: the recorder was stopped before anything reached the disk")
+    if out_path.exists() and not overwrite:
+        raise LogPathError(f"{out_path}: already exists; refusing to overwrite it")
+    temporary = out_path.with_name(f".{out_path.name}.recovering-{os.getpid()}")
+    report = RecoveryReport(source=str(in_path), output=str(out_path))
+    try:
+        source = open(in_path, "rb")
+    except OSError as exc:
+        raise DataError(f"{in_path}: cannot read: {exc.strerror}") from None
+    try:
+        with source, open_for_writing(temporary, overwrite=True) as sink:
+            _copy(in_path, source, sink, report)
+            os.fsync(sink.fileno())
+        os.replace(temporary, out_path)
+    except OSError as exc:
+        raise path_error(out_path, exc) from None
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+    return report
+
+
+def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
+    head = source.read(8)
+    source.seek(0)
+    if head != b"\x89MCAP0\r\n":
+        raise DataError(f"{in_path}: not an MCAP file (wrong magic bytes); nothing to recover")
+    writer = new_writer(sink)
+    schema_ids: dict[int, int] = {}
+    channels: dict[int, tuple[int, str]] = {}
+    started = False
+    pending: list = []
+    try:
+        for record in StreamReader(source, validate_crcs=True).records:
+            if isinstance(record, Header):
+                writer.start(profile=record.profile, library=LIBRARY)
+                started = True
+                continue
+            if not started:  # a stream always starts with its header; be safe
+                writer.start(profile="", library=LIBRARY)
+                started = True
+            if isinstance(record, Schema):
+                if record.id not in schema_ids:
+                    schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel):
+                if record.id not in channels:
+                    new_schema = schema_ids.get(record.schema_id, 0)
+                    new_id = writer.register_channel(record.topic, record.message_encoding, new_schema, dict(record.metadata))
+                    channels[record.id] = (new_id, record.topic)
+            elif isinstance(record, Message):
+                if record.channel_id not in channels:
+                    continue  # its channel record was lost: the message cannot be interpreted
+                new_id, topic = channels[record.channel_id]
+                writer.add_message(new_id, record.log_time, record.data, record.publish_time, record.sequence)
+                report.messages += 1
+                report.per_topic[topic] = report.per_topic.get(topic, 0) + 1
+                if report.first_log_time_ns is None or record.log_time < report.first_log_time_ns:
+                    report.first_log_time_ns = record.log_time
+                if report.last_log_time_ns is None or record.log_time > report.last_log_time_ns:
+                    report.last_log_time_ns = record.log_time
+            elif isinstance(record, Metadata):
+                pending.append(record)
+            elif isinstance(record, Attachment):
+                writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type, record.data)
+                report.attachments += 1
+            elif isinstance(record, DataEnd):
+                report.complete = True
+            elif isinstance(record, Footer):
+                break
+    except _STREAM_ERRORS as exc:
+        report.complete = False
+        report.stopped_by = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    if not started:
+        raise DataError(f"{in_path}: cut off inside its header; nothing to recover")
+    if report.messages == 0:
+        raise DataError(
+            f"{in_path}: no message could be read ({report.stopped_by or 'no messages in the file'}); "
+            "the recorder was probably killed before its first flush"
+        )
+    seen: set[str] = set()
+    for record in pending:  # summary records repeat metadata; keep each name/content once
+        key = record.name + repr(sorted(record.metadata.items()))
+        if key not in seen:
+            seen.add(key)
+            writer.add_metadata(record.name, dict(record.metadata))
+            report.metadata += 1
+    writer.add_metadata(
+        "recovery",
+        metadata_strings(
+            {
+                "source": str(in_path),
+                "recovered_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                "messages": report.messages,
+                "complete_input": report.complete,
+                "stopped_by": report.stopped_by,
+            }
+        ),
+    )
+    writer.finish()

@@ -1,0 +1,68 @@
+"""Reading logs: the identifier's window, clear errors for broken files, CSV export."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rig.errors import DataError
+from rig.logio import LogPathError, export_csv, load_mcap_record
+from rig.records import load_record
+from tests.logio.helpers import telemetry_row, write_log
+
+
+def test_record_starts_at_the_release_and_ends_with_the_recording(tmp_path):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    record = load_mcap_record(path)
+    assert record.t.shape[0] == 900
+    assert record.t[0] == 0.0 and record.t[-1] == pytest.approx(0.899)
+    assert record.alpha[0] == telemetry_row(100)[1]
+    assert record.v is None  # the drive did not measure velocity (NaN)
+    assert record.x[0] == pytest.approx(0.1)
+    whole = load_mcap_record(path, whole=True)
+    assert whole.t.shape[0] == 1000
+
+
+def test_load_record_dispatches_mcap(tmp_path):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    record = load_record(path)
+    assert record.alpha.shape == (900,) and record.source == str(path)
+
+
+def test_truncated_file_error_names_recover(tmp_path):
+    path = tmp_path / "log.mcap"
+    write_log(path, 2000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-300])
+    with pytest.raises(DataError, match="rig recover"):
+        load_mcap_record(cut)
+
+
+@pytest.mark.parametrize("content, match", [(b"", "empty file"), (b"hello world, not mcap", "not an MCAP file")])
+def test_non_mcap_files_are_data_errors(tmp_path, content, match):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(DataError, match=match):
+        load_mcap_record(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(DataError, match="no such recording"):
+        load_mcap_record(tmp_path / "nope.mcap")
+
+
+def test_csv_export_reads_back_to_the_same_arrays(tmp_path):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    csv = tmp_path / "log.csv"
+    assert export_csv(path, csv) == 900
+    assert csv.read_text().splitlines()[0] == "t,alpha,u,x"
+    from_csv, from_mcap = load_record(csv), load_mcap_record(path)
+    np.testing.assert_allclose(from_csv.t, from_mcap.t, atol=1e-6)
+    np.testing.assert_allclose(from_csv.alpha, from_mcap.alpha, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(from_csv.x, from_mcap.x, rtol=1e-9)
+    with pytest.raises(LogPathError, match="already exists"):
+        export_csv(path, csv)
+    assert export_csv(path, csv, overwrite=True, whole=True) == 1000
