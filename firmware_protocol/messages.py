@@ -6,8 +6,10 @@ Host-to-device messages are commands; device-to-host messages are replies and
 telemetry. Messages with type codes 0x70-0x7F exist only on the simulated rig (a real
 firmware answers them with `Nack(UNSUPPORTED)`).
 
-Nothing here does I/O or raises at run time except `ValueError` from constructors given
-values that cannot be put on the wire (checked by the codec).
+Nothing here does I/O or checks values: the constructors accept anything, and
+`codec.encode` raises `ValueError` for values that cannot be put on the wire. The angle
+convention (0 = hanging, positive counter-clockwise with +x right and +y up, upright =
+counts_per_turn / 2) and all units on the wire are in PROTOCOL.md.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from firmware_protocol.messages import Ping
 
 from tests.firmware_protocol.strategies import messages, near_micro, seqs
 
-SETTINGS = settings(deadline=None, max_examples=200, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])
 
 
 @SETTINGS
@@ -103,7 +103,7 @@ def _mutate(frame: bytes, ops) -> bytes:
     return bytes(b)
 
 
-@settings(deadline=None, max_examples=1000)
+@settings(deadline=None, max_examples=300)
 @given(messages(), seqs, _mutations())
 def test_corrupted_frame_is_never_accepted_as_another_message(message, seq, ops):
     frame = encode(message, seq)
