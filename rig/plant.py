@@ -346,3 +346,61 @@ def linearise_upright(params: PlantParameters) -> tuple[np.ndarray, np.ndarray]:
     )
     B = np.array([[0.0], [a], [0.0], [coupling * a]])
     return A, B
+
+
+@jit
+def simulate_clamped_batch(times, initial, params, substeps):
+    """Many free vibrations at once: row j of the result is `simulate_clamped` from
+    initial[j] = (theta0, omega0) with parameter vector params[j], rad.
+
+    Used by the identifier for finite-difference Jacobians (one call per iteration
+    instead of one per parameter).
+    """
+    m = params.shape[0]
+    out = np.empty((m, times.shape[0]))
+    for j in range(m):
+        out[j, :] = simulate_clamped(times, initial[j, 0], initial[j, 1], params[j], substeps)
+    return out
+
+
+@jit
+def friction_samples(omega, p):
+    """`friction` at every element of the array ``omega`` (rad/s), rad/s^2."""
+    out = np.empty(omega.shape[0])
+    for i in range(omega.shape[0]):
+        out[i] = friction(omega[i], p)
+    return out
+
+
+@jit
+def driving_samples(theta, cart_accel, p):
+    """`driving_acceleration` at every element of the arrays ``theta`` (rad) and
+    ``cart_accel`` (m/s^2), rad/s^2."""
+    out = np.empty(theta.shape[0])
+    for i in range(theta.shape[0]):
+        out[i] = driving_acceleration(theta[i], cart_accel[i], p)
+    return out
+
+
+@jit
+def simulate_cart(times, u, x0, v0, p, substeps):
+    """The cart under eq. (1) with u held between samples: (x in m, v in m/s) at ``times``.
+
+    u[i] (m/s) is the command from times[i] to times[i+1]. The pendulum is carried along
+    from rest (hanging) by `step`, unclamped, and not returned.
+    """
+    n = times.shape[0]
+    x = np.empty(n)
+    v = np.empty(n)
+    state = np.zeros(5)
+    state[2] = x0
+    state[3] = v0
+    x[0] = x0
+    v[0] = v0
+    for i in range(1, n):
+        h = (times[i] - times[i - 1]) / substeps
+        for _s in range(substeps):
+            step(state, u[i - 1], h, False, p)
+        x[i] = state[2]
+        v[i] = state[3]
+    return x, v

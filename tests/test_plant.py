@@ -151,3 +151,32 @@ def test_linearise_upright_matches_finite_differences():
 def test_linearise_refuses_coulomb():
     with pytest.raises(ModelError, match="Coulomb"):
         plant.linearise_upright(paper_coulomb())
+
+
+def test_simulate_clamped_batch_matches_single_runs():
+    t = np.arange(0.0, 3.0, 1e-3)
+    rows = [paper_coulomb().vector(), paper_coulomb(viscous_per_s=0.2, coulomb_rad_s2=0.0).vector()]
+    initial = np.array([[1.0, 0.0], [-0.5, 2.0]])
+    batch = plant.simulate_clamped_batch(t, initial, np.array(rows), 2)
+    for j in range(2):
+        np.testing.assert_array_equal(batch[j], plant.simulate_clamped(t, initial[j, 0], initial[j, 1], rows[j], 2))
+
+
+def test_friction_and_driving_samples_match_the_scalar_functions():
+    p = paper_coulomb(cubic_s_rad2=-0.01, torque_bias_rad_s2=0.02).vector()
+    omega = np.array([-2.0, -0.1, 0.0, 0.3, 4.0])
+    theta = np.array([-1.0, 0.0, 0.5, 2.0, 3.0])
+    accel = np.array([0.0, 1.0, -2.0, 0.5, 0.0])
+    np.testing.assert_array_equal(plant.friction_samples(omega, p), [plant.friction(w, p) for w in omega])
+    np.testing.assert_array_equal(
+        plant.driving_samples(theta, accel, p), [plant.driving_acceleration(a, c, p) for a, c in zip(theta, accel)]
+    )
+
+
+def test_simulate_cart_follows_the_first_order_lag_of_eq_1():
+    p = paper_coulomb(drive_per_s=15.0).vector()
+    t = np.arange(0.0, 0.5, 1e-3)
+    u = np.full(t.shape, 0.4)
+    x, v = plant.simulate_cart(t, u, 0.1, 0.0, p, 1)
+    np.testing.assert_allclose(v, 0.4 * (1 - np.exp(-15.0 * t)), atol=1e-9)
+    np.testing.assert_allclose(x, 0.1 + 0.4 * (t - (1 - np.exp(-15.0 * t)) / 15.0), atol=1e-9)

@@ -1,0 +1,665 @@
+"""The general output-error fitting core: any subset of the plant's terms, free vibration.
+
+`fit_output_error` adjusts named terms of the plant (`TERMS`) and the initial state
+(theta0, omega0) of every segment so that `rig.plant.simulate_clamped` (plus the encoder
+offset) matches the measured angle in least squares, i.e. it minimises the paper's
+sigma, eq. (4). It is shared by the identifier (issue 4) and the discrepancy workflow
+(issue 6), which fits augmented models with the same function.
+
+Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_identify.py):
+
+- The model is the plant's own integrator (RK4, event-located Coulomb switching), compiled
+  by numba; one 10 s, 1 kHz simulation costs about 1 ms, so the Jacobian is taken by
+  forward differences from one batched call (`plant.simulate_clamped_batch`), which is
+  exact to about 1e-7 relative because the integrator is smooth in its parameters
+  between stick events. Analytic sensitivities would save under a millisecond per
+  iteration; process start-up dominates.
+- Starting values come from equation-error least squares on Savitzky-Golay derivatives
+  (`equation_error_guess`), plus any starts the caller gives; the fit with the lowest
+  cost wins. The initial state is always fitted (the paper's 0.1 s linear fit biases it).
+- A bounded Levenberg-Marquardt on the normal equations (`levenberg_marquardt`): the\n  unknowns are few, so this beats a general trust-region solver's SVD of the full\n  Jacobian by seconds on long records, and SciPy's optimiser is not even imported.
+- Multiple shooting: the data may be several pieces (recordings) and each piece may be
+  cut into segments of ``segment_s`` seconds; every segment has its own initial state,
+  the plant terms are shared. This keeps long records (hundreds of cycles) free of
+  accumulated phase error. Segments are independent (no continuity constraints).
+
+Bounds (`BOUNDS`), where physics demands them: stiffness > 0 (a hanging pendulum is
+stable); viscous, coulomb, quadratic_drag and stribeck >= 0 (a passive bearing dissipates:
+negative values would feed energy in at low speed, where these terms dominate, and make
+the bar self-excite from rest); stribeck_velocity > 0 (a scale). The cubic coefficient,
+torque bias and angle offset are unbounded: the paper's cubic model needs c2 < 0.
+A parameter that ends on a bound has its standard error flagged unreliable.
+
+Standard errors come from the Jacobian at the solution, cov = s^2 (J^T J)^-1, inflated by
+sqrt(n / n_effective) for correlated residuals (`effective_sample_size`). They are flagged
+unreliable at a bound, when J^T J is near singular, or when larger than the value itself.
+
+Failure modes: `UsageError` for unknown term names, mismatched arrays, too few samples per
+segment, or a start outside the bounds that cannot be clipped; `ModelError` when the
+simulation diverges (non-finite residuals from every start).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from rig import plant
+from rig.errors import ModelError, UsageError
+
+TERMS: dict[str, int] = {
+    "stiffness": plant.K,
+    "viscous": plant.VISCOUS,
+    "coulomb": plant.COULOMB,
+    "cubic": plant.CUBIC,
+    "quadratic_drag": plant.QUADRATIC,
+    "stribeck": plant.STRIBECK,
+    "stribeck_velocity": plant.STRIBECK_VELOCITY,
+    "torque_bias": plant.TORQUE_BIAS,
+    "angle_offset": plant.ANGLE_OFFSET,
+}
+"""Fit-term names and their index in the plant's parameter vector."""
+
+UNITS: dict[str, str] = {
+    "stiffness": "1/s^2",
+    "viscous": "1/s",
+    "coulomb": "rad/s^2",
+    "cubic": "s/rad^2",
+    "quadratic_drag": "1/rad",
+    "stribeck": "rad/s^2",
+    "stribeck_velocity": "rad/s",
+    "torque_bias": "rad/s^2",
+    "angle_offset": "rad",
+}
+
+BOUNDS: dict[str, tuple[float, float]] = {
+    "stiffness": (1e-6, math.inf),
+    "viscous": (0.0, math.inf),
+    "coulomb": (0.0, math.inf),
+    "cubic": (-math.inf, math.inf),
+    "quadratic_drag": (0.0, math.inf),
+    "stribeck": (0.0, math.inf),
+    "stribeck_velocity": (1e-4, math.inf),
+    "torque_bias": (-math.inf, math.inf),
+    "angle_offset": (-math.inf, math.inf),
+}
+"""Lower and upper bound of each term (see the module docstring for why)."""
+
+# Typical magnitudes, for finite-difference steps on values near zero.
+_TYPICAL = {
+    "stiffness": 1.0,
+    "viscous": 1e-2,
+    "coulomb": 1e-2,
+    "cubic": 1e-2,
+    "quadratic_drag": 1e-2,
+    "stribeck": 1e-2,
+    "stribeck_velocity": 1e-2,
+    "torque_bias": 1e-2,
+    "angle_offset": 1e-3,
+}
+_FD_RELATIVE_STEP = 1e-7
+MAX_STEP_S = 1e-3
+"""The longest integration step used, s (sample intervals are split into substeps)."""
+
+
+@dataclass
+class FitResult:
+    """The outcome of `fit_output_error`.
+
+    terms: the free terms, in order. params: the full fitted `PlantParameters`.
+    values / stderr / reliable: per free term, value (SI units of `UNITS`), standard
+    error and whether that error can be trusted. initial_states: (theta0 rad, omega0 rad/s)
+    per segment, with initial_stderr. sigma: eq. (4), sqrt(sum r^2 / n) in rad.
+    t, measured, simulated, residuals (measured - simulated): concatenated over segments,
+    with segment_slices locating each. jacobian: d(simulated)/d(columns) at the solution,
+    columns named in ``columns`` (free terms, then theta0_i, omega0_i). n: samples;
+    n_effective: samples after discounting residual correlation; n_fitted: number of
+    fitted values. ljung_box / ljung_box_lags / ljung_box_p: whiteness of the residuals
+    (Q statistic, lags used, p-value; small p = correlated residuals = model misses
+    something). bic: n_eff ln(sigma^2) + n_fitted ln(n_eff), for model comparison.
+    covariance: of ``columns``. cost, nfev, success, message: optimiser report;
+    starts: how many starting points were tried.
+    """
+
+    terms: tuple[str, ...]
+    params: plant.PlantParameters
+    values: dict[str, float]
+    stderr: dict[str, float]
+    reliable: dict[str, bool]
+    initial_states: list[tuple[float, float]]
+    initial_stderr: list[tuple[float, float]]
+    sigma: float
+    t: np.ndarray
+    measured: np.ndarray
+    simulated: np.ndarray
+    residuals: np.ndarray
+    segment_slices: list[slice]
+    jacobian: np.ndarray
+    columns: tuple[str, ...]
+    covariance: np.ndarray
+    n: int
+    n_effective: float
+    n_fitted: int
+    ljung_box: float
+    ljung_box_lags: int
+    ljung_box_p: float
+    bic: float
+    cost: float
+    nfev: int
+    success: bool
+    message: str
+    starts: int = 1
+    notes: list[str] = field(default_factory=list)
+
+
+def _check_terms(free_terms: Sequence[str]) -> tuple[str, ...]:
+    terms = tuple(free_terms)
+    for name in terms:
+        if name not in TERMS:
+            raise UsageError(f"unknown fit term {name!r} (known: {', '.join(TERMS)})")
+    if len(set(terms)) != len(terms):
+        raise UsageError(f"fit terms repeated: {', '.join(terms)}")
+    return terms
+
+
+def _base_vector(fixed: Mapping[str, float] | plant.PlantParameters, terms: tuple[str, ...]) -> np.ndarray:
+    if isinstance(fixed, plant.PlantParameters):
+        return fixed.vector()
+    unknown = [k for k in fixed if k not in TERMS]
+    if unknown:
+        raise UsageError(f"unknown fixed term {unknown[0]!r} (known: {', '.join(TERMS)})")
+    if "stiffness" not in fixed and "stiffness" not in terms:
+        raise UsageError("the stiffness must be fixed (or given as a free term): pass fixed={'stiffness': k}")
+    base = plant.PlantParameters(stiffness_per_s2=float(fixed.get("stiffness", 1.0))).vector()
+    for name, value in fixed.items():
+        base[TERMS[name]] = float(value)
+    return base
+
+
+def _pieces(t, alpha) -> list[tuple[np.ndarray, np.ndarray]]:
+    if isinstance(t, np.ndarray) and t.ndim == 1:
+        t, alpha = [t], [alpha]
+    pieces = []
+    for ti, ai in zip(t, alpha, strict=True):
+        ti = np.asarray(ti, dtype=np.float64)
+        ai = np.asarray(ai, dtype=np.float64)
+        if ti.ndim != 1 or ti.shape != ai.shape:
+            raise UsageError(f"t and alpha must be 1-D arrays of one length, got {ti.shape} and {ai.shape}")
+        pieces.append((ti, ai))
+    return pieces
+
+
+def split_segments(t: np.ndarray, segment_s: float | None, min_samples: int = 20) -> list[slice]:
+    """Slices cutting ``t`` into consecutive segments of about ``segment_s`` seconds.
+
+    The last segment absorbs a remainder shorter than half a segment. None: one segment.
+    """
+    n = t.shape[0]
+    if segment_s is None or t[-1] - t[0] <= 1.5 * segment_s:
+        return [slice(0, n)]
+    if not segment_s > 0:
+        raise UsageError(f"segment length must be positive, got {segment_s!r} s")
+    count = max(1, int(round((t[-1] - t[0]) / segment_s)))
+    edges = np.searchsorted(t, t[0] + segment_s * np.arange(1, count))
+    bounds = [0, *[int(e) for e in edges], n]
+    slices = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= min_samples]
+    return slices or [slice(0, n)]
+
+
+def substeps_for(t: np.ndarray) -> int:
+    """Integration substeps per sample interval so that each step is <= MAX_STEP_S."""
+    dt = float(np.max(np.diff(t))) if t.shape[0] > 1 else MAX_STEP_S
+    return max(1, int(math.ceil(dt / MAX_STEP_S - 1e-9)))
+
+
+def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | None = None):
+    """(theta, omega, omega') from a Savitzky-Golay fit (cubic, ``window_s`` long), SI.
+
+    The window defaults to a tenth of the dominant period found from the zero crossings
+    of the mean-removed angle (at least 7 samples). Assumes near-uniform sampling.
+    """
+    from scipy.signal import savgol_filter
+
+    n = t.shape[0]
+    dt = float(np.median(np.diff(t)))
+    if window_s is None:
+        centred = alpha - np.median(alpha)
+        crossings = np.flatnonzero(np.diff(np.signbit(centred)))
+        if crossings.size >= 3:
+            period = 2.0 * float(np.median(np.diff(t[crossings])))
+        else:
+            period = 20.0 * 7 * dt
+        window_s = period / 10.0
+    largest = n if n % 2 else n - 1
+    window = min(max(7, int(round(window_s / dt)) | 1), largest)
+    order = min(3, window - 1)
+    theta = savgol_filter(alpha, window, order, mode="interp")
+    omega = savgol_filter(alpha, window, order, deriv=1, delta=dt, mode="interp")
+    accel = savgol_filter(alpha, window, order, deriv=2, delta=dt, mode="interp")
+    return theta, omega, accel
+
+
+def equation_error_guess(
+    pieces: Sequence[tuple[np.ndarray, np.ndarray]],
+    terms: tuple[str, ...],
+    base: np.ndarray,
+    window_s: float | None = None,
+) -> tuple[np.ndarray, list[tuple[float, float]]]:
+    """Starting values by equation error: omega' = driving - friction, linear in the terms.
+
+    Returns (parameter vector with the free terms set, smoothed initial state per piece).
+    The basis of each term is the plant's own function evaluated with that term's unit
+    vector, so no equation is written here. Samples at very low speed (where sgn is
+    ambiguous) and at the ends of each piece are left out. The Stribeck velocity, which
+    enters nonlinearly, keeps its base value.
+    """
+    rows, targets, states = [], [], []
+    zeros_p = base.copy()
+    for name in TERMS.values():
+        zeros_p[name] = 0.0
+    zeros_p[plant.STRIBECK_VELOCITY] = base[plant.STRIBECK_VELOCITY]
+    linear_terms = [n for n in terms if n not in ("stribeck_velocity",)]
+    for t, alpha in pieces:
+        theta, omega, accel = smoothed_derivatives(t, alpha, window_s)
+        states.append((float(theta[0]), float(omega[0])))
+        offset = base[plant.ANGLE_OFFSET] if "angle_offset" not in terms else 0.0
+        th = theta - offset
+        zero_cart = np.zeros_like(th)
+        # Fixed terms' contribution, with the free ones set to zero.
+        fixed_p = base.copy()
+        for name in terms:
+            fixed_p[TERMS[name]] = 0.0
+        fixed_p[plant.STRIBECK_VELOCITY] = base[plant.STRIBECK_VELOCITY]
+        known = plant.driving_samples(th, zero_cart, fixed_p) - plant.friction_samples(omega, fixed_p)
+        columns = []
+        for name in linear_terms:
+            unit = zeros_p.copy()
+            if name == "angle_offset":
+                # d/d(offset) of -k sin(theta_m - offset) at offset 0: k cos(theta_m).
+                k = base[plant.K] if "stiffness" not in terms else None
+                columns.append(np.cos(th) * (k if k is not None else 1.0))
+                continue
+            unit[TERMS[name]] = 1.0
+            if name in ("stiffness", "torque_bias"):
+                columns.append(plant.driving_samples(th, zero_cart, unit))
+            else:
+                columns.append(-plant.friction_samples(omega, unit))
+        speed = np.abs(omega)
+        edge = max(3, t.shape[0] // 50)
+        keep = np.zeros(t.shape[0], dtype=bool)
+        keep[edge:-edge] = True
+        keep &= speed > 0.05 * speed.max()
+        if keep.sum() < len(columns) + 2:
+            keep[:] = True
+        rows.append(np.column_stack(columns)[keep] if columns else np.zeros((keep.sum(), 0)))
+        targets.append((accel - known)[keep])
+    p = base.copy()
+    if linear_terms:
+        A = np.vstack(rows)
+        b = np.concatenate(targets)
+        scale = np.linalg.norm(A, axis=0)
+        scale[scale == 0] = 1.0
+        coef, *_ = np.linalg.lstsq(A / scale, b, rcond=None)
+        coef /= scale
+        stiffness = coef[linear_terms.index("stiffness")] if "stiffness" in linear_terms else base[plant.K]
+        for name, value in zip(linear_terms, coef):
+            if name == "angle_offset" and "stiffness" in terms:
+                value = value / stiffness if stiffness > 0 else 0.0
+            p[TERMS[name]] = value
+    for name in terms:
+        lo, hi = BOUNDS[name]
+        p[TERMS[name]] = min(max(p[TERMS[name]], lo), hi)
+    return p, states
+
+
+def effective_sample_size(residuals: np.ndarray, max_lag: int = 2000) -> float:
+    """n / (1 + 2 sum of the initial positive autocorrelations), at most n."""
+    r = residuals - residuals.mean()
+    n = r.shape[0]
+    var = float(r @ r)
+    if var == 0.0 or n < 4:
+        return float(n)
+    lags = min(max_lag, n // 2)
+    size = 1 << int(2 * n - 1).bit_length()  # a power of two: pocketfft is slow on odd sizes
+    spectrum = np.fft.rfft(r, size)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[: lags + 1] / var
+    total = 0.0
+    for k in range(1, lags + 1):
+        if acf[k] <= 0.0:
+            break
+        total += acf[k]
+    return float(n / (1.0 + 2.0 * total))
+
+
+def ljung_box(residuals: np.ndarray, lags: int | None = None) -> tuple[float, int, float]:
+    """Ljung-Box Q of the residuals over ``lags`` lags (default min(20, n/5)), with p-value."""
+    from scipy.special import gammaincc
+
+    r = residuals - residuals.mean()
+    n = r.shape[0]
+    lags = int(lags or max(1, min(20, n // 5)))
+    var = float(r @ r)
+    if var == 0.0:
+        return 0.0, lags, 1.0
+    acf = np.array([float(r[:-k] @ r[k:]) / var for k in range(1, lags + 1)])
+    q = float(n * (n + 2) * np.sum(acf**2 / (n - np.arange(1, lags + 1))))
+    return q, lags, float(gammaincc(lags / 2.0, q / 2.0))
+
+
+class _Problem:
+    """Residuals and Jacobian over the unknowns [free terms..., theta0_i, omega0_i...]."""
+
+    def __init__(self, segments, terms, base, substeps):
+        self.segments = segments  # list of (t, alpha)
+        self.terms = terms
+        self.index = np.array([TERMS[n] for n in terms], dtype=np.int64)
+        self.base = base
+        self.substeps = substeps
+        self.n_terms = len(terms)
+        self.sizes = [s[0].shape[0] for s in segments]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)])
+        self.measured = np.concatenate([s[1] for s in segments])
+
+    def vector(self, x):
+        p = self.base.copy()
+        p[self.index] = x[: self.n_terms]
+        return p
+
+    def simulate(self, x):
+        p = self.vector(x)
+        out = np.empty(self.offsets[-1])
+        for i, (t, _a) in enumerate(self.segments):
+            ic = x[self.n_terms + 2 * i : self.n_terms + 2 * i + 2]
+            sim = plant.simulate_clamped(t, ic[0], ic[1], p, self.substeps[i])
+            out[self.offsets[i] : self.offsets[i + 1]] = sim + p[plant.ANGLE_OFFSET]
+        return out
+
+    def residuals(self, x):
+        r = self.simulate(x) - self.measured
+        if not np.all(np.isfinite(r)):
+            return np.full_like(r, 1e3)
+        return r
+
+    def steps(self, x, upper):
+        typical = np.array([_TYPICAL[n] for n in self.terms] + [1e-2] * (len(x) - self.n_terms))
+        h = _FD_RELATIVE_STEP * np.maximum(np.abs(x), typical)
+        h = np.where(x + h > upper, -h, h)
+        return h
+
+    def jacobian(self, x, upper):
+        h = self.steps(x, upper)
+        n_cols = x.shape[0]
+        J = np.zeros((self.offsets[-1], n_cols))
+        p0 = self.vector(x)
+        for i, (t, _a) in enumerate(self.segments):
+            ic_col = self.n_terms + 2 * i
+            rows = 3 + self.n_terms
+            params = np.tile(p0, (rows, 1))
+            initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
+            initial[1, 0] += h[ic_col]
+            initial[2, 1] += h[ic_col + 1]
+            for j in range(self.n_terms):
+                params[3 + j, self.index[j]] += h[j]
+            sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
+            sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
+            block = slice(self.offsets[i], self.offsets[i + 1])
+            J[block, ic_col] = (sims[1] - sims[0]) / h[ic_col]
+            J[block, ic_col + 1] = (sims[2] - sims[0]) / h[ic_col + 1]
+            for j in range(self.n_terms):
+                J[block, j] = (sims[3 + j] - sims[0]) / h[j]
+        return J
+
+
+@dataclass
+class _Solution:
+    x: np.ndarray
+    residuals: np.ndarray
+    jacobian: np.ndarray
+    cost: float
+    nfev: int
+    success: bool
+    message: str
+    diverged: bool
+
+
+def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, tolerance=1e-10) -> _Solution:
+    """Minimise 0.5 |residuals(x)|^2 within [lower, upper] by Levenberg-Marquardt.
+
+    Marquardt's diagonal scaling; a step that leaves the box is projected back onto it,
+    and a variable at a bound whose gradient points out of the box is held there for that
+    step (a projected, active-set variant). Stops when the relative decrease of the cost
+    and the scaled step both fall below ``tolerance``, or after ``max_nfev`` residual
+    evaluations. The system is solved by normal equations: the unknowns are few (terms
+    plus two per segment), the samples many.
+    """
+    x = np.array(x0, dtype=np.float64)
+    r = residuals(x)
+    cost = 0.5 * float(r @ r)
+    J = jacobian(x)
+    nfev, lam = 1, 1e-3
+    message, success = "the evaluation budget ran out", False
+    while nfev < max_nfev:
+        g = J.T @ r
+        A = J.T @ J
+        d = np.maximum(np.diag(A), 1e-30 * max(1.0, float(np.max(np.diag(A)))))
+        at_lower = (x <= lower) & (g > 0)
+        at_upper = (x >= upper) & (g < 0)
+        free = ~(at_lower | at_upper)
+        step = np.zeros_like(x)
+        Af = A[np.ix_(free, free)] + lam * np.diag(d[free])
+        try:
+            step[free] = -np.linalg.solve(Af, g[free])
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        x_new = np.clip(x + step, lower, upper)
+        r_new = residuals(x_new)
+        nfev += 1
+        cost_new = 0.5 * float(r_new @ r_new)
+        scaled_step = float(np.sqrt(np.sum(d * (x_new - x) ** 2) / max(np.sum(d * x * x), 1e-300)))
+        if cost_new < cost:
+            decrease = (cost - cost_new) / max(cost, 1e-300)
+            x, r, cost = x_new, r_new, cost_new
+            lam = max(lam / 5.0, 1e-12)
+            if decrease < tolerance and scaled_step < 1e3 * tolerance or scaled_step < tolerance:
+                message, success = "converged", True
+                J = jacobian(x)
+                break
+            J = jacobian(x)
+        else:
+            lam *= 4.0
+            if scaled_step < tolerance or lam > 1e12:
+                message, success = "converged (no step lowers the cost further)", True
+                break
+    diverged = not np.isfinite(cost) or cost >= 0.5 * 1e6 * r.shape[0] * 0.99
+    return _Solution(x, r, J, cost, nfev, success, message, bool(diverged))
+
+
+def fit_output_error(
+    t: np.ndarray | Sequence[np.ndarray],
+    alpha: np.ndarray | Sequence[np.ndarray],
+    free_terms: Sequence[str],
+    fixed: Mapping[str, float] | plant.PlantParameters,
+    initial: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    *,
+    segment_s: float | None = None,
+    initial_states: Sequence[tuple[float, float]] | None = None,
+    guess: bool = True,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    max_nfev: int = 200,
+) -> FitResult:
+    """Fit ``free_terms`` and every segment's initial state to measured angles.
+
+    t, alpha: times (s) and measured encoder angles (rad), one array each, or sequences of
+    arrays for several pieces (recordings) fitted jointly. fixed: values of the terms not
+    fitted (a `PlantParameters`, or a mapping of term names; the stiffness must be there
+    unless it is free); also the fallback start of the free terms. initial: one starting
+    mapping (term -> value) or several (multiple starts); the equation-error guess is
+    added unless ``guess`` is False; the lowest cost wins. segment_s: cut each piece into
+    segments of this length (multiple shooting). initial_states: starting (theta0, omega0)
+    per segment (default: smoothed derivatives). bounds: overrides of `BOUNDS`.
+    """
+    terms = _check_terms(free_terms)
+    base = _base_vector(fixed, terms)
+    all_bounds = dict(BOUNDS)
+    if bounds:
+        for name in bounds:
+            if name not in TERMS:
+                raise UsageError(f"unknown bound term {name!r} (known: {', '.join(TERMS)})")
+        all_bounds.update(bounds)
+    pieces = _pieces(t, alpha)
+    segments = []
+    for ti, ai in pieces:
+        for s in split_segments(ti, segment_s):
+            if s.stop - s.start < max(10, len(terms) + 3):
+                raise UsageError(f"a segment of {s.stop - s.start} samples is too short to fit {len(terms)} terms")
+            segments.append((ti[s], ai[s]))
+    substeps = [substeps_for(ts) for ts, _ in segments]
+
+    starts: list[np.ndarray] = []
+    guess_states = None
+    if guess:
+        p_guess, guess_states = equation_error_guess(segments, terms, base)
+        starts.append(p_guess[[TERMS[n] for n in terms]])
+    if initial is not None:
+        for mapping in [initial] if isinstance(initial, Mapping) else list(initial):
+            p = base.copy()
+            for name, value in mapping.items():
+                if name not in TERMS:
+                    raise UsageError(f"unknown start term {name!r} (known: {', '.join(TERMS)})")
+                p[TERMS[name]] = float(value)
+            starts.append(p[[TERMS[n] for n in terms]])
+    if not starts:
+        starts.append(base[[TERMS[n] for n in terms]])
+    if initial_states is not None:
+        states = [tuple(map(float, s)) for s in initial_states]
+        if len(states) != len(segments):
+            raise UsageError(f"{len(states)} initial states given for {len(segments)} segments")
+    elif guess_states is not None:
+        states = guess_states
+    else:
+        states = []
+        for ts, a in segments:
+            _th, om, _acc = smoothed_derivatives(ts, a)
+            states.append((float(a[0]), float(om[0])))
+    lower = np.array([all_bounds[n][0] for n in terms] + [-np.inf] * (2 * len(segments)))
+    upper = np.array([all_bounds[n][1] for n in terms] + [np.inf] * (2 * len(segments)))
+    problem = _Problem(segments, terms, base, substeps)
+    state_vector = np.array(states, dtype=np.float64).ravel()
+
+    best = None
+    for start in starts:
+        x0 = np.clip(np.concatenate([start, state_vector]), lower, upper)
+        solution = levenberg_marquardt(
+            problem.residuals, lambda x: problem.jacobian(x, upper), x0, lower, upper, max_nfev=max_nfev
+        )
+        if best is None or solution.cost < best.cost:
+            best = solution
+    if not np.all(np.isfinite(best.residuals)) or best.diverged:
+        raise ModelError("the simulation diverged from every start: check the stiffness and the window")
+    return _result(problem, best, terms, lower, upper, len(starts))
+
+
+def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitResult:
+    x = solution.x
+    simulated = problem.simulate(x)
+    residuals = problem.measured - simulated
+    n = residuals.shape[0]
+    sigma = float(math.sqrt(residuals @ residuals / n))
+    J = solution.jacobian
+    n_fitted = x.shape[0]
+    n_eff = effective_sample_size(residuals)
+    notes = []
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    jtj = Js.T @ Js
+    try:
+        condition = np.linalg.cond(jtj)
+        cov = np.linalg.pinv(jtj) / np.outer(scale, scale)
+    except np.linalg.LinAlgError:
+        condition = np.inf
+        cov = np.full((n_fitted, n_fitted), np.nan)
+    dof = max(n - n_fitted, 1)
+    cov = cov * (residuals @ residuals) / dof * (n / n_eff)
+    err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    singular = not condition < 1e12
+    if singular:
+        notes.append(f"the Jacobian is near singular (condition {condition:.3g}): terms are not separable here")
+    values, stderr, reliable = {}, {}, {}
+    for j, name in enumerate(terms):
+        values[name] = float(x[j])
+        stderr[name] = float(err[j])
+        span = 1e-6 * max(abs(x[j]), _TYPICAL[name])
+        at_bound = x[j] - lower[j] <= span or upper[j] - x[j] <= span
+        if at_bound:
+            notes.append(f"{name} is at its bound {x[j]:.6g}: its standard error is not meaningful")
+        reliable[name] = bool(not at_bound and not singular and err[j] < abs(x[j]))
+    k = problem.n_terms
+    states = [(float(x[k + 2 * i]), float(x[k + 2 * i + 1])) for i in range(len(problem.segments))]
+    state_err = [(float(err[k + 2 * i]), float(err[k + 2 * i + 1])) for i in range(len(problem.segments))]
+    q, lags, p_value = ljung_box(residuals)
+    columns = tuple(terms) + tuple(
+        name for i in range(len(problem.segments)) for name in (f"theta0_{i}", f"omega0_{i}")
+    )
+    bic = float(n_eff * math.log(max(sigma, 1e-300) ** 2) + n_fitted * math.log(n_eff))
+    return FitResult(
+        terms=tuple(terms),
+        params=plant.PlantParameters.from_vector(problem.vector(x)),
+        values=values,
+        stderr=stderr,
+        reliable=reliable,
+        initial_states=states,
+        initial_stderr=state_err,
+        sigma=sigma,
+        t=np.concatenate([s[0] for s in problem.segments]),
+        measured=problem.measured,
+        simulated=simulated,
+        residuals=residuals,
+        segment_slices=[slice(int(a), int(b)) for a, b in zip(problem.offsets[:-1], problem.offsets[1:])],
+        jacobian=J,
+        columns=columns,
+        covariance=cov,
+        n=n,
+        n_effective=n_eff,
+        n_fitted=n_fitted,
+        ljung_box=q,
+        ljung_box_lags=lags,
+        ljung_box_p=p_value,
+        bic=bic,
+        cost=float(solution.cost),
+        nfev=int(solution.nfev),
+        success=bool(solution.success),
+        message=str(solution.message),
+        starts=n_starts,
+        notes=notes,
+    )
+
+
+def with_values(params: plant.PlantParameters, values: Mapping[str, float]) -> plant.PlantParameters:
+    """``params`` with the named terms replaced (names as in `TERMS`)."""
+    p = params.vector()
+    for name, value in values.items():
+        if name not in TERMS:
+            raise UsageError(f"unknown term {name!r} (known: {', '.join(TERMS)})")
+        p[TERMS[name]] = float(value)
+    return plant.PlantParameters.from_vector(p)
+
+
+__all__ = [
+    "BOUNDS",
+    "TERMS",
+    "UNITS",
+    "FitResult",
+    "effective_sample_size",
+    "equation_error_guess",
+    "fit_output_error",
+    "ljung_box",
+    "smoothed_derivatives",
+    "split_segments",
+    "substeps_for",
+    "with_values",
+]

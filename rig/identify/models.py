@@ -1,0 +1,345 @@
+"""The paper's friction models identified from free-vibration recordings.
+
+`identify_record` finds the window (or takes the one given), then fits each of the
+paper's models, linear (5) c1 w, Coulomb (6) c1 w + c2 sgn w, cubic (7) c1 w + c2 w^3,
+with the stiffness k fitted too unless a length fixes it (k = 3g/2l):
+
+- ``method="default"``: `rig.identify.fit.fit_output_error` with the initial state fitted,
+  event-located Coulomb switching, equation-error starts plus the linear model's result
+  as a second start, bounds c1, Coulomb c2 >= 0 (cubic c2 free), multiple shooting over
+  segments of `SEGMENT_S` for records longer than `LONG_RECORD_S`.
+- ``method="paper"``: `rig.identify.paper.fit_paper`, the paper's procedure as written.
+
+`identify_joint` fits one parameter set to several recordings, each with its own
+initial state. `Identification.to_json` is the `rig identify --json` object.
+
+Failure modes: `DataError` (from the window search or a window that holds too few
+samples), `UsageError` for unknown model names or a bad length or method, `ModelError`
+when a fit diverges.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from rig import plant
+from rig.errors import DataError, UsageError
+from rig.identify.fit import FitResult, fit_output_error
+from rig.identify.window import Window, find_window
+from rig.records import MIN_SAMPLES, Record
+
+MODELS: dict[str, tuple[str, ...]] = {
+    "linear": ("viscous",),
+    "coulomb": ("viscous", "coulomb"),
+    "cubic": ("viscous", "cubic"),
+}
+"""The paper's friction models: name -> fit terms for c1 (and c2)."""
+
+COEFFICIENT_NAMES = ("c1", "c2")
+METHODS = ("default", "paper")
+LONG_RECORD_S = 40.0
+"""Windows longer than this (s) are fitted by multiple shooting."""
+SEGMENT_S = 20.0
+"""Segment length for multiple shooting, s."""
+
+
+@dataclass
+class ModelResult:
+    """One friction model's fit: c1 (and c2) with standard errors, reliability, sigma.
+
+    params/stderr/reliable are keyed c1, c2 (and k in stderr/reliable when k was fitted).
+    k in 1/s^2. initial_state: (alpha0 rad, omega0 rad/s) at the window start.
+    ljung_box, ljung_box_p: residual whiteness (None for the paper's method).
+    fit: the `FitResult` (default method) or `PaperFit` (paper method).
+    """
+
+    name: str
+    params: dict[str, float]
+    stderr: dict[str, float]
+    reliable: dict[str, bool]
+    sigma: float
+    k: float
+    initial_state: tuple[float, float]
+    ljung_box: float | None
+    ljung_box_p: float | None
+    elapsed_s: float
+    fit: object
+    notes: list[str] = field(default_factory=list)
+
+    def plant_parameters(self) -> plant.PlantParameters:
+        """The fitted model as `PlantParameters` (drive constant at its default)."""
+        values = {"stiffness_per_s2": self.k, "viscous_per_s": self.params["c1"]}
+        if self.name == "coulomb":
+            values["coulomb_rad_s2"] = self.params["c2"]
+        elif self.name == "cubic":
+            values["cubic_s_rad2"] = self.params["c2"]
+        return plant.PlantParameters(**values)
+
+    def to_json(self) -> dict:
+        out = {"params": dict(self.params), "stderr": dict(self.stderr), "sigma": self.sigma}
+        out["reliable"] = dict(self.reliable)
+        out["k"] = self.k
+        if self.ljung_box is not None:
+            out["ljung_box"] = self.ljung_box
+            out["ljung_box_p"] = self.ljung_box_p
+        if self.notes:
+            out["notes"] = list(self.notes)
+        return out
+
+
+@dataclass
+class Identification:
+    """Everything identified from one recording (or several, jointly).
+
+    sources: the files. window: (t0, t1) s (per recording in ``windows`` for a joint fit).
+    method: "default" or "paper". length_m: the length given, or None (k fitted).
+    k: 1/s^2 (the given length's, else the best model's); equivalent_length: 3g/(2k), m.
+    initial_conditions: (alpha0 rad, omega0 rad/s) of the best model (per recording in
+    ``initial_conditions_per_source`` for a joint fit). models: name -> ModelResult.
+    data: the windowed records (for plots); window_info: how the windows were found.
+    """
+
+    sources: list[str]
+    windows: list[tuple[float, float]]
+    method: str
+    length_m: float | None
+    k: float
+    models: dict[str, ModelResult]
+    initial_conditions_per_source: list[tuple[float, float]]
+    data: list[Record]
+    full: list[Record]
+    window_info: list[Window | None]
+    elapsed_s: float
+
+    @property
+    def window(self) -> tuple[float, float]:
+        return self.windows[0]
+
+    @property
+    def equivalent_length(self) -> float:
+        return plant.length_from_stiffness(self.k)
+
+    @property
+    def initial_conditions(self) -> tuple[float, float]:
+        return self.initial_conditions_per_source[0]
+
+    def best_model(self) -> ModelResult:
+        """The model with the smallest sigma."""
+        return min(self.models.values(), key=lambda m: m.sigma)
+
+    def to_json(self) -> dict:
+        """The `rig identify --json` object (issue 4's format, plus a few extra keys)."""
+        alpha0, omega0 = self.initial_conditions
+        out = {
+            "source": self.sources[0] if len(self.sources) == 1 else list(self.sources),
+            "method": self.method,
+            "window": list(self.window),
+            "k": self.k,
+            "equivalent_length": self.equivalent_length,
+            "initial_conditions": {"alpha0": alpha0, "omega0": omega0},
+            "models": {name: m.to_json() for name, m in self.models.items()},
+        }
+        if len(self.sources) > 1:
+            out["windows"] = [list(w) for w in self.windows]
+            out["initial_conditions_per_source"] = [
+                {"alpha0": a, "omega0": w} for a, w in self.initial_conditions_per_source
+            ]
+        return out
+
+
+def parse_models(text: str | Sequence[str]) -> tuple[str, ...]:
+    """Model names from "linear,coulomb" (or a sequence); UsageError names unknown ones."""
+    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
+    if not names:
+        raise UsageError("--models: give at least one of linear, coulomb, cubic")
+    for name in names:
+        if name not in MODELS:
+            raise UsageError(f"--models: unknown model {name!r} (known: {', '.join(MODELS)})")
+    return tuple(dict.fromkeys(names))
+
+
+def cut_window(record: Record, start_s: float | None, end_s: float | None) -> tuple[Record, Window | None]:
+    """The free-vibration part of ``record``: found automatically, or [start_s, end_s]."""
+    info = None
+    if start_s is None or end_s is None:
+        info = find_window(record)
+        start_s = info.start_s if start_s is None else start_s
+        end_s = info.end_s if end_s is None else end_s
+    if not end_s > start_s:
+        raise UsageError(f"--start/--end: the window [{start_s}, {end_s}] s is empty (start must be before end)")
+    cut = record.between(start_s, end_s)
+    if cut.t.shape[0] < MIN_SAMPLES * 5:
+        raise DataError(
+            f"{record.source}: the window [{start_s:.6g}, {end_s:.6g}] s holds only {cut.t.shape[0]} samples "
+            f"(the record spans {record.t[0]:.6g} to {record.t[-1]:.6g} s): too short to identify"
+        )
+    return cut, info
+
+
+def _stiffness(length_m: float | None) -> float | None:
+    if length_m is None:
+        return None
+    if not (isinstance(length_m, (int, float)) and length_m > 0 and math.isfinite(length_m)):
+        raise UsageError(f"--length: must be a positive length in metres, got {length_m!r}")
+    return plant.stiffness_from_length(length_m)
+
+
+def _model_from_fit(name: str, fit: FitResult, stiffness_fixed: bool, elapsed: float, piece: int = 0) -> ModelResult:
+    terms = MODELS[name]
+    params = {c: fit.values[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
+    stderr = {c: fit.stderr[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
+    reliable = {c: fit.reliable[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
+    if not stiffness_fixed:
+        stderr["k"] = fit.stderr["stiffness"]
+        reliable["k"] = fit.reliable["stiffness"]
+    return ModelResult(
+        name=name,
+        params=params,
+        stderr=stderr,
+        reliable=reliable,
+        sigma=fit.sigma,
+        k=fit.params.stiffness_per_s2,
+        initial_state=fit.initial_states[piece],
+        ljung_box=fit.ljung_box,
+        ljung_box_p=fit.ljung_box_p,
+        elapsed_s=elapsed,
+        fit=fit,
+        notes=list(fit.notes),
+    )
+
+
+def _fit_models(pieces_t, pieces_alpha, models, stiffness, segment_s, progress=None) -> dict[str, ModelResult]:
+    fixed = {"stiffness": stiffness if stiffness is not None else 1.0}
+    results: dict[str, ModelResult] = {}
+    linear_start = None
+    order = sorted(models, key=lambda m: m != "linear")
+    for name in order:
+        if progress:
+            progress(f"fitting the {name} model")
+        started = time.perf_counter()
+        terms = MODELS[name] if stiffness is not None else ("stiffness", *MODELS[name])
+        starts = []
+        if linear_start is not None and name != "linear":
+            starts.append({**linear_start, MODELS[name][1]: 0.0})
+        fit = fit_output_error(pieces_t, pieces_alpha, terms, fixed, starts or None, segment_s=segment_s)
+        if name == "linear":
+            linear_start = {"viscous": fit.values["viscous"]}
+            if stiffness is None:
+                linear_start["stiffness"] = fit.values["stiffness"]
+        results[name] = _model_from_fit(name, fit, stiffness is not None, time.perf_counter() - started)
+    return {name: results[name] for name in models}
+
+
+def identify_record(
+    record: Record,
+    models: Sequence[str] = ("linear", "coulomb", "cubic"),
+    *,
+    length_m: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    method: str = "default",
+    segment_s: float | None = None,
+    progress=None,
+) -> Identification:
+    """Identify the friction models of ``record`` (see the module docstring).
+
+    segment_s: multiple-shooting segment length; default None = automatic (segments of
+    `SEGMENT_S` when the window is longer than `LONG_RECORD_S`). progress: an optional
+    callable taking a status line.
+    """
+    started = time.perf_counter()
+    models = parse_models(models)
+    if method not in METHODS:
+        raise UsageError(f"--method: unknown method {method!r} (known: {', '.join(METHODS)})")
+    stiffness = _stiffness(length_m)
+    cut, info = cut_window(record, start_s, end_s)
+    window = (float(cut.t[0]), float(cut.t[-1]))
+    if method == "paper":
+        from rig.identify.paper import fit_paper
+
+        results = {}
+        for name in models:
+            if progress:
+                progress(f"fitting the {name} model (paper's procedure)")
+            pf = fit_paper(cut.t, cut.alpha, MODELS[name], stiffness)
+            k = stiffness if stiffness is not None else pf.values["stiffness"]
+            params = {c: pf.values[t] for c, t in zip(COEFFICIENT_NAMES, MODELS[name])}
+            stderr = {c: pf.stderr[t] for c, t in zip(COEFFICIENT_NAMES, MODELS[name])}
+            if stiffness is None:
+                stderr["k"] = pf.stderr["stiffness"]
+            reliable = {c: bool(np.isfinite(e) and e < abs(params.get(c, k))) for c, e in stderr.items()}
+            results[name] = ModelResult(
+                name, params, stderr, reliable, pf.sigma, k, pf.initial_state, None, None, pf.elapsed_s, pf
+            )
+    else:
+        if segment_s is None and window[1] - window[0] > LONG_RECORD_S:
+            segment_s = SEGMENT_S
+        results = _fit_models(cut.t, cut.alpha, models, stiffness, segment_s, progress)
+    best = min(results.values(), key=lambda m: m.sigma)
+    k = stiffness if stiffness is not None else best.k
+    return Identification(
+        sources=[record.source],
+        windows=[window],
+        method=method,
+        length_m=length_m,
+        k=k,
+        models=results,
+        initial_conditions_per_source=[best.initial_state],
+        data=[cut],
+        full=[record],
+        window_info=[info],
+        elapsed_s=time.perf_counter() - started,
+    )
+
+
+def identify_joint(
+    records: Sequence[Record],
+    models: Sequence[str] = ("linear", "coulomb", "cubic"),
+    *,
+    length_m: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    segment_s: float | None = None,
+    progress=None,
+) -> Identification:
+    """One friction parameter set (and k) fitted across ``records``, each with its own
+    initial state (and segments when long). Default method only."""
+    started = time.perf_counter()
+    models = parse_models(models)
+    stiffness = _stiffness(length_m)
+    cuts, infos = [], []
+    for record in records:
+        cut, info = cut_window(record, start_s, end_s)
+        cuts.append(cut)
+        infos.append(info)
+    longest = max(c.duration_s for c in cuts)
+    if segment_s is None and longest > LONG_RECORD_S:
+        segment_s = SEGMENT_S
+    results = _fit_models([c.t for c in cuts], [c.alpha for c in cuts], models, stiffness, segment_s, progress)
+    best = min(results.values(), key=lambda m: m.sigma)
+    # The first segment of each recording holds that recording's initial state.
+    firsts, index = [], 0
+    from rig.identify.fit import split_segments
+
+    for cut in cuts:
+        firsts.append(best.fit.initial_states[index])
+        index += len(split_segments(cut.t, segment_s))
+    k = stiffness if stiffness is not None else best.k
+    return Identification(
+        sources=[r.source for r in records],
+        windows=[(float(c.t[0]), float(c.t[-1])) for c in cuts],
+        method="default",
+        length_m=length_m,
+        k=k,
+        models=results,
+        initial_conditions_per_source=firsts,
+        data=cuts,
+        full=list(records),
+        window_info=infos,
+        elapsed_s=time.perf_counter() - started,
+    )

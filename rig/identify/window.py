@@ -1,0 +1,227 @@
+"""Finding the free-vibration window in a recording: where the bar was let go, and where
+its motion has died into the noise.
+
+Rules (`find_window`):
+
+1. Rest is where the angle's standard deviation over 0.1 s stays within 2.5 noise levels
+   (or 0.6 encoder steps), for at least 0.4 of a period (shorter "rests" between motion
+   are the slow turning points of small swings). The free vibration is the longest stretch of motion between rests.
+2. Its start: if a rest precedes it away from an equilibrium (the bar was held and let
+   go), the end of that rest. If the rest was hanging (at 0) the bar was lifted by hand
+   first, so the start is the last turning point (velocity zero) with a sizeable angle
+   before the bar first swings through 0. If it rested upright (+-pi) it falls slowly at
+   first, which makes the initial state ill-conditioned, so the start is the first
+   sizeable turning point. If the file starts in motion, the start of the file, unless the
+   energy (0.5 w^2 + k (1 - cos alpha), k from the period, an underestimate at large angles) rises by over 1% up to the
+   turning point before the first swing: a hand was still moving the bar; then there.
+3. Its end: the last moment the peak-to-peak angle over one period exceeds the motion
+   threshold (max(8 noise levels, 3 encoder steps)), or the start of a final rest (the bar
+   stuck) plus a short margin; else the end of the file.
+
+Failure modes: `DataError` naming the recording when no motion stands out of the noise
+or the window found is shorter than a few periods' worth of samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rig.errors import DataError
+from rig.records import Record
+
+REST_WINDOW_S = 0.1
+"""Length of the rolling window that decides rest, s."""
+
+MIN_WINDOW_SAMPLES = 50
+
+
+@dataclass(frozen=True)
+class Window:
+    """The free-vibration window: start_s, end_s (s), how each was found, noise level (rad)."""
+
+    start_s: float
+    end_s: float
+    start_reason: str
+    end_reason: str
+    noise_rad: float
+    quantum_rad: float
+
+
+def encoder_step(alpha: np.ndarray) -> float:
+    """The encoder's quantisation step, rad, estimated from the smallest angle changes."""
+    steps = np.abs(np.diff(alpha))
+    steps = steps[steps > 1e-12]
+    if steps.size == 0:
+        return 0.0
+    return float(np.percentile(steps, 2))
+
+
+def _rolling_range(values: np.ndarray, width: int) -> np.ndarray:
+    """max - min over a centred window of ``width`` samples."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    width = max(1, int(width))
+    return maximum_filter1d(values, width, mode="nearest") - minimum_filter1d(values, width, mode="nearest")
+
+
+def _rolling_std(values: np.ndarray, width: int) -> np.ndarray:
+    """Standard deviation over a centred window of ``width`` samples."""
+    from scipy.ndimage import uniform_filter1d
+
+    width = max(1, int(width))
+    centred = values - values.mean()
+    mean = uniform_filter1d(centred, width, mode="nearest")
+    square = uniform_filter1d(centred * centred, width, mode="nearest")
+    return np.sqrt(np.clip(square - mean * mean, 0.0, None))
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the True runs in ``mask``."""
+    padded = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _noise_level(t: np.ndarray, alpha: np.ndarray, rest: np.ndarray) -> float:
+    """Angle noise, rad: the spread within rests, else the high-pass part of the motion."""
+    from scipy.signal import savgol_filter
+
+    spreads = []
+    for a, b in _runs(rest):
+        if b - a >= 5:
+            piece = alpha[a:b]
+            spreads.append(float(np.std(piece - np.median(piece))))
+    if spreads:
+        return float(np.median(spreads))
+    dt = float(np.median(np.diff(t)))
+    window = max(5, int(round(0.02 / dt)) | 1)
+    if window >= alpha.shape[0]:
+        return 0.0
+    smooth = savgol_filter(alpha, window, 2)
+    return float(1.4826 * np.median(np.abs(alpha - smooth)))
+
+
+def dominant_period(t: np.ndarray, alpha: np.ndarray) -> float:
+    """The dominant period, s, from zero crossings of the mean-free angle."""
+    centred = alpha - np.median(alpha)
+    crossings = np.flatnonzero(np.diff(np.signbit(centred)))
+    if crossings.size >= 3:
+        return 2.0 * float(np.median(np.diff(t[crossings])))
+    return float(t[-1] - t[0])
+
+
+def _wrap(angle: np.ndarray | float):
+    return (np.asarray(angle) + math.pi) % (2 * math.pi) - math.pi
+
+
+def _main_motion(record: Record, alpha: np.ndarray, rest: np.ndarray) -> tuple[int, int]:
+    """(start, stop) of the motion run (between rests) with the most angle travelled."""
+    motion_runs = _runs(~rest)
+    if not motion_runs:
+        raise DataError(f"{record.source}: no free vibration found: the angle never leaves the noise")
+    travel = [float(np.abs(np.diff(alpha[a:b])).sum()) if b - a > 1 else 0.0 for a, b in motion_runs]
+    return motion_runs[int(np.argmax(travel))]
+
+
+def find_window(record: Record) -> Window:
+    """The free-vibration window of ``record`` by the rules of the module docstring."""
+    from scipy.signal import savgol_filter
+
+    t, alpha = record.t, record.alpha
+    n = t.shape[0]
+    dt = float(np.median(np.diff(t)))
+    quantum = encoder_step(alpha)
+    width = max(5, int(round(REST_WINDOW_S / dt)))
+    # A first noise guess from the whole record, refined once the rests are known.
+    noise = _noise_level(t, alpha, np.zeros(n, dtype=bool))
+    threshold_rest = max(2.5 * noise, 0.6 * quantum, 1e-7)
+    rest = _rolling_std(alpha, width) <= threshold_rest
+    noise = _noise_level(t, alpha, rest)
+    threshold_rest = max(2.5 * noise, 0.6 * quantum, 1e-7)
+    a, b = _main_motion(record, alpha, _rolling_std(alpha, width) <= threshold_rest)
+    rest = _rolling_std(alpha, width) <= threshold_rest
+    # Slow turning points of small swings look like short rests: a rest shorter than 0.4
+    # of a period between two stretches of motion is motion.
+    shortest_rest = int(round(0.4 * dominant_period(t[a:b], alpha[a:b]) / dt))
+    for r0, r1 in _runs(rest):
+        if r0 > 0 and r1 < n and r1 - r0 < shortest_rest:
+            rest[r0:r1] = False
+    a, b = _main_motion(record, alpha, rest)
+    if a > 0:
+        # The centred window ends the rest early: walk on to the last sample at rest.
+        rest_start = max((r for r, s in _runs(rest) if s <= a), default=0)
+        rest_angle = float(np.median(alpha[max(rest_start, a - width) : a]))
+        tolerance = max(4.5 * noise, 1.5 * quantum)
+        i = max(rest_start, a - width // 2)
+        while i < b - 1 and abs(alpha[i + 1] - rest_angle) <= tolerance:
+            i += 1
+        a = i
+    seg_t, seg_alpha = t[a:b], alpha[a:b]
+    if b - a < MIN_WINDOW_SAMPLES:
+        raise DataError(
+            f"{record.source}: the motion lasts only {b - a} samples ({t[b - 1] - t[a]:.3g} s): too short to identify"
+        )
+    period = dominant_period(seg_t, seg_alpha)
+    k_guess = (2 * math.pi / period) ** 2 if period > 0 else 1.0
+    smooth_window = max(5, min(int(round(period / 20 / dt)) | 1, ((b - a) // 2) * 2 - 1))
+    omega = savgol_filter(seg_alpha, smooth_window, 2, deriv=1, delta=dt, mode="interp")
+    amplitude = float(np.max(np.abs(_wrap(seg_alpha))))
+
+    def turning_point(from_index: int, last_before_swing: bool) -> int | None:
+        """The first turning point with a sizeable angle after ``from_index``, or the last
+        one before the bar first swings through the hanging position."""
+        signs = np.signbit(omega[from_index:])
+        changes = np.flatnonzero(np.diff(signs)) + from_index + 1
+        sizeable = [int(i) for i in changes if abs(float(_wrap(seg_alpha[i]))) > 0.3 * amplitude]
+        if not sizeable:
+            return None
+        if not last_before_swing:
+            return sizeable[0]
+        side = np.signbit(_wrap(seg_alpha[sizeable[0]:]))
+        crossing = sizeable[0] + int(np.argmax(side != side[0]))
+        before = [i for i in sizeable if i < crossing]
+        return before[-1] if before else sizeable[0]
+
+    start = 0
+    if a > 0:
+        rest_angle = float(alpha[a])
+        near_equilibrium = min(abs(float(_wrap(rest_angle))), math.pi - abs(float(_wrap(rest_angle))))
+        if near_equilibrium < max(0.05, 5 * quantum, 0.05 * amplitude):
+            upright = abs(float(_wrap(rest_angle))) > 0.5 * math.pi
+            turn = turning_point(0, last_before_swing=not upright)
+            start = turn if turn is not None else 0
+            if upright:
+                start_reason = "first turning point after a rest upright (the slow fall is ill-conditioned)"
+            else:
+                start_reason = "last turning point before the first swing (lifted by hand from rest)"
+        else:
+            start_reason = "release after rest"
+    else:
+        start_reason = "start of the file (it starts in motion)"
+        turn = turning_point(0, last_before_swing=True)
+        if turn is not None:
+            energy = 0.5 * omega**2 + k_guess * (1.0 - np.cos(seg_alpha))
+            if energy[turn] > 1.01 * energy[0]:
+                start = turn
+                start_reason = "last turning point before the first swing (the energy rises before it: hand motion)"
+    # The end: motion dies into noise, or the bar sticks.
+    threshold_motion = max(8.0 * noise, 3.0 * quantum)
+    span = _rolling_range(seg_alpha, max(3, int(round(period / dt))))
+    moving = np.flatnonzero(span[start:] > threshold_motion) + start
+    end = int(moving[-1]) + 1 if moving.size else b - a
+    end = min(end, b - a)
+    end_reason = "motion died into noise" if end < b - a else "end of the file"
+    if b < n and end == b - a:
+        margin = int(round(min(1.0, 0.1 * (seg_t[-1] - seg_t[start])) / dt))
+        end = min(n - a, b - a + margin)
+        end_reason = "the bar came to rest (stuck)"
+    i0, i1 = a + start, a + end - 1
+    if i1 - i0 + 1 < MIN_WINDOW_SAMPLES:
+        raise DataError(
+            f"{record.source}: the free vibration found ({t[i0]:.3g} s to {t[i1]:.3g} s) is too short "
+            "to identify; give --start/--end"
+        )
+    return Window(float(t[i0]), float(t[i1]), start_reason, end_reason, float(noise), float(quantum))

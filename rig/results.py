@@ -1,0 +1,99 @@
+"""The identified-parameters file (results.yaml): written by `rig identify`, read by
+`rig lqr`, `rig balance` and `rig diagnose`.
+
+Layout (YAML, loaded through `rig.config`, unknown keys rejected)::
+
+    plant:              # exactly the keys of configs/sim.yaml's plant: section (SimPlantConfig)
+      length_m: null
+      stiffness_per_s2: 33.1    # fitted k; length_m is used instead only when k was fixed by --length
+      drive_per_s: 20.0         # configs' default unless the drive was identified
+      viscous_per_s: 0.21       # cubic model: c1
+      coulomb_rad_s2: 0.0
+      cubic_s_rad2: -0.11       # cubic model: c2
+      ...
+    model: cubic          # which friction model the plant section holds
+    drive_identified: false
+    sources: [logs/release.csv]
+    fits: {...}           # free-form per-model summary (parameters, sigma, stderr, window)
+
+Failure modes: `ConfigError` (a UsageError, exit code 2) naming the file and key for a
+missing file, bad YAML, unknown keys or wrong types; `UsageError` when writing fails.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rig.config import SimPlantConfig, from_mapping, load, to_mapping
+from rig.errors import UsageError
+from rig.plant import PlantParameters
+
+DEFAULT_DRIVE_PER_S = SimPlantConfig().drive_per_s
+"""The drive constant a (1/s) assumed when it has not been identified."""
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentifiedParameters:
+    """What identification found: the plant (configs' format) and how it was obtained.
+
+    plant: the plant section, SI units, in the keys of configs/sim.yaml. model: the friction
+    model the plant section holds ("linear", "coulomb", "cubic", or a workflow's name).
+    drive_identified: False when drive_per_s is the configs' default, not a measurement.
+    sources: the recordings used. fits: a free-form summary per model.
+    """
+
+    plant: SimPlantConfig
+    model: str = "cubic"
+    drive_identified: bool = False
+    sources: list[str] = dataclasses.field(default_factory=list)
+    fits: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def parameters(self) -> PlantParameters:
+        """The plant's `PlantParameters`."""
+        return self.plant.parameters()
+
+
+def plant_config(params: PlantParameters, *, length_m: float | None = None) -> SimPlantConfig:
+    """The plant section for ``params``: ``length_m`` if k came from a given length, else k."""
+    values = dataclasses.asdict(params)
+    if length_m is not None:
+        values.pop("stiffness_per_s2")
+        return SimPlantConfig(length_m=float(length_m), stiffness_per_s2=None, **values)
+    return SimPlantConfig(length_m=None, **values)
+
+
+def load_results(path: str | Path) -> IdentifiedParameters:
+    """Read a results file; ConfigError (naming file and key) if it is missing or malformed."""
+    return load(Path(path), IdentifiedParameters)
+
+
+def results_from_mapping(data: Any, source: str = "results") -> IdentifiedParameters:
+    """Build `IdentifiedParameters` from a plain mapping (as `load_results` would)."""
+    return from_mapping(data, IdentifiedParameters, source=source)
+
+
+def write_results(path: str | Path, obj: IdentifiedParameters) -> None:
+    """Write ``obj`` as YAML to ``path`` (atomically: a temporary file, then rename)."""
+    path = Path(path)
+    text = yaml.safe_dump(_plain(to_mapping(obj)), sort_keys=False, default_flow_style=False)
+    temporary = path.with_name(path.name + ".tmp")
+    try:
+        temporary.write_text(text, encoding="utf-8")
+        temporary.replace(path)
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write the results: {exc.strerror or exc}") from None
+
+
+def _plain(value: Any) -> Any:
+    """Numpy scalars and tuples to plain Python, so safe_dump accepts them."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):
+        return value.item()
+    return value

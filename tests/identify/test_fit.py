@@ -1,0 +1,136 @@
+"""Tests of the general output-error core, rig.identify.fit, on synthetic recordings."""
+
+import numpy as np
+import pytest
+
+from rig import plant
+from rig.errors import UsageError
+from rig.identify.fit import (
+    BOUNDS,
+    TERMS,
+    effective_sample_size,
+    fit_output_error,
+    ljung_box,
+    split_segments,
+)
+from tests.identify.synthetic import PAPER_COULOMB, make_record, noise_floor
+
+
+def coulomb_truth(length_m=0.5, **extra):
+    return plant.PlantParameters.for_uniform_bar(length_m, **{**PAPER_COULOMB, **extra})
+
+
+@pytest.mark.parametrize(
+    "length_m, rate_hz, theta0, duration_s",
+    [(0.5, 1000.0, 1.0, 10.0), (0.3, 250.0, 2.5, 8.0), (1.0, 100.0, 1.5, 15.0)],
+)
+def test_coulomb_recovered_within_3_percent_and_sigma_at_the_noise_floor(length_m, rate_hz, theta0, duration_s):
+    truth = coulomb_truth(length_m)
+    noise = 5e-4
+    record = make_record(truth, duration_s=duration_s, rate_hz=rate_hz, theta0=theta0, noise_rad=noise, seed=3)
+    fit = fit_output_error(record.t, record.alpha, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0})
+    assert fit.values["viscous"] == pytest.approx(truth.viscous_per_s, rel=0.03)
+    assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.03)
+    assert fit.values["stiffness"] == pytest.approx(truth.stiffness_per_s2, rel=1e-3)
+    assert fit.sigma == pytest.approx(noise_floor(noise), rel=0.10)
+    assert fit.initial_states[0][0] == pytest.approx(theta0, abs=5e-3)
+    assert all(fit.reliable.values())
+    assert fit.stderr["coulomb"] < 0.03 * truth.coulomb_rad_s2
+    assert fit.ljung_box_p > 1e-3  # the right model leaves white residuals
+    assert fit.n == record.t.shape[0]
+    assert fit.residuals == pytest.approx(fit.measured - fit.simulated)
+
+
+def test_cubic_shows_the_papers_pattern_and_linear_is_clearly_worse():
+    truth = coulomb_truth()
+    record = make_record(truth, duration_s=8.0, rate_hz=500.0, theta0=0.3, seed=1)
+    k = {"stiffness": truth.stiffness_per_s2}
+    coulomb = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], k)
+    cubic = fit_output_error(record.t, record.alpha, ["viscous", "cubic"], k)
+    linear = fit_output_error(record.t, record.alpha, ["viscous"], k)
+    assert cubic.values["cubic"] < 0
+    assert cubic.values["viscous"] > coulomb.values["viscous"]
+    assert cubic.sigma < 1.25 * coulomb.sigma
+    assert linear.sigma > 1.2 * coulomb.sigma
+    assert linear.ljung_box_p < 1e-6
+    assert coulomb.bic < cubic.bic < linear.bic
+
+
+def test_general_terms_angle_offset_and_torque_bias():
+    truth = coulomb_truth(angle_offset_rad=0.01, torque_bias_rad_s2=0.05)
+    record = make_record(truth, duration_s=6.0, rate_hz=500.0, theta0=2.0, seed=2)
+    fit = fit_output_error(
+        record.t,
+        record.alpha,
+        ["stiffness", "viscous", "coulomb", "angle_offset", "torque_bias"],
+        {"stiffness": 1.0},
+    )
+    assert fit.values["angle_offset"] == pytest.approx(0.01, abs=1e-3)
+    assert fit.values["torque_bias"] == pytest.approx(0.05, rel=0.2)
+    assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.05)
+    assert fit.params.angle_offset_rad == fit.values["angle_offset"]
+    assert fit.jacobian.shape == (fit.n, len(fit.columns)) == (fit.n, 5 + 2)
+
+
+def test_fixed_plant_parameters_and_a_parameter_at_its_bound_is_flagged():
+    truth = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.1)
+    record = make_record(truth, duration_s=5.0, rate_hz=200.0, seed=4)
+    fit = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], truth)
+    assert fit.values["coulomb"] == BOUNDS["coulomb"][0]
+    assert not fit.reliable["coulomb"]
+    assert any("coulomb is at its bound" in note for note in fit.notes)
+    assert fit.values["viscous"] == pytest.approx(0.1, rel=0.03)
+
+
+def test_multiple_shooting_on_a_long_record():
+    truth = coulomb_truth(viscous_per_s=0.02, coulomb_rad_s2=0.01)
+    record = make_record(truth, duration_s=60.0, rate_hz=200.0, theta0=1.0, seed=5)
+    fit = fit_output_error(
+        record.t, record.alpha, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0}, segment_s=15.0
+    )
+    assert len(fit.initial_states) == len(fit.segment_slices) == 4
+    assert fit.values["coulomb"] == pytest.approx(0.01, rel=0.03)
+    assert fit.values["viscous"] == pytest.approx(0.02, rel=0.03)
+    assert fit.sigma == pytest.approx(noise_floor(5e-4), rel=0.1)
+
+
+def test_joint_pieces_share_parameters_with_their_own_initial_states():
+    truth = coulomb_truth()
+    a = make_record(truth, duration_s=4.0, rate_hz=200.0, theta0=1.0, seed=6)
+    b = make_record(truth, duration_s=4.0, rate_hz=200.0, theta0=-0.6, seed=7)
+    fit = fit_output_error([a.t, b.t], [a.alpha, b.alpha], ["viscous", "coulomb"], {"stiffness": truth.stiffness_per_s2})
+    assert fit.initial_states[0][0] == pytest.approx(1.0, abs=5e-3)
+    assert fit.initial_states[1][0] == pytest.approx(-0.6, abs=5e-3)
+    assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.05)
+
+
+def test_bad_arguments_are_usage_errors():
+    t = np.linspace(0, 1, 100)
+    with pytest.raises(UsageError, match="unknown fit term 'wobble'"):
+        fit_output_error(t, np.cos(t), ["wobble"], {"stiffness": 30.0})
+    with pytest.raises(UsageError, match="stiffness must be fixed"):
+        fit_output_error(t, np.cos(t), ["viscous"], {})
+    with pytest.raises(UsageError, match="1-D arrays of one length"):
+        fit_output_error(t, np.cos(t)[:50], ["viscous"], {"stiffness": 30.0})
+
+
+def test_terms_cover_the_plant_vector():
+    assert sorted(TERMS.values()) == sorted(set(range(plant.N_PARAMETERS)) - {plant.DRIVE})
+
+
+def test_split_segments():
+    t = np.arange(0, 100, 0.01)
+    slices = split_segments(t, 20.0)
+    assert len(slices) == 5 and slices[0].start == 0 and slices[-1].stop == t.shape[0]
+    assert split_segments(t, None) == [slice(0, t.shape[0])]
+
+
+def test_whiteness_statistics():
+    rng = np.random.default_rng(0)
+    white = rng.normal(size=5000)
+    q, lags, p = ljung_box(white)
+    assert lags == 20 and p > 0.01
+    correlated = np.convolve(white, np.ones(20) / 20, mode="same")
+    assert ljung_box(correlated)[2] < 1e-10
+    assert effective_sample_size(white) > 4000
+    assert effective_sample_size(correlated) < 500

@@ -1,0 +1,105 @@
+"""Tests of rig.records: the CSV reader and its one-line errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rig.errors import DataError
+from rig.records import Record, check_record, load_record
+
+
+def write_csv(path, header, rows):
+    path.write_text(header + "\n" + "\n".join(",".join(str(v) for v in row) for row in rows) + "\n")
+    return path
+
+
+def swing(n=200, rate=100.0):
+    t = np.arange(n) / rate
+    return t, 0.5 * np.cos(5.4 * t)
+
+
+def test_reads_t_alpha_and_optional_columns_ignoring_others(tmp_path):
+    t, a = swing()
+    rows = [(ti, ai, 0.1, 0.2, 9.0) for ti, ai in zip(t, a)]
+    record = load_record(write_csv(tmp_path / "r.csv", "t,alpha,u,x,omega", rows))
+    np.testing.assert_allclose(record.t, t)
+    np.testing.assert_allclose(record.alpha, a)
+    assert record.u is not None and record.x is not None and record.v is None
+    assert record.source.endswith("r.csv")
+    assert record.sample_rate_hz == pytest.approx(100.0)
+
+
+def test_between_cuts_every_column(tmp_path):
+    t, a = swing()
+    record = Record(t=t, alpha=a, u=np.zeros_like(t))
+    cut = record.between(0.5, 1.0)
+    assert cut.t[0] == pytest.approx(0.5) and cut.t[-1] == pytest.approx(1.0)
+    assert cut.u.shape == cut.t.shape == cut.alpha.shape
+
+
+def test_missing_columns_name_the_file_and_the_columns_found(tmp_path):
+    path = write_csv(tmp_path / "bad.csv", "time,angle", [(0, 0)] * 30)
+    with pytest.raises(DataError, match=r"bad\.csv: missing column\(s\) t, alpha \(columns found: time, angle\)"):
+        load_record(path)
+
+
+def test_drive_data_needs_no_angle(tmp_path):
+    rows = [(i * 0.01, 0.1, 0.0) for i in range(30)]
+    record = load_record(write_csv(tmp_path / "drive.csv", "t,u,x", rows), require_angle=False)
+    assert record.alpha is None and record.u.shape == (30,)
+
+
+def test_non_monotonic_time_says_where(tmp_path):
+    t, a = swing()
+    t[57] = t[55]
+    path = write_csv(tmp_path / "r.csv", "t,alpha", zip(t, a))
+    with pytest.raises(DataError, match=r"not strictly increasing at sample 57"):
+        load_record(path)
+
+
+def test_nan_says_where(tmp_path):
+    t, a = swing()
+    a[42] = math.nan
+    path = write_csv(tmp_path / "r.csv", "t,alpha", zip(t, a))
+    with pytest.raises(DataError, match=r"column alpha is NaN or infinite at sample 42 \(t = 0.42 s\)"):
+        load_record(path)
+
+
+def test_text_in_a_number_column(tmp_path):
+    path = write_csv(tmp_path / "r.csv", "t,alpha", [(0, 0), (0.01, "oops")])
+    with pytest.raises(DataError, match=r"line 3: column alpha is not a number: 'oops'"):
+        load_record(path)
+
+
+def test_too_short(tmp_path):
+    t, a = swing(n=10)
+    with pytest.raises(DataError, match="only 10 samples"):
+        load_record(write_csv(tmp_path / "r.csv", "t,alpha", zip(t, a)))
+
+
+def test_no_motion(tmp_path):
+    t, _a = swing()
+    with pytest.raises(DataError, match="no motion"):
+        load_record(write_csv(tmp_path / "r.csv", "t,alpha", [(ti, 0.3) for ti in t]))
+
+
+def test_missing_and_empty_files(tmp_path):
+    with pytest.raises(DataError, match="no such recording"):
+        load_record(tmp_path / "nope.csv")
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(DataError, match="empty file"):
+        load_record(tmp_path / "empty.csv")
+
+
+def test_mcap_dispatches_to_logio_or_says_it_is_missing(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rig.logio", None)
+    with pytest.raises(DataError, match="MCAP support not installed yet"):
+        load_record(tmp_path / "run.mcap")
+
+
+def test_check_record_rejects_mismatched_lengths():
+    with pytest.raises(DataError, match="column alpha has"):
+        check_record(Record(t=np.arange(30.0), alpha=np.zeros(29)))
