@@ -1,11 +1,128 @@
-"""`rig balance`: not built yet (its issue has not landed)."""
+"""`rig balance`: hold the pendulum upright with the LQR design, on hardware or the sim.
+
+Designs the discrete LQR (as `rig lqr` does) at the loop rate, connects (``--port`` or
+``--sim``), waits for the catch (|alpha| within the configured window; with ``--sim``
+the simulated pendulum starts 0.05 rad from upright unless ``--start-angle`` says
+otherwise), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
+configured) and reports. Every tick is logged to an MCAP file (``--log``, default
+``logs/balance-<UTC time>.mcap``). ``--fault NAME@T`` injects push, link_down or
+encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
+line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
+outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
+{p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log.
+
+Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
+outcome says which), 2 for bad input. Failure modes before the run: `UsageError` for a
+bad ``--fault``, a missing params file, a bad rate or duration, faults on hardware;
+`ModelError` for a plant that cannot be linearised; the connection's errors.
+"""
 
 from __future__ import annotations
 
-from rig.commands._notbuilt import not_built
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
 
-run = not_built("balance")
+from rig import config as configuration
+from rig.config import RigConfig, SimConfig
+from rig.connect import add_connection_arguments, open_rig
+from rig.errors import UsageError
+
+SIM_START_OFFSET_RAD = 0.05
+"""With --sim the simulated pendulum starts this far from upright (the operator's lift)."""
 
 
 def add_parser(subparsers):
-    return subparsers.add_parser("balance", help="(not built yet)", description="Not built yet.")
+    parser = subparsers.add_parser(
+        "balance",
+        help="balance the pendulum upright with the LQR controller",
+        description=(
+            "Run the fixed-rate LQR balance loop with a safety supervisor. The controller engages "
+            "when the pendulum is lifted to within the catch window of upright. Exit 0 when the "
+            "pendulum was held for the whole duration, 1 when it fell or the run was aborted."
+        ),
+    )
+    add_connection_arguments(parser)
+    parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
+    parser.add_argument("--duration", type=float, metavar="S", help="seconds to hold after the catch (default: duration_s of the config)")
+    parser.add_argument("--rate", type=float, metavar="HZ", help="loop rate (default: rate_hz of the config; at least 200)")
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME@T",
+        help="simulated rig only: push, link_down or encoder_stuck at T s after the catch (repeatable)",
+    )
+    parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    parser.add_argument("--start-angle", type=float, metavar="RAD", help=f"with --sim: initial encoder angle (default pi - {SIM_START_OFFSET_RAD})")
+    parser.add_argument(
+        "--lift",
+        action="store_true",
+        help=f"simulated rig only (a `rig sim --pty` port): the simulated operator holds the bar pi - {SIM_START_OFFSET_RAD} rad and lets go as the loop starts",
+    )
+    parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
+    return parser
+
+
+def _log_path(args, config) -> Path:
+    if args.log:
+        return Path(args.log)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return Path(config.log_dir) / f"balance-{stamp}.mcap"
+
+
+def run(args) -> int:
+    from rig.commands.lqr import design_from_args
+    from rig.control.faults import parse_fault
+    from rig.control.loop import run_balance
+    from rig.control.ticklog import McapTickLog
+
+    faults = [parse_fault(text) for text in args.fault]
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration {args.duration:g}: must be a positive number of seconds")
+    if not args.sim and not args.port and args.start_angle is not None:
+        raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
+    design, config, _source = design_from_args(args)
+    if not design.stable:
+        raise UsageError(f"the design at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change Q/R or the rate")
+
+    rig_config = configuration.load(args.config, RigConfig, default_name="rig")
+    sim_config = None
+    if args.sim:
+        sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
+        start = args.start_angle if args.start_angle is not None else math.pi - SIM_START_OFFSET_RAD
+        sim_config = dataclasses.replace(sim_config, start_angle_rad=start)
+    port = args.port or (None if args.sim else rig_config.port)
+    log_path = _log_path(args, config)
+    status = sys.stderr if sys.stderr.isatty() else None
+    with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
+        log = McapTickLog(log_path, flush_every=int(round(config.rate_hz)))
+        result = None
+        try:
+            if args.lift:
+                if not rig.is_simulated:
+                    raise UsageError("--lift works only on the simulated rig (it asks the simulated operator to hold the bar)")
+                rig.sim_hold(math.pi - SIM_START_OFFSET_RAD)
+            result = run_balance(rig, design, config, duration_s=args.duration, faults=faults, log=log, status_stream=status)
+        finally:
+            log.close(result.to_json() if result is not None else {"outcome": "error"})
+    for note in result.notes:
+        print(f"rig balance: note: {note}", file=sys.stderr)
+    if args.json and result.outcome != "balanced":
+        print(f"rig balance: {result.outcome}: {result.reason}: {result.message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        j = result.period_jitter_us
+        print(f"{result.outcome}: {result.reason} ({result.message})")
+        print(
+            f"  {result.ticks} ticks at {result.achieved_hz:.1f} of {result.rate_hz:g} Hz, {result.deadline_misses} deadline misses, "
+            f"period jitter p50 {j['p50']:.0f} us, p99 {j['p99']:.0f} us, max {j['max']:.0f} us"
+        )
+        print(f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, max |x| {result.max_abs_x:.3f} m")
+        print(f"  log {result.log}")
+    return 0 if result.outcome == "balanced" else 1

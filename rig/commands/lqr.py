@@ -1,11 +1,135 @@
-"""`rig lqr`: not built yet (its issue has not landed)."""
+"""`rig lqr`: design the balance controller and say whether it is stable.
+
+Linearises the plant at upright on the cubic friction model (from ``--params``, the
+identifier's results file, or the balance config's nominal plant), designs the
+continuous LQR and the discrete one (zero-order hold at the loop rate, one-sample
+delay as an extra state), and prints A, B, the gains, the closed-loop eigenvalues with a
+plain verdict, and the delay margin. ``--json`` prints one object instead.
+
+Failure modes: `UsageError` for a missing params file or a bad rate; `ModelError` when
+the plant cannot be linearised (Coulomb friction: identify the cubic model) or the LQR
+has no solution; `ConfigError` for a bad balance config. Exit 0 when the design is
+stable, 1 when it is not.
+"""
 
 from __future__ import annotations
 
-from rig.commands._notbuilt import not_built
+import dataclasses
+import json
+import math
 
-run = not_built("lqr")
+import numpy as np
+
+from rig.errors import UsageError
 
 
 def add_parser(subparsers):
-    return subparsers.add_parser("lqr", help="(not built yet)", description="Not built yet.")
+    parser = subparsers.add_parser(
+        "lqr",
+        help="design the LQR balance gain and check its stability",
+        description=(
+            "Design the balance controller: linearise eqs. (1)-(2) at upright with the cubic "
+            "friction model, continuous LQR and discrete LQR (ZOH at the loop period, one-sample "
+            "delay), Q and R from configs/balance.yaml. Prints A, B, K, closed-loop eigenvalues, a "
+            "stable/unstable verdict and the delay margin. Exit status 1 if unstable."
+        ),
+    )
+    parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
+    parser.add_argument("--rate", type=float, metavar="HZ", help="loop rate to design for (default: rate_hz of the balance config)")
+    parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def _complex_list(values) -> list[dict]:
+    return [{"re": float(np.real(v)), "im": float(np.imag(v))} for v in values]
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def design_from_args(args):
+    """(Design, config, params source) for the shared --params/--rate/--balance-config."""
+    from rig.control.config import load_balance_config
+    from rig.control.design import design_lqr
+    from rig.control.params import design_parameters
+
+    config = load_balance_config(args.balance_config)
+    if args.rate is not None:
+        try:
+            config = dataclasses.replace(config, rate_hz=float(args.rate))
+        except ValueError as exc:
+            raise UsageError(f"--rate {args.rate:g}: {exc}") from None
+    params, source = design_parameters(args.params, config)
+    return design_lqr(params, config.rate_hz, config.design.q, config.design.r), config, source
+
+
+def design_summary(design, source: str) -> dict:
+    """The JSON form of a design."""
+    p = design.params
+    return {
+        "params": source,
+        "plant": {
+            "stiffness_per_s2": p.stiffness_per_s2,
+            "equivalent_length_m": p.equivalent_length_m,
+            "drive_per_s": p.drive_per_s,
+            "viscous_per_s": p.viscous_per_s,
+            "cubic_s_rad2": p.cubic_s_rad2,
+        },
+        "rate_hz": design.rate_hz,
+        "q": list(design.q),
+        "r": design.r,
+        "state": ["x", "x_dot", "alpha", "alpha_dot"],
+        "A": design.A.tolist(),
+        "B": design.B.ravel().tolist(),
+        "K_continuous": design.K_continuous.ravel().tolist(),
+        "K_discrete": design.K_discrete.ravel().tolist(),
+        "K_discrete_state": ["x", "x_dot", "alpha", "alpha_dot", "u_prev"],
+        "eigenvalues_continuous": _complex_list(design.eig_continuous),
+        "eigenvalues_discrete_z": _complex_list(design.eig_discrete),
+        "eigenvalues_discrete_s": _complex_list(design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]),
+        "slowest_decay_per_s": design.slowest_decay_per_s,
+        "stable": design.stable,
+        "verdict": design.verdict,
+        "delay_margin_s": _finite(design.delay_margin_s),
+        "delay_margin_samples": _finite(design.delay_margin_s * design.rate_hz),
+        "delay_margin_continuous_s": _finite(design.delay_margin_continuous_s),
+    }
+
+
+def _matrix(rows) -> str:
+    return "\n".join("  [" + "  ".join(f"{v:+10.4f}" for v in row) + " ]" for row in np.atleast_2d(rows))
+
+
+def _eig(values) -> str:
+    return ", ".join(f"{v.real:+.3f}{v.imag:+.3f}j" if abs(v.imag) > 1e-12 else f"{v.real:+.3f}" for v in values)
+
+
+def run(args) -> int:
+    design, _config, source = design_from_args(args)
+    if args.json:
+        print(json.dumps(design_summary(design, source)))
+        return 0 if design.stable else 1
+    p = design.params
+    s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
+    print(f"plant from {source}")
+    print(
+        f"  k = {p.stiffness_per_s2:.4f} 1/s^2 (l = {p.equivalent_length_m:.4f} m), a = {p.drive_per_s:.4f} 1/s, "
+        f"c1 = {p.viscous_per_s:.4f} 1/s (cubic c2 = {p.cubic_s_rad2:.4f}, no effect on the linearisation)"
+    )
+    print("state [x, x', alpha, alpha'] (m, m/s, rad, rad/s), input u = commanded cart velocity (m/s)")
+    print("A =\n" + _matrix(design.A))
+    print("B =\n" + _matrix(design.B.T))
+    print(f"Q = diag{tuple(design.q)}, R = {design.r:g}")
+    print("continuous LQR  K =\n" + _matrix(design.K_continuous))
+    print(f"  closed-loop eigenvalues (1/s): {_eig(design.eig_continuous)}")
+    print(f"  delay margin {design.delay_margin_continuous_s * 1e3:.1f} ms")
+    print(f"discrete LQR at {design.rate_hz:g} Hz (ZOH, one-sample delay), u_k = -K [x, x', alpha, alpha', u_prev]  K =")
+    print(_matrix(design.K_discrete))
+    print(f"  closed-loop eigenvalues (z): {_eig(design.eig_discrete)}")
+    print(f"  as ln(z)/T (1/s): {_eig(s_eig)}")
+    print(f"  slowest mode decays at {design.slowest_decay_per_s:.3f} 1/s")
+    print(f"  delay margin {design.delay_margin_s * 1e3:.1f} ms ({design.delay_margin_s * design.rate_hz:.1f} samples) beyond the one modelled")
+    print(f"verdict: {design.verdict.upper()}")
+    return 0 if design.stable else 1

@@ -1,0 +1,36 @@
+# The balance loop (rig.control.config.BalanceConfig). SI units: s, Hz, m, m/s, rad, rad/s.
+rate_hz: 1000               # loop rate, at least 200
+telemetry_rate_hz: null     # null: the smallest rate the device offers at or above rate_hz
+duration_s: 10.0            # how long to hold after the catch
+catch_angle_rad: 0.15       # the controller engages when |alpha| is within this of upright
+catch_timeout_s: 30.0       # give up (aborted, not_caught) if nothing is caught in this time
+x_ref_m: null               # cart set point; null: the middle of the travel
+velocity_filter_hz: 40.0    # corner of the low-pass on the differenced angle (alpha')
+encoder_sign: 1.0           # -1 for an encoder mounted reversed
+push_rad_s: 0.5             # --fault push: the pendulum's velocity jumps by this
+link_down_s: 0.0            # --fault link_down: for this long (0: the rest of the run)
+encoder_stuck_s: 0.0        # --fault encoder_stuck: for this long (0: the rest of the run)
+status_interval_s: 0.2      # terminal status line redraw interval
+log_dir: logs               # where the per-tick MCAP logs go (unless --log)
+nominal_plant:              # designed on when no --params results file is given
+  length_m: 0.5             # uniform bar, k = 3g/(2l)
+  drive_per_s: 20.0         # a of eq. (1)
+  viscous_per_s: 0.2107     # cubic model c1 (the paper's fit); the slope at zero velocity
+  cubic_s_rad2: -0.1116     # cubic model c2 (does not enter the linearisation)
+design:                     # LQR cost: sum z'Qz + R u^2, z = [x - x_ref, x', alpha, alpha']
+  q: [100.0, 0.0, 10.0, 0.0]
+  r: 1.0
+supervisor:
+  angle_limit_rad: 0.5      # |alpha| beyond this once engaged: fell
+  travel_margin_m: null     # null: travel_margin_m of configs/rig.yaml
+  stale_ticks: 20           # no new sample for this many ticks: stop
+  link_timeout_s: 0.1       # ... and none within this: link lost
+  frozen_encoder_s: 0.08    # angle unchanged this long ...
+  frozen_encoder_travel_m: 0.003   # ... while the cart moved this far: encoder frozen
+  clamp_on_stop: true       # clamp the cart after zeroing the velocity
+realtime:
+  spin_s: 0.0003            # sleep until this long before a deadline, then spin
+  fifo_priority: 50         # SCHED_FIFO priority (0: normal scheduling)
+  lock_memory: true         # mlockall
+  timer_slack_ns: 1         # prctl(PR_SET_TIMERSLACK)
+  switch_interval_s: 0.0002 # interpreter thread switch interval during the run

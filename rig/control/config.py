@@ -1,0 +1,189 @@
+"""The balance controller's configuration (configs/balance.yaml), as typed dataclasses.
+
+`load_balance_config(path)` reads the YAML through `rig.config.load`, so unknown keys,
+missing keys and wrong types are `ConfigError`s naming the file and the dotted key.
+Values that parse but make no sense (a negative rate, a catch window wider than the
+angle limit, an R that is not positive) are `ConfigError`s too, raised by the
+dataclasses' checks. All quantities in SI units: s, Hz, m, m/s, rad, rad/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from rig import config as configuration
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+
+
+def _not_negative(name: str, value: float) -> None:
+    if not value >= 0:
+        raise ValueError(f"{name} must not be negative, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class NominalPlantConfig:
+    """The plant the LQR is designed on when no identified results file is given.
+
+    The defaults are the paper's cubic fit (c1 = 0.2107 1/s, c2 = -0.1116 s/rad^2) on a
+    uniform bar of 0.5 m and a drive constant of 20 1/s; only c1 enters the linearisation.
+    """
+
+    length_m: float = 0.5
+    drive_per_s: float = 20.0
+    viscous_per_s: float = 0.2107
+    cubic_s_rad2: float = -0.1116
+
+    def __post_init__(self) -> None:
+        _positive("nominal_plant.length_m", self.length_m)
+        _positive("nominal_plant.drive_per_s", self.drive_per_s)
+        _not_negative("nominal_plant.viscous_per_s", self.viscous_per_s)
+
+    def parameters(self):
+        """The `rig.plant.PlantParameters` of this nominal plant."""
+        from rig.plant import PlantParameters
+
+        return PlantParameters.for_uniform_bar(
+            self.length_m,
+            drive_per_s=self.drive_per_s,
+            viscous_per_s=self.viscous_per_s,
+            cubic_s_rad2=self.cubic_s_rad2,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignConfig:
+    """LQR weights: cost sum of z' Q z + R u^2, z = [x - x_ref, x', alpha, alpha'].
+
+    q: the diagonal of Q in the units 1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2. r: the weight on
+    the commanded cart velocity, s^2/m^2. The discrete design uses the same Q and R per
+    sample (the scaling by the period cancels in the gain).
+    """
+
+    q: tuple[float, ...] = (100.0, 0.0, 10.0, 0.0)
+    r: float = 1.0
+
+    def __post_init__(self) -> None:
+        if len(self.q) != 4:
+            raise ValueError(f"design.q must list 4 weights (x, x', alpha, alpha'), got {len(self.q)}")
+        for i, value in enumerate(self.q):
+            _not_negative(f"design.q[{i}]", value)
+        _positive("design.r", self.r)
+
+
+@dataclasses.dataclass(frozen=True)
+class SupervisorConfig:
+    """When the safety supervisor stops a run (each stop has a named reason).
+
+    angle_limit_rad: |alpha| beyond this once engaged is a fall. travel_margin_m: stop
+    this close to a travel limit (None: the rig config's travel_margin_m). stale_ticks: a
+    stop when no new telemetry sample arrived for this many ticks. link_timeout_s: after a
+    stale stop, no sample for this long (counted from the last one) means the link is
+    lost. frozen_encoder_s: the angle reading unchanged for this long while the cart moved
+    more than frozen_encoder_travel_m means a frozen encoder. clamp_on_stop: clamp the
+    cart after zeroing the velocity.
+    """
+
+    angle_limit_rad: float = 0.5
+    travel_margin_m: float | None = None
+    stale_ticks: int = 20
+    link_timeout_s: float = 0.1
+    frozen_encoder_s: float = 0.08
+    frozen_encoder_travel_m: float = 0.003
+    clamp_on_stop: bool = True
+
+    def __post_init__(self) -> None:
+        _positive("supervisor.angle_limit_rad", self.angle_limit_rad)
+        if self.travel_margin_m is not None:
+            _not_negative("supervisor.travel_margin_m", self.travel_margin_m)
+        _positive("supervisor.stale_ticks", self.stale_ticks)
+        _positive("supervisor.link_timeout_s", self.link_timeout_s)
+        _positive("supervisor.frozen_encoder_s", self.frozen_encoder_s)
+        _positive("supervisor.frozen_encoder_travel_m", self.frozen_encoder_travel_m)
+
+
+@dataclasses.dataclass(frozen=True)
+class RealtimeConfig:
+    """How the loop asks the OS for timing (each step is skipped with a note if refused).
+
+    spin_s: sleep until this long before a deadline, then spin. fifo_priority: the
+    SCHED_FIFO priority (0: stay on normal scheduling). lock_memory: mlockall. timer_slack_ns:
+    prctl(PR_SET_TIMERSLACK). switch_interval_s: the interpreter's thread switch interval
+    during the run, so the driver's reader thread gets the GIL promptly.
+    """
+
+    spin_s: float = 3e-4
+    fifo_priority: int = 50
+    lock_memory: bool = True
+    timer_slack_ns: int = 1
+    switch_interval_s: float = 2e-4
+
+    def __post_init__(self) -> None:
+        _not_negative("realtime.spin_s", self.spin_s)
+        if not 0 <= self.fifo_priority <= 99:
+            raise ValueError(f"realtime.fifo_priority must be 0..99, got {self.fifo_priority!r}")
+        _positive("realtime.timer_slack_ns", self.timer_slack_ns)
+        _positive("realtime.switch_interval_s", self.switch_interval_s)
+
+
+@dataclasses.dataclass(frozen=True)
+class BalanceConfig:
+    """The balance loop (configs/balance.yaml).
+
+    rate_hz: loop rate (at least 200). telemetry_rate_hz: asked of the device (None: the
+    smallest offered rate at or above rate_hz). duration_s: how long to hold once caught.
+    catch_angle_rad: the controller engages when |alpha| is within this of upright.
+    catch_timeout_s: give up when nothing was caught within this. x_ref_m: cart set point
+    (None: the middle of the travel). velocity_filter_hz: corner of the first-order filter
+    on the differenced angle. encoder_sign: +1, or -1 for an encoder mounted reversed.
+    push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
+    rest of the run). status_interval_s: how often the terminal status line is redrawn.
+    """
+
+    rate_hz: float = 1000.0
+    telemetry_rate_hz: int | None = None
+    duration_s: float = 10.0
+    catch_angle_rad: float = 0.15
+    catch_timeout_s: float = 30.0
+    x_ref_m: float | None = None
+    velocity_filter_hz: float = 40.0
+    encoder_sign: float = 1.0
+    push_rad_s: float = 0.5
+    link_down_s: float = 0.0
+    encoder_stuck_s: float = 0.0
+    status_interval_s: float = 0.2
+    log_dir: str = "logs"
+    nominal_plant: NominalPlantConfig = dataclasses.field(default_factory=NominalPlantConfig)
+    design: DesignConfig = dataclasses.field(default_factory=DesignConfig)
+    supervisor: SupervisorConfig = dataclasses.field(default_factory=SupervisorConfig)
+    realtime: RealtimeConfig = dataclasses.field(default_factory=RealtimeConfig)
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz >= 200:
+            raise ValueError(f"rate_hz must be at least 200, got {self.rate_hz!r}")
+        if self.telemetry_rate_hz is not None:
+            _positive("telemetry_rate_hz", self.telemetry_rate_hz)
+        _positive("duration_s", self.duration_s)
+        _positive("catch_angle_rad", self.catch_angle_rad)
+        _positive("catch_timeout_s", self.catch_timeout_s)
+        _positive("velocity_filter_hz", self.velocity_filter_hz)
+        if self.encoder_sign not in (1.0, -1.0):
+            raise ValueError(f"encoder_sign must be 1 or -1, got {self.encoder_sign!r}")
+        _not_negative("push_rad_s", self.push_rad_s)
+        _not_negative("link_down_s", self.link_down_s)
+        _not_negative("encoder_stuck_s", self.encoder_stuck_s)
+        _positive("status_interval_s", self.status_interval_s)
+        if not self.catch_angle_rad < self.supervisor.angle_limit_rad:
+            raise ValueError(
+                f"catch_angle_rad ({self.catch_angle_rad}) must be below supervisor.angle_limit_rad "
+                f"({self.supervisor.angle_limit_rad})"
+            )
+
+
+def load_balance_config(path: str | Path | None) -> BalanceConfig:
+    """configs/balance.yaml (or ``path``), validated; ConfigError naming the file otherwise."""
+    return configuration.load(path, BalanceConfig, default_name="balance")

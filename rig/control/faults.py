@@ -1,0 +1,79 @@
+"""Scheduled faults for the simulated rig: ``--fault push@1.5 --fault link_down@4``.
+
+`parse_fault("push@1.5")` gives a `ScheduledFault`; `FaultSchedule` hands the balance
+loop the faults that are due, in time order, counted in seconds from the moment the
+controller engages (the catch), so "push@2" means two seconds into the balance whatever
+the catch took. Sizes come from the balance config: ``push_rad_s`` (the pendulum's
+velocity jumps by it), ``link_down_s`` and ``encoder_stuck_s`` (0: for the rest of the
+run).
+
+Failure modes: `UsageError` naming the bad ``--fault`` argument (unknown name, missing
+or negative time, no '@'), and listing the known names; `UsageError` from the loop when
+faults are asked of a rig that is not the simulated one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_protocol.messages import SimFaultKind
+from rig.errors import UsageError
+
+FAULT_KINDS = {
+    "push": SimFaultKind.PUSH,
+    "link_down": SimFaultKind.LINK_DOWN,
+    "encoder_stuck": SimFaultKind.ENCODER_STUCK,
+}
+
+
+@dataclass(frozen=True)
+class ScheduledFault:
+    """One fault: its name, the simulator's kind, and when (s after the catch)."""
+
+    name: str
+    kind: SimFaultKind
+    at_s: float
+
+
+def parse_fault(text: str) -> ScheduledFault:
+    """``NAME@T`` -> ScheduledFault; UsageError with the argument and the known names."""
+    known = ", ".join(FAULT_KINDS)
+    name, sep, when = text.partition("@")
+    name = name.strip()
+    if not sep:
+        raise UsageError(f"--fault {text!r}: expected NAME@T (T in seconds after the catch), NAME one of {known}")
+    if name not in FAULT_KINDS:
+        raise UsageError(f"--fault {text!r}: unknown fault {name!r}; known: {known}")
+    try:
+        at_s = float(when)
+    except ValueError:
+        raise UsageError(f"--fault {text!r}: time {when!r} is not a number of seconds") from None
+    if not (math.isfinite(at_s) and at_s >= 0):
+        raise UsageError(f"--fault {text!r}: time must be a finite number of seconds >= 0")
+    return ScheduledFault(name, FAULT_KINDS[name], at_s)
+
+
+class FaultSchedule:
+    """The faults of one run, handed out as they fall due."""
+
+    def __init__(self, faults, *, push_rad_s: float, link_down_s: float, encoder_stuck_s: float):
+        self.pending = sorted(faults, key=lambda f: f.at_s)
+        self.values = {
+            SimFaultKind.PUSH: push_rad_s,
+            SimFaultKind.LINK_DOWN: link_down_s,
+            SimFaultKind.ENCODER_STUCK: encoder_stuck_s,
+        }
+        self.next_s = self.pending[0].at_s if self.pending else math.inf
+        self.injected: list[tuple[str, float]] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.pending)
+
+    def inject_due(self, rig, since_catch_s: float) -> None:
+        """Send every fault due by ``since_catch_s`` to the simulated rig."""
+        while self.pending and self.pending[0].at_s <= since_catch_s:
+            fault = self.pending.pop(0)
+            rig.sim_fault(fault.kind, self.values[fault.kind])
+            self.injected.append((fault.name, since_catch_s))
+        self.next_s = self.pending[0].at_s if self.pending else math.inf

@@ -1,0 +1,310 @@
+"""The fixed-rate balance loop: `run_balance(rig, design, config, ...) -> BalanceResult`.
+
+Timing. Deadlines are absolute on the rig's clock (monotonic; virtual with --sim):
+``next += period`` every tick, never ``sleep(period)``. On a real clock the loop sleeps
+until `realtime.spin_s` before the deadline and spins the rest. A tick that ends after
+the next deadline is an overrun: the missed deadlines are counted (``deadline_misses``)
+and skipped, never made up in a burst (ros2_control's rule). SCHED_FIFO, mlockall, timer
+slack and a frozen, disabled garbage collector are asked for by `RealtimeSession`; what
+the OS refuses is reported in ``notes``.
+
+Each tick: take the newest telemetry sample (never blocking), update the filtered
+difference estimator, let the `Supervisor` judge it, then either wait for the catch
+(|alpha| within `catch_angle_rad`; the command is 0, which also feeds the device
+watchdog) or compute u = -K_d [x - x_ref, x', alpha, alpha', u_prev], send it (the driver
+clips it to the safe maximum; what was sent is the next u_prev) and log the tick. The
+tick itself allocates nothing beyond Python floats and the log write: results go into
+preallocated arrays, gains are plain floats. A terminal status line is redrawn every
+`status_interval_s`, after the command is out.
+
+The run ends with a named reason: ``duration`` (outcome ``balanced``: the pendulum was
+held for the whole duration after the catch), ``angle_limit`` (``fell``), or any other
+supervisor reason, ``not_caught`` or ``link_lost`` (``aborted``). Every ending zeroes the
+velocity and then clamps if configured.
+
+Failure modes: `UsageError` when the design's rate is not the loop's, when faults are
+asked of a rig that is not simulated, or the device offers no telemetry rate to match;
+`RigConnectionError` when no telemetry arrives at the start; `DeviceFault` when a latched
+fault cannot be cleared at the start. Link loss during the run is not raised: it ends
+the run as ``aborted``/``link_lost``.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rig.control.config import BalanceConfig
+from rig.control.design import Design
+from rig.control.estimator import DifferenceEstimator
+from rig.control.faults import FaultSchedule
+from rig.control.realtime import RealtimeSession
+from rig.control.supervisor import ANGLE_LIMIT, LINK_LOST, Stop, Supervisor
+from rig.control.ticklog import TickLog
+from rig.errors import RigError, UsageError
+from rig.interface import RealClock
+
+DURATION = "duration"
+NOT_CAUGHT = "not_caught"
+
+
+@dataclass
+class BalanceResult:
+    """The outcome of a run. `to_json` gives exactly the documented `--json` object."""
+
+    outcome: str
+    reason: str
+    message: str
+    rate_hz: float
+    achieved_hz: float
+    ticks: int
+    deadline_misses: int
+    period_jitter_us: dict
+    wake_lateness_us: dict
+    max_abs_alpha: float
+    max_abs_x: float
+    rms_alpha: float
+    log: str | None
+    engaged_s: float
+    notes: list = field(default_factory=list)
+    faults_injected: list = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "rate_hz": self.rate_hz,
+            "achieved_hz": self.achieved_hz,
+            "ticks": self.ticks,
+            "deadline_misses": self.deadline_misses,
+            "period_jitter_us": self.period_jitter_us,
+            "max_abs_alpha": self.max_abs_alpha,
+            "max_abs_x": self.max_abs_x,
+            "rms_alpha": self.rms_alpha,
+            "log": self.log,
+        }
+
+
+def choose_telemetry_rate(offered, rate_hz: float, asked: int | None) -> int:
+    """The telemetry rate to ask for: ``asked``, or the smallest offered >= the loop rate."""
+    offered = sorted(int(r) for r in offered)
+    if asked is not None:
+        if asked not in offered:
+            raise UsageError(f"telemetry_rate_hz {asked} is not offered by the rig (offers {offered})")
+        return asked
+    for rate in offered:
+        if rate >= rate_hz - 1e-9:
+            return rate
+    raise UsageError(
+        f"the rig offers telemetry up to {offered[-1]} Hz, below the loop rate {rate_hz:g} Hz: "
+        "lower --rate (a loop faster than its samples only repeats them)"
+    )
+
+
+def _percentiles_us(values: np.ndarray) -> dict:
+    if values.size == 0:
+        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+    return {
+        "p50": float(np.percentile(values, 50) * 1e6),
+        "p99": float(np.percentile(values, 99) * 1e6),
+        "max": float(np.max(values) * 1e6),
+    }
+
+
+class _Signals:
+    """SIGINT/SIGTERM become supervisor stops for the duration of the run (main thread only)."""
+
+    def __init__(self, supervisor: Supervisor):
+        self.supervisor = supervisor
+        self.previous = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for signum, reason, what in ((signal.SIGINT, "interrupted", "Ctrl-C"), (signal.SIGTERM, "terminated", "SIGTERM")):
+                def handler(_signum, _frame, reason=reason, what=what):
+                    self.supervisor.request_stop(reason, f"stopped by {what}")
+
+                self.previous[signum] = signal.signal(signum, handler)
+        return self
+
+    def __exit__(self, *exc_info):
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+
+
+def run_balance(
+    rig,
+    design: Design,
+    config: BalanceConfig,
+    *,
+    duration_s: float | None = None,
+    faults=(),
+    log: TickLog | None = None,
+    status_stream=None,
+) -> BalanceResult:
+    """Balance on ``rig`` with ``design`` (see the module docstring)."""
+    rate = float(config.rate_hz)
+    if abs(design.rate_hz - rate) > 1e-9 * rate:
+        raise UsageError(f"the design is for {design.rate_hz:g} Hz but the loop runs at {rate:g} Hz: design at the loop rate")
+    duration = float(config.duration_s if duration_s is None else duration_s)
+    if not duration > 0:
+        raise UsageError(f"--duration must be positive, got {duration!r}")
+    faults = list(faults)
+    if faults and not rig.is_simulated:
+        raise UsageError("--fault works only on the simulated rig (--sim, or a `rig sim --pty` port)")
+    log = log or TickLog()
+    info = rig.info
+    telemetry_rate = choose_telemetry_rate(info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
+    margin = config.supervisor.travel_margin_m
+    if margin is None:
+        margin = getattr(getattr(rig, "config", None), "travel_margin_m", 0.05)
+    x_ref = config.x_ref_m if config.x_ref_m is not None else 0.5 * (info.travel_min_m + info.travel_max_m)
+    supervisor = Supervisor(
+        config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
+    )
+    schedule = FaultSchedule(faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s)
+    estimator = DifferenceEstimator(config.velocity_filter_hz, config.encoder_sign)
+
+    clock = rig.clock
+    if isinstance(clock, RealClock):
+        clock = RealClock(spin_s=config.realtime.spin_s)
+    period = 1.0 / rate
+    capacity = int((config.catch_timeout_s + duration) * rate) + 16
+    planned = np.zeros(capacity)
+    wakes = np.zeros(capacity)
+    alphas = np.zeros(capacity)
+    xs = np.zeros(capacity)
+    engaged_flags = np.zeros(capacity, dtype=bool)
+    k0, k1, k2, k3, k4 = (float(v) for v in np.asarray(design.K_discrete).ravel())
+    catch = config.catch_angle_rad
+    catch_timeout = config.catch_timeout_s
+    status_every = max(1, int(round(config.status_interval_s * rate)))
+    link = getattr(rig, "link", None)
+    nan = math.nan
+
+    stop: Stop | None = None
+    engaged = False
+    catch_t = math.inf
+    u_prev = 0.0
+    misses = 0
+    i = 0
+    with _Signals(supervisor), RealtimeSession(config.realtime, enabled=not clock.is_virtual) as session:
+        # after the session's set-up (mlockall can take a while): the watchdog runs from here
+        rig.clear_faults()
+        rig.clamp(False)
+        rig.start_telemetry(telemetry_rate)
+        rig.set_velocity(0.0)
+        rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
+        epoch_ns = time.time_ns()
+        t0 = clock.now()
+        next_t = t0 + period
+        now = clock.now
+        sleep_until = clock.sleep_until
+        latest = rig.latest
+        send = rig.set_velocity
+        while i < capacity:
+            sleep_until(next_t)
+            wake = now()
+            sample, age = latest()
+            if sample is not None:
+                estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
+            alpha = estimator.alpha
+            stop = supervisor.check(sample, link.lost if link is not None else None, alpha, engaged)
+            if stop is not None:
+                break
+            u = 0.0
+            if not engaged:
+                if estimator.updates and abs(alpha) < catch:
+                    engaged = True
+                    catch_t = wake
+                    log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
+                elif wake - t0 > catch_timeout:
+                    stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
+                    break
+            if engaged:
+                since = wake - catch_t
+                if since >= duration:
+                    stop = Stop(DURATION, f"held for {duration:g} s")
+                    break
+                if since >= schedule.next_s:
+                    try:
+                        schedule.inject_due(rig, since)
+                    except RigError as exc:
+                        stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
+                        break
+                    log.event(epoch_ns + int((wake - t0) * 1e9), "fault", name=schedule.injected[-1][0], t_s=since)
+                u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+            try:
+                sent = send(u)
+            except RigError as exc:
+                stop = Stop(LINK_LOST, f"the command could not be sent: {exc}")
+                break
+            u_prev = sent
+            done = now()
+            planned[i] = next_t
+            wakes[i] = wake
+            alphas[i] = alpha
+            engaged_flags[i] = engaged
+            if sample is not None:
+                xs[i] = sample.cart_position_m
+                log.tick(
+                    epoch_ns + int((wake - t0) * 1e9),
+                    (
+                        i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
+                        sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
+                        estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
+                        misses,
+                    ),
+                )
+            i += 1
+            if status_stream is not None and i % status_every == 0:
+                elapsed = wake - t0
+                status_stream.write(
+                    f"\ralpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
+                    f"misses {misses}  {'holding' if engaged else 'waiting for catch'}   "
+                )
+                status_stream.flush()
+            next_t += period
+            after = now()
+            if after > next_t:
+                missed = int((after - next_t) / period) + 1
+                next_t += missed * period
+                misses += missed
+        else:
+            stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
+        notes = list(session.notes)
+    stop = supervisor.confirm_link(rig, stop)
+    notes += supervisor.stop(rig, stop.reason)
+    end_t = clock.now()
+    log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
+    if status_stream is not None:
+        status_stream.write("\n")
+        status_stream.flush()
+
+    outcome = "balanced" if stop.reason == DURATION else ("fell" if stop.reason == ANGLE_LIMIT else "aborted")
+    held = engaged_flags[:i]
+    intervals = np.diff(wakes[:i])
+    result = BalanceResult(
+        outcome=outcome,
+        reason=stop.reason,
+        message=stop.message,
+        rate_hz=rate,
+        achieved_hz=float((i - 1) / (wakes[i - 1] - wakes[0])) if i > 1 and wakes[i - 1] > wakes[0] else 0.0,
+        ticks=i,
+        deadline_misses=misses,
+        period_jitter_us=_percentiles_us(np.abs(intervals - period)),
+        wake_lateness_us=_percentiles_us(np.maximum(wakes[:i] - planned[:i], 0.0)),
+        max_abs_alpha=float(np.max(np.abs(alphas[:i][held]))) if held.any() else 0.0,
+        max_abs_x=float(np.max(np.abs(xs[:i][held]))) if held.any() else 0.0,
+        rms_alpha=float(np.sqrt(np.mean(alphas[:i][held] ** 2))) if held.any() else 0.0,
+        log=log.path,
+        engaged_s=float(end_t - catch_t) if engaged else 0.0,
+        notes=notes,
+        faults_injected=list(schedule.injected),
+    )
+    return result
