@@ -100,7 +100,7 @@ def run(args) -> int:
     log_path = _log_path(args, config)
     status = sys.stderr if sys.stderr.isatty() else None
     with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
-        log = McapTickLog(log_path, flush_every=int(round(config.rate_hz)))
+        log = McapTickLog(log_path)
         result = None
         try:
             if args.lift:

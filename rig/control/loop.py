@@ -237,7 +237,7 @@ def run_balance(
                     except RigError as exc:
                         stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
                         break
-                    log.event(epoch_ns + int((wake - t0) * 1e9), "fault", name=schedule.injected[-1][0], t_s=since)
+                    log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
                 u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
             try:
                 sent = send(u)

@@ -1,28 +1,26 @@
 """The balance loop's per-tick log: one MCAP message per tick, plus events and a summary.
 
 `TickLog` is the small interface the loop writes through (`tick`, `event`, `close`), so
-the loop does not care which writer is behind it. `McapTickLog` writes MCAP with the
-`mcap` package: channel ``/balance/tick`` (ros2msg schema ``rig_msgs/BalanceTick``, CDR,
-every field a float64, so Foxglove plots any of them), channel ``/balance/event`` (JSON:
-catch, faults injected, the stop), and a ``balance`` metadata record with the outcome.
-Each channel has its own sequence counter; log times are Unix-epoch nanoseconds of the
-wall clock at the run's start plus the loop clock's elapsed time (virtual time with
---sim). The file is flushed once per second of ticks, so a crash loses at most about a
-second; `close` finishes it (summary and index) and is called from ``finally``.
+the loop does not care which writer is behind it. `McapTickLog` writes through the
+project's `rig.logio.McapLog`: channel ``/balance/tick`` (ros2msg schema
+``rig_msgs/msg/BalanceTick``, CDR, every field a float64 so any of them plots in
+Foxglove), the log's ``/events`` channel (catch, faults injected, the stop) and a
+``balance`` metadata record with the outcome. Sequence numbers are per channel; log
+times are Unix-epoch nanoseconds of the wall clock at the run's start plus the loop
+clock's elapsed time (virtual time with --sim). McapLog flushes every second of log time
+(lz4 chunks, cheap to close inside a 1 ms tick), so a crash loses at most about a second;
+`close` finishes the file (summary, indexes, CRCs) and is called from ``finally``.
 
-Failure modes: `RigError` naming the path when the file cannot be created (directory
-missing and not creatable, permission); a write error later is raised as `RigError` from
-`tick`/`close` with the path.
+Failure modes: `rig.logio.LogPathError` (a UsageError) naming the path when the file
+cannot be created (directory not creatable, permission, file exists); `LogWriteError`
+naming the path when a write fails later (disk full).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import struct
 from pathlib import Path
 
-from rig.errors import RigError
+from rig.errors import UsageError
 
 TICK_FIELDS = (
     "tick",
@@ -46,15 +44,8 @@ TICK_FIELDS = (
 )
 """The float64 fields of one tick message, in order (times on the loop clock, s)."""
 
-TICK_SCHEMA = "\n".join(f"float64 {name}" for name in TICK_FIELDS)
-_CDR_HEADER = b"\x00\x01\x00\x00"  # CDR, little endian
-_TICK_STRUCT = struct.Struct("<4s" + "d" * len(TICK_FIELDS))
-
-
-def decode_tick(data: bytes) -> dict[str, float]:
-    """One ``/balance/tick`` message back into a dict (for tests and analysis)."""
-    values = _TICK_STRUCT.unpack(data)[1:]
-    return dict(zip(TICK_FIELDS, values))
+TICK_TOPIC = "/balance/tick"
+TICK_SCHEMA = "rig_msgs/msg/BalanceTick"
 
 
 class TickLog:
@@ -73,60 +64,32 @@ class TickLog:
 
 
 class McapTickLog(TickLog):
-    """MCAP writer for the balance loop (see the module docstring)."""
+    """The balance log on `rig.logio.McapLog` (see the module docstring)."""
 
-    def __init__(self, path: str | os.PathLike, *, flush_every: int):
-        from mcap.writer import CompressionType, Writer
+    def __init__(self, path: str | Path, *, overwrite: bool = True):
+        from rig.logio import Field, McapLog
 
-        self.path = str(path)
+        path = Path(path)
         try:
-            Path(self.path).parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")
+            path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise RigError(f"cannot create the balance log {self.path}: {exc.strerror} (is the directory writable?)") from None
-        self._writer = Writer(self._file, compression=CompressionType.LZ4)
-        self._writer.start(profile="", library="rig balance")
-        tick_schema = self._writer.register_schema("rig_msgs/BalanceTick", "ros2msg", TICK_SCHEMA.encode())
-        event_schema = self._writer.register_schema(
-            "rig_msgs/BalanceEvent",
-            "jsonschema",
-            json.dumps({"type": "object", "properties": {"kind": {"type": "string"}}}).encode(),
-        )
-        self._tick_channel = self._writer.register_channel("/balance/tick", "cdr", tick_schema)
-        self._event_channel = self._writer.register_channel("/balance/event", "json", event_schema)
-        self._tick_seq = 0
-        self._event_seq = 0
-        self._flush_every = max(1, int(flush_every))
-        self._closed = False
-        self._pack = _TICK_STRUCT.pack
-        self._add = self._writer.add_message
+            raise UsageError(f"cannot create the log directory {path.parent}: {exc.strerror} (is it writable?)") from None
+        self._log = McapLog(path, overwrite=overwrite, flush_interval_s=1.0, compression="lz4")
+        self.path = str(path)
+        self._channel = self._log.add_channel(TICK_TOPIC, TICK_SCHEMA, [Field(name, "float64") for name in TICK_FIELDS])
+        self._write = self._log.write
 
     def tick(self, log_time_ns: int, values: tuple) -> None:
-        try:
-            self._add(self._tick_channel, log_time_ns, self._pack(_CDR_HEADER, *values), log_time_ns, self._tick_seq)
-            self._tick_seq += 1
-            if self._tick_seq % self._flush_every == 0:
-                self._writer.flush()
-        except OSError as exc:
-            raise RigError(f"writing the balance log {self.path} failed: {exc.strerror} (disk full?)") from None
+        self._write(self._channel, log_time_ns, values)
 
     def event(self, log_time_ns: int, kind: str, **fields) -> None:
-        data = json.dumps({"kind": kind, **fields}).encode()
-        try:
-            self._add(self._event_channel, log_time_ns, data, log_time_ns, self._event_seq)
-        except OSError as exc:
-            raise RigError(f"writing the balance log {self.path} failed: {exc.strerror} (disk full?)") from None
-        self._event_seq += 1
+        self._log.event(log_time_ns, kind, **fields)
 
     def close(self, summary: dict | None = None) -> None:
-        if self._closed:
+        if self._log.closed:
             return
-        self._closed = True
         try:
             if summary:
-                self._writer.add_metadata("balance", {k: json.dumps(v) if not isinstance(v, str) else v for k, v in summary.items()})
-            self._writer.finish()
-        except OSError as exc:
-            raise RigError(f"finishing the balance log {self.path} failed: {exc.strerror} (disk full?)") from None
+                self._log.add_metadata("balance", summary)
         finally:
-            self._file.close()
+            self._log.close()

@@ -6,14 +6,13 @@ import dataclasses
 import functools
 import math
 
-from mcap.reader import make_reader
-
 from rig.config import SimConfig, SimPlantConfig
 from rig.connect import open_rig
 from rig.control.config import BalanceConfig
 from rig.control.design import design_lqr
 from rig.control.loop import run_balance
-from rig.control.ticklog import McapTickLog, decode_tick
+from rig.control.ticklog import TICK_TOPIC, McapTickLog
+from rig.logio import read_channel
 from rig.plant import PlantParameters
 
 NEAR_UPRIGHT = math.pi - 0.05
@@ -46,7 +45,7 @@ def balance_on_sim(sim: SimConfig, *, design=None, config: BalanceConfig | None 
     config = config or BalanceConfig()
     design = design or nominal_design(config.rate_hz)
     rig = open_rig(sim=True, sim_config=sim)
-    log = McapTickLog(log_path, flush_every=1000) if log_path is not None else None
+    log = McapTickLog(log_path) if log_path is not None else None
     try:
         result = run_balance(rig, design, config, duration_s=duration_s, faults=faults, log=log)
     finally:
@@ -55,11 +54,6 @@ def balance_on_sim(sim: SimConfig, *, design=None, config: BalanceConfig | None 
     return result, rig
 
 
-def read_ticks(path) -> list[dict]:
-    with open(path, "rb") as f:
-        return [decode_tick(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/balance/tick"])]
-
-
-def read_events(path) -> list[bytes]:
-    with open(path, "rb") as f:
-        return [m.data for _s, _c, m in make_reader(f).iter_messages(topics=["/balance/event"])]
+def read_ticks(path):
+    """The /balance/tick channel as a structured array (field names of TICK_FIELDS)."""
+    return read_channel(path, TICK_TOPIC).values

@@ -1,0 +1,194 @@
+"""End to end on the in-process simulated rig (lockstep, virtual time): catch, hold, faults.
+
+The simulated rig's friction is Coulomb (the paper's values) while the controller is
+designed on the cubic model, as on the real rig.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_protocol.messages import Fault
+from rig.control.faults import parse_fault
+from rig.control.supervisor import ENCODER_FROZEN, LINK_LOST
+from rig.plant import PlantParameters
+from rig.sim.device import SimulatedDevice
+from tests.control.helpers import (
+    balance_config,
+    balance_on_sim,
+    design_for,
+    read_channel,
+    read_ticks,
+    sim_config,
+)
+
+
+def _record_free_vibration(duration_s: float = 8.0):
+    """Clamp, hold at 1 rad, release, record: (t, theta) from the simulated rig's telemetry."""
+    from rig.connect import open_rig
+
+    rig = open_rig(sim=True, sim_config=sim_config(start_angle_rad=0.0, hold_angle_rad=1.0))
+    with rig:
+        rig.start_telemetry(1000)
+        rig.keepalive(True)
+        rig.clamp(True)
+        rig.sim_hold(1.0)
+        rig.clock.sleep(0.1)
+        rig.collect(True)
+        rig.sim_release()
+        rig.clock.sleep(duration_s)
+        samples = rig.drain()
+    t = np.array([s.device_time_s for s in samples])
+    theta = np.array([s.angle_rad for s in samples])
+    return t, theta
+
+
+def _fit_cubic(t, theta):
+    """Equation-error least squares: theta'' = -k sin(theta) - c1 w - c2 w^3 (smoothed derivatives)."""
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(t)))
+    released = np.nonzero(np.abs(theta - theta[0]) > 1e-3)[0][0]
+    theta = theta[released:]
+    w = savgol_filter(theta, 41, 3, deriv=1, delta=dt)
+    acc = savgol_filter(theta, 41, 3, deriv=2, delta=dt)
+    keep = slice(50, -50)
+    X = np.column_stack([-np.sin(theta[keep]), -w[keep], -w[keep] ** 3])
+    (k, c1, c2), *_ = np.linalg.lstsq(X, acc[keep], rcond=None)
+    return k, c1, c2
+
+
+def test_end_to_end_cubic_fit_of_a_coulomb_rig_holds_it(tmp_path):
+    t, theta = _record_free_vibration()
+    k, c1, c2 = _fit_cubic(t, theta)
+    true_k = 3 * 9.81 / (2 * 0.5)
+    assert k == pytest.approx(true_k, rel=0.02)
+    assert c1 > 0.0615  # the cubic's slope stands in for Coulomb's constant torque near w = 0
+    design = design_for(PlantParameters(stiffness_per_s2=k, drive_per_s=20.0, viscous_per_s=c1, cubic_s_rad2=c2))
+    assert design.stable
+    result, rig = balance_on_sim(sim_config(), design=design, duration_s=5.0, log_path=tmp_path / "e2e.mcap")
+    assert result.outcome == "balanced", result.message
+    assert result.max_abs_alpha < 0.1
+    # held upright, not at the bottom: the true angle on the device is near pi
+    assert abs(rig.link.device.state[0] - math.pi) < 0.05
+    ticks = read_ticks(tmp_path / "e2e.mcap")
+    assert len(ticks) == result.ticks
+    last_second = ticks["engaged"] > 0
+    assert np.sqrt(np.mean(ticks["alpha_rad"][last_second][-1000:] ** 2)) < 0.01
+
+
+def test_flipped_encoder_sign_fails_to_balance():
+    held, rig = balance_on_sim(sim_config(), duration_s=2.0)
+    assert held.outcome == "balanced"
+    flipped, rig = balance_on_sim(sim_config(), config=balance_config(encoder_sign=-1.0), duration_s=2.0)
+    assert flipped.outcome == "fell" and flipped.reason == "angle_limit"
+
+
+def test_hanging_pendulum_is_never_caught_at_the_bottom():
+    result, rig = balance_on_sim(sim_config(start_angle_rad=0.02), config=balance_config(catch_timeout_s=1.0), duration_s=2.0)
+    assert result.outcome == "aborted" and result.reason == "not_caught"
+    assert result.engaged_s == 0.0
+
+
+def test_push_is_rejected(tmp_path):
+    result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("push@1.5")], log_path=tmp_path / "push.mcap")
+    assert result.outcome == "balanced", result.message
+    assert [name for name, _t in result.faults_injected] == ["push"]
+    ticks = read_ticks(tmp_path / "push.mcap")
+    engaged = ticks[ticks["engaged"] > 0]
+    since = engaged["actual_wake_s"] - engaged["actual_wake_s"][0]
+    before = np.abs(engaged["alpha_rad"][(since > 1.0) & (since < 1.5)]).max()
+    after = np.abs(engaged["alpha_rad"][(since > 1.5) & (since < 2.0)]).max()
+    settled = np.abs(engaged["alpha_rad"][since > 3.5]).max()
+    assert after > before + 0.02  # the push moved it ...
+    assert settled < 0.01  # ... and the loop brought it back
+
+
+def test_link_loss_aborts_with_the_cart_stopped():
+    result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("link_down@1")])
+    assert result.outcome == "aborted" and result.reason == LINK_LOST
+    assert result.engaged_s == pytest.approx(1.0 + 0.1, abs=0.05)  # stale ticks + link timeout
+    device: SimulatedDevice = rig.link.device
+    rig.clock.sleep(0.5)
+    assert device.faults & Fault.WATCHDOG
+    assert abs(device.state[3]) < 1e-3
+    assert device.commanded_velocity_m_s == 0.0
+
+
+def test_stuck_encoder_is_detected():
+    result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("encoder_stuck@1")])
+    assert result.outcome == "aborted" and result.reason == ENCODER_FROZEN
+    assert result.engaged_s < 1.5
+
+
+@pytest.mark.parametrize(
+    "fa, fl, fc",
+    [(fa, fl, fc) for fa in (0.8, 1.2) for fl in (0.8, 1.2) for fc in (0.8, 1.2)],
+)
+def test_robust_to_20_percent_errors_in_a_l_c1(fa, fl, fc):
+    # the true (simulated, Coulomb) plant is off by +-20 % in a, l and c1; the design is nominal
+    sim = sim_config(plant_drive_per_s=20.0 * fa, plant_length_m=0.5 * fl, plant_viscous_per_s=0.06151 * fc)
+    result, rig = balance_on_sim(sim, duration_s=3.0, faults=[parse_fault("push@1")])
+    assert result.outcome == "balanced", result.message
+    assert abs(rig.link.device.state[0] - math.pi) < 0.02
+
+
+def _slow_mode_seen(ticks, design, window):
+    """The design's slowest mode as seen in the logged states: ln(q_{k+1}/q_k)/T, 1/s.
+
+    q is the modal coordinate w' z of the loop's slowest eigenvalue (w its left
+    eigenvector); for the linear closed loop q(t) = q(0) exp(s t) exactly, so a line fit of
+    log|q| and of its phase over ``window`` (s after the catch) gives Re s and Im s.
+    """
+    eig, left = np.linalg.eig((design.Aa - design.Ba @ design.K_discrete).T)
+    w = left[:, int(np.argmax(np.where(eig.imag >= 0, np.abs(eig), 0.0)))]
+    engaged = ticks[ticks["engaged"] > 0]
+    t = engaged["actual_wake_s"] - engaged["actual_wake_s"][0]
+    z = np.column_stack(
+        [engaged["x_m"], engaged["x_dot_m_s"], engaged["alpha_rad"], engaged["est_alpha_dot_rad_s"], np.r_[0.0, engaged["u_sent_m_s"][:-1]]]
+    )
+    q = z @ w
+    sel = (t >= window[0]) & (t <= window[1])
+    real = np.polyfit(t[sel], np.log(np.abs(q[sel])), 1)[0]
+    imag = np.polyfit(t[sel], np.unwrap(np.angle(q[sel])), 1)[0]
+    return complex(real, abs(imag))
+
+
+def test_eigenvalues_from_rig_lqr_agree_with_the_decay_in_simulation(tmp_path, capsys):
+    import json
+
+    from rig.cli import main
+
+    assert main(["lqr", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    slowest = max((complex(e["re"], abs(e["im"])) for e in summary["eigenvalues_discrete_s"]), key=lambda s: s.real)
+    plant = summary["plant"]
+    design = design_for(
+        PlantParameters(
+            stiffness_per_s2=plant["stiffness_per_s2"],
+            drive_per_s=plant["drive_per_s"],
+            viscous_per_s=plant["viscous_per_s"],
+            cubic_s_rad2=plant["cubic_s_rad2"],
+        )
+    )
+    # A noise-free, finely resolved rig whose friction is the design's own linear model.
+    # What the design leaves out (the 40 Hz velocity filter, a delay below one sample)
+    # moves this well-damped pair by about 10 %.
+    exact = sim_config(angle_noise_rad=0.0, counts_per_turn=1 << 24, plant_viscous_per_s=design.params.viscous_per_s, plant_coulomb_rad_s2=0.0)
+    _result, _rig = balance_on_sim(exact, design=design, duration_s=3.0, log_path=tmp_path / "exact.mcap")
+    seen = _slow_mode_seen(read_ticks(tmp_path / "exact.mcap"), design, (0.5, 2.5))
+    assert abs(seen - slowest) < 0.15 * abs(slowest)
+    assert -seen.real == pytest.approx(-slowest.real, rel=0.1)
+    # The Coulomb rig the design is meant for: the same decay while the amplitude is well
+    # above the friction's dead band (c2/k, about 1.5 mrad); below it stick-slip takes over.
+    _result, _rig = balance_on_sim(
+        sim_config(angle_noise_rad=0.0, counts_per_turn=1 << 24, start_angle_rad=math.pi - 0.12),
+        design=design,
+        duration_s=2.0,
+        log_path=tmp_path / "coulomb.mcap",
+    )
+    seen = _slow_mode_seen(read_ticks(tmp_path / "coulomb.mcap"), design, (0.3, 1.0))
+    assert -seen.real == pytest.approx(-slowest.real, rel=0.2)
