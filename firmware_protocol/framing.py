@@ -28,9 +28,12 @@ counts what it dropped in `FrameDecoder.counters`. It recovers from:
 - frames too short to hold a CRC and one payload byte (``too_short``).
 
 A corrupted frame is accepted only if its CRC-32 matches by chance (about 2**-32 for
-random damage; CRC-32 detects every error of up to 32 consecutive bits, and every error
-of up to 4 bits in frames of this size). The COBS decoding here is one-to-one for
-frames up to `MAX_ENCODED` bytes, so an accepted frame always has exactly the bytes that
+random damage). On the decoded payload+CRC bytes CRC-32 detects every burst of up to 32
+bits and every error of up to 4 bits at these lengths; a damaged data byte on the wire
+stays one damaged byte after COBS decoding (unless it became 0x00, which splits the
+frame), while a damaged code byte moves the implied zeros and almost always breaks the
+COBS structure. The COBS decoding here is one-to-one for frames up to `MAX_ENCODED`
+bytes (no 0xFF code fits), so an accepted frame always has exactly the bytes that
 `encode_frame` makes of its payload.
 """
 
