@@ -1,0 +1,120 @@
+"""`rig lqr` and `rig balance` from the command line: output, exit codes, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from rig.cli import main
+from rig.logio import read_channel, read_metadata
+from rig.results import IdentifiedParameters, plant_config, write_results
+from rig.plant import PlantParameters
+
+BALANCE_KEYS = {
+    "outcome",
+    "reason",
+    "rate_hz",
+    "achieved_hz",
+    "ticks",
+    "deadline_misses",
+    "period_jitter_us",
+    "max_abs_alpha",
+    "max_abs_x",
+    "rms_alpha",
+    "log",
+}
+
+
+def test_lqr_prints_a_stable_verdict_and_gains(capsys):
+    assert main(["lqr", "--rate", "500"]) == 0
+    out = capsys.readouterr().out
+    assert "verdict: STABLE" in out
+    assert "delay margin" in out and "discrete LQR at 500 Hz" in out
+
+
+def test_lqr_json_from_a_results_file(tmp_path, capsys):
+    path = tmp_path / "results.yaml"
+    params = PlantParameters.for_uniform_bar(0.6, drive_per_s=18.0, viscous_per_s=0.25, cubic_s_rad2=-0.1)
+    write_results(path, IdentifiedParameters(plant=plant_config(params, length_m=0.6), model="cubic"))
+    assert main(["lqr", "--params", str(path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["params"] == str(path)
+    assert summary["plant"]["drive_per_s"] == 18.0
+    assert summary["plant"]["equivalent_length_m"] == pytest.approx(0.6)
+    assert summary["verdict"] == "stable" and summary["stable"] is True
+    assert len(summary["K_discrete"]) == 5 and len(summary["K_continuous"]) == 4
+    assert all(e["re"] < 0 for e in summary["eigenvalues_continuous"])
+    assert all(abs(complex(e["re"], e["im"])) < 1 for e in summary["eigenvalues_discrete_z"])
+    assert summary["delay_margin_s"] > 0.01
+
+
+def test_lqr_refuses_a_coulomb_results_file(tmp_path, capsys):
+    path = tmp_path / "coulomb.yaml"
+    params = PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.06, coulomb_rad_s2=0.04)
+    write_results(path, IdentifiedParameters(plant=plant_config(params, length_m=0.5), model="coulomb"))
+    assert main(["lqr", "--params", str(path)]) == 1
+    assert "cannot be linearised" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["lqr", "balance"])
+def test_missing_params_file_is_named(command, tmp_path, capsys):
+    missing = tmp_path / "nope.yaml"
+    argv = [command, "--params", str(missing)] + (["--sim"] if command == "balance" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(missing) in err and "rig identify" in err
+
+
+@pytest.mark.parametrize(
+    "fault, message",
+    [
+        ("push", "expected NAME@T"),
+        ("shove@1", "unknown fault 'shove'"),
+        ("push@soon", "not a number"),
+        ("push@-1", ">= 0"),
+    ],
+)
+def test_bad_fault_syntax_is_a_usage_error(fault, message, capsys):
+    assert main(["balance", "--sim", "--fault", fault]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "--fault" in err
+
+
+def test_bad_rate_and_duration(capsys):
+    assert main(["balance", "--sim", "--rate", "50"]) == 2
+    assert "at least 200" in capsys.readouterr().err
+    assert main(["balance", "--sim", "--duration", "0"]) == 2
+    assert "--duration" in capsys.readouterr().err
+
+
+def test_bad_balance_config_names_the_key(tmp_path, capsys):
+    path = tmp_path / "balance.yaml"
+    path.write_text(yaml.safe_dump({"supervisor": {"angle_limt_rad": 0.4}}))
+    assert main(["lqr", "--balance-config", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "angle_limt_rad" in err
+
+
+def test_balance_json_has_exactly_the_documented_keys_and_a_log(tmp_path, capsys):
+    log = tmp_path / "run.mcap"
+    assert main(["balance", "--sim", "--duration", "1.5", "--json", "--log", str(log)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result) == BALANCE_KEYS
+    assert result["outcome"] == "balanced" and result["reason"] == "duration"
+    assert set(result["period_jitter_us"]) == {"p50", "p99", "max"}
+    assert result["log"] == str(log)
+    ticks = read_channel(log, "/balance/tick")
+    assert len(ticks) == result["ticks"]
+    assert read_metadata(log)["balance"]["outcome"] == "balanced"
+
+
+def test_balance_exit_status_says_when_the_pendulum_fell(tmp_path, capsys):
+    config = tmp_path / "balance.yaml"
+    config.write_text(yaml.safe_dump({"encoder_sign": -1.0}))
+    argv = ["balance", "--sim", "--duration", "2", "--json", "--balance-config", str(config), "--log", str(tmp_path / "f.mcap")]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["outcome"] == "fell"
+    assert "angle_limit" in captured.err
