@@ -308,7 +308,7 @@ class ProtocolRig(Rig):
             frames_received=get("frames_ok"),
             telemetry_samples=self._samples,
             crc_errors=get("crc_errors"),
-            malformed_frames=get("cobs_errors") + get("too_short") + get("oversized") + get("unknown_type") + get("bad_length"),
+            malformed_frames=get("cobs_errors") + get("too_short") + get("oversized") + get("unknown_type") + get("bad_length") + get("bad_value"),
             sequence_gaps=get("sequence_gaps"),
             resyncs=get("resyncs"),
             bytes_discarded=get("bytes_discarded"),

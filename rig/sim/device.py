@@ -155,8 +155,11 @@ class SimulatedDevice:
             _arrival, _order, data = heapq.heappop(self._inbound)
             if self._link_down(now):
                 continue
-            for seq, message in self._decoder.feed(data):
-                self._handle(seq, message)
+            for item in self._decoder.feed_items(data):
+                if isinstance(item, codec.DecodeError):
+                    self._nack_undecodable(item)
+                else:
+                    self._handle(*item)
 
     def _physics_step(self) -> None:
         if self.held:
@@ -241,8 +244,9 @@ class SimulatedDevice:
         self.frames_handled += 1
         now = self.time_s
         kind = type(message)
-        if kind not in _TYPE_OF:
-            return  # a device-to-host message sent to the device: ignore it
+        if kind not in _TYPE_OF:  # a device-to-host message sent to the device
+            self._send(Nack(acked_seq=seq, acked_type=int(codec.TYPE_OF[kind]), reason=NackReason.UNKNOWN_TYPE))
+            return
         if kind is Hello:
             self._watchdog_armed = False
             self._send(
@@ -314,6 +318,12 @@ class SimulatedDevice:
         elif kind is SimFault:
             self._ack(seq, message)
             self._inject(message.kind, float(message.value))
+
+    def _nack_undecodable(self, error) -> None:
+        """A CRC-valid frame that is not a valid command: answered with Nack, per PROTOCOL.md."""
+        if error.seq is None or error.msg_type is None:
+            return
+        self._send(Nack(acked_seq=error.seq, acked_type=error.msg_type, reason=error.nack_reason))
 
     def _beyond_limit_outwards(self, velocity: float) -> bool:
         x = self.state[2]

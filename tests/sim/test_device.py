@@ -152,3 +152,28 @@ def test_garbage_to_the_device_is_dropped_and_counted():
     device.receive(rng.integers(0, 256, 4096, dtype=np.uint8).tobytes(), 0.0)
     device.advance_to(0.01)
     assert device.frames_handled == 0
+
+
+def test_device_to_host_type_sent_to_the_device_is_nacked():
+    from firmware_protocol import codec
+    from firmware_protocol.messages import Ack, Nack, NackReason
+    from rig.sim.device import SimulatedDevice
+
+    device = SimulatedDevice(quiet())
+    device.receive(codec.encode(Ack(acked_seq=1, acked_type=2), 7), 0.0)
+    device.advance_to(0.001)
+    replies = codec.MessageDecoder().feed(device.take_output(0.001))
+    assert [m for _s, m in replies] == [Nack(acked_seq=7, acked_type=0x83, reason=NackReason.UNKNOWN_TYPE)]
+
+
+def test_bad_length_command_is_nacked():
+    from firmware_protocol import framing
+    from firmware_protocol.messages import Nack, NackReason
+    from firmware_protocol import codec
+    from rig.sim.device import SimulatedDevice
+
+    device = SimulatedDevice(quiet())
+    device.receive(framing.encode_frame(bytes([0x10, 5, 0, 1, 2])), 0.0)  # SetVelocity, 2-byte body
+    device.advance_to(0.001)
+    replies = codec.MessageDecoder().feed(device.take_output(0.001))
+    assert [m for _s, m in replies] == [Nack(acked_seq=5, acked_type=0x10, reason=NackReason.BAD_LENGTH)]
