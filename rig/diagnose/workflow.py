@@ -1,0 +1,376 @@
+"""The discrepancy workflow: fit, find where it disagrees, name the missing effect, add it.
+
+`diagnose(record, model=..., length_m=...)`:
+
+1. Cut the free vibration out of the record (`rig.identify.window.find_window`) and fit
+   the starting model (linear, Coulomb or cubic friction; the stiffness fixed by
+   ``length_m`` or fitted) with the identifier's output-error core
+   (`rig.identify.fit.fit_output_error`; initial state always fitted, multiple shooting
+   for windows over `SEGMENT_OVER_S`).
+2. Say where the fit disagrees with the record (`rig.diagnose.where.analyse`).
+3. Fit the current model augmented by every applicable candidate of the catalogue
+   (`rig.diagnose.catalogue`), each started from the current solution (so the augmented
+   fit can only improve on it) and from the candidate's own guesses, and rank them by
+   the change in BIC,
+
+       dBIC = n_e ln(sigma_aug^2 / sigma^2) + (added terms) ln(n_e),
+
+   with n_e the effective sample size of the augmented fit's residuals (the fit core's
+   `effective_sample_size`: correlated residuals count as fewer independent samples).
+4. Add the best candidate and refit; repeat.
+
+Stop rule (checked before each step, in this order):
+
+- the residual is white (Ljung-Box p > `WHITE_P`) and sigma is within `FLOOR_RATIO` of
+  the noise floor (estimated from the residual's second differences): nothing is left;
+- the best candidate does not earn its place: dBIC >= -`BIC_MARGIN` (a difference of 10
+  is "very strong" evidence on Kass and Raftery's scale), or its main term is within
+  `SIGNIFICANCE` standard errors of zero or sits on a bound;
+- `MAX_STEPS` effects have been added.
+
+Offset or torque bias: when the best candidate is one of the two and the other one also
+earns its place, their BICs (on a common n_e) are compared; closer than
+`AMBIGUITY_MARGIN`, the step is marked ambiguous (``Step.ambiguous_with``) and the better
+fitting of the two is added. At small amplitude the two are the same effect to first
+order; at large release angles the torque bias distorts the swing (it acts like an
+offset plus a term b(1 - cos)) and the comparison decides.
+
+Failure modes: `DataError` from the window finder (no motion, too short), `UsageError`
+for an unknown starting model or a non-positive length, `ModelError` when the starting
+model's simulation diverges. A candidate whose fit fails is left out of the ranking and
+its reason recorded in the step's evidence.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from rig import plant
+from rig.diagnose import catalogue
+from rig.diagnose.where import Where, analyse, noise_floor_estimate
+from rig.errors import RigError, UsageError
+from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, smoothed_derivatives
+from rig.identify.window import Window, find_window
+from rig.records import Record
+
+START_MODELS: dict[str, tuple[str, ...]] = {
+    "linear": ("viscous",),
+    "coulomb": ("viscous", "coulomb"),
+    "cubic": ("viscous", "cubic"),
+}
+"""The paper's friction models (eqs. 5-7) as free terms of the fit core."""
+
+BIC_MARGIN = 10.0
+"""A candidate must lower the BIC by more than this to be added."""
+
+AMBIGUITY_MARGIN = 10.0
+"""Offset and torque bias closer than this in BIC are reported as ambiguous."""
+
+SIGNIFICANCE = 3.0
+"""A candidate's main term must be this many standard errors from zero."""
+
+WHITE_P = 0.01
+"""Residuals with a Ljung-Box p-value above this count as white."""
+
+FLOOR_RATIO = 1.1
+"""Sigma within this factor of the noise floor counts as at the floor."""
+
+MAX_STEPS = 5
+"""The most effects one diagnosis adds."""
+
+SEGMENT_OVER_S = 40.0
+"""Windows longer than this are fitted by multiple shooting in `SEGMENT_S` pieces."""
+
+SEGMENT_S = 20.0
+
+CANDIDATE_MAX_NFEV = 60
+"""Evaluation budget of one candidate fit (it starts at the current solution)."""
+
+
+@dataclass
+class CandidateFit:
+    """One candidate tried at one step: its fit (None if it failed), dBIC, n_e used,
+    the main term's value / standard error, whether it earned its place, and why not."""
+
+    candidate: catalogue.Candidate
+    fit: FitResult | None
+    delta_bic: float
+    n_effective: float
+    t_ratio: float
+    earns_place: bool
+    reason: str
+
+    def summary(self) -> dict:
+        return {
+            "effect": self.candidate.name,
+            "delta_bic": _finite(self.delta_bic),
+            "sigma": None if self.fit is None else self.fit.sigma,
+            "t_ratio": _finite(self.t_ratio),
+            "earns_place": self.earns_place,
+            "reason": self.reason,
+        }
+
+
+@dataclass
+class Step:
+    """One named effect: what the fit before it looked like (``where``), the ranking of
+    every candidate tried, the fit after adding it, and the offset/bias ambiguity."""
+
+    effect: str
+    where: Where
+    ranking: list[CandidateFit]
+    fit_before: FitResult
+    fit_after: FitResult
+    ambiguous_with: list[str] = field(default_factory=list)
+
+    @property
+    def chosen(self) -> CandidateFit:
+        return next(c for c in self.ranking if c.candidate.name == self.effect)
+
+    def to_json(self) -> dict:
+        chosen = self.chosen
+        evidence = {
+            "meaning": chosen.candidate.meaning,
+            "delta_bic": _finite(chosen.delta_bic),
+            "n_effective": chosen.n_effective,
+            "t_ratio": _finite(chosen.t_ratio),
+            "ljung_box_p_before": self.fit_before.ljung_box_p,
+            "ljung_box_p_after": self.fit_after.ljung_box_p,
+            "ambiguous_with": list(self.ambiguous_with),
+            "ranking": [c.summary() for c in self.ranking],
+            **self.where.evidence(),
+        }
+        where = self.where.text()
+        if self.ambiguous_with:
+            where += (
+                f" A constant residual fits {self.effect} and {', '.join(self.ambiguous_with)} about "
+                "equally well: the data cannot tell them apart (a larger release angle would)."
+            )
+        return {
+            "effect": self.effect,
+            "where": where,
+            "evidence": evidence,
+            "params": dict(self.fit_after.values),
+            "sigma_before": self.fit_before.sigma,
+            "sigma_after": self.fit_after.sigma,
+        }
+
+
+@dataclass
+class Diagnosis:
+    """The outcome of `diagnose`: the start fit, the steps, the final fit and where it
+    still disagrees, why the workflow stopped, and the window and noise floor used."""
+
+    source: str
+    start_model: str
+    length_m: float | None
+    window: Window | None
+    noise_floor: float
+    start_fit: FitResult
+    steps: list[Step]
+    final_fit: FitResult
+    final_where: Where
+    stop_reason: str
+    last_ranking: list[CandidateFit]
+    elapsed_s: float
+
+    @property
+    def final_terms(self) -> list[str]:
+        return list(self.final_fit.terms)
+
+    @property
+    def effects(self) -> list[str]:
+        return [s.effect for s in self.steps]
+
+    def to_json(self, report: str | None = None) -> dict:
+        """The object `rig diagnose --json` prints (see issue 6)."""
+        return {
+            "start_model": self.start_model,
+            "sigma_start": self.start_fit.sigma,
+            "steps": [s.to_json() for s in self.steps],
+            "final_terms": self.final_terms,
+            "sigma_final": self.final_fit.sigma,
+            "report": report,
+        }
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _at_bound(fit: FitResult, term: str, bounds: dict[str, tuple[float, float]]) -> bool:
+    lo, hi = bounds.get(term, BOUNDS[term])
+    value = fit.values[term]
+    span = 1e-6 * max(abs(value), 1e-6)
+    return value - lo <= span or hi - value <= span
+
+
+def _window(record: Record) -> tuple[Record, Window | None]:
+    window = find_window(record)
+    return record.between(window.start_s, window.end_s), window
+
+
+def diagnose(
+    record: Record,
+    *,
+    model: str = "linear",
+    length_m: float | None = None,
+    find_release: bool = True,
+    stop_at_floor: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> Diagnosis:
+    """Run the workflow of the module docstring on ``record`` (angles in rad, t in s).
+
+    model: the starting friction model (`START_MODELS`). length_m: fix the stiffness to
+    3g/(2 length_m), else it is fitted. find_release: cut the free vibration out first
+    (False: use the whole record as it is). stop_at_floor: apply the first stop rule
+    (white residual at the noise floor); False leaves every decision to the model
+    comparison (for testing that rule alone). progress: called with one line per stage.
+    """
+    started = time.perf_counter()
+    say = progress or (lambda message: None)
+    if model not in START_MODELS:
+        raise UsageError(f"unknown starting model {model!r} (choose from {', '.join(START_MODELS)})")
+    if length_m is not None and not (length_m > 0 and math.isfinite(length_m)):
+        raise UsageError(f"--length must be a positive length in metres, got {length_m!r}")
+    window = None
+    if find_release:
+        record, window = _window(record)
+    t, alpha = record.t, record.alpha
+    segment_s = SEGMENT_S if t[-1] - t[0] > SEGMENT_OVER_S else None
+    _theta, omega, _acc = smoothed_derivatives(t, alpha)
+    speed = float(np.max(np.abs(omega)))
+
+    terms = tuple(START_MODELS[model])
+    if length_m is not None:
+        fixed = {"stiffness": plant.stiffness_from_length(length_m)}
+    else:
+        terms = ("stiffness",) + terms
+        fixed = {"stiffness": _stiffness_guess(t, alpha)}
+    bounds: dict[str, tuple[float, float]] = {}
+    say(f"fitting the {model} model to {t.shape[0]} samples ({t[-1] - t[0]:.3g} s)")
+    current = fit_output_error(t, alpha, terms, fixed, segment_s=segment_s)
+    start_fit = current
+    noise = noise_floor_estimate(current.residuals)
+    fixed_values = {name: float(current.params.vector()[index]) for name, index in TERMS.items()}
+
+    steps: list[Step] = []
+    ranking: list[CandidateFit] = []
+    stop_reason = f"{MAX_STEPS} effects added (the most one diagnosis adds)"
+    while True:
+        where = analyse(current, noise)
+        if stop_at_floor and current.ljung_box_p > WHITE_P and current.sigma <= FLOOR_RATIO * noise:
+            stop_reason = "the residual is white and at the noise floor: nothing is missing"
+            ranking = []
+            break
+        if len(steps) >= MAX_STEPS:
+            ranking = []
+            break
+        say(f"step {len(steps) + 1}: sigma {current.sigma:.3g} rad; trying the candidates")
+        ranking = _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, say)
+        earning = [c for c in ranking if c.earns_place]
+        if not earning:
+            best = ranking[0] if ranking else None
+            stop_reason = (
+                "no candidate earns its place"
+                + (f" (best: {best.candidate.name}, {best.reason})" if best is not None else "")
+            )
+            break
+        chosen = earning[0]
+        ambiguous = _ambiguity(chosen, earning)
+        bounds.update(chosen.candidate.bounds(speed))
+        say(f"step {len(steps) + 1}: adding {chosen.candidate.name} (dBIC {chosen.delta_bic:.4g})")
+        steps.append(Step(chosen.candidate.name, where, ranking, current, chosen.fit, ambiguous))
+        current = chosen.fit
+    return Diagnosis(
+        source=record.source,
+        start_model=model,
+        length_m=length_m,
+        window=window,
+        noise_floor=noise,
+        start_fit=start_fit,
+        steps=steps,
+        final_fit=current,
+        final_where=where,
+        stop_reason=stop_reason,
+        last_ranking=ranking,
+        elapsed_s=time.perf_counter() - started,
+    )
+
+
+def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
+    """(2 pi / period)^2 from the zero crossings of the mean-free angle, 1/s^2."""
+    centred = alpha - np.median(alpha)
+    crossings = np.flatnonzero(np.diff(np.signbit(centred)))
+    if crossings.size < 3:
+        return plant.stiffness_from_length(0.5)
+    period = 2.0 * float(np.median(np.diff(t[crossings])))
+    return (2.0 * math.pi / period) ** 2
+
+
+def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, say) -> list[CandidateFit]:
+    """Fit every applicable candidate on top of ``current``; best (lowest dBIC) first."""
+    results = []
+    for c in catalogue.applicable(current.terms):
+        new_terms = tuple(term for term in c.terms if term not in current.terms)
+        terms = current.terms + new_terms
+        fit_bounds = {**bounds, **c.bounds(speed)}
+        starts = catalogue.start_mappings(c, current.values, fixed_values, speed)
+        try:
+            fit = fit_output_error(
+                t,
+                alpha,
+                terms,
+                current.params,
+                starts,
+                segment_s=segment_s,
+                initial_states=current.initial_states,
+                bounds=fit_bounds,
+                guess=c.name == "natural_frequency",
+                max_nfev=CANDIDATE_MAX_NFEV,
+            )
+        except RigError as exc:
+            results.append(CandidateFit(c, None, math.inf, 0.0, 0.0, False, f"fit failed: {exc}"))
+            continue
+        n_e = max(fit.n_effective, 2.0)
+        ratio = max(fit.sigma, 1e-300) ** 2 / max(current.sigma, 1e-300) ** 2
+        delta = n_e * math.log(ratio) + len(new_terms) * math.log(n_e)
+        main = new_terms[0]
+        err = fit.stderr[main]
+        t_ratio = abs(fit.values[main] - fixed_values.get(main, 0.0)) / err if err > 0 else math.inf
+        if main == "stiffness":
+            t_ratio = abs(fit.values[main] - current.params.stiffness_per_s2) / err if err > 0 else math.inf
+        if not delta < -BIC_MARGIN:
+            reason = f"dBIC {delta:.3g} is not below -{BIC_MARGIN:g}"
+        elif _at_bound(fit, main, fit_bounds) and main != "stiffness":
+            reason = f"{main} sits on its bound {fit.values[main]:.3g}"
+        elif not t_ratio > SIGNIFICANCE:
+            reason = f"{main} is only {t_ratio:.2g} standard errors from zero"
+        else:
+            reason = "earns its place"
+        say(f"  {c.name}: sigma {fit.sigma:.4g} rad, dBIC {delta:.4g}, {reason}")
+        results.append(CandidateFit(c, fit, delta, n_e, t_ratio, reason == "earns its place", reason))
+    results.sort(key=lambda c: c.delta_bic)
+    return results
+
+
+def _ambiguity(chosen: CandidateFit, earning: list[CandidateFit]) -> list[str]:
+    """The offset-like candidates that fit about as well as ``chosen`` (on its n_e)."""
+    if chosen.candidate.name not in catalogue.OFFSET_LIKE:
+        return []
+    out = []
+    for other in earning:
+        if other is chosen or other.candidate.name not in catalogue.OFFSET_LIKE:
+            continue
+        gap = chosen.n_effective * math.log(other.fit.sigma**2 / chosen.fit.sigma**2)
+        if gap < AMBIGUITY_MARGIN:
+            out.append(other.candidate.name)
+    return out
+
+
+__all__ = ["START_MODELS", "CandidateFit", "Diagnosis", "Step", "diagnose"]
