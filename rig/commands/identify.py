@@ -1,11 +1,300 @@
-"""`rig identify`: not built yet (its issue has not landed)."""
+"""`rig identify`: the pendulum's friction models (and the drive constant) from recordings.
+
+    rig identify FILE... [--models linear,coulomb,cubic] [--length L] [--start S --end E]
+                 [--method default|paper] [--out results.yaml] [--plots DIR] [--json]
+                 [--joint] [--drive FILE]
+
+Each FILE (CSV t,alpha[,...] or MCAP) is identified on its free-vibration window (found
+automatically unless --start/--end give it); several files run in a process pool, or
+with --joint as one fit with shared friction and per-recording initial states. --drive
+fits the drive constant a of eq. (1) from t,u,x data. --out writes the parameters the
+other commands read (rig.results), --plots the figures, --json one JSON object (a list
+for several files without --joint). Progress goes to stderr when it is a terminal.
+
+Failure modes: every bad argument or recording is a UsageError/DataError (one line,
+exit code 2) naming the argument or file; a diverging fit is a ModelError (exit code 1).
+"""
 
 from __future__ import annotations
 
-from rig.commands._notbuilt import not_built
+import json
+import math
+import os
+import sys
+from pathlib import Path
 
-run = not_built("identify")
+from rig.errors import UsageError
 
 
 def add_parser(subparsers):
-    return subparsers.add_parser("identify", help="(not built yet)", description="Not built yet.")
+    parser = subparsers.add_parser(
+        "identify",
+        help="identify friction (linear, Coulomb, cubic) and the drive constant from recordings",
+        description=(
+            "Fit the paper's friction models to free-vibration recordings (CSV t,alpha or MCAP), "
+            "with the stiffness fitted unless --length fixes it; optionally the drive constant "
+            "from drive-step data."
+        ),
+    )
+    parser.add_argument("files", nargs="*", metavar="FILE", help="free-vibration recordings (.csv or .mcap)")
+    parser.add_argument("--models", default="linear,coulomb,cubic", help="comma-separated: linear, coulomb, cubic")
+    parser.add_argument("--length", type=float, metavar="L", help="bar length in m: fixes k = 3g/(2L)")
+    parser.add_argument("--start", type=float, metavar="S", help="window start, s (default: found)")
+    parser.add_argument("--end", type=float, metavar="E", help="window end, s (default: found)")
+    parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
+    parser.add_argument("--out", metavar="RESULTS", help="write the identified parameters (YAML) here")
+    parser.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
+    parser.add_argument("--drive", metavar="FILE", help="drive-step data (t,u,x): fit the drive constant a")
+    return parser
+
+
+def _check_args(args) -> None:
+    from rig.identify.models import METHODS, parse_models
+
+    if not args.files and not args.drive:
+        raise UsageError("give at least one recording FILE (or --drive FILE)")
+    args.model_names = parse_models(args.models)
+    if args.method not in METHODS:
+        raise UsageError(f"--method: unknown method {args.method!r} (known: {', '.join(METHODS)})")
+    if args.length is not None and not (math.isfinite(args.length) and args.length > 0):
+        raise UsageError(f"--length: must be a positive length in metres, got {args.length!r}")
+    if args.start is not None and args.end is not None and not args.end > args.start:
+        raise UsageError(f"--start/--end: the window [{args.start}, {args.end}] s is empty")
+    if args.joint and args.method == "paper":
+        raise UsageError("--joint works with the default method only")
+    if args.joint and len(args.files) < 2:
+        raise UsageError("--joint needs at least two recordings")
+    if args.out and len(args.files) > 1 and not args.joint:
+        raise UsageError("--out with several recordings needs --joint (one parameter set to write)")
+
+
+class _Progress:
+    """Status lines on stderr, shown only when stderr is a terminal."""
+
+    def __init__(self):
+        self.enabled = sys.stderr.isatty()
+        self.width = 0
+
+    def __call__(self, text: str) -> None:
+        if self.enabled:
+            line = f"rig identify: {text}"
+            sys.stderr.write("\r" + line.ljust(self.width))
+            sys.stderr.flush()
+            self.width = len(line)
+
+    def done(self) -> None:
+        if self.enabled and self.width:
+            sys.stderr.write("\r" + " " * self.width + "\r")
+            sys.stderr.flush()
+
+
+def _identify_one(path: str, options: dict, progress=None):
+    from rig.identify.models import identify_record
+    from rig.records import load_record
+
+    record = load_record(path)
+    ident = identify_record(
+        record,
+        options["models"],
+        length_m=options["length"],
+        start_s=options["start"],
+        end_s=options["end"],
+        method=options["method"],
+        progress=progress,
+    )
+    plots = []
+    if options["plots"]:
+        from rig.identify.plots import plot_identification
+
+        if progress:
+            progress(f"plotting {Path(path).name}")
+        plots = plot_identification(ident, options["plots"])
+    return ident, plots
+
+
+def _worker(path: str, options: dict):
+    ident, plots = _identify_one(path, options)
+    return ident.to_json(), format_identification(ident), plots
+
+
+def run(args) -> int:
+    _check_args(args)
+    progress = _Progress()
+    options = {
+        "models": args.model_names,
+        "length": args.length,
+        "start": args.start,
+        "end": args.end,
+        "method": args.method,
+        "plots": args.plots,
+    }
+    if args.plots:
+        try:
+            Path(args.plots).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--plots: cannot create {args.plots}: {exc.strerror or exc}") from None
+    drive = None
+    if args.drive:
+        from rig.identify.drive import fit_drive
+        from rig.records import load_record
+
+        progress(f"fitting the drive constant from {Path(args.drive).name}")
+        drive = fit_drive(load_record(args.drive, require_angle=False))
+        if args.plots:
+            from rig.identify.plots import plot_drive
+
+            plot_drive(drive, args.plots)
+    try:
+        objects, texts, ident = _identify_all(args, options, progress)
+    finally:
+        progress.done()
+    if args.out:
+        _write_out(args, ident, drive)
+    if args.json:
+        if drive is not None:
+            if not objects:
+                payload = drive.to_json()
+            else:
+                for obj in objects:
+                    obj["drive"] = drive.to_json()
+                payload = objects[0] if len(objects) == 1 else objects
+        else:
+            payload = objects[0] if len(objects) == 1 else objects
+        print(json.dumps(_finite(payload), indent=2))
+    else:
+        for text in texts:
+            print(text)
+        if drive is not None:
+            print(
+                f"{drive.source}: drive constant a = {drive.a:.5g} +- {drive.a_stderr:.2g} 1/s "
+                f"(position rms error {drive.sigma_m:.3g} m)"
+            )
+        if args.out:
+            print(f"parameters written to {args.out}")
+    return 0
+
+
+def _identify_all(args, options, progress):
+    """(json objects, text blocks, the Identification to write with --out or None)."""
+    files = list(args.files)
+    if not files:
+        return [], [], None
+    if args.joint:
+        from rig.identify.models import identify_joint
+        from rig.records import load_record
+
+        records = [load_record(f) for f in files]
+        ident = identify_joint(
+            records, args.model_names, length_m=args.length, start_s=args.start, end_s=args.end, progress=progress
+        )
+        if args.plots:
+            from rig.identify.plots import plot_identification
+
+            plot_identification(ident, args.plots)
+        return [ident.to_json()], [format_identification(ident)], ident
+    if len(files) == 1:
+        ident, _plots = _identify_one(files[0], options, progress)
+        return [ident.to_json()], [format_identification(ident)], ident
+    # Several files: a process pool; the first error (in file order) is raised.
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = max(1, min(len(files), os.cpu_count() or 1))
+    results = [None] * len(files)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_worker, f, options): i for i, f in enumerate(files)}
+        done = 0
+        from concurrent.futures import as_completed
+
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                results[i] = future.result()
+            except BaseException as exc:  # re-raised in file order below
+                results[i] = exc
+            done += 1
+            progress(f"{done}/{len(files)} recordings identified")
+    for item in results:
+        if isinstance(item, BaseException):
+            raise item
+    return [r[0] for r in results], [r[1] for r in results], None
+
+
+def _write_out(args, ident, drive) -> None:
+    from dataclasses import replace
+
+    from rig.results import DEFAULT_DRIVE_PER_S, IdentifiedParameters, load_results, plant_config, write_results
+
+    if ident is None:
+        # --drive only: update the drive constant in an existing results file.
+        if not Path(args.out).is_file():
+            raise UsageError(
+                f"--out {args.out}: with --drive alone the results file must exist already "
+                "(identify a free-vibration recording first, or give it in the same call)"
+            )
+        old = load_results(args.out)
+        write_results(
+            args.out, replace(old, plant=replace(old.plant, drive_per_s=drive.a), drive_identified=True)
+        )
+        return
+    preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
+    chosen = ident.models[preference[0]]
+    params = replace(chosen.plant_parameters(), drive_per_s=drive.a if drive else DEFAULT_DRIVE_PER_S)
+    fits = {name: _finite(m.to_json()) for name, m in ident.models.items()}
+    fits["window"] = [list(w) for w in ident.windows]
+    fits["method"] = ident.method
+    if drive is None:
+        fits["drive_note"] = f"drive constant not identified: the configs' default a = {DEFAULT_DRIVE_PER_S} 1/s"
+    else:
+        fits["drive"] = _finite(drive.to_json())
+    result = IdentifiedParameters(
+        plant=plant_config(params, length_m=args.length),
+        model=chosen.name,
+        drive_identified=drive is not None,
+        sources=[str(s) for s in ident.sources] + ([drive.source] if drive else []),
+        fits=fits,
+    )
+    write_results(args.out, result)
+
+
+def _finite(value):
+    """JSON-safe: NaN and infinities become None."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def format_identification(ident) -> str:
+    """A short human-readable table of one identification."""
+    lines = []
+    for i, source in enumerate(ident.sources):
+        t0, t1 = ident.windows[i]
+        info = ident.window_info[i]
+        how = f" ({info.start_reason}; {info.end_reason})" if info is not None else " (given)"
+        lines.append(f"{source}: window {t0:.3f} to {t1:.3f} s{how}")
+    fixed = "from --length" if ident.length_m is not None else "fitted"
+    lines.append(f"  k = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
+    alpha0, omega0 = ident.initial_conditions
+    lines.append(f"  initial state: alpha0 = {alpha0:.5g} rad, omega0 = {omega0:.5g} rad/s  (method: {ident.method})")
+    lines.append(f"  {'model':8} {'c1':>22} {'c2':>22} {'sigma rad':>11} {'LB p':>8}")
+    for name, m in ident.models.items():
+        cells = []
+        for c in ("c1", "c2"):
+            if c in m.params:
+                flag = "" if m.reliable.get(c, True) else " ?"
+                cells.append(f"{m.params[c]:.5g} +- {m.stderr[c]:.2g}{flag}")
+            else:
+                cells.append("")
+        p = "" if m.ljung_box_p is None else f"{m.ljung_box_p:.2g}"
+        lines.append(f"  {name:8} {cells[0]:>22} {cells[1]:>22} {m.sigma:11.4g} {p:>8}")
+        for note in m.notes:
+            lines.append(f"    note: {note}")
+    return "\n".join(lines)
+
+
+__all__ = ["add_parser", "run", "format_identification"]

@@ -49,6 +49,7 @@ import numpy as np
 
 from rig import plant
 from rig.errors import ModelError, UsageError
+from rig.identify.signal import chi2_survival, savgol
 
 TERMS: dict[str, int] = {
     "stiffness": plant.K,
@@ -221,8 +222,6 @@ def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | Non
     The window defaults to a tenth of the dominant period found from the zero crossings
     of the mean-removed angle (at least 7 samples). Assumes near-uniform sampling.
     """
-    from scipy.signal import savgol_filter
-
     n = t.shape[0]
     dt = float(np.median(np.diff(t)))
     if window_s is None:
@@ -236,9 +235,9 @@ def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | Non
     largest = n if n % 2 else n - 1
     window = min(max(7, int(round(window_s / dt)) | 1), largest)
     order = min(3, window - 1)
-    theta = savgol_filter(alpha, window, order, mode="interp")
-    omega = savgol_filter(alpha, window, order, deriv=1, delta=dt, mode="interp")
-    accel = savgol_filter(alpha, window, order, deriv=2, delta=dt, mode="interp")
+    theta = savgol(alpha, window, order)
+    omega = savgol(alpha, window, order, deriv=1, delta=dt)
+    accel = savgol(alpha, window, order, deriv=2, delta=dt)
     return theta, omega, accel
 
 
@@ -336,8 +335,6 @@ def effective_sample_size(residuals: np.ndarray, max_lag: int = 2000) -> float:
 
 def ljung_box(residuals: np.ndarray, lags: int | None = None) -> tuple[float, int, float]:
     """Ljung-Box Q of the residuals over ``lags`` lags (default min(20, n/5)), with p-value."""
-    from scipy.special import gammaincc
-
     r = residuals - residuals.mean()
     n = r.shape[0]
     lags = int(lags or max(1, min(20, n // 5)))
@@ -346,7 +343,7 @@ def ljung_box(residuals: np.ndarray, lags: int | None = None) -> tuple[float, in
         return 0.0, lags, 1.0
     acf = np.array([float(r[:-k] @ r[k:]) / var for k in range(1, lags + 1)])
     q = float(n * (n + 2) * np.sum(acf**2 / (n - np.arange(1, lags + 1))))
-    return q, lags, float(gammaincc(lags / 2.0, q / 2.0))
+    return q, lags, chi2_survival(q, lags)
 
 
 class _Problem:

@@ -14,7 +14,8 @@ Rules (`find_window`):
    sizeable turning point. If the file starts in motion, the start of the file, unless the
    energy (0.5 w^2 + k (1 - cos alpha), k from the period, an underestimate at large angles) rises by over 1% up to the
    turning point before the first swing: a hand was still moving the bar; then there.
-3. Its end: the last moment the peak-to-peak angle over one period exceeds the motion
+3. Its end: the last moment the peak-to-peak angle over one period (2 sqrt 2 times its
+   standard deviation) exceeds the motion
    threshold (max(8 noise levels, 3 encoder steps)), or the start of a final rest (the bar
    stuck) plus a short margin; else the end of the file.
 
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.errors import DataError
+from rig.identify.signal import rolling_std, savgol
 from rig.records import Record
 
 REST_WINDOW_S = 0.1
@@ -59,25 +61,6 @@ def encoder_step(alpha: np.ndarray) -> float:
     return float(np.percentile(steps, 2))
 
 
-def _rolling_range(values: np.ndarray, width: int) -> np.ndarray:
-    """max - min over a centred window of ``width`` samples."""
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-
-    width = max(1, int(width))
-    return maximum_filter1d(values, width, mode="nearest") - minimum_filter1d(values, width, mode="nearest")
-
-
-def _rolling_std(values: np.ndarray, width: int) -> np.ndarray:
-    """Standard deviation over a centred window of ``width`` samples."""
-    from scipy.ndimage import uniform_filter1d
-
-    width = max(1, int(width))
-    centred = values - values.mean()
-    mean = uniform_filter1d(centred, width, mode="nearest")
-    square = uniform_filter1d(centred * centred, width, mode="nearest")
-    return np.sqrt(np.clip(square - mean * mean, 0.0, None))
-
-
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) index pairs of the True runs in ``mask``."""
     padded = np.concatenate([[False], mask, [False]])
@@ -87,8 +70,6 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def _noise_level(t: np.ndarray, alpha: np.ndarray, rest: np.ndarray) -> float:
     """Angle noise, rad: the spread within rests, else the high-pass part of the motion."""
-    from scipy.signal import savgol_filter
-
     spreads = []
     for a, b in _runs(rest):
         if b - a >= 5:
@@ -100,7 +81,7 @@ def _noise_level(t: np.ndarray, alpha: np.ndarray, rest: np.ndarray) -> float:
     window = max(5, int(round(0.02 / dt)) | 1)
     if window >= alpha.shape[0]:
         return 0.0
-    smooth = savgol_filter(alpha, window, 2)
+    smooth = savgol(alpha, window, 2)
     return float(1.4826 * np.median(np.abs(alpha - smooth)))
 
 
@@ -128,8 +109,6 @@ def _main_motion(record: Record, alpha: np.ndarray, rest: np.ndarray) -> tuple[i
 
 def find_window(record: Record) -> Window:
     """The free-vibration window of ``record`` by the rules of the module docstring."""
-    from scipy.signal import savgol_filter
-
     t, alpha = record.t, record.alpha
     n = t.shape[0]
     dt = float(np.median(np.diff(t)))
@@ -138,11 +117,11 @@ def find_window(record: Record) -> Window:
     # A first noise guess from the whole record, refined once the rests are known.
     noise = _noise_level(t, alpha, np.zeros(n, dtype=bool))
     threshold_rest = max(2.5 * noise, 0.6 * quantum, 1e-7)
-    rest = _rolling_std(alpha, width) <= threshold_rest
+    rest = rolling_std(alpha, width) <= threshold_rest
     noise = _noise_level(t, alpha, rest)
     threshold_rest = max(2.5 * noise, 0.6 * quantum, 1e-7)
-    a, b = _main_motion(record, alpha, _rolling_std(alpha, width) <= threshold_rest)
-    rest = _rolling_std(alpha, width) <= threshold_rest
+    a, b = _main_motion(record, alpha, rolling_std(alpha, width) <= threshold_rest)
+    rest = rolling_std(alpha, width) <= threshold_rest
     # Slow turning points of small swings look like short rests: a rest shorter than 0.4
     # of a period between two stretches of motion is motion.
     shortest_rest = int(round(0.4 * dominant_period(t[a:b], alpha[a:b]) / dt))
@@ -167,7 +146,7 @@ def find_window(record: Record) -> Window:
     period = dominant_period(seg_t, seg_alpha)
     k_guess = (2 * math.pi / period) ** 2 if period > 0 else 1.0
     smooth_window = max(5, min(int(round(period / 20 / dt)) | 1, ((b - a) // 2) * 2 - 1))
-    omega = savgol_filter(seg_alpha, smooth_window, 2, deriv=1, delta=dt, mode="interp")
+    omega = savgol(seg_alpha, smooth_window, 2, deriv=1, delta=dt)
     amplitude = float(np.max(np.abs(_wrap(seg_alpha))))
 
     def turning_point(from_index: int, last_before_swing: bool) -> int | None:
@@ -209,7 +188,8 @@ def find_window(record: Record) -> Window:
                 start_reason = "last turning point before the first swing (the energy rises before it: hand motion)"
     # The end: motion dies into noise, or the bar sticks.
     threshold_motion = max(8.0 * noise, 3.0 * quantum)
-    span = _rolling_range(seg_alpha, max(3, int(round(period / dt))))
+    # Peak-to-peak of a sinusoid is 2 sqrt(2) times its standard deviation over a period.
+    span = 2.0 * math.sqrt(2.0) * rolling_std(seg_alpha, max(3, int(round(period / dt))))
     moving = np.flatnonzero(span[start:] > threshold_motion) + start
     end = int(moving[-1]) + 1 if moving.size else b - a
     end = min(end, b - a)

@@ -1,0 +1,168 @@
+"""Tests of `rig identify` through the CLI entry point."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rig import plant
+from rig.cli import main
+from rig.results import load_results
+from tests.identify.synthetic import PAPER_COULOMB, make_record
+
+TRUTH = plant.PlantParameters.for_uniform_bar(0.5, **PAPER_COULOMB)
+
+
+def write(path, record, columns=("t", "alpha")):
+    data = np.column_stack([record.t, record.alpha])
+    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def coulomb_csv(tmp_path_factory):
+    record = make_record(TRUTH, duration_s=5.0, rate_hz=200.0, theta0=1.2, rest_s=0.5, seed=11)
+    return write(tmp_path_factory.mktemp("data") / "release.csv", record)
+
+
+def run_json(capsys, *argv):
+    assert main(["identify", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_json_has_the_issue_format(coulomb_csv, capsys):
+    out = run_json(capsys, coulomb_csv)
+    assert set(out) >= {"window", "k", "equivalent_length", "initial_conditions", "models"}
+    assert out["window"][0] == pytest.approx(0.5, abs=0.03)
+    assert out["k"] == pytest.approx(TRUTH.stiffness_per_s2, rel=2e-3)
+    assert out["equivalent_length"] == pytest.approx(0.5, rel=2e-3)
+    assert set(out["initial_conditions"]) == {"alpha0", "omega0"}
+    assert set(out["models"]) == {"linear", "coulomb", "cubic"}
+    assert set(out["models"]["linear"]["params"]) == {"c1"}
+    for name in ("coulomb", "cubic"):
+        assert set(out["models"][name]["params"]) == {"c1", "c2"}
+        assert {"c1", "c2"} <= set(out["models"][name]["stderr"])
+    coulomb = out["models"]["coulomb"]
+    # A short, coarse record: the truth within three standard errors (test_fit checks 3%).
+    assert abs(coulomb["params"]["c2"] - TRUTH.coulomb_rad_s2) < 3 * coulomb["stderr"]["c2"]
+    assert abs(coulomb["params"]["c1"] - TRUTH.viscous_per_s) < 3 * coulomb["stderr"]["c1"]
+    assert coulomb["sigma"] < out["models"]["linear"]["sigma"]
+
+
+def test_length_fixes_k_and_out_writes_the_cubic_model(coulomb_csv, tmp_path, capsys):
+    results = tmp_path / "results.yaml"
+    out = run_json(capsys, coulomb_csv, "--length", "0.5", "--models", "coulomb,cubic", "--out", str(results))
+    assert out["k"] == pytest.approx(plant.stiffness_from_length(0.5))
+    assert "k" not in out["models"]["cubic"]["stderr"]
+    written = load_results(results)
+    assert written.model == "cubic" and written.drive_identified is False
+    assert written.plant.length_m == 0.5 and written.plant.stiffness_per_s2 is None
+    assert written.plant.viscous_per_s == pytest.approx(out["models"]["cubic"]["params"]["c1"])
+    assert written.plant.cubic_s_rad2 == pytest.approx(out["models"]["cubic"]["params"]["c2"])
+    assert written.plant.coulomb_rad_s2 == 0.0 and written.plant.drive_per_s == 20.0
+    assert "default" in written.fits["drive_note"]
+
+
+def test_given_window_and_table_output(coulomb_csv, capsys):
+    assert main(["identify", coulomb_csv, "--start", "1.0", "--end", "4.0", "--models", "linear"]) == 0
+    text = capsys.readouterr().out
+    assert "window 1.000 to 4.000 s (given)" in text and "linear" in text
+
+
+def test_plots_are_written(coulomb_csv, tmp_path, capsys):
+    assert main(["identify", coulomb_csv, "--models", "linear,coulomb", "--plots", str(tmp_path / "fig")]) == 0
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert names == sorted(
+        f"release_{n}.png"
+        for n in ("motion", "initial", "linear", "coulomb", "linear_residuals", "coulomb_residuals")
+    )
+    assert all((tmp_path / "fig" / n).stat().st_size > 5000 for n in names)
+
+
+def test_paper_method_runs_on_a_short_record(tmp_path, capsys):
+    # Mid-swing like the paper's record, where its 0.1 s straight line is nearly right.
+    record = make_record(TRUTH, duration_s=1.5, rate_hz=200.0, theta0=0.0044, omega0=-1.2693, seed=12)
+    path = write(tmp_path / "short.csv", record)
+    paper = run_json(capsys, path, "--method", "paper", "--length", "0.5", "--models", "linear")
+    ours = run_json(capsys, path, "--length", "0.5", "--models", "linear")
+    assert paper["method"] == "paper"
+    slope, intercept = np.polyfit(record.t[record.t <= 0.1], record.alpha[record.t <= 0.1], 1)
+    assert paper["initial_conditions"]["omega0"] == pytest.approx(slope)
+    assert paper["initial_conditions"]["alpha0"] == pytest.approx(intercept)
+    assert 0.0 < paper["models"]["linear"]["params"]["c1"] < 1.0
+    assert ours["models"]["linear"]["sigma"] <= paper["models"]["linear"]["sigma"] * (1 + 1e-9)
+
+
+def test_several_files_in_a_pool_and_joint(tmp_path, capsys):
+    a = write(tmp_path / "a.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=1.0, seed=13))
+    b = write(tmp_path / "b.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=-0.7, seed=14))
+    listed = run_json(capsys, a, b, "--models", "coulomb")
+    assert isinstance(listed, list) and [o["source"] for o in listed] == [a, b]
+    joint = run_json(capsys, a, b, "--models", "coulomb", "--joint")
+    assert joint["source"] == [a, b] and len(joint["initial_conditions_per_source"]) == 2
+    assert joint["initial_conditions_per_source"][1]["alpha0"] == pytest.approx(-0.7, abs=0.01)
+    assert joint["models"]["coulomb"]["params"]["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
+
+
+def test_drive_constant(tmp_path, capsys):
+    p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=17.0).vector()
+    t = np.arange(0, 3.0, 2e-3)
+    u = np.where((t % 1.0) < 0.5, 0.3, -0.3)
+    x, _v = plant.simulate_cart(t, u, 0.0, 0.0, p, 2)
+    x = x + np.random.default_rng(0).normal(0, 1e-5, t.shape)
+    path = tmp_path / "drive.csv"
+    np.savetxt(path, np.column_stack([t, u, x]), delimiter=",", header="t,u,x", comments="")
+    out = run_json(capsys, "--drive", str(path))
+    assert out["a"] == pytest.approx(17.0, rel=0.01)
+    assert out["sigma_m"] < 2e-5
+
+
+def bad_files(tmp_path):
+    t = np.arange(0, 2, 0.01)
+    swing = np.cos(5.4 * t)
+    files = {}
+    (tmp_path / "cols.csv").write_text("time,angle\n" + "\n".join(f"{a},{b}" for a, b in zip(t, swing)))
+    files["cols.csv"] = "missing column"
+    back = t.copy()
+    back[100] = back[98]
+    np.savetxt(tmp_path / "time.csv", np.column_stack([back, swing]), delimiter=",", header="t,alpha", comments="")
+    files["time.csv"] = "not strictly increasing"
+    holes = swing.copy()
+    holes[50] = math.nan
+    np.savetxt(tmp_path / "nan.csv", np.column_stack([t, holes]), delimiter=",", header="t,alpha", comments="")
+    files["nan.csv"] = "NaN"
+    np.savetxt(tmp_path / "short.csv", np.column_stack([t[:8], swing[:8]]), delimiter=",", header="t,alpha", comments="")
+    files["short.csv"] = "too short"
+    np.savetxt(tmp_path / "still.csv", np.column_stack([t, np.full_like(t, 0.2)]), delimiter=",", header="t,alpha", comments="")
+    files["still.csv"] = "no motion"
+    return files
+
+
+def test_bad_input_gives_one_error_line_and_exit_code_2(tmp_path, capsys):
+    for name, expected in bad_files(tmp_path).items():
+        code = main(["identify", str(tmp_path / name)])
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert code == 2, name
+        assert len(lines) == 1 and lines[0].startswith("rig: error: ") and name in lines[0], captured.err
+        assert expected in lines[0]
+        assert captured.out == ""
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        ([], "at least one recording"),
+        (["x.csv", "--models", "quadratic"], "unknown model 'quadratic'"),
+        (["x.csv", "--method", "fast"], "unknown method 'fast'"),
+        (["x.csv", "--length", "-1"], "--length: must be a positive"),
+        (["x.csv", "--start", "3", "--end", "2"], "is empty"),
+        (["a.csv", "b.csv", "--out", "r.yaml"], "needs --joint"),
+        (["missing.csv"], "no such recording"),
+    ],
+)
+def test_bad_arguments(argv, expected, capsys):
+    assert main(["identify", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err
