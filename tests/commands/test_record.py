@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+import sys
 
 import numpy as np
 import pytest
@@ -203,3 +205,14 @@ def test_identify_recovers_the_simulated_friction(tmp_path, capsys):
     params = result.models["coulomb"].params
     assert params["c1"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values
     assert params["c2"] == pytest.approx(0.04273, rel=0.05)
+
+
+def test_progress_line_at_a_terminal(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(type(sys.stderr), "isatty", lambda self: True, raising=False)
+    config = tmp_path / "record.yaml"
+    config.write_text("progress_interval_s: 0.000001\n")
+    code, out, err = record(capsys, "--record-config", config, "--duration", "1", "--out", tmp_path / "p.mcap")
+    assert code == 0 and out.startswith("recorded")
+    assert "\rwaiting for the release: angle +1.000" in err
+    assert re.search(r"\rrecording +\d+\.\d s +\d+ samples  amplitude \d\.\d{4} rad", err)
+    assert err.endswith("\r")  # the line is cleared before the summary

@@ -1,0 +1,49 @@
+"""`rig export FILE.mcap --csv OUT`: the CSV the identifier reads, and refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from rig.cli import main
+from rig.logio import load_mcap_record
+from rig.records import load_record
+from tests.logio.helpers import write_log
+
+
+def test_export_writes_the_recorded_window(tmp_path, capsys):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    csv = tmp_path / "log.csv"
+    assert main(["export", str(path), "--csv", str(csv)]) == 0
+    assert capsys.readouterr().out == f"wrote 900 rows to {csv} (t,alpha,u,x[,v] from {path})\n"
+    assert csv.read_text().startswith("t,alpha,u,x\n0.000000,")
+    np.testing.assert_allclose(load_record(csv).alpha, load_mcap_record(path).alpha, rtol=1e-9)
+
+
+def test_export_all_and_json(tmp_path, capsys):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    csv = tmp_path / "all.csv"
+    assert main(["export", str(path), "--csv", str(csv), "--all", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"path": str(csv), "rows": 1000, "source": str(path)}
+    assert len(csv.read_text().splitlines()) == 1001
+
+
+def test_export_refusals(tmp_path, capsys):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    csv = tmp_path / "log.csv"
+    csv.write_text("keep")
+    assert main(["export", str(path), "--csv", str(csv)]) == 2
+    assert "--force" in capsys.readouterr().err and csv.read_text() == "keep"
+    assert main(["export", str(path), "--csv", str(csv), "--force"]) == 0
+    capsys.readouterr()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-200])
+    assert main(["export", str(cut), "--csv", str(tmp_path / "cut.csv")]) == 2
+    assert "rig recover" in capsys.readouterr().err
+    assert not (tmp_path / "cut.csv").exists()
+    assert main(["export", str(tmp_path / "nope.mcap"), "--csv", str(tmp_path / "x.csv")]) == 2
+    assert "no such recording" in capsys.readouterr().err

@@ -1,0 +1,57 @@
+"""`rig recover IN --out OUT` at the command line: summary, JSON, and refusals."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcap.reader import make_reader
+
+from rig.cli import main
+from tests.logio.helpers import write_log
+
+
+@pytest.fixture
+def truncated(tmp_path):
+    path = tmp_path / "complete.mcap"
+    write_log(path, 3000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size * 3 // 4])
+    return cut
+
+
+def test_recover_prints_what_it_kept(truncated, tmp_path, capsys):
+    out = tmp_path / "fixed.mcap"
+    assert main(["recover", str(truncated), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"recovered {out} from {truncated} (cut short; reading stopped at:")
+    assert "/telemetry" in text
+    with open(out, "rb") as stream:
+        assert make_reader(stream, validate_crcs=True).get_summary().statistics.message_count > 1000
+
+
+def test_recover_json(truncated, tmp_path, capsys):
+    out = tmp_path / "fixed.mcap"
+    assert main(["recover", str(truncated), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["output"] == str(out) and report["complete"] is False
+    assert report["per_topic"]["/telemetry"] == report["messages"] - report["per_topic"].get("/events", 0)
+    assert 0 < report["span_s"] < 3.0
+
+
+def test_recover_refusals(truncated, tmp_path, capsys):
+    out = tmp_path / "fixed.mcap"
+    out.write_bytes(b"old")
+    assert main(["recover", str(truncated), "--out", str(out)]) == 2
+    assert "already exists" in capsys.readouterr().err and out.read_bytes() == b"old"
+    assert main(["recover", str(truncated), "--out", str(truncated), "--force"]) == 2
+    assert "not the input itself" in capsys.readouterr().err
+    assert main(["recover", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "n.mcap")]) == 2
+    assert "no such recording" in capsys.readouterr().err
+    assert main(["recover", str(truncated), "--out", str(tmp_path / "n.csv")]) == 2
+    assert ".mcap" in capsys.readouterr().err
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    assert main(["recover", str(empty), "--out", str(tmp_path / "n.mcap")]) == 2
+    assert "empty file" in capsys.readouterr().err
+    assert not (tmp_path / "n.mcap").exists()
