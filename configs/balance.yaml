@@ -33,4 +33,4 @@ realtime:
   fifo_priority: 50         # SCHED_FIFO priority (0: normal scheduling)
   lock_memory: true         # mlockall
   timer_slack_ns: 1         # prctl(PR_SET_TIMERSLACK)
-  switch_interval_s: 0.0002 # interpreter thread switch interval during the run
+  switch_interval_s: 0.00005 # interpreter thread switch interval during the run (GIL hand-over)

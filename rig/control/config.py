@@ -120,7 +120,7 @@ class RealtimeConfig:
     fifo_priority: int = 50
     lock_memory: bool = True
     timer_slack_ns: int = 1
-    switch_interval_s: float = 2e-4
+    switch_interval_s: float = 5e-5
 
     def __post_init__(self) -> None:
         _not_negative("realtime.spin_s", self.spin_s)

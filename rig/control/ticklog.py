@@ -7,8 +7,9 @@ project's `rig.logio.McapLog`: channel ``/balance/tick`` (ros2msg schema
 Foxglove), the log's ``/events`` channel (catch, faults injected, the stop) and a
 ``balance`` metadata record with the outcome. Sequence numbers are per channel; log
 times are Unix-epoch nanoseconds of the wall clock at the run's start plus the loop
-clock's elapsed time (virtual time with --sim). McapLog flushes every second of log time
-(lz4 chunks, cheap to close inside a 1 ms tick), so a crash loses at most about a second;
+clock's elapsed time (virtual time with --sim). McapLog flushes every 0.25 s of log time
+(small lz4 chunks, each closed in a fraction of a 1 ms tick; a whole second's chunk took
+up to 1 ms and cost a deadline), so a crash loses at most about a quarter of a second;
 `close` finishes the file (summary, indexes, CRCs) and is called from ``finally``.
 
 Failure modes: `rig.logio.LogPathError` (a UsageError) naming the path when the file
@@ -74,7 +75,7 @@ class McapTickLog(TickLog):
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UsageError(f"cannot create the log directory {path.parent}: {exc.strerror} (is it writable?)") from None
-        self._log = McapLog(path, overwrite=overwrite, flush_interval_s=1.0, compression="lz4")
+        self._log = McapLog(path, overwrite=overwrite, flush_interval_s=0.25, compression="lz4")
         self.path = str(path)
         self._channel = self._log.add_channel(TICK_TOPIC, TICK_SCHEMA, [Field(name, "float64") for name in TICK_FIELDS])
         self._write = self._log.write
