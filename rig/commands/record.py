@@ -25,8 +25,13 @@ Stopping and faults:
   cart unclamped; exit 130 (143 for SIGTERM). A second Ctrl-C aborts at once.
 - The port disappears or the rig falls silent after the release: the file so far is
   finished and valid; `RigConnectionError`, exit 1.
-- No release within ``release_timeout_s`` (or a stop/fault before it): the cart is
-  unclamped and no file is left behind; `ReleaseTimeout`, exit 1.
+- No release within ``release_timeout_s``: the cart is unclamped and no file is left
+  behind; `ReleaseTimeout`, exit 1. Ctrl-C/SIGTERM before the release: the same,
+  `RecordingCancelled`, exit 130. Any other error before the release: the same, with
+  that error.
+- Any other error after the release (a full disk, a second Ctrl-C): the log is closed
+  as far as it can be (then `rig recover` it) and the cart unclamped, and the error
+  propagates.
 - The output exists without --force, is not ``.mcap``, or cannot be created: a
   `UsageError` before anything is clamped (exit 2).
 - Drive steps: a cart too near a travel limit for the planned steps is refused
@@ -138,6 +143,12 @@ class RecordConfig:
 
 class ReleaseTimeout(RigError):
     """The pendulum was not lifted and released in time; nothing was recorded."""
+
+
+class RecordingCancelled(RigError):
+    """Ctrl-C or SIGTERM before the release: the cart was unclamped, nothing was recorded."""
+
+    exit_code = 130
 
 
 # -- command line --------------------------------------------------------------------
@@ -448,6 +459,21 @@ class Session:
             "faults": describe_faults(self.faults_seen),
         }
 
+    def _finish_after_error(self, kind: str, start: int, ended: str) -> None:
+        """Best effort after an error: end the log, unclamp, close the file."""
+        self._stop_drive()
+        try:
+            end = len(self.t_us)
+            if end:
+                self._finish(self._common_summary(kind, start, end, ended), self.t_us[-1])
+        except (RigError, OSError):
+            self._unclamp()
+            try:
+                self.log.close()
+            except RigError:
+                pass
+        self.console.done()
+
     def _finish(self, summary: dict, ended_at_us: int) -> dict:
         self.event("recording_ended", self.anchor.log_time_ns(ended_at_us), reason=summary["ended"], samples=summary["samples"])
         warning = self._unclamp()
@@ -505,7 +531,7 @@ class Session:
         scan = len(self.angle)
         while True:
             if self.stop.requested:
-                raise ReleaseTimeout(f"stopped before the pendulum was released; no recording written to {self.log.path}")
+                raise RecordingCancelled(f"stopped before the pendulum was released; nothing recorded, no {self.log.path} written")
             if self.clock.now() > deadline:
                 raise ReleaseTimeout(
                     f"no release detected within {config.release_timeout_s:g} s on {self.rig.info.port}: lift the "
@@ -591,22 +617,26 @@ class Session:
         )
         ended = None
         lost: RigConnectionError | None = None
-        while ended is None:
-            if self.stop.requested:
-                ended = "interrupted"
-                break
-            try:
-                self.pump()
-            except RigConnectionError as exc:
-                lost = exc
-                ended = "connection_lost"
-                break
-            recent = max(len(self.t_us) - window_n, start)
-            amplitude = self._amplitude(recent)
-            if self.t_us[-1] >= end_us:
-                ended = limit_reason
-            elif self.t_us[-1] - start_us >= window_us and amplitude < threshold:
-                ended = "decayed"
+        try:
+            while ended is None:
+                if self.stop.requested:
+                    ended = "interrupted"
+                    break
+                try:
+                    self.pump()
+                except RigConnectionError as exc:
+                    lost = exc
+                    ended = "connection_lost"
+                    break
+                recent = max(len(self.t_us) - window_n, start)
+                amplitude = self._amplitude(recent)
+                if self.t_us[-1] >= end_us:
+                    ended = limit_reason
+                elif self.t_us[-1] - start_us >= window_us and amplitude < threshold:
+                    ended = "decayed"
+        except BaseException:
+            self._finish_after_error("free_vibration", start, "error")
+            raise
         end = len(self.t_us)
         if ended == limit_reason:
             end = min(self._index_at(end_us) + 1, len(self.t_us))
@@ -667,15 +697,11 @@ class Session:
         except RigConnectionError as exc:
             lost = exc
             ended = "connection_lost"
-        except (SafetyStop, DeviceFault) as exc:
-            self._stop_drive()
-            summary = self._common_summary("drive_step", start, len(self.t_us), "safety_stop")
-            self._finish(summary, self.t_us[-1])
-            raise type(exc)(*exc.args) from None
+        except (SafetyStop, DeviceFault):
+            self._finish_after_error("drive_step", start, "safety_stop")
+            raise
         except BaseException:
-            self._stop_drive()
-            summary = self._common_summary("drive_step", start, len(self.t_us), "error")
-            self._finish(summary, self.t_us[-1])
+            self._finish_after_error("drive_step", start, "error")
             raise
         self._stop_drive()
         end = len(self.t_us)

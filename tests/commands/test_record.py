@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import signal
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -196,15 +199,17 @@ def test_drive_steps_refuse_a_cart_near_the_travel_limit(tmp_path, capsys):
     assert not (tmp_path / "d.mcap").exists()
 
 
-def test_identify_recovers_the_simulated_friction(tmp_path, capsys):
-    identify = pytest.importorskip("rig.identify")
-    out = tmp_path / "free.mcap"
-    code, _out, _err = record(capsys, "--duration", "15", "--out", out, "--json")
-    assert code == 0
-    result = identify.identify_record(load_record(out), ("coulomb",))
-    params = result.models["coulomb"].params
+def test_rig_identify_recovers_the_simulated_friction_and_drive_constant(tmp_path, capsys):
+    pytest.importorskip("rig.identify")
+    free, drive = tmp_path / "free.mcap", tmp_path / "drive.mcap"
+    assert record(capsys, "--duration", "15", "--out", free, "--json")[0] == 0
+    assert record(capsys, "--drive-step", "--out", drive, "--json")[0] == 0
+    assert main(["identify", str(free), "--models", "coulomb", "--drive", str(drive), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    params = result["models"]["coulomb"]["params"]
     assert params["c1"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values
     assert params["c2"] == pytest.approx(0.04273, rel=0.05)
+    assert result["drive"]["a"] == pytest.approx(20.0, rel=0.05)  # configs/sim.yaml drive_per_s
 
 
 def test_progress_line_at_a_terminal(tmp_path, capsys, monkeypatch):
@@ -216,3 +221,18 @@ def test_progress_line_at_a_terminal(tmp_path, capsys, monkeypatch):
     assert "\rwaiting for the release: angle +1.000" in err
     assert re.search(r"\rrecording +\d+\.\d s +\d+ samples  amplitude \d\.\d{4} rad", err)
     assert err.endswith("\r")  # the line is cleared before the summary
+
+
+def test_ctrl_c_before_the_release_unclamps_and_leaves_no_file(tmp_path, capsys, clamp_calls):
+    config = tmp_path / "record.yaml"
+    config.write_text("release_timeout_s: 60.0\nsim_hold_angle_rad: 0.05\n")  # never lifted: waits
+    out = tmp_path / "cancelled.mcap"
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        code, _out, err = record(capsys, "--record-config", config, "--out", out)
+    finally:
+        timer.cancel()
+    assert code == 130 and "stopped before the pendulum was released" in err
+    assert not out.exists() and clamp_calls == [True, False]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
