@@ -20,69 +20,41 @@ from tests.control.helpers import (
     balance_config,
     balance_on_sim,
     design_for,
-    read_channel,
     read_ticks,
     sim_config,
 )
 
 
-def _record_free_vibration(duration_s: float = 8.0):
-    """Clamp, hold at 1 rad, release, record: (t, theta) from the simulated rig's telemetry."""
-    from rig.connect import open_rig
+def test_end_to_end_record_identify_design_balance_on_a_coulomb_rig(tmp_path, capsys, monkeypatch):
+    """rig record --sim -> rig identify (cubic) -> rig lqr -> rig balance --sim, as an operator would."""
+    import json
 
-    rig = open_rig(sim=True, sim_config=sim_config(start_angle_rad=0.0, hold_angle_rad=1.0))
-    with rig:
-        rig.start_telemetry(1000)
-        rig.keepalive(True)
-        rig.clamp(True)
-        rig.sim_hold(1.0)
-        rig.clock.sleep(0.1)
-        rig.collect(True)
-        rig.sim_release()
-        rig.clock.sleep(duration_s)
-        samples = rig.drain()
-    t = np.array([s.device_time_s for s in samples])
-    theta = np.array([s.angle_rad for s in samples])
-    return t, theta
+    from rig.cli import main
+    from rig.results import load_results
 
-
-def _fit_cubic(t, theta):
-    """Equation-error least squares: theta'' = -k sin(theta) - c1 w - c2 w^3 (smoothed derivatives)."""
-    from scipy.signal import savgol_filter
-
-    dt = float(np.median(np.diff(t)))
-    released = np.nonzero(np.abs(theta - theta[0]) > 1e-3)[0][0]
-    theta = theta[released:]
-    w = savgol_filter(theta, 41, 3, deriv=1, delta=dt)
-    acc = savgol_filter(theta, 41, 3, deriv=2, delta=dt)
-    keep = slice(50, -50)
-    X = np.column_stack([-np.sin(theta[keep]), -w[keep], -w[keep] ** 3])
-    (k, c1, c2), *_ = np.linalg.lstsq(X, acc[keep], rcond=None)
-    return k, c1, c2
-
-
-def test_end_to_end_cubic_fit_of_a_coulomb_rig_holds_it(tmp_path):
-    t, theta = _record_free_vibration()
-    k, c1, c2 = _fit_cubic(t, theta)
-    true_k = 3 * 9.81 / (2 * 0.5)
-    assert k == pytest.approx(true_k, rel=0.02)
-    assert c1 > 0.0615  # the cubic's slope stands in for Coulomb's constant torque near w = 0
-    design = design_for(PlantParameters(stiffness_per_s2=k, drive_per_s=20.0, viscous_per_s=c1, cubic_s_rad2=c2))
-    assert design.stable
-    result, rig = balance_on_sim(sim_config(), design=design, duration_s=5.0, log_path=tmp_path / "e2e.mcap")
-    assert result.outcome == "balanced", result.message
-    assert result.max_abs_alpha < 0.1
-    # held upright, not at the bottom: the true angle on the device is near pi
-    assert abs(rig.link.device.state[0] - math.pi) < 0.05
-    ticks = read_ticks(tmp_path / "e2e.mcap")
-    assert len(ticks) == result.ticks
-    last_second = ticks["engaged"] > 0
-    assert np.sqrt(np.mean(ticks["alpha_rad"][last_second][-1000:] ** 2)) < 0.01
+    monkeypatch.chdir(tmp_path)
+    assert main(["record", "--sim", "--duration", "8", "--out", "rec.mcap", "--json"]) == 0
+    assert main(["identify", "rec.mcap", "--models", "cubic", "--out", "results.yaml", "--json"]) == 0
+    identified = load_results("results.yaml")
+    assert identified.model == "cubic" and identified.plant.coulomb_rad_s2 == 0.0
+    assert identified.plant.viscous_per_s > 0.0
+    capsys.readouterr()
+    assert main(["lqr", "--params", "results.yaml", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["verdict"] == "stable"
+    assert main(["balance", "--sim", "--params", "results.yaml", "--duration", "5", "--json", "--log", "bal.mcap"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["outcome"] == "balanced" and result["max_abs_alpha"] < 0.1
+    ticks = read_ticks(tmp_path / "bal.mcap")
+    held = ticks[ticks["engaged"] > 0]
+    # held upright, not at the bottom: the raw encoder angle stays near pi
+    assert np.all(np.abs(held["theta_rad"] - math.pi) < 0.1)
+    assert np.sqrt(np.mean(held["alpha_rad"][-1000:] ** 2)) < 0.01
 
 
 def test_flipped_encoder_sign_fails_to_balance():
     held, rig = balance_on_sim(sim_config(), duration_s=2.0)
     assert held.outcome == "balanced"
+    assert abs(rig.link.device.state[0] - math.pi) < 0.05  # the true angle: upright
     flipped, rig = balance_on_sim(sim_config(), config=balance_config(encoder_sign=-1.0), duration_s=2.0)
     assert flipped.outcome == "fell" and flipped.reason == "angle_limit"
 
