@@ -194,15 +194,16 @@ def run(args) -> int:
         rig = rig_from_args(args, need_port_default=True)
         try:
             sim_config = None
-            if rig.is_simulated:
+            if rig.is_simulated:  # for the hold angle; stored only when it is this process's simulator
                 sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
+            stored_sim = sim_config if args.sim else None
             log, telemetry, link = open_session_log(
                 out,
                 rig,
                 kind=kind,
                 note=args.note,
-                configs={"rig": rig_config, "record": record_config, **({"sim": sim_config} if sim_config else {})},
-                config_files={"rig": rig_config_path, "record": record_config_path, "sim": sim_config_path if sim_config else None},
+                configs={"rig": rig_config, "record": record_config, **({"sim": stored_sim} if stored_sim else {})},
+                config_files={"rig": rig_config_path, "record": record_config_path, "sim": sim_config_path if stored_sim else None},
                 overwrite=args.force,
                 flush_interval_s=record_config.flush_interval_s,
             )
@@ -498,8 +499,11 @@ class Session:
             warning = self._unclamp()
             self._discard()
             self.console.done()
-            if warning and isinstance(exc, RigError):
-                raise type(exc)(f"{exc}; {warning}") from None
+            if isinstance(exc, RigError) and exc.args:
+                notes = [] if isinstance(exc, (ReleaseTimeout, RecordingCancelled)) else ["nothing recorded"]
+                notes += [warning] if warning else []
+                if notes:
+                    exc.args = (f"{exc.args[0]}; {'; '.join(notes)}", *exc.args[1:])
             raise
         limit_s = duration_s if duration_s is not None else config.max_duration_s
         return self._record_decay(release, limit_s, "duration" if duration_s is not None else "max_duration")
