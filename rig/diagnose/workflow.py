@@ -17,15 +17,21 @@
 
    with n_e the effective sample size of the augmented fit's residuals (the fit core's
    `effective_sample_size`: correlated residuals count as fewer independent samples).
-4. Add the best candidate and refit; repeat.
+4. Add the best candidate that earns its place (each candidate is screened with a small
+   evaluation budget, `SCREEN_MAX_NFEV`; the best one is refined with `REFINE_MAX_NFEV`
+   before it is judged again), and repeat from the augmented fit.
 
 Stop rule (checked before each step, in this order):
 
 - the residual is white (Ljung-Box p > `WHITE_P`) and sigma is within `FLOOR_RATIO` of
   the noise floor (estimated from the residual's second differences): nothing is left;
-- the best candidate does not earn its place: dBIC >= -`BIC_MARGIN` (a difference of 10
-  is "very strong" evidence on Kass and Raftery's scale), or its main term is within
-  `SIGNIFICANCE` standard errors of zero or sits on a bound;
+- no candidate earns its place. To earn it, a candidate's fit must lower the BIC by more
+  than `BIC_MARGIN` (10 is "very strong" evidence on Kass and Raftery's scale), its main
+  term must be more than `SIGNIFICANCE` standard errors (inflated for correlated
+  residuals) from zero and off its bounds, and it must explain at least
+  `MATERIAL_FRACTION` of the residual variance above the noise floor (on real rigs
+  nothing is white and every term buys a little; a term that buys only a little is
+  not *the* missing effect);
 - `MAX_STEPS` effects have been added.
 
 Offset or torque bias: when the best candidate is one of the two and the other one also
@@ -88,8 +94,14 @@ SEGMENT_OVER_S = 40.0
 
 SEGMENT_S = 20.0
 
-CANDIDATE_MAX_NFEV = 60
-"""Evaluation budget of one candidate fit (it starts at the current solution)."""
+SCREEN_MAX_NFEV = 25
+"""Evaluation budget of one candidate's screening fit (it starts at the current solution)."""
+
+REFINE_MAX_NFEV = 100
+"""Evaluation budget of the refit of the candidate chosen."""
+
+MATERIAL_FRACTION = 0.1
+"""A candidate must explain this fraction of the residual variance above the noise floor."""
 
 
 @dataclass
@@ -272,7 +284,7 @@ def diagnose(
             ranking = []
             break
         say(f"step {len(steps) + 1}: sigma {current.sigma:.3g} rad; trying the candidates")
-        ranking = _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, say)
+        ranking = _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, noise, say)
         earning = [c for c in ranking if c.earns_place]
         if not earning:
             best = ranking[0] if ranking else None
@@ -313,48 +325,87 @@ def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
     return (2.0 * math.pi / period) ** 2
 
 
-def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, say) -> list[CandidateFit]:
-    """Fit every applicable candidate on top of ``current``; best (lowest dBIC) first."""
+def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None):
+    """The output-error fit of ``current`` + candidate ``c`` (None and the reason if it fails).
+
+    Started from the current solution with the candidate's terms at their fixed values
+    (and the candidate's own guesses), or from ``start`` (a previous fit of the same
+    model) when refining.
+    """
+    new_terms = tuple(term for term in c.terms if term not in current.terms)
+    fit_bounds = {**bounds, **c.bounds(speed)}
+    if start is None:
+        starts = catalogue.start_mappings(c, current.values, fixed_values, speed)
+        states = current.initial_states
+    else:
+        starts, states = [dict(start.values)], start.initial_states
+    try:
+        fit = fit_output_error(
+            t,
+            alpha,
+            current.terms + new_terms,
+            current.params,
+            starts,
+            segment_s=segment_s,
+            initial_states=states,
+            bounds=fit_bounds,
+            guess=start is None and c.name == "natural_frequency",
+            max_nfev=max_nfev,
+        )
+    except RigError as exc:
+        return None, f"fit failed: {exc}"
+    return fit, ""
+
+
+def _judge(c, fit, current, fixed_values, bounds, speed, noise) -> CandidateFit:
+    """dBIC, significance and materiality of ``fit`` (= current + ``c``), per the stop rule."""
+    new_terms = tuple(term for term in c.terms if term not in current.terms)
+    fit_bounds = {**bounds, **c.bounds(speed)}
+    n_e = max(fit.n_effective, 2.0)
+    ratio = max(fit.sigma, 1e-300) ** 2 / max(current.sigma, 1e-300) ** 2
+    delta = n_e * math.log(ratio) + len(new_terms) * math.log(n_e)
+    main = new_terms[0]
+    err = fit.stderr[main]
+    reference = current.params.stiffness_per_s2 if main == "stiffness" else fixed_values.get(main, 0.0)
+    t_ratio = abs(fit.values[main] - reference) / err if err > 0 else math.inf
+    excess = max(current.sigma**2 - noise**2, 1e-300)
+    explained = (current.sigma**2 - fit.sigma**2) / excess
+    if not delta < -BIC_MARGIN:
+        reason = f"dBIC {delta:.3g} is not below -{BIC_MARGIN:g}"
+    elif _at_bound(fit, main, fit_bounds) and main != "stiffness":
+        reason = f"{main} sits on its bound {fit.values[main]:.3g}"
+    elif not t_ratio > SIGNIFICANCE:
+        reason = f"{main} is only {t_ratio:.2g} standard errors from zero"
+    elif not explained > MATERIAL_FRACTION:
+        reason = f"it explains only {100 * explained:.2g}% of the variance above the noise floor"
+    else:
+        reason = "earns its place"
+    return CandidateFit(c, fit, delta, n_e, t_ratio, reason == "earns its place", reason)
+
+
+def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, noise, say) -> list[CandidateFit]:
+    """Screen every applicable candidate on top of ``current`` with a small evaluation
+    budget, refine the best one that earns its place with the full budget; best first."""
     results = []
     for c in catalogue.applicable(current.terms):
-        new_terms = tuple(term for term in c.terms if term not in current.terms)
-        terms = current.terms + new_terms
-        fit_bounds = {**bounds, **c.bounds(speed)}
-        starts = catalogue.start_mappings(c, current.values, fixed_values, speed)
-        try:
-            fit = fit_output_error(
-                t,
-                alpha,
-                terms,
-                current.params,
-                starts,
-                segment_s=segment_s,
-                initial_states=current.initial_states,
-                bounds=fit_bounds,
-                guess=c.name == "natural_frequency",
-                max_nfev=CANDIDATE_MAX_NFEV,
-            )
-        except RigError as exc:
-            results.append(CandidateFit(c, None, math.inf, 0.0, 0.0, False, f"fit failed: {exc}"))
+        fit, failure = _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, SCREEN_MAX_NFEV)
+        if fit is None:
+            results.append(CandidateFit(c, None, math.inf, 0.0, 0.0, False, failure))
             continue
-        n_e = max(fit.n_effective, 2.0)
-        ratio = max(fit.sigma, 1e-300) ** 2 / max(current.sigma, 1e-300) ** 2
-        delta = n_e * math.log(ratio) + len(new_terms) * math.log(n_e)
-        main = new_terms[0]
-        err = fit.stderr[main]
-        t_ratio = abs(fit.values[main] - fixed_values.get(main, 0.0)) / err if err > 0 else math.inf
-        if main == "stiffness":
-            t_ratio = abs(fit.values[main] - current.params.stiffness_per_s2) / err if err > 0 else math.inf
-        if not delta < -BIC_MARGIN:
-            reason = f"dBIC {delta:.3g} is not below -{BIC_MARGIN:g}"
-        elif _at_bound(fit, main, fit_bounds) and main != "stiffness":
-            reason = f"{main} sits on its bound {fit.values[main]:.3g}"
-        elif not t_ratio > SIGNIFICANCE:
-            reason = f"{main} is only {t_ratio:.2g} standard errors from zero"
-        else:
-            reason = "earns its place"
-        say(f"  {c.name}: sigma {fit.sigma:.4g} rad, dBIC {delta:.4g}, {reason}")
-        results.append(CandidateFit(c, fit, delta, n_e, t_ratio, reason == "earns its place", reason))
+        judged = _judge(c, fit, current, fixed_values, bounds, speed, noise)
+        say(f"  {c.name}: sigma {fit.sigma:.4g} rad, dBIC {judged.delta_bic:.4g}, {judged.reason}")
+        results.append(judged)
+    results.sort(key=lambda c: c.delta_bic)
+    for i, screened in enumerate(results):
+        if not screened.earns_place:
+            continue
+        c = screened.candidate
+        fit, _failure = _fit_candidate(
+            t, alpha, current, c, bounds, fixed_values, speed, segment_s, REFINE_MAX_NFEV, start=screened.fit
+        )
+        if fit is not None and fit.cost <= screened.fit.cost:
+            results[i] = _judge(c, fit, current, fixed_values, bounds, speed, noise)
+        break
     results.sort(key=lambda c: c.delta_bic)
     return results
 
