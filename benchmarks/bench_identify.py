@@ -6,7 +6,8 @@ starting from the paper's initial state 0.0044 rad, -1.2693 rad/s), writes it as
 times `python -m rig.cli identify FILE --length 0.5 --json` with ``--method paper`` and
 with the default method (and the default with k fitted too), each as a fresh process.
 A warm-up run first fills numba's on-disk cache, so compilation is not counted (it happens
-once per install). Prints the times, the ratio and each model's sigma and parameters.
+once per install). Prints wall-clock and CPU times (CPU is steadier on a shared machine),
+the ratios and each model's sigma and parameters.
 
     python benchmarks/bench_identify.py [--repeat N] [--skip-paper]
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
 import subprocess
 import sys
 import tempfile
@@ -47,18 +49,25 @@ def make_csv(path: Path) -> float:
     return float(np.sqrt(np.mean((measured - theta) ** 2)))
 
 
-def run(csv: Path, *extra: str) -> tuple[float, dict]:
+def run(csv: Path, *extra: str) -> tuple[float, dict, float]:
+    """(wall-clock s, the JSON result, CPU s of the child) of one whole `rig identify`."""
     command = [sys.executable, "-m", "rig.cli", "identify", str(csv), "--json", *extra]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     elapsed = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         sys.exit(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr}")
-    return elapsed, json.loads(done.stdout)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return elapsed, json.loads(done.stdout), cpu
 
 
-def describe(label: str, seconds: float, result: dict) -> None:
-    print(f"{label}: {seconds:.2f} s  k = {result['k']:.5g}  omega0 = {result['initial_conditions']['omega0']:.5g}")
+def describe(label: str, seconds: float, result: dict, cpu: float) -> None:
+    print(
+        f"{label}: {seconds:.2f} s wall, {cpu:.2f} s CPU  k = {result['k']:.5g}  "
+        f"omega0 = {result['initial_conditions']['omega0']:.5g}"
+    )
     for name, model in result["models"].items():
         params = ", ".join(f"{k} = {v:.5g}" for k, v in model["params"].items())
         print(f"    {name:8} sigma = {model['sigma']:.4g} rad   {params}")
@@ -82,8 +91,14 @@ def main() -> int:
             return 0
         paper = run(csv, "--length", "0.5", "--method", "paper")
         describe("paper's procedure, --length 0.5", *paper)
-        print(f"speed-up (whole processes, three models, --length 0.5): {paper[0] / ours[0]:.1f}x")
-        print(f"speed-up against the default with k fitted too: {paper[0] / fitted_k[0]:.1f}x")
+        print(
+            f"speed-up (whole processes, three models, --length 0.5): {paper[0] / ours[0]:.1f}x wall, "
+            f"{paper[2] / ours[2]:.1f}x CPU"
+        )
+        print(
+            f"speed-up against the default with k fitted too: {paper[0] / fitted_k[0]:.1f}x wall, "
+            f"{paper[2] / fitted_k[2]:.1f}x CPU"
+        )
         for name in ours[1]["models"]:
             s_ours, s_paper = ours[1]["models"][name]["sigma"], paper[1]["models"][name]["sigma"]
             print(f"sigma {name}: ours {s_ours:.4g} rad, paper {s_paper:.4g} rad ({s_ours / s_paper:.3f}x)")

@@ -5,8 +5,8 @@ paper's models, linear (5) c1 w, Coulomb (6) c1 w + c2 sgn w, cubic (7) c1 w + c
 with the stiffness k fitted too unless a length fixes it (k = 3g/2l):
 
 - ``method="default"``: `rig.identify.fit.fit_output_error` with the initial state fitted,
-  event-located Coulomb switching, equation-error starts plus the linear model's result
-  as a second start, bounds c1, Coulomb c2 >= 0 (cubic c2 free), multiple shooting over
+  event-located Coulomb switching, an equation-error start (and the linear model's result
+  as a second start whenever a two-term model ends above the linear model's cost), bounds c1, Coulomb c2 >= 0 (cubic c2 free), multiple shooting over
   segments of `SEGMENT_S` for records longer than `LONG_RECORD_S`.
 - ``method="paper"``: `rig.identify.paper.fit_paper`, the paper's procedure as written.
 
@@ -217,17 +217,22 @@ def _fit_models(pieces_t, pieces_alpha, models, stiffness, segment_s, progress=N
     fixed = {"stiffness": stiffness if stiffness is not None else 1.0}
     results: dict[str, ModelResult] = {}
     linear_start = None
+    linear_fit = None
     order = sorted(models, key=lambda m: m != "linear")
     for name in order:
         if progress:
             progress(f"fitting the {name} model")
         started = time.perf_counter()
         terms = MODELS[name] if stiffness is not None else ("stiffness", *MODELS[name])
-        starts = []
-        if linear_start is not None and name != "linear":
-            starts.append({**linear_start, MODELS[name][1]: 0.0})
-        fit = fit_output_error(pieces_t, pieces_alpha, terms, fixed, starts or None, segment_s=segment_s)
+        fit = fit_output_error(pieces_t, pieces_alpha, terms, fixed, segment_s=segment_s)
+        if linear_fit is not None and name != "linear" and fit.cost > linear_fit.cost:
+            # Both models contain the linear one, so a higher cost is a wrong local
+            # minimum: start again from the linear result (c2 = 0) and keep the better.
+            start = {**linear_start, MODELS[name][1]: 0.0}
+            retry = fit_output_error(pieces_t, pieces_alpha, terms, fixed, start, segment_s=segment_s, guess=False)
+            fit = retry if retry.cost < fit.cost else fit
         if name == "linear":
+            linear_fit = fit
             linear_start = {"viscous": fit.values["viscous"]}
             if stiffness is None:
                 linear_start["stiffness"] = fit.values["stiffness"]

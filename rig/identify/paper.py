@@ -3,13 +3,14 @@
 Per model: the initial angle and velocity from a straight-line fit over the first 0.1 s
 of the window (kept fixed afterwards); eq. (3) solved with SciPy's ``solve_ivp`` (RK45,
 max_step 1e-3 s) with a bare sgn() inside the right-hand side (`rig.plant.friction`, whose
-sgn(0) = 0); ``curve_fit`` adjusting the friction coefficients from its default start
-(all ones) to minimise sigma, eq. (4). The right-hand side is the plant's own functions
+sgn(0) = 0); ``curve_fit`` adjusting the friction coefficients to minimise sigma, eq. (4). The right-hand side is the plant's own functions
 (`driving_acceleration`, `friction`), not a copy of the equation.
 
-Two things the paper does not say, filled in here and nowhere else: without a given
-length the stiffness k is fitted too, starting from (2 pi / period)^2 of the window; and
-the Jacobian-based standard errors are curve_fit's.
+Three things the paper does not say, filled in here and nowhere else: curve_fit starts
+every friction coefficient at `START_COEFFICIENT` = 0.1 (an order-of-magnitude guess;
+curve_fit's own default of 1 is a heavily damped pendulum, from which it wanders for
+hundreds of simulations); without a given length the stiffness k is fitted too, starting
+from (2 pi / period)^2 of the window; the standard errors are curve_fit's.
 
 Known weaknesses (kept on purpose, this is the reference to beat): the 0.1 s linear fit
 biases the initial velocity low; sgn() inside adaptive RK45 makes the cost rough, so on
@@ -32,6 +33,9 @@ from rig.errors import ModelError
 
 INITIAL_FIT_S = 0.1
 """Length of the paper's straight-line fit for the initial state, s."""
+
+START_COEFFICIENT = 0.1
+"""curve_fit's starting value for every friction coefficient."""
 
 
 @dataclass
@@ -91,7 +95,7 @@ def fit_paper(
     state = initial_state_linear_fit(t, alpha)
     names = tuple(terms) if stiffness is not None else ("stiffness", *terms)
     base = plant.PlantParameters(stiffness_per_s2=stiffness or 1.0).vector()
-    p0 = np.ones(len(names))
+    p0 = np.full(len(names), START_COEFFICIENT)
     if stiffness is None:
         p0[0] = (2 * math.pi / dominant_period(t, alpha)) ** 2
     index = [TERMS[n] for n in names]
