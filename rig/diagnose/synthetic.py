@@ -62,13 +62,16 @@ def hidden_effect_record(
     omega0_rad_s: float = 0.0,
     noise_rad: float = 5e-4,
     counts_per_turn: int = 16384,
+    rest_s: float = 0.0,
     seed: int = 0,
     source: str = "<synthetic>",
 ) -> Record:
     """A free vibration of ``params`` from (theta0, omega0), as the encoder would record it.
 
     The true angle plus the plant's angle offset, plus white noise (``noise_rad`` standard
-    deviation), rounded to 2 pi / ``counts_per_turn``; t from 0 at ``rate_hz``.
+    deviation), rounded to 2 pi / ``counts_per_turn``; t from 0 at ``rate_hz``. With
+    ``rest_s`` > 0 the bar is first held still at theta0 for that long (the release is
+    at t = rest_s), as a real log starts.
     """
     if not duration_s > 0 or not rate_hz > 0 or not counts_per_turn > 0:
         raise UsageError(
@@ -82,6 +85,11 @@ def hidden_effect_record(
     t = np.arange(n) / rate_hz
     substeps = max(1, int(math.ceil(1.0 / (rate_hz * SIMULATION_STEP_S) - 1e-9)))
     theta = plant.simulate_clamped(t, theta0_rad, omega0_rad_s, params.vector(), substeps)
+    if rest_s > 0:
+        held = np.full(int(round(rest_s * rate_hz)), theta0_rad)
+        theta = np.concatenate([held, theta])
+        n = theta.shape[0]
+        t = np.arange(n) / rate_hz
     quantum = 2.0 * math.pi / counts_per_turn
     measured = theta + params.angle_offset_rad + rng.normal(0.0, noise_rad, n)
     return Record(t=t, alpha=np.round(measured / quantum) * quantum, source=source)

@@ -128,3 +128,11 @@ def test_sweep_coulomb_and_nulls(seed, rate):
             seed=100 + seed,
         )
         assert diagnose(record).effects == list(effects)
+
+
+def test_release_found_after_a_rest():
+    params = with_effects(base_plant(0.45), "coulomb")
+    record = hidden_effect_record(params, rate_hz=500, duration_s=6, theta0_rad=0.9, rest_s=1.5, seed=31)
+    diagnosis = diagnose(record)
+    assert abs(diagnosis.window.start_s - 1.5) < 0.05
+    assert diagnosis.effects == ["coulomb"]

@@ -1,0 +1,87 @@
+"""`rig diagnose` end to end: JSON, report, results file, and one-line errors (exit 2)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rig.cli import main
+from rig.diagnose.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
+from rig.results import load_results
+
+
+@pytest.fixture(scope="module")
+def coulomb_csv(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "release.csv"
+    record = hidden_effect_record(
+        with_effects(base_plant(0.5), "coulomb"), rate_hz=250, duration_s=6, theta0_rad=0.9, noise_rad=3e-4, seed=40
+    )
+    record_to_csv(record, path)
+    return path
+
+
+def test_json_report_and_results_file(coulomb_csv, tmp_path, capsys):
+    report_dir = tmp_path / "report"
+    out = tmp_path / "results.yaml"
+    code = main(["diagnose", str(coulomb_csv), "--report", str(report_dir), "--out", str(out), "--json"])
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["start_model"] == "linear"
+    assert [s["effect"] for s in result["steps"]] == ["coulomb"]
+    assert result["sigma_final"] < result["sigma_start"]
+    assert result["report"] == str(report_dir / "report.md")
+    text = (report_dir / "report.md").read_text()
+    assert "## Step 1: coulomb" in text
+    for png in ("sigma.png", "envelope.png", "torque.png", "fit_step_1.png"):
+        assert (report_dir / png).stat().st_size > 1000
+        assert f"]({png})" in text
+    loaded = load_results(out)
+    assert loaded.model == "linear+coulomb"
+    assert abs(loaded.plant.coulomb_rad_s2 - 0.04) < 0.01
+    assert loaded.plant.length_m is None and loaded.plant.stiffness_per_s2 > 0
+    assert loaded.sources == [str(coulomb_csv)]
+
+
+def test_length_fixes_the_stiffness_in_the_results(coulomb_csv, tmp_path, capsys):
+    out = tmp_path / "results.yaml"
+    assert main(["diagnose", str(coulomb_csv), "--model", "coulomb", "--length", "0.5", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "nothing is missing" in text
+    loaded = load_results(out)
+    assert loaded.plant.length_m == 0.5 and loaded.plant.stiffness_per_s2 is None
+    assert loaded.model == "coulomb"
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (None, "no such recording"),
+        ("time,angle\n0,1\n", "missing column"),
+        ("t,alpha\n" + "".join(f"{i * 0.01},0.5\n" for i in range(100)), "no motion"),
+        ("t,alpha\n" + "".join(f"{i * 0.01},{'nan' if i == 7 else 0.1 * i}\n" for i in range(100)), "NaN"),
+    ],
+    ids=["missing-file", "no-columns", "no-motion", "nan"],
+)
+def test_bad_recordings_fail_with_one_line(tmp_path, capsys, content, match):
+    path = tmp_path / "bad.csv"
+    if content is not None:
+        path.write_text(content)
+    assert main(["diagnose", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rig: error: ") and "\n" not in err
+    assert match in err and str(path) in err
+
+
+@pytest.mark.parametrize("length", ["0", "-0.3", "nan"])
+def test_bad_length_is_a_usage_error(coulomb_csv, capsys, length):
+    assert main(["diagnose", str(coulomb_csv), "--length", length]) == 2
+    err = capsys.readouterr().err
+    assert "--length" in err and err.count("\n") == 1
+
+
+def test_unwritable_report_directory(coulomb_csv, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["diagnose", str(coulomb_csv), "--report", str(blocker / "sub")]) == 2
+    assert "--report" in capsys.readouterr().err
