@@ -76,7 +76,7 @@ def _log_path(args, config) -> Path:
 
 
 def run(args) -> int:
-    from rig.commands.lqr import design_from_args
+    from rig.commands.lqr import design_from_args, loop_verdict
     from rig.control.faults import parse_fault
     from rig.control.loop import run_balance
     from rig.control.ticklog import McapTickLog
@@ -87,8 +87,10 @@ def run(args) -> int:
     if not args.sim and not args.port and args.start_angle is not None:
         raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
     design, config, _source = design_from_args(args)
-    if not design.stable:
-        raise UsageError(f"the design at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change Q/R or the rate")
+    if not loop_verdict(design, config)[0]:
+        raise UsageError(
+            f"the loop at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change design.q/r, velocity_filter_hz or the rate"
+        )
 
     rig_config = configuration.load(args.config, RigConfig, default_name="rig")
     sim_config = None

@@ -4,7 +4,9 @@ Linearises the plant at upright on the cubic friction model (from ``--params``, 
 identifier's results file, or the balance config's nominal plant), designs the
 continuous LQR and the discrete one (zero-order hold at the loop rate, one-sample
 delay as an extra state), and prints A, B, the gains, the closed-loop eigenvalues with a
-plain verdict, and the delay margin. ``--json`` prints one object instead.
+plain verdict, and the delay margin; then the eigenvalues of the loop as it runs, with
+the alpha' estimate (a filtered difference) in it. The verdict is STABLE only when both
+the state-feedback design and that loop are. ``--json`` prints one object instead.
 
 Failure modes: `UsageError` for a missing params file or a bad rate; `ModelError` when
 the plant cannot be linearised (Coulomb friction: identify the cubic model) or the LQR
@@ -65,9 +67,20 @@ def design_from_args(args):
     return design_lqr(params, config.rate_hz, config.design.q, config.design.r), config, source
 
 
-def design_summary(design, source: str) -> dict:
-    """The JSON form of a design."""
+def loop_verdict(design, config) -> tuple[bool, np.ndarray]:
+    """(stable, z-eigenvalues) of the loop as it runs: design plus the alpha' filter."""
+    from rig.control.design import estimator_loop_eigenvalues
+
+    eig = estimator_loop_eigenvalues(design, config.velocity_filter_hz)
+    return design.stable and bool(np.all(np.abs(eig) < 1.0)), eig
+
+
+def design_summary(design, source: str, config) -> dict:
+    """The JSON form of a design (and of the loop with its estimator)."""
+    from rig.control.design import z_to_s
+
     p = design.params
+    stable, loop_eig = loop_verdict(design, config)
     return {
         "params": source,
         "plant": {
@@ -90,8 +103,12 @@ def design_summary(design, source: str) -> dict:
         "eigenvalues_discrete_z": _complex_list(design.eig_discrete),
         "eigenvalues_discrete_s": _complex_list(design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]),
         "slowest_decay_per_s": design.slowest_decay_per_s,
-        "stable": design.stable,
-        "verdict": design.verdict,
+        "velocity_filter_hz": config.velocity_filter_hz,
+        "eigenvalues_with_estimator_z": _complex_list(loop_eig),
+        "eigenvalues_with_estimator_s": _complex_list(z_to_s(loop_eig, design.period_s)),
+        "stable_state_feedback": design.stable,
+        "stable": stable,
+        "verdict": "stable" if stable else "unstable",
         "delay_margin_s": _finite(design.delay_margin_s),
         "delay_margin_samples": _finite(design.delay_margin_s * design.rate_hz),
         "delay_margin_continuous_s": _finite(design.delay_margin_continuous_s),
@@ -107,10 +124,13 @@ def _eig(values) -> str:
 
 
 def run(args) -> int:
-    design, _config, source = design_from_args(args)
+    from rig.control.design import z_to_s
+
+    design, config, source = design_from_args(args)
+    stable, loop_eig = loop_verdict(design, config)
     if args.json:
-        print(json.dumps(design_summary(design, source)))
-        return 0 if design.stable else 1
+        print(json.dumps(design_summary(design, source, config)))
+        return 0 if stable else 1
     p = design.params
     s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
     print(f"plant from {source}")
@@ -131,5 +151,8 @@ def run(args) -> int:
     print(f"  as ln(z)/T (1/s): {_eig(s_eig)}")
     print(f"  slowest mode decays at {design.slowest_decay_per_s:.3f} 1/s")
     print(f"  delay margin {design.delay_margin_s * 1e3:.1f} ms ({design.delay_margin_s * design.rate_hz:.1f} samples) beyond the one modelled")
-    print(f"verdict: {design.verdict.upper()}")
-    return 0 if design.stable else 1
+    print(f"with the estimator (alpha' by a {config.velocity_filter_hz:g} Hz filtered difference), the loop as it runs:")
+    print(f"  eigenvalues as ln(z)/T (1/s): {_eig(sorted(z_to_s(loop_eig, design.period_s), key=lambda v: -v.real)[:4])} (slowest four)")
+    print(f"  largest |z| {float(np.max(np.abs(loop_eig))):.5f}")
+    print(f"verdict: {'STABLE' if stable else 'UNSTABLE'}")
+    return 0 if stable else 1

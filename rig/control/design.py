@@ -14,7 +14,12 @@ model's slope c1 is the only friction that enters) and returns a `Design` with:
   plain stable/unstable verdict (all |z| < 1, and all Re(s) < 0 for the continuous one);
 - the delay margin: the extra pure delay (s) the loop tolerates before it goes unstable,
   min over gain crossovers of phase margin / crossover frequency of the loop broken at
-  the input, L = K (sI - A)^-1 B (continuous) or K_d (zI - A_a)^-1 B_a (discrete).
+  the input, L = K (sI - A)^-1 B (continuous) or K_d (zI - A_a)^-1 B_a (discrete);
+- `estimator_loop_eigenvalues`: the loop as it really runs, with the balance loop's
+  filtered-difference estimate of alpha' (`rig.control.estimator`) in it. The margin at
+  the input says nothing about lag in one measurement: with this design a corner below
+  about 21 Hz makes a 10 Hz mode unstable (predicted here, seen in simulation), so the
+  verdict of `rig lqr` and `rig balance` covers this loop too.
 
 python-control is imported lazily here (it takes seconds to import), never at CLI import.
 
@@ -226,3 +231,43 @@ def closed_loop_eigenvalues(design: Design, true_params: PlantParameters) -> np.
     Ad, Bd = zoh(A, B, design.period_s)
     Aa, Ba = augment_delay(Ad, Bd)
     return np.linalg.eigvals(Aa - Ba @ design.K_discrete)
+
+
+def estimator_loop_eigenvalues(design: Design, velocity_filter_hz: float) -> np.ndarray:
+    """z-plane eigenvalues of the discrete loop with the filtered-difference alpha' estimate.
+
+    The loop state is [x, x', alpha, alpha', u_prev, alpha_prev, w_prev]: the estimator
+    keeps the previous angle and its previous estimate w, and each tick forms
+    w_k = (1 - g) w_{k-1} + (g/T)(alpha_k - alpha_{k-1}), g = T / (tau + T),
+    tau = 1 / (2 pi f_c); the controller uses w_k in place of alpha'. Samples are taken at
+    the loop period and x' is the drive's own measurement, as on the simulated rig.
+    """
+    if not velocity_filter_hz > 0:
+        raise UsageError(f"velocity_filter_hz must be positive, got {velocity_filter_hz!r}")
+    T = design.period_s
+    tau = 1.0 / (2.0 * math.pi * velocity_filter_hz)
+    g = T / (tau + T)
+    n = 7
+    estimate = np.zeros(n)  # w_k as a row acting on the loop state
+    estimate[2] = g / T
+    estimate[5] = -g / T
+    estimate[6] = 1.0 - g
+    k = np.asarray(design.K_discrete, dtype=float).ravel()
+    command = np.zeros(n)  # u_k = -command @ s_k
+    command[:3] = k[:3]
+    command += k[3] * estimate
+    command[4] += k[4]
+    M = np.zeros((n, n))
+    M[:4, :4] = design.Ad
+    M[:4, 4] = design.Bd.ravel()
+    M[4, :] = -command
+    M[5, 2] = 1.0
+    M[6, :] = estimate
+    return np.linalg.eigvals(M)
+
+
+def z_to_s(eigenvalues: np.ndarray, period_s: float) -> np.ndarray:
+    """ln(z)/T in 1/s for the nonzero z (pure-delay poles at z = 0 are left out)."""
+    z = np.asarray(eigenvalues).astype(complex)
+    return np.log(z[np.abs(z) > 1e-9]) / period_s
+

@@ -11,8 +11,13 @@ Why: the design model is the cubic-friction linearisation while the real frictio
 Coulomb (and the +-20 % sweep changes a, l and c1): an observer would build exactly those
 model errors into the velocity it feeds back, whereas a difference only knows the
 sensor. With a 14-bit encoder, 2e-4 rad of noise and a 1 ms sample, the raw difference is
-noisy (about 0.3 rad/s); a 40 Hz corner brings that to a few hundredths of a rad/s at a
-lag of 4 ms, an order below the design's delay margin. Device timestamps make repeated
+noisy (about 0.3 rad/s); a 40 Hz corner brings that to 0.05 rad/s (0.12 m/s of command
+noise through the design's gain) at a lag of 4 ms. The corner cannot go much lower: lag
+in the alpha' channel is not covered by the input delay margin, and below about 21 Hz
+the loop with this design oscillates at about 10 Hz (`rig.control.design.
+estimator_loop_eigenvalues` predicts it, the simulated rig shows it, `rig lqr` checks
+it). An observer would cut the noise further at the price of the model errors above;
+it is the next step if the drive complains about the command noise. Device timestamps make repeated
 samples (loop faster than telemetry) and dropped samples harmless: nothing is differenced
 twice, and a gap is divided by its true length.
 

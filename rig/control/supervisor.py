@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from firmware_protocol.messages import Fault
 from rig.control.config import SupervisorConfig
+from rig.driver.protocol_rig import describe_faults
 from rig.errors import RigError
 
 ANGLE_LIMIT = "angle_limit"
@@ -86,8 +87,6 @@ class Supervisor:
         if sample.faults:
             if sample.faults & Fault.TRAVEL_LIMIT:
                 return Stop(TRAVEL_LIMIT, f"the device latched its travel-limit fault at x = {sample.cart_position_m:+.3f} m")
-            from rig.driver.protocol_rig import describe_faults
-
             return Stop(DEVICE_FAULT, f"the device latched a fault: {describe_faults(int(sample.faults))}")
         x = sample.cart_position_m
         if x < self.low_m or x > self.high_m:

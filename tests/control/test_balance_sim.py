@@ -129,31 +129,38 @@ def _slow_mode_seen(ticks, design, window):
     return complex(real, abs(imag))
 
 
-def test_eigenvalues_from_rig_lqr_agree_with_the_decay_in_simulation(tmp_path, capsys):
+def _lqr_json(capsys, *argv):
     import json
 
     from rig.cli import main
 
-    assert main(["lqr", "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    slowest = max((complex(e["re"], abs(e["im"])) for e in summary["eigenvalues_discrete_s"]), key=lambda s: s.real)
+    code = main(["lqr", "--json", *argv])
+    return code, json.loads(capsys.readouterr().out)
+
+
+def _plant_of(summary) -> PlantParameters:
     plant = summary["plant"]
-    design = design_for(
-        PlantParameters(
-            stiffness_per_s2=plant["stiffness_per_s2"],
-            drive_per_s=plant["drive_per_s"],
-            viscous_per_s=plant["viscous_per_s"],
-            cubic_s_rad2=plant["cubic_s_rad2"],
-        )
+    return PlantParameters(
+        stiffness_per_s2=plant["stiffness_per_s2"],
+        drive_per_s=plant["drive_per_s"],
+        viscous_per_s=plant["viscous_per_s"],
+        cubic_s_rad2=plant["cubic_s_rad2"],
     )
+
+
+def test_eigenvalues_from_rig_lqr_agree_with_the_decay_in_simulation(tmp_path, capsys):
+    code, summary = _lqr_json(capsys)
+    assert code == 0
+    slowest = max((complex(e["re"], abs(e["im"])) for e in summary["eigenvalues_with_estimator_s"]), key=lambda s: s.real)
+    design = design_for(_plant_of(summary))
     # A noise-free, finely resolved rig whose friction is the design's own linear model.
-    # What the design leaves out (the 40 Hz velocity filter, a delay below one sample)
-    # moves this well-damped pair by about 10 %.
+    # The prediction assumes a full sample of delay; the in-process rig acts within a
+    # quarter of one, so the loop it shows is a little different (about 8 % here).
     exact = sim_config(angle_noise_rad=0.0, counts_per_turn=1 << 24, plant_viscous_per_s=design.params.viscous_per_s, plant_coulomb_rad_s2=0.0)
     _result, _rig = balance_on_sim(exact, design=design, duration_s=3.0, log_path=tmp_path / "exact.mcap")
     seen = _slow_mode_seen(read_ticks(tmp_path / "exact.mcap"), design, (0.5, 2.5))
-    assert abs(seen - slowest) < 0.15 * abs(slowest)
-    assert -seen.real == pytest.approx(-slowest.real, rel=0.1)
+    assert abs(seen - slowest) < 0.12 * abs(slowest)
+    assert -seen.real == pytest.approx(-slowest.real, rel=0.12)
     # The Coulomb rig the design is meant for: the same decay while the amplitude is well
     # above the friction's dead band (c2/k, about 1.5 mrad); below it stick-slip takes over.
     _result, _rig = balance_on_sim(
@@ -164,3 +171,24 @@ def test_eigenvalues_from_rig_lqr_agree_with_the_decay_in_simulation(tmp_path, c
     )
     seen = _slow_mode_seen(read_ticks(tmp_path / "coulomb.mcap"), design, (0.3, 1.0))
     assert -seen.real == pytest.approx(-slowest.real, rel=0.2)
+
+
+def test_a_too_slow_velocity_filter_is_predicted_unstable_and_is(tmp_path, capsys):
+    config = tmp_path / "slow.yaml"
+    config.write_text("velocity_filter_hz: 15.0\n")
+    code, summary = _lqr_json(capsys, "--balance-config", str(config))
+    assert code == 1 and summary["verdict"] == "unstable" and summary["stable_state_feedback"] is True
+    growing = max((complex(e["re"], abs(e["im"])) for e in summary["eigenvalues_with_estimator_s"]), key=lambda s: s.real)
+    assert growing.real > 0
+    exact = sim_config(plant_viscous_per_s=0.2107, plant_coulomb_rad_s2=0.0)
+    for corner, oscillating in ((15.0, True), (40.0, False)):
+        _result, _rig = balance_on_sim(
+            exact, config=balance_config(velocity_filter_hz=corner), duration_s=3.0, log_path=tmp_path / f"f{corner:g}.mcap"
+        )
+        ticks = read_ticks(tmp_path / f"f{corner:g}.mcap")
+        late = ticks["est_alpha_dot_rad_s"][-1000:]
+        assert (late.std() > 0.3) == oscillating, (corner, late.std())
+        if oscillating:  # at the predicted frequency
+            spectrum = np.abs(np.fft.rfft(late - late.mean()))
+            peak = np.fft.rfftfreq(late.size, 1e-3)[int(np.argmax(spectrum))] * 2 * math.pi
+            assert peak == pytest.approx(abs(growing.imag), rel=0.2)

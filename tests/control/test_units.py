@@ -112,3 +112,25 @@ def test_config_rejects_nonsense(tmp_path):
     with pytest.raises(ConfigError, match="4 weights"):
         load_balance_config(path)
     assert load_balance_config(None) == BalanceConfig()  # the shipped YAML mirrors the defaults
+
+
+def test_realtime_session_asks_notes_and_restores():
+    import gc
+    import os
+
+    from rig.control.config import RealtimeConfig
+    from rig.control.realtime import RealtimeSession
+
+    policy = os.sched_getscheduler(0)
+    was_enabled = gc.isenabled()
+    with RealtimeSession(RealtimeConfig(fifo_priority=10, lock_memory=False)) as session:
+        assert not gc.isenabled()
+        if session.fifo:
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        else:
+            assert any("SCHED_FIFO refused" in note for note in session.notes)
+    assert os.sched_getscheduler(0) == policy
+    assert gc.isenabled() == was_enabled
+    with RealtimeSession(RealtimeConfig(fifo_priority=0, lock_memory=False)) as session:
+        assert os.sched_getscheduler(0) == policy
+    assert any("SCHED_FIFO not requested" in note for note in session.notes)
