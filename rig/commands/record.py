@@ -563,8 +563,10 @@ class Session:
                 if abs(a - held) <= config.release_drop_rad:
                     continue
                 if abs(a) < abs(held):
-                    return self._released(j, held, held_from, still_n, rpc)
-                held = None  # lifted further: wait until it is held still again
+                    release = self._released(j, held, held_from, still_n, rpc)
+                    if release is not None:
+                        return release
+                held = None  # lifted further, or lowered by hand: wait until it is held still again
                 lifted_at = j
             scan = len(angle)
             if simulated and held is not None and not released_by_sim:
@@ -572,11 +574,16 @@ class Session:
                     self.rig.sim_release()
                     released_by_sim = True
 
-    def _released(self, trigger: int, held: float, held_from: int, still_n: int, radians_per_count: float) -> dict:
+    def _released(self, trigger: int, held: float, held_from: int, still_n: int, radians_per_count: float) -> dict | None:
         """The release: walk back from the trigger to the last sample at the held level.
 
         The noise is measured over the still window that established the hold (the
         sample-to-sample differences, so a slow drift of the operator's hand does not count).
+        A fall that took longer than ``still_window_s`` to drop ``release_drop_rad`` is a
+        hand lowering the bar, not gravity (a bar released at 0.1 rad drops that far in
+        about 0.12 s): None. With a shaky hand the start is uncertain by about a quarter of
+        the tremor period; the identifier fits the initial state, so a start a few
+        milliseconds late costs nothing.
         """
         angle = self.angle
         before = np.asarray(angle[held_from : held_from + still_n])
@@ -584,8 +591,10 @@ class Session:
         noise = max(noise, radians_per_count / math.sqrt(12.0))
         tolerance = max(4.0 * noise, 2.0 * radians_per_count)
         k = trigger
-        while k > 0 and abs(angle[k - 1] - held) > tolerance:
+        while k > held_from and abs(angle[k - 1] - held) > tolerance:
             k -= 1
+        if (self.t_us[trigger] - self.t_us[k]) * 1e-6 > self.config.still_window_s:
+            return None
         release = {
             "index": k,
             "device_time_us": self.t_us[k],
