@@ -117,7 +117,7 @@ def _summarise(step: Step) -> str:
     if not isinstance(d, dict):
         return "done"
     if step.name.startswith("record"):
-        return f"{d.get('samples')} samples at {d.get('rate_hz')} Hz, {d.get('duration_s', 0):.1f} s -> {d.get('path')}"
+        return f"{d.get('samples')} samples at {d.get('rate_hz', 0):.0f} Hz, {d.get('duration_s', 0):.1f} s -> {d.get('path')}"
     if step.name == "identify":
         models = d.get("models", {})
         parts = []
@@ -133,7 +133,10 @@ def _summarise(step: Step) -> str:
             head += f"drive a {drive['a']:.3g} 1/s; "
         return head + "; ".join(parts)
     if step.name == "lqr":
-        return f"K = {d.get('K')}, {d.get('verdict', '')}"
+        gain = ", ".join(f"{g:+.3g}" for g in (d.get("K_discrete") or [])[:4])
+        margin = d.get("delay_margin_s")
+        margin_text = f", delay margin {margin * 1e3:.0f} ms" if isinstance(margin, (int, float)) else ""
+        return f"K = [{gain}] at {d.get('rate_hz', 0):.0f} Hz, {d.get('verdict', '?')}, slowest mode {d.get('slowest_decay_per_s', 0):.2f} 1/s{margin_text}"
     if step.name == "balance":
         return (f"{d.get('outcome')} ({d.get('reason')}), {d.get('achieved_hz', 0):.0f} Hz, "
                 f"max |alpha| {d.get('max_abs_alpha', 0):.3f} rad, max |x| {d.get('max_abs_x', 0):.3f} m")
@@ -151,6 +154,16 @@ def run(args) -> int:
     except OSError as exc:
         raise UsageError(f"cannot create {out}: {exc.strerror}") from None
     steps = _steps(out, args.balance_seconds)
+    if not args.json:
+        from rig import config as configuration
+        from rig.config import SimConfig
+
+        truth = configuration.load(None, SimConfig, default_name="sim").plant
+        print(
+            f"rig demo: the pipeline on the simulated rig (true plant: l {truth.length_m} m, a {truth.drive_per_s:g} 1/s, "
+            f"c1 {truth.viscous_per_s:g}, Coulomb c2 {truth.coulomb_rad_s2:g}), into {out}/",
+            flush=True,
+        )
     by_name = {s.name: s for s in steps}
     for step in steps:
         blocked = [n for n in step.needs if by_name[n].outcome != "ok"]
@@ -158,11 +171,13 @@ def run(args) -> int:
             step.outcome = "skipped"
             step.summary = f"needs {', '.join(blocked)}"
         else:
-            if not args.json:
-                print(f"[demo] {step.name} ...", file=sys.stderr, flush=True)
+            if not args.json and sys.stderr.isatty():
+                print(f"  {step.name} ...", end="\r", file=sys.stderr, flush=True)
             _run_step(step)
         if not args.json:
-            print(f"[demo] {step.name:<20} {step.outcome:<9} {step.summary}", file=sys.stderr, flush=True)
+            if sys.stderr.isatty():
+                print(" " * 40, end="\r", file=sys.stderr, flush=True)
+            print(f"  {step.name:<20} {step.outcome:<9} {step.summary}", flush=True)
     ok = not any(s.outcome == "failed" for s in steps)
     complete = all(s.outcome == "ok" for s in steps)
     if args.json:
@@ -171,9 +186,7 @@ def run(args) -> int:
             for s in steps
         ]}))
     else:
-        print(f"\nrig demo: {'every step ran' if complete else ('what exists ran' if ok else 'a step failed')}; files in {out}/")
-        for s in steps:
-            print(f"  {s.name:<20} {s.outcome:<9} {s.summary}")
+        print(f"rig demo: {'every step ran' if complete else ('what exists ran' if ok else 'a step failed')}; files in {out}/")
         missing = [s.name for s in steps if s.outcome == "not built"]
         if missing:
             print(f"  (not built yet: {', '.join(missing)}; the steps after them were skipped)")
