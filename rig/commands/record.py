@@ -362,10 +362,9 @@ class Session:
         self.faults_seen = 0
         self.dropped = 0
         self.clamped = False
-        self.phase = "starting"
         self._next_poll = 0.0
         self._next_link_us = 0
-        self._progress_text = ""
+        self._progress_text = None
 
     # -- plumbing ------------------------------------------------------------------
     def start(self) -> None:
@@ -524,7 +523,6 @@ class Session:
                 f"cart clamped. Lift the pendulum (more than {config.lift_threshold_rad:g} rad, e.g. to 1 rad), hold it still, "
                 f"and let go; waiting up to {config.release_timeout_s:g} s (Ctrl-C to cancel)"
             )
-        self.phase = "waiting for the release"
         self._progress_text = lambda: f"waiting for the release: angle {self.angle[-1]:+.3f} rad"
         deadline = self.clock.now() + config.release_timeout_s
         lifted_at: int | None = None
@@ -623,7 +621,6 @@ class Session:
         window_n = max(int(config.decay_window_s * self.rate_hz), 2)
         threshold = max(config.end_noise_factor * release["noise_rad"], config.end_min_counts * self.rig.info.radians_per_count)
         amplitude = abs(release["angle_rad"])
-        self.phase = "recording"
         self._progress_text = lambda: (
             f"recording {(self.t_us[-1] - start_us) * 1e-6:6.1f} s  {len(self.t_us) - start:7d} samples  "
             f"amplitude {amplitude:.4f} rad"
@@ -688,7 +685,6 @@ class Session:
             self.console.done()
             raise
         v, step_s = steps_config.velocity_m_s, steps_config.step_s
-        self.phase = "drive steps"
         command = 0.0
         self._progress_text = lambda: f"drive steps: u {command:+.3f} m/s  cart {self.cart[-1]:+.4f} m  {len(self.t_us)} samples"
         ended = "steps_done"
