@@ -15,9 +15,14 @@ Two parts:
    share of one core at 1 kHz (target < 5 %), the slowest single write (a flush with
    zstd compression) and the file size per sample.
 
-Run: ``python benchmarks/bench_logging.py [--samples N] [--json]``. CPU time is measured
-with ``time.process_time`` over the whole loop (single thread), so it is the cost the
-recorder or balance loop pays, not wall time.
+3. ``recorder`` (with ``--recorder S``): the whole ``rig record --port`` process against
+   the simulated rig on a pty in real time at 1 kHz (driver reader thread, decoding,
+   release and decay analysis and logging): the CPU it uses per second of recording,
+   from two runs (2 s and 2 + S s after the release) so start-up cancels out.
+
+Run: ``python benchmarks/bench_logging.py [--samples N] [--recorder S] [--json]``. CPU
+time is measured with ``time.process_time`` over the whole loop (single thread), so it
+is the cost the recorder or balance loop pays, not wall time.
 """
 
 from __future__ import annotations
@@ -188,6 +193,31 @@ def bench_mcaplog(samples: list[Sample], directory: Path) -> dict:
     }
 
 
+def bench_recorder(extra_s: float, directory: Path) -> dict:
+    """Marginal CPU share of `rig record --port` at 1 kHz over a pty (see the module docstring)."""
+    import resource
+    import subprocess
+
+    from rig.sim.pty_server import PtyServer
+
+    cpu = {}
+    for duration in (2.0, 2.0 + extra_s):
+        with PtyServer() as server:
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            done = subprocess.run(
+                [sys.executable, "-m", "rig.cli", "record", "--port", server.port, "--duration", str(duration),
+                 "--out", str(directory / f"rec-{duration}.mcap"), "--json", "--force"],
+                capture_output=True,
+                text=True,
+                cwd=directory,
+            )
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode != 0:
+            raise SystemExit(f"rig record failed: {done.stderr.strip()}")
+        cpu[duration] = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {"seconds": extra_s, "core_percent": (cpu[2.0 + extra_s] - cpu[2.0]) / extra_s * 100}
+
+
 def _unpack_check() -> None:
     layout = Layout("check", TELEMETRY_FIELDS)
     if layout.size != 56 or struct.calcsize("<QddddIII") != 52:
@@ -198,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=100_000, help="messages per run (default 100000)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per measurement, best kept (default 3)")
+    parser.add_argument("--recorder", type=float, default=0.0, metavar="S", help="also measure rig record --port over S extra seconds")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     _unpack_check()
@@ -207,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
         encodings = [max((run[i] for run in runs), key=lambda r: r.get("msg_per_s", 0)) for i in range(len(runs[0]))]
         logs = [bench_mcaplog(samples, Path(tmp)) for _ in range(args.repeat)]
         result = {"encodings": encodings, "mcaplog": min(logs, key=lambda r: r["us_per_sample"])}
+        if args.recorder > 0:
+            result["recorder"] = bench_recorder(args.recorder, Path(tmp))
     result["cpu"] = os.cpu_count()
     if args.json:
         print(json.dumps(result))
@@ -222,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
         f"McapLog: {m['us_per_sample']:.2f} us CPU per sample = {m['core_percent_at_1khz']:.2f} % of one core at 1 kHz "
         f"(target < 5 %); slowest write {m['slowest_write_ms']:.2f} ms (a flush); {m['bytes_per_sample']:.1f} B/sample"
     )
+    if "recorder" in result:
+        r = result["recorder"]
+        print(f"rig record --port (pty, 1 kHz): {r['core_percent']:.1f} % of one core per second recorded, all included")
     return 0 if m["core_percent_at_1khz"] < 5.0 else 1
 
 
