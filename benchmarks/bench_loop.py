@@ -94,6 +94,7 @@ def bench(rate_hz: float, duration_s: float, sim_priority: int) -> dict:
     return {
         "rate_hz": rate_hz,
         "outcome": result.outcome,
+        "reason": result.reason,
         "achieved_hz": result.achieved_hz,
         "ticks": result.ticks,
         "deadline_misses": result.deadline_misses,
@@ -113,6 +114,7 @@ def main() -> int:
     parser.add_argument("--sim-priority", type=int, default=40, help="SCHED_FIFO priority of the simulator (0: normal)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    load = os.getloadavg()[0]
     rows = [bench(rate, args.duration, args.sim_priority) for rate in args.rates]
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -122,10 +124,11 @@ def main() -> int:
     for r in rows:
         j, w, c, a = r["period_jitter_us"], r["wake_lateness_us"], r["compute_us"], r["telemetry_age_us"]
         print(
-            f"| {r['rate_hz']:g} Hz | {r['outcome']} | {r['achieved_hz']:.1f} Hz ({100 * r['achieved_hz'] / r['rate_hz']:.2f} %) "
+            f"| {r['rate_hz']:g} Hz | {r['outcome']}{'' if r['outcome'] == 'balanced' else ' (' + r['reason'] + ')'} | {r['achieved_hz']:.1f} Hz ({100 * r['achieved_hz'] / r['rate_hz']:.2f} %) "
             f"| {r['deadline_misses']} ({r['miss_percent']:.2f} %) | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} us "
             f"| {w['p50']:.0f} / {w['p99']:.0f} / {w['max']:.0f} us | {c['p50']:.0f} / {c['p99']:.0f} us | {a['p50']:.0f} / {a['p99']:.0f} us |"
         )
+    print(f"load average (1 min) before the run: {load:.2f} on {os.cpu_count()} CPUs")
     notes = sorted({n for r in rows for n in r["notes"]})
     for note in notes:
         print(f"note: {note}")
