@@ -70,7 +70,12 @@ def describe(label: str, seconds: float, result: dict, cpu: float) -> None:
     )
     for name, model in result["models"].items():
         params = ", ".join(f"{k} = {v:.5g}" for k, v in model["params"].items())
-        print(f"    {name:8} sigma = {model['sigma']:.4g} rad   {params}")
+        print(f"    {name:8} sigma = {model['sigma']:.4g} rad   {params}   (fit {model['elapsed_s']:.3f} s)")
+
+
+def fitting_time(result: dict) -> float:
+    """Seconds spent in the three fits themselves, inside the process."""
+    return sum(model["elapsed_s"] for model in result["models"].values())
 
 
 def main() -> int:
@@ -98,6 +103,10 @@ def main() -> int:
         print(
             f"speed-up against the default with k fitted too: {paper[0] / fitted_k[0]:.1f}x wall, "
             f"{paper[2] / fitted_k[2]:.1f}x CPU"
+        )
+        print(
+            f"speed-up of the fits alone (no process start-up): "
+            f"{fitting_time(paper[1]) / fitting_time(ours[1]):.0f}x"
         )
         for name in ours[1]["models"]:
             s_ours, s_paper = ours[1]["models"][name]["sigma"], paper[1]["models"][name]["sigma"]

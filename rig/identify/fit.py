@@ -17,7 +17,9 @@ Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_ide
 - Starting values come from equation-error least squares on Savitzky-Golay derivatives
   (`equation_error_guess`), plus any starts the caller gives; the fit with the lowest
   cost wins. The initial state is always fitted (the paper's 0.1 s linear fit biases it).
-- A bounded Levenberg-Marquardt on the normal equations (`levenberg_marquardt`): the\n  unknowns are few, so this beats a general trust-region solver's SVD of the full\n  Jacobian by seconds on long records, and SciPy's optimiser is not even imported.
+- A bounded Levenberg-Marquardt on the normal equations (`levenberg_marquardt`): the
+  unknowns are few, so this beats a general trust-region solver's SVD of the full
+  Jacobian by seconds on long records, and SciPy's optimiser is not even imported.
 - Multiple shooting: the data may be several pieces (recordings) and each piece may be
   cut into segments of ``segment_s`` seconds; every segment has its own initial state,
   the plant terms are shared. This keeps long records (hundreds of cycles) free of

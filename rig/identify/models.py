@@ -5,9 +5,10 @@ paper's models, linear (5) c1 w, Coulomb (6) c1 w + c2 sgn w, cubic (7) c1 w + c
 with the stiffness k fitted too unless a length fixes it (k = 3g/2l):
 
 - ``method="default"``: `rig.identify.fit.fit_output_error` with the initial state fitted,
-  event-located Coulomb switching, an equation-error start (and the linear model's result
-  as a second start whenever a two-term model ends above the linear model's cost), bounds c1, Coulomb c2 >= 0 (cubic c2 free), multiple shooting over
-  segments of `SEGMENT_S` for records longer than `LONG_RECORD_S`.
+  event-located Coulomb switching, an equation-error start (and the linear model's
+  result as a second start whenever a two-term model ends above the linear model's
+  cost), bounds c1 >= 0 and Coulomb c2 >= 0 (cubic c2 free), multiple shooting over
+  segments of `SEGMENT_S` for windows longer than `LONG_RECORD_S`.
 - ``method="paper"``: `rig.identify.paper.fit_paper`, the paper's procedure as written.
 
 `identify_joint` fits one parameter set to several recordings, each with its own
@@ -84,6 +85,7 @@ class ModelResult:
         out = {"params": dict(self.params), "stderr": dict(self.stderr), "sigma": self.sigma}
         out["reliable"] = dict(self.reliable)
         out["k"] = self.k
+        out["elapsed_s"] = self.elapsed_s
         if self.ljung_box is not None:
             out["ljung_box"] = self.ljung_box
             out["ljung_box_p"] = self.ljung_box_p

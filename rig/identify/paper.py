@@ -3,8 +3,9 @@
 Per model: the initial angle and velocity from a straight-line fit over the first 0.1 s
 of the window (kept fixed afterwards); eq. (3) solved with SciPy's ``solve_ivp`` (RK45,
 max_step 1e-3 s) with a bare sgn() inside the right-hand side (`rig.plant.friction`, whose
-sgn(0) = 0); ``curve_fit`` adjusting the friction coefficients to minimise sigma, eq. (4). The right-hand side is the plant's own functions
-(`driving_acceleration`, `friction`), not a copy of the equation.
+sgn(0) = 0); ``curve_fit`` adjusting the friction coefficients to minimise sigma, eq. (4).
+The right-hand side is the plant's own functions (`driving_acceleration`, `friction`),
+not a copy of the equation.
 
 Three things the paper does not say, filled in here and nowhere else: curve_fit starts
 every friction coefficient at `START_COEFFICIENT` = 0.1 (an order-of-magnitude guess;

@@ -4,20 +4,21 @@ its motion has died into the noise.
 Rules (`find_window`):
 
 1. Rest is where the angle's standard deviation over 0.1 s stays within 2.5 noise levels
-   (or 0.6 encoder steps), for at least 0.4 of a period (shorter "rests" between motion
-   are the slow turning points of small swings). The free vibration is the longest stretch of motion between rests.
-2. Its start: if a rest precedes it away from an equilibrium (the bar was held and let
+   (or 0.6 encoder steps) for at least 0.4 of a period; shorter "rests" between motion
+   are the slow turning points of small swings. The free vibration is the stretch of
+   motion between rests with the most angle travelled.
+2. Its start: if a rest away from an equilibrium precedes it (the bar was held and let
    go), the end of that rest. If the rest was hanging (at 0) the bar was lifted by hand
    first, so the start is the last turning point (velocity zero) with a sizeable angle
    before the bar first swings through 0. If it rested upright (+-pi) it falls slowly at
    first, which makes the initial state ill-conditioned, so the start is the first
-   sizeable turning point. If the file starts in motion, the start of the file, unless the
-   energy (0.5 w^2 + k (1 - cos alpha), k from the period, an underestimate at large angles) rises by over 1% up to the
-   turning point before the first swing: a hand was still moving the bar; then there.
+   sizeable turning point. If the file starts in motion: the start of the file, unless
+   the energy 0.5 w^2 + k (1 - cos alpha) (k from the period, an underestimate at large
+   angles) rises by over 1% up to the turning point before the first swing, i.e. a hand
+   was still moving the bar; then that turning point.
 3. Its end: the last moment the peak-to-peak angle over one period (2 sqrt 2 times its
-   standard deviation) exceeds the motion
-   threshold (max(8 noise levels, 3 encoder steps)), or the start of a final rest (the bar
-   stuck) plus a short margin; else the end of the file.
+   standard deviation) exceeds max(8 noise levels, 3 encoder steps), or, when the bar
+   sticks, the start of the final rest plus a short margin; else the end of the file.
 
 Failure modes: `DataError` naming the recording when no motion stands out of the noise
 or the window found is shorter than a few periods' worth of samples.
