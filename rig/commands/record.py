@@ -253,7 +253,7 @@ def _print_summary(s: dict) -> None:
         "interrupted": "interrupted (the file is complete)",
         "steps_done": "all steps done",
     }.get(s["ended"], s["ended"])
-    where = f"simulated rig, {s['port']}" if s["simulated"] else s["port"]
+    where = f"simulated rig on {s['port']}" if s["simulated"] and "simulated" not in s["port"] else s["port"]
     print(f"recorded {s['path']}  ({s['kind'].replace('_', ' ')}, {where})")
     print(f"  samples    {s['samples']} at {s['rate_hz']:.1f} Hz over {s['duration_s']:.2f} s; ended: {ended}")
     if s["kind"] == "free_vibration":
