@@ -3,7 +3,8 @@
 Designs the discrete LQR (as `rig lqr` does) at the loop rate, connects (``--port`` or
 ``--sim``), waits for the catch (|alpha| within the configured window; with ``--sim``
 the simulated pendulum starts 0.05 rad from upright unless ``--start-angle`` says
-otherwise), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
+otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold it there
+and let go as the loop starts), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
 configured) and reports. Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``). ``--fault NAME@T`` injects push, link_down or
 encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
@@ -84,7 +85,7 @@ def run(args) -> int:
     faults = [parse_fault(text) for text in args.fault]
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration {args.duration:g}: must be a positive number of seconds")
-    if not args.sim and not args.port and args.start_angle is not None:
+    if not args.sim and args.start_angle is not None:
         raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
     design, config, _source = design_from_args(args)
     if not loop_verdict(design, config)[0]:
