@@ -103,3 +103,22 @@ def test_mcap_dispatches_to_logio_or_says_it_is_missing(tmp_path, monkeypatch):
 def test_check_record_rejects_mismatched_lengths():
     with pytest.raises(DataError, match="column alpha has"):
         check_record(Record(t=np.arange(30.0), alpha=np.zeros(29)))
+
+
+def test_mcap_goes_through_logio_and_is_checked(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    t, a = swing()
+    seen = []
+
+    def load_mcap_record(path):
+        seen.append(path)
+        return Record(t=t, alpha=a, source=str(path))
+
+    monkeypatch.setitem(sys.modules, "rig.logio", types.SimpleNamespace(load_mcap_record=load_mcap_record))
+    record = load_record(tmp_path / "run.mcap")
+    assert seen == [tmp_path / "run.mcap"] and record.alpha.shape == a.shape
+    a[3] = math.nan
+    with pytest.raises(DataError, match="NaN"):
+        load_record(tmp_path / "run.mcap")

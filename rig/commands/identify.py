@@ -234,9 +234,13 @@ def _write_out(args, ident, drive) -> None:
                 "(identify a free-vibration recording first, or give it in the same call)"
             )
         old = load_results(args.out)
-        write_results(
-            args.out, replace(old, plant=replace(old.plant, drive_per_s=drive.a), drive_identified=True)
+        fits = {k: v for k, v in old.fits.items() if k != "drive_note"}
+        fits["drive"] = _finite(drive.to_json())
+        sources = [*old.sources, drive.source] if drive.source not in old.sources else list(old.sources)
+        updated = replace(
+            old, plant=replace(old.plant, drive_per_s=drive.a), drive_identified=True, sources=sources, fits=fits
         )
+        write_results(args.out, updated)
         return
     preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
     chosen = ident.models[preference[0]]

@@ -166,3 +166,21 @@ def test_bad_arguments(argv, expected, capsys):
     assert main(["identify", *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and expected in err
+
+
+def test_drive_alone_updates_an_existing_results_file(coulomb_csv, tmp_path, capsys):
+    results = tmp_path / "results.yaml"
+    assert main(["identify", coulomb_csv, "--models", "cubic", "--out", str(results)]) == 0
+    p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=12.0).vector()
+    t = np.arange(0, 2.0, 2e-3)
+    u = np.where(t < 1.0, 0.2, 0.0)
+    x, _v = plant.simulate_cart(t, u, 0.0, 0.0, p, 2)
+    drive = tmp_path / "steps.csv"
+    np.savetxt(drive, np.column_stack([t, u, x]), delimiter=",", header="t,u,x", comments="")
+    assert main(["identify", "--drive", str(drive), "--out", str(results)]) == 0
+    updated = load_results(results)
+    assert updated.drive_identified and updated.plant.drive_per_s == pytest.approx(12.0, rel=1e-3)
+    assert "drive_note" not in updated.fits and updated.model == "cubic"
+    capsys.readouterr()
+    assert main(["identify", "--drive", str(drive), "--out", str(tmp_path / "none.yaml")]) == 2
+    assert "must exist already" in capsys.readouterr().err
