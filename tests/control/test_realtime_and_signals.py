@@ -1,4 +1,4 @@
-"""The real serial path in real time (pty simulator, a short smoke run), and SIGTERM.
+"""The real serial path in real time (pty simulator, a short smoke run); SIGTERM, Ctrl-C.
 
 Nothing here asserts timing: the real-time figures are benchmarks/bench_loop.py's job.
 """
@@ -47,7 +47,8 @@ def test_start_angle_needs_the_simulated_rig(capsys):
     assert "--start-angle needs --sim" in capsys.readouterr().err
 
 
-def test_sigterm_stops_the_run_with_a_named_reason_and_a_finished_log(tmp_path):
+@pytest.mark.parametrize("signum, reason", [(signal.SIGTERM, "terminated"), (signal.SIGINT, "interrupted")])
+def test_signals_stop_the_run_with_a_named_reason_and_a_finished_log(tmp_path, signum, reason):
     log = tmp_path / "term.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "rig.cli", "balance", "--sim", "--duration", "600", "--json", "--log", str(log)],
@@ -61,12 +62,12 @@ def test_sigterm_stops_the_run_with_a_named_reason_and_a_finished_log(tmp_path):
         while not log.exists() and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
         time.sleep(0.5)
-        os.kill(proc.pid, signal.SIGTERM)
+        os.kill(proc.pid, signum)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     result = json.loads(out)
     assert proc.returncode == 1
-    assert result["outcome"] == "aborted" and result["reason"] == "terminated", err
+    assert result["outcome"] == "aborted" and result["reason"] == reason, err
     assert [e.name for e in read_events(log)][-1] == "stop"  # the file was finished, not cut off
