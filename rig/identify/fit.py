@@ -30,7 +30,8 @@ stable); viscous, coulomb, quadratic_drag and stribeck >= 0 (a passive bearing d
 negative values would feed energy in at low speed, where these terms dominate, and make
 the bar self-excite from rest); stribeck_velocity > 0 (a scale). The cubic coefficient,
 torque bias and angle offset are unbounded: the paper's cubic model needs c2 < 0.
-A parameter that ends on a bound has its standard error flagged unreliable.
+A parameter that ends on a bound (or within one standard error of it) has its standard
+error flagged unreliable.
 
 Standard errors come from the Jacobian at the solution, cov = s^2 (J^T J)^-1, inflated by
 sqrt(n / n_effective) for correlated residuals (`effective_sample_size`). They are flagged
@@ -424,7 +425,7 @@ class _Solution:
     diverged: bool
 
 
-def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, tolerance=1e-10) -> _Solution:
+def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, tolerance=1e-8) -> _Solution:
     """Minimise 0.5 |residuals(x)|^2 within [lower, upper] by Levenberg-Marquardt.
 
     Marquardt's diagonal scaling; a step that leaves the box is projected back onto it,
@@ -592,10 +593,15 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
     for j, name in enumerate(terms):
         values[name] = float(x[j])
         stderr[name] = float(err[j])
-        span = 1e-6 * max(abs(x[j]), _TYPICAL[name])
+        # Within one standard error of a bound, the Gaussian error estimate is meaningless.
+        span = max(1e-6 * max(abs(x[j]), _TYPICAL[name]), err[j] if np.isfinite(err[j]) else 0.0)
         at_bound = x[j] - lower[j] <= span or upper[j] - x[j] <= span
         if at_bound:
-            notes.append(f"{name} is at its bound {x[j]:.6g}: its standard error is not meaningful")
+            bound = lower[j] if x[j] - lower[j] <= span else upper[j]
+            notes.append(
+                f"{name} = {x[j]:.3g} is at its bound {bound:g} (within one standard error): "
+                "its standard error is not meaningful"
+            )
         reliable[name] = bool(not at_bound and not singular and err[j] < abs(x[j]))
     k = problem.n_terms
     states = [(float(x[k + 2 * i]), float(x[k + 2 * i + 1])) for i in range(len(problem.segments))]

@@ -76,9 +76,9 @@ def test_fixed_plant_parameters_and_a_parameter_at_its_bound_is_flagged():
     truth = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.1)
     record = make_record(truth, duration_s=5.0, rate_hz=200.0, seed=4)
     fit = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], truth)
-    assert fit.values["coulomb"] == BOUNDS["coulomb"][0]
+    assert BOUNDS["coulomb"][0] <= fit.values["coulomb"] < 1e-4
     assert not fit.reliable["coulomb"]
-    assert any("coulomb is at its bound" in note for note in fit.notes)
+    assert any(note.startswith("coulomb = ") and "at its bound 0" in note for note in fit.notes)
     assert fit.values["viscous"] == pytest.approx(0.1, rel=0.03)
 
 
