@@ -40,6 +40,7 @@ import argparse
 import dataclasses
 import json
 import math
+import resource
 import subprocess
 import sys
 import tempfile
@@ -256,17 +257,22 @@ def speed_benchmark(repeat: int) -> None:
     params = base_plant(0.5, viscous_per_s=0.06151, coulomb_rad_s2=0.04273, angle_offset_rad=0.01)
     record = hidden_effect_record(params, rate_hz=1000, duration_s=10, theta0_rad=1.0, noise_rad=5e-4, seed=1)
     diagnose(record)  # warm-up: numba's cache
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.process_time()
         d = diagnose(record)
         times.append(time.perf_counter() - started)
-    print(f"in-process diagnosis, 10 s at 1 kHz: median {np.median(times):.2f} s over {repeat} (named {d.effects})")
+        cpu.append(time.process_time() - started_cpu)
+    print(
+        f"in-process diagnosis, 10 s at 1 kHz: median {np.median(times):.2f} s wall, {np.median(cpu):.2f} s CPU "
+        f"over {repeat} (named {d.effects})"
+    )
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "release.csv"
         record_to_csv(record, path)
-        walls = []
+        walls, cpu = [], []
         for _ in range(repeat):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             started = time.perf_counter()
             run = subprocess.run(
                 [sys.executable, "-m", "rig.cli", "diagnose", str(path), "--json"],
@@ -275,10 +281,15 @@ def speed_benchmark(repeat: int) -> None:
                 text=True,
             )
             walls.append(time.perf_counter() - started)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
             if run.returncode != 0:
                 sys.exit(f"rig diagnose failed: {run.stderr}")
         named = [s["effect"] for s in json.loads(run.stdout)["steps"]]
-        print(f"whole process `rig diagnose FILE --json`: median {np.median(walls):.2f} s over {repeat} (named {named})")
+        print(
+            f"whole process `rig diagnose FILE --json`: median {np.median(walls):.2f} s wall, "
+            f"{np.median(cpu):.2f} s CPU over {repeat} (named {named})"
+        )
 
 
 def main() -> None:

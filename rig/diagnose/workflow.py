@@ -21,10 +21,8 @@
    evaluation budget, `SCREEN_MAX_NFEV`; the best one is refined with `REFINE_MAX_NFEV`
    before it is judged again), and repeat from the augmented fit.
 
-Stop rule (checked before each step, in this order):
+Stop rule (checked before each step):
 
-- the residual is white (Ljung-Box p > `WHITE_P`) and sigma is within `FLOOR_RATIO` of
-  the noise floor (estimated from the residual's second differences): nothing is left;
 - no candidate earns its place. To earn it, a candidate's fit must lower the BIC by more
   than `BIC_MARGIN` (10 is "very strong" evidence on Kass and Raftery's scale), its main
   term must be more than `SIGNIFICANCE` standard errors (inflated for correlated
@@ -33,6 +31,12 @@ Stop rule (checked before each step, in this order):
   nothing is white and every term buys a little; a term that buys only a little is
   not *the* missing effect);
 - `MAX_STEPS` effects have been added.
+
+An earlier shortcut, stopping as soon as the residual is white (Ljung-Box p > `WHITE_P`)
+and within `FLOOR_RATIO` of the noise floor, is kept as an option (``stop_at_floor``)
+but off by default: measured on the benchmark suite it stopped before a weak second
+effect (Coulomb under 1e-3 rad noise) that the model comparison still found, and it
+never prevented a false alarm the comparison would have raised.
 
 Offset or torque bias: when the best candidate is one of the two and the other one also
 earns its place, their BICs (on a common n_e) are compared; closer than
@@ -83,7 +87,7 @@ SIGNIFICANCE = 3.0
 WHITE_P = 0.01
 """Residuals with a Ljung-Box p-value above this count as white."""
 
-FLOOR_RATIO = 1.1
+FLOOR_RATIO = 1.03
 """Sigma within this factor of the noise floor counts as at the floor."""
 
 MAX_STEPS = 5
@@ -233,16 +237,15 @@ def diagnose(
     model: str = "linear",
     length_m: float | None = None,
     find_release: bool = True,
-    stop_at_floor: bool = True,
+    stop_at_floor: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> Diagnosis:
     """Run the workflow of the module docstring on ``record`` (angles in rad, t in s).
 
     model: the starting friction model (`START_MODELS`). length_m: fix the stiffness to
     3g/(2 length_m), else it is fitted. find_release: cut the free vibration out first
-    (False: use the whole record as it is). stop_at_floor: apply the first stop rule
-    (white residual at the noise floor); False leaves every decision to the model
-    comparison (for testing that rule alone). progress: called with one line per stage.
+    (False: use the whole record as it is). stop_at_floor: also stop as soon as the
+    residual is white and at the noise floor (see the module docstring; off by default). progress: called with one line per stage.
     """
     started = time.perf_counter()
     say = progress or (lambda message: None)
