@@ -85,3 +85,23 @@ def test_unwritable_report_directory(coulomb_csv, tmp_path, capsys):
     blocker.write_text("not a directory")
     assert main(["diagnose", str(coulomb_csv), "--report", str(blocker / "sub")]) == 2
     assert "--report" in capsys.readouterr().err
+
+
+def test_the_simulated_rigs_own_mcap_recording(tmp_path, capsys):
+    """End to end through the recorder: the simulated rig's plant has the paper's Coulomb
+    friction, hidden from the linear start model."""
+    config = tmp_path / "sim.yaml"
+    config.write_text(
+        "plant:\n  length_m: 0.45\n  viscous_per_s: 0.06151\n  coulomb_rad_s2: 0.04273\nangle_noise_rad: 0.0003\n"
+    )
+    log = tmp_path / "release.mcap"
+    command = ["record", "--sim", "--sim-config", str(config), "--duration", "8", "--out", str(log), "--json"]
+    assert main(command) == 0
+    capsys.readouterr()
+    out = tmp_path / "results.yaml"
+    assert main(["diagnose", str(log), "--json", "--out", str(out)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [s["effect"] for s in result["steps"]] == ["coulomb"]
+    plant = load_results(out).plant
+    assert plant.coulomb_rad_s2 == pytest.approx(0.04273, rel=0.03)
+    assert plant.viscous_per_s == pytest.approx(0.06151, rel=0.03)
