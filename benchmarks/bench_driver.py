@@ -1,6 +1,6 @@
 """Driver over the pty simulator, in real time: command round trip and telemetry age.
 
-Run by hand: `python benchmarks/bench_driver.py [--seconds S]`. Prints the Ping -> Ack
+Run by hand: `python benchmarks/bench_driver.py [--seconds S] [--reader both|fd|pyserial]`. Prints the Ping -> Ack
 round-trip percentiles, the age of the newest sample as a 1 kHz loop would see it, and
 the link counters (CRC errors, sequence gaps) over the run. Figures go in the README.
 """
@@ -20,7 +20,27 @@ from rig.sim.pty_server import PtyServer
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--reader", choices=["both", "fd", "pyserial"], default="both",
+                        help="the SerialLink reader: select+os.read on the descriptor, pyserial's read, or both side by side")
     args = parser.parse_args()
+    for reader in (["fd", "pyserial"] if args.reader == "both" else [args.reader]):
+        print(f"-- reader: {reader}")
+        measure(args.seconds, reader)
+
+
+def measure(seconds: float, reader: str) -> None:
+    from rig.driver import link
+
+    original = link.SerialLink._reader
+    if reader == "pyserial":
+        link.SerialLink._reader = lambda self, on_bytes, on_idle: self._read_pyserial(on_bytes, on_idle)
+    try:
+        _measure(seconds)
+    finally:
+        link.SerialLink._reader = original
+
+
+def _measure(seconds: float) -> None:
     with PtyServer() as server:
         rig = open_rig(port=server.port)
         try:
@@ -33,7 +53,7 @@ def main() -> None:
             rig.wait_for_sample(1.0)
             ages = []
             deadline = time.monotonic()
-            end = deadline + args.seconds
+            end = deadline + seconds
             while deadline < end:
                 deadline += 1e-3
                 rig.clock.sleep_until(deadline)

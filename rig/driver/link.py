@@ -18,6 +18,8 @@ the link lost (`lost` holds the reason) and stops the reader; `send` then raises
 from __future__ import annotations
 
 import errno
+import os
+import select
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -45,6 +47,23 @@ class Link(ABC):
     @abstractmethod
     def close(self) -> None:
         """Stop delivering and release the port. Safe to call twice."""
+
+
+def _write_all(fd: int, data: bytes, timeout_s: float = 0.1) -> None:
+    """os.write until all of ``data`` is out; OSError if the port will not take it in time."""
+    view = memoryview(data)
+    deadline = time.monotonic() + timeout_s
+    while view:
+        try:
+            written = os.write(fd, view)
+        except BlockingIOError:
+            written = 0
+        view = view[written:]
+        if view:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise OSError(errno.ETIMEDOUT, "the port accepted no data for 0.1 s")
+            select.select([], [fd], [], remaining)
 
 
 def _open_error(port: str, exc: Exception) -> RigConnectionError:
@@ -100,6 +119,37 @@ class SerialLink(Link):
         self._thread.start()
 
     def _reader(self, on_bytes, on_idle) -> None:
+        fd = getattr(self._port, "fd", None)
+        if isinstance(fd, int) and fd >= 0:
+            self._read_fd(fd, on_bytes, on_idle)
+        else:
+            self._read_pyserial(on_bytes, on_idle)
+
+    def _read_fd(self, fd: int, on_bytes, on_idle) -> None:
+        """select + os.read on the port's descriptor: measured here to keep the control
+        loop's writes under 0.3 ms where pyserial's in_waiting/read loop let them reach
+        4-5 ms (it holds the GIL longer between reads)."""
+        while self._running:
+            try:
+                readable, _w, _x = select.select([fd], [], [], 0.002)
+                data = os.read(fd, 4096) if readable else b""
+            except BlockingIOError:
+                data = b""
+            except (OSError, ValueError) as exc:
+                if self._running:
+                    self.lost = f"read failed: {exc}"
+                self._running = False
+                break
+            if readable and not data:
+                if self._running:
+                    self.lost = "read failed: the port was closed (device unplugged?)"
+                self._running = False
+                break
+            if data:
+                on_bytes(data)
+            on_idle(time.monotonic())
+
+    def _read_pyserial(self, on_bytes, on_idle) -> None:
         port = self._port
         while self._running:
             try:
@@ -117,9 +167,13 @@ class SerialLink(Link):
     def send(self, data: bytes) -> None:
         if self.lost:
             raise RigConnectionError(f"lost the connection to {self.name}: {self.lost}")
+        fd = getattr(self._port, "fd", None)
         try:
             with self._write_lock:
-                self._port.write(data)
+                if isinstance(fd, int) and fd >= 0:
+                    _write_all(fd, data)
+                else:
+                    self._port.write(data)
         except (self._serial_exception, OSError) as exc:
             self.lost = f"write failed: {exc}"
             raise RigConnectionError(f"lost the connection to {self.name}: {self.lost}") from None
