@@ -17,6 +17,8 @@ and looks at its disagreement with the record in four ways:
 - a constant part of the residual (an encoder offset or a torque bias).
 
 Each finding with a clear signal becomes one plain sentence (`Where.sentences`). The
+unexplained torque is only put into words while the simulation still follows the
+record (`TRACKING_FRACTION`). The
 thresholds are deliberately loose: the sentences guide the operator; the naming itself
 is done by model comparison in `rig.diagnose.workflow`.
 
@@ -36,6 +38,11 @@ from rig.identify.fit import FitResult, smoothed_derivatives
 
 FEATURES = ("w", "sgn w", "w|w|", "w^3", "sin alpha", "cos alpha", "constant")
 """Shapes the unexplained torque is compared with."""
+
+TRACKING_FRACTION = 0.05
+"""The unexplained torque is read only when the residual rms is below this fraction of
+the swing's rms: it compares record and simulation sample by sample, which means
+nothing once their phases have drifted apart."""
 
 TERM_FEATURE = {
     "viscous": "w",
@@ -391,6 +398,13 @@ def _sentences(w: Where, fit: FitResult) -> list[str]:
                 f"The disagreement is largest early, in the big swings: {thirds[0]:.3g} rad rms in the first "
                 f"third against {thirds[2]:.3g} in the last."
             )
+    swing = float(np.sqrt(np.mean((fit.measured - np.median(fit.measured)) ** 2)))
+    if not fit.sigma < TRACKING_FRACTION * swing:
+        out.append(
+            "The model does not follow the record closely enough (residual over "
+            f"{100 * TRACKING_FRACTION:.0f}% of the swing) to read the unexplained torque sample by sample."
+        )
+        return out
     if w.torque_low_high_ratio is not None and w.torque_low_high_ratio > 1.5:
         out.append(
             f"The unexplained torque concentrates near zero velocity ({w.torque_low_high_ratio:.2g} times "
