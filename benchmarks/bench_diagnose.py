@@ -27,7 +27,7 @@
    stiffness by more than 1% (only in the --length cases; elsewhere the stiffness is
    free in both methods).
 
-    python benchmarks/bench_diagnose.py [--seeds N] [--skip-sindy] [--skip-speed]
+    python benchmarks/bench_diagnose.py [--seeds N] [--repeat N] [--skip-sindy] [--skip-speed]
 
 PySINDy is needed only here (`pip install pysindy`), never by the package or its tests.
 Failure modes: ImportError naming pysindy if it is missing (use --skip-sindy); a failing
@@ -72,6 +72,9 @@ KINDS = [
     ("null_cubic", ("cubic",), "cubic", (0.8, 1.4), False),
 ]
 """Kinds of case; for the null kinds the 'hidden' effects are in the start model too."""
+
+EXTRA_THRESHOLDS = (0.05, 0.2)
+"""PySINDy thresholds reported besides the calibrated one (rad/s^2 per unit-rms column)."""
 
 START_TERMS = {"linear": ("viscous",), "coulomb": ("viscous", "coulomb"), "cubic": ("viscous", "cubic")}
 
@@ -294,13 +297,15 @@ def speed_benchmark(repeat: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=5, help="cases per kind in the test suite (default 5)")
+    parser.add_argument("--seeds", type=int, default=5, help="cases per kind in the test suite (default 5; 0: speed only)")
     parser.add_argument("--repeat", type=int, default=3, help="timed repetitions of the speed benchmark")
     parser.add_argument("--skip-sindy", action="store_true", help="run ours only")
     parser.add_argument("--skip-speed", action="store_true", help="skip the speed benchmark")
     args = parser.parse_args()
     if not args.skip_speed:
         speed_benchmark(args.repeat)
+    if args.seeds < 1:
+        return
     test_seeds = range(args.seeds)
     calibration_seeds = range(100, 100 + max(2, args.seeds // 2))
     cases = suite(test_seeds)
@@ -310,33 +315,44 @@ def main() -> None:
         print("calibrating PySINDy's threshold on a separate suite:")
         threshold = calibrate_sindy(calibration_seeds)
         print(f"  chosen threshold {threshold:g}")
-    ours_results, sindy_results = [], []
-    started = time.perf_counter()
+    ours_results = []
+    others = sorted({threshold, *EXTRA_THRESHOLDS}) if threshold is not None else []
+    sindy_results = {value: [] for value in others}
+    elapsed = 0.0
     for case in cases:
+        started = time.perf_counter()
         named, ambiguous = ours(case)
+        elapsed += time.perf_counter() - started
         ours_results.append((case, score(case, named, ambiguous)))
         line = f"  {case.kind:18s} {case.rate_hz:6.0f} Hz noise {case.noise_rad:.0e}: ours {named}"
-        if threshold is not None:
-            s_named, s_ambiguous = sindy(case, threshold)
-            sindy_results.append((case, score(case, s_named, s_ambiguous)))
-            line += f"; PySINDy {s_named}"
+        if ambiguous:
+            line += f" (ambiguous: {sorted(ambiguous)})"
+        for value in others:
+            s_named, s_ambiguous = sindy(case, value)
+            sindy_results[value].append((case, score(case, s_named, s_ambiguous)))
+            if value == threshold:
+                line += f"; PySINDy {s_named}"
         print(line, flush=True)
-    print(f"ours: {time.perf_counter() - started:.1f} s for the suite")
+    print(f"ours: {elapsed:.1f} s for the suite")
     rows = [("rig diagnose (output error + BIC)", rates(ours_results))]
-    if sindy_results:
-        rows.append((f"PySINDy STLSQ (threshold {threshold:g})", rates(sindy_results)))
+    for value in others:
+        chosen = " (calibrated)" if value == threshold else ""
+        rows.append((f"PySINDy STLSQ threshold {value:g}{chosen}", rates(sindy_results[value])))
     print()
     print("| method | correct names | false alarms (all cases) | false alarms (negative controls) |")
     print("|---|---|---|---|")
     for name, r in rows:
         print(f"| {name} | {100 * r['correct']:.0f}% | {100 * r['false_alarm']:.0f}% | {100 * r['false_alarm_nulls']:.0f}% |")
     print()
-    header = "| kind | " + " | ".join(name.split(" (")[0] for name, _ in rows) + " |"
+    shown = [name for name, _r in rows if "threshold" not in name or "calibrated" in name]
+    header = "| kind | " + " | ".join(name.split(" (")[0].split(" threshold")[0] for name in shown) + " |"
     print(header)
-    print("|---|" + "---|" * len(rows))
+    print("|---|" + "---|" * len(shown))
     for kind, *_rest in KINDS:
         cells = []
-        for _name, r in rows:
+        for name, r in rows:
+            if "threshold" in name and "calibrated" not in name:
+                continue
             c, f, n = r["by_kind"][kind]
             cells.append(f"{c}/{n} correct, {f} false")
         print(f"| {kind} | " + " | ".join(cells) + " |")

@@ -38,12 +38,14 @@ but off by default: measured on the benchmark suite it stopped before a weak sec
 effect (Coulomb under 1e-3 rad noise) that the model comparison still found, and it
 never prevented a false alarm the comparison would have raised.
 
-Offset or torque bias: when the best candidate is one of the two and the other one also
-earns its place, their BICs (on a common n_e) are compared; closer than
-`AMBIGUITY_MARGIN`, the step is marked ambiguous (``Step.ambiguous_with``) and the better
-fitting of the two is added. At small amplitude the two are the same effect to first
-order; at large release angles the torque bias distorts the swing (it acts like an
-offset plus a term b(1 - cos)) and the comparison decides.
+Ambiguity: every other candidate whose own dBIC is below -`BIC_MARGIN` and whose BIC is
+within `AMBIGUITY_MARGIN` of the chosen one's (on the chosen fit's n_e) is listed in
+``Step.ambiguous_with``; the one with the lower BIC is added. This is how an encoder
+offset and a torque bias are reported at small amplitude, where they are the same effect
+to first order; at large release angles the torque bias distorts the swing (it acts
+like an offset plus a term b(1 - cos)) and the comparison tells them apart. It also
+flags friction laws that one record cannot separate (w|w|, w^3 and a Stribeck rise
+re-weight the same decay when the amplitude range is narrow).
 
 Failure modes: `DataError` from the window finder (no motion, too short), `UsageError`
 for an unknown starting model or a non-positive length, `ModelError` when the starting
@@ -164,9 +166,13 @@ class Step:
         where = self.where.text()
         if self.ambiguous_with:
             where += (
-                f" A constant residual fits {self.effect} and {', '.join(self.ambiguous_with)} about "
-                "equally well: the data cannot tell them apart (a larger release angle would)."
+                f" {self.effect} and {', '.join(self.ambiguous_with)} explain the record about equally "
+                "well: the data cannot tell them apart"
             )
+            if {self.effect, *self.ambiguous_with} <= set(catalogue.OFFSET_LIKE):
+                where += " (at small amplitude both are a constant residual; a larger release angle would)."
+            else:
+                where += "; the one with the lower BIC is added."
         return {
             "effect": self.effect,
             "where": where,
@@ -297,7 +303,7 @@ def diagnose(
             )
             break
         chosen = earning[0]
-        ambiguous = _ambiguity(chosen, earning)
+        ambiguous = _ambiguity(chosen, ranking)
         bounds.update(chosen.candidate.bounds(speed))
         say(f"step {len(steps) + 1}: adding {chosen.candidate.name} (dBIC {chosen.delta_bic:.4g})")
         steps.append(Step(chosen.candidate.name, where, ranking, current, chosen.fit, ambiguous))
@@ -413,15 +419,17 @@ def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, n
     return results
 
 
-def _ambiguity(chosen: CandidateFit, earning: list[CandidateFit]) -> list[str]:
-    """The offset-like candidates that fit about as well as ``chosen`` (on its n_e)."""
-    if chosen.candidate.name not in catalogue.OFFSET_LIKE:
-        return []
+def _ambiguity(chosen: CandidateFit, ranking: list[CandidateFit]) -> list[str]:
+    """The other candidates that explain the data about as well as ``chosen``: their own
+    dBIC is below -`BIC_MARGIN` and their BIC is within `AMBIGUITY_MARGIN` of the
+    chosen one's, both counted on the chosen fit's effective sample size."""
     out = []
-    for other in earning:
-        if other is chosen or other.candidate.name not in catalogue.OFFSET_LIKE:
+    n_e = chosen.n_effective
+    for other in ranking:
+        if other is chosen or other.fit is None or not other.delta_bic < -BIC_MARGIN:
             continue
-        gap = chosen.n_effective * math.log(other.fit.sigma**2 / chosen.fit.sigma**2)
+        extra = len(other.fit.terms) - len(chosen.fit.terms)
+        gap = n_e * math.log(other.fit.sigma**2 / chosen.fit.sigma**2) + extra * math.log(n_e)
         if gap < AMBIGUITY_MARGIN:
             out.append(other.candidate.name)
     return out

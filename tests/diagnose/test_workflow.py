@@ -81,6 +81,7 @@ def test_offset_and_bias_reported_ambiguous_at_small_amplitude(effect):
     step = diagnosis.steps[0]
     assert {step.effect, *step.ambiguous_with} == {"angle_offset", "torque_bias"}
     assert "cannot tell them apart" in step.to_json()["where"]
+    assert "larger release angle" in step.to_json()["where"]
 
 
 NULL = [
