@@ -197,7 +197,8 @@ def write_report(d: Diagnosis, directory: str | Path) -> Path:
         f"Noise floor (white part of the residual): {d.noise_floor:.3g} rad.",
         "",
         f"Effects named: **{', '.join(d.effects) if d.effects else 'none'}**. "
-        f"Sigma {d.start_fit.sigma:.3g} rad -> {d.final_fit.sigma:.3g} rad. Stopped because {d.stop_reason}.",
+        f"Sigma {d.start_fit.sigma:.3g} rad -> {d.final_fit.sigma:.3g} rad. Stopped because {d.stop_reason}. "
+        f"The diagnosis took {d.elapsed_s:.1f} s.",
         "",
         "![sigma per step](sigma.png)",
         "",
