@@ -11,7 +11,8 @@ and looks at its disagreement with the record in four ways:
   the model's at the recorded state, and how much of it lines up with each of w, sgn w,
   w|w|, w^3, sin(alpha), cos(alpha) and a constant (uncentred R^2 of each alone, after
   removing from each shape what the model's own free terms can already make);
-- localisation in time (residual by thirds of the record) and in state space (the
+- localisation in time (residual by thirds of the record, also relative to the swing
+  there) and in state space (the
   unexplained torque at low against high speed), and the phase drift between record
   and model from their zero crossings;
 - a constant part of the residual (an encoder offset or a torque bias).
@@ -101,6 +102,7 @@ class Where:
     feature_sign: dict[str, float]
     residual_mean: float
     residual_by_third: list[float]
+    relative_by_third: list[float]
     torque_low_high_ratio: float | None
     phase_drift: float | None
     sentences: list[str]
@@ -124,6 +126,7 @@ class Where:
             "torque_r2": self.feature_r2,
             "residual_mean": self.residual_mean,
             "residual_rms_by_third": self.residual_by_third,
+            "residual_over_swing_by_third": self.relative_by_third,
             "torque_rms_low_over_high_speed": self.torque_low_high_ratio,
             "phase_drift": self.phase_drift,
         }
@@ -307,6 +310,11 @@ def analyse(fit: FitResult, noise_floor_rad: float | None = None) -> Where:
         r2[name] = projection**2 / (energy * norm)
         sign[name] = math.copysign(1.0, projection)
     thirds = [float(np.sqrt(np.mean(part**2))) for part in np.array_split(r, 3) if part.size]
+    centre = float(np.median(fit.measured))
+    swings = [
+        float(np.sqrt(np.mean((part - centre) ** 2))) for part in np.array_split(fit.measured, 3) if part.size
+    ]
+    relative = [third / swing if swing > 0 else math.inf for third, swing in zip(thirds, swings)]
     ratio = None
     if omega.size:
         speed = np.abs(omega)
@@ -324,6 +332,7 @@ def analyse(fit: FitResult, noise_floor_rad: float | None = None) -> Where:
         feature_sign=sign,
         residual_mean=float(np.mean(r)),
         residual_by_third=thirds,
+        relative_by_third=relative,
         torque_low_high_ratio=ratio,
         phase_drift=drift,
         sentences=[],
@@ -397,6 +406,13 @@ def _sentences(w: Where, fit: FitResult) -> list[str]:
             out.append(
                 f"The disagreement is largest early, in the big swings: {thirds[0]:.3g} rad rms in the first "
                 f"third against {thirds[2]:.3g} in the last."
+            )
+        rel = w.relative_by_third
+        if thirds[2] <= 2 * thirds[0] and rel[2] > 3 * rel[0] and rel[2] > 0.01:
+            out.append(
+                f"Relative to the swing it grows as the amplitude decays ({100 * rel[0]:.2g}% of the swing's "
+                f"rms in the first third, {100 * rel[2]:.2g}% in the last): what is missing matters most in "
+                "small, slow swings."
             )
     swing = float(np.sqrt(np.mean((fit.measured - np.median(fit.measured)) ** 2)))
     if not fit.sigma < TRACKING_FRACTION * swing:

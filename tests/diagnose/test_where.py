@@ -68,3 +68,12 @@ def test_nothing_left_is_said_plainly():
     where = analyse(_linear_fit(record))
     assert "nothing systematic is left" in where.text()
     assert where.noise_floor == pytest.approx(noise_floor(5e-4), rel=0.05)
+
+
+def test_a_missing_coulomb_term_gives_the_envelope_the_wrong_shape():
+    params = base_plant(0.5, viscous_per_s=0.02, coulomb_rad_s2=0.06)
+    record = hidden_effect_record(params, rate_hz=250, duration_s=12, theta0_rad=0.6, noise_rad=2e-4, seed=9)
+    where = analyse(_linear_fit(record))
+    assert where.envelope_record.best_law == "linear"
+    assert where.envelope_model.best_law == "exponential"
+    assert "wrong shape" in where.text()
