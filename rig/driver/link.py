@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import select
 import threading
 import time
@@ -66,23 +67,36 @@ def _write_all(fd: int, data: bytes, timeout_s: float = 0.1) -> None:
             select.select([], [fd], [], remaining)
 
 
-def _open_error(port: str, exc: Exception) -> RigConnectionError:
-    text = str(exc)
+def _error_numbers(exc: Exception) -> set[int]:
+    """Every errno an exception carries: its own, and the ``[Errno N]`` or ``(N, '...')``
+    pyserial embeds in its messages."""
+    numbers = {int(n) for n in re.findall(r"\[Errno (\d+)\]|\((\d+), '", str(exc)) for n in n if n}
     code = getattr(exc, "errno", None)
-    lowered = text.lower()
-    if code == errno.ENOENT or "no such file" in lowered or "could not open port" in lowered and "errno 2" in lowered:
+    if isinstance(code, int):
+        numbers.add(code)
+    return numbers
+
+
+def _open_error(port: str, exc: Exception) -> RigConnectionError:
+    numbers = _error_numbers(exc)
+    text = str(exc)
+    if "exclusively lock" in text.lower() or numbers & {errno.EBUSY, errno.EAGAIN}:
+        return RigConnectionError(
+            f"port {port} is busy: another program (a second rig command, a serial monitor) has it open"
+        )
+    if errno.ENOENT in numbers:
         return RigConnectionError(
             f"no such port {port}: is the rig plugged in and powered? "
             "(try `ls /dev/ttyUSB* /dev/ttyACM*`, or `rig sim --pty` for the simulated rig)"
         )
-    if code == errno.EBUSY or "busy" in lowered or "exclusively lock" in lowered or "errno 11" in lowered:
-        return RigConnectionError(
-            f"port {port} is busy: another program (a second rig command, a serial monitor) has it open"
-        )
-    if code == errno.EACCES or "permission denied" in lowered or "errno 13" in lowered:
+    if numbers & {errno.EACCES, errno.EPERM}:
         return RigConnectionError(
             f"permission denied on {port}: add your user to the 'dialout' group (then log in again)"
         )
+    if numbers & {errno.ENOTTY, errno.EISDIR, errno.EINVAL}:
+        return RigConnectionError(f"{port} is not a serial device (give the rig's tty, e.g. /dev/ttyUSB0, or a pty)")
+    if errno.ECONNREFUSED in numbers:
+        return RigConnectionError(f"nothing is listening at {port}: connection refused")
     return RigConnectionError(f"cannot open port {port}: {text}")
 
 
@@ -104,6 +118,8 @@ class SerialLink(Link):
                 self._port = serial.serial_for_url(port, baudrate=baud, timeout=0.002)
         except (serial.SerialException, OSError) as exc:
             raise _open_error(port, exc) from None
+        except ValueError as exc:  # pyserial: an unknown URL scheme or a bad option in it
+            raise RigConnectionError(f"cannot open port {port}: {exc} (give a device path or a pyserial URL)") from None
         try:  # FTDI adapters buffer 16 ms by default; ptys and URLs do not support this
             self._port.set_low_latency_mode(True)
         except (AttributeError, ValueError, OSError, NotImplementedError):

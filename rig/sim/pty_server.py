@@ -7,8 +7,10 @@ device sends. Clients open the slave path (printed by `rig sim --pty`) exactly a
 would open /dev/ttyUSB0; the driver's real serial path is exercised end to end.
 
 A pty ignores the baud rate, so wire time is not modelled beyond the device's
-configured latency. When no client reads, output that does not fit the pty buffer is
-dropped (as a UART with nobody listening would), never blocking the simulation.
+configured latency. Output the pty does not take at once waits for the next pass (a
+frame is never cut); when nobody reads and more than 64 KiB pile up, the oldest whole
+frames are dropped, as a UART with nobody listening would lose them. The simulation
+never blocks.
 
 Failure modes: `RigError` if no pty can be opened; the serve loop ends on `stop()`,
 SIGTERM/SIGINT (via the CLI) or an OS error on the master end.
@@ -28,6 +30,11 @@ from rig.errors import RigError
 from rig.sim.device import SimulatedDevice
 
 
+MAX_PENDING_BYTES = 65536
+"""Output kept for a slow reader before the oldest whole frames are dropped (about 1.8 s
+of 1 kHz telemetry)."""
+
+
 class PtyServer:
     """Serve a simulated rig on a new pty; `port` is the path clients open."""
 
@@ -43,6 +50,7 @@ class PtyServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.bytes_dropped = 0
+        self._pending = bytearray()
 
     def serve_forever(self) -> None:
         """Run in real time until `stop()` is called."""
@@ -69,19 +77,32 @@ class PtyServer:
                 device.receive(data, now)
             device.advance_to(now)
             out = device.take_output(now)
-            if out:
+            if out or self._pending:
                 self._write(out)
 
     def _write(self, data: bytes) -> None:
+        """Write what the pty takes now; keep the rest for the next pass.
+
+        A frame is never cut: the remainder waits. Only when more than
+        ``MAX_PENDING_BYTES`` pile up (nobody is reading) are the oldest whole frames
+        dropped, as a UART with nobody listening would lose them.
+        """
+        self._pending += data
+        if not self._pending:
+            return
         try:
-            written = os.write(self._master, data)
+            written = os.write(self._master, self._pending)
         except BlockingIOError:
             written = 0
         except OSError as exc:
             if exc.errno not in (errno.EIO, errno.EAGAIN):
                 raise
             written = 0
-        self.bytes_dropped += len(data) - written
+        del self._pending[:written]
+        if len(self._pending) > MAX_PENDING_BYTES:
+            cut = self._pending.rfind(0, 0, len(self._pending) - MAX_PENDING_BYTES // 2) + 1
+            self.bytes_dropped += cut
+            del self._pending[:cut]
 
     def start(self) -> "PtyServer":
         """Serve in a background thread (for tests); returns self."""

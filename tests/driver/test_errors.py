@@ -80,3 +80,17 @@ def test_handshake_after_garbage_on_the_line(make_rig):
         assert again.info.protocol_version == 1
     finally:
         again.close()
+
+
+@pytest.mark.parametrize(
+    "port, message",
+    [
+        ("bogus://x", r"cannot open port bogus://x: invalid URL.*give a device path or a pyserial URL"),
+        ("/dev/null", r"/dev/null is not a serial device"),
+        ("/tmp", r"/tmp is not a serial device"),
+        ("socket://127.0.0.1:1", r"nothing is listening at socket://127.0.0.1:1"),
+    ],
+)
+def test_other_bad_ports_say_what_they_are(port, message):
+    with pytest.raises(RigConnectionError, match=message):
+        open_rig(port=port)
