@@ -49,6 +49,8 @@ def load(path: str | Path | None, cls: type[T], *, default_name: str | None = No
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a YAML text file (is it a recording or another binary file?)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     try:
@@ -142,6 +144,11 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
             raise ConfigError(f"{source}: {key}: expected an integer, got {_describe(value)}")
         return value
     if hint is float:
+        if isinstance(value, str) and _looks_numeric(value):
+            raise ConfigError(
+                f"{source}: {key}: expected a number, got the text {_describe(value)} "
+                f"(YAML reads 1e9 as text: write 1.0e9, and no quotes)"
+            )
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: {key}: expected a number, got {_describe(value)}")
         return float(value)
@@ -156,6 +163,14 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
             names = ", ".join(str(m.value) for m in hint)
             raise ConfigError(f"{source}: {key}: expected one of {names}, got {_describe(value)}") from None
     raise ConfigError(f"{source}: {key}: unsupported type {hint!r}")  # pragma: no cover
+
+
+def _looks_numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _positive(name: str, value: float) -> None:

@@ -27,7 +27,8 @@ def test_default_sim_is_the_papers_coulomb_rig():
     "text, message",
     [
         ("plant:\n  lenght_m: 0.5\n", r"plant.lenght_m: unknown key"),
-        ("plant:\n  length_m: '0.5'\n", r"plant.length_m: expected a number, got '0.5'"),
+        ("plant:\n  length_m: '0.5'\n", r"plant.length_m: expected a number, got the text '0.5'"),
+        ("plant:\n  drive_per_s: 2e1\n", r"plant.drive_per_s: expected a number.*write 1.0e9"),
         ("counts_per_turn: 4096.5\n", r"counts_per_turn: expected an integer"),
         ("telemetry_rates_hz: 1000\n", r"telemetry_rates_hz: expected a list"),
         ("plant:\n  length_m: 0.5\n  stiffness_per_s2: 30\n", r"plant: give exactly one of length_m"),
@@ -58,3 +59,10 @@ def test_empty_file_gives_defaults(tmp_path):
     path = tmp_path / "rig.yaml"
     path.write_text("")
     assert config.load(path, RigConfig) == RigConfig()
+
+
+def test_binary_file_is_not_yaml(tmp_path):
+    path = tmp_path / "recording.yaml"
+    path.write_bytes(b"\x89MCAP0\r\n\xff\xfe")
+    with pytest.raises(ConfigError, match="not a YAML text file"):
+        config.load(path, RigConfig)

@@ -5,8 +5,8 @@ simulated rig in virtual time): record a free vibration and drive steps, identif
 friction models and the drive constant, design the LQR on the cubic fit, balance, and
 diagnose the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
 and a summary says what each step found. A step that fails is reported with its error
-and the steps that need its output are skipped; the exit code is nonzero then. Steps
-whose command is not built yet are listed as such and do not fail the demo.
+and the steps that need its output are skipped; the exit code is nonzero then. Ctrl-C
+stops the demo (each step finishes its files as it would on its own).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rig.errors import UsageError
+from rig.errors import Terminated, UsageError
 
 
 @dataclass
@@ -76,15 +76,7 @@ def _steps(out: Path, balance_seconds: float) -> list[Step]:
 
 def _run_step(step: Step) -> None:
     from rig import cli
-    from rig.commands._notbuilt import NotBuiltError
 
-    import importlib
-
-    module = importlib.import_module(f"rig.commands.{step.argv[0]}")
-    if getattr(module.run, "not_built", False):
-        step.outcome = "not built"
-        step.summary = "not built yet"
-        return
     stdout, stderr = io.StringIO(), io.StringIO()
     start = time.perf_counter()
     try:
@@ -94,10 +86,10 @@ def _run_step(step: Step) -> None:
         code = exc.code if isinstance(exc.code, int) else 2
     step.seconds = time.perf_counter() - start
     errors = [line for line in stderr.getvalue().splitlines() if line.startswith("rig: error:")]
-    if code == NotBuiltError.exit_code and any("not built yet" in line for line in errors):
-        step.outcome = "not built"
-        step.summary = "not built yet"
-        return
+    if code in (130, 143):  # Ctrl-C or SIGTERM inside the step: the demo stops too
+        step.outcome = "interrupted"
+        step.summary = "interrupted"
+        raise Terminated() if code == 143 else KeyboardInterrupt()
     if code != 0:
         step.outcome = "failed"
         last = errors[-1] if errors else (stderr.getvalue().strip().splitlines() or ["(no message)"])[-1]
@@ -178,16 +170,12 @@ def run(args) -> int:
             if sys.stderr.isatty():
                 print(" " * 40, end="\r", file=sys.stderr, flush=True)
             print(f"  {step.name:<20} {step.outcome:<9} {step.summary}", flush=True)
-    ok = not any(s.outcome == "failed" for s in steps)
-    complete = all(s.outcome == "ok" for s in steps)
+    ok = all(s.outcome == "ok" for s in steps)
     if args.json:
-        print(json.dumps({"out_dir": str(out), "ok": ok, "complete": complete, "steps": [
+        print(json.dumps({"out_dir": str(out), "ok": ok, "steps": [
             {"name": s.name, "outcome": s.outcome, "summary": s.summary, "seconds": round(s.seconds, 3), "result": s.data}
             for s in steps
         ]}))
     else:
-        print(f"rig demo: {'every step ran' if complete else ('what exists ran' if ok else 'a step failed')}; files in {out}/")
-        missing = [s.name for s in steps if s.outcome == "not built"]
-        if missing:
-            print(f"  (not built yet: {', '.join(missing)}; the steps after them were skipped)")
+        print(f"rig demo: {'every step ran' if ok else 'a step failed (see above)'}; files in {out}/")
     return 0 if ok else 1

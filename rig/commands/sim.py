@@ -14,7 +14,6 @@ import sys
 
 from rig import config as configuration
 from rig.config import SimConfig
-from rig.errors import UsageError
 
 
 def add_parser(subparsers):
@@ -24,11 +23,12 @@ def add_parser(subparsers):
         description=(
             "Serve the simulated rig (the paper's eqs. (1)-(2), configs/sim.yaml) on a "
             "pseudo-terminal in real time. It speaks the real wire protocol, so every "
-            "command works against it with --port PATH. Runs until Ctrl-C or SIGTERM. "
+            "command works against it with --port PATH. Runs until Ctrl-C or SIGTERM, "
+            "then exits 0. "
             "(For in-process use, the other commands take --sim instead.)"
         ),
     )
-    parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the only mode)")
+    parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the default and only mode; accepted for clarity)")
     parser.add_argument("--sim-config", metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
     parser.add_argument("--start-angle", type=float, metavar="RAD", help="initial pendulum angle, rad (pi = upright)")
     parser.add_argument("--json", action="store_true", help='print {"port": PATH} as the first line')
@@ -36,8 +36,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    if not args.pty:
-        raise UsageError("`rig sim` needs --pty (the in-process simulated rig is --sim on the other commands)")
     from rig.sim.pty_server import PtyServer
 
     sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")

@@ -27,6 +27,12 @@ def add_parser(subparsers):
     return parser
 
 
+def wrapped_angle(angle_rad: float) -> float:
+    """The angle in (-pi, pi]: the encoder counts on through full turns."""
+    wrapped = math.remainder(angle_rad, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
 def run(args) -> int:
     with rig_from_args(args, need_port_default=True) as rig:
         info = rig.info
@@ -53,6 +59,7 @@ def run(args) -> int:
             else {
                 "device_time_s": sample.device_time_s,
                 "angle_rad": sample.angle_rad,
+                "angle_wrapped_rad": wrapped_angle(sample.angle_rad),
                 "cart_position_m": sample.cart_position_m,
                 "status": [s.name.lower() for s in type(sample.status) if s and sample.status & s],
                 "faults": [f.name.lower() for f in type(sample.faults) if f and sample.faults & f],
@@ -67,8 +74,11 @@ def run(args) -> int:
     print(f"  cart travel    {info.travel_min_m:+.3f} .. {info.travel_max_m:+.3f} m, max {info.max_velocity_m_s:g} m/s")
     print(f"  telemetry      {', '.join(map(str, info.telemetry_rates_hz))} Hz; watchdog {info.watchdog_s * 1e3:g} ms")
     if sample is not None:
-        print(f"  now            angle {sample.angle_rad:+.4f} rad, cart {sample.cart_position_m:+.4f} m, "
+        print(f"  now            angle {wrapped_angle(sample.angle_rad):+.4f} rad (0 hanging, pi upright), cart {sample.cart_position_m:+.4f} m, "
               f"status {', '.join(report['sample']['status']) or '-'}, faults {describe_faults(sample.faults)}")
+        if sample.faults:
+            print("                 (latched until cleared; a watchdog fault means the last session ended without "
+                  "closing: a crash or a pulled cable; `rig record` and `rig balance` clear it when they start)")
     else:
         print("  now            no telemetry sample received")
     print(f"  link           {counters.frames_received} frames, {counters.crc_errors} CRC errors, "

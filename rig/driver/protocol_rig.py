@@ -322,10 +322,12 @@ class ProtocolRig(Rig):
         try:
             if not self.link.lost:
                 self._send(SetVelocity(0.0))
-                try:
-                    self._request(StopTelemetry(), timeout_s=0.2)
-                except RigError:
-                    pass
+                # The device handles frames in order: once StopTelemetry is acked, the zero
+                # velocity has been applied, and only then may the last frame, Hello, disarm
+                # the watchdog (PROTOCOL.md 5.3); a session that ends any other way leaves
+                # the watchdog to trip and latch.
+                self._request(StopTelemetry(), timeout_s=0.2)
+                self._send(Hello(PROTOCOL_VERSION))
         except RigError:
             pass
         finally:

@@ -63,10 +63,16 @@ def test_status_errors_are_one_line_with_nonzero_exit():
     assert "Traceback" not in result.stderr
 
 
-def test_sim_without_pty_is_a_usage_error():
-    result = rig_command("sim")
-    assert result.returncode == 2
-    assert "needs --pty" in result.stderr
+def test_sim_serves_on_a_pty_by_default():
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "sim", "--json"], stdout=subprocess.PIPE, text=True)
+    try:
+        port = json.loads(process.stdout.readline())["port"]
+        status = rig_command("status", "--port", port, "--json")
+        assert status.returncode == 0 and json.loads(status.stdout)["simulated"] is True
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=5)
+    assert process.returncode == 0
 
 
 def test_bad_sim_config_names_file_and_key(tmp_path):

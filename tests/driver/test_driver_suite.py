@@ -174,3 +174,31 @@ def test_error_inside_with_block_zeroes_the_drive(any_rig):
     else:
         any_rig.clock.sleep(0.01)
     assert _device(any_rig).commanded_velocity_m_s == 0.0
+
+
+def test_clean_close_leaves_no_fault_but_a_vanished_host_does(any_rig):
+    import time
+
+    from firmware_protocol.messages import Fault
+
+    device = _device(any_rig)
+    any_rig.start_telemetry(1000)
+    any_rig.set_velocity(0.1)
+    settle(any_rig, 0.02)
+    any_rig.close()
+    wait = any_rig.info.watchdog_s + 0.1
+    if any_rig.server is not None:
+        time.sleep(wait)
+    else:
+        any_rig.clock.sleep(wait)
+    assert device.faults == Fault.NONE
+    assert device.commanded_velocity_m_s == 0.0
+
+
+def test_host_that_stops_sending_trips_the_watchdog(any_rig):
+    from firmware_protocol.messages import Fault
+
+    any_rig.start_telemetry(1000)
+    any_rig.set_velocity(0.1)
+    settle(any_rig, any_rig.info.watchdog_s + 0.1)
+    assert _device(any_rig).faults & Fault.WATCHDOG
