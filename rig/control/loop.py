@@ -13,9 +13,13 @@ difference estimator, let the `Supervisor` judge it, then either wait for the ca
 (|alpha| within `catch_angle_rad`; the command is 0, which also feeds the device
 watchdog) or compute u = -K_d [x - x_ref, x', alpha, alpha', u_prev], send it (the driver
 clips it to the safe maximum; what was sent is the next u_prev) and log the tick. The
-tick itself allocates nothing beyond Python floats and the log write: results go into
-preallocated arrays, gains are plain floats. A terminal status line is redrawn every
-`status_interval_s`, after the command is out.
+tick itself allocates nothing beyond Python floats and the log write, and no memory grows
+with the duration (a long run under mlockall would lock it all): the statistics are
+running sums and maxima, and the timing percentiles come from two fixed-size histograms
+(`DurationHistogram`: 1 us bins up to 20 ms, 160 kB each; nearest-rank percentiles, read
+as the bin's upper edge and never above the exact maximum, which is kept apart). Gains
+are plain floats. A terminal status line is redrawn every `status_interval_s`, after the
+command is out.
 
 The run ends with a named reason: ``duration`` (outcome ``balanced``: the pendulum was
 held for the whole duration after the catch), ``angle_limit`` (``fell``), or any other
@@ -106,14 +110,46 @@ def choose_telemetry_rate(offered, rate_hz: float, asked: int | None) -> int:
     )
 
 
-def _percentiles_us(values: np.ndarray) -> dict:
-    if values.size == 0:
-        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
-    return {
-        "p50": float(np.percentile(values, 50) * 1e6),
-        "p99": float(np.percentile(values, 99) * 1e6),
-        "max": float(np.max(values) * 1e6),
-    }
+class DurationHistogram:
+    """Percentiles of non-negative durations (s) in fixed memory, whatever the run's length.
+
+    ``bins`` counters of ``bin_s`` each (default 1 us up to 20 ms); longer values fall in
+    the last bin. The maximum is kept exactly. A percentile is the nearest-rank one, read
+    as the upper edge of its bin (so at most ``bin_s`` above the exact value below the
+    histogram's range) and never above the maximum; one in the last bin is the maximum.
+    `add` allocates nothing beyond Python numbers.
+    """
+
+    def __init__(self, bin_s: float = 1e-6, bins: int = 20_000):
+        self.bin_s = float(bin_s)
+        self.counts = np.zeros(int(bins), dtype=np.int64)
+        self._scale = 1.0 / self.bin_s
+        self._last = int(bins) - 1
+        self.n = 0
+        self.max = 0.0
+
+    def add(self, value: float) -> None:
+        if value > self.max:
+            self.max = value
+        b = int(value * self._scale) if value > 0.0 else 0
+        if b > self._last:
+            b = self._last
+        self.counts[b] += 1
+        self.n += 1
+
+    def percentile(self, p: float) -> float:
+        """The ``p``-th percentile (0 < p <= 100) in seconds; 0 when empty."""
+        if self.n == 0:
+            return 0.0
+        rank = max(1, math.ceil(p / 100.0 * self.n))
+        b = int(np.searchsorted(np.cumsum(self.counts), rank))
+        if b >= self._last:
+            return self.max
+        return min((b + 1) * self.bin_s, self.max)
+
+    def summary_us(self) -> dict:
+        """{p50, p99, max} in microseconds, as the --json object has them."""
+        return {"p50": self.percentile(50) * 1e6, "p99": self.percentile(99) * 1e6, "max": self.max * 1e6}
 
 
 class _Signals:
@@ -174,12 +210,14 @@ def run_balance(
     if isinstance(clock, RealClock):
         clock = RealClock(spin_s=config.realtime.spin_s)
     period = 1.0 / rate
-    capacity = int((config.catch_timeout_s + duration) * rate) + 16
-    planned = np.zeros(capacity)
-    wakes = np.zeros(capacity)
-    alphas = np.zeros(capacity)
-    xs = np.zeros(capacity)
-    engaged_flags = np.zeros(capacity, dtype=bool)
+    max_ticks = int((config.catch_timeout_s + duration) * rate) + 16
+    jitter = DurationHistogram()
+    lateness = DurationHistogram()
+    first_wake = last_wake = 0.0
+    held_ticks = 0
+    held_sum_sq = 0.0
+    held_max_alpha = 0.0
+    held_max_x = 0.0
     k0, k1, k2, k3, k4 = (float(v) for v in np.asarray(design.K_discrete).ravel())
     catch = config.catch_angle_rad
     catch_timeout = config.catch_timeout_s
@@ -207,7 +245,7 @@ def run_balance(
         sleep_until = clock.sleep_until
         latest = rig.latest
         send = rig.set_velocity
-        while i < capacity:
+        while i < max_ticks:
             sleep_until(next_t)
             wake = now()
             sample, age = latest()
@@ -246,12 +284,20 @@ def run_balance(
                 break
             u_prev = sent
             done = now()
-            planned[i] = next_t
-            wakes[i] = wake
-            alphas[i] = alpha
-            engaged_flags[i] = engaged
+            if i:
+                jitter.add(abs(wake - last_wake - period))
+            else:
+                first_wake = wake
+            last_wake = wake
+            lateness.add(wake - next_t if wake > next_t else 0.0)
+            if engaged:
+                held_ticks += 1
+                held_sum_sq += alpha * alpha
+                if abs(alpha) > held_max_alpha:
+                    held_max_alpha = abs(alpha)
+                if sample is not None and abs(sample.cart_position_m) > held_max_x:
+                    held_max_x = abs(sample.cart_position_m)
             if sample is not None:
-                xs[i] = sample.cart_position_m
                 log.tick(
                     epoch_ns + int((wake - t0) * 1e9),
                     (
@@ -287,21 +333,19 @@ def run_balance(
         status_stream.flush()
 
     outcome = "balanced" if stop.reason == DURATION else ("fell" if stop.reason == ANGLE_LIMIT else "aborted")
-    held = engaged_flags[:i]
-    intervals = np.diff(wakes[:i])
     result = BalanceResult(
         outcome=outcome,
         reason=stop.reason,
         message=stop.message,
         rate_hz=rate,
-        achieved_hz=float((i - 1) / (wakes[i - 1] - wakes[0])) if i > 1 and wakes[i - 1] > wakes[0] else 0.0,
+        achieved_hz=float((i - 1) / (last_wake - first_wake)) if i > 1 and last_wake > first_wake else 0.0,
         ticks=i,
         deadline_misses=misses,
-        period_jitter_us=_percentiles_us(np.abs(intervals - period)),
-        wake_lateness_us=_percentiles_us(np.maximum(wakes[:i] - planned[:i], 0.0)),
-        max_abs_alpha=float(np.max(np.abs(alphas[:i][held]))) if held.any() else 0.0,
-        max_abs_x=float(np.max(np.abs(xs[:i][held]))) if held.any() else 0.0,
-        rms_alpha=float(np.sqrt(np.mean(alphas[:i][held] ** 2))) if held.any() else 0.0,
+        period_jitter_us=jitter.summary_us(),
+        wake_lateness_us=lateness.summary_us(),
+        max_abs_alpha=float(held_max_alpha),
+        max_abs_x=float(held_max_x),
+        rms_alpha=float(math.sqrt(held_sum_sq / held_ticks)) if held_ticks else 0.0,
         log=log.path,
         engaged_s=float(end_t - catch_t) if engaged else 0.0,
         notes=notes,
