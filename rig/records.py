@@ -12,19 +12,23 @@ Formats:
   velocity, m/s), ``x`` (cart position, m), ``v`` (cart velocity, m/s). Other columns
   are ignored.
 - MCAP (suffix ``.mcap``): read by ``rig.logio.load_mcap_record``, imported lazily; the
-  recorder's issue provides it.
+  recorder's issue provides it. When an angle is required, a log whose ``session``
+  metadata record has kind ``drive_step`` (`rig record --drive-step`) is refused: it is
+  drive data for ``rig identify --drive``, not a free vibration.
 
 Failure modes, each a `DataError` naming the file: unreadable or empty file, missing
 columns (the message lists the columns found), values that are not numbers, NaN or
 infinite values (first row and column), time not strictly increasing (first place), too
 few samples, and (when an angle is required) no motion: the angle never moves more than
-a few encoder steps.
+a few encoder steps, or an angle span far above a turn (`MAX_SPAN_RAD`: degrees, not
+radians), or a drive-step MCAP log.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +41,12 @@ MIN_SAMPLES = 20
 
 MIN_MOTION_RAD = 1e-3
 """A recording whose angle spans less than this (radians) holds no motion to fit."""
+
+MAX_SPAN_RAD = 4 * math.pi
+"""A recording whose angle spans more than this (two turns) is taken to be in degrees."""
+
+DRIVE_STEP_KIND = "drive_step"
+"""The MCAP ``session`` kind of `rig record --drive-step` logs (rig.commands.record)."""
 
 OPTIONAL_COLUMNS = ("u", "x", "v")
 
@@ -82,12 +92,19 @@ def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
     path = Path(path)
     if path.suffix.lower() == ".mcap":
         try:
-            from rig.logio import load_mcap_record
+            from rig.logio import load_mcap_record, read_metadata
         except ImportError:
             raise DataError(
                 f"{path}: cannot read MCAP recordings: MCAP support not installed yet "
                 "(rig.logio is missing); convert to CSV with columns t,alpha"
             ) from None
+        if require_angle:
+            kind = read_metadata(path).get("session", {}).get("kind")
+            if kind == DRIVE_STEP_KIND:
+                raise DataError(
+                    f"{path}: a drive-step log (session kind {kind}), not a free-vibration recording: "
+                    f"fit the drive constant with `rig identify --drive {path}`"
+                )
         record = load_mcap_record(path)
     else:
         record = _load_csv(path, require_angle)
@@ -134,6 +151,11 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
             raise DataError(
                 f"{name}: no motion: the angle spans only {span:.3g} rad over {t[-1] - t[0]:.3g} s "
                 "(was the bar released? is the encoder connected?)"
+            )
+        if span > MAX_SPAN_RAD:
+            raise DataError(
+                f"{name}: the angle spans {span:.4g} rad, more than {MAX_SPAN_RAD / (2 * math.pi):.0f} turns: "
+                "angles must be radians (degrees?)"
             )
     return Record(
         t=t,

@@ -116,9 +116,41 @@ def test_mcap_goes_through_logio_and_is_checked(tmp_path, monkeypatch):
         seen.append(path)
         return Record(t=t, alpha=a, source=str(path))
 
-    monkeypatch.setitem(sys.modules, "rig.logio", types.SimpleNamespace(load_mcap_record=load_mcap_record))
+    def read_metadata(path):
+        return {"session": {"kind": "free_vibration"}}
+
+    logio = types.SimpleNamespace(load_mcap_record=load_mcap_record, read_metadata=read_metadata)
+    monkeypatch.setitem(sys.modules, "rig.logio", logio)
     record = load_record(tmp_path / "run.mcap")
     assert seen == [tmp_path / "run.mcap"] and record.alpha.shape == a.shape
     a[3] = math.nan
     with pytest.raises(DataError, match="NaN"):
         load_record(tmp_path / "run.mcap")
+
+
+def test_angles_in_degrees_are_refused(tmp_path):
+    t, a = swing()
+    path = write_csv(tmp_path / "deg.csv", "t,alpha", zip(t, np.degrees(a)))
+    with pytest.raises(DataError, match=r"deg\.csv: the angle spans 57.29 rad.*angles must be radians \(degrees\?\)"):
+        load_record(path)
+
+
+def test_a_full_swing_in_radians_is_accepted(tmp_path):
+    t, _a = swing()
+    record = load_record(write_csv(tmp_path / "r.csv", "t,alpha", zip(t, 3.1 * np.cos(5.4 * t))))
+    assert np.ptp(record.alpha) > 2 * 3.0
+
+
+def test_a_drive_step_mcap_is_refused_as_a_free_vibration(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    t, a = swing()
+    logio = types.SimpleNamespace(
+        load_mcap_record=lambda path: Record(t=t, alpha=a, u=np.zeros_like(t), x=np.zeros_like(t), source=str(path)),
+        read_metadata=lambda path: {"session": {"kind": "drive_step"}},
+    )
+    monkeypatch.setitem(sys.modules, "rig.logio", logio)
+    with pytest.raises(DataError, match=r"steps\.mcap: a drive-step log.*`rig identify --drive .*steps\.mcap`"):
+        load_record(tmp_path / "steps.mcap")
+    assert load_record(tmp_path / "steps.mcap", require_angle=False).x.shape == t.shape

@@ -15,8 +15,9 @@ with the stiffness k fitted too unless a length fixes it (k = 3g/2l):
 initial state. `Identification.to_json` is the `rig identify --json` object.
 
 Failure modes: `DataError` (from the window search or a window that holds too few
-samples), `UsageError` for unknown model names or a bad length or method, `ModelError`
-when a fit diverges.
+samples, or when even the best model does not fit: its sigma is at least
+`SIGMA_LIMIT_RAD`, or its fitted k ends at its bound), `UsageError` for unknown model
+names or a bad length or method, `ModelError` when a fit diverges.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from rig import plant
 from rig.errors import DataError, UsageError
-from rig.identify.fit import FitResult, fit_output_error
+from rig.identify.fit import BOUNDS, FitResult, fit_output_error
 from rig.identify.window import Window, find_window
 from rig.records import MIN_SAMPLES, Record
 
@@ -47,6 +48,8 @@ LONG_RECORD_S = 40.0
 """Windows longer than this (s) are fitted by multiple shooting."""
 SEGMENT_S = 20.0
 """Segment length for multiple shooting, s."""
+SIGMA_LIMIT_RAD = 0.5
+"""A best fit whose rms error is this large (rad) explains nothing: the identification fails."""
 
 
 @dataclass
@@ -183,6 +186,31 @@ def cut_window(record: Record, start_s: float | None, end_s: float | None) -> tu
     return cut, info
 
 
+def _k_at_bound(model: ModelResult) -> bool:
+    """Whether the fitted k ended at (or within one standard error of) its lower bound."""
+    if "k" not in model.stderr:
+        return False
+    lower = BOUNDS["stiffness"][0]
+    err = model.stderr["k"]
+    return model.k <= 2 * lower or (math.isfinite(err) and model.k - lower <= err)
+
+
+def check_fit(ident: "Identification") -> None:
+    """DataError (one line, naming the recording) when even the best model does not fit."""
+    best = ident.best_model()
+    problems = []
+    if not best.sigma < SIGMA_LIMIT_RAD:
+        problems.append(f"an rms error of {best.sigma:.3g} rad (limit {SIGMA_LIMIT_RAD:g} rad)")
+    if _k_at_bound(best):
+        problems.append(f"k = {best.k:.3g} +- {best.stderr['k']:.2g} 1/s^2, at its bound 0")
+    if problems:
+        source = ", ".join(ident.sources)
+        raise DataError(
+            f"{source}: no model fits: the best, {best.name}, has {' and '.join(problems)}; "
+            "is alpha in radians, and is this a free vibration (check the window with --start/--end)?"
+        )
+
+
 def _stiffness(length_m: float | None) -> float | None:
     if length_m is None:
         return None
@@ -289,7 +317,7 @@ def identify_record(
         results = _fit_models(cut.t, cut.alpha, models, stiffness, segment_s, progress)
     best = min(results.values(), key=lambda m: m.sigma)
     k = stiffness if stiffness is not None else best.k
-    return Identification(
+    ident = Identification(
         sources=[record.source],
         windows=[window],
         method=method,
@@ -302,6 +330,8 @@ def identify_record(
         window_info=[info],
         elapsed_s=time.perf_counter() - started,
     )
+    check_fit(ident)
+    return ident
 
 
 def identify_joint(
@@ -337,7 +367,7 @@ def identify_joint(
         firsts.append(best.fit.initial_states[index])
         index += len(split_segments(cut.t, segment_s))
     k = stiffness if stiffness is not None else best.k
-    return Identification(
+    ident = Identification(
         sources=[r.source for r in records],
         windows=[(float(c.t[0]), float(c.t[-1])) for c in cuts],
         method="default",
@@ -350,3 +380,5 @@ def identify_joint(
         window_info=infos,
         elapsed_s=time.perf_counter() - started,
     )
+    check_fit(ident)
+    return ident

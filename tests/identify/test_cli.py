@@ -184,3 +184,15 @@ def test_drive_alone_updates_an_existing_results_file(coulomb_csv, tmp_path, cap
     capsys.readouterr()
     assert main(["identify", "--drive", str(drive), "--out", str(tmp_path / "none.yaml")]) == 2
     assert "must exist already" in capsys.readouterr().err
+
+
+def test_a_drive_step_log_is_refused_and_points_to_drive(tmp_path, capsys):
+    steps = tmp_path / "steps.mcap"
+    assert main(["record", "--sim", "--drive-step", "--out", str(steps)]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(steps)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert "a drive-step log" in captured.err and f"rig identify --drive {steps}" in captured.err
+    out = run_json(capsys, "--drive", str(steps))
+    assert out["a"] > 0
