@@ -6,7 +6,8 @@ commanded velocity and the cart's position and velocity. Every command that read
 
 Formats:
 
-- CSV (any suffix but ``.mcap``): first line the column names, then numbers. Column
+- CSV (any suffix but ``.mcap``, UTF-8 with or without a byte-order mark, as
+  spreadsheets write it): first line the column names, then numbers. Column
   ``t`` (seconds) is required, and ``alpha`` (radians, encoder frame, 0 = hanging at
   rest) unless ``require_angle=False`` (drive data). Optional ``u`` (commanded cart
   velocity, m/s), ``x`` (cart position, m), ``v`` (cart velocity, m/s). Other columns
@@ -169,7 +170,7 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
 
 def _load_csv(path: Path, require_angle: bool) -> Record:
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise DataError(f"{path}: no such recording") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -154,3 +154,11 @@ def test_a_drive_step_mcap_is_refused_as_a_free_vibration(tmp_path, monkeypatch)
     with pytest.raises(DataError, match=r"steps\.mcap: a drive-step log.*`rig identify --drive .*steps\.mcap`"):
         load_record(tmp_path / "steps.mcap")
     assert load_record(tmp_path / "steps.mcap", require_angle=False).x.shape == t.shape
+
+
+def test_a_byte_order_mark_is_not_part_of_the_first_column(tmp_path):
+    t, a = swing()
+    path = tmp_path / "excel.csv"
+    path.write_text("t,alpha\n" + "\n".join(f"{ti},{ai}" for ti, ai in zip(t, a)) + "\n", encoding="utf-8-sig")
+    assert path.read_bytes().startswith(b"\xef\xbb\xbft,alpha")
+    np.testing.assert_allclose(load_record(path).t, t)
