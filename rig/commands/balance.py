@@ -13,7 +13,9 @@ outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 {p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log.
 
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
-outcome says which), 2 for bad input. Failure modes before the run: `UsageError` for a
+outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
+still stops the rig, finishes its log and reports: outcome aborted, reason interrupted
+or terminated). Failure modes before the run: `UsageError` for a
 bad ``--fault``, a missing params file, a bad rate or duration, faults on hardware;
 `ModelError` for a plant that cannot be linearised; the connection's errors.
 """
@@ -32,6 +34,9 @@ from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, open_rig
 from rig.errors import UsageError
 
+EXIT_STATUS = {"balanced": 0, "interrupted": 130, "terminated": 143}
+"""Exit status by outcome or reason (the shell's 128 + SIGINT / SIGTERM); 1 otherwise."""
+
 SIM_START_OFFSET_RAD = 0.05
 """With --sim the simulated pendulum starts this far from upright (the operator's lift)."""
 
@@ -43,7 +48,8 @@ def add_parser(subparsers):
         description=(
             "Run the fixed-rate LQR balance loop with a safety supervisor. The controller engages "
             "when the pendulum is lifted to within the catch window of upright. Exit 0 when the "
-            "pendulum was held for the whole duration, 1 when it fell or the run was aborted."
+            "pendulum was held for the whole duration, 1 when it fell or the run was aborted, 130 after "
+            "Ctrl-C, 143 after SIGTERM (both still report and finish the log)."
         ),
     )
     add_connection_arguments(parser)
@@ -128,4 +134,4 @@ def run(args) -> int:
         )
         print(f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, max |x| {result.max_abs_x:.3f} m")
         print(f"  log {result.log}")
-    return 0 if result.outcome == "balanced" else 1
+    return EXIT_STATUS.get(result.outcome, EXIT_STATUS.get(result.reason, 1))

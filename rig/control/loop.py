@@ -231,103 +231,105 @@ def run_balance(
     u_prev = 0.0
     misses = 0
     i = 0
-    with _Signals(supervisor), RealtimeSession(config.realtime, enabled=not clock.is_virtual) as session:
-        # after the session's set-up (mlockall can take a while): the watchdog runs from here
-        rig.clear_faults()
-        rig.clamp(False)
-        rig.start_telemetry(telemetry_rate)
-        rig.set_velocity(0.0)
-        rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
-        epoch_ns = time.time_ns()
-        t0 = clock.now()
-        next_t = t0 + period
-        now = clock.now
-        sleep_until = clock.sleep_until
-        latest = rig.latest
-        send = rig.set_velocity
-        while i < max_ticks:
-            sleep_until(next_t)
-            wake = now()
-            sample, age = latest()
-            if sample is not None:
-                estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
-            alpha = estimator.alpha
-            stop = supervisor.check(sample, link.lost if link is not None else None, alpha, engaged)
-            if stop is not None:
-                break
-            u = 0.0
-            if not engaged:
-                if estimator.updates and abs(alpha) < catch:
-                    engaged = True
-                    catch_t = wake
-                    log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
-                elif wake - t0 > catch_timeout:
-                    stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
+    with _Signals(supervisor):
+        # the signals stay requests until the rig is stopped and the stop is logged
+        with RealtimeSession(config.realtime, enabled=not clock.is_virtual) as session:
+            # after the session's set-up (mlockall can take a while): the watchdog runs from here
+            rig.clear_faults()
+            rig.clamp(False)
+            rig.start_telemetry(telemetry_rate)
+            rig.set_velocity(0.0)
+            rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
+            epoch_ns = time.time_ns()
+            t0 = clock.now()
+            next_t = t0 + period
+            now = clock.now
+            sleep_until = clock.sleep_until
+            latest = rig.latest
+            send = rig.set_velocity
+            while i < max_ticks:
+                sleep_until(next_t)
+                wake = now()
+                sample, age = latest()
+                if sample is not None:
+                    estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
+                alpha = estimator.alpha
+                stop = supervisor.check(sample, link.lost if link is not None else None, alpha, engaged)
+                if stop is not None:
                     break
-            if engaged:
-                since = wake - catch_t
-                if since >= duration:
-                    stop = Stop(DURATION, f"held for {duration:g} s")
-                    break
-                if since >= schedule.next_s:
-                    try:
-                        schedule.inject_due(rig, since)
-                    except RigError as exc:
-                        stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
+                u = 0.0
+                if not engaged:
+                    if estimator.updates and abs(alpha) < catch:
+                        engaged = True
+                        catch_t = wake
+                        log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
+                    elif wake - t0 > catch_timeout:
+                        stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
                         break
-                    log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
-                u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
-            try:
-                sent = send(u)
-            except RigError as exc:
-                stop = Stop(LINK_LOST, f"the command could not be sent: {exc}")
-                break
-            u_prev = sent
-            done = now()
-            if i:
-                jitter.add(abs(wake - last_wake - period))
+                if engaged:
+                    since = wake - catch_t
+                    if since >= duration:
+                        stop = Stop(DURATION, f"held for {duration:g} s")
+                        break
+                    if since >= schedule.next_s:
+                        try:
+                            schedule.inject_due(rig, since)
+                        except RigError as exc:
+                            stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
+                            break
+                        log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
+                    u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+                try:
+                    sent = send(u)
+                except RigError as exc:
+                    stop = Stop(LINK_LOST, f"the command could not be sent: {exc}")
+                    break
+                u_prev = sent
+                done = now()
+                if i:
+                    jitter.add(abs(wake - last_wake - period))
+                else:
+                    first_wake = wake
+                last_wake = wake
+                lateness.add(wake - next_t if wake > next_t else 0.0)
+                if engaged:
+                    held_ticks += 1
+                    held_sum_sq += alpha * alpha
+                    if abs(alpha) > held_max_alpha:
+                        held_max_alpha = abs(alpha)
+                    if sample is not None and abs(sample.cart_position_m) > held_max_x:
+                        held_max_x = abs(sample.cart_position_m)
+                if sample is not None:
+                    log.tick(
+                        epoch_ns + int((wake - t0) * 1e9),
+                        (
+                            i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
+                            sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
+                            estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
+                            misses,
+                        ),
+                    )
+                i += 1
+                if status_stream is not None and i % status_every == 0:
+                    elapsed = wake - t0
+                    status_stream.write(
+                        f"\ralpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
+                        f"misses {misses}  {'holding' if engaged else 'waiting for catch'}   "
+                    )
+                    status_stream.flush()
+                next_t += period
+                after = now()
+                if after > next_t:
+                    missed = int((after - next_t) / period) + 1
+                    next_t += missed * period
+                    misses += missed
             else:
-                first_wake = wake
-            last_wake = wake
-            lateness.add(wake - next_t if wake > next_t else 0.0)
-            if engaged:
-                held_ticks += 1
-                held_sum_sq += alpha * alpha
-                if abs(alpha) > held_max_alpha:
-                    held_max_alpha = abs(alpha)
-                if sample is not None and abs(sample.cart_position_m) > held_max_x:
-                    held_max_x = abs(sample.cart_position_m)
-            if sample is not None:
-                log.tick(
-                    epoch_ns + int((wake - t0) * 1e9),
-                    (
-                        i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
-                        sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
-                        estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
-                        misses,
-                    ),
-                )
-            i += 1
-            if status_stream is not None and i % status_every == 0:
-                elapsed = wake - t0
-                status_stream.write(
-                    f"\ralpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
-                    f"misses {misses}  {'holding' if engaged else 'waiting for catch'}   "
-                )
-                status_stream.flush()
-            next_t += period
-            after = now()
-            if after > next_t:
-                missed = int((after - next_t) / period) + 1
-                next_t += missed * period
-                misses += missed
-        else:
-            stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
-        notes = list(session.notes)
-    stop = supervisor.confirm_link(rig, stop)
-    notes += supervisor.stop(rig, stop.reason)
-    end_t = clock.now()
-    log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
+                stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
+            notes = list(session.notes)
+        stop = supervisor.confirm_link(rig, stop)
+        notes += supervisor.stop(rig, stop.reason)
+        end_t = clock.now()
+        log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
     if status_stream is not None:
         status_stream.write("\n")
         status_stream.flush()

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from rig.cli import main
-from rig.logio import read_channel, read_events
+from rig.logio import read_channel, read_events, read_metadata
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -47,8 +47,8 @@ def test_start_angle_needs_the_simulated_rig(capsys):
     assert "--start-angle needs --sim" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("signum, reason", [(signal.SIGTERM, "terminated"), (signal.SIGINT, "interrupted")])
-def test_signals_stop_the_run_with_a_named_reason_and_a_finished_log(tmp_path, signum, reason):
+@pytest.mark.parametrize("signum, reason, status", [(signal.SIGTERM, "terminated", 143), (signal.SIGINT, "interrupted", 130)])
+def test_signals_stop_the_run_with_a_named_reason_a_finished_log_and_the_shell_status(tmp_path, signum, reason, status):
     log = tmp_path / "term.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "rig.cli", "balance", "--sim", "--duration", "600", "--json", "--log", str(log)],
@@ -68,6 +68,7 @@ def test_signals_stop_the_run_with_a_named_reason_and_a_finished_log(tmp_path, s
         if proc.poll() is None:
             proc.kill()
     result = json.loads(out)
-    assert proc.returncode == 1
+    assert proc.returncode == status, err
     assert result["outcome"] == "aborted" and result["reason"] == reason, err
     assert [e.name for e in read_events(log)][-1] == "stop"  # the file was finished, not cut off
+    assert read_metadata(log)["balance"]["reason"] == reason
