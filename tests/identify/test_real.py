@@ -1,10 +1,15 @@
-"""The identifier on real recordings from other people's rigs (../shared/data/real/).
+"""The identifier on real recordings from other people's rigs.
 
-The window search runs on every file in the default run; the full three-model
-identification of the long records (tens of thousands of samples, minutes of decay) is
-marked slow. Skipped cleanly when the data directory is absent.
+The data directory is the first that exists of: the environment variable RIG_REAL_DATA,
+../shared/data/real next to this repository, /work/shared/data/real. Without any the
+tests skip, except under CI=true, where `test_real_recordings_are_present` fails (a
+clean clone elsewhere must not skip them quietly). A RIG_REAL_DATA naming no directory
+always fails. The window search runs on every file in the default run; the full
+three-model identification of the long records (tens of thousands of samples, minutes of
+decay) is marked slow.
 """
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,11 +18,50 @@ import pytest
 from rig.identify import find_window, identify_record
 from rig.records import load_record
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "real"
-FILES = sorted(p.name for p in DATA.glob("*.csv")) if DATA.is_dir() else []
+REPO = Path(__file__).resolve().parents[2]
+FALLBACKS = (REPO.parent / "shared" / "data" / "real", Path("/work/shared/data/real"))
+
+
+def find_real_data(environ, fallbacks=FALLBACKS) -> tuple[Path | None, list[str]]:
+    """(the data directory or None, the places looked at, in order)."""
+    given = environ.get("RIG_REAL_DATA")
+    if given:
+        return Path(given), [f"RIG_REAL_DATA={given}"]
+    for candidate in fallbacks:
+        if candidate.is_dir():
+            return candidate, [str(candidate)]
+    return None, [str(c) for c in fallbacks]
+
+
+DATA, LOOKED = find_real_data(os.environ)
+FILES = sorted(p.name for p in DATA.glob("*.csv")) if DATA is not None and DATA.is_dir() else []
 LONG = {"kawata_cart_pendulum.csv", "aau_cart_pendulum_1.csv", "aau_cart_pendulum_2.csv", "wah_cart_pendulum.csv"}
 
-pytestmark = pytest.mark.skipif(not FILES, reason=f"no real recordings in {DATA}")
+
+def test_real_recordings_are_present():
+    if DATA is not None and not DATA.is_dir():
+        pytest.fail(f"RIG_REAL_DATA={DATA} is not a directory")
+    if not FILES:
+        message = f"no real recordings (*.csv) in {' or '.join(LOOKED)}; set RIG_REAL_DATA to their directory"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    assert set(FILES) == set(EXPECTED_START_S)
+
+
+def test_the_data_is_looked_for_in_order(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    second.mkdir()
+    assert find_real_data({"RIG_REAL_DATA": str(tmp_path / "env")}, (first, second)) == (
+        tmp_path / "env",
+        [f"RIG_REAL_DATA={tmp_path / 'env'}"],
+    )
+    assert find_real_data({}, (first, second)) == (second, [str(second)])
+    first.mkdir()
+    assert find_real_data({}, (first, second))[0] == first
+    assert find_real_data({}, (tmp_path / "a", tmp_path / "b")) == (None, [str(tmp_path / "a"), str(tmp_path / "b")])
+    assert FALLBACKS == (REPO.parent / "shared" / "data" / "real", Path("/work/shared/data/real"))
+
 
 # Where the free vibration starts, from the data's README and a look at the plots:
 # kawata released near 4.3 s from about 1 rad after a hand lift from hanging (the lift's
