@@ -6,7 +6,8 @@ the simulated pendulum starts 0.05 rad from upright unless ``--start-angle`` say
 otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold it there
 and let go as the loop starts), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
 configured) and reports. Every tick is logged to an MCAP file (``--log``, default
-``logs/balance-<UTC time>.mcap``). ``--fault NAME@T`` injects push, link_down or
+``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
+an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects push, link_down or
 encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
@@ -70,23 +71,52 @@ def add_parser(subparsers):
         action="store_true",
         help=f"simulated rig only (a `rig sim --pty` port): the simulated operator holds the bar pi - {SIM_START_OFFSET_RAD} rad and lets go as the loop starts",
     )
-    parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap)")
+    parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force")
+    parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
     return parser
 
 
-def _log_path(args, config) -> Path:
+def _log_path(args, config) -> tuple[Path, str | None]:
+    """(path, stem): the --log file (UsageError if it exists without --force; stem None),
+    or the first free default name and its stem."""
     if args.log:
-        return Path(args.log)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return Path(config.log_dir) / f"balance-{stamp}.mcap"
+        path = Path(args.log)
+        if path.exists() and not path.is_dir() and not args.force:
+            raise UsageError(f"--log {path}: the file exists; give another name, or --force to overwrite it")
+        return path, None
+    stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return _free_name(Path(config.log_dir), stem), stem
+
+
+def _free_name(directory: Path, stem: str) -> Path:
+    """``directory/stem.mcap``, or ``stem-N.mcap`` for the first N >= 2 not taken."""
+    n = 1
+    while True:
+        path = directory / (f"{stem}.mcap" if n == 1 else f"{stem}-{n}.mcap")
+        if not path.exists():
+            return path
+        n += 1
+
+
+def _open_log(path: Path, stem: str | None, force: bool):
+    """The tick log at ``path``; a default name (``stem`` given) taken meanwhile moves on."""
+    from rig.control.ticklog import McapTickLog
+    from rig.logio.writer import LogPathError
+
+    while True:
+        try:
+            return McapTickLog(path, overwrite=force and stem is None)
+        except LogPathError:
+            if stem is None or not path.exists():
+                raise
+            path = _free_name(path.parent, stem)
 
 
 def run(args) -> int:
     from rig.commands.lqr import design_from_args, loop_verdict
     from rig.control.faults import parse_fault
     from rig.control.loop import run_balance
-    from rig.control.ticklog import McapTickLog
 
     faults = [parse_fault(text) for text in args.fault]
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -106,10 +136,10 @@ def run(args) -> int:
         start = args.start_angle if args.start_angle is not None else math.pi - SIM_START_OFFSET_RAD
         sim_config = dataclasses.replace(sim_config, start_angle_rad=start)
     port = args.port or (None if args.sim else rig_config.port)
-    log_path = _log_path(args, config)
+    log_path, log_stem = _log_path(args, config)
     status = sys.stderr if sys.stderr.isatty() else None
     with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
-        log = McapTickLog(log_path)
+        log = _open_log(log_path, log_stem, args.force)
         result = None
         try:
             if args.lift:

@@ -67,7 +67,7 @@ class TickLog:
 class McapTickLog(TickLog):
     """The balance log on `rig.logio.McapLog` (see the module docstring)."""
 
-    def __init__(self, path: str | Path, *, overwrite: bool = True):
+    def __init__(self, path: str | Path, *, overwrite: bool = False):
         from rig.logio import Field, McapLog
 
         path = Path(path)
