@@ -16,6 +16,10 @@ Layout (YAML, loaded through `rig.config`, unknown keys rejected)::
     sources: [logs/release.csv]
     fits: {...}           # free-form per-model summary (parameters, sigma, stderr, window)
 
+An existing results file is updated rather than replaced by `rig identify --out` (unless
+``--force``): `keep_identified_drive` keeps a drive constant identified earlier when the
+new identification has none.
+
 Failure modes: `ConfigError` (a UsageError, exit code 2) naming the file and key for a
 missing file, bad YAML, unknown keys or wrong types; `UsageError` when writing fails.
 """
@@ -86,6 +90,34 @@ def write_results(path: str | Path, obj: IdentifiedParameters) -> None:
         temporary.replace(path)
     except OSError as exc:
         raise UsageError(f"{path}: cannot write the results: {exc.strerror or exc}") from None
+
+
+def keep_identified_drive(
+    new: IdentifiedParameters, old: IdentifiedParameters
+) -> tuple[IdentifiedParameters, bool]:
+    """``new``, with ``old``'s drive constant when only ``old`` has an identified one.
+
+    Returns (the merged parameters, whether the drive constant was taken from ``old``).
+    The drive's fit summary (``fits["drive"]``) and its source come along; everything
+    else (plant friction and stiffness, model, the other fits) is ``new``'s.
+    """
+    if new.drive_identified or not old.drive_identified:
+        return new, False
+    fits = {k: v for k, v in new.fits.items() if k != "drive_note"}
+    sources = list(new.sources)
+    if "drive" in old.fits:
+        fits["drive"] = old.fits["drive"]
+        source = old.fits["drive"].get("source") if isinstance(old.fits["drive"], dict) else None
+        if source and source not in sources:
+            sources.append(str(source))
+    merged = dataclasses.replace(
+        new,
+        plant=dataclasses.replace(new.plant, drive_per_s=old.plant.drive_per_s),
+        drive_identified=True,
+        sources=sources,
+        fits=fits,
+    )
+    return merged, True
 
 
 def _plain(value: Any) -> Any:

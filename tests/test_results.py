@@ -1,12 +1,14 @@
 """Tests of rig.results: the identified-parameters file."""
 
+import dataclasses
+
 import pytest
 import yaml
 
 from rig.config import SimPlantConfig
 from rig.errors import ConfigError
 from rig.plant import PlantParameters, stiffness_from_length
-from rig.results import IdentifiedParameters, load_results, plant_config, write_results
+from rig.results import IdentifiedParameters, keep_identified_drive, load_results, plant_config, write_results
 
 
 def example():
@@ -58,3 +60,30 @@ def test_unknown_keys_are_rejected(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="no such config file"):
         load_results(tmp_path / "none.yaml")
+
+
+def with_drive(params, a, source="logs/steps.mcap"):
+    fits = {k: v for k, v in params.fits.items() if k != "drive_note"}
+    fits["drive"] = {"source": source, "a": a, "stderr": {"a": 0.01}, "sigma_m": 1e-5}
+    plant = dataclasses.replace(params.plant, drive_per_s=a)
+    return dataclasses.replace(params, plant=plant, drive_identified=True, sources=[*params.sources, source], fits=fits)
+
+
+def test_an_identified_drive_constant_is_kept_when_the_new_fit_has_none():
+    old = with_drive(example(), 20.356)
+    new = dataclasses.replace(
+        example(),
+        plant=dataclasses.replace(example().plant, viscous_per_s=0.3),
+        sources=["logs/b.csv"],
+        fits={"cubic": {"c1": 0.3}, "drive_note": "drive constant not identified"},
+    )
+    merged, kept = keep_identified_drive(new, old)
+    assert kept and merged.drive_identified and merged.plant.drive_per_s == 20.356
+    assert merged.plant.viscous_per_s == 0.3 and merged.sources == ["logs/b.csv", "logs/steps.mcap"]
+    assert merged.fits == {"cubic": {"c1": 0.3}, "drive": old.fits["drive"]}
+
+
+def test_a_new_or_absent_drive_constant_is_not_overridden():
+    new = with_drive(example(), 15.0, source="logs/new.mcap")
+    assert keep_identified_drive(new, with_drive(example(), 20.356)) == (new, False)
+    assert keep_identified_drive(example(), example()) == (example(), False)

@@ -1,8 +1,8 @@
 """`rig identify`: the pendulum's friction models (and the drive constant) from recordings.
 
     rig identify FILE... [--models linear,coulomb,cubic] [--length L] [--start S --end E]
-                 [--method default|paper] [--out results.yaml] [--plots DIR] [--json]
-                 [--joint] [--drive FILE]
+                 [--method default|paper] [--out results.yaml [--force]] [--plots DIR]
+                 [--json] [--joint] [--drive FILE]
 
 Each FILE (CSV t,alpha[,...] or MCAP) is identified on its free-vibration window (found
 automatically unless --start/--end give it); several files run in a process pool, or
@@ -10,6 +10,10 @@ with --joint as one fit with shared friction and per-recording initial states. -
 fits the drive constant a of eq. (1) from t,u,x data. --out writes the parameters the
 other commands read (rig.results), --plots the figures, --json one JSON object (a list
 for several files without --joint). Progress goes to stderr when it is a terminal.
+
+An existing --out file is updated, not replaced (`OUT_RULE`): what this call identifies
+replaces what the file held, and a drive constant identified earlier is kept (with a
+note on stderr) unless --drive gives a new one. --force replaces the file outright.
 
 Failure modes: every bad argument or recording is a UsageError/DataError (one line,
 exit code 2) naming the argument or file; a diverging fit is a ModelError (exit code 1).
@@ -23,7 +27,13 @@ import os
 import sys
 from pathlib import Path
 
-from rig.errors import UsageError
+from rig.errors import ConfigError, UsageError
+
+OUT_RULE = (
+    "If RESULTS exists it is updated: the friction fit is replaced, and a drive constant "
+    "identified earlier is kept (said on stderr) unless --drive gives a new one; "
+    "--force replaces the file outright."
+)
 
 
 def add_parser(subparsers):
@@ -42,7 +52,14 @@ def add_parser(subparsers):
     parser.add_argument("--start", type=float, metavar="S", help="window start, s (default: found)")
     parser.add_argument("--end", type=float, metavar="E", help="window end, s (default: found)")
     parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
-    parser.add_argument("--out", metavar="RESULTS", help="write the identified parameters (YAML) here")
+    parser.add_argument(
+        "--out", metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="with --out: replace an existing results file outright (an identified drive constant is dropped)",
+    )
     parser.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
@@ -68,6 +85,12 @@ def _check_args(args) -> None:
         raise UsageError("--joint needs at least two recordings")
     if args.out and len(args.files) > 1 and not args.joint:
         raise UsageError("--out with several recordings needs --joint (one parameter set to write)")
+    if args.force and not args.out:
+        raise UsageError("--force replaces an existing --out file: give --out RESULTS too")
+    if args.force and not args.files:
+        raise UsageError(
+            "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
+        )
 
 
 class _Progress:
@@ -224,7 +247,14 @@ def _identify_all(args, options, progress):
 def _write_out(args, ident, drive) -> None:
     from dataclasses import replace
 
-    from rig.results import DEFAULT_DRIVE_PER_S, IdentifiedParameters, load_results, plant_config, write_results
+    from rig.results import (
+        DEFAULT_DRIVE_PER_S,
+        IdentifiedParameters,
+        keep_identified_drive,
+        load_results,
+        plant_config,
+        write_results,
+    )
 
     if ident is None:
         # --drive only: update the drive constant in an existing results file.
@@ -259,6 +289,20 @@ def _write_out(args, ident, drive) -> None:
         sources=[str(s) for s in ident.sources] + ([drive.source] if drive else []),
         fits=fits,
     )
+    if Path(args.out).exists() and not args.force:
+        try:
+            old = load_results(args.out)
+        except ConfigError as exc:
+            raise UsageError(
+                f"--out {args.out}: cannot update the existing file, it is not a results file: {exc}; "
+                "give --force to replace it"
+            ) from None
+        result, kept = keep_identified_drive(result, old)
+        if kept:
+            sys.stderr.write(
+                f"rig identify: {args.out}: kept the drive constant a = {result.plant.drive_per_s:.5g} 1/s "
+                "identified earlier; --drive FILE re-identifies it, --force drops it\n"
+            )
     write_results(args.out, result)
 
 

@@ -196,3 +196,52 @@ def test_a_drive_step_log_is_refused_and_points_to_drive(tmp_path, capsys):
     assert "a drive-step log" in captured.err and f"rig identify --drive {steps}" in captured.err
     out = run_json(capsys, "--drive", str(steps))
     assert out["a"] > 0
+
+
+def drive_csv(path, a):
+    p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=a).vector()
+    t = np.arange(0, 2.0, 2e-3)
+    u = np.where(t < 1.0, 0.2, 0.0)
+    x, _v = plant.simulate_cart(t, u, 0.0, 0.0, p, 2)
+    np.savetxt(path, np.column_stack([t, u, x]), delimiter=",", header="t,u,x", comments="")
+    return str(path)
+
+
+def test_out_keeps_an_identified_drive_constant_unless_forced(coulomb_csv, tmp_path, capsys):
+    results = tmp_path / "results.yaml"
+    steps = drive_csv(tmp_path / "steps.csv", 12.0)
+    assert main(["identify", coulomb_csv, "--models", "cubic", "--drive", steps, "--out", str(results)]) == 0
+    capsys.readouterr()
+    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(results)]) == 0
+    err = capsys.readouterr().err
+    assert f"{results}: kept the drive constant a = 12" in err and "--force" in err
+    kept = load_results(results)
+    assert kept.drive_identified and kept.plant.drive_per_s == pytest.approx(12.0, rel=1e-3)
+    assert kept.model == "linear" and kept.plant.cubic_s_rad2 == 0.0
+    assert set(kept.fits) >= {"linear", "drive"} and "drive_note" not in kept.fits and "cubic" not in kept.fits
+    assert kept.sources == [coulomb_csv, steps]
+    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(results), "--force"]) == 0
+    assert "kept" not in capsys.readouterr().err
+    replaced = load_results(results)
+    assert not replaced.drive_identified and replaced.plant.drive_per_s == 20.0 and "drive" not in replaced.fits
+
+
+def test_out_refuses_to_update_a_file_that_is_not_a_results_file(coulomb_csv, tmp_path, capsys):
+    other = tmp_path / "sim.yaml"
+    other.write_text("rig:\n  port: /dev/ttyUSB0\n")
+    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--out {other}: cannot update the existing file" in err and "--force" in err
+    assert other.read_text() == "rig:\n  port: /dev/ttyUSB0\n"
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["x.csv", "--force"], "give --out RESULTS too"),
+        (["--drive", "d.csv", "--out", "r.yaml", "--force"], "give a recording FILE"),
+    ],
+)
+def test_force_needs_out_and_a_recording(argv, expected, capsys):
+    assert main(["identify", *argv]) == 2
+    assert expected in capsys.readouterr().err
