@@ -113,6 +113,20 @@ def _open_log(path: Path, stem: str | None, force: bool):
             path = _free_name(path.parent, stem)
 
 
+def _close_log(log, result) -> None:
+    """Finish the log; a failing write there (disk full) becomes a note on ``result``.
+
+    Without a result an exception is on its way out already and stays the one reported.
+    """
+    from rig.logio.writer import LogWriteError
+
+    try:
+        log.close(result.to_json() if result is not None else {"outcome": "error"})
+    except LogWriteError as exc:
+        if result is not None:
+            result.notes.append(f"the log was not finished: {exc}")
+
+
 def run(args) -> int:
     from rig.commands.lqr import design_from_args, loop_verdict
     from rig.control.faults import parse_fault
@@ -148,7 +162,7 @@ def run(args) -> int:
                 rig.sim_hold(math.pi - SIM_START_OFFSET_RAD)
             result = run_balance(rig, design, config, duration_s=args.duration, faults=faults, log=log, status_stream=status)
         finally:
-            log.close(result.to_json() if result is not None else {"outcome": "error"})
+            _close_log(log, result)
     for note in result.notes:
         print(f"rig balance: note: {note}", file=sys.stderr)
     if args.json and result.outcome != "balanced":

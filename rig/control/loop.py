@@ -23,14 +23,18 @@ command is out.
 
 The run ends with a named reason: ``duration`` (outcome ``balanced``: the pendulum was
 held for the whole duration after the catch), ``angle_limit`` (``fell``), or any other
-supervisor reason, ``not_caught`` or ``link_lost`` (``aborted``). Every ending zeroes the
-velocity and then clamps if configured.
+supervisor reason, ``not_caught``, ``link_lost`` (the command could not be sent: a
+`RigConnectionError`), ``bad_command`` (the controller computed a non-finite command, or
+the rig refused one), ``fault_failed`` (a simulated fault could not be injected) or
+``log_failed`` (the tick log could not be written, e.g. disk full: the rig is stopped
+first, then the run reports) (``aborted``). Every ending zeroes the velocity and then
+clamps if configured.
 
 Failure modes: `UsageError` when the design's rate is not the loop's, when faults are
 asked of a rig that is not simulated, or the device offers no telemetry rate to match;
 `RigConnectionError` when no telemetry arrives at the start; `DeviceFault` when a latched
-fault cannot be cleared at the start. Link loss during the run is not raised: it ends
-the run as ``aborted``/``link_lost``.
+fault cannot be cleared at the start. Link loss, a bad command and a failing log during
+the run are not raised: they end the run as ``aborted`` with their reason.
 """
 
 from __future__ import annotations
@@ -48,13 +52,17 @@ from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator
 from rig.control.faults import FaultSchedule
 from rig.control.realtime import RealtimeSession
-from rig.control.supervisor import ANGLE_LIMIT, LINK_LOST, Stop, Supervisor
+from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, LINK_LOST, Stop, Supervisor
 from rig.control.ticklog import TickLog
-from rig.errors import RigError, UsageError
+from rig.errors import DeviceFault, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
+from rig.logio.writer import LogWriteError
 
 DURATION = "duration"
 NOT_CAUGHT = "not_caught"
+BAD_COMMAND = "bad_command"
+FAULT_FAILED = "fault_failed"
+LOG_FAILED = "log_failed"
 
 
 @dataclass
@@ -224,6 +232,7 @@ def run_balance(
     status_every = max(1, int(round(config.status_interval_s * rate)))
     link = getattr(rig, "link", None)
     nan = math.nan
+    isfinite = math.isfinite
 
     stop: Stop | None = None
     engaged = False
@@ -262,7 +271,11 @@ def run_balance(
                     if estimator.updates and abs(alpha) < catch:
                         engaged = True
                         catch_t = wake
-                        log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
+                        try:
+                            log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
+                        except LogWriteError as exc:
+                            stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                            break
                     elif wake - t0 > catch_timeout:
                         stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
                         break
@@ -274,15 +287,35 @@ def run_balance(
                     if since >= schedule.next_s:
                         try:
                             schedule.inject_due(rig, since)
-                        except RigError as exc:
+                        except RigConnectionError as exc:
                             stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
                             break
-                        log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
+                        except RigError as exc:
+                            stop = Stop(FAULT_FAILED, f"fault injection failed: {exc}")
+                            break
+                        try:
+                            log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
+                        except LogWriteError as exc:
+                            stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                            break
                     u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+                if not isfinite(u):
+                    stop = Stop(
+                        BAD_COMMAND,
+                        f"the controller computed a non-finite command ({u!r}) from x {estimator.x!r} m, x' {estimator.x_dot!r} m/s, "
+                        f"alpha {alpha!r} rad, alpha' {estimator.alpha_dot!r} rad/s: is the design or the telemetry broken?",
+                    )
+                    break
                 try:
                     sent = send(u)
-                except RigError as exc:
+                except RigConnectionError as exc:
                     stop = Stop(LINK_LOST, f"the command could not be sent: {exc}")
+                    break
+                except DeviceFault as exc:
+                    stop = Stop(DEVICE_FAULT, f"the command was refused: {exc}")
+                    break
+                except RigError as exc:
+                    stop = Stop(BAD_COMMAND, f"the command was refused: {exc}")
                     break
                 u_prev = sent
                 done = now()
@@ -300,15 +333,19 @@ def run_balance(
                     if sample is not None and abs(sample.cart_position_m) > held_max_x:
                         held_max_x = abs(sample.cart_position_m)
                 if sample is not None:
-                    log.tick(
-                        epoch_ns + int((wake - t0) * 1e9),
-                        (
-                            i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
-                            sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
-                            estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
-                            misses,
-                        ),
-                    )
+                    try:
+                        log.tick(
+                            epoch_ns + int((wake - t0) * 1e9),
+                            (
+                                i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
+                                sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
+                                estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
+                                misses,
+                            ),
+                        )
+                    except LogWriteError as exc:
+                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                        break
                 i += 1
                 if status_stream is not None and i % status_every == 0:
                     elapsed = wake - t0
@@ -329,7 +366,11 @@ def run_balance(
         stop = supervisor.confirm_link(rig, stop)
         notes += supervisor.stop(rig, stop.reason)
         end_t = clock.now()
-        log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
+        if stop.reason != LOG_FAILED:
+            try:
+                log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
+            except LogWriteError as exc:
+                notes.append(f"the stop was not logged: {exc}")
     if status_stream is not None:
         status_stream.write("\n")
         status_stream.flush()
