@@ -47,7 +47,11 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("files", nargs="*", metavar="FILE", help="free-vibration recordings (.csv or .mcap)")
-    parser.add_argument("--models", default="linear,coulomb,cubic", help="comma-separated: linear, coulomb, cubic")
+    parser.add_argument(
+        "--models",
+        default="linear,coulomb,cubic",
+        help="comma-separated, any of linear, coulomb, cubic (default: %(default)s)",
+    )
     parser.add_argument("--length", type=float, metavar="L", help="bar length in m: fixes k = 3g/(2L)")
     parser.add_argument("--start", type=float, metavar="S", help="window start, s (default: found)")
     parser.add_argument("--end", type=float, metavar="E", help="window end, s (default: found)")
@@ -317,13 +321,20 @@ def _finite(value):
     return value
 
 
+LEGEND = (
+    "LB p = Ljung-Box p-value of the residual: small = residual not white, the model misses something",
+    "?    = standard error unreliable: the value is at or near its bound, or not separable from the others",
+)
+"""The lines under the table that explain its LB p column and its ? marks."""
+
+
 def format_identification(ident) -> str:
     """A short human-readable table of one identification."""
     lines = []
     for i, source in enumerate(ident.sources):
         t0, t1 = ident.windows[i]
         info = ident.window_info[i]
-        how = f" ({info.start_reason}; {info.end_reason})" if info is not None else " (given)"
+        how = f"; start: {info.start_reason}; end: {info.end_reason}" if info is not None else " (given)"
         lines.append(f"{source}: window {t0:.3f} to {t1:.3f} s{how}")
     fixed = "from --length" if ident.length_m is not None else "fitted"
     lines.append(f"  k = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
@@ -342,6 +353,7 @@ def format_identification(ident) -> str:
         lines.append(f"  {name:8} {cells[0]:>22} {cells[1]:>22} {m.sigma:11.4g} {p:>8}")
         for note in m.notes:
             lines.append(f"    note: {note}")
+    lines.extend(f"  {line}" for line in LEGEND)
     return "\n".join(lines)
 
 

@@ -174,19 +174,19 @@ def find_window(record: Record) -> Window:
             turn = turning_point(0, last_before_swing=not upright)
             start = turn if turn is not None else 0
             if upright:
-                start_reason = "first turning point after a rest upright (the slow fall is ill-conditioned)"
+                start_reason = "first turning point after a rest upright, as the slow fall from upright is ill-conditioned"
             else:
-                start_reason = "last turning point before the first swing (lifted by hand from rest)"
+                start_reason = "last turning point before the first swing, after a lift by hand from rest"
         else:
             start_reason = "release after rest"
     else:
-        start_reason = "start of the file (it starts in motion)"
+        start_reason = "start of the file, already in motion"
         turn = turning_point(0, last_before_swing=True)
         if turn is not None:
             energy = 0.5 * omega**2 + k_guess * (1.0 - np.cos(seg_alpha))
             if energy[turn] > 1.01 * energy[0]:
                 start = turn
-                start_reason = "last turning point before the first swing (the energy rises before it: hand motion)"
+                start_reason = "last turning point before the first swing, after hand motion that raised the energy"
     # The end: motion dies into noise, or the bar sticks.
     threshold_motion = max(8.0 * noise, 3.0 * quantum)
     # Peak-to-peak of a sinusoid is 2 sqrt(2) times its standard deviation over a period.
@@ -198,7 +198,7 @@ def find_window(record: Record) -> Window:
     if b < n and end == b - a:
         margin = int(round(min(1.0, 0.1 * (seg_t[-1] - seg_t[start])) / dt))
         end = min(n - a, b - a + margin)
-        end_reason = "the bar came to rest (stuck)"
+        end_reason = "the bar came to rest and stuck"
     i0, i1 = a + start, a + end - 1
     if i1 - i0 + 1 < MIN_WINDOW_SAMPLES:
         raise DataError(

@@ -245,3 +245,23 @@ def test_out_refuses_to_update_a_file_that_is_not_a_results_file(coulomb_csv, tm
 def test_force_needs_out_and_a_recording(argv, expected, capsys):
     assert main(["identify", *argv]) == 2
     assert expected in capsys.readouterr().err
+
+
+def test_table_explains_its_marks_and_its_reasons_are_flat(tmp_path, capsys):
+    moving = write(tmp_path / "moving.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=1.0, seed=15))
+    assert main(["identify", moving, "--models", "linear,coulomb"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith(f"{moving}: window ") and "start: start of the file, already in motion" in lines[0]
+    assert "(" not in lines[0] and ")" not in lines[0]
+    assert "LB p" in lines[3] and any(" ?" in line for line in lines[4:])
+    assert lines[-2].strip().startswith("LB p = Ljung-Box p-value of the residual: small = residual not white")
+    assert lines[-1].strip().startswith("?    = standard error unreliable: the value is at or near its bound")
+
+
+def test_help_states_the_models_default_and_the_out_rule(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["identify", "--help"])
+    assert exit_.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: linear,coulomb,cubic)" in text
+    assert "a drive constant identified earlier is kept" in text and "--force replaces the file outright" in text

@@ -25,7 +25,7 @@ def test_record_starting_in_motion_starts_at_the_file_start():
     record = make_record(TRUTH, duration_s=5.0, rate_hz=500.0, theta0=0.0, omega0=3.0)
     window = find_window(record)
     assert window.start_s == 0.0
-    assert "start of the file" in window.start_reason
+    assert window.start_reason == "start of the file, already in motion"
 
 
 def test_bar_lifted_by_hand_from_hanging_starts_at_the_turning_point():
@@ -38,7 +38,7 @@ def test_bar_lifted_by_hand_from_hanging_starts_at_the_turning_point():
     t = np.arange(alpha.shape[0]) / rate
     window = find_window(Record(t=t, alpha=alpha, source="<lift>"))
     assert window.start_s == pytest.approx(2.0, abs=0.03)
-    assert "last turning point" in window.start_reason
+    assert window.start_reason == "last turning point before the first swing, after a lift by hand from rest"
 
 
 def test_end_where_the_bar_sticks():
@@ -47,7 +47,7 @@ def test_end_where_the_bar_sticks():
     window = find_window(record)
     # Pure Coulomb decrement 2c/k per half cycle: the motion is over well before 20 s.
     assert window.end_s < 12.0
-    assert window.end_reason == "the bar came to rest (stuck)"
+    assert window.end_reason == "the bar came to rest and stuck"
 
 
 def test_noise_only_is_a_data_error():
@@ -55,3 +55,4 @@ def test_noise_only_is_a_data_error():
     t = np.arange(0, 5, 1e-3)
     with pytest.raises(DataError, match="no free vibration found|too short"):
         find_window(Record(t=t, alpha=rng.normal(0, 1e-4, t.shape), source="noise.csv"))
+
