@@ -16,9 +16,13 @@ outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
 outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
 still stops the rig, finishes its log and reports: outcome aborted, reason interrupted
-or terminated). Failure modes before the run: `UsageError` for a
-bad ``--fault``, a missing params file, a bad rate or duration, faults on hardware;
-`ModelError` for a plant that cannot be linearised; the connection's errors.
+or terminated). Failure modes before the run, all
+raised before the log file is created (a refused run leaves no file): `UsageError` for a
+bad ``--fault`` or one timed at or after the duration, a missing params file, a bad rate
+or duration, an existing ``--log`` without ``--force``, ``--lift`` or ``--fault`` on a
+port that is not a pseudo-terminal (checked before connecting) or a rig that is not
+simulated (checked after); `ModelError` for a plant that cannot be linearised; the
+connection's errors.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -127,10 +133,16 @@ def _close_log(log, result) -> None:
             result.notes.append(f"the log was not finished: {exc}")
 
 
+def _may_be_simulator(port: str) -> bool:
+    """Whether ``port`` can be a `rig sim --pty` port (a pseudo-terminal), not hardware."""
+    real = os.path.realpath(port)
+    return real.startswith("/dev/pts/") or re.fullmatch(r"/dev/ttys\d+", real) is not None
+
+
 def run(args) -> int:
     from rig.commands.lqr import design_from_args, loop_verdict
-    from rig.control.faults import parse_fault
-    from rig.control.loop import run_balance
+    from rig.control.faults import check_within, parse_fault
+    from rig.control.loop import check_run, run_balance
 
     faults = [parse_fault(text) for text in args.fault]
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -142,6 +154,7 @@ def run(args) -> int:
         raise UsageError(
             f"the loop at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change design.q/r, velocity_filter_hz or the rate"
         )
+    duration = float(config.duration_s if args.duration is None else args.duration)
 
     rig_config = configuration.load(args.config, RigConfig, default_name="rig")
     sim_config = None
@@ -150,17 +163,25 @@ def run(args) -> int:
         start = args.start_angle if args.start_angle is not None else math.pi - SIM_START_OFFSET_RAD
         sim_config = dataclasses.replace(sim_config, start_angle_rad=start)
     port = args.port or (None if args.sim else rig_config.port)
+    if not args.sim and (args.lift or faults) and not _may_be_simulator(str(port)):
+        what = "--lift" if args.lift else "--fault"
+        raise UsageError(
+            f"{what} works only on the simulated rig (--sim, or a `rig sim --pty` port), and {port or 'the configured port'} is not a "
+            "pseudo-terminal: on hardware, lift the pendulum by hand and leave out --lift and --fault"
+        )
+    check_within(faults, duration)
     log_path, log_stem = _log_path(args, config)
     status = sys.stderr if sys.stderr.isatty() else None
     with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
+        if args.lift and not rig.is_simulated:
+            raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
+        check_run(rig, design, config, duration_s=duration, faults=faults)
         log = _open_log(log_path, log_stem, args.force)
         result = None
         try:
             if args.lift:
-                if not rig.is_simulated:
-                    raise UsageError("--lift works only on the simulated rig (it asks the simulated operator to hold the bar)")
                 rig.sim_hold(math.pi - SIM_START_OFFSET_RAD)
-            result = run_balance(rig, design, config, duration_s=args.duration, faults=faults, log=log, status_stream=status)
+            result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, status_stream=status)
         finally:
             _close_log(log, result)
     for note in result.notes:

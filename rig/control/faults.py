@@ -8,7 +8,8 @@ velocity jumps by it), ``link_down_s`` and ``encoder_stuck_s`` (0: for the rest 
 run).
 
 Failure modes: `UsageError` naming the bad ``--fault`` argument (unknown name, missing
-or negative time, no '@'), and listing the known names; `UsageError` from the loop when
+or negative time, no '@'), and listing the known names; `UsageError` from
+`check_within` naming a fault timed at or after the run's duration (never injected); `UsageError` from the loop when
 faults are asked of a rig that is not the simulated one.
 """
 
@@ -52,6 +53,16 @@ def parse_fault(text: str) -> ScheduledFault:
     if not (math.isfinite(at_s) and at_s >= 0):
         raise UsageError(f"--fault {text!r}: time must be a finite number of seconds >= 0")
     return ScheduledFault(name, FAULT_KINDS[name], at_s)
+
+
+def check_within(faults, duration_s: float) -> None:
+    """UsageError naming the first fault not before ``duration_s`` (it would never fire)."""
+    for fault in faults:
+        if fault.at_s >= duration_s:
+            raise UsageError(
+                f"--fault {fault.name}@{fault.at_s:g}: {fault.at_s:g} s after the catch is not within the "
+                f"--duration of {duration_s:g} s, so it would never be injected"
+            )
 
 
 class FaultSchedule:

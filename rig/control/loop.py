@@ -50,7 +50,7 @@ import numpy as np
 from rig.control.config import BalanceConfig
 from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator
-from rig.control.faults import FaultSchedule
+from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, LINK_LOST, Stop, Supervisor
 from rig.control.ticklog import TickLog
@@ -181,6 +181,26 @@ class _Signals:
             signal.signal(signum, handler)
 
 
+def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float | None = None, faults=()) -> int:
+    """The telemetry rate for a run, or the `UsageError` `run_balance` would raise.
+
+    Touches nothing on the rig (reads its info), so a caller can refuse a run before it
+    creates a log. Faults must fall within the duration: one at or after it is never
+    injected, so it is refused, named.
+    """
+    rate = float(config.rate_hz)
+    if abs(design.rate_hz - rate) > 1e-9 * rate:
+        raise UsageError(f"the design is for {design.rate_hz:g} Hz but the loop runs at {rate:g} Hz: design at the loop rate")
+    duration = float(config.duration_s if duration_s is None else duration_s)
+    if not duration > 0:
+        raise UsageError(f"--duration must be positive, got {duration!r}")
+    faults = list(faults)
+    check_within(faults, duration)
+    if faults and not rig.is_simulated:
+        raise UsageError("--fault works only on the simulated rig (--sim, or a `rig sim --pty` port)")
+    return choose_telemetry_rate(rig.info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
+
+
 def run_balance(
     rig,
     design: Design,
@@ -193,17 +213,11 @@ def run_balance(
 ) -> BalanceResult:
     """Balance on ``rig`` with ``design`` (see the module docstring)."""
     rate = float(config.rate_hz)
-    if abs(design.rate_hz - rate) > 1e-9 * rate:
-        raise UsageError(f"the design is for {design.rate_hz:g} Hz but the loop runs at {rate:g} Hz: design at the loop rate")
     duration = float(config.duration_s if duration_s is None else duration_s)
-    if not duration > 0:
-        raise UsageError(f"--duration must be positive, got {duration!r}")
     faults = list(faults)
-    if faults and not rig.is_simulated:
-        raise UsageError("--fault works only on the simulated rig (--sim, or a `rig sim --pty` port)")
+    telemetry_rate = check_run(rig, design, config, duration_s=duration, faults=faults)
     log = log or TickLog()
     info = rig.info
-    telemetry_rate = choose_telemetry_rate(info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
     margin = config.supervisor.travel_margin_m
     if margin is None:
         margin = getattr(getattr(rig, "config", None), "travel_margin_m", 0.05)

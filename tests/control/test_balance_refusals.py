@@ -1,0 +1,40 @@
+"""`rig balance` refuses bad arguments before it connects or creates its log."""
+
+from __future__ import annotations
+
+import pytest
+
+from rig.cli import main
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--sim", "--duration", "2", "--fault", "push@5"], "--fault push@5"),
+        (["--sim", "--duration", "2", "--fault", "link_down@2"], "--fault link_down@2"),
+        (["--sim", "--fault", "shove@1"], "unknown fault 'shove'"),
+        (["--port", "/dev/ttyUSB-not-a-pty", "--lift"], "--lift works only on the simulated rig"),
+        (["--port", "/dev/ttyUSB-not-a-pty", "--fault", "push@1"], "--fault works only on the simulated rig"),
+    ],
+)
+def test_refused_runs_name_the_argument_and_leave_no_log(argv, message, tmp_path, capsys):
+    log = tmp_path / "refused.mcap"
+    assert main(["balance", *argv, "--log", str(log)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert not log.exists()
+
+
+def test_a_fault_beyond_the_config_duration_is_refused(tmp_path, capsys):
+    config = tmp_path / "balance.yaml"
+    config.write_text("duration_s: 3.0\n")
+    argv = ["balance", "--sim", "--balance-config", str(config), "--fault", "push@4", "--log", str(tmp_path / "r.mcap")]
+    assert main(argv) == 2
+    assert "within the --duration of 3 s" in capsys.readouterr().err
+    assert not (tmp_path / "r.mcap").exists()
+
+
+def test_a_refused_default_log_is_not_created(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["balance", "--sim", "--duration", "1", "--fault", "push@1"]) == 2
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
