@@ -21,6 +21,10 @@ attached). Events: clamped, sim_hold, lifted, release_detected, recording_ended,
 unclamped (drive steps: unclamped, steps_started, step, recording_ended).
 
 Stopping and faults:
+- Faults left latched by an earlier session (its watchdog trips once that host stops
+  pinging) are cleared before telemetry starts; the summary's ``faults`` are those
+  latched during this recording. A fault whose cause is still present cannot be cleared:
+  `DeviceFault` before anything is clamped, no file left behind.
 - Ctrl-C or SIGTERM: the recording ends ("interrupted"), the file is finished and the
   cart unclamped; exit 130 (143 for SIGTERM). A second Ctrl-C aborts at once.
 - The port disappears or the rig falls silent after the release: the file so far is
@@ -360,6 +364,7 @@ class Session:
         self.angle: list[float] = []
         self.cart: list[float] = []
         self.faults_seen = 0
+        self.stepping = False
         self.dropped = 0
         self.clamped = False
         self._next_poll = 0.0
@@ -368,6 +373,7 @@ class Session:
 
     # -- plumbing ------------------------------------------------------------------
     def start(self) -> None:
+        self._clear_faults()
         self.rig.start_telemetry(self.rate_hz)
         self.rig.collect(True)
         first = self.rig.wait_for_sample(max(self.config.link_timeout_s, self.rig_config.answer_timeout_s))
@@ -375,6 +381,20 @@ class Session:
         self._next_poll = self.clock.now()
         self._next_link_us = first.device_time_us
         self.pump()
+
+    def _clear_faults(self) -> None:
+        """Clear what an earlier session left latched (its watchdog trips once the host stops
+        pinging); `faults_seen` then counts only faults latched during this recording."""
+        try:
+            self.rig.clear_faults()
+        except DeviceFault as exc:
+            latched = f" ({describe_faults(exc.faults)})" if exc.faults else ""
+            raise DeviceFault(
+                f"{self.rig.info.port}: cannot clear the latched fault{latched}: its cause is still present "
+                "(cart at a travel limit, e-stop pressed or encoder disconnected?); remove it and record again",
+                exc.faults,
+            ) from None
+        self.faults_seen = 0
 
     def now_ns(self) -> int:
         return self.anchor.host_log_time_ns(self.clock.now())
@@ -694,6 +714,7 @@ class Session:
             self._hold_velocity(0.0, steps_config.settle_s)
             start = len(self.t_us) - 1  # the last sample before the first step starts the record
             self.event("steps_started", self.anchor.log_time_ns(self.t_us[start]), device_time_us=self.t_us[start], steps=len(plan))
+            self.stepping = True
             for command in plan:
                 self.event("step", velocity_m_s=command)
                 if not self._hold_velocity(command, step_s):
@@ -764,7 +785,8 @@ class Session:
             if not low <= x <= high:
                 raise SafetyStop("travel", f"the cart reached {x:+.3f} m, inside the travel margin of {self.rig.info.port}: drive stopped")
             if self.faults_seen:
-                raise DeviceFault(f"{self.rig.info.port} latched a fault during the drive steps: {describe_faults(self.faults_seen)}", self.faults_seen)
+                when = "during the drive steps" if self.stepping else "at rest, before the drive steps started"
+                raise DeviceFault(f"{self.rig.info.port} latched a fault {when}: {describe_faults(self.faults_seen)}", self.faults_seen)
             self.rig.set_velocity(velocity)
         return True
 

@@ -20,6 +20,7 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+from firmware_protocol.messages import Fault
 from rig.cli import main
 from rig.logio import read_channel, read_events
 from rig.sim.pty_server import PtyServer
@@ -147,3 +148,23 @@ def test_rig_sim_pty_then_rig_record_port(tmp_path):
         sim.send_signal(signal.SIGTERM)
         sim.communicate(timeout=10)
     assert sim.returncode == 0
+
+
+def test_recordings_after_a_killed_session_clear_its_watchdog_and_report_no_faults(server, tmp_path):
+    """A recorder killed mid-run stops pinging: the device latches its watchdog. Every later
+    recording on the same port, twice in a row, clears it and reports no fault."""
+    killed = spawn(["record", "--port", server.port, "--duration", "60", "--out", tmp_path / "killed.mcap"], tmp_path)
+    wait_for_release(server, killed)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while not server.device.faults & Fault.WATCHDOG and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert server.device.faults & Fault.WATCHDOG
+    for name, extra in (("drive1", ["--drive-step"]), ("drive2", ["--drive-step"]), ("free", ["--duration", "1"])):
+        out = tmp_path / f"{name}.mcap"
+        proc = spawn(["record", "--port", server.port, *extra, "--out", out, "--json"], tmp_path)
+        stdout, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 0, stderr
+        assert json.loads(stdout)["faults"] == "none"
+        assert not read_channel(out, "/telemetry").values["faults"].any()
