@@ -4,7 +4,7 @@
    offset hidden from the linear model), timed in-process (after a warm-up that fills
    numba's cache) and as a whole `python -m rig.cli diagnose FILE --json` process.
    Target: under 10 s.
-2. Naming: one suite of synthetic recordings (`rig.diagnose.synthetic`) with hidden
+2. Naming: one suite of synthetic recordings (`rig.synthetic`) with hidden
    effects (coulomb, quadratic drag, stribeck, cubic, encoder offset, torque bias at a
    large release angle, wrong length, two effects at once) and negative controls (nothing
    hidden, several noise levels), with sample rate (100 Hz to 1 kHz), release angle,
@@ -54,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 
 from rig import plant  # noqa: E402
 from rig.diagnose import diagnose  # noqa: E402
-from rig.diagnose.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects  # noqa: E402
+from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects  # noqa: E402
 from rig.identify.fit import smoothed_derivatives  # noqa: E402
 
 KINDS = [

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from rig.cli import main
-from rig.diagnose.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
+from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
 from rig.results import load_results
 
 

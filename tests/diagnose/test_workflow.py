@@ -1,4 +1,4 @@
-"""The discrepancy workflow on recordings with a hidden effect (rig.diagnose.synthetic).
+"""The discrepancy workflow on recordings with a hidden effect (rig.synthetic).
 
 Each case hides one effect (or two, or none) from the starting model and varies the
 sample rate (100 Hz to 1 kHz), release angle, noise, pendulum length and duration, so no
@@ -14,7 +14,7 @@ import dataclasses
 import pytest
 
 from rig.diagnose import diagnose
-from rig.diagnose.synthetic import base_plant, hidden_effect_record, noise_floor, with_effects
+from rig.synthetic import base_plant, hidden_effect_record, noise_floor, with_effects
 
 # (id, hidden effects, start model, --length given, plant changes, record options)
 HIDDEN = [

@@ -1,4 +1,5 @@
-"""Recordings with a known hidden effect, for testing and benchmarking `rig diagnose`.
+"""Synthetic free-vibration recordings with known truth, for the identifier's and the
+discrepancy workflow's tests and benchmarks.
 
 `hidden_effect_record` simulates the clamped pendulum with the plant's own integrator
 (`rig.plant.simulate_clamped`, at a finer step than the fitter uses, so the test is not
