@@ -16,6 +16,8 @@ file and the cause), a bad ``--length``, an unwritable report directory or resul
 
 from __future__ import annotations
 
+from rig.commands._json import json_safe
+
 import json
 import sys
 
@@ -78,7 +80,7 @@ def run(args) -> int:
     if args.out:
         write_results(args.out, results_for(diagnosis))
     if args.json:
-        print(json.dumps(_finite(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain))
+        print(json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain))
         return 0
     print(f"{diagnosis.source}: start model {diagnosis.start_model}, sigma {diagnosis.start_fit.sigma:.4g} rad")
     if diagnosis.window is not None:
@@ -101,19 +103,6 @@ def run(args) -> int:
     if args.out:
         print(f"  results: {args.out}")
     return 0
-
-
-def _finite(value):
-    """``value`` with every non-finite float (e.g. an R^2 of -inf) replaced by None."""
-    import math
-
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _plain(value):

@@ -21,6 +21,8 @@ exit code 2) naming the argument or file; a diverging fit is a ModelError (exit 
 
 from __future__ import annotations
 
+from rig.commands._json import json_safe
+
 import json
 import math
 import os
@@ -189,7 +191,7 @@ def run(args) -> int:
                 payload = objects[0] if len(objects) == 1 else objects
         else:
             payload = objects[0] if len(objects) == 1 else objects
-        print(json.dumps(_finite(payload), indent=2))
+        print(json.dumps(json_safe(payload), indent=2))
     else:
         for text in texts:
             print(text)
@@ -269,7 +271,7 @@ def _write_out(args, ident, drive) -> None:
             )
         old = load_results(args.out)
         fits = {k: v for k, v in old.fits.items() if k != "drive_note"}
-        fits["drive"] = _finite(drive.to_json())
+        fits["drive"] = json_safe(drive.to_json())
         sources = [*old.sources, drive.source] if drive.source not in old.sources else list(old.sources)
         updated = replace(
             old, plant=replace(old.plant, drive_per_s=drive.a), drive_identified=True, sources=sources, fits=fits
@@ -279,13 +281,13 @@ def _write_out(args, ident, drive) -> None:
     preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
     chosen = ident.models[preference[0]]
     params = replace(chosen.plant_parameters(), drive_per_s=drive.a if drive else DEFAULT_DRIVE_PER_S)
-    fits = {name: _finite(m.to_json()) for name, m in ident.models.items()}
+    fits = {name: json_safe(m.to_json()) for name, m in ident.models.items()}
     fits["window"] = [list(w) for w in ident.windows]
     fits["method"] = ident.method
     if drive is None:
         fits["drive_note"] = f"drive constant not identified: the configs' default a = {DEFAULT_DRIVE_PER_S} 1/s"
     else:
-        fits["drive"] = _finite(drive.to_json())
+        fits["drive"] = json_safe(drive.to_json())
     result = IdentifiedParameters(
         plant=plant_config(params, length_m=args.length),
         model=chosen.name,
@@ -308,17 +310,6 @@ def _write_out(args, ident, drive) -> None:
                 "identified earlier; --drive FILE re-identifies it, --force drops it\n"
             )
     write_results(args.out, result)
-
-
-def _finite(value):
-    """JSON-safe: NaN and infinities become None."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 LEGEND = (
