@@ -16,10 +16,10 @@ file and the cause), a bad ``--length``, an unwritable report directory or resul
 
 from __future__ import annotations
 
-from rig.commands._json import json_safe
-
 import json
 import sys
+
+from rig.commands._json import json_safe
 
 
 def add_parser(subparsers):

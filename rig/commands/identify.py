@@ -21,14 +21,13 @@ exit code 2) naming the argument or file; a diverging fit is a ModelError (exit 
 
 from __future__ import annotations
 
-from rig.commands._json import json_safe
-
 import json
 import math
 import os
 import sys
 from pathlib import Path
 
+from rig.commands._json import json_safe
 from rig.errors import ConfigError, UsageError
 
 OUT_RULE = (
