@@ -4,7 +4,8 @@ Designs the discrete LQR (as `rig lqr` does) at the loop rate, connects (``--por
 ``--sim``), waits for the catch (|alpha| within the configured window; with ``--sim``
 the simulated pendulum starts 0.05 rad from upright unless ``--start-angle`` says
 otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold it there
-and let go as the loop starts), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
+and let go as the loop starts; otherwise a line on stderr asks the operator to lift it,
+and a run that catches nothing reports "never caught within N s", reason not_caught), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
 configured) and reports. Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects push, link_down or
@@ -181,6 +182,12 @@ def run(args) -> int:
         try:
             if args.lift:
                 rig.sim_hold(math.pi - SIM_START_OFFSET_RAD)
+            elif not args.sim:
+                print(
+                    f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",
+                    file=sys.stderr,
+                    flush=True,
+                )
             result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, status_stream=status)
         finally:
             _close_log(log, result)
@@ -197,6 +204,11 @@ def run(args) -> int:
             f"  {result.ticks} ticks at {result.achieved_hz:.1f} of {result.rate_hz:g} Hz, {result.deadline_misses} deadline misses, "
             f"period jitter p50 {j['p50']:.0f} us, p99 {j['p99']:.0f} us, max {j['max']:.0f} us"
         )
-        print(f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, max |x| {result.max_abs_x:.3f} m")
+        if result.caught:
+            print(f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, max |x| {result.max_abs_x:.3f} m")
+        elif result.reason == "not_caught":
+            print(f"  never caught within {config.catch_timeout_s:g} s (|alpha| never within {config.catch_angle_rad:g} rad of upright)")
+        else:
+            print("  never caught: the run stopped before the pendulum came upright")
         print(f"  log {result.log}")
     return EXIT_STATUS.get(result.outcome, EXIT_STATUS.get(result.reason, 1))

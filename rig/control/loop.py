@@ -83,6 +83,7 @@ class BalanceResult:
     rms_alpha: float
     log: str | None
     engaged_s: float
+    caught: bool = False
     notes: list = field(default_factory=list)
     faults_injected: list = field(default_factory=list)
 
@@ -405,6 +406,7 @@ def run_balance(
         rms_alpha=float(math.sqrt(held_sum_sq / held_ticks)) if held_ticks else 0.0,
         log=log.path,
         engaged_s=float(end_t - catch_t) if engaged else 0.0,
+        caught=engaged,
         notes=notes,
         faults_injected=list(schedule.injected),
     )

@@ -21,18 +21,6 @@ from rig.logio import read_channel, read_events, read_metadata
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture
-def pty_simulator():
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "sim", "--pty", "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-    )
-    try:
-        yield json.loads(proc.stdout.readline())["port"]
-    finally:
-        proc.terminate()
-        proc.wait(timeout=5)
-
-
 @pytest.mark.realtime
 def test_balance_over_the_pty_simulator_in_real_time(pty_simulator, tmp_path, capsys):
     log = tmp_path / "rt.mcap"
