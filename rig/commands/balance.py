@@ -22,8 +22,9 @@ raised before the log file is created (a refused run leaves no file): `UsageErro
 bad ``--fault`` or one timed at or after the duration, a missing params file, a bad rate
 or duration, an existing ``--log`` without ``--force``, ``--lift`` or ``--fault`` on a
 port that is not a pseudo-terminal (checked before connecting) or a rig that is not
-simulated (checked after); `ModelError` for a plant that cannot be linearised; the
-connection's errors.
+simulated (checked after), a params file that cannot be linearised (Coulomb or Stribeck
+friction, as `rig diagnose --out` may write); `ModelError` when the LQR has no solution;
+the connection's errors.
 """
 
 from __future__ import annotations

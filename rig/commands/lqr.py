@@ -8,9 +8,10 @@ plain verdict, and the delay margin; then the eigenvalues of the loop as it runs
 the alpha' estimate (a filtered difference) in it. The verdict is STABLE only when both
 the state-feedback design and that loop are. ``--json`` prints one object instead.
 
-Failure modes: `UsageError` for a missing params file or a bad rate; `ModelError` when
-the plant cannot be linearised (Coulomb friction: identify the cubic model) or the LQR
-has no solution; `ConfigError` for a bad balance config. Exit 0 when the design is
+Failure modes: `UsageError` (exit 2) for a missing params file, a bad rate, or a params
+file whose plant has Coulomb or Stribeck friction (e.g. from `rig diagnose --out`: it
+cannot be linearised, and the message says to use `rig identify --out`'s file);
+`ModelError` when the LQR has no solution; `ConfigError` for a bad balance config. Exit 0 when the design is
 stable, 1 when it is not.
 """
 

@@ -6,9 +6,13 @@ results file (``rig identify`` writes it; read by `rig.results.load_results`, wh
 else the balance config's ``nominal_plant`` (the paper's cubic values by default).
 
 Failure modes: `UsageError` naming ``--params`` when the file does not exist or is a
-directory (likely cause: `rig identify` not run yet, or a typo); `UsageError` when this
-installation has no results reader; whatever `load_results` raises for a malformed file
-(its `RigError`s name the file).
+directory (likely cause: `rig identify` not run yet, or a typo); `UsageError` naming the
+file when its plant has Coulomb or Stribeck friction, which has no linearisation (a
+``rig diagnose --out`` file, or an identify run without the cubic model); `UsageError`
+when this installation has no results reader; whatever `load_results` raises for a
+malformed file (its `RigError`s name the file). Terms that are smooth at zero velocity or
+do not change the linearisation (quadratic drag, a torque bias, an encoder offset) are
+accepted: the design is the same with or without them.
 """
 
 from __future__ import annotations
@@ -35,4 +39,20 @@ def design_parameters(path: str | Path | None, config: BalanceConfig):
             f"--params {path}: this installation cannot read results files yet (rig.results is missing); "
             "leave out --params to design on the config's nominal plant"
         ) from None
-    return load_results(path).parameters(), str(path)
+    results = load_results(path)
+    params = results.parameters()
+    rough = [
+        f"{what} ({key} = {value:g})"
+        for what, key, value in (
+            ("Coulomb friction", "coulomb_rad_s2", params.coulomb_rad_s2),
+            ("Stribeck friction", "stribeck_rad_s2", params.stribeck_rad_s2),
+        )
+        if value != 0.0
+    ]
+    if rough:
+        origin = "written by `rig diagnose --out`, " if "diagnose" in results.fits else ""
+        raise UsageError(
+            f"--params {path}: model {results.model!r} ({origin}{' and '.join(rough)}) cannot be linearised at upright; "
+            "design needs a cubic or linear model: use the file from `rig identify --out` (its default models include cubic)"
+        )
+    return params, str(path)

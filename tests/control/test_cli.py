@@ -54,8 +54,33 @@ def test_lqr_refuses_a_coulomb_results_file(tmp_path, capsys):
     path = tmp_path / "coulomb.yaml"
     params = PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.06, coulomb_rad_s2=0.04)
     write_results(path, IdentifiedParameters(plant=plant_config(params, length_m=0.5), model="coulomb"))
-    assert main(["lqr", "--params", str(path)]) == 1
-    assert "cannot be linearised" in capsys.readouterr().err
+    assert main(["lqr", "--params", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot be linearised" in err and str(path) in err and "rig identify --out" in err
+
+
+@pytest.mark.parametrize("command", [["lqr"], ["balance", "--sim"]])
+def test_a_diagnose_results_file_is_refused_with_what_to_use_instead(command, tmp_path, capsys):
+    path = tmp_path / "diagnosed.yaml"
+    params = PlantParameters(stiffness_per_s2=29.43, viscous_per_s=0.0615, coulomb_rad_s2=0.0427, stribeck_rad_s2=0.01)
+    diagnosed = {"start_model": "linear", "effects": ["coulomb", "stribeck"], "terms": ["stiffness", "viscous", "coulomb"]}
+    results = IdentifiedParameters(plant=plant_config(params), model="linear+coulomb+stribeck", fits={"diagnose": diagnosed})
+    write_results(path, results)
+    log_argument = ["--log", str(tmp_path / "b.mcap")] if command[0] == "balance" else []
+    assert main([*command, "--params", str(path), *log_argument]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(path) in err and "rig diagnose --out" in err and "Coulomb" in err and "Stribeck" in err
+    assert "design needs a cubic or linear model: use the file from `rig identify --out`" in err
+    assert not (tmp_path / "b.mcap").exists()
+
+
+def test_a_diagnose_file_without_rough_friction_is_designed_on(tmp_path, capsys):
+    path = tmp_path / "diagnosed.yaml"
+    params = PlantParameters(stiffness_per_s2=29.43, viscous_per_s=0.2, cubic_s_rad2=-0.1, torque_bias_rad_s2=0.01)
+    write_results(path, IdentifiedParameters(plant=plant_config(params), model="cubic+bias", fits={"diagnose": {}}))
+    assert main(["lqr", "--params", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["verdict"] == "stable"
 
 
 @pytest.mark.parametrize("command", ["lqr", "balance"])
