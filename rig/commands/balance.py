@@ -5,11 +5,12 @@ Designs the discrete LQR (as `rig lqr` does) at the loop rate, connects (``--por
 the simulated pendulum starts 0.05 rad from upright unless ``--start-angle`` says
 otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold it there
 and let go as the loop starts; otherwise a line on stderr asks the operator to lift it,
-and a run that catches nothing reports "never caught within N s", reason not_caught), balances for ``--duration`` seconds, stops (zero velocity, then clamp if
-configured) and reports. Every tick is logged to an MCAP file (``--log``, default
+and a run that catches nothing reports "never caught within N s", reason not_caught),
+balances for ``--duration`` seconds, stops (zero velocity, then clamp if configured) and
+reports. Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
-an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects push, link_down or
-encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
+an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects
+push, link_down or encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 {p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log.
@@ -17,8 +18,8 @@ outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
 outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
 still stops the rig, finishes its log and reports: outcome aborted, reason interrupted
-or terminated). Failure modes before the run, all
-raised before the log file is created (a refused run leaves no file): `UsageError` for a
+or terminated). Failure modes before the run, all raised before the log file is created
+(a refused run leaves no file): `UsageError` for a
 bad ``--fault`` or one timed at or after the duration, a missing params file, a bad rate
 or duration, an existing ``--log`` without ``--force``, ``--lift`` or ``--fault`` on a
 port that is not a pseudo-terminal (checked before connecting) or a rig that is not
@@ -136,7 +137,10 @@ def _close_log(log, result) -> None:
 
 
 def _may_be_simulator(port: str) -> bool:
-    """Whether ``port`` can be a `rig sim --pty` port (a pseudo-terminal), not hardware."""
+    """Whether ``port`` can be a `rig sim --pty` port: a pseudo-terminal, or a pyserial URL
+    (which may lead to one; the rig's own answer decides after connecting)."""
+    if "://" in port:
+        return True
     real = os.path.realpath(port)
     return real.startswith("/dev/pts/") or re.fullmatch(r"/dev/ttys\d+", real) is not None
 

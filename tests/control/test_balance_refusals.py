@@ -38,3 +38,11 @@ def test_a_refused_default_log_is_not_created(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["balance", "--sim", "--duration", "1", "--fault", "push@1"]) == 2
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+
+
+def test_a_pyserial_url_is_left_to_the_rig_to_say_whether_it_is_simulated(tmp_path, capsys):
+    log = tmp_path / "url.mcap"
+    assert main(["balance", "--port", "socket://127.0.0.1:9", "--lift", "--log", str(log)]) != 0
+    err = capsys.readouterr().err
+    assert "--lift works only" not in err and "rig: error:" in err
+    assert not log.exists()
