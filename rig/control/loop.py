@@ -30,8 +30,9 @@ the rig refused one), ``fault_failed`` (a simulated fault could not be injected)
 first, then the run reports) (``aborted``). Every ending zeroes the velocity and then
 clamps if configured.
 
-Failure modes: `UsageError` when the design's rate is not the loop's, when faults are
-asked of a rig that is not simulated, or the device offers no telemetry rate to match;
+Failure modes: `UsageError` (from `check_run`, before anything is sent) when the
+design's rate is not the loop's, when faults are asked of a rig that is not simulated or
+timed at or after the duration, or the device offers no telemetry rate to match;
 `RigConnectionError` when no telemetry arrives at the start; `DeviceFault` when a latched
 fault cannot be cleared at the start. Link loss, a bad command and a failing log during
 the run are not raised: they end the run as ``aborted`` with their reason.
