@@ -13,8 +13,9 @@ from its first sample, alpha in rad, u, x, v):
 
 Failure modes, each a `DataError` naming the file: missing or unreadable file, not an
 MCAP file, an incomplete file (no summary/footer: cut short by a crash; the message says
-to run `rig recover`), a CRC mismatch (corrupted), no /telemetry channel, a schema this
-reader does not understand.
+to run `rig recover`), damaged data (a CRC mismatch, a chunk that does not decompress:
+the message says `rig recover` keeps the messages before the damage), no /telemetry
+channel, a schema this reader does not understand.
 """
 
 from __future__ import annotations
@@ -26,15 +27,25 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import McapError
+from mcap.exceptions import McapError, RecordLengthLimitExceeded
 from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
 
 from rig.errors import DataError
 from rig.logio.schema import SCHEMA_ENCODING, Layout, layout_from_ros2msg
 from rig.logio.session import TELEMETRY_TOPIC
 from rig.logio.writer import EVENTS_TOPIC
 
-_READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError)
+try:  # the decompressors raise their own errors on damaged chunk data
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard comes with mcap
+    ZstdError = McapError
+
+_DAMAGE_ERRORS = (CRCValidationError, ZstdError, RuntimeError, UnicodeDecodeError, RecordLengthLimitExceeded)
+"""Errors that mean the bytes are wrong, not missing: CRC mismatch, undecodable chunk data
+(zstandard raises ZstdError, lz4 RuntimeError), garbage where a record should be."""
+
+_READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError, *_DAMAGE_ERRORS)
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,19 @@ def _incomplete(path: Path, exc: Exception) -> DataError:
     )
 
 
+def _damaged(path: Path, exc: Exception) -> DataError:
+    return DataError(
+        f"{path}: damaged data ({type(exc).__name__}: {exc}): a byte of the file changed on the disk "
+        f"or in a copy; `rig recover {path} --out FIXED.mcap` keeps the messages before the damage"
+    )
+
+
+def _read_error(path: Path, exc: Exception, finished: bool) -> DataError:
+    """The DataError for ``exc``: damage when the bytes are wrong or the file was finished
+    (its summary was read), else a file cut short."""
+    return _damaged(path, exc) if finished or isinstance(exc, _DAMAGE_ERRORS) else _incomplete(path, exc)
+
+
 def _open(path: Path):
     try:
         stream = open(path, "rb")
@@ -84,6 +108,7 @@ def _open(path: Path):
 def read_logs(path: str | Path, topics: list[str]) -> dict[str, ChannelData]:
     """Every message of ``topics`` (those present) from the complete log at ``path``."""
     path = Path(path)
+    summary = None
     with _open(path) as stream:
         try:
             reader = make_reader(stream, validate_crcs=True)
@@ -113,7 +138,7 @@ def read_logs(path: str | Path, topics: list[str]) -> dict[str, ChannelData]:
         except DataError:
             raise
         except _READ_ERRORS as exc:
-            raise _incomplete(path, exc) from None
+            raise _read_error(path, exc, finished=summary is not None) from None
     out: dict[str, ChannelData] = {}
     for cid, (times, sequences, datas) in raw.items():
         layout = layouts[cid]
@@ -145,7 +170,7 @@ def list_topics(path: str | Path) -> list[str]:
         try:
             summary = make_reader(stream).get_summary()
         except _READ_ERRORS as exc:
-            raise _incomplete(path, exc) from None
+            raise _read_error(path, exc, finished=False) from None
     return sorted(c.topic for c in summary.channels.values()) if summary else []
 
 
@@ -174,7 +199,7 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
         try:
             return {m.name: dict(m.metadata) for m in make_reader(stream, validate_crcs=True).iter_metadata()}
         except _READ_ERRORS as exc:
-            raise _incomplete(path, exc) from None
+            raise _read_error(path, exc, finished=False) from None
 
 
 def read_attachments(path: str | Path) -> dict[str, bytes]:
@@ -184,7 +209,7 @@ def read_attachments(path: str | Path) -> dict[str, bytes]:
         try:
             return {a.name: a.data for a in make_reader(stream, validate_crcs=True).iter_attachments()}
         except _READ_ERRORS as exc:
-            raise _incomplete(path, exc) from None
+            raise _read_error(path, exc, finished=False) from None
 
 
 def record_window(telemetry: ChannelData, events: list[Event]) -> tuple[int, int | None]:

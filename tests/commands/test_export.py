@@ -9,7 +9,7 @@ import numpy as np
 from rig.cli import main
 from rig.logio import load_mcap_record
 from rig.records import load_record
-from tests.logio.helpers import write_log
+from tests.logio.helpers import damaged_copy, write_log
 
 
 def test_export_writes_the_recorded_window(tmp_path, capsys):
@@ -47,3 +47,15 @@ def test_export_refusals(tmp_path, capsys):
     assert not (tmp_path / "cut.csv").exists()
     assert main(["export", str(tmp_path / "nope.mcap"), "--csv", str(tmp_path / "x.csv")]) == 2
     assert "no such recording" in capsys.readouterr().err
+
+
+def test_export_of_a_damaged_recording_is_one_line_naming_recover(tmp_path, capsys):
+    path = tmp_path / "log.mcap"
+    write_log(path, 3000)
+    bad = damaged_copy(path, tmp_path, "frame")
+    csv = tmp_path / "bad.csv"
+    assert main(["export", str(bad), "--csv", str(csv)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rig: error: {bad}: damaged data (ZstdError") and err.count("\n") == 1
+    assert f"rig recover {bad} --out" in err
+    assert not csv.exists()

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from mcap.reader import make_reader
+
 from rig.logio import TELEMETRY_FIELDS, Attachment, McapLog
 
 BASE_NS = 1_700_000_000_000_000_000
@@ -36,3 +38,19 @@ def write_log(path: Path, n: int, *, close: bool = True, events: bool = True, ra
     if close:
         log.close()
     return log
+
+
+def damaged_copy(path, tmp_path, where: str):
+    """A copy of ``path`` with one byte of its second chunk changed: the zstd frame's magic
+    number (the chunk does not decompress) or the middle of the compressed data (CRC)."""
+    with open(path, "rb") as stream:
+        chunk = sorted(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)[1]
+    data = bytearray(path.read_bytes())
+    start, end = chunk.chunk_start_offset, chunk.chunk_start_offset + chunk.chunk_length
+    magic = data.index(b"\x28\xb5\x2f\xfd", start, end)
+    offset = magic + 1 if where == "frame" else (magic + end) // 2
+    data[offset] ^= 0xFF
+    bad = tmp_path / f"damaged-{where}.mcap"
+    bad.write_bytes(bytes(data))
+    return bad
+

@@ -8,7 +8,7 @@ import pytest
 from rig.errors import DataError
 from rig.logio import LogPathError, export_csv, load_mcap_record
 from rig.records import load_record
-from tests.logio.helpers import telemetry_row, write_log
+from tests.logio.helpers import damaged_copy, telemetry_row, write_log
 
 
 def test_record_starts_at_the_release_and_ends_with_the_recording(tmp_path):
@@ -66,3 +66,15 @@ def test_csv_export_reads_back_to_the_same_arrays(tmp_path):
     with pytest.raises(LogPathError, match="already exists"):
         export_csv(path, csv)
     assert export_csv(path, csv, overwrite=True, whole=True) == 1000
+
+
+@pytest.mark.parametrize("where", ["frame", "middle"])
+def test_a_damaged_chunk_is_a_data_error_naming_the_file_and_recover(tmp_path, where):
+    path = tmp_path / "log.mcap"
+    write_log(path, 3000)
+    bad = damaged_copy(path, tmp_path, where)
+    with pytest.raises(DataError) as caught:
+        load_mcap_record(bad)
+    message = str(caught.value)
+    assert message.startswith(f"{bad}: damaged data (") and "\n" not in message
+    assert f"rig recover {bad} --out" in message
