@@ -8,7 +8,9 @@ hardware, tell the operator to lift it and let go); detect the release *from the
 level); record until the amplitude (half the peak-to-peak angle over the last
 ``decay_window_s``) has decayed into the noise (``end_noise_factor`` times the noise
 measured while held, at least ``end_min_counts`` encoder steps) or ``--duration`` seconds
-after the release have passed; unclamp; print a summary.
+after the release have passed; unclamp; print a summary. The detection, the amplitudes and
+the summary use the angle wrapped to (-pi, pi], so an encoder that has counted a full turn
+still reads 0 hanging; the log keeps the angle as measured.
 
 ``--drive-step``: with the pendulum hanging and the cart free, command velocity steps
 (+v, 0, -v, 0, -v, 0, +v, 0 for ``step_s`` each, so the cart returns to its start) and
@@ -143,6 +145,12 @@ class RecordConfig:
             raise ValueError("flush_interval_s must be in (0, 1] s")
         if self.release_drop_rad >= self.lift_threshold_rad:
             raise ValueError("release_drop_rad must be below lift_threshold_rad")
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """``angle_rad`` in (-pi, pi]: an encoder that counted a full turn still reads 0 hanging."""
+    wrapped = math.remainder(angle_rad, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
 
 
 class ReleaseTimeout(RigError):
@@ -420,7 +428,7 @@ class Session:
                 self.dropped += round((t - last) / period_us) - 1
             last = t
             self.t_us.append(t)
-            self.angle.append(s.angle_rad)
+            self.angle.append(wrap_angle(s.angle_rad))
             self.cart.append(s.cart_position_m)
             self.faults_seen |= int(s.faults)
         if last is not None and last >= self._next_link_us:
