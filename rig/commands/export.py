@@ -16,17 +16,18 @@ import json
 from pathlib import Path
 
 from rig.errors import UsageError
-from rig.logio import export_csv
+from rig.logio.export import write_csv
 
 
 def add_parser(subparsers):
     parser = subparsers.add_parser(
         "export",
-        help="write a recording's telemetry as CSV (t,alpha,u,x[,v])",
+        help="write a recording's telemetry as CSV (columns t, alpha, u, x, and v when measured)",
         description=(
             "Export an MCAP recording to CSV with columns t (s, from the release), alpha "
-            "(rad, 0 = hanging), u (commanded cart velocity, m/s), x (cart position, m) and "
-            "v (cart velocity, m/s, when the drive measures it)."
+            "(rad, 0 = hanging), u (commanded cart velocity, m/s), x (cart position, m) and, "
+            "only when the drive measures it, v (cart velocity, m/s). The summary line names "
+            "the columns written."
         ),
     )
     parser.add_argument("input", metavar="FILE.mcap", help="the recording")
@@ -42,9 +43,9 @@ def run(args) -> int:
         raise UsageError("--csv must name a new file, not the recording itself")
     if Path(args.csv).exists() and not args.force:
         raise UsageError(f"--csv {args.csv}: already exists; choose another name or pass --force to replace it")
-    rows = export_csv(args.input, args.csv, overwrite=args.force, whole=args.all)
+    rows, columns = write_csv(args.input, args.csv, overwrite=args.force, whole=args.all)
     if args.json:
-        print(json.dumps({"path": args.csv, "rows": rows, "source": args.input}))
+        print(json.dumps({"path": args.csv, "rows": rows, "columns": columns, "source": args.input}))
     else:
-        print(f"wrote {rows} rows to {args.csv} (t,alpha,u,x[,v] from {args.input})")
+        print(f"wrote {rows} rows to {args.csv} (columns {','.join(columns)} from {args.input})")
     return 0

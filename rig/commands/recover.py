@@ -49,7 +49,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({**dataclasses.asdict(report), "span_s": span}))
         return 0
-    state = "complete input, copied whole" if report.complete else f"cut short; reading stopped at: {report.stopped_by}"
+    state = "complete input, copied whole" if report.complete else report.stopped_by
     print(f"recovered {report.output} from {report.source} ({state})")
     print(f"  {report.messages} messages over {span:.2f} s: " + ", ".join(f"{t} {n}" for t, n in sorted(report.per_topic.items())))
     print(f"  {report.metadata} metadata records, {report.attachments} attachments")

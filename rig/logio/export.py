@@ -26,6 +26,13 @@ from rig.logio.writer import LogPathError, open_for_writing, path_error
 
 def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False) -> int:
     """Write the recording at ``mcap_path`` as CSV to ``csv_path``; returns the row count."""
+    return write_csv(mcap_path, csv_path, overwrite=overwrite, whole=whole)[0]
+
+
+def write_csv(
+    mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False
+) -> tuple[int, list[str]]:
+    """`export_csv`, returning (row count, the column names written)."""
     csv_path = Path(csv_path)
     if csv_path.exists() and not overwrite:
         raise LogPathError(f"{csv_path}: already exists; refusing to overwrite it")
@@ -33,16 +40,23 @@ def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool =
     columns = [("t", record.t, "%.6f"), ("alpha", record.alpha, "%.10g"), ("u", record.u, "%.10g"), ("x", record.x, "%.10g")]
     if record.v is not None:
         columns.append(("v", record.v, "%.10g"))
+    names = [c[0] for c in columns]
     table = np.column_stack([c[1] for c in columns])
+    _write_table(csv_path, names, table, [c[2] for c in columns])
+    return int(table.shape[0]), names
+
+
+def _write_table(csv_path: Path, names: list[str], table: np.ndarray, fmt) -> None:
+    """Write ``table`` under the header ``names`` via a temporary file renamed into place;
+    every error names ``csv_path``, never the temporary file."""
     temporary = csv_path.with_name(f".{csv_path.name}.writing-{os.getpid()}")
     try:
-        with open_for_writing(temporary, overwrite=True) as stream:
-            stream.write((",".join(c[0] for c in columns) + "\n").encode())
-            np.savetxt(stream, table, fmt=[c[2] for c in columns], delimiter=",")
+        with open_for_writing(temporary, overwrite=True, shown_as=csv_path) as stream:
+            stream.write((",".join(names) + "\n").encode())
+            np.savetxt(stream, table, fmt=fmt, delimiter=",")
         os.replace(temporary, csv_path)
     except OSError as exc:
         raise path_error(csv_path, exc) from None
     finally:
         if temporary.exists():
             temporary.unlink()
-    return int(table.shape[0])

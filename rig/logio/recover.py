@@ -24,7 +24,7 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -53,7 +53,10 @@ class RecoveryReport:
     last_log_time_ns: int | None = None
     complete: bool = False
     stopped_by: str = ""
-    """Empty for a complete input; else the error that ended the stream."""
+    """Empty for a complete input; else why reading ended, in words: "the file ends inside a
+    record (cut off by a crash): N messages recovered up to byte B", or damaged data."""
+    stopped_at_byte: int | None = None
+    """The end of the last record read whole, when reading stopped early."""
 
 
 def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False) -> RecoveryReport:
@@ -78,7 +81,7 @@ def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = Fals
     except OSError as exc:
         raise DataError(f"{in_path}: cannot read: {exc.strerror}") from None
     try:
-        with source, open_for_writing(temporary, overwrite=True) as sink:
+        with source, open_for_writing(temporary, overwrite=True, shown_as=out_path) as sink:
             _copy(in_path, source, sink, report)
             os.fsync(sink.fileno())
         os.replace(temporary, out_path)
@@ -88,6 +91,14 @@ def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = Fals
         if temporary.exists():
             temporary.unlink()
     return report
+
+
+def _stop_cause(exc: Exception, good_to: int) -> str:
+    """Why the stream ended, in words: cut off (the bytes run out) or damaged."""
+    if isinstance(exc, (EndOfFile, struct.error, EOFError)):
+        return "the file ends inside a record (cut off by a crash)"
+    detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    return f"damaged data after byte {good_to} ({detail}); the rest of the file is not read"
 
 
 def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
@@ -100,8 +111,11 @@ def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
     channels: dict[int, tuple[int, str]] = {}
     started = False
     pending: list = []
+    good_to = 0
+    cause = ""
     try:
         for record in StreamReader(source, validate_crcs=True).records:
+            good_to = source.tell()
             if isinstance(record, Header):
                 writer.start(profile=record.profile, library=LIBRARY)
                 started = True
@@ -139,12 +153,14 @@ def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
                 break
     except _STREAM_ERRORS as exc:
         report.complete = False
-        report.stopped_by = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        report.stopped_at_byte = good_to
+        cause = _stop_cause(exc, good_to)
+        report.stopped_by = f"{cause}: {report.messages} messages recovered up to byte {good_to}"
     if not started:
         raise DataError(f"{in_path}: cut off inside its header; nothing to recover")
     if report.messages == 0:
         raise DataError(
-            f"{in_path}: no message could be read ({report.stopped_by or 'no messages in the file'}); "
+            f"{in_path}: no message could be read ({cause if report.stopped_by else 'no messages in the file'}); "
             "the recorder was probably killed before its first flush"
         )
     seen: set[str] = set()

@@ -104,36 +104,51 @@ def metadata_strings(values: Mapping[str, Any], prefix: str = "") -> dict[str, s
     return out
 
 
-def open_for_writing(path: Path, overwrite: bool):
-    """Open ``path`` as a new binary file, turning OS errors into `LogPathError`s."""
+def open_for_writing(path: Path, overwrite: bool, *, shown_as: Path | None = None):
+    """Open ``path`` as a new binary file, turning OS errors into `LogPathError`s.
+
+    ``shown_as``: the name the messages give (the requested output when ``path`` is a
+    temporary file next to it).
+    """
+    name = path if shown_as is None else shown_as
     flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
     try:
         fd = os.open(path, flags, 0o644)
     except FileExistsError:
         if path.is_dir():
-            raise LogPathError(f"{path}: is a directory; give a file name ending in .mcap") from None
-        raise LogPathError(f"{path}: already exists; refusing to overwrite it") from None
+            raise LogPathError(f"{name}: is a directory; give a file name ending in .mcap") from None
+        raise LogPathError(f"{name}: already exists; refusing to overwrite it") from None
     except OSError as exc:
-        raise path_error(path, exc) from None
+        raise path_error(name, exc) from None
     return os.fdopen(fd, "wb", buffering=1 << 16)
 
 
 def path_error(path: Path, exc: OSError) -> LogPathError:
-    """A `LogPathError` naming ``path`` and the likely cause of ``exc``."""
+    """A `LogPathError` naming ``path`` and the likely cause of ``exc`` (from its errno)."""
     parent = path.parent if str(path.parent) else Path(".")
     if exc.errno == errno.ENOENT:
+        if parent.is_dir():  # the directory is there but takes no new files (/proc, a FUSE mount)
+            return LogPathError(
+                f"{path}: cannot write in {parent}: it exists but refuses new files ({errno.errorcode[exc.errno]}: {_reason(exc)})"
+            )
         return LogPathError(f"{path}: cannot create it: directory {parent} does not exist")
     if exc.errno in (errno.EACCES, errno.EPERM):
-        return LogPathError(f"{path}: cannot create it: permission denied (is {parent} writable by you?)")
+        return LogPathError(f"{path}: cannot write in {parent}: permission denied (is it writable by you?)")
     if exc.errno == errno.EROFS:
-        return LogPathError(f"{path}: cannot create it: {parent} is on a read-only file system")
+        return LogPathError(f"{path}: cannot write in {parent}: read-only file system")
     if exc.errno == errno.EISDIR:
         return LogPathError(f"{path}: is a directory; give a file name ending in .mcap")
     if exc.errno == errno.ENOTDIR:
         return LogPathError(f"{path}: cannot create it: a part of {parent} is a file, not a directory")
     if exc.errno == errno.ENOSPC:
         return LogPathError(f"{path}: cannot create it: no space left on the device")
-    return LogPathError(f"{path}: cannot create it: {exc.strerror or exc}")
+    return LogPathError(f"{path}: cannot create it: {_reason(exc)}")
+
+
+def _reason(exc: OSError) -> str:
+    """The OS's own words for ``exc``'s errno, lower case ("no such file or directory")."""
+    text = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
+    return text[:1].lower() + text[1:]
 
 
 def new_writer(stream, compression: str = "zstd", chunk_bytes: int = DEFAULT_CHUNK_BYTES) -> Writer:

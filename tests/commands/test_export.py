@@ -9,7 +9,8 @@ import numpy as np
 from rig.cli import main
 from rig.logio import load_mcap_record
 from rig.records import load_record
-from tests.logio.helpers import damaged_copy, write_log
+from rig.logio import TELEMETRY_FIELDS, McapLog
+from tests.logio.helpers import BASE_NS, damaged_copy, write_log
 
 
 def test_export_writes_the_recorded_window(tmp_path, capsys):
@@ -17,7 +18,7 @@ def test_export_writes_the_recorded_window(tmp_path, capsys):
     write_log(path, 1000)
     csv = tmp_path / "log.csv"
     assert main(["export", str(path), "--csv", str(csv)]) == 0
-    assert capsys.readouterr().out == f"wrote 900 rows to {csv} (t,alpha,u,x[,v] from {path})\n"
+    assert capsys.readouterr().out == f"wrote 900 rows to {csv} (columns t,alpha,u,x from {path})\n"
     assert csv.read_text().startswith("t,alpha,u,x\n0.000000,")
     np.testing.assert_allclose(load_record(csv).alpha, load_mcap_record(path).alpha, rtol=1e-9)
 
@@ -27,7 +28,7 @@ def test_export_all_and_json(tmp_path, capsys):
     write_log(path, 1000)
     csv = tmp_path / "all.csv"
     assert main(["export", str(path), "--csv", str(csv), "--all", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"path": str(csv), "rows": 1000, "source": str(path)}
+    assert json.loads(capsys.readouterr().out) == {"path": str(csv), "rows": 1000, "columns": ["t", "alpha", "u", "x"], "source": str(path)}
     assert len(csv.read_text().splitlines()) == 1001
 
 
@@ -59,3 +60,25 @@ def test_export_of_a_damaged_recording_is_one_line_naming_recover(tmp_path, caps
     assert err.startswith(f"rig: error: {bad}: damaged data (ZstdError") and err.count("\n") == 1
     assert f"rig recover {bad} --out" in err
     assert not csv.exists()
+
+
+def test_export_names_the_measured_velocity_column_when_written(tmp_path, capsys):
+    path = tmp_path / "v.mcap"
+    log = McapLog(path)
+    telemetry = log.add_channel("/telemetry", "rig_msgs/msg/Telemetry", TELEMETRY_FIELDS)
+    for i in range(10):
+        log.write(telemetry, BASE_NS + i * 1_000_000, (5_000_000 + i * 1000, 0.1, 0.0, 0.0, 0.25, 0, 0, i))
+    log.close()
+    csv = tmp_path / "v.csv"
+    assert main(["export", str(path), "--csv", str(csv)]) == 0
+    assert "(columns t,alpha,u,x,v from" in capsys.readouterr().out
+    assert csv.read_text().startswith("t,alpha,u,x,v\n")
+
+
+def test_export_into_an_unwritable_directory_names_the_output_not_a_temporary_file(tmp_path, capsys):
+    path = tmp_path / "log.mcap"
+    write_log(path, 1000)
+    assert main(["export", str(path), "--csv", "/proc/x.csv"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rig: error: /proc/x.csv: cannot write in /proc: ") and err.count("\n") == 1
+    assert "writing-" not in err and "does not exist" not in err

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from mcap.reader import make_reader
 
 from rig.cli import main
-from tests.logio.helpers import write_log
+from tests.logio.helpers import damaged_copy, write_log
 
 
 @pytest.fixture
@@ -24,7 +25,13 @@ def test_recover_prints_what_it_kept(truncated, tmp_path, capsys):
     out = tmp_path / "fixed.mcap"
     assert main(["recover", str(truncated), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert text.startswith(f"recovered {out} from {truncated} (cut short; reading stopped at:")
+    first = text.splitlines()[0]
+    assert re.fullmatch(
+        rf"recovered {re.escape(str(out))} from {re.escape(str(truncated))} \(the file ends inside a record "
+        r"\(cut off by a crash\): \d+ messages recovered up to byte \d+\)",
+        first,
+    )
+    assert "unpack" not in text and "error" not in text
     assert "/telemetry" in text
     with open(out, "rb") as stream:
         assert make_reader(stream, validate_crcs=True).get_summary().statistics.message_count > 1000
@@ -55,3 +62,21 @@ def test_recover_refusals(truncated, tmp_path, capsys):
     assert main(["recover", str(empty), "--out", str(tmp_path / "n.mcap")]) == 2
     assert "empty file" in capsys.readouterr().err
     assert not (tmp_path / "n.mcap").exists()
+
+
+def test_recover_of_a_damaged_chunk_says_so(tmp_path, capsys):
+    path = tmp_path / "complete.mcap"
+    write_log(path, 3000)
+    bad = damaged_copy(path, tmp_path, "frame")
+    out = tmp_path / "fixed.mcap"
+    assert main(["recover", str(bad), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["stopped_by"].startswith(f"damaged data after byte {report['stopped_at_byte']} (ZstdError")
+    assert f"{report['messages']} messages recovered up to byte {report['stopped_at_byte']}" in report["stopped_by"]
+
+
+def test_recover_into_an_unwritable_directory_names_the_output(truncated, capsys):
+    assert main(["recover", str(truncated), "--out", "/proc/x.mcap"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rig: error: /proc/x.mcap: cannot write in /proc: ") and err.count("\n") == 1
+    assert "recovering-" not in err and "does not exist" not in err

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import errno
 import io
 import math
+import os
 import struct
 
 import numpy as np
@@ -14,6 +16,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from rig.errors import UsageError
 from rig.logio import TELEMETRY_FIELDS, Field, Layout, LogPathError, McapLog, read_attachments, read_channel, read_events, read_metadata, recover
 from rig.logio.schema import CDR_LE_HEADER, layout_from_ros2msg
+from rig.logio.writer import path_error
 from tests.logio.helpers import BASE_NS, telemetry_row, write_log
 
 
@@ -145,3 +148,29 @@ def test_channels_cannot_be_registered_twice(tmp_path):
         log.add_channel("/a", "t/msg/A", [Field("x_m", "float64")])
         with pytest.raises(ValueError, match="already registered"):
             log.add_channel("/a", "t/msg/A", [Field("x_m", "float64")])
+
+
+@pytest.mark.parametrize(
+    "code, expected",
+    [
+        (errno.EACCES, "cannot write in {d}: permission denied"),
+        (errno.EPERM, "cannot write in {d}: permission denied"),
+        (errno.EROFS, "cannot write in {d}: read-only file system"),
+        (errno.ENOENT, "cannot write in {d}: it exists but refuses new files (ENOENT: no such file or directory)"),
+    ],
+)
+def test_path_errors_follow_the_real_errno(tmp_path, code, expected):
+    error = path_error(tmp_path / "x.mcap", OSError(code, os.strerror(code)))
+    assert str(error).startswith(f"{tmp_path / 'x.mcap'}: " + expected.format(d=tmp_path))
+
+
+def test_a_missing_directory_is_still_named_as_missing(tmp_path):
+    error = path_error(tmp_path / "nope" / "x.mcap", OSError(errno.ENOENT, os.strerror(errno.ENOENT)))
+    assert "directory" in str(error) and "does not exist" in str(error)
+
+
+def test_a_directory_that_refuses_new_files_is_not_called_missing():
+    with pytest.raises(LogPathError) as caught:
+        McapLog("/proc/x.mcap")
+    message = str(caught.value)
+    assert message.startswith("/proc/x.mcap: cannot write in /proc: ") and "does not exist" not in message
