@@ -3,7 +3,8 @@
 Writes the samples the identifier uses (from the release, or the first drive step, to
 the end of the recording) with the header ``t,alpha,u,x[,v]`` (s, rad with 0 = hanging,
 m/s, m, m/s); `rig identify` and every other command read that CSV back like the MCAP
-file. ``--all`` writes every sample of the log instead.
+file. ``--all`` writes every sample of the log instead. A balance log (`rig balance`,
+/balance/tick) is written tick by tick, one column per tick field.
 
 Failure modes (exit 2): the input missing, not a complete MCAP recording (the message
 says to run `rig recover` on a file cut short) or without telemetry; OUT exists
@@ -26,8 +27,9 @@ def add_parser(subparsers):
         description=(
             "Export an MCAP recording to CSV with columns t (s, from the release), alpha "
             "(rad, 0 = hanging), u (commanded cart velocity, m/s), x (cart position, m) and, "
-            "only when the drive measures it, v (cart velocity, m/s). The summary line names "
-            "the columns written."
+            "only when the drive measures it, v (cart velocity, m/s). A balance log from `rig "
+            "balance` is written tick by tick, one column per field of /balance/tick. The "
+            "summary line names the columns written."
         ),
     )
     parser.add_argument("input", metavar="FILE.mcap", help="the recording")

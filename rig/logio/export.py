@@ -8,6 +8,11 @@ reports it. `rig.records.load_record` reads it back to the same arrays (to the p
 precision: t to 1 us, the rest to 10 significant digits). ``whole=True`` exports every
 sample instead.
 
+A balance log (from `rig balance`: /balance/tick, no /telemetry) is exported tick by
+tick instead, one column per tick field in the log's order (tick, planned_wake_s, ...,
+alpha_rad, x_m, u_sent_m_s, ...), every tick (it has no recorded window), to 15
+significant digits.
+
 Failure modes: the reader's `DataError`s for the input; `LogPathError` for an output
 that exists (without ``overwrite``) or cannot be created. The CSV is written to a
 temporary name and renamed into place, so a failure leaves no partial CSV behind.
@@ -20,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.logio.reader import load_mcap_record
+from rig.logio.reader import BALANCE_TOPIC, list_topics, load_mcap_record, read_channel
+from rig.logio.session import TELEMETRY_TOPIC
 from rig.logio.writer import LogPathError, open_for_writing, path_error
 
 
@@ -36,6 +42,13 @@ def write_csv(
     csv_path = Path(csv_path)
     if csv_path.exists() and not overwrite:
         raise LogPathError(f"{csv_path}: already exists; refusing to overwrite it")
+    topics = list_topics(mcap_path)
+    if TELEMETRY_TOPIC not in topics and BALANCE_TOPIC in topics:
+        ticks = read_channel(mcap_path, BALANCE_TOPIC).values
+        names = list(ticks.dtype.names)
+        table = np.column_stack([np.asarray(ticks[name], dtype=np.float64) for name in names]).reshape(len(ticks), len(names))
+        _write_table(csv_path, names, table, "%.15g")
+        return int(table.shape[0]), names
     record = load_mcap_record(mcap_path, whole=whole)
     columns = [("t", record.t, "%.6f"), ("alpha", record.alpha, "%.10g"), ("u", record.u, "%.10g"), ("x", record.x, "%.10g")]
     if record.v is not None:

@@ -7,7 +7,11 @@ from its first sample, alpha in rad, u, x, v):
 - a free-vibration recording: from the release (the ``release_detected`` event's
   ``release_device_time_us``) to the ``recording_ended`` event;
 - a drive-step recording: from ``steps_started`` to ``recording_ended``;
-- any other log (balance, a recording cut short before its events): every sample.
+- a log without those events (a recording cut short before them): every sample.
+
+A balance log (from `rig balance`: channel ``/balance/tick``, no /telemetry) is not such
+a record: `load_mcap_record` refuses it with a DataError that says so; `read_channel(path,
+BALANCE_TOPIC)` reads its ticks and `rig.logio.export_csv` writes them as CSV.
 
 ``whole=True`` returns every sample instead. Messages are read with CRC validation.
 
@@ -15,7 +19,8 @@ Failure modes, each a `DataError` naming the file: missing or unreadable file, n
 MCAP file, an incomplete file (no summary/footer: cut short by a crash; the message says
 to run `rig recover`), damaged data (a CRC mismatch, a chunk that does not decompress:
 the message says `rig recover` keeps the messages before the damage), no /telemetry
-channel, a schema this reader does not understand.
+channel (the message says when it is a balance log), a schema this reader does not
+understand.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ except ImportError:  # pragma: no cover - zstandard comes with mcap
 _DAMAGE_ERRORS = (CRCValidationError, ZstdError, RuntimeError, UnicodeDecodeError, RecordLengthLimitExceeded)
 """Errors that mean the bytes are wrong, not missing: CRC mismatch, undecodable chunk data
 (zstandard raises ZstdError, lz4 RuntimeError), garbage where a record should be."""
+
+BALANCE_TOPIC = "/balance/tick"
+"""The balance loop's per-tick channel (written by `rig.control.ticklog`)."""
 
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError, *_DAMAGE_ERRORS)
 
@@ -235,7 +243,15 @@ def load_mcap_record(path: str | Path, *, whole: bool = False):
     data = read_logs(path, [TELEMETRY_TOPIC, EVENTS_TOPIC])
     telemetry = data.get(TELEMETRY_TOPIC)
     if telemetry is None:
-        raise DataError(f"{path}: no {TELEMETRY_TOPIC} channel: not a recording from `rig record`")
+        topics = list_topics(path)
+        if BALANCE_TOPIC in topics:
+            raise DataError(
+                f"{path}: a balance log from `rig balance` ({BALANCE_TOPIC}, no {TELEMETRY_TOPIC}), not a recording from "
+                f"`rig record`: identify from a free-vibration recording; `rig export {path} --csv OUT` writes its ticks as CSV"
+            )
+        raise DataError(
+            f"{path}: no {TELEMETRY_TOPIC} channel (channels: {', '.join(topics) or 'none'}): not a recording from `rig record`"
+        )
     values = telemetry.values
     keep = np.ones(len(telemetry), dtype=bool)
     if not whole:

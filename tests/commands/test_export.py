@@ -10,7 +10,7 @@ from rig.cli import main
 from rig.logio import load_mcap_record
 from rig.records import load_record
 from rig.logio import TELEMETRY_FIELDS, McapLog
-from tests.logio.helpers import BASE_NS, damaged_copy, write_log
+from tests.logio.helpers import BASE_NS, damaged_copy, write_balance_log, write_log
 
 
 def test_export_writes_the_recorded_window(tmp_path, capsys):
@@ -82,3 +82,12 @@ def test_export_into_an_unwritable_directory_names_the_output_not_a_temporary_fi
     err = capsys.readouterr().err
     assert err.startswith("rig: error: /proc/x.csv: cannot write in /proc: ") and err.count("\n") == 1
     assert "writing-" not in err and "does not exist" not in err
+
+
+def test_export_of_a_balance_log(tmp_path, capsys):
+    path = tmp_path / "balance.mcap"
+    fields = write_balance_log(path, 20)
+    csv = tmp_path / "balance.csv"
+    assert main(["export", str(path), "--csv", str(csv)]) == 0
+    assert capsys.readouterr().out == f"wrote 20 rows to {csv} (columns {','.join(fields)} from {path})\n"
+    assert len(csv.read_text().splitlines()) == 21

@@ -54,3 +54,17 @@ def damaged_copy(path, tmp_path, where: str):
     bad.write_bytes(bytes(data))
     return bad
 
+
+
+def write_balance_log(path, n: int = 50):
+    """A balance log as `rig balance` writes it: /balance/tick and /events, no /telemetry."""
+    from rig.control.ticklog import TICK_FIELDS, McapTickLog
+
+    log = McapTickLog(path, overwrite=False)
+    for i in range(n):
+        values = tuple(float(i) if name == "tick" else 0.001 * i + k for k, name in enumerate(TICK_FIELDS))
+        log.tick(1_700_000_000_000_000_000 + i * 1_000_000, values)
+    log.event(1_700_000_000_000_000_000, "catch", alpha_rad=0.01)
+    log.close({"stop": "duration"})
+    return TICK_FIELDS
+

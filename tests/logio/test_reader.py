@@ -8,7 +8,7 @@ import pytest
 from rig.errors import DataError
 from rig.logio import LogPathError, export_csv, load_mcap_record
 from rig.records import load_record
-from tests.logio.helpers import damaged_copy, telemetry_row, write_log
+from tests.logio.helpers import damaged_copy, telemetry_row, write_balance_log, write_log
 
 
 def test_record_starts_at_the_release_and_ends_with_the_recording(tmp_path):
@@ -78,3 +78,33 @@ def test_a_damaged_chunk_is_a_data_error_naming_the_file_and_recover(tmp_path, w
     message = str(caught.value)
     assert message.startswith(f"{bad}: damaged data (") and "\n" not in message
     assert f"rig recover {bad} --out" in message
+
+
+def test_the_balance_topic_is_the_one_the_balance_loop_writes():
+    from rig.control.ticklog import TICK_TOPIC
+    from rig.logio.reader import BALANCE_TOPIC
+
+    assert BALANCE_TOPIC == TICK_TOPIC
+
+
+def test_a_balance_log_is_named_as_such_with_what_to_do(tmp_path):
+    path = tmp_path / "balance.mcap"
+    write_balance_log(path)
+    with pytest.raises(DataError) as caught:
+        load_mcap_record(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: a balance log from `rig balance`") and "\n" not in message
+    assert f"rig export {path} --csv OUT" in message
+
+
+def test_csv_export_of_a_balance_log_writes_every_tick_field(tmp_path):
+    path = tmp_path / "balance.mcap"
+    fields = write_balance_log(path, 50)
+    csv = tmp_path / "balance.csv"
+    assert export_csv(path, csv) == 50
+    lines = csv.read_text().splitlines()
+    assert lines[0].split(",") == list(fields)
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert table.shape == (50, len(fields))
+    np.testing.assert_array_equal(table[:, 0], np.arange(50))
+    np.testing.assert_allclose(table[7, 1:], [0.007 + k for k in range(1, len(fields))], rtol=1e-14)
