@@ -18,7 +18,7 @@ BALANCE_TOPIC)` reads its ticks and `rig.logio.export_csv` writes them as CSV.
 Failure modes, each a `DataError` naming the file: missing or unreadable file, not an
 MCAP file, an incomplete file (no summary/footer: cut short by a crash; the message says
 to run `rig recover`), damaged data (a CRC mismatch, a chunk that does not decompress:
-the message says `rig recover` keeps the messages before the damage), no /telemetry
+the message says `rig recover` keeps every message outside the damaged chunk), no /telemetry
 channel (the message says when it is a balance log), a schema this reader does not
 understand.
 """
@@ -87,7 +87,7 @@ def _incomplete(path: Path, exc: Exception) -> DataError:
 def _damaged(path: Path, exc: Exception) -> DataError:
     return DataError(
         f"{path}: damaged data ({type(exc).__name__}: {exc}): a byte of the file changed on the disk "
-        f"or in a copy; `rig recover {path} --out FIXED.mcap` keeps the messages before the damage"
+        f"or in a copy; `rig recover {path} --out FIXED.mcap` keeps every message outside the damaged chunk"
     )
 
 

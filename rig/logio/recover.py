@@ -5,7 +5,8 @@ footer, and its last chunk may be partial; the seeking reader then fails with a
 misleading error. `recover` reads the damaged file as a stream, in file order, with
 chunk CRCs checked, and copies every schema, channel, message (keeping log time, publish
 time and sequence), metadata record and attachment it can read into a new file, until
-the stream ends or breaks. The new file is written next to the output and renamed into
+the stream ends or breaks. A chunk that fails its CRC or does not decompress (a byte
+changed on the disk) is skipped and reading goes on with the next one. The new file is written next to the output and renamed into
 place only when complete, so a failed recovery leaves nothing half-written. A
 ``recovery`` metadata record says what was copied and why reading stopped. A complete
 input is copied whole (``complete`` is then True).
@@ -25,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from rig.errors import DataError, UsageError
 from rig.logio.writer import LIBRARY, LogPathError, metadata_strings, new_writer, open_for_writing, path_error
@@ -57,6 +58,8 @@ class RecoveryReport:
     record (cut off by a crash): N messages recovered up to byte B", or damaged data."""
     stopped_at_byte: int | None = None
     """The end of the last record read whole, when reading stopped early."""
+    damaged_chunks: list[int] = field(default_factory=list)
+    """File offsets of chunks skipped because they fail their CRC or do not decompress."""
 
 
 def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = False) -> RecoveryReport:
@@ -98,7 +101,24 @@ def _stop_cause(exc: Exception, good_to: int) -> str:
     if isinstance(exc, (EndOfFile, struct.error, EOFError)):
         return "the file ends inside a record (cut off by a crash)"
     detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    return f"damaged data after byte {good_to} ({detail}); the rest of the file is not read"
+    return f"unreadable data after byte {good_to} ({detail}); the rest of the file is not read"
+
+
+def _records(source, damaged: list[tuple[int, Exception]]):
+    """Every record of ``source`` in file order, chunks broken up; a chunk that fails its CRC
+    or does not decompress is skipped, its offset and error appended to ``damaged``."""
+    start = source.tell()
+    for record in StreamReader(source, emit_chunks=True, validate_crcs=True).records:
+        if isinstance(record, Chunk):
+            try:
+                inner = breakup_chunk(record, validate_crc=True)
+            except _STREAM_ERRORS as exc:
+                damaged.append((start, exc))
+                inner = []
+            yield from inner
+        else:
+            yield record
+        start = source.tell()
 
 
 def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
@@ -113,8 +133,9 @@ def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
     pending: list = []
     good_to = 0
     cause = ""
+    damaged: list[tuple[int, Exception]] = []
     try:
-        for record in StreamReader(source, validate_crcs=True).records:
+        for record in _records(source, damaged):
             good_to = source.tell()
             if isinstance(record, Header):
                 writer.start(profile=record.profile, library=LIBRARY)
@@ -153,9 +174,21 @@ def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
                 break
     except _STREAM_ERRORS as exc:
         report.complete = False
-        report.stopped_at_byte = good_to
-        cause = _stop_cause(exc, good_to)
-        report.stopped_by = f"{cause}: {report.messages} messages recovered up to byte {good_to}"
+        if not (damaged and isinstance(exc, CRCValidationError) and isinstance(exc.record, DataEnd)):
+            # (with a chunk skipped the data section's CRC cannot match; nothing else follows)
+            report.stopped_at_byte = good_to
+            cause = _stop_cause(exc, good_to)
+            report.stopped_by = f"{cause}: {report.messages} messages recovered up to byte {good_to}"
+    if damaged:
+        report.complete = False
+        report.damaged_chunks = [offset for offset, _exc in damaged]
+        first = damaged[0][1]
+        skipped = (
+            f"damaged data in {len(damaged)} chunk(s) at byte {', '.join(map(str, report.damaged_chunks))} "
+            f"({type(first).__name__}: {first}): skipped"
+        )
+        report.stopped_by = f"{skipped}; {report.stopped_by}" if report.stopped_by else f"{skipped}; {report.messages} messages recovered from the rest"
+        cause = cause or skipped
     if not started:
         raise DataError(f"{in_path}: cut off inside its header; nothing to recover")
     if report.messages == 0:

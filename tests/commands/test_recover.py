@@ -9,6 +9,7 @@ import pytest
 from mcap.reader import make_reader
 
 from rig.cli import main
+from rig.logio import read_channel, read_events
 from tests.logio.helpers import damaged_copy, write_log
 
 
@@ -71,8 +72,15 @@ def test_recover_of_a_damaged_chunk_says_so(tmp_path, capsys):
     out = tmp_path / "fixed.mcap"
     assert main(["recover", str(bad), "--out", str(out), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["stopped_by"].startswith(f"damaged data after byte {report['stopped_at_byte']} (ZstdError")
-    assert f"{report['messages']} messages recovered up to byte {report['stopped_at_byte']}" in report["stopped_by"]
+    assert not report["complete"] and len(report["damaged_chunks"]) == 1
+    assert report["stopped_by"].startswith(f"damaged data in 1 chunk(s) at byte {report['damaged_chunks'][0]} (ZstdError: ")
+    assert report["stopped_by"].endswith(f"): skipped; {report['messages']} messages recovered from the rest")
+    # only the damaged chunk (the second of six, 500 samples) is lost: the end of the recording is kept
+    original = read_channel(path, "/telemetry")
+    kept = read_channel(out, "/telemetry")
+    assert len(kept) == len(original) - 500
+    assert kept.log_time_ns[-1] == original.log_time_ns[-1]
+    assert [e.name for e in read_events(out)] == [e.name for e in read_events(path)]
 
 
 def test_recover_into_an_unwritable_directory_names_the_output(truncated, capsys):
