@@ -33,7 +33,6 @@ from firmware_protocol.messages import (
     Fault,
     Hello,
     HelloReply,
-    MessageType,
     Nack,
     NackReason,
     Ping,
@@ -51,20 +50,6 @@ from firmware_protocol.messages import (
 from rig import plant
 from rig.config import SimConfig
 
-_TYPE_OF = {
-    Hello: MessageType.HELLO,
-    Ping: MessageType.PING,
-    SetVelocity: MessageType.SET_VELOCITY,
-    Clamp: MessageType.CLAMP,
-    StartTelemetry: MessageType.START_TELEMETRY,
-    StopTelemetry: MessageType.STOP_TELEMETRY,
-    ZeroEncoder: MessageType.ZERO_ENCODER,
-    ClearFaults: MessageType.CLEAR_FAULTS,
-    EStop: MessageType.ESTOP,
-    SimHold: MessageType.SIM_HOLD,
-    SimRelease: MessageType.SIM_RELEASE,
-    SimFault: MessageType.SIM_FAULT,
-}
 
 
 class SimulatedDevice:
@@ -238,16 +223,16 @@ class SimulatedDevice:
 
     # -- commands ------------------------------------------------------------------
     def _ack(self, seq: int, message) -> None:
-        self._send(Ack(acked_seq=seq, acked_type=int(_TYPE_OF[type(message)])))
+        self._send(Ack(acked_seq=seq, acked_type=int(codec.TYPE_OF[type(message)])))
 
     def _nack(self, seq: int, message, reason: NackReason) -> None:
-        self._send(Nack(acked_seq=seq, acked_type=int(_TYPE_OF.get(type(message), 0)), reason=reason))
+        self._send(Nack(acked_seq=seq, acked_type=int(codec.TYPE_OF[type(message)]), reason=reason))
 
     def _handle(self, seq: int, message) -> None:
         self.frames_handled += 1
         now = self.time_s
         kind = type(message)
-        if kind not in _TYPE_OF:  # a device-to-host message sent to the device
+        if codec.TYPE_OF[kind] not in codec.COMMAND_TYPES:  # a device-to-host message sent to the device
             self._send(Nack(acked_seq=seq, acked_type=int(codec.TYPE_OF[kind]), reason=NackReason.UNKNOWN_TYPE))
             return
         if kind is Hello:
