@@ -18,8 +18,10 @@
    with n_e the effective sample size of the augmented fit's residuals (the fit core's
    `effective_sample_size`: correlated residuals count as fewer independent samples).
 4. Add the best candidate that earns its place (each candidate is screened with a small
-   evaluation budget, `SCREEN_MAX_NFEV`; the best one is refined with `REFINE_MAX_NFEV`
-   before it is judged again), and repeat from the augmented fit.
+   evaluation budget, `SCREEN_MAX_NFEV`; the best one, and every rival ambiguous with it
+   (see Ambiguity), is refined with `REFINE_MAX_NFEV` before they are judged and ranked
+   again, so a two-term law stopped early is not compared with a one-term law that
+   converged), and repeat from the augmented fit.
 
 Stop rule (checked before each step):
 
@@ -30,6 +32,16 @@ Stop rule (checked before each step):
   `MATERIAL_FRACTION` of the residual variance above the noise floor (on real rigs
   nothing is white and every term buys a little; a term that buys only a little is
   not *the* missing effect);
+- the current fit is already at the noise floor (sigma within `FLOOR_RATIO` of it) and
+  the best candidate is ambiguous (see below) with a rival that also earns its place and
+  is a physically different effect (anything but the offset/torque-bias pair): what is
+  left is too small to tell the laws apart, so none is added and the stop reason reads
+  "ambiguous between X and Y". Measured on the benchmark suite, this is what a weak
+  Stribeck rise on top of Coulomb friction looks like at small amplitude (sigma 1.7%
+  above the floor; w|w|, w^3 and the Stribeck law within 2 in BIC); naming the best of
+  them was a false alarm. Above the floor the best one is still added (with the
+  ambiguity reported): the model needs the term even if one record cannot name it, as on
+  the real recordings of the README where Coulomb leaves sigma 6-16 times the floor;
 - `MAX_STEPS` effects have been added.
 
 An earlier shortcut, stopping as soon as the residual is white (Ljung-Box p > `WHITE_P`)
@@ -40,12 +52,15 @@ never prevented a false alarm the comparison would have raised.
 
 Ambiguity: every other candidate whose own dBIC is below -`BIC_MARGIN` and whose BIC is
 within `AMBIGUITY_MARGIN` of the chosen one's (on the chosen fit's n_e) is listed in
-``Step.ambiguous_with``; the one with the lower BIC is added. This is how an encoder
-offset and a torque bias are reported at small amplitude, where they are the same effect
-to first order; at large release angles the torque bias distorts the swing (it acts
-like an offset plus a term b(1 - cos)) and the comparison tells them apart. It also
-flags friction laws that one record cannot separate (w|w|, w^3 and a Stribeck rise
-re-weight the same decay when the amplitude range is narrow).
+``Step.ambiguous_with``; the one with the lower BIC is added when the rivals are the
+offset/torque-bias pair or do not earn their place themselves (else the stop rule above
+names nothing). This is how an encoder offset and a torque bias are reported at small
+amplitude, where they are the same effect to first order; at large release angles the
+torque bias distorts the swing (it acts like an offset plus a term b(1 - cos)) and the
+comparison tells them apart. Friction laws that one record cannot separate (w|w|, w^3
+and a Stribeck rise re-weight the same decay when the amplitude range is narrow) are
+physically different, so when two of them earn their place equally well at the noise
+floor none is named.
 
 Failure modes: `DataError` from the window finder (no motion, too short), `UsageError`
 for an unknown starting model or a non-positive length, `ModelError` when the starting
@@ -81,7 +96,7 @@ BIC_MARGIN = 10.0
 """A candidate must lower the BIC by more than this to be added."""
 
 AMBIGUITY_MARGIN = 10.0
-"""Offset and torque bias closer than this in BIC are reported as ambiguous."""
+"""Candidates closer than this in BIC are reported as ambiguous (see the stop rule)."""
 
 SIGNIFICANCE = 3.0
 """A candidate's main term must be this many standard errors from zero."""
@@ -304,6 +319,16 @@ def diagnose(
             break
         chosen = earning[0]
         ambiguous = _ambiguity(chosen, ranking)
+        rivals = _undecided(chosen, ambiguous, ranking)
+        if rivals and current.sigma <= FLOOR_RATIO * noise:
+            names = [chosen.candidate.name, *rivals]
+            stop_reason = (
+                f"ambiguous between {', '.join(names[:-1])} and {names[-1]}: each earns its place and "
+                f"their BICs are within {AMBIGUITY_MARGIN:g}, but they are physically different effects "
+                "and the fit is already at the noise floor, so the data cannot say which one is "
+                "missing and none is added"
+            )
+            break
         bounds.update(chosen.candidate.bounds(speed))
         say(f"step {len(steps) + 1}: adding {chosen.candidate.name} (dBIC {chosen.delta_bic:.4g})")
         steps.append(Step(chosen.candidate.name, where, ranking, current, chosen.fit, ambiguous))
@@ -405,17 +430,34 @@ def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, n
         say(f"  {c.name}: sigma {fit.sigma:.4g} rad, dBIC {judged.delta_bic:.4g}, {judged.reason}")
         results.append(judged)
     results.sort(key=lambda c: c.delta_bic)
-    for i, screened in enumerate(results):
-        if not screened.earns_place:
-            continue
+    refined: set[str] = set()
+
+    def refine(i: int) -> None:
+        screened = results[i]
         c = screened.candidate
+        refined.add(c.name)
         fit, _failure = _fit_candidate(
             t, alpha, current, c, bounds, fixed_values, speed, segment_s, REFINE_MAX_NFEV, start=screened.fit
         )
         if fit is not None and fit.cost <= screened.fit.cost:
             results[i] = _judge(c, fit, current, fixed_values, bounds, speed, noise)
-        break
-    results.sort(key=lambda c: c.delta_bic)
+
+    # Refine the best candidate that earns its place, then every rival that is ambiguous
+    # with it (judged on screening fits alone, a two-term law stopped early loses to a
+    # one-term law that converged); repeat until the leader and its rivals are all refined.
+    while True:
+        earning = [i for i, r in enumerate(results) if r.earns_place]
+        if not earning:
+            break
+        leader = results[earning[0]]
+        todo = [earning[0]] if leader.candidate.name not in refined else []
+        rivals = set(_ambiguity(leader, results))
+        todo += [i for i, r in enumerate(results) if r.candidate.name in rivals and r.candidate.name not in refined]
+        if not todo:
+            break
+        for i in todo:
+            refine(i)
+        results.sort(key=lambda c: c.delta_bic)
     return results
 
 
@@ -433,6 +475,19 @@ def _ambiguity(chosen: CandidateFit, ranking: list[CandidateFit]) -> list[str]:
         if gap < AMBIGUITY_MARGIN:
             out.append(other.candidate.name)
     return out
+
+
+def _undecided(chosen: CandidateFit, ambiguous: list[str], ranking: list[CandidateFit]) -> list[str]:
+    """The rivals in ``ambiguous`` that also earn their place and are a physically
+    different effect from ``chosen`` (anything but the offset/torque-bias pair, which is
+    one constant residual at small amplitude): with one at the noise floor, nothing is
+    named (the stop rule)."""
+    earning = {c.candidate.name for c in ranking if c.earns_place}
+    pair = set(catalogue.OFFSET_LIKE)
+    return [
+        name for name in ambiguous
+        if name in earning and not {chosen.candidate.name, name} <= pair
+    ]
 
 
 __all__ = ["START_MODELS", "CandidateFit", "Diagnosis", "Step", "diagnose"]

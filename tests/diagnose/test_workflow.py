@@ -137,3 +137,19 @@ def test_release_found_after_a_rest():
     diagnosis = diagnose(record)
     assert abs(diagnosis.window.start_s - 1.5) < 0.05
     assert diagnosis.effects == ["coulomb"]
+
+
+def test_physically_different_rivals_that_fit_equally_well_name_nothing():
+    # A weak Stribeck rise on top of the Coulomb start model at a small release angle:
+    # w|w|, w^3 and the Stribeck law each earn their place and their BICs are within
+    # the ambiguity margin once every rival is refined, and the Coulomb fit is already at
+    # the noise floor. Naming the best of them would be a guess (quadratic drag, a false
+    # alarm); the workflow reports the ambiguity instead.
+    params = with_effects(base_plant(0.6, viscous_per_s=0.05), "stribeck", scale=0.7)
+    record = hidden_effect_record(params, rate_hz=200, duration_s=15, theta0_rad=0.3, noise_rad=3e-4, seed=1)
+    diagnosis = diagnose(record, model="coulomb")
+    assert diagnosis.effects == []
+    assert diagnosis.stop_reason.startswith("ambiguous between")
+    assert "quadratic_drag" in diagnosis.stop_reason and "stribeck" in diagnosis.stop_reason
+    earning = [c.candidate.name for c in diagnosis.last_ranking if c.earns_place]
+    assert {"quadratic_drag", "stribeck"} <= set(earning)
