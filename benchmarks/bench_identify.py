@@ -5,8 +5,10 @@ paper's values, l = 0.5 m, 10 s at 1 kHz, white noise 5e-4 rad, 16384-count enco
 starting from the paper's initial state 0.0044 rad, -1.2693 rad/s), writes it as CSV and
 times `python -m rig.cli identify FILE --length 0.5 --json` with ``--method paper`` and
 with the default method (and the default with k fitted too), each as a fresh process.
-A warm-up run first fills numba's on-disk cache, so compilation is not counted (it happens
-once per install). Prints wall-clock and CPU times (CPU is steadier on a shared machine),
+A warm-up run first builds the plant's compiled module (`rig._jit`: ahead of time, once
+per version of the source) and fills numba's on-disk cache, so compilation is not counted
+(it happens once per install). The default method is timed with the ahead-of-time module
+and again with numba's just-in-time compiler (``RIG_NO_AOT=1``), side by side. Prints wall-clock and CPU times (CPU is steadier on a shared machine),
 the ratios and each model's sigma and parameters.
 
     python benchmarks/bench_identify.py [--repeat N] [--skip-paper]
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import subprocess
 import sys
@@ -49,18 +52,24 @@ def make_csv(path: Path) -> float:
     return float(np.sqrt(np.mean((measured - theta) ** 2)))
 
 
-def run(csv: Path, *extra: str) -> tuple[float, dict, float]:
+def run(csv: Path, *extra: str, env: dict | None = None) -> tuple[float, dict, float]:
     """(wall-clock s, the JSON result, CPU s of the child) of one whole `rig identify`."""
     command = [sys.executable, "-m", "rig.cli", "identify", str(csv), "--json", *extra]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=env)
     elapsed = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         sys.exit(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return elapsed, json.loads(done.stdout), cpu
+
+
+def backend() -> str:
+    """Which compiled form of the plant a fresh process uses (see rig._jit)."""
+    code = "import rig.plant; print(rig.plant.BACKEND)"
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True).stdout.strip()
 
 
 def describe(label: str, seconds: float, result: dict, cpu: float) -> None:
@@ -87,10 +96,15 @@ def main() -> int:
         csv = Path(tmp) / "bench_coulomb_10s_1khz.csv"
         floor = make_csv(csv)
         print(f"record: 10 s at 1 kHz, Coulomb c1 = 0.06151, c2 = 0.04273, noise floor {floor:.4g} rad")
-        run(csv, "--length", "0.5")  # warm-up: numba's cache
+        jit_env = dict(os.environ, RIG_NO_AOT="1")
+        run(csv, "--length", "0.5")  # warm-up: the ahead-of-time build
+        run(csv, "--length", "0.5", env=jit_env)  # warm-up: numba's cache
+        print(f"plant backend: {backend()} (and numba with RIG_NO_AOT=1)")
         ours = min((run(csv, "--length", "0.5") for _ in range(args.repeat)), key=lambda r: r[0])
+        jit = min((run(csv, "--length", "0.5", env=jit_env) for _ in range(args.repeat)), key=lambda r: r[0])
         fitted_k = min((run(csv) for _ in range(args.repeat)), key=lambda r: r[0])
         describe("rig default, --length 0.5", *ours)
+        describe("rig default, --length 0.5, numba just in time", *jit)
         describe("rig default, k fitted", *fitted_k)
         if args.skip_paper:
             return 0
@@ -99,6 +113,10 @@ def main() -> int:
         print(
             f"speed-up (whole processes, three models, --length 0.5): {paper[0] / ours[0]:.1f}x wall, "
             f"{paper[2] / ours[2]:.1f}x CPU"
+        )
+        print(
+            f"speed-up with numba just in time instead: {paper[0] / jit[0]:.1f}x wall, "
+            f"{paper[2] / jit[2]:.1f}x CPU"
         )
         print(
             f"speed-up against the default with k fitted too: {paper[0] / fitted_k[0]:.1f}x wall, "

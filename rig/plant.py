@@ -48,7 +48,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from rig._jit import jit
+from rig._jit import compile_module, jit
 from rig.errors import ModelError
 
 GRAVITY = 9.81
@@ -128,13 +128,13 @@ def length_from_stiffness(stiffness_per_s2: float) -> float:
     return 3.0 * GRAVITY / (2.0 * stiffness_per_s2)
 
 
-@jit
+@jit("f8", "f8[::1]", returns="f8")
 def smooth_friction(omega, p):
     """The continuous part of tau(omega): viscous, cubic and quadratic drag, rad/s^2."""
     return p[VISCOUS] * omega + p[CUBIC] * omega**3 + p[QUADRATIC] * omega * abs(omega)
 
 
-@jit
+@jit("f8", "f8", "f8[::1]", returns="f8")
 def sliding_friction(omega, sign, p):
     """tau(omega) while sliding in direction ``sign`` (+1 or -1), rad/s^2.
 
@@ -146,26 +146,26 @@ def sliding_friction(omega, sign, p):
     return smooth_friction(omega, p) + (p[COULOMB] + stribeck) * sign
 
 
-@jit
+@jit("f8", "f8[::1]", returns="f8")
 def friction(omega, p):
     """tau(omega) with sgn(0) = 0, rad/s^2 (for plots and residual analysis)."""
     sign = 1.0 if omega > 0.0 else (-1.0 if omega < 0.0 else 0.0)
     return sliding_friction(omega, sign, p)
 
 
-@jit
+@jit("f8[::1]", returns="f8")
 def static_friction_limit(p):
     """The largest torque per inertia friction can hold at rest, c_c + c_s, rad/s^2."""
     return max(p[COULOMB] + p[STRIBECK], 0.0)
 
 
-@jit
+@jit("f8", "f8", "f8[::1]", returns="f8")
 def cart_acceleration(u, v, p):
     """Eq. (1): x'' = a (u - x') in m/s^2, for commanded velocity u and velocity v (m/s)."""
     return p[DRIVE] * (u - v)
 
 
-@jit
+@jit("f8", "f8", "f8[::1]", returns="f8")
 def driving_acceleration(theta, cart_accel, p):
     """Every angular acceleration on the bar except friction, rad/s^2.
 
@@ -175,13 +175,13 @@ def driving_acceleration(theta, cart_accel, p):
     return -p[K] * math.sin(theta) - (p[K] / GRAVITY) * cart_accel * math.cos(theta) - p[TORQUE_BIAS]
 
 
-@jit
+@jit("f8", "f8", "f8", "f8", "f8[::1]", returns="f8")
 def pendulum_acceleration(theta, omega, cart_accel, sign, p):
     """Eq. (2) in the encoder frame, rad/s^2, sliding in direction ``sign``."""
     return driving_acceleration(theta, cart_accel, p) - sliding_friction(omega, sign, p)
 
 
-@jit
+@jit("f8", "f8", "f8", "f8", "f8", "f8", "f8", "b1", "f8[::1]", returns="UniTuple(f8, 4)")
 def _rk4(theta, omega, x, v, u, h, sign, clamped, p):
     """One RK4 step of length h with the friction's sign held fixed."""
     if clamped:
@@ -215,7 +215,7 @@ def _rk4(theta, omega, x, v, u, h, sign, clamped, p):
     return theta_new, omega_new, x_new, v_new
 
 
-@jit
+@jit("f8", "f8", "f8", "b1", "f8[::1]", returns="f8")
 def _stick_or_slip(theta, v, u, clamped, p):
     """At zero velocity: 0.0 if friction holds the bar, else the direction it slides."""
     cart_accel = 0.0 if clamped else cart_acceleration(u, v, p)
@@ -225,7 +225,7 @@ def _stick_or_slip(theta, v, u, clamped, p):
     return 1.0 if drive > 0.0 else -1.0
 
 
-@jit
+@jit("f8[::1]", "f8", "f8", "b1", "f8[::1]", returns="none", inplace=("state",))
 def step(state, u, dt, clamped, p):
     """Advance ``state`` = [theta, omega, x, v, stuck] by ``dt`` seconds, in place.
 
@@ -294,7 +294,7 @@ def step(state, u, dt, clamped, p):
     state[3] = v
 
 
-@jit
+@jit("f8[::1]", "f8", "f8", "f8[::1]", "i8", returns="f8[::1]")
 def simulate_clamped(times, theta0, omega0, p, substeps):
     """Free vibration with the cart clamped (eq. (3)): theta at each of ``times``, rad.
 
@@ -348,7 +348,7 @@ def linearise_upright(params: PlantParameters) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-@jit
+@jit("f8[::1]", "f8[:,::1]", "f8[:,::1]", "i8", returns="f8[:,::1]")
 def simulate_clamped_batch(times, initial, params, substeps):
     """Many free vibrations at once: row j of the result is `simulate_clamped` from
     initial[j] = (theta0, omega0) with parameter vector params[j], rad.
@@ -363,7 +363,7 @@ def simulate_clamped_batch(times, initial, params, substeps):
     return out
 
 
-@jit
+@jit("f8[::1]", "f8[::1]", returns="f8[::1]")
 def friction_samples(omega, p):
     """`friction` at every element of the array ``omega`` (rad/s), rad/s^2."""
     out = np.empty(omega.shape[0])
@@ -372,7 +372,7 @@ def friction_samples(omega, p):
     return out
 
 
-@jit
+@jit("f8[::1]", "f8[::1]", "f8[::1]", returns="f8[::1]")
 def driving_samples(theta, cart_accel, p):
     """`driving_acceleration` at every element of the arrays ``theta`` (rad) and
     ``cart_accel`` (m/s^2), rad/s^2."""
@@ -382,7 +382,7 @@ def driving_samples(theta, cart_accel, p):
     return out
 
 
-@jit
+@jit("f8[::1]", "f8[::1]", "f8", "f8", "f8[::1]", "i8", returns="Tuple((f8[::1], f8[::1]))")
 def simulate_cart(times, u, x0, v0, p, substeps):
     """The cart under eq. (1) with u held between samples: (x in m, v in m/s) at ``times``.
 
@@ -404,3 +404,7 @@ def simulate_cart(times, u, x0, v0, p, substeps):
         x[i] = state[2]
         v[i] = state[3]
     return x, v
+
+
+BACKEND = compile_module(globals())
+"""How the functions above run: "aot" (compiled ahead of time), "numba" or "python" (`rig._jit`)."""
