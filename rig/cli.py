@@ -3,17 +3,26 @@
 Each module in `rig.commands` provides ``add_parser(subparsers)`` and ``run(args) -> int``.
 This module turns every `RigError` into one line on stderr (``rig: error: ...``) and its
 exit code, Ctrl-C into exit 130; anything else is a bug and keeps its traceback.
+
+It also limits OpenBLAS to one thread (unless OPENBLAS_NUM_THREADS is set): rig's matrices
+are small, and OpenBLAS's idle workers spin, which doubled the CPU time of `rig diagnose`
+(kawata_cart_pendulum.csv: 29.5 s CPU, 15.7 s with one thread, the same 16 s wall) and
+would take a core from the balance loop on a two-core machine.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import signal
-import sys
+import os
 
-from rig import __version__
-from rig.errors import RigError, Terminated
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy is imported (see above)
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+
+from rig import __version__  # noqa: E402
+from rig.errors import RigError, Terminated  # noqa: E402
 
 COMMANDS = (
     "sim",

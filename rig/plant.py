@@ -27,8 +27,10 @@ friction c_s above the Coulomb level that fades with speed. While the bar sticks
 friction holds it as long as the other torques stay within c_c + c_s.
 
 Parameters travel as one float64 vector, indexed by the constants below, so that the
-same code runs as plain Python and compiled by numba (`rig._jit`). `PlantParameters`
-is the readable form with names and units.
+same code runs as plain Python and compiled (`rig._jit`: ahead of time into an extension
+module built once from this file, else numba's just-in-time compiler; `BACKEND` says
+which). Each function declares its argument types for that. `PlantParameters` is the
+readable form with names and units.
 
 Integration (`step`, `simulate_clamped`): classical RK4 with the sign of the
 discontinuous terms held fixed inside a step; a zero crossing of the velocity is located

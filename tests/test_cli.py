@@ -51,3 +51,16 @@ def test_a_command_imports_only_what_it_needs():
     imported = json.loads(done.stdout.strip().splitlines()[-1])
     assert "rig.commands.lqr" in imported
     assert "rig.commands.record" not in imported and "rig.commands.demo" not in imported
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1"), ("2", "2")])
+def test_openblas_runs_one_thread_unless_the_user_says_otherwise(preset, expected):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    code = "import os, rig.cli, numpy; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == expected
