@@ -197,7 +197,8 @@ def run(args) -> int:
         if drive is not None:
             print(
                 f"{drive.source}: drive constant a = {drive.a:.5g} +- {drive.a_stderr:.2g} 1/s "
-                f"(position rms error {drive.sigma_m:.3g} m)"
+                f"(position rms error {drive.sigma_m:.3g} m; new commands took effect "
+                f"{drive.switch_offset_s * 1e6:.0f} us after the sample before the one reporting them)"
             )
         if args.out:
             print(f"parameters written to {args.out}")

@@ -198,6 +198,34 @@ def test_a_drive_step_log_is_refused_and_points_to_drive(tmp_path, capsys):
     assert out["a"] > 0
 
 
+def test_drive_constant_from_the_simulated_rig_is_unbiased(tmp_path, capsys):
+    """The simulated rig's drive constant (20 1/s) from its own drive steps: the instant
+    within a sample interval at which a command took effect is fitted, not assumed."""
+    steps = tmp_path / "steps.mcap"
+    assert main(["record", "--sim", "--drive-step", "--out", str(steps)]) == 0
+    capsys.readouterr()
+    out = run_json(capsys, "--drive", str(steps))
+    assert out["a"] == pytest.approx(20.0, rel=0.002)
+    assert 0.0 <= out["switch_offset_s"] <= 1e-3
+
+
+def test_drive_constant_with_commands_between_samples(tmp_path, capsys):
+    """Commands switching at one instant within each sample interval (0.3 of it), the
+    samples reporting the command in effect: a and that instant recovered."""
+    p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=25.0).vector()
+    fine = np.arange(0, 3.0, 1e-4)
+    command = np.where(((fine - 0.0006) % 1.0) < 0.5, 0.2, -0.2)
+    x_fine, _v = plant.simulate_cart(fine, command, 0.0, 0.0, p, 1)
+    every = 20  # samples every 2 ms; the switches sit 0.6 ms (0.3 of an interval) after one
+    t, x = fine[::every], x_fine[::every]
+    u = command[::every]
+    path = tmp_path / "drive.csv"
+    np.savetxt(path, np.column_stack([t, u, x]), delimiter=",", header="t,u,x", comments="", fmt="%.12g")
+    out = run_json(capsys, "--drive", str(path))
+    assert out["a"] == pytest.approx(25.0, rel=1e-3)
+    assert out["switch_offset_s"] == pytest.approx(0.0006, abs=5e-5)
+
+
 def drive_csv(path, a):
     p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=a).vector()
     t = np.arange(0, 2.0, 2e-3)
