@@ -7,24 +7,29 @@ them, in this order of preference, by:
 
 1. ``"aot"``: an extension module compiled ahead of time from these same functions by
    numba's ``pycc``, built once per version of the source (a hash of the plant's and this
-   file's text, the NumPy version and the Python build names the file) into the cache
-   directory ``$RIG_CACHE_DIR`` (default ``$XDG_CACHE_HOME/rig`` or ``~/.cache/rig``),
-   in a subprocess, under a file lock. Loading it takes about a millisecond and does not
-   import numba: a whole `rig identify` process starts in a fraction of the time numba's
-   just-in-time start-up costs (see benchmarks/bench_identify.py). Calls go through a
-   thin wrapper that converts the arguments to the declared types (compiled code reads
-   raw buffers and does not check them itself).
+   file's text, the NumPy version and the Python build names the file) into
+   `cache_directory` (``$RIG_CACHE_DIR/aot``, else ``~/.cache/rig/aot``), in a
+   subprocess run from the package's own directory, under a file lock. Loading it takes
+   about a millisecond and does not import numba: a whole `rig identify` process starts
+   in a fraction of the time numba's just-in-time start-up costs (see
+   benchmarks/bench_identify.py). Calls go through a thin wrapper that converts the
+   arguments to the declared types (compiled code reads raw buffers and checks nothing).
 2. ``"numba"``: numba's just-in-time compiler (cached on disk), when the ahead-of-time
-   build is disabled (``RIG_NO_AOT=1``) or failed (no C compiler, say).
+   build is disabled (``RIG_NO_AOT=1``) or failed (no C compiler, say). Arguments go to
+   numba as they are: it compiles a version for whatever types it is given.
 3. ``"python"``: the functions unchanged, with ``RIG_NO_JIT=1`` or without numba: the
    same numbers, only slower.
 
-Failure modes: a failed build is remembered (a ``.failed`` file next to where the module
-would be, holding the compiler's output) and reported once as a warning; later processes
-use numba until the source changes or the file is removed. A cache directory that cannot
-be written also falls back to numba. Arguments that cannot be converted raise TypeError
-or ValueError; an array the function updates in place must already be a contiguous
-float64 vector (a converted copy would silently lose the update), else TypeError.
+Failure modes, each reported as one warning and never an exception: a failed build is
+remembered for a day (a ``.failed`` file next to where the module would be, holding the
+compiler's output), then retried; a module that is not the size recorded at its build
+(``.size`` beside it) is rebuilt, one that does not load is removed and rebuilt next
+time; a cache directory that cannot be written, or that other users could write to, is
+not used. In each case the numba form runs instead, with the same numbers. The
+wrapper raises TypeError or ValueError for arguments it cannot convert, and for an
+array the function updates in place that is not a writable, contiguous float64 array of
+the declared dimension (a converted copy would silently lose the update). It does not
+check lengths: the functions index the parameter vector by the plant's constants.
 """
 
 from __future__ import annotations
@@ -38,8 +43,10 @@ import importlib.util
 import logging
 import operator
 import os
+import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +55,11 @@ _LOG = logging.getLogger(__name__)
 _BUILDING = "_RIG_AOT_BUILDING"
 _SIGNATURE = "__rig_signature__"
 _BUILD_TIMEOUT_S = 900
+_RETRY_FAILED_S = 86400.0
 _KEEP_BUILDS = 4
+_SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
+_WRONG_SOURCE = 3
+_WRONG_SOURCE_MESSAGE = "the compiler imported {found}, not {wanted}: another copy of rig is first on the path"
 
 _SCALARS = {"f8": "float", "i8": "_index", "b1": "bool"}
 _ARRAYS = {"f8[::1]": 1, "f8[:,::1]": 2}
@@ -90,10 +101,12 @@ def compile_module(namespace: dict) -> str:
         return "python"
     if not os.environ.get("RIG_NO_AOT") and not os.environ.get(_BUILDING):
         try:
-            compiled = _load_or_build(namespace["__name__"], Path(namespace["__file__"]))
-        except OSError as exc:  # the source cannot be read (a frozen install), say
-            _LOG.debug("no ahead-of-time build: %s", exc)
+            source = Path(namespace["__file__"])
+            source.stat()
+        except (KeyError, TypeError, OSError):  # no source file (a frozen install, say)
             compiled = None
+        else:
+            compiled = _load_or_build(namespace["__name__"], source)
         if compiled is not None:
             for name, function in functions.items():
                 namespace[name] = _checked(getattr(compiled, name), function)
@@ -103,7 +116,10 @@ def compile_module(namespace: dict) -> str:
     except ImportError:  # pragma: no cover - numba is a declared dependency
         return "python"
     for name, function in functions.items():
-        namespace[name] = numba.njit(cache=True, fastmath=False)(function)
+        try:
+            namespace[name] = numba.njit(cache=True, fastmath=False)(function)
+        except RuntimeError:  # numba finds nowhere to cache: compile on every run instead
+            namespace[name] = numba.njit(cache=False, fastmath=False)(function)
     return "numba"
 
 
@@ -116,7 +132,8 @@ def _declared(namespace: dict) -> dict:
 
 
 def cache_directory() -> Path:
-    """Where ahead-of-time builds are kept."""
+    """Where ahead-of-time builds are kept: ``$RIG_CACHE_DIR/aot``, else
+    ``$XDG_CACHE_HOME/rig/aot``, else ``~/.cache/rig/aot``."""
     if os.environ.get("RIG_CACHE_DIR"):
         return Path(os.environ["RIG_CACHE_DIR"]) / "aot"
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
@@ -124,82 +141,167 @@ def cache_directory() -> Path:
 
 
 def build_name(module_name: str, source: Path) -> str:
-    """The extension module's name for this version of ``source`` (module ``module_name``)."""
+    """The extension module's name for this version of ``source`` (module ``module_name``).
+
+    The hash covers the module's file and this one, so the compiled functions may use only
+    what those two files define (and math, NumPy): constants from other modules would not
+    trigger a rebuild when they change.
+    """
     digest = hashlib.sha256()
     for part in (source.read_bytes(), Path(__file__).read_bytes()):
         digest.update(part)
         digest.update(b"\0")
     digest.update(f"{np.__version__}|{sys.version}|{sys.implementation.cache_tag}".encode())
-    return f"_rig_aot_{module_name.rsplit('.', 1)[-1]}_{digest.hexdigest()[:16]}"
+    return f"{_prefix(module_name)}{digest.hexdigest()[:16]}"
+
+
+def _prefix(module_name: str) -> str:
+    return f"_rig_aot_{module_name.rsplit('.', 1)[-1]}_"
 
 
 def _load_or_build(module_name: str, source: Path):
     directory = cache_directory()
     name = build_name(module_name, source)
-    path = directory / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
+    path = directory / (name + _SUFFIX)
     failed = directory / (name + ".failed")
-    if path.exists():
-        return _load(name, path)
-    if failed.exists():
+    if _intact(path):
+        return _load(name, path, directory)
+    if _failed_recently(failed):
         return None
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        lock = open(directory / (name + ".lock"), "w")
+        lock = os.open(directory / (name + ".lock"), os.O_RDONLY | os.O_CREAT, 0o644)
     except OSError as exc:
-        _LOG.debug("no ahead-of-time build: cannot write %s (%s)", directory, exc)
+        _LOG.warning("rig: cannot write %s (%s); using numba's just-in-time compiler", directory, exc)
         return None
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not path.exists() and not failed.exists():
-            _build_in_subprocess(module_name, directory, name, failed)
-        if not path.exists():
-            return None
-    _remove_old_builds(directory, module_name, keep=path)
-    return _load(name, path)
-
-
-def _build_in_subprocess(module_name: str, directory: Path, name: str, failed: Path) -> None:
-    _LOG.warning("rig: compiling the plant model ahead of time (once per version; about 10 s)")
-    env = dict(os.environ, **{_BUILDING: "1"})
-    command = [sys.executable, "-m", __name__, module_name, str(directory), name]
     try:
-        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=_BUILD_TIMEOUT_S)
-        output, ok = done.stdout + done.stderr, done.returncode == 0
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        output, ok = str(exc), False
-    if not ok:
-        failed.write_text(output)
-        _LOG.warning(
-            "rig: ahead-of-time compilation failed, using numba's just-in-time compiler instead "
-            "(compiler output in %s; delete it to try again)",
-            failed,
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            _LOG.warning("rig: waiting for another rig process to finish compiling the plant model")
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        if not _intact(path) and not _failed_recently(failed):
+            if path.exists():
+                _LOG.warning("rig: %s is damaged (not the size it was built with): rebuilding it", path)
+                path.unlink()
+            _build_in_subprocess(module_name, source, directory, name, failed)
+    finally:
+        os.close(lock)
+    if not _intact(path):
+        return None
+    _remove_old_builds(directory, module_name, keep=name)
+    return _load(name, path, directory)
+
+
+def _intact(path: Path) -> bool:
+    """The module exists and has the size recorded when it was built (a truncated shared
+    object would crash the process that maps it, not raise ImportError)."""
+    try:
+        recorded = int(path.with_name(path.name + ".size").read_text())
+        return path.stat().st_size == recorded
+    except (OSError, ValueError):
+        return False
+
+
+def _failed_recently(failed: Path) -> bool:
+    """A build of this version failed less than `_RETRY_FAILED_S` ago (then it is retried:
+    a compiler may have been installed since)."""
+    try:
+        return time.time() - failed.stat().st_mtime < _RETRY_FAILED_S
+    except OSError:
+        return False
+
+
+def _build_in_subprocess(module_name: str, source: Path, directory: Path, name: str, failed: Path) -> None:
+    _LOG.warning("rig: compiling the plant model ahead of time (once per version; about 12 s)")
+    package_root = str(source.resolve().parents[module_name.count(".")])
+    path = os.pathsep.join([package_root, *filter(None, [os.environ.get("PYTHONPATH")])])
+    env = dict(os.environ, **{_BUILDING: "1", "PYTHONPATH": path})
+    command = [sys.executable, "-m", __name__, module_name, str(source), str(directory), name]
+    try:
+        done = subprocess.run(
+            command, cwd=package_root, env=env, capture_output=True, text=True, timeout=_BUILD_TIMEOUT_S
         )
+    except subprocess.TimeoutExpired:
+        _LOG.warning(
+            "rig: compiling the plant model took over %d s; using numba's just-in-time compiler", _BUILD_TIMEOUT_S
+        )
+        return
+    except OSError as exc:
+        _LOG.warning("rig: cannot start the compiler (%s); using numba's just-in-time compiler", exc)
+        return
+    if done.returncode == 0:
+        return
+    if done.returncode == _WRONG_SOURCE:
+        _LOG.warning("rig: %s; using numba's just-in-time compiler", done.stderr.strip().splitlines()[-1])
+        return
+    try:
+        failed.write_text(done.stdout + done.stderr)
+    except OSError:
+        pass
+    _LOG.warning(
+        "rig: ahead-of-time compilation failed, using numba's just-in-time compiler instead "
+        "(compiler output in %s; retried after a day, or delete it to retry now)",
+        failed,
+    )
 
 
-def _load(name: str, path: Path):
+def _load(name: str, path: Path, directory: Path):
+    if not _trusted(directory):
+        _LOG.warning(
+            "rig: not loading compiled code from %s: others can write there (chmod go-w it); "
+            "using numba's just-in-time compiler",
+            directory,
+        )
+        return None
     try:
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
     except ImportError as exc:
-        _LOG.warning("rig: cannot load %s (%s); using numba's just-in-time compiler", path, exc)
+        _LOG.warning("rig: cannot load %s (%s): removed, it is rebuilt next time; using numba for now", path, exc)
+        try:
+            path.unlink()
+        except OSError:
+            pass
         return None
     return module
 
 
-def _remove_old_builds(directory: Path, module_name: str, keep: Path) -> None:
-    """Keep the newest few builds of this module (other checkouts may use them)."""
-    prefix = f"_rig_aot_{module_name.rsplit('.', 1)[-1]}_"
-    builds = sorted(
-        (p for p in directory.glob(prefix + "*") if p.suffix != ".lock" and p != keep),
-        key=lambda p: p.stat().st_mtime,
-        reverse=True,
-    )
-    for old in builds[_KEEP_BUILDS:]:
+def _trusted(directory: Path) -> bool:
+    """Only the user (or root) can have put code there."""
+    try:
+        info = directory.stat()
+    except OSError:
+        return False
+    return info.st_uid in (os.getuid(), 0) and not info.st_mode & 0o022
+
+
+def _remove_old_builds(directory: Path, module_name: str, keep: str) -> None:
+    """Keep the newest few builds of this module (other checkouts may use them); remove
+    older ones with their lock and failure files, and scratch directories of builds that
+    were killed."""
+    prefix = _prefix(module_name)
+    now = time.time()
+    builds = []
+    for entry in directory.glob(prefix + "*"):
         try:
-            old.unlink()
-        except OSError:
-            pass
+            if entry.is_dir():
+                if now - entry.stat().st_mtime > 2 * _BUILD_TIMEOUT_S:
+                    shutil.rmtree(entry, ignore_errors=True)
+            elif entry.name.endswith(_SUFFIX) and not entry.name.startswith(keep):
+                builds.append((entry.stat().st_mtime, entry))
+        except OSError:  # another process pruned it first
+            continue
+    builds.sort(reverse=True)
+    for _mtime, old in builds[_KEEP_BUILDS - 1 :]:
+        stem = old.name[: -len(_SUFFIX)]
+        companions = (old.name + ".size", stem + ".lock", stem + ".failed")
+        for leftover in (old, *(directory / companion for companion in companions)):
+            try:
+                leftover.unlink()
+            except OSError:
+                pass
 
 
 def _index(value) -> int:
@@ -208,6 +310,8 @@ def _index(value) -> int:
 
 def _array(value, ndim: int, name: str, inplace: bool) -> np.ndarray:
     if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == ndim and value.flags.c_contiguous:
+        if inplace and not value.flags.writeable:
+            raise ValueError(f"{name} is updated in place, but the array is read-only")
         return value
     if inplace:
         raise TypeError(f"{name} is updated in place, so it must be a contiguous {ndim}-D float64 array")
@@ -236,15 +340,21 @@ def _checked(compiled, function):
     return wrapper
 
 
-def _build(module_name: str, directory: Path, name: str) -> None:
-    """Compile ``module_name``'s declared functions into ``directory/name``; run in a subprocess."""
+def _build(module_name: str, source: Path, directory: Path, name: str) -> None:
+    """Compile ``module_name``'s declared functions into ``directory/name``; run in a subprocess.
+
+    Exits with `_WRONG_SOURCE` when the module imported here is not ``source`` (another
+    copy of the package first on the path), so that no wrong code is stored under its name.
+    """
     import tempfile
     import warnings
 
-    warnings.simplefilter("ignore")
+    module = importlib.import_module(module_name)
+    if not Path(module.__file__).resolve().samefile(source) or build_name(module_name, source) != name:
+        sys.exit(_WRONG_SOURCE_MESSAGE.format(found=module.__file__, wanted=source))
+    warnings.simplefilter("ignore")  # numba.pycc is pending deprecation; the fallback covers its removal
     from numba.pycc import CC
 
-    module = importlib.import_module(module_name)
     functions = _declared(vars(module))
     with tempfile.TemporaryDirectory(dir=directory, prefix=name + ".") as scratch:
         cc = CC(name)
@@ -255,14 +365,22 @@ def _build(module_name: str, directory: Path, name: str) -> None:
             argument_types, returns, _inplace = getattr(function, _SIGNATURE)
             cc.export(function_name, f"{returns}({', '.join(argument_types)})")(function)
         cc.compile()
-        built = Path(scratch) / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
-        if not built.exists():
-            candidates = list(Path(scratch).glob(name + "*"))
-            if not candidates:
-                raise RuntimeError(f"pycc wrote no module for {name}")
-            built = candidates[0]
-        os.replace(built, directory / (name + importlib.machinery.EXTENSION_SUFFIXES[0]))
+        built = Path(scratch) / (name + _SUFFIX)
+        size = Path(scratch) / "size"
+        size.write_text(str(built.stat().st_size))
+        for written in (built, size):
+            with open(written, "rb") as handle:
+                os.fsync(handle.fileno())  # a power cut must not leave a truncated module
+        final = directory / (name + _SUFFIX)
+        os.replace(size, final.with_name(final.name + ".size"))
+        os.replace(built, final)
 
 
 if __name__ == "__main__":
-    _build(sys.argv[1], Path(sys.argv[2]), sys.argv[3])
+    try:
+        _build(sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4])
+    except SystemExit as exc:
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)
+            sys.exit(_WRONG_SOURCE)
+        raise

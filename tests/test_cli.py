@@ -60,7 +60,17 @@ def test_openblas_runs_one_thread_unless_the_user_says_otherwise(preset, expecte
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset
-    code = "import os, rig.cli, numpy; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    code = (
+        "import os, rig.cli, numpy\n"
+        "try:\n"
+        "    from threadpoolctl import threadpool_info\n"
+        "    threads = [i['num_threads'] for i in threadpool_info() if i['internal_api'] == 'openblas']\n"
+        "except ImportError:\n"
+        "    threads = []\n"
+        "print(os.environ['OPENBLAS_NUM_THREADS'], *threads)\n"
+    )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == expected
+    setting, *threads = done.stdout.split()
+    assert setting == expected
+    assert all(count == expected for count in threads)  # OpenBLAS itself, where threadpoolctl can ask

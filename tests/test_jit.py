@@ -1,6 +1,7 @@
 """The plant's compiled forms (rig._jit): same numbers from every backend, a build that
-happens once and is then loaded without numba, a failed build that falls back and is
-remembered, and argument conversion that protects the compiled code from bad buffers."""
+happens once (however many processes start together) and is then loaded without numba,
+failed or damaged builds that fall back to numba and recover, and argument conversion
+that keeps arrays of the wrong type or layout away from the compiled code."""
 
 from __future__ import annotations
 
@@ -45,16 +46,31 @@ PROBE = textwrap.dedent(
 )
 
 
-def probe(**env: str) -> tuple[dict, str]:
-    """Run PROBE in a fresh process with ``env`` added; (its JSON, its stderr)."""
-    done = subprocess.run(
-        [sys.executable, "-c", PROBE], cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, **env), timeout=600
+def start_probe(cwd: Path = ROOT, **env: str) -> subprocess.Popen:
+    """PROBE in a fresh process from ``cwd`` (rig taken from this checkout), ``env`` added."""
+    code = f"import sys; sys.path.insert(0, {str(ROOT)!r})\n" + PROBE
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, **env),
     )
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout), done.stderr
 
 
-@pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the ahead-of-time build cannot run here")
+def finish(process: subprocess.Popen) -> tuple[dict, str]:
+    out, err = process.communicate(timeout=600)
+    assert process.returncode == 0, err
+    return json.loads(out), err
+
+
+def probe(cwd: Path = ROOT, **env: str) -> tuple[dict, str]:
+    """Run PROBE in a fresh process with ``env`` added; (its JSON, its stderr)."""
+    return finish(start_probe(cwd, **env))
+
+
+@pytest.mark.skipif(plant.BACKEND != "aot", reason=f"this process's plant is {plant.BACKEND}, not aot")
 def test_every_backend_gives_the_same_numbers():
     aot, _ = probe()
     numba_result, _ = probe(RIG_NO_AOT="1")
@@ -68,15 +84,64 @@ def test_every_backend_gives_the_same_numbers():
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the ahead-of-time build cannot run here")
-def test_the_build_happens_once_into_the_cache_directory(tmp_path):
-    first, first_err = probe(RIG_CACHE_DIR=str(tmp_path))
-    assert first["backend"] == "aot" and not first["numba_imported"]
-    assert "compiling the plant model" in first_err
-    built = list((tmp_path / "aot").glob("_rig_aot_plant_*.so"))
+def test_the_build_happens_once_for_processes_started_together(tmp_path):
+    """Two processes on an empty cache, started from a directory holding another (broken)
+    `rig` package: one builds this checkout's plant, the other waits for it."""
+    decoy = tmp_path / "elsewhere" / "rig"
+    decoy.mkdir(parents=True)
+    (decoy / "__init__.py").write_text("raise ImportError('the decoy rig package was imported')\n")
+    cache = tmp_path / "cache"
+    processes = [start_probe(decoy.parent, RIG_CACHE_DIR=str(cache)) for _ in range(2)]
+    results = [finish(p) for p in processes]
+    assert [r["backend"] for r, _ in results] == ["aot", "aot"]
+    assert not any(r["numba_imported"] for r, _ in results)
+    assert sum("compiling the plant model ahead of time" in err for _, err in results) == 1
+    built = list((cache / "aot").glob("_rig_aot_plant_*.so"))
     assert len(built) == 1
-    second, second_err = probe(RIG_CACHE_DIR=str(tmp_path))
-    assert second["backend"] == "aot" and second_err == ""
-    assert second["free"] == first["free"]
+    again, again_err = probe(RIG_CACHE_DIR=str(cache))
+    assert again["backend"] == "aot" and again_err == ""
+    assert again["free"] == results[0][0]["free"]
+
+    built[0].write_bytes(built[0].read_bytes()[:1000])  # damaged on disk: mapping it would crash
+    rebuilt, rebuilt_err = probe(RIG_CACHE_DIR=str(cache))
+    assert "is damaged" in rebuilt_err and "compiling the plant model ahead of time" in rebuilt_err
+    assert rebuilt["backend"] == "aot" and rebuilt["free"] == results[0][0]["free"]
+
+
+@pytest.mark.skipif(plant.BACKEND != "aot", reason=f"this process's plant is {plant.BACKEND}, not aot")
+def test_compiled_code_others_can_write_to_is_not_loaded(tmp_path):
+    name = _jit.build_name("rig.plant", Path(plant.__file__))
+    suffix = _jit._SUFFIX
+    cache = tmp_path / "shared"
+    (cache / "aot").mkdir(parents=True)
+    for ending in (suffix, suffix + ".size"):
+        shutil.copy(_jit.cache_directory() / (name + ending), cache / "aot" / (name + ending))
+    (cache / "aot").chmod(0o777)
+    result, err = probe(RIG_CACHE_DIR=str(cache))
+    assert result["backend"] == "numba" and "others can write there" in err
+    (cache / "aot").chmod(0o755)
+    result, err = probe(RIG_CACHE_DIR=str(cache))
+    assert result["backend"] == "aot" and err == ""
+
+
+def test_old_builds_are_pruned_with_their_files(tmp_path):
+    suffix = _jit._SUFFIX
+    names = [f"_rig_aot_plant_{i:016x}" for i in range(7)]
+    for age, name in enumerate(names):
+        for ending in (suffix, suffix + ".size", ".lock"):
+            path = tmp_path / (name + ending)
+            path.write_text("")
+            os.utime(path, (1e9 - age, 1e9 - age))
+    (tmp_path / (names[6] + ".failed")).write_text("error")
+    stale = tmp_path / (names[0] + ".abc")
+    stale.mkdir()
+    os.utime(stale, (1e9, 1e9))
+    other = tmp_path / "_rig_aot_other_0000000000000000.so"
+    other.write_text("")
+    _jit._remove_old_builds(tmp_path, "rig.plant", keep=names[5])
+    left = sorted(p.name for p in tmp_path.iterdir())
+    kept = [names[0], names[1], names[2], names[5]]
+    assert left == sorted([n + e for n in kept for e in (suffix, suffix + ".size", ".lock")] + [other.name])
 
 
 def test_a_failed_build_falls_back_to_numba_and_is_remembered(tmp_path):
@@ -133,6 +198,10 @@ def test_the_wrapper_refuses_what_the_compiled_code_would_misread():
         wrapper(np.zeros(6)[::2], 1.0, 1, True, np.zeros((2, 2)))
     with pytest.raises(TypeError, match="updated in place"):
         wrapper(np.zeros(3, dtype=np.float32), 1.0, 1, True, np.zeros((2, 2)))
+    frozen = np.zeros(3)
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="read-only"):
+        wrapper(frozen, 1.0, 1, True, np.zeros((2, 2)))
     with pytest.raises(ValueError, match="2-dimensional"):
         wrapper(np.zeros(3), 1.0, 1, True, np.zeros(4))
     with pytest.raises(TypeError):

@@ -90,8 +90,8 @@ class SimulatedDevice:
         self.frames_handled = 0
         self._inside_travel = True
         self.protocol_version = PROTOCOL_VERSION  # tests set another to check the host refuses it
-        # Load the compiled plant now (about 1 s the first time in a process), not while a
-        # client waits for its handshake.
+        # Load the compiled plant now (about 1 s the first time in a process when numba's
+        # just-in-time form is in use), not while a client waits for its handshake.
         plant.step(self.state.copy(), 0.0, self._dt, False, self._p)
 
     # -- time ----------------------------------------------------------------------
