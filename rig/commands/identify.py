@@ -68,7 +68,15 @@ def add_parser(subparsers):
     parser.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
-    parser.add_argument("--drive", metavar="FILE", help="drive-step data (t,u,x): fit the drive constant a")
+    parser.add_argument(
+        "--drive",
+        metavar="FILE",
+        help=(
+            "drive-step data (`rig record --drive-step`, or CSV t,u,x: s, commanded m/s, m): fit the "
+            "drive constant a, and when within a sample interval new commands took effect (u[i] is "
+            "the command in effect at t[i], as the rig's telemetry reports it)"
+        ),
+    )
     return parser
 
 
