@@ -108,14 +108,17 @@ def _free_name(directory: Path, stem: str) -> Path:
         n += 1
 
 
-def _open_log(path: Path, stem: str | None, force: bool):
-    """The tick log at ``path``; a default name (``stem`` given) taken meanwhile moves on."""
+def _open_log(path: Path, stem: str | None, force: bool, virtual: bool = False):
+    """The tick log at ``path``; a default name (``stem`` given) taken meanwhile moves on.
+
+    On a virtual clock (--sim) a full log queue waits for its writer instead of dropping.
+    """
     from rig.control.ticklog import McapTickLog
     from rig.logio.writer import LogPathError
 
     while True:
         try:
-            return McapTickLog(path, overwrite=force and stem is None)
+            return McapTickLog(path, overwrite=force and stem is None, when_full="wait" if virtual else "drop")
         except LogPathError:
             if stem is None or not path.exists():
                 raise
@@ -182,7 +185,7 @@ def run(args) -> int:
         if args.lift and not rig.is_simulated:
             raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
         check_run(rig, design, config, duration_s=duration, faults=faults)
-        log = _open_log(log_path, log_stem, args.force)
+        log = _open_log(log_path, log_stem, args.force, virtual=rig.clock.is_virtual)
         result = None
         try:
             if args.lift:

@@ -387,6 +387,9 @@ def run_balance(
                 log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
             except LogWriteError as exc:
                 notes.append(f"the stop was not logged: {exc}")
+        dropped = getattr(log, "dropped_ticks", 0)
+        if dropped:
+            notes.append(f"the log dropped {dropped} of {i} ticks: its writer fell behind (ticks_dropped events in the log say where)")
     if status_stream is not None:
         status_stream.write("\n")
         status_stream.flush()
