@@ -62,14 +62,23 @@ and a Stribeck rise re-weight the same decay when the amplitude range is narrow)
 physically different, so when two of them earn their place equally well at the noise
 floor none is named.
 
+Parallel fits: the fits of one round (every candidate's screening, then the refits of
+the leader and its rivals) do not depend on each other, so they run at once on worker
+processes forked from this one (`rig.diagnose.pool`: ``jobs``, else
+``RIG_DIAGNOSE_JOBS``, else one per core unless the window is small), a candidate with
+two starting points (Stribeck) split into one fit per start and combined as the fit core
+combines them. The progress lines, the rankings and every number are a serial run's, to
+the last bit (tests/diagnose/test_parallel.py); only the wall time differs (README.md).
+
 Failure modes: `DataError` from the window finder (no motion, too short), `UsageError`
-for an unknown starting model or a non-positive length, `ModelError` when the starting
-model's simulation diverges. A candidate whose fit fails is left out of the ranking and
+for an unknown starting model or a non-positive length or ``jobs`` setting, `ModelError`
+when the starting model's simulation diverges. A candidate whose fit fails is left out of the ranking and
 its reason recorded in the step's evidence.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -78,10 +87,10 @@ from typing import Callable
 import numpy as np
 
 from rig import plant
-from rig.diagnose import catalogue
+from rig.diagnose import catalogue, pool
 from rig.diagnose.where import Where, analyse, noise_floor_estimate
 from rig.errors import RigError, UsageError
-from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, smoothed_derivatives
+from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, smoothed_derivatives, substeps_for
 from rig.identify.window import Window, find_window
 from rig.records import Record
 
@@ -260,6 +269,7 @@ def diagnose(
     find_release: bool = True,
     stop_at_floor: bool = False,
     progress: Callable[[str], None] | None = None,
+    jobs: int | None = None,
 ) -> Diagnosis:
     """Run the workflow of the module docstring on ``record`` (angles in rad, t in s).
 
@@ -267,6 +277,9 @@ def diagnose(
     3g/(2 length_m), else it is fitted. find_release: cut the free vibration out first
     (False: use the whole record as it is). stop_at_floor: also stop as soon as the
     residual is white and at the noise floor (see the module docstring; off by default). progress: called with one line per stage.
+    jobs: processes to fit the candidates on (`rig.diagnose.pool.worker_count`; default
+    ``RIG_DIAGNOSE_JOBS``, else one per core for windows that are not small); the
+    diagnosis is the same, to the last digit, whatever it is.
     """
     started = time.perf_counter()
     say = progress or (lambda message: None)
@@ -274,6 +287,7 @@ def diagnose(
         raise UsageError(f"unknown starting model {model!r} (choose from {', '.join(START_MODELS)})")
     if length_m is not None and not (length_m > 0 and math.isfinite(length_m)):
         raise UsageError(f"--length must be a positive length in metres, got {length_m!r}")
+    pool.requested_jobs(jobs)  # a bad value fails before any fitting
     window = None
     if find_release:
         record, window = _window(record)
@@ -294,7 +308,31 @@ def diagnose(
     start_fit = current
     noise = noise_floor_estimate(current.residuals)
     fixed_values = {name: float(current.params.vector()[index]) for name, index in TERMS.items()}
+    workers = pool.worker_count(jobs, t.shape[0] * substeps_for(t))
+    fitter = _Fitter(_Run(t, alpha, fixed_values, speed, segment_s), workers)
+    try:
+        steps, where, ranking, stop_reason, current = _steps(current, bounds, noise, speed, stop_at_floor, fitter, say)
+    finally:
+        fitter.close()
+    return Diagnosis(
+        source=record.source,
+        start_model=model,
+        length_m=length_m,
+        window=window,
+        noise_floor=noise,
+        start_fit=start_fit,
+        steps=steps,
+        final_fit=current,
+        final_where=where,
+        stop_reason=stop_reason,
+        last_ranking=ranking,
+        elapsed_s=time.perf_counter() - started,
+    )
 
+
+def _steps(current, bounds, noise, speed, stop_at_floor, fitter, say):
+    """The loop of the module docstring from the start fit ``current``: (steps, where
+    the final fit disagrees, the last ranking, the stop reason, the final fit)."""
     steps: list[Step] = []
     ranking: list[CandidateFit] = []
     stop_reason = f"{MAX_STEPS} effects added (the most one diagnosis adds)"
@@ -308,7 +346,7 @@ def diagnose(
             ranking = []
             break
         say(f"step {len(steps) + 1}: sigma {current.sigma:.3g} rad; trying the candidates")
-        ranking = _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, noise, say)
+        ranking = _try_candidates(fitter, current, bounds, noise, say)
         earning = [c for c in ranking if c.earns_place]
         if not earning:
             best = ranking[0] if ranking else None
@@ -333,20 +371,7 @@ def diagnose(
         say(f"step {len(steps) + 1}: adding {chosen.candidate.name} (dBIC {chosen.delta_bic:.4g})")
         steps.append(Step(chosen.candidate.name, where, ranking, current, chosen.fit, ambiguous))
         current = chosen.fit
-    return Diagnosis(
-        source=record.source,
-        start_model=model,
-        length_m=length_m,
-        window=window,
-        noise_floor=noise,
-        start_fit=start_fit,
-        steps=steps,
-        final_fit=current,
-        final_where=where,
-        stop_reason=stop_reason,
-        last_ranking=ranking,
-        elapsed_s=time.perf_counter() - started,
-    )
+    return steps, where, ranking, stop_reason, current
 
 
 def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
@@ -359,12 +384,124 @@ def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
     return (2.0 * math.pi / period) ** 2
 
 
-def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None):
+@dataclass(frozen=True)
+class _Base:
+    """What a candidate fit needs of an earlier fit (``current``, or ``start`` when
+    refining): a small object to send to a worker instead of the whole `FitResult`."""
+
+    terms: tuple[str, ...]
+    params: plant.PlantParameters
+    values: dict[str, float]
+    initial_states: list[tuple[float, float]]
+
+    @classmethod
+    def of(cls, fit: FitResult) -> "_Base":
+        return cls(fit.terms, fit.params, fit.values, fit.initial_states)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every candidate fit of one diagnosis shares (the workers get it at the fork)."""
+
+    t: np.ndarray
+    alpha: np.ndarray
+    fixed_values: dict[str, float]
+    speed: float
+    segment_s: float | None
+
+
+class _Fitter:
+    """Runs a step's candidate fits, in this process or on `workers` forked processes
+    (`rig.diagnose.pool`, started at the first step that has two fits to share out)."""
+
+    def __init__(self, run: _Run, workers: int):
+        self.run = run
+        self.count = workers
+        self.workers: pool.Workers | None = None
+
+    def fits(self, base: _Base, bounds, jobs):
+        """(fit, failure) of `_fit_candidate` for each (candidate, max_nfev, start) of
+        ``jobs``, yielded in that order.
+
+        On workers, a candidate with several starting points (the Stribeck law) is fitted
+        from each on its own and the results combined as the fit core combines them
+        (`_combined`), so that its two fits, the longest of a step, run at once.
+        """
+        units, parts, weights = [], [], []
+        for c, max_nfev, start in jobs:
+            n = len(c.starts(self.run.speed)) if start is None and not _guess(c, start) else 1
+            pieces = list(range(n)) if n > 1 else [None]
+            parts.append(len(pieces))
+            for piece in pieces:
+                units.append((c.name, base, bounds, max_nfev, start, piece))
+                weights.append(len(c.terms) * (n if piece is None else 1))
+        here = (_fit_task(c.name, base, bounds, max_nfev, start, run=self.run) for c, max_nfev, start in jobs)
+        if self.count <= 1 or len(units) <= 1:
+            return here
+        if self.workers is None:
+            try:
+                self.workers = pool.Workers(min(self.count, len(catalogue.CATALOGUE)), self.run)
+            except OSError:  # no process to be had (a process limit, memory): the same fits, here
+                self.count = 1
+                return here
+        # Longest first (a two-term law fitted from all its starts), so none starts last.
+        order = sorted(range(len(units)), key=lambda i: -weights[i])
+        return _grouped(self.workers.map(_fit_task, units, order), parts)
+
+    def close(self) -> None:
+        if self.workers is not None:
+            self.workers.close()
+            self.workers = None
+
+
+def _grouped(results, parts: list[int]):
+    """The results of `_Fitter.fits`'s units, one per job: ``parts[j]`` of them each."""
+    results = iter(results)
+    for n in parts:
+        pieces = [next(results) for _ in range(n)]
+        yield pieces[0] if n == 1 else _combined(pieces)
+
+
+def _combined(pieces: list[tuple[FitResult | None, str]]) -> tuple[FitResult | None, str]:
+    """One fit from several starts, fitted one start each: what `fit_output_error` returns
+    given them all. It keeps the lowest cost (the first of equal ones) and fails only if
+    that one diverged; a diverged start (its own fit failed) never has the lowest cost
+    when another did not diverge, so: the cheapest of those that did not fail, else the
+    first failure. The fit is the same to the last bit; only its start count is set."""
+    best = None
+    for fit, _failure in pieces:
+        if fit is not None and (best is None or fit.cost < best.cost):
+            best = fit
+    if best is None:
+        return pieces[0]
+    return dataclasses.replace(best, starts=len(pieces)), ""
+
+
+def _guess(c: catalogue.Candidate, start) -> bool:
+    """Whether the fit core adds its equation-error guess to the starts."""
+    return start is None and c.name == "natural_frequency"
+
+
+def _fit_task(
+    name: str, base: _Base, bounds, max_nfev: int, start: _Base | None, piece: int | None = None,
+    run: _Run | None = None,
+):
+    """`_fit_candidate` of the candidate called ``name`` (from its ``piece``-th start
+    alone if given), here or in a worker (whose `_Run` came with the fork)."""
+    run = pool.shared() if run is None else run
+    return _fit_candidate(
+        run.t, run.alpha, base, catalogue.candidate(name), bounds, run.fixed_values, run.speed, run.segment_s,
+        max_nfev, start, piece,
+    )
+
+
+def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None):
     """The output-error fit of ``current`` + candidate ``c`` (None and the reason if it fails).
 
     Started from the current solution with the candidate's terms at their fixed values
-    (and the candidate's own guesses), or from ``start`` (a previous fit of the same
-    model) when refining.
+    (and the candidate's own guesses; only the ``piece``-th of them if given), or from
+    ``start`` (a previous fit of the same model) when refining. ``current`` and
+    ``start`` are `_Base` (or `FitResult`).
     """
     new_terms = tuple(term for term in c.terms if term not in current.terms)
     fit_bounds = {**bounds, **c.bounds(speed)}
@@ -373,6 +510,8 @@ def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s,
         states = current.initial_states
     else:
         starts, states = [dict(start.values)], start.initial_states
+    if piece is not None:
+        starts = [starts[piece]]
     try:
         fit = fit_output_error(
             t,
@@ -383,7 +522,7 @@ def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s,
             segment_s=segment_s,
             initial_states=states,
             bounds=fit_bounds,
-            guess=start is None and c.name == "natural_frequency",
+            guess=_guess(c, start),
             max_nfev=max_nfev,
         )
     except RigError as exc:
@@ -417,12 +556,16 @@ def _judge(c, fit, current, fixed_values, bounds, speed, noise) -> CandidateFit:
     return CandidateFit(c, fit, delta, n_e, t_ratio, reason == "earns its place", reason)
 
 
-def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, noise, say) -> list[CandidateFit]:
+def _try_candidates(fitter: _Fitter, current, bounds, noise, say) -> list[CandidateFit]:
     """Screen every applicable candidate on top of ``current`` with a small evaluation
-    budget, refine the best one that earns its place with the full budget; best first."""
+    budget, refine the best one that earns its place with the full budget; best first.
+    The fits of a round are independent: ``fitter`` may run them at once."""
+    fixed_values, speed = fitter.run.fixed_values, fitter.run.speed
+    base = _Base.of(current)
+    candidates = catalogue.applicable(current.terms)
+    screens = fitter.fits(base, bounds, [(c, SCREEN_MAX_NFEV, None) for c in candidates])
     results = []
-    for c in catalogue.applicable(current.terms):
-        fit, failure = _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, SCREEN_MAX_NFEV)
+    for c, (fit, failure) in zip(candidates, screens, strict=True):
         if fit is None:
             results.append(CandidateFit(c, None, math.inf, 0.0, 0.0, False, failure))
             continue
@@ -431,16 +574,6 @@ def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, n
         results.append(judged)
     results.sort(key=lambda c: c.delta_bic)
     refined: set[str] = set()
-
-    def refine(i: int) -> None:
-        screened = results[i]
-        c = screened.candidate
-        refined.add(c.name)
-        fit, _failure = _fit_candidate(
-            t, alpha, current, c, bounds, fixed_values, speed, segment_s, REFINE_MAX_NFEV, start=screened.fit
-        )
-        if fit is not None and fit.cost <= screened.fit.cost:
-            results[i] = _judge(c, fit, current, fixed_values, bounds, speed, noise)
 
     # Refine the best candidate that earns its place, then every rival that is ambiguous
     # with it (judged on screening fits alone, a two-term law stopped early loses to a
@@ -455,8 +588,13 @@ def _try_candidates(t, alpha, current, bounds, fixed_values, speed, segment_s, n
         todo += [i for i, r in enumerate(results) if r.candidate.name in rivals and r.candidate.name not in refined]
         if not todo:
             break
-        for i in todo:
-            refine(i)
+        jobs = [(results[i].candidate, REFINE_MAX_NFEV, _Base.of(results[i].fit)) for i in todo]
+        refits = fitter.fits(base, bounds, jobs)
+        for i, (fit, _failure) in zip(todo, refits, strict=True):
+            screened = results[i]
+            refined.add(screened.candidate.name)
+            if fit is not None and fit.cost <= screened.fit.cost:
+                results[i] = _judge(screened.candidate, fit, current, fixed_values, bounds, speed, noise)
         results.sort(key=lambda c: c.delta_bic)
     return results
 

@@ -1,0 +1,349 @@
+"""The workflow's candidate fits on worker processes (rig.diagnose.pool): the same
+diagnosis to the last bit as the serial run, the same progress lines, the same errors,
+and no worker left behind by Ctrl-C, SIGTERM or a killed parent."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rig import cli
+from rig.diagnose import diagnose, pool, workflow
+from rig.errors import ModelError, RigError, UsageError
+from rig.identify.fit import fit_output_error, substeps_for
+from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
+
+ROOT = Path(__file__).resolve().parents[2]
+
+needs_fork = pytest.mark.skipif(not pool.can_fork(), reason="worker processes need fork (Linux)")
+
+
+def _two_effects():
+    params = with_effects(base_plant(0.5), "torque_bias", "coulomb")
+    return hidden_effect_record(params, rate_hz=500, duration_s=8, theta0_rad=1.3, noise_rad=3e-4, seed=9), {}
+
+
+def _ambiguous_rivals():
+    # Every rival of the leader is refined (in parallel: at once), and the stop rule
+    # names nothing (see test_workflow).
+    params = with_effects(base_plant(0.6, viscous_per_s=0.05), "stribeck", scale=0.7)
+    record = hidden_effect_record(params, rate_hz=200, duration_s=15, theta0_rad=0.3, noise_rad=3e-4, seed=1)
+    return record, {"model": "coulomb"}
+
+
+def _assert_identical(a, b, path="diagnosis"):
+    """Equal to the last bit: floats and arrays compared by their bytes."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), path
+        for f in dataclasses.fields(a):
+            if f.name != "elapsed_s":
+                _assert_identical(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, path
+        assert a.tobytes() == b.tobytes(), path
+    elif isinstance(a, float):
+        assert isinstance(b, float) and struct.pack("<d", a) == struct.pack("<d", b), (path, a, b)
+    elif isinstance(a, dict):
+        assert list(a) == list(b), path
+        for key in a:
+            _assert_identical(a[key], b[key], f"{path}[{key!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_identical(x, y, f"{path}[{i}]")
+    elif callable(a):
+        assert a is b, path
+    else:
+        assert type(a) is type(b) and a == b, (path, a, b)
+
+
+@pytest.fixture
+def counted_pools(monkeypatch):
+    """How many worker pools were started (so a parallel run is known to be one)."""
+    started = []
+
+    class Counted(pool.Workers):
+        def __init__(self, count, shared_object=None):
+            super().__init__(count, shared_object)
+            started.append(count)
+
+    monkeypatch.setattr(pool, "Workers", Counted)
+    return started
+
+
+@needs_fork
+@pytest.mark.parametrize("make", [_two_effects, _ambiguous_rivals], ids=["two-effects", "ambiguous-rivals"])
+def test_two_processes_give_the_serial_diagnosis_exactly(make, counted_pools):
+    record, options = make()
+    said = {1: [], 2: []}
+    serial = diagnose(record, jobs=1, progress=said[1].append, **options)
+    assert counted_pools == []
+    parallel = diagnose(record, jobs=2, progress=said[2].append, **options)
+    assert counted_pools == [2]
+    _assert_identical(serial, parallel)
+    assert said[1] == said[2]
+    assert serial.to_json() == parallel.to_json()
+    assert serial.steps or serial.stop_reason.startswith("ambiguous between")
+
+
+@needs_fork
+def test_no_processes_to_be_had_means_the_same_fits_here(monkeypatch):
+    record, _options = _two_effects()
+    serial = diagnose(record, jobs=1)
+
+    def refuse(*_args, **_kwargs):
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(pool, "Workers", refuse)
+    _assert_identical(serial, diagnose(record, jobs=2))
+
+
+def _fail_on(term, exc_factory):
+    real = workflow.fit_output_error
+
+    def fit(t, alpha, free_terms, *args, **kwargs):
+        if term in free_terms:
+            raise exc_factory()
+        return real(t, alpha, free_terms, *args, **kwargs)
+
+    return fit
+
+
+@needs_fork
+def test_a_candidate_fit_failing_in_a_worker_is_reported_as_in_a_serial_run(monkeypatch, counted_pools):
+    record, _options = _two_effects()
+    monkeypatch.setattr(
+        workflow, "fit_output_error", _fail_on("quadratic_drag", lambda: ModelError("the simulation diverged (test)"))
+    )
+    serial = diagnose(record, jobs=1)
+    parallel = diagnose(record, jobs=2)
+    assert counted_pools == [2]
+    _assert_identical(serial, parallel)
+    failed = [c for c in parallel.steps[0].ranking if c.candidate.name == "quadratic_drag"]
+    assert failed[0].fit is None and failed[0].reason == "fit failed: the simulation diverged (test)"
+
+
+class _TwoArgumentError(RigError):
+    """A RigError whose constructor does not take its message alone (cannot be unpickled)."""
+
+    exit_code = 3
+
+    def __init__(self, what, detail):
+        super().__init__(f"{what}: {detail}")
+
+
+@needs_fork
+@pytest.mark.parametrize(
+    "error",
+    [lambda: UsageError("a bad candidate (test)"), lambda: _TwoArgumentError("candidate", "it broke (test)")],
+    ids=["usage-error", "unpicklable-rig-error"],
+)
+def test_an_error_raised_in_a_worker_prints_the_same_one_line_error(error, monkeypatch, tmp_path, capsys):
+    path = tmp_path / "release.csv"
+    record, _options = _two_effects()
+    record_to_csv(record, path)
+    real = workflow._fit_candidate
+
+    def broken(t, alpha, current, c, *args, **kwargs):
+        if c.name == "cubic":
+            raise error()
+        return real(t, alpha, current, c, *args, **kwargs)
+
+    monkeypatch.setattr(workflow, "_fit_candidate", broken)
+    previous = signal.getsignal(signal.SIGTERM)
+    outcomes = []
+    try:
+        for jobs in ("1", "2"):
+            monkeypatch.setenv(pool.JOBS_ENV, jobs)
+            code = cli.main(["diagnose", str(path), "--json"])
+            captured = capsys.readouterr()
+            outcomes.append((code, captured.out, captured.err))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert outcomes[0] == outcomes[1]
+    code, out, err = outcomes[0]
+    assert code == error().exit_code and out == ""
+    assert err == f"rig: error: {error()}\n"
+
+
+@needs_fork
+def test_a_bug_in_a_worker_raises_the_same_exception_with_the_worker_traceback(monkeypatch):
+    record, _options = _two_effects()
+    monkeypatch.setattr(workflow, "fit_output_error", _fail_on("cubic", lambda: ValueError("a bug (test)")))
+    with pytest.raises(ValueError, match=r"^a bug \(test\)$") as serial:
+        diagnose(record, jobs=1)
+    with pytest.raises(ValueError, match=r"^a bug \(test\)$") as parallel:
+        diagnose(record, jobs=2)
+    assert serial.value.__cause__ is None
+    assert isinstance(parallel.value.__cause__, pool.RemoteTraceback)
+    assert "in _fit_candidate" in str(parallel.value.__cause__)
+
+
+def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
+    monkeypatch.delenv(pool.JOBS_ENV, raising=False)
+    monkeypatch.setattr(pool, "can_fork", lambda: True)
+    monkeypatch.setattr(pool, "cores", lambda: 2)
+    large, small = pool.PARALLEL_MIN_WORK, pool.PARALLEL_MIN_WORK - 1
+    assert pool.worker_count(None, large) == 2
+    assert pool.worker_count(None, small) == 1  # the pool's start-up would cost more
+    assert pool.worker_count(3, small) == 3  # asked for: done
+    monkeypatch.setenv(pool.JOBS_ENV, "1")
+    assert pool.worker_count(None, large) == 1
+    assert pool.worker_count(2, large) == 2  # the argument wins
+    monkeypatch.setenv(pool.JOBS_ENV, "auto")
+    assert pool.worker_count(None, large) == 2
+    monkeypatch.setattr(pool, "cores", lambda: 1)
+    assert pool.worker_count(None, large) == 1
+    monkeypatch.setattr(pool, "can_fork", lambda: False)
+    assert pool.worker_count(2, large) == 1
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "two", "1.5"])
+def test_a_bad_jobs_setting_is_a_usage_error(value, monkeypatch):
+    monkeypatch.setenv(pool.JOBS_ENV, value)
+    record, _options = _two_effects()
+    with pytest.raises(UsageError, match=pool.JOBS_ENV):
+        diagnose(record)
+    monkeypatch.delenv(pool.JOBS_ENV)
+    with pytest.raises(UsageError, match="jobs must be a positive whole number"):
+        diagnose(record, jobs=0)
+
+
+# --- stopping -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def long_csv(tmp_path_factory):
+    """A recording long enough that the workers are still fitting a second after the start."""
+    path = tmp_path_factory.mktemp("data") / "long.csv"
+    params = with_effects(base_plant(0.5, viscous_per_s=0.03), "coulomb", "quadratic_drag")
+    record = hidden_effect_record(params, rate_hz=1000, duration_s=60, theta0_rad=1.2, noise_rad=3e-4, seed=50)
+    record_to_csv(record, path)
+    return path
+
+
+def _marked(marker: str) -> list[int]:
+    """Processes whose environment holds ``marker`` (the CLI and its workers)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if marker.encode() in (entry / "environ").read_bytes():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(x) for x in text.split()]
+
+
+def _start(path: Path, marker: str) -> subprocess.Popen:
+    env = {**os.environ, pool.JOBS_ENV: "2", "RIG_TEST_MARKER": marker, "PYTHONPATH": str(ROOT)}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "diagnose", str(path), "--json"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 2:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "the workers never started"
+        time.sleep(0.02)
+    time.sleep(0.3)  # well inside a fit
+    return process
+
+
+def _gone(marker: str, within_s: float) -> list[int]:
+    deadline = time.monotonic() + within_s
+    while _marked(marker) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return _marked(marker)
+
+
+@needs_fork
+@pytest.mark.parametrize(
+    "how, code, message",
+    [("ctrl-c", 130, "rig: interrupted\n"), ("sigterm", 143, "rig: terminated (SIGTERM)\n")],
+)
+def test_ctrl_c_and_sigterm_stop_the_workers_promptly(long_csv, how, code, message):
+    marker = uuid.uuid4().hex
+    process = _start(long_csv, marker)
+    try:
+        workers = _children(process.pid)
+        sent = time.monotonic()
+        if how == "ctrl-c":
+            os.killpg(process.pid, signal.SIGINT)  # the terminal's Ctrl-C goes to the whole group
+        else:
+            os.kill(process.pid, signal.SIGTERM)
+        out, err = process.communicate(timeout=10)
+        took = time.monotonic() - sent
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == code
+    assert err.decode() == message  # one line: no traceback from the parent or a worker
+    assert out == b""
+    assert took < 3.0
+    assert len(workers) == 2
+    assert _gone(marker, 1.0) == []
+
+
+@needs_fork
+def test_workers_die_with_a_killed_parent(long_csv):
+    marker = uuid.uuid4().hex
+    process = _start(long_csv, marker)
+    try:
+        os.kill(process.pid, signal.SIGKILL)
+        process.communicate(timeout=10)
+        left = _gone(marker, 2.0)
+    finally:
+        for pid in _marked(marker):
+            os.kill(pid, signal.SIGKILL)
+    assert left == []
+
+
+def test_the_pool_is_not_started_for_a_small_job(counted_pools, monkeypatch):
+    monkeypatch.delenv(pool.JOBS_ENV, raising=False)
+    params = with_effects(base_plant(0.5), "coulomb")
+    record = hidden_effect_record(params, rate_hz=1000, duration_s=1.5, theta0_rad=1.0, noise_rad=3e-4, seed=2)
+    assert record.t.shape[0] * substeps_for(record.t) < pool.PARALLEL_MIN_WORK
+    assert diagnose(record).effects == ["coulomb"]
+    assert counted_pools == []
+
+
+def test_fits_from_separate_starts_combine_as_the_fit_core_combines_them():
+    record, _options = _two_effects()
+    fit = fit_output_error(record.t, record.alpha, ("stiffness", "viscous"), {"stiffness": 29.4})
+    cheaper = dataclasses.replace(fit, cost=fit.cost / 2, message="cheaper")
+    second = dataclasses.replace(fit, message="second")
+    failed = (None, "fit failed: the simulation diverged from every start (test)")
+
+    def combined(*pieces):
+        best, failure = workflow._combined(list(pieces))
+        return (None if best is None else (best.message, best.starts)), failure
+
+    assert combined((fit, ""), (cheaper, "")) == (("cheaper", 2), "")
+    assert combined((cheaper, ""), (fit, "")) == (("cheaper", 2), "")
+    assert combined((fit, ""), (second, "")) == ((fit.message, 2), "")  # the first of equal costs
+    assert combined(failed, (second, "")) == (("second", 2), "")
+    assert combined(failed, (None, "fit failed: other")) == (None, failed[1])
