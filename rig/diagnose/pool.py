@@ -11,9 +11,10 @@ out exactly as a serial run's.
 `worker_count(jobs, work)` decides how many processes to use: ``jobs`` (the caller's, else
 ``RIG_DIAGNOSE_JOBS``: a positive whole number, or ``auto``) when given, else one per core
 this process may run on (`os.sched_getaffinity`), but one (serial, no pool) when there is
-one core, when the platform cannot fork, or when the job is small: under
+one core, when the platform cannot fork, when the job is small (under
 `PARALLEL_MIN_WORK` integration steps per simulation, where starting the pool costs more
-than the fits it shares out (measured: see `PARALLEL_MIN_WORK`).
+than the fits it shares out), or when NumPy's BLAS may run several threads (see
+`blas_single_threaded`; the CLI limits it to one).
 
 Errors: an exception raised by a task is re-raised in the diagnosing process, the same
 type with the same message (so a `RigError` still prints as the CLI's one line); one
@@ -87,16 +88,34 @@ def requested_jobs(jobs: int | None = None) -> int | None:
     return jobs
 
 
+def blas_single_threaded() -> bool:
+    """Whether OpenBLAS was told to run one thread (``OPENBLAS_NUM_THREADS=1``, as `rig.cli`
+    sets it, or GOTO_/OMP_NUM_THREADS=1 in its absence).
+
+    Auto fits in parallel only then. With NumPy's default, a thread per core, every
+    process's idle BLAS threads spin: two workers with two threads each on two cores were
+    30-54% slower than one process (in-process, 10-40 s records at 1 kHz), and the workers
+    cannot be given one thread while the parent runs two, because a threaded BLAS sums long
+    vectors in another order (kawata's fit differs in the last digits between the two).
+    """
+    for name in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
+        value = os.environ.get(name, "").strip()
+        if value:
+            return value == "1"
+    return False
+
+
 def worker_count(jobs: int | None, work: float) -> int:
     """Processes to fit on: ``jobs`` (or ``RIG_DIAGNOSE_JOBS``) if set, else the cores,
-    but 1 without fork, on one core, or when ``work`` (integration steps per simulation)
-    is under `PARALLEL_MIN_WORK` and the count was not asked for."""
+    but 1 without fork, and, unless the count was asked for, on one core, when ``work``
+    (integration steps per simulation) is under `PARALLEL_MIN_WORK`, or when BLAS may run
+    several threads (`blas_single_threaded`)."""
     asked = requested_jobs(jobs)
     if not can_fork():
         return 1
     if asked is not None:
         return asked
-    if work < PARALLEL_MIN_WORK:
+    if work < PARALLEL_MIN_WORK or not blas_single_threaded():
         return 1
     return cores()
 
@@ -307,4 +326,13 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-__all__ = ["JOBS_ENV", "PARALLEL_MIN_WORK", "RemoteRigError", "Workers", "cores", "shared", "worker_count"]
+__all__ = [
+    "JOBS_ENV",
+    "PARALLEL_MIN_WORK",
+    "RemoteRigError",
+    "Workers",
+    "blas_single_threaded",
+    "cores",
+    "shared",
+    "worker_count",
+]

@@ -65,7 +65,8 @@ floor none is named.
 Parallel fits: the fits of one round (every candidate's screening, then the refits of
 the leader and its rivals) do not depend on each other, so they run at once on worker
 processes forked from this one (`rig.diagnose.pool`: ``jobs``, else
-``RIG_DIAGNOSE_JOBS``, else one per core unless the window is small), a candidate with
+``RIG_DIAGNOSE_JOBS``, else one per core unless the window is small or NumPy's BLAS runs
+several threads, as it does unless told otherwise, e.g. by the CLI), a candidate with
 two starting points (Stribeck) split into one fit per start and combined as the fit core
 combines them. The progress lines, the rankings and every number are a serial run's, to
 the last bit (tests/diagnose/test_parallel.py); only the wall time differs (README.md).
@@ -278,8 +279,8 @@ def diagnose(
     (False: use the whole record as it is). stop_at_floor: also stop as soon as the
     residual is white and at the noise floor (see the module docstring; off by default). progress: called with one line per stage.
     jobs: processes to fit the candidates on (`rig.diagnose.pool.worker_count`; default
-    ``RIG_DIAGNOSE_JOBS``, else one per core for windows that are not small); the
-    diagnosis is the same, to the last digit, whatever it is.
+    ``RIG_DIAGNOSE_JOBS``, else one per core for windows that are not small when BLAS
+    runs one thread); the diagnosis is the same, to the last digit, whatever it is.
     """
     started = time.perf_counter()
     say = progress or (lambda message: None)

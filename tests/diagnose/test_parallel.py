@@ -191,6 +191,9 @@ def test_a_bug_in_a_worker_raises_the_same_exception_with_the_worker_traceback(m
 
 def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
     monkeypatch.delenv(pool.JOBS_ENV, raising=False)
+    for name in ("GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
     monkeypatch.setattr(pool, "can_fork", lambda: True)
     monkeypatch.setattr(pool, "cores", lambda: 2)
     large, small = pool.PARALLEL_MIN_WORK, pool.PARALLEL_MIN_WORK - 1
@@ -201,6 +204,13 @@ def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
     assert pool.worker_count(None, large) == 1
     assert pool.worker_count(2, large) == 2  # the argument wins
     monkeypatch.setenv(pool.JOBS_ENV, "auto")
+    assert pool.worker_count(None, large) == 2
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # idle BLAS threads would spin in every worker
+    assert pool.worker_count(None, large) == 1
+    assert pool.worker_count(2, large) == 2
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS")  # NumPy's default: a thread per core
+    assert pool.worker_count(None, large) == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
     assert pool.worker_count(None, large) == 2
     monkeypatch.setattr(pool, "cores", lambda: 1)
     assert pool.worker_count(None, large) == 1
@@ -324,6 +334,7 @@ def test_workers_die_with_a_killed_parent(long_csv):
 
 def test_the_pool_is_not_started_for_a_small_job(counted_pools, monkeypatch):
     monkeypatch.delenv(pool.JOBS_ENV, raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # as the CLI sets it: the size alone decides
     params = with_effects(base_plant(0.5), "coulomb")
     record = hidden_effect_record(params, rate_hz=1000, duration_s=1.5, theta0_rad=1.0, noise_rad=3e-4, seed=2)
     assert record.t.shape[0] * substeps_for(record.t) < pool.PARALLEL_MIN_WORK
