@@ -2,8 +2,11 @@
 
 1. Speed: a full diagnosis of a 10 s, 1 kHz recording (Coulomb friction and an encoder
    offset hidden from the linear model), timed in-process (after a warm-up that fills
-   numba's cache) and as a whole `python -m rig.cli diagnose FILE --json` process.
-   Target: under 10 s.
+   numba's cache) and as a whole `python -m rig.cli diagnose FILE --json` process, each
+   serially (``jobs=1``, ``RIG_DIAGNOSE_JOBS=1``) and with the default worker processes,
+   the two runs alternated; CPU time includes the workers'. OpenBLAS runs one thread, as
+   in the CLI (without that the default is serial in-process: see
+   `rig.diagnose.pool.blas_single_threaded`). Target: under 10 s.
 2. Naming: one suite of synthetic recordings (`rig.synthetic`) with hidden
    effects (coulomb, quadratic drag, stribeck, cubic, encoder offset, torque bias at a
    large release angle, wrong length, two effects at once) and negative controls (nothing
@@ -36,24 +39,29 @@ Failure modes: ImportError naming pysindy if it is missing (use --skip-sindy); a
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import json
-import math
-import resource
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as rig.cli does, before NumPy is imported
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rig import plant  # noqa: E402
 from rig.diagnose import diagnose  # noqa: E402
+from rig.diagnose.pool import JOBS_ENV  # noqa: E402
 from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects  # noqa: E402
 from rig.identify.fit import smoothed_derivatives  # noqa: E402
 
@@ -256,43 +264,68 @@ def calibrate_sindy(seeds: range) -> float:
     return best
 
 
+def _cpu_s() -> float:
+    """CPU time of this process and of its finished children (diagnose's workers)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+MODES = (("serial", 1), ("default", None))
+"""The speed benchmark's runs: jobs=1 (RIG_DIAGNOSE_JOBS=1), and the default (auto)."""
+
+
 def speed_benchmark(repeat: int) -> None:
     params = base_plant(0.5, viscous_per_s=0.06151, coulomb_rad_s2=0.04273, angle_offset_rad=0.01)
     record = hidden_effect_record(params, rate_hz=1000, duration_s=10, theta0_rad=1.0, noise_rad=5e-4, seed=1)
     diagnose(record)  # warm-up: numba's cache
-    times, cpu = [], []
-    for _ in range(repeat):
-        started, started_cpu = time.perf_counter(), time.process_time()
-        d = diagnose(record)
-        times.append(time.perf_counter() - started)
-        cpu.append(time.process_time() - started_cpu)
-    print(
-        f"in-process diagnosis, 10 s at 1 kHz: median {np.median(times):.2f} s wall, {np.median(cpu):.2f} s CPU "
-        f"over {repeat} (named {d.effects})"
-    )
+    print(f"load average {os.getloadavg()[0]:.2f} at the start")
+    times = {name: [] for name, _jobs in MODES}
+    cpu = {name: [] for name, _jobs in MODES}
+    for i in range(repeat):
+        for name, jobs in MODES if i % 2 == 0 else MODES[::-1]:
+            started, started_cpu = time.perf_counter(), _cpu_s()
+            d = diagnose(record, jobs=jobs)
+            times[name].append(time.perf_counter() - started)
+            cpu[name].append(_cpu_s() - started_cpu)
+    for name, _jobs in MODES:
+        print(
+            f"in-process diagnosis, 10 s at 1 kHz, {name}: median {np.median(times[name]):.2f} s wall, "
+            f"{np.median(cpu[name]):.2f} s CPU over {repeat} (named {d.effects})"
+        )
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "release.csv"
         record_to_csv(record, path)
-        walls, cpu = [], []
-        for _ in range(repeat):
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            started = time.perf_counter()
-            run = subprocess.run(
-                [sys.executable, "-m", "rig.cli", "diagnose", str(path), "--json"],
-                cwd=ROOT,
-                capture_output=True,
-                text=True,
-            )
-            walls.append(time.perf_counter() - started)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
-            if run.returncode != 0:
-                sys.exit(f"rig diagnose failed: {run.stderr}")
+        walls = {name: [] for name, _jobs in MODES}
+        cpu = {name: [] for name, _jobs in MODES}
+        outputs = set()
+        for i in range(repeat):
+            for name, jobs in MODES if i % 2 == 0 else MODES[::-1]:
+                env = {k: v for k, v in os.environ.items() if k != JOBS_ENV}
+                if jobs is not None:
+                    env[JOBS_ENV] = str(jobs)
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                started = time.perf_counter()
+                run = subprocess.run(
+                    [sys.executable, "-m", "rig.cli", "diagnose", str(path), "--json"],
+                    cwd=ROOT,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                )
+                walls[name].append(time.perf_counter() - started)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu[name].append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+                if run.returncode != 0:
+                    sys.exit(f"rig diagnose failed: {run.stderr}")
+                outputs.add(run.stdout)
         named = [s["effect"] for s in json.loads(run.stdout)["steps"]]
-        print(
-            f"whole process `rig diagnose FILE --json`: median {np.median(walls):.2f} s wall, "
-            f"{np.median(cpu):.2f} s CPU over {repeat} (named {named})"
-        )
+        for name, _jobs in MODES:
+            print(
+                f"whole process `rig diagnose FILE --json`, {name}: median {np.median(walls[name]):.2f} s wall, "
+                f"{np.median(cpu[name]):.2f} s CPU over {repeat} (named {named})"
+            )
+        print(f"  outputs of all {2 * repeat} runs identical: {len(outputs) == 1}")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 
 def main() -> None:
