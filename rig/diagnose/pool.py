@@ -46,12 +46,12 @@ JOBS_ENV = "RIG_DIAGNOSE_JOBS"
 PARALLEL_MIN_WORK = 2_000
 """Below this many integration steps per simulation (samples x substeps: 2 s of motion,
 whatever the sample rate), auto fits serially. Measured on two cores (in-process, 1 kHz
-synthetic records, medians of 11 alternated runs): starting two workers costs 5-9 ms,
-and a diagnosis forks them once; at 500-750 steps (a whole diagnosis in 0.08 s) two
-processes were 10% slower, at 1,000 7% faster, at 1,500 11% and at 5,000 21% faster;
-they cost 0.04-0.12 s more CPU (the forked workers' first touches of memory, the fits
-sent back). So the break-even is near 1,000 steps; below 2,000 the gain would be under
-0.03 s for half as much CPU again."""
+synthetic records, medians of 11 alternated runs, load 0.9): starting two workers costs
+about 5 ms, and a diagnosis starts them once; at 500-750 steps (a whole diagnosis in
+0.05 s) two processes were 12-18% slower, at 1,000 13% faster, at 2,000 25% and at 5,000
+32% faster, for 0.03-0.07 s more CPU (the forked workers' first touches of memory, the
+fits sent back). The break-even is near 1,000 steps; below 2,000 the gain is a few
+hundredths of a second for up to half as much CPU again."""
 
 _SHARED: Any = None
 _TERMINATE_WAIT_S = 2.0
@@ -89,20 +89,58 @@ def requested_jobs(jobs: int | None = None) -> int | None:
 
 
 def blas_single_threaded() -> bool:
-    """Whether OpenBLAS was told to run one thread (``OPENBLAS_NUM_THREADS=1``, as `rig.cli`
-    sets it, or GOTO_/OMP_NUM_THREADS=1 in its absence).
+    """Whether NumPy's OpenBLAS runs one thread: as it says itself when it can be asked
+    (`_openblas_threads`), else as ``OPENBLAS_NUM_THREADS`` (or GOTO_/OMP_NUM_THREADS in
+    its absence) says; `rig.cli` sets one thread before NumPy is loaded.
 
     Auto fits in parallel only then. With NumPy's default, a thread per core, every
     process's idle BLAS threads spin: two workers with two threads each on two cores were
     30-54% slower than one process (in-process, 10-40 s records at 1 kHz), and the workers
     cannot be given one thread while the parent runs two, because a threaded BLAS sums long
     vectors in another order (kawata's fit differs in the last digits between the two).
+    The library is asked because the variable only counts before NumPy is imported (a
+    process that imports `rig.cli` afterwards has it set and still runs a thread per core).
     """
+    threads = _openblas_threads()
+    if threads is not None:
+        return threads == 1
     for name in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
         value = os.environ.get(name, "").strip()
         if value:
             return value == "1"
     return False
+
+
+_OPENBLAS_GETTERS = (
+    "scipy_openblas_get_num_threads64_",
+    "scipy_openblas_get_num_threads",
+    "openblas_get_num_threads64_",
+    "openblas_get_num_threads",
+)
+
+
+def _openblas_threads() -> int | None:
+    """The most threads any OpenBLAS loaded in this process runs (None: none found or
+    none answers; Linux only)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = {line.split()[-1] for line in maps if "openblas" in line.lower()}
+        import ctypes
+    except (OSError, ImportError):
+        return None
+    found = []
+    for path in sorted(p for p in paths if p.startswith("/")):
+        try:
+            library = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _OPENBLAS_GETTERS:
+            getter = getattr(library, name, None)
+            if getter is not None:
+                getter.restype = ctypes.c_int
+                found.append(int(getter()))
+                break
+    return max(found) if found else None
 
 
 def worker_count(jobs: int | None, work: float) -> int:

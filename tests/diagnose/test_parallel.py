@@ -194,6 +194,7 @@ def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
     for name in ("GOTO_NUM_THREADS", "OMP_NUM_THREADS"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
+    monkeypatch.setattr(pool, "_openblas_threads", lambda: None)  # the variables decide
     monkeypatch.setattr(pool, "can_fork", lambda: True)
     monkeypatch.setattr(pool, "cores", lambda: 2)
     large, small = pool.PARALLEL_MIN_WORK, pool.PARALLEL_MIN_WORK - 1
@@ -212,10 +213,27 @@ def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
     assert pool.worker_count(None, large) == 1
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     assert pool.worker_count(None, large) == 2
+    monkeypatch.setattr(pool, "_openblas_threads", lambda: 2)  # the library's own answer wins
+    assert pool.worker_count(None, large) == 1
+    monkeypatch.setattr(pool, "_openblas_threads", lambda: 1)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    assert pool.worker_count(None, large) == 2
     monkeypatch.setattr(pool, "cores", lambda: 1)
     assert pool.worker_count(None, large) == 1
     monkeypatch.setattr(pool, "can_fork", lambda: False)
     assert pool.worker_count(2, large) == 1
+
+
+def test_openblas_is_asked_how_many_threads_it_runs():
+    threads = pool._openblas_threads()
+    if threads is None:
+        pytest.skip("no OpenBLAS that answers in this process")
+    assert threads >= 1
+    code = "import numpy; from rig.diagnose import pool; print(pool._openblas_threads())"
+    for setting in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": setting, "PYTHONPATH": str(ROOT)}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        assert out.stdout.strip() == setting
 
 
 @pytest.mark.parametrize("value", ["0", "-1", "two", "1.5"])
@@ -334,7 +352,7 @@ def test_workers_die_with_a_killed_parent(long_csv):
 
 def test_the_pool_is_not_started_for_a_small_job(counted_pools, monkeypatch):
     monkeypatch.delenv(pool.JOBS_ENV, raising=False)
-    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # as the CLI sets it: the size alone decides
+    monkeypatch.setattr(pool, "blas_single_threaded", lambda: True)  # as in the CLI: the size alone decides
     params = with_effects(base_plant(0.5), "coulomb")
     record = hidden_effect_record(params, rate_hz=1000, duration_s=1.5, theta0_rad=1.0, noise_rad=3e-4, seed=2)
     assert record.t.shape[0] * substeps_for(record.t) < pool.PARALLEL_MIN_WORK
