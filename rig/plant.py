@@ -318,6 +318,21 @@ def simulate_clamped(times, theta0, omega0, p, substeps):
     return out
 
 
+def time_reversed(p: np.ndarray) -> np.ndarray:
+    """The parameter vector whose free vibration is this one's run backwards in time.
+
+    With s = -t the bar obeys theta'' = -k sin(theta) + tau(theta') - b: every friction
+    term is odd in the velocity, so running backwards flips its sign; stiffness, torque
+    bias and the encoder offset stay. Simulate from (theta, -omega) to trace a recorded
+    motion back from a known state (the window search does, to see where a hand was
+    still on the bar). The flipped terms feed energy in, so keep such runs short.
+    """
+    reversed_p = np.array(p, dtype=np.float64)
+    for index in (VISCOUS, COULOMB, CUBIC, QUADRATIC, STRIBECK):
+        reversed_p[index] = -reversed_p[index]
+    return reversed_p
+
+
 def linearise_upright(params: PlantParameters) -> tuple[np.ndarray, np.ndarray]:
     """A, B of eqs. (1)-(2) linearised at upright, state [x, x', alpha, alpha'], input u.
 

@@ -180,3 +180,21 @@ def test_simulate_cart_follows_the_first_order_lag_of_eq_1():
     x, v = plant.simulate_cart(t, u, 0.1, 0.0, p, 1)
     np.testing.assert_allclose(v, 0.4 * (1 - np.exp(-15.0 * t)), atol=1e-9)
     np.testing.assert_allclose(x, 0.1 + 0.4 * (t - (1 - np.exp(-15.0 * t)) / 15.0), atol=1e-9)
+
+
+def test_time_reversed_runs_the_free_vibration_backwards():
+    p = paper_coulomb(cubic_s_rad2=0.002, quadratic_per_rad=0.01, torque_bias_rad_s2=0.05).vector()
+    dt, steps = 2.5e-4, 4000  # 1 s, sliding all the way (no stick at these amplitudes)
+    state = np.array([0.6, 0.0, 0.0, 0.0, 0.0])
+    forward = [state[0]]
+    for _ in range(steps):
+        plant.step(state, 0.0, dt, True, p)
+        forward.append(state[0])
+    times = np.arange(steps + 1) * dt
+    backward = plant.simulate_clamped(times, state[0], -state[1], plant.time_reversed(p), 1)
+    np.testing.assert_allclose(backward, forward[::-1], atol=1e-9)
+    assert backward[-1] == pytest.approx(0.6, abs=1e-9)
+    reversed_p = plant.time_reversed(p)
+    for index in (plant.K, plant.DRIVE, plant.TORQUE_BIAS, plant.ANGLE_OFFSET, plant.STRIBECK_VELOCITY):
+        assert reversed_p[index] == p[index]
+    assert np.array_equal(plant.time_reversed(reversed_p), p)

@@ -16,6 +16,10 @@ Rules (`find_window`):
    the energy 0.5 w^2 + k (1 - cos alpha) (k from the period, an underestimate at large
    angles) rises by over 1% up to the turning point before the first swing, i.e. a hand
    was still moving the bar; then that turning point.
+   After hand motion (either case above) the hand may still brake the bar past the
+   turning point: the motion one to four periods later is fitted and traced back to the
+   start with the plant run backwards in time; if it misses the record by over 15 fit
+   sigmas, the start moves on to where the gap has shrunk to 3 (`_hand_let_go`).
 3. Its end: the last moment the peak-to-peak angle over one period (2 sqrt 2 times its
    standard deviation) exceeds max(8 noise levels, 3 encoder steps), or, when the bar
    sticks, the start of the final rest plus a short margin; else the end of the file.
@@ -200,9 +204,73 @@ def find_window(record: Record) -> Window:
         end = min(n - a, b - a + margin)
         end_reason = "the bar came to rest and stuck"
     i0, i1 = a + start, a + end - 1
+    if "hand" in start_reason:
+        moved = _hand_let_go(t, alpha, i0, i1, noise, quantum)
+        if moved is not None:
+            i0, gap_rad = moved
+            start_reason += (
+                f"; then on to {t[i0]:.3g} s, where the swing follows free motion (the hand was still "
+                f"on the bar: {gap_rad:.2g} rad from the free motion traced back)"
+            )
     if i1 - i0 + 1 < MIN_WINDOW_SAMPLES:
         raise DataError(
             f"{record.source}: the free vibration found ({t[i0]:.3g} s to {t[i1]:.3g} s) is too short "
             "to identify; give --start/--end"
         )
     return Window(float(t[i0]), float(t[i1]), start_reason, end_reason, float(noise), float(quantum))
+
+
+HAND_GROSS_SIGMAS = 15.0
+"""A traced-back motion this many fit sigmas from the record means a hand on the bar."""
+HAND_FADED_SIGMAS = 3.0
+"""...and the window starts where the gap has shrunk to this many."""
+
+
+def _hand_let_go(t, alpha, i0: int, i1: int, noise: float, quantum: float) -> tuple[int, float] | None:
+    """Where a hand that moved the bar up to sample ``i0`` actually let go of it.
+
+    The window's start after hand motion is a turning point, but a hand may still hold
+    or brake the bar for a while after it (rotary_free_swing_1: about 0.2 s). So: fit the
+    motion one to four periods after the start (stiffness, viscous, Coulomb and cubic
+    friction, by output error), trace that free motion back to the start with the
+    plant run backwards in time (`plant.time_reversed`), and compare with the record.
+    Free motion matches within a few fit sigmas all the way back (model error grows
+    slowly: 4-8 sigma on the real recordings without a hand); a hand leaves a gap of
+    tens of sigmas. Returns (the first sample after the last gross gap where the gap is
+    back within `HAND_FADED_SIGMAS`, the largest gap in rad), or None when there is no
+    gross gap or too little motion after the start to judge.
+    """
+    from rig import plant
+    from rig.errors import RigError
+    from rig.identify.fit import fit_output_error
+
+    seg_t, seg_alpha = t[i0 : i1 + 1], alpha[i0 : i1 + 1]
+    dt = float(np.median(np.diff(seg_t)))
+    period = dominant_period(seg_t, seg_alpha)
+    if not period > 0:
+        return None
+    j_ref = int(round(period / dt))
+    j_end = j_ref + int(round(3 * period / dt))
+    if j_end > seg_t.shape[0] or j_ref < 5:
+        return None
+    try:
+        fit = fit_output_error(
+            seg_t[j_ref:j_end],
+            seg_alpha[j_ref:j_end],
+            ["stiffness", "viscous", "coulomb", "cubic"],
+            {"stiffness": (2 * math.pi / period) ** 2},
+        )
+    except RigError:
+        return None
+    theta_ref, omega_ref = fit.initial_states[0]
+    back_t = np.ascontiguousarray(seg_t[j_ref] - seg_t[j_ref::-1])
+    traced = plant.simulate_clamped(back_t, theta_ref, -omega_ref, plant.time_reversed(fit.params.vector()), 4)
+    traced += fit.params.angle_offset_rad
+    gap = np.abs(seg_alpha[j_ref::-1] - traced)[::-1]  # forward in time, index 0 = the start
+    scale = max(fit.sigma, noise, quantum)
+    gross = np.flatnonzero(gap > HAND_GROSS_SIGMAS * scale)
+    if gross.size == 0:
+        return None
+    faded = np.flatnonzero(gap[gross[-1] :] <= HAND_FADED_SIGMAS * scale)
+    step = int(gross[-1] + (faded[0] if faded.size else 1))
+    return i0 + min(step, j_ref), float(gap.max())

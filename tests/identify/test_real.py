@@ -66,13 +66,17 @@ def test_the_data_is_looked_for_in_order(tmp_path):
 # Where the free vibration starts, from the data's README and a look at the plots:
 # kawata released near 4.3 s from about 1 rad after a hand lift from hanging (the lift's
 # top, the release, is at 4.07 s); aau let fall from upright, first turning point;
-# rotary released after about 0.25 s of hand motion; wah released from -1.57 rad near 7.3 s.
+# rotary released after about 0.25 s of hand motion (the data's README), but in 1 and 2
+# the hand still brakes the bar after the turning point: the first swing accelerates at
+# about half of what gravity gives until about 0.4 s (1) and 0.3 s (2), where the free
+# motion traced back from later swings meets the record; wah released from -1.57 rad
+# near 7.3 s.
 EXPECTED_START_S = {
     "kawata_cart_pendulum.csv": (3.9, 4.4),
     "aau_cart_pendulum_1.csv": (4.0, 5.5),
     "aau_cart_pendulum_2.csv": (3.5, 5.0),
-    "rotary_free_swing_1.csv": (0.05, 0.3),
-    "rotary_free_swing_2.csv": (0.05, 0.3),
+    "rotary_free_swing_1.csv": (0.35, 0.55),
+    "rotary_free_swing_2.csv": (0.2, 0.4),
     "rotary_free_swing_3.csv": (0.05, 0.3),
     "wah_cart_pendulum.csv": (7.0, 7.4),
 }

@@ -56,3 +56,65 @@ def test_noise_only_is_a_data_error():
     with pytest.raises(DataError, match="no free vibration found|too short"):
         find_window(Record(t=t, alpha=rng.normal(0, 1e-4, t.shape), source="noise.csv"))
 
+
+
+def hand_braked_record(brake_s: float, rate: float = 1000.0, noise_rad: float = 5e-4, seed: int = 3) -> Record:
+    """The bar swung up by hand (file starts in motion, energy rising) to a turning point
+    at 1.0 rad, then still braked by the hand (heavy viscous drag) for ``brake_s``
+    seconds before it swings freely with the paper's Coulomb friction."""
+    hand = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=6.0).vector()
+    free = TRUTH.vector()
+    t = np.arange(0, 8.0, 1 / rate)
+    up = t < 0.3
+    alpha_up = 1.0 - 1.5 * (0.3 - t[up]) ** 2 / 0.09 * 0.3  # rising to 1.0 rad, slowing to rest
+    n_brake = int(round(brake_s * rate))
+    state = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    braked = []
+    for _ in range(n_brake):
+        braked.append(state[0])
+        for _s in range(4):
+            plant.step(state, 0.0, 0.25 / rate, True, hand)
+    rest_t = t[up.sum() + n_brake :]
+    swing = plant.simulate_clamped(rest_t - rest_t[0], state[0], state[1], free, 4)
+    alpha = np.concatenate([alpha_up, braked, swing])
+    alpha += np.random.default_rng(seed).normal(0.0, noise_rad, alpha.shape)
+    return Record(t=t, alpha=alpha, source="<hand-braked>")
+
+
+@pytest.mark.parametrize("brake_s", [0.1, 0.2])
+def test_a_hand_still_on_the_bar_after_the_turning_point_is_left_out(brake_s):
+    window = find_window(hand_braked_record(brake_s))
+    assert 0.3 + brake_s - 0.02 <= window.start_s <= 0.3 + brake_s + 0.06, window
+    assert "the hand was still on the bar" in window.start_reason
+
+
+def test_a_hand_that_let_go_at_the_turning_point_moves_nothing():
+    window = find_window(hand_braked_record(0.0))
+    assert window.start_s == pytest.approx(0.3, abs=0.01)
+    assert "still on the bar" not in window.start_reason
+
+
+@pytest.mark.parametrize("rate", [100.0, 500.0, 1000.0])
+@pytest.mark.parametrize("noise_rad", [0.0, 5e-4])
+def test_a_clean_lift_by_hand_keeps_its_turning_point(rate, noise_rad):
+    lift_t = np.arange(0, 1.0, 1 / rate)
+    lift = 0.8 * np.sin(0.5 * np.pi * lift_t) ** 2
+    free = make_record(TRUTH, duration_s=5.0, rate_hz=rate, theta0=0.8, noise_rad=noise_rad)
+    alpha = np.concatenate([np.zeros(int(rate)), lift, free.alpha])
+    t = np.arange(alpha.shape[0]) / rate
+    window = find_window(Record(t=t, alpha=alpha, source="<lift>"))
+    assert window.start_s == pytest.approx(2.0, abs=0.03)
+    assert "still on the bar" not in window.start_reason
+
+
+def test_leaving_the_hand_out_is_what_lets_coulomb_friction_be_found():
+    """With the braked stretch in the window the fit puts Coulomb friction at zero (as
+    rotary_free_swing_1/2 did before the window left their hand motion out)."""
+    from rig.identify import identify_record
+
+    record = hand_braked_record(0.2)
+    found = identify_record(record, ("coulomb",), length_m=0.5).models["coulomb"]
+    assert found.params["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.06)
+    assert found.sigma < 1.1e-3
+    with_hand = identify_record(record, ("coulomb",), length_m=0.5, start_s=0.3).models["coulomb"]
+    assert with_hand.params["c2"] < 0.5 * TRUTH.coulomb_rad_s2 and with_hand.sigma > 10 * found.sigma
