@@ -50,6 +50,15 @@ def add_parser(subparsers):
     parser.add_argument("--report", metavar="DIR", help="write report.md and PNG figures into DIR")
     parser.add_argument("--out", metavar="FILE", help="write the augmented model as a results file (YAML)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        metavar="N",
+        help=(
+            "worker processes for the candidate fits (default: RIG_DIAGNOSE_JOBS, else one per "
+            "core on records long enough to gain; give 1 while a balance loop needs the cores)"
+        ),
+    )
     return parser
 
 
@@ -75,7 +84,7 @@ def run(args) -> int:
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     record = load_record(args.file)
-    diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress())
+    diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress(), jobs=args.jobs)
     report = str(write_report(diagnosis, args.report)) if args.report else None
     if args.out:
         write_results(args.out, results_for(diagnosis))

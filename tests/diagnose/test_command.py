@@ -105,3 +105,18 @@ def test_the_simulated_rigs_own_mcap_recording(tmp_path, capsys):
     plant = load_results(out).plant
     assert plant.coulomb_rad_s2 == pytest.approx(0.04273, rel=0.03)
     assert plant.viscous_per_s == pytest.approx(0.06151, rel=0.03)
+
+
+def test_jobs_option_gives_the_same_answer(coulomb_csv, capsys):
+    outputs = []
+    for jobs in ("1", "2"):
+        assert main(["diagnose", str(coulomb_csv), "--json", "--jobs", jobs]) == 0
+        outputs.append(json.loads(capsys.readouterr().out))
+    assert outputs[0] == outputs[1]
+
+
+@pytest.mark.parametrize("jobs", ["0", "-2"])
+def test_bad_jobs_is_a_usage_error(coulomb_csv, capsys, jobs):
+    assert main(["diagnose", str(coulomb_csv), "--jobs", jobs]) == 2
+    err = capsys.readouterr().err
+    assert "jobs" in err and err.count("\n") == 1
