@@ -4,7 +4,7 @@ disagree, name the missing physical effect, add it, refit, and show the gap shri
 Modules: `workflow` (the loop and its stop rule), `catalogue` (the candidate effects),
 `where` (where the disagreement lies, in numbers and words), `report` (Markdown and PNG
 report, results file), `pool` (the worker processes the candidate fits run on),
-`synthetic` (recordings with a known hidden effect, for tests and benchmarks). Failure
+`rig.synthetic` (recordings with a known hidden effect, for tests and benchmarks). Failure
 modes are those of `workflow.diagnose` and `report`.
 """
 
