@@ -48,8 +48,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="rig",
         description=(
             "Host software for the inverted-pendulum rig: record free vibrations, identify "
-            "friction, design and run an LQR balance loop, diagnose model gaps. Every "
-            "command runs against hardware (--port) or the simulated rig (--sim)."
+            "friction, design and run an LQR balance loop, diagnose model gaps. The commands "
+            "that talk to a rig (status, record, balance) take --port P (hardware, or the port "
+            "`rig sim --pty` prints) or --sim (the simulated rig in the process); identify, "
+            "lqr, diagnose, export and recover work on files."
         ),
         epilog="Start with `rig demo`: the whole pipeline on the simulated rig.",
     )

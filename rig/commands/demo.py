@@ -156,6 +156,10 @@ def run(args) -> int:
             f"c1 {truth.viscous_per_s:g}, Coulomb c2 {truth.coulomb_rad_s2:g}), into {out}/",
             flush=True,
         )
+    # The first run on a machine compiles the plant model (about 12 s, said on stderr):
+    # do it here, where that note can be seen, not inside a step whose output is captured.
+    from rig import plant  # noqa: F401
+
     by_name = {s.name: s for s in steps}
     for step in steps:
         blocked = [n for n in step.needs if by_name[n].outcome != "ok"]

@@ -48,7 +48,14 @@ def add_parser(subparsers):
         help="pendulum length in m: fixes the stiffness 3g/(2L) (default: stiffness fitted)",
     )
     parser.add_argument("--report", metavar="DIR", help="write report.md and PNG figures into DIR")
-    parser.add_argument("--out", metavar="FILE", help="write the augmented model as a results file (YAML)")
+    parser.add_argument(
+        "--out",
+        metavar="FILE",
+        help=(
+            "write the augmented model as a results file (YAML), replacing FILE outright (a drive "
+            "constant in it is lost: give it its own name, not the results.yaml of rig identify)"
+        ),
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--jobs",

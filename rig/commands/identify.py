@@ -73,8 +73,8 @@ def add_parser(subparsers):
         metavar="FILE",
         help=(
             "drive-step data (`rig record --drive-step`, or CSV t,u,x: s, commanded m/s, m): fit the "
-            "drive constant a, and when within a sample interval new commands took effect (u[i] is "
-            "the command in effect at t[i], as the rig's telemetry reports it)"
+            "drive constant a and when, within a sample interval, a new command took effect (u[i] "
+            "is the command in effect at t[i], as the rig's telemetry reports it)"
         ),
     )
     return parser
