@@ -6,6 +6,12 @@ catch_angle_rad: 0.15       # the controller engages when |alpha| is within this
 catch_timeout_s: 30.0       # give up (aborted, not_caught) if nothing is caught in this time
 x_ref_m: null               # cart set point; null: the middle of the travel
 velocity_filter_hz: 40.0    # corner of the low-pass on the differenced angle (alpha')
+estimator: filtered         # filtered (difference, the default) or kalman (observer; --estimator)
+kalman:                     # estimator: kalman: the steady-state Kalman filter's noise model
+  angle_noise_rad: 0.0002   # encoder angle noise (the encoder quantum is added in quadrature)
+  position_noise_m: 0.00001 # cart position noise
+  angle_accel_noise_rad_s2: 20.0  # process noise: unmodelled alpha'' (friction, model errors)
+  cart_accel_noise_m_s2: 3.0      # process noise: unmodelled x''
 encoder_sign: 1.0           # -1 for an encoder mounted reversed
 push_rad_s: 0.5             # --fault push: the pendulum's velocity jumps by this
 link_down_s: 0.0            # --fault link_down: for this long (0: the rest of the run)

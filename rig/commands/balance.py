@@ -7,7 +7,8 @@ otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold 
 and let go as the loop starts; otherwise a line on stderr asks the operator to lift it,
 and a run that catches nothing reports "never caught within N s", reason not_caught),
 balances for ``--duration`` seconds, stops (zero velocity, then clamp if configured) and
-reports. Every tick is logged to an MCAP file (``--log``, default
+reports. ``--estimator filtered|kalman`` picks the state estimate (default: the
+config's ``estimator``). Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects
 push, link_down or encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
@@ -52,6 +53,8 @@ SIM_START_OFFSET_RAD = 0.05
 
 
 def add_parser(subparsers):
+    from rig.commands.lqr import add_estimator_argument
+
     parser = subparsers.add_parser(
         "balance",
         help="balance the pendulum upright with the LQR controller",
@@ -74,6 +77,7 @@ def add_parser(subparsers):
         help="simulated rig only: push, link_down or encoder_stuck at T s after the catch (repeatable)",
     )
     parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    add_estimator_argument(parser)
     parser.add_argument("--start-angle", type=float, metavar="RAD", help=f"with --sim: initial encoder angle (default pi - {SIM_START_OFFSET_RAD})")
     parser.add_argument(
         "--lift",

@@ -5,7 +5,8 @@ identifier's results file, or the balance config's nominal plant), designs the
 continuous LQR and the discrete one (zero-order hold at the loop rate, one-sample
 delay as an extra state), and prints A, B, the gains, the closed-loop eigenvalues with a
 plain verdict, and the delay margin; then the eigenvalues of the loop as it runs, with
-the alpha' estimate (a filtered difference) in it. The verdict is STABLE only when both
+its estimator in it (``--estimator`` or the config's: the filtered difference of alpha',
+or the Kalman observer of `rig.control.design.design_observer`). The verdict is STABLE only when both
 the state-feedback design and that loop are. ``--json`` prints one object instead.
 
 Failure modes: `UsageError` (exit 2) for a missing params file, a bad rate, or a params
@@ -40,8 +41,18 @@ def add_parser(subparsers):
     parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
     parser.add_argument("--rate", type=float, metavar="HZ", help="loop rate to design for (default: rate_hz of the balance config)")
     parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    add_estimator_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
+
+
+def add_estimator_argument(parser) -> None:
+    """``--estimator filtered|kalman``, shared with `rig balance`."""
+    parser.add_argument(
+        "--estimator",
+        choices=("filtered", "kalman"),
+        help="state estimate in the loop: the filtered difference or the Kalman observer (default: estimator of the balance config)",
+    )
 
 
 def _complex_list(values) -> list[dict]:
@@ -59,6 +70,8 @@ def design_from_args(args):
     from rig.control.params import design_parameters
 
     config = load_balance_config(args.balance_config)
+    if getattr(args, "estimator", None) is not None:
+        config = dataclasses.replace(config, estimator=args.estimator)
     if args.rate is not None:
         try:
             config = dataclasses.replace(config, rate_hz=float(args.rate))
@@ -69,11 +82,25 @@ def design_from_args(args):
 
 
 def loop_verdict(design, config) -> tuple[bool, np.ndarray]:
-    """(stable, z-eigenvalues) of the loop as it runs: design plus the alpha' filter."""
-    from rig.control.design import estimator_loop_eigenvalues
+    """(stable, z-eigenvalues) of the loop as it runs: design plus its estimator (the
+    alpha' filter, or the Kalman observer with the default encoder's quantum)."""
+    from rig.control.design import estimator_loop_eigenvalues, observer_from_config, observer_loop_eigenvalues
 
-    eig = estimator_loop_eigenvalues(design, config.velocity_filter_hz)
+    if config.estimator == "kalman":
+        eig = observer_loop_eigenvalues(design, observer_from_config(design, config.kalman))
+    else:
+        eig = estimator_loop_eigenvalues(design, config.velocity_filter_hz)
     return design.stable and bool(np.all(np.abs(eig) < 1.0)), eig
+
+
+def _estimator_text(config) -> str:
+    if config.estimator == "kalman":
+        k = config.kalman
+        return (
+            f"the Kalman observer on x and alpha, process noise {k.angle_accel_noise_rad_s2:g} rad/s^2 and "
+            f"{k.cart_accel_noise_m_s2:g} m/s^2"
+        )
+    return f"alpha' by a {config.velocity_filter_hz:g} Hz filtered difference"
 
 
 def design_summary(design, source: str, config) -> dict:
@@ -105,6 +132,7 @@ def design_summary(design, source: str, config) -> dict:
         "eigenvalues_discrete_s": _complex_list(design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]),
         "slowest_decay_per_s": design.slowest_decay_per_s,
         "velocity_filter_hz": config.velocity_filter_hz,
+        "estimator": config.estimator,
         "eigenvalues_with_estimator_z": _complex_list(loop_eig),
         "eigenvalues_with_estimator_s": _complex_list(z_to_s(loop_eig, design.period_s)),
         "stable_state_feedback": design.stable,
@@ -152,7 +180,7 @@ def run(args) -> int:
     print(f"  as ln(z)/T (1/s): {_eig(s_eig)}")
     print(f"  slowest mode decays at {design.slowest_decay_per_s:.3f} 1/s")
     print(f"  delay margin {design.delay_margin_s * 1e3:.1f} ms ({design.delay_margin_s * design.rate_hz:.1f} samples) beyond the one modelled")
-    print(f"with the estimator (alpha' by a {config.velocity_filter_hz:g} Hz filtered difference), the loop as it runs:")
+    print(f"with the estimator ({_estimator_text(config)}), the loop as it runs:")
     print(f"  eigenvalues as ln(z)/T (1/s): {_eig(sorted(z_to_s(loop_eig, design.period_s), key=lambda v: -v.real)[:4])} (slowest four)")
     print(f"  largest |z| {float(np.max(np.abs(loop_eig))):.5f}")
     print(f"verdict: {'STABLE' if stable else 'UNSTABLE'}")

@@ -76,6 +76,34 @@ class DesignConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class KalmanConfig:
+    """The state observer's noise model (`estimator: kalman`; rig.control.design.design_observer).
+
+    angle_noise_rad: white noise on the encoder angle; the encoder's quantum (2 pi /
+    counts_per_turn, uniform: quantum^2/12) is added to it in quadrature. position_noise_m:
+    white noise on the cart position. angle_accel_noise_rad_s2, cart_accel_noise_m_s2: the
+    process noise, white accelerations on alpha'' and x'' that stand for what the linear
+    model leaves out (Coulomb friction, errors in a, l, c1); larger trusts the model less
+    (a faster, noisier observer).
+    """
+
+    angle_noise_rad: float = 2e-4
+    position_noise_m: float = 1e-5
+    angle_accel_noise_rad_s2: float = 20.0
+    cart_accel_noise_m_s2: float = 3.0
+
+    def __post_init__(self) -> None:
+        _not_negative("kalman.angle_noise_rad", self.angle_noise_rad)
+        _positive("kalman.position_noise_m", self.position_noise_m)
+        _positive("kalman.angle_accel_noise_rad_s2", self.angle_accel_noise_rad_s2)
+        _positive("kalman.cart_accel_noise_m_s2", self.cart_accel_noise_m_s2)
+
+
+ESTIMATORS = ("filtered", "kalman")
+"""The balance loop's state estimates: the filtered difference, or the Kalman observer."""
+
+
+@dataclasses.dataclass(frozen=True)
 class SupervisorConfig:
     """When the safety supervisor stops a run (each stop has a named reason).
 
@@ -139,7 +167,9 @@ class BalanceConfig:
     catch_angle_rad: the controller engages when |alpha| is within this of upright.
     catch_timeout_s: give up when nothing was caught within this. x_ref_m: cart set point
     (None: the middle of the travel). velocity_filter_hz: corner of the first-order filter
-    on the differenced angle. encoder_sign: +1, or -1 for an encoder mounted reversed.
+    on the differenced angle. estimator: "kalman" (the steady-state Kalman filter on the
+    design's model, noise model in `kalman`) or "filtered" (the filtered difference; the
+    Kalman filter also uses it until the catch). encoder_sign: +1, or -1 for an encoder mounted reversed.
     push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
     rest of the run). status_interval_s: how often the terminal status line is redrawn.
     """
@@ -151,6 +181,8 @@ class BalanceConfig:
     catch_timeout_s: float = 30.0
     x_ref_m: float | None = None
     velocity_filter_hz: float = 40.0
+    estimator: str = "filtered"
+    kalman: KalmanConfig = dataclasses.field(default_factory=KalmanConfig)
     encoder_sign: float = 1.0
     push_rad_s: float = 0.5
     link_down_s: float = 0.0
@@ -171,6 +203,8 @@ class BalanceConfig:
         _positive("catch_angle_rad", self.catch_angle_rad)
         _positive("catch_timeout_s", self.catch_timeout_s)
         _positive("velocity_filter_hz", self.velocity_filter_hz)
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         if self.encoder_sign not in (1.0, -1.0):
             raise ValueError(f"encoder_sign must be 1 or -1, got {self.encoder_sign!r}")
         _not_negative("push_rad_s", self.push_rad_s)

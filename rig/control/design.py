@@ -19,7 +19,12 @@ model's slope c1 is the only friction that enters) and returns a `Design` with:
   filtered-difference estimate of alpha' (`rig.control.estimator`) in it. The margin at
   the input says nothing about lag in one measurement: with this design a corner below
   about 21 Hz makes a 10 Hz mode unstable (predicted here, seen in simulation), so the
-  verdict of `rig lqr` and `rig balance` covers this loop too.
+  verdict of `rig lqr` and `rig balance` covers this loop too;
+- `design_observer` / `observer_from_config`: the alternative estimator, a steady-state
+  Kalman filter on the same ZOH model (measuring x and alpha; the filter DARE by scipy's
+  `solve_discrete_are`, the same gain as python-control's `dlqe`), and
+  `observer_loop_eigenvalues`, the loop with it (on the design's model the controller's
+  and the observer's eigenvalues together; on another plant, the robustness check).
 
 python-control is imported lazily here (it takes seconds to import), never at CLI import.
 
@@ -271,3 +276,130 @@ def z_to_s(eigenvalues: np.ndarray, period_s: float) -> np.ndarray:
     z = np.asarray(eigenvalues).astype(complex)
     return np.log(z[np.abs(z) > 1e-9]) / period_s
 
+
+
+MEASURED = (0, 2)
+"""The observer's measurements: x and alpha (indices into [x, x', alpha, alpha'])."""
+
+
+@dataclass(frozen=True)
+class Observer:
+    """A steady-state Kalman filter on the design's ZOH model (see `design_observer`).
+
+    Ad, Bd: the design's model. C: 2x4, picks x and alpha. Q: 4x4 per-sample process
+    noise covariance, R: 2x2 measurement noise covariance. P: the steady-state predicted
+    (a priori) error covariance, the DARE's solution. M: 4x2 gain of the current-estimator
+    form, x_k = x_k^- + M (y_k - C x_k^-), x_{k+1}^- = Ad x_k + Bd u_{k-1}. eig: the
+    error dynamics' eigenvalues, those of Ad (I - M C) (z-plane).
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    M: np.ndarray
+    eig: np.ndarray
+    period_s: float
+
+    @property
+    def stable(self) -> bool:
+        return bool(np.all(np.abs(self.eig) < 1.0))
+
+
+def steady_state_kalman(Ad: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P, M): the steady-state a priori covariance and the current-estimator gain.
+
+    P solves the filter DARE P = Ad P Ad' - Ad P C' (C P C' + R)^-1 C P Ad' + Q (the dual
+    of the control DARE, scipy's `solve_discrete_are(Ad', C', Q, R)`), and
+    M = P C' (C P C' + R)^-1; the predictor-form gain of `control.dlqe` is Ad M.
+    """
+    try:
+        P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ModelError(f"the Kalman filter has no steady state: {exc} (is every unstable mode measured and excited?)") from None
+    M = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+    return P, M
+
+
+def design_observer(
+    design: Design,
+    *,
+    angle_noise_rad: float,
+    position_noise_m: float,
+    angle_accel_noise_rad_s2: float,
+    cart_accel_noise_m_s2: float,
+) -> Observer:
+    """The steady-state Kalman filter for ``design``'s model, measuring x and alpha.
+
+    Measurement noise: standard deviations of x (m) and alpha (rad), white and
+    independent. Process noise: white accelerations (m/s^2 on x'', rad/s^2 on alpha''),
+    constant over a sample, so Q = G diag(cart^2, angle^2) G' with G the ZOH of the
+    acceleration inputs. They stand for what the linear model leaves out (Coulomb
+    friction, errors in a, l, c1) rather than for a physical noise.
+    """
+    for name, value in (
+        ("angle_noise_rad", angle_noise_rad),
+        ("position_noise_m", position_noise_m),
+        ("angle_accel_noise_rad_s2", angle_accel_noise_rad_s2),
+        ("cart_accel_noise_m_s2", cart_accel_noise_m_s2),
+    ):
+        if not (math.isfinite(value) and value > 0):
+            raise UsageError(f"observer {name} must be positive, got {value!r}")
+    C = np.zeros((2, 4))
+    C[0, MEASURED[0]] = 1.0
+    C[1, MEASURED[1]] = 1.0
+    G_c = np.zeros((4, 2))
+    G_c[1, 0] = 1.0
+    G_c[3, 1] = 1.0
+    _Ad, G = zoh(design.A, G_c, design.period_s)
+    Q = G @ np.diag([cart_accel_noise_m_s2**2, angle_accel_noise_rad_s2**2]) @ G.T
+    R = np.diag([position_noise_m**2, angle_noise_rad**2])
+    P, M = steady_state_kalman(design.Ad, C, Q, R)
+    eig = np.linalg.eigvals(design.Ad @ (np.eye(4) - M @ C))
+    return Observer(Ad=design.Ad, Bd=design.Bd, C=C, Q=Q, R=R, P=P, M=M, eig=eig, period_s=design.period_s)
+
+
+def observer_loop_eigenvalues(design: Design, observer: Observer, true_params: PlantParameters | None = None) -> np.ndarray:
+    """z-plane eigenvalues of the discrete loop with the Kalman estimate in it.
+
+    Loop state s_k = [x_k, u_{k-1}, xh_k] (4 + 1 + 4): the plant (the design's model, or
+    ``true_params``'s), the command in flight and the estimate after the correction with
+    y_k = C x_k. Each tick: u_k = -K [xh_k, u_{k-1}] (x_ref = 0);
+    x_{k+1} = Ad' x_k + Bd' u_{k-1}; xh_{k+1} = (I - M C)(Ad xh_k + Bd u_{k-1}) + M C x_{k+1}.
+    On the design's own model these are the controller's and the observer's eigenvalues
+    together (separation); on another plant they are the robustness check.
+    """
+    if true_params is None:
+        Ap, Bp = design.Ad, design.Bd
+    else:
+        Ap, Bp = zoh(*linearise_upright(true_params), design.period_s)
+    Ad, Bd, M, C = observer.Ad, observer.Bd, observer.M, observer.C
+    k = np.asarray(design.K_discrete, dtype=float).ravel()
+    I_MC = np.eye(4) - M @ C
+    S = np.zeros((9, 9))
+    S[:4, :4] = Ap
+    S[:4, 4] = Bp.ravel()
+    S[4, 4] = -k[4]
+    S[4, 5:] = -k[:4]
+    S[5:, :4] = M @ C @ Ap
+    S[5:, 4] = (I_MC @ Bd + M @ C @ Bp).ravel()
+    S[5:, 5:] = I_MC @ Ad
+    return np.linalg.eigvals(S)
+
+
+DEFAULT_COUNTS_PER_TURN = 16384
+"""The encoder resolution assumed when no rig says otherwise (`rig lqr`): 14 bits."""
+
+
+def observer_from_config(design: Design, kalman, counts_per_turn: int = DEFAULT_COUNTS_PER_TURN) -> Observer:
+    """`design_observer` with the noise model of a `KalmanConfig` and the encoder's quantum."""
+    quantum = 2.0 * math.pi / counts_per_turn
+    return design_observer(
+        design,
+        angle_noise_rad=math.hypot(kalman.angle_noise_rad, quantum / math.sqrt(12.0)),
+        position_noise_m=kalman.position_noise_m,
+        angle_accel_noise_rad_s2=kalman.angle_accel_noise_rad_s2,
+        cart_accel_noise_m_s2=kalman.cart_accel_noise_m_s2,
+    )

@@ -8,10 +8,11 @@ and skipped, never made up in a burst (ros2_control's rule). SCHED_FIFO, mlockal
 slack and a frozen, disabled garbage collector are asked for by `RealtimeSession`; what
 the OS refuses is reported in ``notes``.
 
-Each tick: take the newest telemetry sample (never blocking), update the filtered
-difference estimator, let the `Supervisor` judge it, then either wait for the catch
-(|alpha| within `catch_angle_rad`; the command is 0, which also feeds the device
-watchdog) or compute u = -K_d [x - x_ref, x', alpha, alpha', u_prev], send it (the driver
+Each tick: take the newest telemetry sample (never blocking), update the estimator
+(`make_estimator`: the filtered difference, or the Kalman observer, which predicts
+every tick with the command in flight), let the `Supervisor` judge the measured angle,
+then either wait for the catch (|alpha| within `catch_angle_rad`; the command is 0,
+which also feeds the device watchdog) or compute u = -K_d [x - x_ref, x', alpha, alpha', u_prev], send it (the driver
 clips it to the safe maximum; what was sent is the next u_prev) and log the tick. The
 tick itself allocates nothing beyond Python floats and the log write, and no memory grows
 with the duration (a long run under mlockall would lock it all): the statistics are
@@ -50,7 +51,7 @@ import numpy as np
 
 from rig.control.config import BalanceConfig
 from rig.control.design import Design
-from rig.control.estimator import DifferenceEstimator
+from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, LINK_LOST, Stop, Supervisor
@@ -203,6 +204,16 @@ def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float |
     return choose_telemetry_rate(rig.info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
 
 
+def make_estimator(design: Design, config: BalanceConfig, counts_per_turn: int):
+    """The state estimate ``config.estimator`` names: a `KalmanEstimator` or a `DifferenceEstimator`."""
+    if config.estimator == "kalman":
+        from rig.control.design import observer_from_config
+
+        observer = observer_from_config(design, config.kalman, counts_per_turn)
+        return KalmanEstimator(observer, config.velocity_filter_hz, config.encoder_sign)
+    return DifferenceEstimator(config.velocity_filter_hz, config.encoder_sign)
+
+
 def run_balance(
     rig,
     design: Design,
@@ -228,7 +239,7 @@ def run_balance(
         config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
     )
     schedule = FaultSchedule(faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s)
-    estimator = DifferenceEstimator(config.velocity_filter_hz, config.encoder_sign)
+    estimator = make_estimator(design, config, info.counts_per_turn)
 
     clock = rig.clock
     if isinstance(clock, RealClock):
@@ -278,7 +289,7 @@ def run_balance(
                 sample, age = latest()
                 if sample is not None:
                     estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
-                alpha = estimator.alpha
+                alpha = estimator.alpha_measured
                 stop = supervisor.check(sample, link.lost if link is not None else None, alpha, engaged)
                 if stop is not None:
                     break
@@ -287,6 +298,7 @@ def run_balance(
                     if estimator.updates and abs(alpha) < catch:
                         engaged = True
                         catch_t = wake
+                        estimator.start()
                         try:
                             log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
                         except LogWriteError as exc:
@@ -314,7 +326,7 @@ def run_balance(
                         except LogWriteError as exc:
                             stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
                             break
-                    u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+                    u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * estimator.alpha + k3 * estimator.alpha_dot + k4 * u_prev)
                 if not isfinite(u):
                     stop = Stop(
                         BAD_COMMAND,
@@ -334,6 +346,7 @@ def run_balance(
                     stop = Stop(BAD_COMMAND, f"the command was refused: {exc}")
                     break
                 u_prev = sent
+                estimator.command(sent)
                 done = now()
                 if i:
                     jitter.add(abs(wake - last_wake - period))
