@@ -20,14 +20,13 @@ temporary name and renamed into place, so a failure leaves no partial CSV behind
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from rig.logio.reader import BALANCE_TOPIC, list_topics, load_mcap_record, read_channel
 from rig.logio.session import TELEMETRY_TOPIC
-from rig.logio.writer import LogPathError, open_for_writing, path_error
+from rig.logio.writer import LogPathError, replacing
 
 
 def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False) -> int:
@@ -60,16 +59,8 @@ def write_csv(
 
 
 def _write_table(csv_path: Path, names: list[str], table: np.ndarray, fmt) -> None:
-    """Write ``table`` under the header ``names`` via a temporary file renamed into place;
-    every error names ``csv_path``, never the temporary file."""
-    temporary = csv_path.with_name(f".{csv_path.name}.writing-{os.getpid()}")
-    try:
-        with open_for_writing(temporary, overwrite=True, shown_as=csv_path) as stream:
-            stream.write((",".join(names) + "\n").encode())
-            np.savetxt(stream, table, fmt=fmt, delimiter=",")
-        os.replace(temporary, csv_path)
-    except OSError as exc:
-        raise path_error(csv_path, exc) from None
-    finally:
-        if temporary.exists():
-            temporary.unlink()
+    """Write ``table`` under the header ``names``, replacing ``csv_path`` only when the
+    whole table is written; every error names ``csv_path``."""
+    with replacing(csv_path) as stream:
+        stream.write((",".join(names) + "\n").encode())
+        np.savetxt(stream, table, fmt=fmt, delimiter=",")

@@ -30,7 +30,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Me
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from rig.errors import DataError, UsageError
-from rig.logio.writer import LIBRARY, LogPathError, metadata_strings, new_writer, open_for_writing, path_error
+from rig.logio.writer import LIBRARY, LogPathError, metadata_strings, new_writer, replacing
 
 try:  # the decompressors raise their own errors on a cut-off chunk
     from zstandard import ZstdError
@@ -77,22 +77,13 @@ def recover(in_path: str | Path, out_path: str | Path, *, overwrite: bool = Fals
         raise DataError(f"{in_path}: empty file: the recorder was stopped before anything reached the disk")
     if out_path.exists() and not overwrite:
         raise LogPathError(f"{out_path}: already exists; refusing to overwrite it")
-    temporary = out_path.with_name(f".{out_path.name}.recovering-{os.getpid()}")
     report = RecoveryReport(source=str(in_path), output=str(out_path))
     try:
         source = open(in_path, "rb")
     except OSError as exc:
         raise DataError(f"{in_path}: cannot read: {exc.strerror}") from None
-    try:
-        with source, open_for_writing(temporary, overwrite=True, shown_as=out_path) as sink:
-            _copy(in_path, source, sink, report)
-            os.fsync(sink.fileno())
-        os.replace(temporary, out_path)
-    except OSError as exc:
-        raise path_error(out_path, exc) from None
-    finally:
-        if temporary.exists():
-            temporary.unlink()
+    with source, replacing(out_path, "recovering", durable=True) as sink:
+        _copy(in_path, source, sink, report)
     return report
 
 

@@ -32,6 +32,7 @@ flush, and `rig recover` rebuilds it.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -121,6 +122,30 @@ def open_for_writing(path: Path, overwrite: bool, *, shown_as: Path | None = Non
     except OSError as exc:
         raise path_error(name, exc) from None
     return os.fdopen(fd, "wb", buffering=1 << 16)
+
+
+@contextlib.contextmanager
+def replacing(path: Path, purpose: str = "writing", *, durable: bool = False):
+    """Write a whole new ``path`` safely: yield a binary stream to a temporary file next to
+    it, renamed onto ``path`` only when the block succeeds, removed otherwise.
+
+    durable: flush and fsync before the rename, so a power cut leaves the old file or the
+    whole new one. Every OS error becomes a `LogPathError` naming ``path``, never the
+    temporary file (``.NAME.purpose-PID``).
+    """
+    temporary = path.with_name(f".{path.name}.{purpose}-{os.getpid()}")
+    try:
+        with open_for_writing(temporary, overwrite=True, shown_as=path) as stream:
+            yield stream
+            if durable:
+                stream.flush()
+                os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except OSError as exc:
+        raise path_error(path, exc) from None
+    finally:
+        if temporary.exists():
+            temporary.unlink()
 
 
 def path_error(path: Path, exc: OSError) -> LogPathError:

@@ -174,3 +174,39 @@ def test_a_directory_that_refuses_new_files_is_not_called_missing():
         McapLog("/proc/x.mcap")
     message = str(caught.value)
     assert message.startswith("/proc/x.mcap: cannot write in /proc: ") and "does not exist" not in message
+
+
+def test_replacing_keeps_the_old_file_until_the_new_one_is_whole(tmp_path):
+    from rig.logio.writer import replacing
+
+    target = tmp_path / "out.csv"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with replacing(target) as stream:
+            stream.write(b"half of the new")
+            raise RuntimeError("interrupted")
+    assert target.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+    with replacing(target) as stream:
+        stream.write(b"new")
+    assert target.read_bytes() == b"new"
+
+
+def test_replacing_durably_syncs_every_byte_before_the_rename(tmp_path, monkeypatch):
+    from rig.logio.writer import replacing
+
+    synced = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(os.fstat(fd).st_size) or real_fsync(fd))
+    target = tmp_path / "out.mcap"
+    with replacing(target, "recovering", durable=True) as stream:
+        stream.write(b"x" * 1000)  # stays in the 64 KiB buffer unless flushed
+    assert synced == [1000] and target.stat().st_size == 1000
+
+
+def test_replacing_names_the_target_in_errors(tmp_path):
+    from rig.logio.writer import LogPathError, replacing
+
+    with pytest.raises(LogPathError, match=r"missing/out\.csv: cannot create it: directory .* does not exist"):
+        with replacing(tmp_path / "missing" / "out.csv") as stream:
+            stream.write(b"")
