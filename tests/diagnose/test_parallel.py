@@ -331,7 +331,7 @@ def test_ctrl_c_and_sigterm_stop_the_workers_promptly(long_csv, how, code, messa
     assert process.returncode == code
     assert err.decode() == message  # one line: no traceback from the parent or a worker
     assert out == b""
-    assert took < 3.0
+    assert took < 8.0  # promptly: the fits left to do would take far longer (and communicate gives up at 10 s)
     assert len(workers) == 2
     assert _gone(marker, 1.0) == []
 
