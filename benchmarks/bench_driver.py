@@ -29,7 +29,7 @@ def main() -> None:
 
 
 def measure(seconds: float, reader: str) -> None:
-    from rig.driver import link
+    from rig.driver import serial_link as link
 
     original = link.SerialLink._reader
     if reader == "pyserial":

@@ -81,7 +81,7 @@ def bench(rate_hz: float, duration_s: float, sim_priority: int) -> dict:
         with tempfile.TemporaryDirectory() as tmp, open_rig(port) as rig:
             log = McapTickLog(Path(tmp) / "bench.mcap")
             try:
-                rig.sim_hold(math.pi - 0.05)
+                rig.simulator.hold(math.pi - 0.05)
                 result = run_balance(rig, design, config, duration_s=duration_s, log=log)
             finally:
                 log.close()

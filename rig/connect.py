@@ -2,8 +2,9 @@
 
 `open_rig(port=...)` opens the serial driver on a device path or pyserial URL (hardware,
 or `rig sim --pty`'s pseudo-terminal); `open_rig(sim=True)` builds the simulated rig in
-this process on a virtual clock. Both return the same `ProtocolRig`, speaking the same
-protocol bytes, so nothing downstream knows which it has. `add_connection_arguments`
+this process on a virtual clock. Both return a `Rig` (the protocol driver, speaking the
+same protocol bytes), so nothing downstream knows which it has; the simulator's own
+controls are `rig.simulator` (None on hardware). `add_connection_arguments`
 gives every command the same ``--port/--sim/--config/--sim-config`` options.
 
 Failure modes: `UsageError` when neither or both of port and sim are given; the driver's
@@ -13,13 +14,13 @@ Failure modes: `UsageError` when neither or both of port and sim are given; the 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 from rig import config as configuration
 from rig.config import RigConfig, SimConfig
-from rig.driver.link import SerialLink
-from rig.driver.protocol_rig import ProtocolRig
+from rig.driver.protocol_rig import DriverSettings, ProtocolRig
+from rig.driver.serial_link import SerialLink
 from rig.errors import UsageError
+from rig.interface import Rig
 
 
 def open_rig(
@@ -28,9 +29,14 @@ def open_rig(
     sim: bool = False,
     rig_config: RigConfig | None = None,
     sim_config: SimConfig | None = None,
-) -> ProtocolRig:
+) -> Rig:
     """Connect to the rig on ``port``, or to an in-process simulated rig with ``sim``."""
     rig_config = rig_config or RigConfig()
+    settings = DriverSettings(
+        max_velocity_m_s=rig_config.max_velocity_m_s,
+        travel_margin_m=rig_config.travel_margin_m,
+        answer_timeout_s=rig_config.answer_timeout_s,
+    )
     if sim and port:
         raise UsageError("give either --port or --sim, not both")
     if sim:
@@ -38,10 +44,10 @@ def open_rig(
         from rig.sim.inprocess import InProcessLink
 
         link = InProcessLink(SimulatedDevice(sim_config or SimConfig()))
-        return ProtocolRig(link, rig_config)
+        return ProtocolRig(link, settings)
     if not port:
         raise UsageError("no rig given: use --port PATH (a serial device, a pty from `rig sim --pty`) or --sim")
-    return ProtocolRig(SerialLink(port, rig_config.baud), rig_config)
+    return ProtocolRig(SerialLink(port, rig_config.baud), settings)
 
 
 def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,7 +60,7 @@ def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--sim-config", metavar="FILE", help="simulated rig config YAML (default configs/sim.yaml)")
 
 
-def rig_from_args(args: argparse.Namespace, *, need_port_default: bool = False) -> ProtocolRig:
+def rig_from_args(args: argparse.Namespace, *, need_port_default: bool = False) -> Rig:
     """Open the rig the shared options describe (the config's port when neither is given)."""
     rig_config = configuration.load(getattr(args, "config", None), RigConfig, default_name="rig")
     sim_config = None
@@ -65,7 +71,3 @@ def rig_from_args(args: argparse.Namespace, *, need_port_default: bool = False) 
         port = rig_config.port
     return open_rig(port, sim=getattr(args, "sim", False), rig_config=rig_config, sim_config=sim_config)
 
-
-def with_overrides(cfg, **changes):
-    """A copy of a frozen config dataclass with some fields replaced."""
-    return dataclasses.replace(cfg, **changes)

@@ -113,6 +113,27 @@ class RealClock(Clock):
             pass
 
 
+class SimulatorControls(ABC):
+    """What only the simulated rig can do: play the operator and inject faults.
+
+    A sub-interface of its own, reached through `Rig.simulator` (None on hardware), so
+    that code which needs it says so and never runs on a real rig by accident. Methods
+    raise `RigConnectionError` when the link is gone.
+    """
+
+    @abstractmethod
+    def hold(self, angle_rad: float) -> None:
+        """The operator holds the bar still at ``angle_rad`` (encoder angle) until `release`."""
+
+    @abstractmethod
+    def release(self) -> None:
+        """The operator lets go."""
+
+    @abstractmethod
+    def fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
+        """Inject a fault (link down, encoder stuck, push; ``value`` as PROTOCOL.md says)."""
+
+
 class Rig(ABC):
     """A connected rig: commands out, the newest telemetry in.
 
@@ -180,24 +201,36 @@ class Rig(ABC):
         loop trips it.
         """
 
-    # -- simulated rig only --------------------------------------------------------
-    @abstractmethod
-    def sim_hold(self, angle_rad: float) -> None:
-        """Simulated rig: the operator holds the bar at ``angle_rad``. UsageError on hardware."""
-
-    @abstractmethod
-    def sim_release(self) -> None:
-        """Simulated rig: the operator lets go."""
-
-    @abstractmethod
-    def sim_fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
-        """Simulated rig: inject a fault."""
-
-    # -- state ---------------------------------------------------------------------
+    # -- limits and state ----------------------------------------------------------
     @property
     @abstractmethod
+    def safe_max_velocity_m_s(self) -> float:
+        """The largest |velocity| `set_velocity` sends, m/s: the host's limit, capped by the device's."""
+
+    @property
+    @abstractmethod
+    def travel_margin_m(self) -> float:
+        """How far from a travel limit a controller must stop the cart, m (the host's setting)."""
+
+    @property
+    @abstractmethod
+    def answer_timeout_s(self) -> float:
+        """How long a command waits for the device's answer before the rig is called silent, s."""
+
+    @property
+    @abstractmethod
+    def link_lost(self) -> str | None:
+        """Why the link is gone (a read or write failed), or None while it is up."""
+
+    @property
+    @abstractmethod
+    def simulator(self) -> "SimulatorControls | None":
+        """The simulated rig's own controls (operator, fault injection); None on hardware."""
+
+    @property
     def is_simulated(self) -> bool:
         """True when the device says it is the simulated rig."""
+        return self.simulator is not None
 
     @abstractmethod
     def counters(self) -> LinkCounters:
@@ -212,3 +245,9 @@ class Rig(ABC):
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def describe_faults(faults: int) -> str:
+    """'watchdog, travel limit' for a fault bit set; 'none' when clear."""
+    names = [f.name.lower().replace("_", " ") for f in Fault if f and faults & f]
+    return ", ".join(names) if names else "none"

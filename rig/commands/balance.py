@@ -186,14 +186,14 @@ def run(args) -> int:
     log_path, log_stem = _log_path(args, config)
     status = sys.stderr if sys.stderr.isatty() else None
     with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
-        if args.lift and not rig.is_simulated:
+        if args.lift and rig.simulator is None:
             raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
         check_run(rig, design, config, duration_s=duration, faults=faults)
         log = _open_log(log_path, log_stem, args.force, virtual=rig.clock.is_virtual)
         result = None
         try:
             if args.lift:
-                rig.sim_hold(math.pi - SIM_START_OFFSET_RAD)
+                rig.simulator.hold(math.pi - SIM_START_OFFSET_RAD)
             elif not args.sim:
                 print(
                     f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",

@@ -11,7 +11,7 @@ import json
 import math
 
 from rig.connect import add_connection_arguments, rig_from_args
-from rig.driver.protocol_rig import describe_faults
+from rig.interface import describe_faults
 from rig.errors import RigError
 
 

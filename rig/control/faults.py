@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from firmware_protocol.messages import SimFaultKind
 from rig.errors import UsageError
+from rig.interface import SimulatorControls
 
 FAULT_KINDS = {
     "push": SimFaultKind.PUSH,
@@ -81,10 +82,10 @@ class FaultSchedule:
     def __bool__(self) -> bool:
         return bool(self.pending)
 
-    def inject_due(self, rig, since_catch_s: float) -> None:
-        """Send every fault due by ``since_catch_s`` to the simulated rig."""
+    def inject_due(self, simulator: SimulatorControls, since_catch_s: float) -> None:
+        """Send every fault due by ``since_catch_s`` to the simulated rig's ``simulator``."""
         while self.pending and self.pending[0].at_s <= since_catch_s:
             fault = self.pending.pop(0)
-            rig.sim_fault(fault.kind, self.values[fault.kind])
+            simulator.fault(fault.kind, self.values[fault.kind])
             self.injected.append((fault.name, since_catch_s))
         self.next_s = self.pending[0].at_s if self.pending else math.inf

@@ -233,7 +233,7 @@ def run_balance(
     info = rig.info
     margin = config.supervisor.travel_margin_m
     if margin is None:
-        margin = getattr(getattr(rig, "config", None), "travel_margin_m", 0.05)
+        margin = rig.travel_margin_m
     x_ref = config.x_ref_m if config.x_ref_m is not None else 0.5 * (info.travel_min_m + info.travel_max_m)
     supervisor = Supervisor(
         config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
@@ -257,7 +257,6 @@ def run_balance(
     catch = config.catch_angle_rad
     catch_timeout = config.catch_timeout_s
     status_every = max(1, int(round(config.status_interval_s * rate)))
-    link = getattr(rig, "link", None)
     nan = math.nan
     isfinite = math.isfinite
 
@@ -290,7 +289,7 @@ def run_balance(
                 if sample is not None:
                     estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
                 alpha = estimator.alpha_measured
-                stop = supervisor.check(sample, link.lost if link is not None else None, alpha, engaged)
+                stop = supervisor.check(sample, rig.link_lost, alpha, engaged)
                 if stop is not None:
                     break
                 u = 0.0
@@ -314,7 +313,7 @@ def run_balance(
                         break
                     if since >= schedule.next_s:
                         try:
-                            schedule.inject_due(rig, since)
+                            schedule.inject_due(rig.simulator, since)
                         except RigConnectionError as exc:
                             stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
                             break

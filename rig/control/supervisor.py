@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 from firmware_protocol.messages import Fault
 from rig.control.config import SupervisorConfig
-from rig.driver.protocol_rig import describe_faults
+from rig.interface import describe_faults
 from rig.errors import RigError
 
 ANGLE_LIMIT = "angle_limit"

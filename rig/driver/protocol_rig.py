@@ -17,6 +17,7 @@ Failure modes, each a one-line error with the likely cause:
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import threading
 
@@ -44,20 +45,33 @@ from firmware_protocol.messages import (
     Telemetry,
     ZeroEncoder,
 )
-from rig.config import RigConfig
-from rig.driver.link import Link
 from rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, UsageError
-from rig.interface import DeviceInfo, LinkCounters, Rig, Sample
+from rig.interface import DeviceInfo, LinkCounters, Rig, Sample, SimulatorControls, describe_faults
+from rig.transport import Link
 
 MAX_COLLECTED_SAMPLES = 4_000_000
 """Bound on samples kept for `drain` between two drains (over an hour at 1 kHz)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class DriverSettings:
+    """The host's side of a connection: its own limits and patience (SI units).
+
+    max_velocity_m_s: every velocity command is clipped to this (and to the device's own
+    maximum) right before it is sent. travel_margin_m: how far from a travel limit a
+    controller must stop. answer_timeout_s: how long a command waits for its answer.
+    """
+
+    max_velocity_m_s: float = 1.0
+    travel_margin_m: float = 0.05
+    answer_timeout_s: float = 1.0
+
+
 class ProtocolRig(Rig):
     """A rig reached through the wire protocol over ``link`` (see module docstring)."""
 
-    def __init__(self, link: Link, config: RigConfig | None = None):
-        self.config = config or RigConfig()
+    def __init__(self, link: Link, settings: DriverSettings | None = None):
+        self.settings = settings or DriverSettings()
         self.link = link
         self.clock = link.clock
         self._decoder = codec.MessageDecoder()
@@ -75,6 +89,7 @@ class ProtocolRig(Rig):
         self.last_nack: Nack | None = None
         self._keepalive = False
         self._closed = False
+        self._simulator = _ProtocolSimulatorControls(self)
         link.start(self._on_bytes, self._on_idle)
         try:
             self.info = self._handshake()
@@ -161,7 +176,7 @@ class ProtocolRig(Rig):
             self.clock.sleep(min(deadline - now, 2.5e-4))
 
     def _request(self, message, timeout_s: float | None = None) -> None:
-        timeout_s = self.config.answer_timeout_s if timeout_s is None else timeout_s
+        timeout_s = self.settings.answer_timeout_s if timeout_s is None else timeout_s
         seq = self._send(message)
         if not self._wait(lambda: seq in self._replies, timeout_s):
             raise RigConnectionError(
@@ -183,7 +198,8 @@ class ProtocolRig(Rig):
         raise RigError(f"{self.link.name} refused {name}: {getattr(reason, 'name', reason)}")
 
     def _handshake(self) -> DeviceInfo:
-        timeout = self.config.answer_timeout_s
+        timeout = self.settings.answer_timeout_s
+        baud = f" and the baud rate {self.link.baud} right" if self.link.baud else ""
         deadline = self.clock.now() + timeout
         attempts = 3
         for attempt in range(attempts):
@@ -196,7 +212,7 @@ class ProtocolRig(Rig):
         else:
             raise RigConnectionError(
                 f"no answer from {self.link.name} within {timeout:g} s: is the rig powered, the "
-                f"firmware running and the baud rate {self.config.baud} right?"
+                f"firmware running{baud}?"
             )
         hello = self._hello
         if hello.protocol_version != PROTOCOL_VERSION:
@@ -256,7 +272,19 @@ class ProtocolRig(Rig):
     # -- Rig interface: commands ---------------------------------------------------
     @property
     def safe_max_velocity_m_s(self) -> float:
-        return min(self.config.max_velocity_m_s, self.info.max_velocity_m_s)
+        return min(self.settings.max_velocity_m_s, self.info.max_velocity_m_s)
+
+    @property
+    def travel_margin_m(self) -> float:
+        return self.settings.travel_margin_m
+
+    @property
+    def answer_timeout_s(self) -> float:
+        return self.settings.answer_timeout_s
+
+    @property
+    def link_lost(self) -> str | None:
+        return self.link.lost
 
     def set_velocity(self, velocity_m_s: float) -> float:
         if not math.isfinite(velocity_m_s):
@@ -284,22 +312,14 @@ class ProtocolRig(Rig):
         if enabled:
             self._send(Ping())
 
-    def sim_hold(self, angle_rad: float) -> None:
-        self._request(SimHold(float(angle_rad)))
-
-    def sim_release(self) -> None:
-        self._request(SimRelease())
-
-    def sim_fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
-        self._request(SimFault(SimFaultKind(kind), float(value)))
-
     # -- Rig interface: state ------------------------------------------------------
     @property
-    def is_simulated(self) -> bool:
+    def simulator(self) -> SimulatorControls | None:
+        """The simulator's controls when the device reports itself simulated (Status.SIMULATED
+        in telemetry, or before any telemetry a firmware id starting "rig-sim")."""
         sample = self._latest
-        if sample is not None:
-            return bool(sample.status & Status.SIMULATED)
-        return self.info.firmware_id.startswith("rig-sim")
+        simulated = bool(sample.status & Status.SIMULATED) if sample is not None else self.info.firmware_id.startswith("rig-sim")
+        return self._simulator if simulated else None
 
     def counters(self) -> LinkCounters:
         c = self._decoder.counters
@@ -335,7 +355,18 @@ class ProtocolRig(Rig):
             self.link.close()
 
 
-def describe_faults(faults: int) -> str:
-    """'watchdog, travel limit' for a fault bit set; 'none' when clear."""
-    names = [f.name.lower().replace("_", " ") for f in Fault if f and faults & f]
-    return ", ".join(names) if names else "none"
+
+class _ProtocolSimulatorControls(SimulatorControls):
+    """The simulator-only commands (PROTOCOL.md codes 0x70-0x7F) of a `ProtocolRig`."""
+
+    def __init__(self, rig: ProtocolRig):
+        self._rig = rig
+
+    def hold(self, angle_rad: float) -> None:
+        self._rig._request(SimHold(float(angle_rad)))
+
+    def release(self) -> None:
+        self._rig._request(SimRelease())
+
+    def fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
+        self._rig._request(SimFault(SimFaultKind(kind), float(value)))

@@ -3,7 +3,7 @@
 `VirtualClock.sleep_until(t)` is where simulated time passes: it advances the device in
 small quanta, hands the bytes it sent to the driver, and calls the driver's idle hook, so
 a program that sleeps on the clock sees exactly what it would see in real time, only
-faster and deterministically. `InProcessLink` is the `Link` (see rig.driver.link) that
+faster and deterministically. `InProcessLink` is the `Link` (see rig.transport) that
 connects the protocol driver to a `SimulatedDevice` through real protocol bytes.
 
 Failure modes: none of its own; the device never raises on bad bytes.
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from rig.driver.link import Link
+from rig.transport import Link
 from rig.interface import Clock
 from rig.sim.device import SimulatedDevice
 

@@ -16,7 +16,7 @@ import pytest
 
 import rig.connect
 from rig.cli import main
-from rig.driver.protocol_rig import ProtocolRig
+from rig.driver.protocol_rig import ProtocolRig, _ProtocolSimulatorControls
 from rig.logio import read_events, read_metadata
 from rig.records import load_record
 
@@ -61,10 +61,10 @@ def lift_then_lower_by_hand(device, t):
 
 @pytest.fixture
 def hardware(monkeypatch):
-    monkeypatch.setattr(ProtocolRig, "is_simulated", property(lambda self: False))
+    monkeypatch.setattr(ProtocolRig, "simulator", property(lambda self: None))
     sent = []
-    for name in ("sim_hold", "sim_release"):
-        monkeypatch.setattr(ProtocolRig, name, lambda self, *a, _n=name: sent.append(_n))
+    for name in ("hold", "release"):
+        monkeypatch.setattr(_ProtocolSimulatorControls, name, lambda self, *a, _n=name: sent.append(_n))
     return monkeypatch, sent
 
 

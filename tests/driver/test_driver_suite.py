@@ -49,12 +49,12 @@ def test_hold_and_release_gives_a_free_vibration(any_rig):
     any_rig.start_telemetry(500)
     any_rig.clamp(True)
     any_rig.keepalive(True)
-    any_rig.sim_hold(0.8)
+    any_rig.simulator.hold(0.8)
     settle(any_rig, 0.1)
     held, _ = any_rig.latest()
     assert held.status & Status.HELD and held.status & Status.CLAMPED
     assert held.angle_rad == pytest.approx(0.8, abs=2e-3)
-    any_rig.sim_release()
+    any_rig.simulator.release()
     settle(any_rig, 0.45)  # about half a period of a 0.5 m bar (T = 1.16 s)
     swung, _ = any_rig.latest()
     assert swung.angle_rad < -0.5
@@ -64,7 +64,7 @@ def test_hold_and_release_gives_a_free_vibration(any_rig):
 def test_velocity_commands_move_the_cart_and_are_clipped(any_rig):
     any_rig.start_telemetry(1000)
     sent = any_rig.set_velocity(99.0)
-    assert sent == pytest.approx(min(any_rig.config.max_velocity_m_s, any_rig.info.max_velocity_m_s))
+    assert sent == pytest.approx(any_rig.safe_max_velocity_m_s)
     start = any_rig.clock.now()
     for i in range(1, 101):
         any_rig.set_velocity(0.2)
@@ -132,7 +132,7 @@ def test_counters_start_clean(any_rig):
 def test_link_down_is_noticed(any_rig):
     any_rig.start_telemetry(1000)
     any_rig.wait_for_sample(1.0)
-    any_rig.sim_fault(SimFaultKind.LINK_DOWN, 0.0)
+    any_rig.simulator.fault(SimFaultKind.LINK_DOWN, 0.0)
     settle(any_rig, 0.05)
     _, age = any_rig.latest()
     assert age > 0.03

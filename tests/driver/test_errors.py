@@ -9,8 +9,8 @@ import pytest
 
 from rig.config import RigConfig
 from rig.connect import open_rig
-from rig.driver.link import SerialLink
-from rig.driver.protocol_rig import ProtocolRig
+from rig.driver.serial_link import SerialLink
+from rig.driver.protocol_rig import DriverSettings, ProtocolRig
 from rig.errors import ProtocolError, RigConnectionError, UsageError
 from rig.sim.device import SimulatedDevice
 from rig.sim.inprocess import InProcessLink
@@ -46,7 +46,7 @@ def test_protocol_version_mismatch():
     device = SimulatedDevice()
     device.protocol_version = 2
     with pytest.raises(ProtocolError, match="speaks protocol version 2, this software speaks 1"):
-        ProtocolRig(InProcessLink(device), FAST)
+        ProtocolRig(InProcessLink(device), DriverSettings(answer_timeout_s=0.3))
 
 
 def test_port_and_sim_are_exclusive():

@@ -1,13 +1,7 @@
-"""Transports under the protocol driver: how bytes reach the device and come back.
+"""The serial transport: a `rig.transport.Link` over a pyserial port or pty.
 
-A `Link` moves raw bytes; it knows nothing of frames or messages. `start(on_bytes,
-on_idle)` begins delivering received bytes to ``on_bytes`` and calls ``on_idle(now)``
-regularly (at least every few milliseconds) so the driver can run its keepalive.
-
-- `SerialLink`: a pyserial port (device path or URL such as ``loop://``), with a
-  background reader thread, so the control loop never blocks on I/O.
-- `rig.sim.inprocess.InProcessLink`: the simulated device in the same process, driven by
-  a virtual clock.
+`SerialLink` opens a device path or pyserial URL (such as ``loop://``) and reads it on a
+background thread, so the control loop never blocks on I/O.
 
 Failure modes: `SerialLink.open` raises `RigConnectionError` with the likely cause for a
 missing port, a busy port and a permission problem. A read or write error later marks
@@ -23,31 +17,9 @@ import re
 import select
 import threading
 import time
-from abc import ABC, abstractmethod
-from typing import Callable
-
 from rig.errors import RigConnectionError
-from rig.interface import Clock, RealClock
-
-
-class Link(ABC):
-    """Bytes to and from the device, on a clock."""
-
-    name: str
-    clock: Clock
-    lost: str | None = None
-
-    @abstractmethod
-    def start(self, on_bytes: Callable[[bytes], None], on_idle: Callable[[float], None]) -> None:
-        """Begin delivering received bytes and idle calls."""
-
-    @abstractmethod
-    def send(self, data: bytes) -> None:
-        """Write ``data`` to the device (RigConnectionError if the link is lost)."""
-
-    @abstractmethod
-    def close(self) -> None:
-        """Stop delivering and release the port. Safe to call twice."""
+from rig.interface import RealClock
+from rig.transport import Link
 
 
 def _write_all(fd: int, data: bytes, timeout_s: float = 0.1) -> None:
@@ -107,6 +79,7 @@ class SerialLink(Link):
         import serial  # pyserial: imported here so in-process use does not need it loaded
 
         self.name = port
+        self.baud = baud
         self.clock = RealClock()
         self._serial_exception = serial.SerialException
         try:

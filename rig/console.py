@@ -1,0 +1,111 @@
+"""Operator output on stderr and the stop signals, shared by every long-running job.
+
+- `Console`: lines for the operator (`say`) and one progress line redrawn in place
+  (`progress`, at most once per interval), shown only where the stream is a terminal
+  unless told otherwise; `done` clears the progress line before anything else prints.
+- `StopSignals`: while active (a ``with`` block on the main thread), SIGINT and SIGTERM
+  become a request (`requested`, `signal`) or a callback instead of an exception, so the
+  job stops at a point of its choosing with its files finished and the drive zeroed. A
+  second SIGINT raises `KeyboardInterrupt` at once where ``second_interrupt_raises``.
+
+Failure modes: none; writing to a closed stream is the caller's `OSError`. Outside the
+main thread `StopSignals` installs nothing (Python delivers signals there only).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+import time
+from typing import Callable, TextIO
+
+
+class Console:
+    """Operator messages and one live progress line on ``stream`` (default stderr).
+
+    ``prefix`` starts every line ("rig identify: "). ``show_progress`` defaults to whether
+    the stream is a terminal (a progress line in a log file is noise); ``speak`` False
+    silences `say` as well (e.g. ``--json`` into a pipe).
+    """
+
+    def __init__(self, *, prefix: str = "", show_progress: bool | None = None, speak: bool = True, stream: TextIO | None = None, width: int = 78):
+        self.stream = stream if stream is not None else sys.stderr
+        if show_progress is None:
+            isatty = getattr(self.stream, "isatty", None)
+            show_progress = bool(isatty and isatty())
+        self.prefix = prefix
+        self.show_progress = show_progress
+        self.speak = speak
+        self.width = width
+        self._last_s = -math.inf
+        self._shown = 0
+
+    def say(self, text: str) -> None:
+        """One line for the operator (the progress line is cleared first)."""
+        if self.speak:
+            self.done()
+            print(f"{self.prefix}{text}", file=self.stream, flush=True)
+
+    def progress(self, text: str, interval_s: float = 0.0) -> None:
+        """Redraw the progress line, at most once per ``interval_s`` of wall time."""
+        if not self.show_progress:
+            return
+        now = time.monotonic()
+        if now - self._last_s < interval_s:
+            return
+        self._last_s = now
+        line = f"{self.prefix}{text}"[: self.width]
+        self.stream.write("\r" + line.ljust(max(self._shown, len(line))))
+        self.stream.flush()
+        self._shown = len(line)
+
+    def done(self) -> None:
+        """Clear the progress line (no-op when none is shown)."""
+        if self._shown:
+            self.stream.write("\r" + " " * self._shown + "\r")
+            self.stream.flush()
+            self._shown = 0
+
+
+class StopSignals:
+    """SIGINT/SIGTERM as a stop request while the ``with`` block runs (see the module docstring).
+
+    ``on_request(signum)``, if given, is called from the handler on every request (keep it
+    to setting a flag). A second SIGINT raises `KeyboardInterrupt` when
+    ``second_interrupt_raises`` (the operator insists); the previous handlers come back on
+    exit.
+    """
+
+    def __init__(self, on_request: Callable[[int], None] | None = None, *, second_interrupt_raises: bool = True):
+        self.on_request = on_request
+        self.second_interrupt_raises = second_interrupt_raises
+        self.requested = False
+        self.signal: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum, _frame) -> None:
+        if self.requested and signum == signal.SIGINT and self.second_interrupt_raises:
+            raise KeyboardInterrupt
+        self.requested = True
+        if self.signal is None:
+            self.signal = signum
+        if self.on_request is not None:
+            self.on_request(signum)
+
+    @property
+    def exit_code(self) -> int:
+        """The shell's exit status for the signal that stopped the job (143 SIGTERM, else 130)."""
+        return 143 if self.signal == signal.SIGTERM else 130
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
