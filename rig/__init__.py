@@ -1,3 +1,5 @@
 """rig: host software for an inverted-pendulum lab rig (record, identify, balance, diagnose)."""
 
-__version__ = "0.1.0"
+from rig._version import __version__
+
+__all__ = ["__version__"]

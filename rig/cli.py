@@ -21,7 +21,7 @@ import importlib  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 
-from rig import __version__  # noqa: E402
+from rig._version import __version__  # noqa: E402
 from rig.errors import RigError, Terminated  # noqa: E402
 
 COMMANDS = (

@@ -30,6 +30,14 @@ class DataError(UsageError):
     """A recording cannot be used: missing columns, NaNs, non-monotonic time, too short."""
 
 
+class LogPathError(UsageError):
+    """A log or output file cannot be created where asked (exists, no directory, no permission)."""
+
+
+class LogWriteError(RigError):
+    """Writing to an open log failed (disk full, device removed)."""
+
+
 class ModelError(RigError):
     """A model cannot do what was asked (e.g. linearise a discontinuous friction law)."""
 

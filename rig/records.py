@@ -30,12 +30,12 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rig.errors import DataError
+from rig.series import Record
 
 MIN_SAMPLES = 20
 """The fewest samples a recording may have."""
@@ -50,38 +50,6 @@ DRIVE_STEP_KIND = "drive_step"
 """The MCAP ``session`` kind of `rig record --drive-step` logs (rig.commands.record)."""
 
 OPTIONAL_COLUMNS = ("u", "x", "v")
-
-
-@dataclass(frozen=True)
-class Record:
-    """One recording: t in s, alpha in rad (0 = hanging), optional u (m/s), x (m), v (m/s).
-
-    ``alpha`` is None only for drive data loaded with ``require_angle=False``.
-    ``source`` is the path the record was read from (or a label for synthetic data).
-    """
-
-    t: np.ndarray
-    alpha: np.ndarray | None
-    u: np.ndarray | None = None
-    x: np.ndarray | None = None
-    v: np.ndarray | None = None
-    source: str = "<memory>"
-
-    @property
-    def duration_s(self) -> float:
-        """Time from the first to the last sample, s."""
-        return float(self.t[-1] - self.t[0])
-
-    @property
-    def sample_rate_hz(self) -> float:
-        """The median sample rate, Hz."""
-        return float(1.0 / np.median(np.diff(self.t)))
-
-    def between(self, start_s: float, end_s: float) -> "Record":
-        """The samples with start_s <= t <= end_s, as a new Record."""
-        keep = (self.t >= start_s) & (self.t <= end_s)
-        pick = lambda a: None if a is None else a[keep]  # noqa: E731
-        return Record(self.t[keep], pick(self.alpha), pick(self.u), pick(self.x), pick(self.v), self.source)
 
 
 def load_record(path: str | Path, *, require_angle: bool = True) -> Record:

@@ -43,6 +43,7 @@ from pathlib import Path
 from rig import config as configuration
 from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, open_rig
+from rig.console import Console
 from rig.errors import UsageError
 
 EXIT_STATUS = {"balanced": 0, "interrupted": 130, "terminated": 143}
@@ -118,7 +119,7 @@ def _open_log(path: Path, stem: str | None, force: bool, virtual: bool = False):
     On a virtual clock (--sim) a full log queue waits for its writer instead of dropping.
     """
     from rig.control.ticklog import McapTickLog
-    from rig.logio.writer import LogPathError
+    from rig.errors import LogPathError
 
     while True:
         try:
@@ -134,7 +135,7 @@ def _close_log(log, result) -> None:
 
     Without a result an exception is on its way out already and stays the one reported.
     """
-    from rig.logio.writer import LogWriteError
+    from rig.errors import LogWriteError
 
     try:
         log.close(result.to_json() if result is not None else {"outcome": "error"})
@@ -153,7 +154,8 @@ def _may_be_simulator(port: str) -> bool:
 
 
 def run(args) -> int:
-    from rig.commands.lqr import design_from_args, loop_verdict
+    from rig.control.design import loop_verdict
+    from rig.control.params import design_from_files
     from rig.control.faults import check_within, parse_fault
     from rig.control.loop import check_run, run_balance
 
@@ -162,7 +164,7 @@ def run(args) -> int:
         raise UsageError(f"--duration {args.duration:g}: must be a positive number of seconds")
     if not args.sim and args.start_angle is not None:
         raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
-    design, config, _source = design_from_args(args)
+    design, config, _source = design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=args.estimator)
     if not loop_verdict(design, config)[0]:
         raise UsageError(
             f"the loop at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change design.q/r, velocity_filter_hz or the rate"
@@ -184,7 +186,7 @@ def run(args) -> int:
         )
     check_within(faults, duration)
     log_path, log_stem = _log_path(args, config)
-    status = sys.stderr if sys.stderr.isatty() else None
+    console = Console() if sys.stderr.isatty() else None
     with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
         if args.lift and rig.simulator is None:
             raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
@@ -200,7 +202,7 @@ def run(args) -> int:
                     file=sys.stderr,
                     flush=True,
                 )
-            result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, status_stream=status)
+            result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, console=console)
         finally:
             _close_log(log, result)
     for note in result.notes:

@@ -14,11 +14,11 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rig.console import Console
 from rig.errors import Terminated, UsageError
 
 
@@ -161,18 +161,18 @@ def run(args) -> int:
     from rig import plant  # noqa: F401
 
     by_name = {s.name: s for s in steps}
+    console = Console()
     for step in steps:
         blocked = [n for n in step.needs if by_name[n].outcome != "ok"]
         if blocked:
             step.outcome = "skipped"
             step.summary = f"needs {', '.join(blocked)}"
         else:
-            if not args.json and sys.stderr.isatty():
-                print(f"  {step.name} ...", end="\r", file=sys.stderr, flush=True)
+            if not args.json:
+                console.progress(f"  {step.name} ...")
             _run_step(step)
         if not args.json:
-            if sys.stderr.isatty():
-                print(" " * 40, end="\r", file=sys.stderr, flush=True)
+            console.done()
             print(f"  {step.name:<20} {step.outcome:<9} {step.summary}", flush=True)
     ok = all(s.outcome == "ok" for s in steps)
     if args.json:

@@ -17,7 +17,6 @@ file and the cause), a bad ``--length``, an unwritable report directory or resul
 from __future__ import annotations
 
 import json
-import sys
 
 from rig.commands._json import json_safe
 
@@ -69,14 +68,12 @@ def add_parser(subparsers):
     return parser
 
 
-def _progress():
-    if not sys.stderr.isatty():
-        return None
+def _progress_lines():
+    """Each step's progress as a line on stderr, at a terminal only (None otherwise)."""
+    from rig.console import Console
 
-    def say(message: str) -> None:
-        print(f"rig diagnose: {message}", file=sys.stderr, flush=True)
-
-    return say
+    console = Console(prefix="rig diagnose: ")
+    return console.say if console.show_progress else None
 
 
 def run(args) -> int:
@@ -91,7 +88,7 @@ def run(args) -> int:
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     record = load_record(args.file)
-    diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress(), jobs=args.jobs)
+    diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress_lines(), jobs=args.jobs)
     report = str(write_report(diagnosis, args.report)) if args.report else None
     if args.out:
         write_results(args.out, results_for(diagnosis))

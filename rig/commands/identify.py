@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 
 from rig.commands._json import json_safe
+from rig.console import Console
 from rig.errors import ConfigError, UsageError
 
 OUT_RULE = (
@@ -106,26 +107,6 @@ def _check_args(args) -> None:
         )
 
 
-class _Progress:
-    """Status lines on stderr, shown only when stderr is a terminal."""
-
-    def __init__(self):
-        self.enabled = sys.stderr.isatty()
-        self.width = 0
-
-    def __call__(self, text: str) -> None:
-        if self.enabled:
-            line = f"rig identify: {text}"
-            sys.stderr.write("\r" + line.ljust(self.width))
-            sys.stderr.flush()
-            self.width = len(line)
-
-    def done(self) -> None:
-        if self.enabled and self.width:
-            sys.stderr.write("\r" + " " * self.width + "\r")
-            sys.stderr.flush()
-
-
 def _identify_one(path: str, options: dict, progress=None):
     from rig.identify.models import identify_record
     from rig.records import load_record
@@ -157,7 +138,8 @@ def _worker(path: str, options: dict):
 
 def run(args) -> int:
     _check_args(args)
-    progress = _Progress()
+    console = Console(prefix="rig identify: ")
+    progress = console.progress
     options = {
         "models": args.model_names,
         "length": args.length,
@@ -185,7 +167,7 @@ def run(args) -> int:
     try:
         objects, texts, ident = _identify_all(args, options, progress)
     finally:
-        progress.done()
+        console.done()
     if args.out:
         _write_out(args, ident, drive)
     if args.json:

@@ -18,13 +18,11 @@ stable, 1 when it is not.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
 import numpy as np
 
-from rig.errors import UsageError
 
 
 def add_parser(subparsers):
@@ -64,33 +62,10 @@ def _finite(value: float) -> float | None:
 
 
 def design_from_args(args):
-    """(Design, config, params source) for the shared --params/--rate/--balance-config."""
-    from rig.control.config import load_balance_config
-    from rig.control.design import design_lqr
-    from rig.control.params import design_parameters
+    """(Design, config, params source) for the shared --params/--rate/--balance-config/--estimator."""
+    from rig.control.params import design_from_files
 
-    config = load_balance_config(args.balance_config)
-    if getattr(args, "estimator", None) is not None:
-        config = dataclasses.replace(config, estimator=args.estimator)
-    if args.rate is not None:
-        try:
-            config = dataclasses.replace(config, rate_hz=float(args.rate))
-        except ValueError as exc:
-            raise UsageError(f"--rate {args.rate:g}: {exc}") from None
-    params, source = design_parameters(args.params, config)
-    return design_lqr(params, config.rate_hz, config.design.q, config.design.r), config, source
-
-
-def loop_verdict(design, config) -> tuple[bool, np.ndarray]:
-    """(stable, z-eigenvalues) of the loop as it runs: design plus its estimator (the
-    alpha' filter, or the Kalman observer with the default encoder's quantum)."""
-    from rig.control.design import estimator_loop_eigenvalues, observer_from_config, observer_loop_eigenvalues
-
-    if config.estimator == "kalman":
-        eig = observer_loop_eigenvalues(design, observer_from_config(design, config.kalman))
-    else:
-        eig = estimator_loop_eigenvalues(design, config.velocity_filter_hz)
-    return design.stable and bool(np.all(np.abs(eig) < 1.0)), eig
+    return design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=getattr(args, "estimator", None))
 
 
 def _estimator_text(config) -> str:
@@ -105,7 +80,7 @@ def _estimator_text(config) -> str:
 
 def design_summary(design, source: str, config) -> dict:
     """The JSON form of a design (and of the loop with its estimator)."""
-    from rig.control.design import z_to_s
+    from rig.control.design import loop_verdict, z_to_s
 
     p = design.params
     stable, loop_eig = loop_verdict(design, config)
@@ -153,7 +128,7 @@ def _eig(values) -> str:
 
 
 def run(args) -> int:
-    from rig.control.design import z_to_s
+    from rig.control.design import loop_verdict, z_to_s
 
     design, config, source = design_from_args(args)
     stable, loop_eig = loop_verdict(design, config)

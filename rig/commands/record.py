@@ -25,8 +25,8 @@ from rig import config as configuration
 from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
-from rig.errors import UsageError
-from rig.logio.writer import LogPathError, path_error
+from rig.errors import LogPathError, UsageError
+from rig.logio.writer import path_error
 from rig.record.config import RecordConfig
 
 

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 import sys
 
 from rig import config as configuration
 from rig.config import SimConfig
+from rig.console import StopSignals
 
 
 def add_parser(subparsers):
@@ -43,18 +43,14 @@ def run(args) -> int:
         sim_config = dataclasses.replace(sim_config, start_angle_rad=args.start_angle)
     server = PtyServer(sim_config)
 
-    def stop(_signum, _frame):
-        server._stop.set()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
     if args.json:
         print(json.dumps({"port": server.port}), flush=True)
     else:
         print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
         print(f"try: rig status --port {server.port}", file=sys.stderr, flush=True)
     try:
-        server.serve_forever()
+        with StopSignals(lambda _signum: server.request_stop(), second_interrupt_raises=False):
+            server.serve_forever()
     finally:
         server.stop()
     return 0

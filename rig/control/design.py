@@ -403,3 +403,14 @@ def observer_from_config(design: Design, kalman, counts_per_turn: int = DEFAULT_
         angle_accel_noise_rad_s2=kalman.angle_accel_noise_rad_s2,
         cart_accel_noise_m_s2=kalman.cart_accel_noise_m_s2,
     )
+
+
+def loop_verdict(design: Design, config) -> tuple[bool, np.ndarray]:
+    """(stable, z-eigenvalues) of the loop as it runs: ``design`` plus the estimator of
+    the balance ``config`` (the alpha' filter, or the Kalman observer with the default
+    encoder's quantum)."""
+    if config.estimator == "kalman":
+        eig = observer_loop_eigenvalues(design, observer_from_config(design, config.kalman))
+    else:
+        eig = estimator_loop_eigenvalues(design, config.velocity_filter_hz)
+    return design.stable and bool(np.all(np.abs(eig) < 1.0)), eig

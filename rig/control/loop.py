@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import math
 import signal
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -54,11 +53,11 @@ from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
-from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, LINK_LOST, Stop, Supervisor
+from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, INTERRUPTED, LINK_LOST, TERMINATED, Stop, Supervisor
+from rig.console import Console, StopSignals
 from rig.control.ticklog import TickLog
-from rig.errors import DeviceFault, RigConnectionError, RigError, UsageError
+from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
-from rig.logio.writer import LogWriteError
 
 DURATION = "duration"
 NOT_CAUGHT = "not_caught"
@@ -163,27 +162,6 @@ class DurationHistogram:
         return {"p50": self.percentile(50) * 1e6, "p99": self.percentile(99) * 1e6, "max": self.max * 1e6}
 
 
-class _Signals:
-    """SIGINT/SIGTERM become supervisor stops for the duration of the run (main thread only)."""
-
-    def __init__(self, supervisor: Supervisor):
-        self.supervisor = supervisor
-        self.previous = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for signum, reason, what in ((signal.SIGINT, "interrupted", "Ctrl-C"), (signal.SIGTERM, "terminated", "SIGTERM")):
-                def handler(_signum, _frame, reason=reason, what=what):
-                    self.supervisor.request_stop(reason, f"stopped by {what}")
-
-                self.previous[signum] = signal.signal(signum, handler)
-        return self
-
-    def __exit__(self, *exc_info):
-        for signum, handler in self.previous.items():
-            signal.signal(signum, handler)
-
-
 def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float | None = None, faults=()) -> int:
     """The telemetry rate for a run, or the `UsageError` `run_balance` would raise.
 
@@ -222,7 +200,7 @@ def run_balance(
     duration_s: float | None = None,
     faults=(),
     log: TickLog | None = None,
-    status_stream=None,
+    console: Console | None = None,
 ) -> BalanceResult:
     """Balance on ``rig`` with ``design`` (see the module docstring)."""
     rate = float(config.rate_hz)
@@ -266,7 +244,13 @@ def run_balance(
     u_prev = 0.0
     misses = 0
     i = 0
-    with _Signals(supervisor):
+    def on_signal(signum: int) -> None:
+        if signum == signal.SIGTERM:
+            supervisor.request_stop(TERMINATED, "stopped by SIGTERM")
+        else:
+            supervisor.request_stop(INTERRUPTED, "stopped by Ctrl-C")
+
+    with StopSignals(on_signal, second_interrupt_raises=False):
         # the signals stay requests until the rig is stopped and the stop is logged
         with RealtimeSession(config.realtime, enabled=not clock.is_virtual) as session:
             # after the session's set-up (mlockall can take a while): the watchdog runs from here
@@ -375,13 +359,12 @@ def run_balance(
                         stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
                         break
                 i += 1
-                if status_stream is not None and i % status_every == 0:
+                if console is not None and i % status_every == 0:
                     elapsed = wake - t0
-                    status_stream.write(
-                        f"\ralpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
-                        f"misses {misses}  {'holding' if engaged else 'waiting for catch'}   "
+                    console.progress(
+                        f"alpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
+                        f"misses {misses}  {'holding' if engaged else 'waiting for catch'}"
                     )
-                    status_stream.flush()
                 next_t += period
                 after = now()
                 if after > next_t:
@@ -402,9 +385,8 @@ def run_balance(
         dropped = getattr(log, "dropped_ticks", 0)
         if dropped:
             notes.append(f"the log dropped {dropped} of {i} ticks: its writer fell behind (ticks_dropped events in the log say where)")
-    if status_stream is not None:
-        status_stream.write("\n")
-        status_stream.flush()
+    if console is not None:
+        console.done()
 
     outcome = "balanced" if stop.reason == DURATION else ("fell" if stop.reason == ANGLE_LIMIT else "aborted")
     result = BalanceResult(

@@ -1,6 +1,9 @@
 """Where the balance design's plant comes from: an identified results file or the config.
 
-`design_parameters(path, config)` returns (PlantParameters, source): the identifier's
+`design_from_files(params_path, balance_config_path, ...)` loads the balance config
+(with the rate and estimator a caller overrides), the plant, and designs the LQR: what
+`rig lqr` and `rig balance` both start from. `design_parameters(path, config)` returns
+(PlantParameters, source): the identifier's
 results file (``rig identify`` writes it; read by `rig.results.load_results`, whose
 ``parameters()`` carries the cubic fit, c1 in viscous_per_s) when ``path`` is given,
 else the balance config's ``nominal_plant`` (the paper's cubic values by default).
@@ -17,10 +20,34 @@ accepted: the design is the same with or without them.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
-from rig.control.config import BalanceConfig
+from rig.control.config import BalanceConfig, load_balance_config
+from rig.control.design import Design, design_lqr
 from rig.errors import UsageError
+
+
+def design_from_files(
+    params_path: str | Path | None,
+    balance_config_path: str | Path | None = None,
+    *,
+    rate_hz: float | None = None,
+    estimator: str | None = None,
+) -> tuple[Design, BalanceConfig, str]:
+    """(Design, balance config, where the plant came from) for a loop at ``rate_hz``
+    (default: the config's) with ``estimator`` ("filtered" or "kalman"; default: the
+    config's). `UsageError` names ``--rate`` when the rate is refused."""
+    config = load_balance_config(balance_config_path)
+    if estimator is not None:
+        config = dataclasses.replace(config, estimator=estimator)
+    if rate_hz is not None:
+        try:
+            config = dataclasses.replace(config, rate_hz=float(rate_hz))
+        except ValueError as exc:
+            raise UsageError(f"--rate {rate_hz:g}: {exc}") from None
+    params, source = design_parameters(params_path, config)
+    return design_lqr(params, config.rate_hz, config.design.q, config.design.r), config, source
 
 
 def design_parameters(path: str | Path | None, config: BalanceConfig):

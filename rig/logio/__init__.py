@@ -35,7 +35,8 @@ from rig.logio.session import (
     telemetry_values,
 )
 from rig.logio.timebase import TimeAnchor
-from rig.logio.writer import EVENTS_TOPIC, Attachment, Channel, LogPathError, LogWriteError, McapLog
+from rig.errors import LogPathError, LogWriteError
+from rig.logio.writer import EVENTS_TOPIC, Attachment, Channel, McapLog
 
 __all__ = [
     "Attachment",

@@ -26,7 +26,8 @@ import numpy as np
 
 from rig.logio.reader import BALANCE_TOPIC, list_topics, load_mcap_record, read_channel
 from rig.logio.session import TELEMETRY_TOPIC
-from rig.logio.writer import LogPathError, replacing
+from rig.errors import LogPathError
+from rig.logio.writer import replacing
 
 
 def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False) -> int:

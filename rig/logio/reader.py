@@ -1,7 +1,7 @@
 """Reading rig MCAP logs back: channels as numpy arrays, events, metadata, `Record`s.
 
 `load_mcap_record(path)` is what `rig.records.load_record` calls for ``.mcap`` files: it
-returns the part of the telemetry an identifier wants, as a `rig.records.Record` (t in s
+returns the part of the telemetry an identifier wants, as a `rig.series.Record` (t in s
 from its first sample, alpha in rad, u, x, v):
 
 - a free-vibration recording: from the release (the ``release_detected`` event's
@@ -37,6 +37,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
 
 from rig.errors import DataError
+from rig.series import Record
 from rig.logio.schema import SCHEMA_ENCODING, Layout, layout_from_ros2msg
 from rig.logio.session import TELEMETRY_TOPIC
 from rig.logio.writer import EVENTS_TOPIC
@@ -236,9 +237,7 @@ def record_window(telemetry: ChannelData, events: list[Event]) -> tuple[int, int
 
 
 def load_mcap_record(path: str | Path, *, whole: bool = False):
-    """The recording at ``path`` as a `rig.records.Record` (see the module docstring)."""
-    from rig.records import Record
-
+    """The recording at ``path`` as a `Record` (see the module docstring)."""
     path = Path(path)
     data = read_logs(path, [TELEMETRY_TOPIC, EVENTS_TOPIC])
     telemetry = data.get(TELEMETRY_TOPIC)

@@ -29,8 +29,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
-from rig.errors import DataError, UsageError
-from rig.logio.writer import LIBRARY, LogPathError, metadata_strings, new_writer, replacing
+from rig.errors import DataError, LogPathError, UsageError
+from rig.logio.writer import LIBRARY, metadata_strings, new_writer, replacing
 
 try:  # the decompressors raise their own errors on a cut-off chunk
     from zstandard import ZstdError

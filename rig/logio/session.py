@@ -28,10 +28,11 @@ from typing import Any, Mapping
 
 import mcap
 
-from rig import __version__
+from rig._version import __version__
+from rig.errors import LogPathError
 from rig.interface import LinkCounters, Rig, Sample
 from rig.logio.schema import Field
-from rig.logio.writer import Attachment, Channel, LogPathError, McapLog
+from rig.logio.writer import Attachment, Channel, McapLog
 
 TELEMETRY_TOPIC = "/telemetry"
 TELEMETRY_SCHEMA = "rig_msgs/msg/Telemetry"

@@ -43,8 +43,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from mcap.writer import CompressionType, Writer
 
-from rig import __version__
-from rig.errors import RigError, UsageError
+from rig._version import __version__
+from rig.errors import LogPathError, LogWriteError
 from rig.logio.schema import MESSAGE_ENCODING, SCHEMA_ENCODING, Field, Layout
 
 EVENTS_TOPIC = "/events"
@@ -59,14 +59,6 @@ DEFAULT_CHUNK_BYTES = 4 * 1024 * 1024
 """Uncompressed chunk size limit; with flushing every 0.5 s it is never reached at 1 kHz."""
 
 LIBRARY = f"rig {__version__} (python mcap)"
-
-
-class LogPathError(UsageError):
-    """The log file cannot be created where asked (exists, no directory, no permission)."""
-
-
-class LogWriteError(RigError):
-    """Writing to an open log failed (disk full, device removed)."""
 
 
 @dataclass(frozen=True)

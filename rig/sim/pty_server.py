@@ -110,6 +110,10 @@ class PtyServer:
         self._thread.start()
         return self
 
+    def request_stop(self) -> None:
+        """Make `serve_forever` return after its present pass (safe from a signal handler)."""
+        self._stop.set()
+
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:

@@ -13,7 +13,7 @@ from rig.control.config import BalanceConfig
 from rig.control.loop import run_balance
 from rig.control.ticklog import McapTickLog, TickLog
 from rig.errors import RigConnectionError
-from rig.logio.writer import LogWriteError
+from rig.errors import LogWriteError
 from tests.control.helpers import balance_on_sim, nominal_design, sim_config
 
 

@@ -205,7 +205,8 @@ def test_replacing_durably_syncs_every_byte_before_the_rename(tmp_path, monkeypa
 
 
 def test_replacing_names_the_target_in_errors(tmp_path):
-    from rig.logio.writer import LogPathError, replacing
+    from rig.errors import LogPathError
+    from rig.logio.writer import replacing
 
     with pytest.raises(LogPathError, match=r"missing/out\.csv: cannot create it: directory .* does not exist"):
         with replacing(tmp_path / "missing" / "out.csv") as stream:
