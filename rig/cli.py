@@ -67,13 +67,13 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     arguments = sys.argv[1:] if argv is None else list(argv)
     chosen = arguments[0] if arguments and arguments[0] in COMMANDS else None
-    parser = build_parser(chosen)
-    args = parser.parse_args(argv)
-    if not getattr(args, "_run", None):
-        parser.print_help()
-        return 2
     signal.signal(signal.SIGTERM, _raise_terminated)
-    try:
+    try:  # start-up too: a Ctrl-C while the plant model compiles is one line, not a traceback
+        parser = build_parser(chosen)
+        args = parser.parse_args(argv)
+        if not getattr(args, "_run", None):
+            parser.print_help()
+            return 2
         return int(args._run(args) or 0)
     except RigError as exc:
         print(f"rig: error: {exc}", file=sys.stderr)

@@ -75,6 +75,18 @@ def load_results(path: str | Path) -> IdentifiedParameters:
     return load(Path(path), IdentifiedParameters)
 
 
+def not_results_file(path: str | Path) -> str | None:
+    """None when ``path`` holds a results file of ours (one `load_results` accepts), else
+    why not, in a few words (for `rig.outputs.OutputPlan.file`'s ``ours`` check)."""
+    from rig.errors import ConfigError
+
+    try:
+        load_results(path)
+    except ConfigError as exc:
+        return str(exc).removeprefix(f"{path}: ")
+    return None
+
+
 def results_from_mapping(data: Any, source: str = "results") -> IdentifiedParameters:
     """Build `IdentifiedParameters` from a plain mapping (as `load_results` would)."""
     return from_mapping(data, IdentifiedParameters, source=source)

@@ -86,21 +86,29 @@ def add_parser(subparsers):
         help=f"simulated rig only (a `rig sim --pty` port): the simulated operator holds the bar pi - {SIM_START_OFFSET_RAD} rad and lets go as the loop starts",
     )
     parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force")
-    parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists")
+    parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists (never an input file)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
     return parser
 
 
+def _inputs(args) -> list[str | Path | None]:
+    """Every file this run reads: the params file and the configs (never written)."""
+    named = [(args.balance_config, "balance"), (args.config, "rig")]
+    if args.sim:
+        named.append((args.sim_config, "sim"))
+    return [args.params, *(given or configuration.find_config(name) for given, name in named)]
+
+
 def _log_path(args, config) -> tuple[Path, str | None]:
-    """(path, stem): the --log file (UsageError if it exists without --force; stem None),
-    or the first free default name and its stem."""
+    """(path, stem): the --log file (checked by `rig.outputs`: never an input, an existing
+    one only with --force; stem None), or the first free default name and its stem."""
+    from rig.outputs import OutputPlan
+
+    plan = OutputPlan("balance", _inputs(args))
     if args.log:
-        path = Path(args.log)
-        if path.exists() and not path.is_dir() and not args.force:
-            raise UsageError(f"--log {path}: the file exists; give another name, or --force to overwrite it")
-        return path, None
+        return plan.file(args.log, "--log", force=args.force).path, None
     stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return _free_name(Path(config.log_dir), stem), stem
+    return plan.file(_free_name(Path(config.log_dir), stem), "the log").path, stem
 
 
 def _free_name(directory: Path, stem: str) -> Path:

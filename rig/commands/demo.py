@@ -47,8 +47,38 @@ def add_parser(subparsers):
     )
     parser.add_argument("--out-dir", metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
     parser.add_argument("--balance-seconds", type=float, default=10.0, metavar="S", help="length of the balance run (default 10)")
+    parser.add_argument(
+        "--force", action="store_true", help="replace the files of an earlier demo in --out-dir (the demo's own names only)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object with every step's result")
     return parser
+
+
+DEMO_FILES = ("free_vibration.mcap", "drive_steps.mcap", "results.yaml", "plots", "balance.mcap", "diagnosis")
+"""What the demo writes into its folder."""
+
+MAX_BALANCE_S = 600.0
+"""The longest balance run the demo does (`rig balance` runs any length)."""
+
+
+def _check_options(args, out: Path) -> None:
+    """Every option checked before the first step starts (UsageError naming it)."""
+    import math
+
+    seconds = args.balance_seconds
+    if not (math.isfinite(seconds) and 0 < seconds <= MAX_BALANCE_S):
+        raise UsageError(
+            f"--balance-seconds {seconds:g}: must be a number of seconds above 0 and at most {MAX_BALANCE_S:g} "
+            "(longer runs: rig balance --sim --duration S)"
+        )
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out-dir {out}: is a file, not a folder")
+    taken = [name for name in DEMO_FILES if (out / name).exists()]
+    if taken and not args.force:
+        raise UsageError(
+            f"--out-dir {out}: holds {', '.join(taken)} already (an earlier demo?); give another folder, "
+            "or --force to replace them"
+        )
 
 
 def _steps(out: Path, balance_seconds: float) -> list[Step]:
@@ -67,7 +97,7 @@ def _steps(out: Path, balance_seconds: float) -> list[Step]:
         Step(
             "balance",
             ["balance", "--sim", "--params", results, "--duration", f"{balance_seconds:g}", "--fault", f"push@{balance_seconds / 2:g}",
-             "--log", str(out / "balance.mcap"), "--json"],
+             "--log", str(out / "balance.mcap"), "--force", "--json"],
             needs=["lqr"],
         ),
         Step("diagnose", ["diagnose", free, "--report", str(out / "diagnosis"), "--json"], needs=["record"]),
@@ -141,6 +171,7 @@ def _summarise(step: Step) -> str:
 
 def run(args) -> int:
     out = Path(args.out_dir) if args.out_dir else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    _check_options(args, out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -7,11 +7,13 @@ fitted), then names missing effects one per step by the workflow of
 one object: ``{"start_model", "sigma_start", "steps": [{"effect", "where", "evidence",
 "params", "sigma_before", "sigma_after"}], "final_terms", "sigma_final", "report"}``.
 ``--report DIR`` writes a Markdown report with figures; ``--out FILE`` the augmented
-model as a results file `rig lqr`/`rig balance` read. Progress goes to stderr when it
+model as a results file `rig lqr`/`rig balance` read (an existing FILE needs ``--force``;
+the recording is never written: `rig.outputs`). Progress goes to stderr when it
 is a terminal.
 
 Failure modes (one line, exit 2): a missing or unusable recording (`DataError` naming the
-file and the cause), a bad ``--length``, an unwritable report directory or results file.
+file and the cause), a bad ``--length``, an output that is the recording, exists without ``--force`` or
+cannot be created (`rig.outputs.OutputRefused`).
 """
 
 from __future__ import annotations
@@ -51,10 +53,12 @@ def add_parser(subparsers):
         "--out",
         metavar="FILE",
         help=(
-            "write the augmented model as a results file (YAML), replacing FILE outright (a drive "
-            "constant in it is lost: give it its own name, not the results.yaml of rig identify)"
+            "write the augmented model as a results file (YAML); an existing FILE needs --force and "
+            "is replaced outright (a drive constant in it is lost: give it its own name, not the "
+            "results.yaml of rig identify); never the recording itself"
         ),
     )
+    parser.add_argument("--force", action="store_true", help="replace an existing --out file")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--jobs",
@@ -87,6 +91,15 @@ def run(args) -> int:
 
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
+    from rig.outputs import OutputPlan
+
+    plan = OutputPlan("diagnose", [args.file])
+    if args.out:
+        plan.file(args.out, "--out", force=args.force)
+    elif args.force:
+        raise UsageError("--force replaces an existing --out file: give --out FILE too")
+    if args.report:
+        plan.folder(args.report, "--report", writes=("*.png", "report.md"))
     record = load_record(args.file)
     diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress_lines(), jobs=args.jobs)
     report = str(write_report(diagnosis, args.report)) if args.report else None

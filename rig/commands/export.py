@@ -6,15 +6,17 @@ m/s, m, m/s); `rig identify` and every other command read that CSV back like the
 file. ``--all`` writes every sample of the log instead. A balance log (`rig balance`,
 /balance/tick) is written tick by tick, one column per tick field.
 
+``--csv -`` writes the CSV to standard output and the summary to stderr.
+
 Failure modes (exit 2): the input missing, not a complete MCAP recording (the message
-says to run `rig recover` on a file cut short) or without telemetry; OUT exists
-(without --force) or cannot be created.
+says to run `rig recover` on a file cut short) or without telemetry; OUT is the input,
+exists (without --force) or cannot be created (`rig.outputs`).
 """
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import sys
 
 from rig.errors import UsageError
 from rig.logio.export import write_csv
@@ -33,7 +35,9 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("input", metavar="FILE.mcap", help="the recording")
-    parser.add_argument("--csv", metavar="OUT", required=True, help="the CSV file to write")
+    parser.add_argument(
+        "--csv", metavar="OUT", required=True, help="the CSV file to write, or - for standard output (the summary then goes to stderr)"
+    )
     parser.add_argument("--all", action="store_true", help="every sample of the log, not only the recorded window")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -41,13 +45,21 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    if args.csv == args.input:
-        raise UsageError("--csv must name a new file, not the recording itself")
-    if Path(args.csv).exists() and not args.force:
-        raise UsageError(f"--csv {args.csv}: already exists; choose another name or pass --force to replace it")
-    rows, columns = write_csv(args.input, args.csv, overwrite=args.force, whole=args.all)
-    if args.json:
-        print(json.dumps({"path": args.csv, "rows": rows, "columns": columns, "source": args.input}))
+    from rig.outputs import STDOUT, OutputPlan
+
+    to_stdout = args.csv == STDOUT
+    if to_stdout:
+        if args.force:
+            raise UsageError("--force replaces an existing --csv file; standard output (-) needs none")
+        rows, columns = write_csv(args.input, sys.stdout.buffer, whole=args.all)
+        summary = sys.stderr
     else:
-        print(f"wrote {rows} rows to {args.csv} (columns {','.join(columns)} from {args.input})")
+        OutputPlan("export", [args.input]).file(args.csv, "--csv", force=args.force)
+        rows, columns = write_csv(args.input, args.csv, overwrite=True, whole=args.all)
+        summary = sys.stdout
+    shown = "standard output" if to_stdout else args.csv
+    if args.json:
+        print(json.dumps({"path": args.csv, "rows": rows, "columns": columns, "source": args.input}), file=summary)
+    else:
+        print(f"wrote {rows} rows to {shown} (columns {','.join(columns)} from {args.input})", file=summary)
     return 0

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from rig.commands._json import json_safe
 from rig.console import Console
-from rig.errors import ConfigError, UsageError
+from rig.errors import UsageError
 
 OUT_RULE = (
     "If RESULTS exists it is updated: the friction fit is replaced, and a drive constant "
@@ -148,11 +148,7 @@ def run(args) -> int:
         "method": args.method,
         "plots": args.plots,
     }
-    if args.plots:
-        try:
-            Path(args.plots).mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--plots: cannot create {args.plots}: {exc.strerror or exc}") from None
+    out = _plan_outputs(args)
     drive = None
     if args.drive:
         from rig.identify.drive import fit_drive
@@ -168,8 +164,8 @@ def run(args) -> int:
         objects, texts, ident = _identify_all(args, options, progress)
     finally:
         console.done()
-    if args.out:
-        _write_out(args, ident, drive)
+    if out is not None:
+        _write_out(args, out, ident, drive)
     if args.json:
         if drive is not None:
             if not objects:
@@ -240,7 +236,25 @@ def _identify_all(args, options, progress):
     return [r[0] for r in results], [r[1] for r in results], None
 
 
-def _write_out(args, ident, drive) -> None:
+def _plan_outputs(args):
+    """Check --out and --plots against the inputs (`rig.outputs`) before any fit; the
+    --out `Output` (its ``update``: merge into a results file of ours), or None."""
+    from rig.outputs import OutputPlan
+    from rig.results import not_results_file
+
+    plan = OutputPlan("identify", [*args.files, args.drive])
+    out = None
+    if args.out:
+        out = plan.file(
+            args.out, "--out", force=args.force, ours=not_results_file, kind="results file",
+            must_exist=None if args.files else "with --drive alone: identify a free vibration first, or give it in the same call",
+        )
+    if args.plots:
+        plan.folder(args.plots, "--plots", writes=("*.png",))
+    return out
+
+
+def _write_out(args, out, ident, drive) -> None:
     from dataclasses import replace
 
     from rig.results import (
@@ -253,12 +267,8 @@ def _write_out(args, ident, drive) -> None:
     )
 
     if ident is None:
-        # --drive only: update the drive constant in an existing results file.
-        if not Path(args.out).is_file():
-            raise UsageError(
-                f"--out {args.out}: with --drive alone the results file must exist already "
-                "(identify a free-vibration recording first, or give it in the same call)"
-            )
+        # --drive only: update the drive constant in an existing results file (checked
+        # to be one of ours by _plan_outputs).
         old = load_results(args.out)
         fits = {k: v for k, v in old.fits.items() if k != "drive_note"}
         fits["drive"] = json_safe(drive.to_json())
@@ -285,15 +295,8 @@ def _write_out(args, ident, drive) -> None:
         sources=[str(s) for s in ident.sources] + ([drive.source] if drive else []),
         fits=fits,
     )
-    if Path(args.out).exists() and not args.force:
-        try:
-            old = load_results(args.out)
-        except ConfigError as exc:
-            raise UsageError(
-                f"--out {args.out}: cannot update the existing file, it is not a results file: {exc}; "
-                "give --force to replace it"
-            ) from None
-        result, kept = keep_identified_drive(result, old)
+    if out.update:
+        result, kept = keep_identified_drive(result, load_results(args.out))
         if kept:
             sys.stderr.write(
                 f"rig identify: {args.out}: kept the drive constant a = {result.plant.drive_per_s:.5g} 1/s "

@@ -6,7 +6,8 @@ disk into OUT (complete, indexed, CRCs), and says how many messages per channel 
 kept, the time span, and where reading stopped. With --json prints one JSON object.
 
 Failure modes (exit 2): IN missing, empty, not MCAP, or without a single readable
-message; OUT exists (without --force), is IN itself, or cannot be created.
+message; OUT exists (without --force), is IN itself (by path or inode: never, even with
+--force), or cannot be created (`rig.outputs`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from rig.errors import UsageError
 from rig.logio import recover
+from rig.outputs import OutputPlan
 
 
 def add_parser(subparsers):
@@ -40,8 +42,7 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".mcap":
         raise UsageError(f"--out {out}: the recovered file must be an .mcap file")
-    if out.exists() and not args.force and not (Path(args.input).exists() and out.samefile(args.input)):
-        raise UsageError(f"--out {out}: already exists; choose another name or pass --force to replace it")
+    OutputPlan("recover", [args.input]).file(out, "--out", force=args.force)
     report = recover(args.input, out, overwrite=args.force)
     span = 0.0
     if report.first_log_time_ns is not None and report.last_log_time_ns is not None:

@@ -21,6 +21,7 @@ temporary name and renamed into place, so a failure leaves no partial CSV behind
 from __future__ import annotations
 
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -36,11 +37,13 @@ def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool =
 
 
 def write_csv(
-    mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False
+    mcap_path: str | Path, csv_path: str | Path | BinaryIO, *, overwrite: bool = False, whole: bool = False
 ) -> tuple[int, list[str]]:
-    """`export_csv`, returning (row count, the column names written)."""
-    csv_path = Path(csv_path)
-    if csv_path.exists() and not overwrite:
+    """`export_csv`, returning (row count, the column names written). ``csv_path`` may be
+    an open binary stream (standard output) instead of a path."""
+    if not hasattr(csv_path, "write"):
+        csv_path = Path(csv_path)
+    if isinstance(csv_path, Path) and csv_path.exists() and not overwrite:
         raise LogPathError(f"{csv_path}: already exists; refusing to overwrite it")
     topics = list_topics(mcap_path)
     if TELEMETRY_TOPIC not in topics and BALANCE_TOPIC in topics:
@@ -59,9 +62,14 @@ def write_csv(
     return int(table.shape[0]), names
 
 
-def _write_table(csv_path: Path, names: list[str], table: np.ndarray, fmt) -> None:
+def _write_table(csv_path: Path | BinaryIO, names: list[str], table: np.ndarray, fmt) -> None:
     """Write ``table`` under the header ``names``, replacing ``csv_path`` only when the
-    whole table is written; every error names ``csv_path``."""
+    whole table is written; every error names ``csv_path``. A stream is written directly."""
+    if not isinstance(csv_path, Path):
+        csv_path.write((",".join(names) + "\n").encode())
+        np.savetxt(csv_path, table, fmt=fmt, delimiter=",")
+        csv_path.flush()
+        return
     with replacing(csv_path) as stream:
         stream.write((",".join(names) + "\n").encode())
         np.savetxt(stream, table, fmt=fmt, delimiter=",")

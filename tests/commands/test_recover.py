@@ -53,7 +53,7 @@ def test_recover_refusals(truncated, tmp_path, capsys):
     assert main(["recover", str(truncated), "--out", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err and out.read_bytes() == b"old"
     assert main(["recover", str(truncated), "--out", str(truncated), "--force"]) == 2
-    assert "not the input itself" in capsys.readouterr().err
+    assert "that is an input of this command" in capsys.readouterr().err
     assert main(["recover", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "n.mcap")]) == 2
     assert "no such recording" in capsys.readouterr().err
     assert main(["recover", str(truncated), "--out", str(tmp_path / "n.csv")]) == 2

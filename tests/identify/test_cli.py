@@ -259,7 +259,7 @@ def test_out_refuses_to_update_a_file_that_is_not_a_results_file(coulomb_csv, tm
     other.write_text("rig:\n  port: /dev/ttyUSB0\n")
     assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(other)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"--out {other}: cannot update the existing file" in err and "--force" in err
+    assert err.count("\n") == 1 and f"--out {other}: exists and is not a results file of rig (rig: unknown key" in err and "--force" in err
     assert other.read_text() == "rig:\n  port: /dev/ttyUSB0\n"
 
 
