@@ -20,9 +20,17 @@ Formats:
 Failure modes, each a `DataError` naming the file: unreadable or empty file, missing
 columns (the message lists the columns found), values that are not numbers, NaN or
 infinite values (first row and column), time not strictly increasing (first place), too
-few samples, and (when an angle is required) no motion: the angle never moves more than
-a few encoder steps, or an angle span far above a turn (`MAX_SPAN_RAD`: degrees, not
-radians), or a drive-step MCAP log.
+few samples, time that is not seconds ("time looks like milliseconds": a median step
+outside 1 us to 50 ms), sampling so irregular that over a tenth of the intervals are off
+the median by more than half (`MAX_IRREGULAR_FRACTION`),
+more than `MAX_GAPS` gaps, and (when an angle is required) no motion: the angle never
+moves more than a few encoder steps, or an angle span far above a turn (`MAX_SPAN_RAD`:
+degrees, not radians), or a drive-step MCAP log.
+
+Gaps (`find_gaps`: samples missing for more than `GAP_FACTOR` median intervals and
+`MIN_GAP_S`) are not refused: the fit core (`rig.identify.fit.split_segments`) fits the
+motion on each side as its own segment with shared friction, and `describe_gaps` says so.
+A few dropped telemetry frames are shorter than a gap and are integrated through.
 """
 
 from __future__ import annotations
@@ -50,6 +58,101 @@ DRIVE_STEP_KIND = "drive_step"
 """The MCAP ``session`` kind of `rig record --drive-step` logs (rig.commands.record)."""
 
 OPTIONAL_COLUMNS = ("u", "x", "v")
+
+MIN_RATE_HZ = 20.0
+"""The slowest sampling that can follow a pendulum's swing (periods of 0.5 s and up)."""
+
+MAX_RATE_HZ = 1e6
+"""The fastest sampling taken to be in seconds (faster: the time is in another unit)."""
+
+GAP_FACTOR = 5.0
+MIN_GAP_S = 0.005
+"""An interval longer than GAP_FACTOR median intervals and MIN_GAP_S is a gap in the
+recording: samples are missing. Shorter ones (a few dropped telemetry frames) are
+integrated through; the integrator's step stays at most MIN_GAP_S there."""
+
+MAX_GAPS = 20
+"""More gaps than this: the recording is not one continuous record (refused)."""
+
+MAX_IRREGULAR_FRACTION = 0.1
+"""Refused when more than this fraction of the intervals (gaps aside) differ from the
+median by more than half of it: time stamps that jitter so are not a sampled signal."""
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Samples missing: ``length_s`` seconds without a sample after ``start_s`` (the time of
+    the sample before the gap, sample ``index``)."""
+
+    index: int
+    start_s: float
+    length_s: float
+
+    def text(self) -> str:
+        return f"a gap of {self.length_s:.3f} s at t = {self.start_s:.3f} s"
+
+
+def find_gaps(t: np.ndarray) -> list[Gap]:
+    """The gaps in the strictly increasing times ``t`` (see `GAP_FACTOR`)."""
+    if t.shape[0] < 3:
+        return []
+    dt = np.diff(t)
+    limit = max(GAP_FACTOR * float(np.median(dt)), MIN_GAP_S)
+    return [Gap(int(i), float(t[i]), float(dt[i])) for i in np.flatnonzero(dt > limit)]
+
+
+def describe_gaps(t: np.ndarray) -> str | None:
+    """One line on the gaps in ``t`` and how the fits handle them, or None without gaps."""
+    gaps = find_gaps(t)
+    if not gaps:
+        return None
+    first = "; ".join(g.text() for g in gaps[:3]) + (f" and {len(gaps) - 3} more" if len(gaps) > 3 else "")
+    pieces = "each side" if len(gaps) == 1 else "each piece"
+    return (
+        f"samples are missing ({first}): the free vibration on {pieces} is fitted as its own segment "
+        "with its own initial state and the friction shared, as multiple shooting does"
+    )
+
+
+def _check_sampling(name: str, t: np.ndarray) -> None:
+    """DataError for time that is not seconds, sampling too irregular, too many gaps."""
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    rate = 1.0 / step
+    if rate < MIN_RATE_HZ:
+        for unit, factor in (("milliseconds", 1e-3), ("microseconds", 1e-6)):
+            # In that unit: a plausible rate, and at least half a second of swinging.
+            if MIN_RATE_HZ <= rate / factor <= MAX_RATE_HZ and (t[-1] - t[0]) * factor >= 0.5:
+                raise DataError(
+                    f"{name}: time looks like {unit}: the median time step is {step:.4g} "
+                    f"({rate / factor:.4g} Hz if that is {unit}, {rate:.3g} Hz if seconds) and the record "
+                    f"lasts {t[-1] - t[0]:.4g}: give t in seconds (t * {factor:g})"
+                )
+        raise DataError(
+            f"{name}: sampled at {rate:.3g} Hz (median time step {step:.4g} s): too slow to follow a "
+            f"swing, at least {MIN_RATE_HZ:g} Hz is needed"
+        )
+    if rate > MAX_RATE_HZ:
+        raise DataError(
+            f"{name}: the median time step is {step:.3g}: {rate:.3g} Hz if seconds, which no encoder "
+            "logs: is t in minutes or hours? give t in seconds"
+        )
+    gaps = find_gaps(t)
+    if len(gaps) > MAX_GAPS:
+        raise DataError(
+            f"{name}: {len(gaps)} gaps in the time column (the first: {gaps[0].text()}): not one continuous "
+            "recording; cut out a continuous stretch"
+        )
+    regular = np.ones(dt.shape[0], dtype=bool)
+    regular[[g.index for g in gaps]] = False
+    off = (np.abs(dt - step) > 0.5 * step) & regular
+    if off.sum() > MAX_IRREGULAR_FRACTION * regular.sum():
+        i = int(np.argmax(off))
+        raise DataError(
+            f"{name}: irregular sampling: {100 * off.sum() / regular.sum():.0f}% of the time steps differ "
+            f"from the median {step:.4g} s by more than half (e.g. {dt[i]:.4g} s at t = {t[i]:.6g} s): "
+            "resample to a fixed rate first"
+        )
 
 
 def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
@@ -113,6 +216,7 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
             f"{name}: time is not strictly increasing at sample {i + 1} "
             f"(t = {float(t[i]):.9g} s then {float(t[i + 1]):.9g} s): merged or reordered log?"
         )
+    _check_sampling(name, t)
     if require_angle:
         alpha = arrays["alpha"]
         span = float(alpha.max() - alpha.min())

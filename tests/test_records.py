@@ -162,3 +162,88 @@ def test_a_byte_order_mark_is_not_part_of_the_first_column(tmp_path):
     path.write_text("t,alpha\n" + "\n".join(f"{ti},{ai}" for ti, ai in zip(t, a)) + "\n", encoding="utf-8-sig")
     assert path.read_bytes().startswith(b"\xef\xbb\xbft,alpha")
     np.testing.assert_allclose(load_record(path).t, t)
+
+
+# --- sampling: units, gaps, jitter (issue 10) --------------------------------------------
+
+
+def _decay(rate=1000.0, duration=10.0):
+    t = np.arange(int(duration * rate) + 1) / rate
+    return t, 0.8 * np.cos(5.4 * t) * np.exp(-0.05 * t)
+
+
+@pytest.mark.parametrize(
+    "scale, unit, rate",
+    [(1e3, "milliseconds", 1000), (1e6, "microseconds", 1000), (1e3, "milliseconds", 100), (1e6, "microseconds", 50)],
+)
+def test_time_that_cannot_be_seconds_is_refused_naming_its_unit(scale, unit, rate):
+    t, a = _decay(rate=rate)
+    with pytest.raises(DataError, match=rf"ms\.csv: time looks like {unit}: .*{rate:g} Hz if that is {unit}.*give t in seconds"):
+        check_record(Record(t * scale, a, source="ms.csv"))
+
+
+@pytest.mark.parametrize("rate, scale", [(1000, 1 / 3600), (500, 1 / 3600), (20000, 1 / 60)])
+def test_time_far_too_fast_for_seconds_is_refused(rate, scale):
+    t, a = _decay(rate=rate, duration=2.0)
+    with pytest.raises(DataError, match=r"h\.csv: the median time step is .*which no encoder logs: is t in minutes or hours"):
+        check_record(Record(t * scale, a, source="h.csv"))
+
+
+def test_sampling_too_slow_for_a_swing_is_refused():
+    t = np.arange(60) / 5.0  # 5 Hz in seconds: neither plausible nor milliseconds of a lab logger
+    with pytest.raises(DataError, match=r"sampled at 5 Hz .*too slow"):
+        check_record(Record(t, np.cos(t), source="slow.csv"))
+
+
+@pytest.mark.parametrize("rate", [20.0, 100.0, 1000.0, 10000.0, 500000.0])
+def test_plausible_rates_in_seconds_pass(rate):
+    t, a = _decay(rate=rate, duration=min(10.0, 2e5 / rate))
+    check_record(Record(t, a))
+
+
+def _without(t, a, *spans):
+    keep = np.ones(t.shape[0], dtype=bool)
+    for start, length in spans:
+        keep &= ~((t > start) & (t < start + length))
+    return t[keep], a[keep]
+
+
+def test_gaps_are_found_and_said_where():
+    from rig.records import describe_gaps, find_gaps
+
+    t, a = _without(*_decay(), (5.0, 1.0), (7.5, 0.25))
+    gaps = find_gaps(t)
+    assert [(g.start_s, round(g.length_s, 3)) for g in gaps] == [(5.0, 1.0), (7.5, 0.25)]
+    assert gaps[0].text() == "a gap of 1.000 s at t = 5.000 s"
+    note = describe_gaps(t)
+    assert note.startswith("samples are missing (a gap of 1.000 s at t = 5.000 s; a gap of 0.250 s at t = 7.500 s)")
+    assert "own segment" in note and "friction shared" in note
+    check_record(Record(t, a))  # gaps are handled, not refused
+    assert describe_gaps(_decay()[0]) is None
+
+
+def test_dropped_frames_are_not_gaps():
+    from rig.records import find_gaps
+
+    t, a = _decay()
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[[100, 2000, 2001, 2002, 7000]] = False  # one and three frames lost at 1 kHz
+    assert find_gaps(t[keep]) == []
+    check_record(Record(t[keep], a[keep]))
+
+
+def test_too_many_gaps_is_not_one_recording():
+    t, a = _decay()
+    t, a = _without(t, a, *[(0.3 + 0.4 * i, 0.05) for i in range(21)])
+    with pytest.raises(DataError, match=r"21 gaps in the time column \(the first: a gap of 0.05\d s at t = 0.300 s\)"):
+        check_record(Record(t, a, source="many.csv"))
+
+
+def test_jittering_time_stamps_are_refused_and_mild_jitter_passes():
+    rng = np.random.default_rng(0)
+    step = np.full(10000, 1e-3)
+    mild = np.concatenate([[0.0], np.cumsum(step * rng.uniform(0.8, 1.2, step.shape))])
+    check_record(Record(mild, np.cos(5.4 * mild)))
+    wild = np.concatenate([[0.0], np.cumsum(step * rng.uniform(0.1, 2.5, step.shape))])
+    with pytest.raises(DataError, match=r"irregular sampling: \d+% of the time steps differ from the median"):
+        check_record(Record(wild, np.cos(5.4 * wild), source="jitter.csv"))

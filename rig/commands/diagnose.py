@@ -111,6 +111,8 @@ def run(args) -> int:
     print(f"{diagnosis.source}: start model {diagnosis.start_model}, sigma {diagnosis.start_fit.sigma:.4g} rad")
     if diagnosis.window is not None:
         print(f"  free vibration {diagnosis.window.start_s:.3f} s to {diagnosis.window.end_s:.3f} s")
+    for note in diagnosis.notes:
+        print(f"  note: {note}")
     for i, step in enumerate(diagnosis.steps, start=1):
         ambiguous = f" (ambiguous with {', '.join(step.ambiguous_with)})" if step.ambiguous_with else ""
         print(

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -212,28 +213,77 @@ def _identify_all(args, options, progress):
     if len(files) == 1:
         ident, _plots = _identify_one(files[0], options, progress)
         return [ident.to_json()], [format_identification(ident)], ident
-    # Several files: a process pool; the first error (in file order) is raised.
-    from concurrent.futures import ProcessPoolExecutor
-
-    workers = max(1, min(len(files), os.cpu_count() or 1))
-    results = [None] * len(files)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_worker, f, options): i for i, f in enumerate(files)}
-        done = 0
-        from concurrent.futures import as_completed
-
-        for future in as_completed(futures):
-            i = futures[future]
-            try:
-                results[i] = future.result()
-            except BaseException as exc:  # re-raised in file order below
-                results[i] = exc
-            done += 1
-            progress(f"{done}/{len(files)} recordings identified")
+    # Several files: worker processes; the first error (in file order) is raised.
+    results = _in_workers(files, options, progress)
     for item in results:
         if isinstance(item, BaseException):
             raise item
     return [r[0] for r in results], [r[1] for r in results], None
+
+
+def _os_threads() -> int:
+    """Threads this process runs as the OS counts them (Python's and native, e.g. BLAS)."""
+    try:
+        with open("/proc/self/status") as status:
+            return next(int(line.split()[1]) for line in status if line.startswith("Threads:"))
+    except (OSError, StopIteration, ValueError):
+        return 2  # unknown: assume others
+
+
+def _start_context():
+    """How to start the workers: fork while this process runs one thread (as `rig.cli`
+    does, OpenBLAS on one thread: no other thread can hold a lock the child would inherit,
+    and Python 3.12 has nothing to warn about), else from a clean single-threaded server
+    (forkserver, 3.14's default; slower to start: three 10 s records took 4.1 s instead of
+    3.4 s, medians of 4 runs at load 6), else spawn."""
+    from multiprocessing import get_all_start_methods, get_context
+
+    methods = get_all_start_methods()
+    if "fork" in methods and _os_threads() == 1:
+        return get_context("fork")
+    if "forkserver" in methods:
+        context = get_context("forkserver")
+        context.set_forkserver_preload(["rig.commands.identify", "rig.identify.models", "rig.records"])
+        return context
+    return get_context("spawn")  # pragma: no cover - not POSIX
+
+
+def _quiet_worker() -> None:
+    """Ctrl-C is the parent's to handle (it ends the workers); SIGTERM kills a worker."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _in_workers(files, options, progress) -> list:
+    """`_worker` on each file in worker processes: its result or its exception, in file
+    order. Any way out but the end (an error here, Ctrl-C, SIGTERM) terminates the workers
+    at once: a Ctrl-C ends the command within a fraction of a second, not after the fits."""
+    count = max(1, min(len(files), os.cpu_count() or 1))
+    workers = _start_context().Pool(count, initializer=_quiet_worker)
+    finished = False
+    try:
+        pending = [workers.apply_async(_worker, (f, options)) for f in files]
+        done = 0
+        while done < len(pending):
+            pending[next(i for i, p in enumerate(pending) if not p.ready())].wait(0.1)
+            now = sum(p.ready() for p in pending)
+            if now != done:
+                done = now
+                progress(f"{done}/{len(files)} recordings identified")
+        results = []
+        for item in pending:
+            try:
+                results.append(item.get())
+            except Exception as exc:  # noqa: BLE001 - re-raised in file order by the caller
+                results.append(exc)
+        finished = True
+        return results
+    finally:
+        if finished:
+            workers.close()
+        else:
+            workers.terminate()
+        workers.join()
 
 
 def _plan_outputs(args):
@@ -320,6 +370,7 @@ def format_identification(ident) -> str:
         info = ident.window_info[i]
         how = f"; start: {info.start_reason}; end: {info.end_reason}" if info is not None else " (given)"
         lines.append(f"{source}: window {t0:.3f} to {t1:.3f} s{how}")
+    lines.extend(f"  note: {note}" for note in ident.notes)
     fixed = "from --length" if ident.length_m is not None else "fitted"
     lines.append(f"  k = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
     alpha0, omega0 = ident.initial_conditions

@@ -34,6 +34,7 @@ import pickle
 import signal
 import sys
 import traceback
+import warnings
 from multiprocessing import get_all_start_methods, get_context
 from multiprocessing.connection import wait
 from typing import Any, Callable, Iterator, Sequence
@@ -216,7 +217,16 @@ class Workers:
                     process = context.Process(
                         target=_serve, args=(theirs, os.getpid(), old_mask, inherited), daemon=True
                     )
-                    process.start()
+                    # Python 3.12 warns on fork() in a process with other threads, as a lock one
+                    # of them holds stays held in the child. A worker takes none: it runs only
+                    # _serve (NumPy and the compiled plant on the data it was forked with; no
+                    # logging, printing or rig link), stdio is flushed above, CPython holds the
+                    # import lock across the fork, glibc resets malloc's locks and OpenBLAS its
+                    # thread pool in the child (pthread_atfork). The CLI forks with one thread
+                    # anyway; others appear in library use and tests (a pty simulator, BLAS).
+                    with warnings.catch_warnings():
+                        warnings.filterwarnings("ignore", r".*use of fork\(\) may lead to deadlocks", DeprecationWarning)
+                        process.start()
                     theirs.close()
                     self._workers.append((process, mine))
             finally:

@@ -193,6 +193,7 @@ def write_report(d: Diagnosis, directory: str | Path) -> Path:
             f"Free vibration used: {d.window.start_s:.3f} s to {d.window.end_s:.3f} s "
             f"({d.window.start_reason}; end: {d.window.end_reason})."
         )
+    lines += [f"Note: {note}." for note in d.notes]
     lines += [
         f"Noise floor (white part of the residual): {d.noise_floor:.3g} rad.",
         "",

@@ -93,7 +93,7 @@ from rig.diagnose.where import Where, analyse, noise_floor_estimate
 from rig.errors import RigError, UsageError
 from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, smoothed_derivatives, substeps_for
 from rig.identify.window import Window, find_window
-from rig.records import Record
+from rig.records import Record, describe_gaps
 
 START_MODELS: dict[str, tuple[str, ...]] = {
     "linear": ("viscous",),
@@ -225,6 +225,8 @@ class Diagnosis:
     stop_reason: str
     last_ranking: list[CandidateFit]
     elapsed_s: float
+    notes: list[str] = field(default_factory=list)
+    """What the reader should know about the data (gaps: `rig.records.describe_gaps`)."""
 
     @property
     def final_terms(self) -> list[str]:
@@ -236,7 +238,7 @@ class Diagnosis:
 
     def to_json(self, report: str | None = None) -> dict:
         """The object `rig diagnose --json` prints (see issue 6)."""
-        return {
+        out = {
             "start_model": self.start_model,
             "sigma_start": self.start_fit.sigma,
             "steps": [s.to_json() for s in self.steps],
@@ -244,6 +246,9 @@ class Diagnosis:
             "sigma_final": self.final_fit.sigma,
             "report": report,
         }
+        if self.notes:
+            out["notes"] = list(self.notes)
+        return out
 
 
 def _finite(value: float) -> float | None:
@@ -293,6 +298,9 @@ def diagnose(
     if find_release:
         record, window = _window(record)
     t, alpha = record.t, record.alpha
+    note = describe_gaps(t)
+    if note:
+        say(f"note: {note}")
     segment_s = SEGMENT_S if t[-1] - t[0] > SEGMENT_OVER_S else None
     _theta, omega, _acc = smoothed_derivatives(t, alpha)
     speed = float(np.max(np.abs(omega)))
@@ -328,6 +336,7 @@ def diagnose(
         stop_reason=stop_reason,
         last_ranking=ranking,
         elapsed_s=time.perf_counter() - started,
+        notes=[note] if note else [],
     )
 
 
@@ -468,14 +477,16 @@ def _combined(pieces: list[tuple[FitResult | None, str]]) -> tuple[FitResult | N
     given them all. It keeps the lowest cost (the first of equal ones) and fails only if
     that one diverged; a diverged start (its own fit failed) never has the lowest cost
     when another did not diverge, so: the cheapest of those that did not fail, else the
-    first failure. The fit is the same to the last bit; only its start count is set."""
+    first failure. The fit is the same to the last bit; only its start count and the
+    integration steps (those of every start) are set."""
     best = None
     for fit, _failure in pieces:
         if fit is not None and (best is None or fit.cost < best.cost):
             best = fit
     if best is None:
         return pieces[0]
-    return dataclasses.replace(best, starts=len(pieces)), ""
+    steps = sum(fit.integration_steps for fit, _failure in pieces if fit is not None)
+    return dataclasses.replace(best, starts=len(pieces), integration_steps=steps), ""
 
 
 def _guess(c: catalogue.Candidate, start) -> bool:

@@ -15,6 +15,7 @@ instead, as if every command arrived just before the sample that reports it, mad
 samples at 1 kHz, so one sample of timing error is visible.
 
 Failure modes: `DataError` naming the recording when the columns u or x are missing,
+when samples are missing (a gap: the commands then are unknown),
 when the commanded velocity never changes (nothing to identify a lag from), or when the
 fitted a is not positive (is u in m/s and x in m?).
 """
@@ -28,7 +29,7 @@ import numpy as np
 
 from rig import plant
 from rig.errors import DataError
-from rig.records import Record
+from rig.records import Record, find_gaps
 
 
 @dataclass
@@ -80,7 +81,7 @@ def _with_switches(t: np.ndarray, u: np.ndarray, switch_offset: float) -> tuple[
 
 def fit_drive(record: Record) -> DriveFit:
     """Fit the drive constant a of eq. (1) to ``record`` (needs columns t, u, x)."""
-    from rig.identify.fit import levenberg_marquardt, smoothed_derivatives
+    from rig.identify.fit import levenberg_marquardt, smoothed_derivatives, substeps_for
 
     missing = [c for c in ("u", "x") if getattr(record, c) is None]
     if missing:
@@ -88,7 +89,13 @@ def fit_drive(record: Record) -> DriveFit:
     t, u, x = record.t, record.u, record.x
     if np.ptp(u) == 0.0:
         raise DataError(f"{record.source}: the commanded velocity u never changes: no step to identify the drive from")
-    substeps = max(1, int(math.ceil(float(np.max(np.diff(t))) / 1e-3 - 1e-9)))
+    gaps = find_gaps(t)
+    if gaps:
+        raise DataError(
+            f"{record.source}: samples are missing from the drive data ({gaps[0].text()}): the commands in effect "
+            "then are unknown; record the drive steps again"
+        )
+    substeps = substeps_for(t)
     base = plant.PlantParameters(stiffness_per_s2=1.0).vector()
     _xs, v_s, acc_s = smoothed_derivatives(t, x, window_s=max(5 * float(np.median(np.diff(t))), 0.01))
     lag = u - v_s

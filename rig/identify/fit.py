@@ -37,9 +37,15 @@ Standard errors come from the Jacobian at the solution, cov = s^2 (J^T J)^-1, in
 sqrt(n / n_effective) for correlated residuals (`effective_sample_size`). They are flagged
 unreliable at a bound, when J^T J is near singular, or when larger than the value itself.
 
+Work is bounded (issue 10): the integrator's typical step is `MAX_STEP_S` whatever the
+sample intervals, gaps cut the record into segments (`split_segments`), no segment's
+simulation exceeds `MAX_SEGMENT_STEPS`, a simulation over `MAX_SIMULATION_STEPS` is
+refused up front, and a fit stops after `MAX_FIT_STEPS` integration steps with a note.
+
 Failure modes: `UsageError` for unknown term names, mismatched arrays, too few samples per
-segment, or a start outside the bounds that cannot be clipped; `ModelError` when the
-simulation diverges (non-finite residuals from every start).
+segment, or a start outside the bounds that cannot be clipped; `DataError` when gaps leave
+nothing continuous or a simulation would be too long; `ModelError` when the simulation
+diverges (non-finite residuals from every start).
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from rig import plant
-from rig.errors import ModelError, UsageError
+from rig.errors import DataError, ModelError, UsageError
 from rig.identify.signal import chi2_survival, savgol
 
 TERMS: dict[str, int] = {
@@ -106,7 +112,22 @@ _TYPICAL = {
 }
 _FD_RELATIVE_STEP = 1e-7
 MAX_STEP_S = 1e-3
-"""The longest integration step used, s (sample intervals are split into substeps)."""
+"""The longest typical integration step, s (sample intervals are split into substeps)."""
+
+MAX_SEGMENT_STEPS = 200_000
+"""The most integration steps in one segment's simulation (200 s at 1 kHz): a longer
+stretch is cut into more segments, so that no single compiled call runs long enough to
+delay Ctrl-C (0.11 us a step, 22 ms a call; a Jacobian's batch is 3 + terms calls)."""
+
+MAX_SIMULATION_STEPS = 20_000_000
+"""The most integration steps one simulation of a whole fit may take (over 5 h at 1 kHz);
+more is refused before fitting (`DataError`): cut the window with --start/--end."""
+
+MAX_FIT_STEPS = 1_000_000_000
+"""The integration steps one fit may spend, all starts together (about 2 minutes of one
+core at 0.11 us a step, README "The plant model"; the real recordings' fits take 1-15
+million). When they are spent the fit stops where it is
+and says so in its notes (`FitResult.success` False)."""
 
 
 @dataclass
@@ -157,6 +178,8 @@ class FitResult:
     message: str
     starts: int = 1
     notes: list[str] = field(default_factory=list)
+    integration_steps: int = 0
+    """Integration steps the fit spent, all starts together (bounded by its ``max_steps``)."""
 
 
 def _check_terms(free_terms: Sequence[str]) -> tuple[str, ...]:
@@ -197,15 +220,40 @@ def _pieces(t, alpha) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def split_segments(t: np.ndarray, segment_s: float | None, min_samples: int = 20) -> list[slice]:
-    """Slices cutting ``t`` into consecutive segments of about ``segment_s`` seconds.
+    """Slices cutting ``t`` into consecutive segments of about ``segment_s`` seconds, and
+    at every gap (`rig.records.find_gaps`: samples missing), so no segment spans one.
 
-    The last segment absorbs a remainder shorter than half a segment. None: one segment.
+    Between gaps the last segment absorbs a remainder shorter than half a segment. None:
+    one segment between gaps. A piece between gaps shorter than ``min_samples`` is left
+    out; `DataError` when no piece is long enough.
     """
+    from rig.records import find_gaps
+
     n = t.shape[0]
+    if segment_s is not None and not segment_s > 0:
+        raise UsageError(f"segment length must be positive, got {segment_s!r} s")
+    edges = [0, *[g.index + 1 for g in find_gaps(t)], n]
+    slices = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b - a < min_samples and len(edges) > 2:
+            continue
+        slices.extend(slice(a + s.start, a + s.stop) for s in _split_run(t[a:b], segment_s, min_samples))
+    if not slices:
+        raise DataError(
+            f"gaps cut the record ({t[0]:.6g} to {t[-1]:.6g} s) into pieces of fewer than {min_samples} samples: "
+            "nothing continuous to fit"
+        )
+    return slices
+
+
+def _split_run(t: np.ndarray, segment_s: float | None, min_samples: int) -> list[slice]:
+    n = t.shape[0]
+    steps = n * substeps_for(t)
+    if steps > MAX_SEGMENT_STEPS:  # see MAX_SEGMENT_STEPS; a remainder may make one 1.5 segments long
+        longest = (t[-1] - t[0]) * MAX_SEGMENT_STEPS / steps / 1.5
+        segment_s = longest if segment_s is None else min(segment_s, longest)
     if segment_s is None or t[-1] - t[0] <= 1.5 * segment_s:
         return [slice(0, n)]
-    if not segment_s > 0:
-        raise UsageError(f"segment length must be positive, got {segment_s!r} s")
     count = max(1, int(round((t[-1] - t[0]) / segment_s)))
     edges = np.searchsorted(t, t[0] + segment_s * np.arange(1, count))
     bounds = [0, *[int(e) for e in edges], n]
@@ -214,8 +262,10 @@ def split_segments(t: np.ndarray, segment_s: float | None, min_samples: int = 20
 
 
 def substeps_for(t: np.ndarray) -> int:
-    """Integration substeps per sample interval so that each step is <= MAX_STEP_S."""
-    dt = float(np.max(np.diff(t))) if t.shape[0] > 1 else MAX_STEP_S
+    """Integration substeps per sample interval so that the typical (median) step is <=
+    MAX_STEP_S. Across a longer interval (a few dropped samples, shorter than a gap:
+    `rig.records.GAP_FACTOR`) the step is longer, at most `rig.records.MIN_GAP_S`."""
+    dt = float(np.median(np.diff(t))) if t.shape[0] > 1 else MAX_STEP_S
     return max(1, int(math.ceil(dt / MAX_STEP_S - 1e-9)))
 
 
@@ -362,6 +412,8 @@ class _Problem:
         self.sizes = [s[0].shape[0] for s in segments]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)])
         self.measured = np.concatenate([s[1] for s in segments])
+        self.steps_per_simulation = int(sum(n * k for n, k in zip(self.sizes, substeps)))
+        self.steps_spent = 0
 
     def vector(self, x):
         p = self.base.copy()
@@ -369,6 +421,7 @@ class _Problem:
         return p
 
     def simulate(self, x):
+        self.steps_spent += self.steps_per_simulation
         p = self.vector(x)
         out = np.empty(self.offsets[-1])
         for i, (t, _a) in enumerate(self.segments):
@@ -390,6 +443,7 @@ class _Problem:
         return h
 
     def jacobian(self, x, upper):
+        self.steps_spent += (3 + self.n_terms) * self.steps_per_simulation
         h = self.steps(x, upper)
         n_cols = x.shape[0]
         J = np.zeros((self.offsets[-1], n_cols))
@@ -425,15 +479,19 @@ class _Solution:
     diverged: bool
 
 
-def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, tolerance=1e-8) -> _Solution:
+def levenberg_marquardt(
+    residuals, jacobian, x0, lower, upper, *, max_nfev=200, tolerance=1e-8, spent=None
+) -> _Solution:
     """Minimise 0.5 |residuals(x)|^2 within [lower, upper] by Levenberg-Marquardt.
 
     Marquardt's diagonal scaling; a step that leaves the box is projected back onto it,
     and a variable at a bound whose gradient points out of the box is held there for that
     step (a projected, active-set variant). Stops when the relative decrease of the cost
     and the scaled step both fall below ``tolerance``, or after ``max_nfev`` residual
-    evaluations. The system is solved by normal equations: the unknowns are few (terms
-    plus two per segment), the samples many.
+    evaluations, or when ``spent()`` (optional) says the caller's budget is spent
+    (message "gave up: ..."). The system is solved by normal equations: the unknowns are
+    few (terms plus two per segment), the samples many. Every pass evaluates the
+    residuals once, so the loop ends within ``max_nfev`` passes plus 40 refused solves.
     """
     x = np.array(x0, dtype=np.float64)
     r = residuals(x)
@@ -441,7 +499,11 @@ def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, 
     J = jacobian(x)
     nfev, lam = 1, 1e-3
     message, success = "the evaluation budget ran out", False
+    singular = 0
     while nfev < max_nfev:
+        if spent is not None and spent():
+            message = spent()
+            break
         g = J.T @ r
         A = J.T @ J
         d = np.maximum(np.diag(A), 1e-30 * max(1.0, float(np.max(np.diag(A)))))
@@ -453,6 +515,10 @@ def levenberg_marquardt(residuals, jacobian, x0, lower, upper, *, max_nfev=200, 
         try:
             step[free] = -np.linalg.solve(Af, g[free])
         except np.linalg.LinAlgError:
+            singular += 1
+            if singular > 40:
+                message = "gave up: the normal equations stay singular"
+                break
             lam *= 10.0
             continue
         x_new = np.clip(x + step, lower, upper)
@@ -490,6 +556,7 @@ def fit_output_error(
     guess: bool = True,
     bounds: Mapping[str, tuple[float, float]] | None = None,
     max_nfev: int = 200,
+    max_steps: int = MAX_FIT_STEPS,
 ) -> FitResult:
     """Fit ``free_terms`` and every segment's initial state to measured angles.
 
@@ -501,6 +568,8 @@ def fit_output_error(
     added unless ``guess`` is False; the lowest cost wins. segment_s: cut each piece into
     segments of this length (multiple shooting). initial_states: starting (theta0, omega0)
     per segment (default: smoothed derivatives). bounds: overrides of `BOUNDS`.
+    max_nfev: residual evaluations per start. max_steps: integration steps for the whole
+    fit (`MAX_FIT_STEPS`); a fit that spends them stops and says so in its notes.
     """
     terms = _check_terms(free_terms)
     base = _base_vector(fixed, terms)
@@ -548,13 +617,26 @@ def fit_output_error(
     lower = np.array([all_bounds[n][0] for n in terms] + [-np.inf] * (2 * len(segments)))
     upper = np.array([all_bounds[n][1] for n in terms] + [np.inf] * (2 * len(segments)))
     problem = _Problem(segments, terms, base, substeps)
+    if problem.steps_per_simulation > MAX_SIMULATION_STEPS:
+        raise DataError(
+            f"{sum(problem.sizes)} samples at {max(substeps)} integration steps each take "
+            f"{problem.steps_per_simulation:.3g} steps per simulation (at most {MAX_SIMULATION_STEPS:.3g}): "
+            "too long to fit; cut a shorter window with --start/--end"
+        )
     state_vector = np.array(states, dtype=np.float64).ravel()
+
+    def spent() -> str | None:
+        if problem.steps_spent < max_steps:
+            return None
+        return f"gave up: the budget of {max_steps:.3g} integration steps is spent"
 
     best = None
     for start in starts:
+        if best is not None and spent():
+            break
         x0 = np.clip(np.concatenate([start, state_vector]), lower, upper)
         solution = levenberg_marquardt(
-            problem.residuals, lambda x: problem.jacobian(x, upper), x0, lower, upper, max_nfev=max_nfev
+            problem.residuals, lambda x: problem.jacobian(x, upper), x0, lower, upper, max_nfev=max_nfev, spent=spent
         )
         if best is None or solution.cost < best.cost:
             best = solution
@@ -565,6 +647,7 @@ def fit_output_error(
 
 def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitResult:
     x = solution.x
+    spent = problem.steps_spent  # the solver's: the curve below is a copy of one it computed
     simulated = problem.simulate(x)
     residuals = problem.measured - simulated
     n = residuals.shape[0]
@@ -587,6 +670,8 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
     cov = cov * (residuals @ residuals) / dof * (n / n_eff)
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     singular = not condition < 1e12
+    if not solution.success:
+        notes.append(f"the fit stopped before it converged ({solution.message}, after {solution.nfev} evaluations)")
     if singular:
         notes.append(f"the Jacobian is near singular (condition {condition:.3g}): terms are not separable here")
     values, stderr, reliable = {}, {}, {}
@@ -641,6 +726,7 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
         message=str(solution.message),
         starts=n_starts,
         notes=notes,
+        integration_steps=int(spent),
     )
 
 

@@ -33,7 +33,7 @@ from rig import plant
 from rig.errors import DataError, UsageError
 from rig.identify.fit import BOUNDS, FitResult, fit_output_error
 from rig.identify.window import Window, find_window
-from rig.records import MIN_SAMPLES, Record
+from rig.records import MIN_SAMPLES, Record, describe_gaps
 
 MODELS: dict[str, tuple[str, ...]] = {
     "linear": ("viscous",),
@@ -120,6 +120,8 @@ class Identification:
     full: list[Record]
     window_info: list[Window | None]
     elapsed_s: float
+    notes: list[str] = field(default_factory=list)
+    """What the reader should know about the data (gaps: `rig.records.describe_gaps`)."""
 
     @property
     def window(self) -> tuple[float, float]:
@@ -149,6 +151,8 @@ class Identification:
             "initial_conditions": {"alpha0": alpha0, "omega0": omega0},
             "models": {name: m.to_json() for name, m in self.models.items()},
         }
+        if self.notes:
+            out["notes"] = list(self.notes)
         if len(self.sources) > 1:
             out["windows"] = [list(w) for w in self.windows]
             out["initial_conditions_per_source"] = [
@@ -329,9 +333,28 @@ def identify_record(
         full=[record],
         window_info=[info],
         elapsed_s=time.perf_counter() - started,
+        notes=_gap_notes([cut]) if method == "default" else _paper_gap_notes(cut),
     )
     check_fit(ident)
     return ident
+
+
+def _paper_gap_notes(cut: Record) -> list[str]:
+    from rig.records import find_gaps
+
+    gaps = find_gaps(cut.t)
+    if not gaps:
+        return []
+    return [f"samples are missing ({gaps[0].text()}{' and more' if len(gaps) > 1 else ''}): the paper's procedure integrates through"]
+
+
+def _gap_notes(cuts: Sequence[Record]) -> list[str]:
+    notes = []
+    for cut in cuts:
+        note = describe_gaps(cut.t)
+        if note:
+            notes.append(f"{cut.source}: {note}" if len(cuts) > 1 else note)
+    return notes
 
 
 def identify_joint(
@@ -379,6 +402,7 @@ def identify_joint(
         full=list(records),
         window_info=infos,
         elapsed_s=time.perf_counter() - started,
+        notes=_gap_notes(cuts),
     )
     check_fit(ident)
     return ident

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from rig.cli import main
@@ -120,3 +122,30 @@ def test_bad_jobs_is_a_usage_error(coulomb_csv, capsys, jobs):
     assert main(["diagnose", str(coulomb_csv), "--jobs", jobs]) == 2
     err = capsys.readouterr().err
     assert "jobs" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("spans", [[(2.5, 1.0)], [(2.0, 0.5), (4.0, 0.4)]])
+def test_a_recording_with_gaps_is_diagnosed_in_segments_and_says_so(spans, tmp_path, capsys):
+    record = hidden_effect_record(
+        with_effects(base_plant(0.5), "coulomb"), rate_hz=250, duration_s=6, theta0_rad=0.9, noise_rad=3e-4, seed=40
+    )
+    keep = np.ones(record.t.shape[0], dtype=bool)
+    for start, length in spans:
+        keep &= ~((record.t > start) & (record.t < start + length))
+    path = tmp_path / "gap.csv"
+    record_to_csv(dataclasses.replace(record, t=record.t[keep], alpha=record.alpha[keep]), path)
+    assert main(["diagnose", str(path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [s["effect"] for s in result["steps"]] == ["coulomb"]
+    assert result["notes"][0].startswith(f"samples are missing (a gap of {spans[0][1]:.3f} s at t = {spans[0][0]:.3f} s")
+    assert main(["diagnose", str(path)]) == 0
+    assert "  note: samples are missing (a gap of" in capsys.readouterr().out
+
+
+def test_time_in_milliseconds_is_refused_before_any_fit(tmp_path, capsys):
+    record = hidden_effect_record(with_effects(base_plant(0.5), "coulomb"), rate_hz=1000, duration_s=10, seed=3)
+    path = tmp_path / "ms.csv"
+    record_to_csv(dataclasses.replace(record, t=record.t * 1000), path)
+    assert main(["diagnose", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "time looks like milliseconds" in err

@@ -2,6 +2,7 @@
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -293,3 +294,53 @@ def test_help_states_the_models_default_and_the_out_rule(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: linear,coulomb,cubic)" in text
     assert "a drive constant identified earlier is kept" in text and "--force replaces the file outright" in text
+
+
+# --- irregular sampling (issue 10): gaps handled and said, other units refused ---------------
+
+
+def _gapped(tmp_path, spans, name="gap.csv"):
+    record = make_record(TRUTH, duration_s=10.0, rate_hz=500.0, theta0=1.0, seed=21)
+    keep = np.ones(record.t.shape[0], dtype=bool)
+    for start, length in spans:
+        keep &= ~((record.t > start) & (record.t < start + length))
+    path = tmp_path / name
+    np.savetxt(path, np.column_stack([record.t[keep], record.alpha[keep]]), delimiter=",", header="t,alpha", comments="", fmt="%.9g")
+    return str(path)
+
+
+@pytest.mark.parametrize("spans", [[(5.0, 1.0)], [(5.0, 3.0)], [(2.0, 1.0), (6.0, 0.5)]])
+def test_a_gap_is_said_and_the_fit_is_as_good(spans, tmp_path, capsys):
+    path = _gapped(tmp_path, spans)
+    out = run_json(capsys, path, "--length", "0.5", "--models", "coulomb")
+    assert out["notes"][0].startswith(f"samples are missing (a gap of {spans[0][1]:.3f} s at t = {spans[0][0]:.3f} s")
+    coulomb = out["models"]["coulomb"]
+    assert coulomb["params"]["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
+    assert main(["identify", path, "--length", "0.5", "--models", "coulomb"]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[1].startswith("  note: samples are missing (a gap of")
+
+
+@pytest.mark.parametrize(
+    "scale, unit", [(1e3, "milliseconds"), (1e6, "microseconds")]
+)
+def test_time_in_another_unit_is_refused_at_once(scale, unit, tmp_path, capsys):
+    record = make_record(TRUTH, duration_s=10.0, rate_hz=1000.0, theta0=1.0, seed=22)
+    path = tmp_path / "ms.csv"
+    np.savetxt(path, np.column_stack([record.t * scale, record.alpha]), delimiter=",", header="t,alpha", comments="", fmt="%.12g")
+    started = time.monotonic()
+    assert main(["identify", str(path)]) == 2
+    assert time.monotonic() - started < 30  # refused before any fit (it used to run 166 s)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"time looks like {unit}" in err and "give t in seconds" in err
+
+
+def test_drive_data_with_a_gap_is_refused(tmp_path, capsys):
+    t = np.concatenate([np.arange(0, 1.0, 2e-3), np.arange(1.5, 2.0, 2e-3)])
+    u = np.where(t < 0.5, 0.2, 0.0)
+    x = np.cumsum(u) * 2e-3
+    drive = tmp_path / "steps.csv"
+    np.savetxt(drive, np.column_stack([t, u, x]), delimiter=",", header="t,u,x", comments="")
+    assert main(["identify", "--drive", str(drive)]) == 2
+    err = capsys.readouterr().err
+    assert "samples are missing from the drive data (a gap of 0.50" in err and "t = 0.998 s" in err
