@@ -9,8 +9,9 @@ Exit status: 0 when recorded; 130/143 after Ctrl-C/SIGTERM (the recording ends
 "interrupted", the file is finished and the cart unclamped; a second Ctrl-C aborts at
 once); 1 when the rig is lost (the file so far is finished and valid), no release came
 within ``release_timeout_s`` (no file left behind) or a fault cannot be cleared; 2 for
-bad input: an existing output without --force, an output that is not ``.mcap``, cannot be
-created, or a bad --duration, all refused before anything is clamped.
+bad input: an output that is a config read, exists without --force, is not ``.mcap`` or
+cannot be created (`rig.outputs`), or a bad --duration, all refused before anything is
+clamped.
 """
 
 from __future__ import annotations
@@ -25,8 +26,7 @@ from rig import config as configuration
 from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
-from rig.errors import LogPathError, UsageError
-from rig.logio.writer import path_error
+from rig.errors import UsageError
 from rig.record.config import RecordConfig
 
 
@@ -61,7 +61,7 @@ def run(args) -> int:
     kind = DRIVE_STEP if args.drive_step else FREE_VIBRATION
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration!r}")
-    out = _output_path(args.out, record_config, kind, args.force)
+    out = _output_path(args, record_config, kind)
     rig_config_path = args.config or configuration.find_config("rig")
     sim_config_path = args.sim_config or configuration.find_config("sim")
     record_config_path = args.record_config or configuration.find_config("record")
@@ -104,25 +104,21 @@ def run(args) -> int:
     return 0
 
 
-def _output_path(given: str | None, config: RecordConfig, kind: str, force: bool) -> Path:
-    if given is None:
+def _output_path(args, config: RecordConfig, kind: str) -> Path:
+    """The output, checked by `rig.outputs` (never a config read, an existing file only
+    with --force, a missing folder created and said) before anything is clamped."""
+    from rig.outputs import OutputPlan
+
+    if args.out is None:
         stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
-        out = Path(config.out_dir) / f"{kind.replace('_', '-')}-{stamp}.mcap"
+        out, option = Path(config.out_dir) / f"{kind.replace('_', '-')}-{stamp}.mcap", "the recording"
     else:
-        out = Path(given)
-    if out.suffix.lower() != ".mcap":
-        raise UsageError(f"--out {out}: the recording must be an .mcap file (export CSV with `rig export`)")
-    if out.is_dir():
-        raise UsageError(f"--out {out}: is a directory; give a file name ending in .mcap")
-    if out.exists() and not force:
-        raise UsageError(f"--out {out}: already exists; choose another name or pass --force to replace it")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise LogPathError(f"{out}: cannot create it: {out.parent} (or a part of it) is a file, not a directory") from None
-    except OSError as exc:
-        raise path_error(out, exc) from None
-    return out
+        out, option = Path(args.out), "--out"
+    if out.suffix.lower() != ".mcap" and not out.is_dir():
+        raise UsageError(f"{option} {out}: the recording must be an .mcap file (export CSV with `rig export`)")
+    named = [(args.record_config, "record"), (args.config, "rig"), (args.sim_config, "sim")]
+    inputs = [given or configuration.find_config(name) for given, name in named]
+    return OutputPlan("record", inputs).file(out, option, force=args.force).path
 
 
 def _print_summary(s: dict) -> None:

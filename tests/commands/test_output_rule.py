@@ -177,3 +177,21 @@ def test_demo_checks_its_options_and_folder_before_starting(lab, capsys):
     assert main(["demo", "--out-dir", "d"]) == 2
     assert "holds results.yaml already" in capsys.readouterr().err
     assert (lab / "d" / "results.yaml").read_text() == "mine\n"
+
+
+def test_record_never_writes_a_config_it_reads_and_makes_its_folder(lab, capsys):
+    sim = lab / "sim.mcap"  # a config named like a recording, to reach the input check
+    sim.write_text("seed: 3\n")
+    os.symlink(sim, lab / "link.mcap")
+    settings = lab / "rec.mcap"
+    settings.write_text("release_timeout_s: 5\n")
+    for argv in (["--sim-config", "sim.mcap", "--out", "link.mcap", "--force"], ["--record-config", "rec.mcap", "--out", "./rec.mcap"]):
+        assert main(["record", "--sim", *argv]) == 2
+        assert REFUSED in capsys.readouterr().err
+    assert sim.read_text() == "seed: 3\n" and settings.read_text() == "release_timeout_s: 5\n"
+    (lab / "taken.mcap").write_bytes(b"mine")
+    assert main(["record", "--sim", "--duration", "0.5", "--out", "taken.mcap"]) == 2
+    assert "already exists; give another name, or --force to replace it" in capsys.readouterr().err
+    assert main(["record", "--sim", "--duration", "0.5", "--out", "new/run/free.mcap", "--json"]) == 0
+    assert "rig record: created the folder new\n" in capsys.readouterr().err
+    assert (lab / "new" / "run" / "free.mcap").stat().st_size > 0

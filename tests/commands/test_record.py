@@ -145,7 +145,7 @@ def test_existing_output_is_refused_without_force(tmp_path, capsys, clamp_calls)
 
 @pytest.mark.parametrize(
     "name, match",
-    [("blocker/x.mcap", "not a directory"), ("x.csv", "must be an .mcap file"), ("adir", "is a directory")],
+    [("blocker/x.mcap", "is a file, not a folder"), ("x.csv", "must be an .mcap file"), ("adir", "is a folder; give a file name")],
 )
 def test_unwritable_output_fails_before_anything_is_clamped(tmp_path, capsys, clamp_calls, name, match):
     (tmp_path / "blocker").write_text("a file where a directory should be")
