@@ -5,6 +5,16 @@ message as one line and exits with its `exit_code`. Messages say what went wrong
 likely cause ("no answer from /dev/ttyUSB0 within 1.0 s: is the rig powered and the
 firmware running?"), never just a type name. Anything that is not a RigError is a bug
 and keeps its traceback.
+
+Each error also derives from the built-in exception a Python user would catch for it, as
+pyserial's ``SerialException(IOError)`` and python-control's
+``ControlArgument(TypeError)`` do: bad input (`UsageError` and its children
+`ConfigError`, `DataError`, `LogPathError`) is a `ValueError`; a rig that cannot be
+reached (`RigConnectionError`) a `ConnectionError`; a rig that answers in a way this
+software does not understand (`ProtocolError`) and a log that cannot be written
+(`LogWriteError`) an `OSError`; a model that cannot do what was asked (`ModelError`)
+an `ArithmeticError`. So ``except ValueError`` in a notebook catches a bad file, and
+``except OSError`` a dead link.
 """
 
 from __future__ import annotations
@@ -16,7 +26,7 @@ class RigError(Exception):
     exit_code = 1
 
 
-class UsageError(RigError):
+class UsageError(RigError, ValueError):
     """Bad input from the user: arguments, files, data that cannot be used."""
 
     exit_code = 2
@@ -34,19 +44,19 @@ class LogPathError(UsageError):
     """A log or output file cannot be created where asked (exists, no directory, no permission)."""
 
 
-class LogWriteError(RigError):
+class LogWriteError(RigError, OSError):
     """Writing to an open log failed (disk full, device removed)."""
 
 
-class ModelError(RigError):
+class ModelError(RigError, ArithmeticError):
     """A model cannot do what was asked (e.g. linearise a discontinuous friction law)."""
 
 
-class RigConnectionError(RigError):
+class RigConnectionError(RigError, ConnectionError):
     """The rig cannot be reached or stopped answering: port missing, busy, or silent."""
 
 
-class ProtocolError(RigError):
+class ProtocolError(RigError, OSError):
     """The rig answered, but not in a way this software understands (e.g. version)."""
 
 
