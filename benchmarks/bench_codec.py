@@ -18,9 +18,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from firmware_protocol.codec import MessageDecoder, decode_payload, encode, encode_payload  # noqa: E402
-from firmware_protocol.framing import FrameDecoder, encode_frame  # noqa: E402
-from firmware_protocol.messages import Fault, SetVelocity, Status, Telemetry  # noqa: E402
+from firmware_protocol.codec import MessageDecoder, decode_payload, encode, encode_payload
+from firmware_protocol.framing import FrameDecoder, encode_frame
+from firmware_protocol.messages import Fault, SetVelocity, Status, Telemetry
 
 TELEMETRY = Telemetry(
     device_time_us=12_345_678,

@@ -43,18 +43,18 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as rig.cli does, before NumPy is imported
 
-import argparse  # noqa: E402
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import resource  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import dataclasses
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -62,8 +62,8 @@ sys.path.insert(0, str(ROOT))
 from rig import plant  # noqa: E402
 from rig.diagnose import diagnose  # noqa: E402
 from rig.diagnose.pool import JOBS_ENV  # noqa: E402
-from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects  # noqa: E402
 from rig.identify.fit import smoothed_derivatives  # noqa: E402
+from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects  # noqa: E402
 
 KINDS = [
     # (kind, hidden effects, start model, release angle range (rad), length given?)

@@ -39,12 +39,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mcap.writer import CompressionType, Writer  # noqa: E402
+from mcap.writer import CompressionType, Writer
 
-from firmware_protocol.messages import Fault, Status  # noqa: E402
-from rig.interface import Sample  # noqa: E402
-from rig.logio import TELEMETRY_FIELDS, McapLog, telemetry_values  # noqa: E402
-from rig.logio.schema import Layout  # noqa: E402
+from firmware_protocol.messages import Fault, Status
+from rig.interface import Sample
+from rig.logio import TELEMETRY_FIELDS, McapLog, telemetry_values
+from rig.logio.schema import Layout
 
 RATE_HZ = 1000
 FLUSH_EVERY = 500
@@ -249,7 +249,10 @@ def main(argv: list[str] | None = None) -> int:
         if "skipped" in r:
             print(f"  {r['encoding']:<16} skipped: {r['skipped']}")
         else:
-            print(f"  {r['encoding']:<16} {r['msg_per_s']:>9.0f} msg/s  {r['us_per_msg']:6.2f} us/msg  {r['bytes_per_msg']:5.1f} B/msg on disk  read {r['read_msg_per_s']:>9.0f} msg/s")
+            print(
+                f"  {r['encoding']:<16} {r['msg_per_s']:>9.0f} msg/s  {r['us_per_msg']:6.2f} us/msg  "
+                f"{r['bytes_per_msg']:5.1f} B/msg on disk  read {r['read_msg_per_s']:>9.0f} msg/s"
+            )
     m = result["mcaplog"]
     print(
         f"McapLog: {m['us_per_sample']:.2f} us CPU per sample = {m['core_percent_at_1khz']:.2f} % of one core at 1 kHz "

@@ -124,7 +124,8 @@ def main() -> int:
     for r in rows:
         j, w, c, a = r["period_jitter_us"], r["wake_lateness_us"], r["compute_us"], r["telemetry_age_us"]
         print(
-            f"| {r['rate_hz']:g} Hz | {r['outcome']}{'' if r['outcome'] == 'balanced' else ' (' + r['reason'] + ')'} | {r['achieved_hz']:.1f} Hz ({100 * r['achieved_hz'] / r['rate_hz']:.2f} %) "
+            f"| {r['rate_hz']:g} Hz | {r['outcome']}{'' if r['outcome'] == 'balanced' else ' (' + r['reason'] + ')'} "
+            f"| {r['achieved_hz']:.1f} Hz ({100 * r['achieved_hz'] / r['rate_hz']:.2f} %) "
             f"| {r['deadline_misses']} ({r['miss_percent']:.2f} %) | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} us "
             f"| {w['p50']:.0f} / {w['p99']:.0f} / {w['max']:.0f} us | {c['p50']:.0f} / {c['p99']:.0f} us | {a['p50']:.0f} / {a['p99']:.0f} us |"
         )

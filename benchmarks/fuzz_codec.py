@@ -42,9 +42,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from firmware_protocol.codec import encode, encode_payload  # noqa: E402
-from firmware_protocol.framing import FrameDecoder, encode_frame  # noqa: E402
-from firmware_protocol.messages import (  # noqa: E402
+from firmware_protocol.codec import encode, encode_payload
+from firmware_protocol.framing import FrameDecoder, encode_frame
+from firmware_protocol.messages import (
     Ack,
     Clamp,
     ClearFaults,
@@ -154,7 +154,7 @@ def main() -> int:
     args = parser.parse_args()
     rng = random.Random(args.seed)
     pool = []
-    for i in range(args.pool):
+    for _ in range(args.pool):
         message = random_message(rng)
         seq = rng.randrange(65536)
         pool.append((encode_payload(message, seq), encode(message, seq)))

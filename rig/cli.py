@@ -16,13 +16,13 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy is imported (see above)
 
-import argparse  # noqa: E402
-import importlib  # noqa: E402
-import signal  # noqa: E402
-import sys  # noqa: E402
+import argparse
+import importlib
+import signal
+import sys
 
-from rig._version import __version__  # noqa: E402
-from rig.errors import RigError, Terminated  # noqa: E402
+from rig._version import __version__
+from rig.errors import RigError, Terminated
 
 COMMANDS = (
     "sim",

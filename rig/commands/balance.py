@@ -83,7 +83,10 @@ def add_parser(subparsers):
     parser.add_argument(
         "--lift",
         action="store_true",
-        help=f"simulated rig only (a `rig sim --pty` port): the simulated operator holds the bar pi - {SIM_START_OFFSET_RAD} rad and lets go as the loop starts",
+        help=(
+            f"simulated rig only (a `rig sim --pty` port): the simulated operator holds the bar pi - {SIM_START_OFFSET_RAD} rad "
+            "and lets go as the loop starts"
+        ),
     )
     parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force")
     parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists (never an input file)")
@@ -163,9 +166,9 @@ def _may_be_simulator(port: str) -> bool:
 
 def run(args) -> int:
     from rig.control.design import loop_verdict
-    from rig.control.params import design_from_files
     from rig.control.faults import check_within, parse_fault
     from rig.control.loop import check_run, run_balance
+    from rig.control.params import design_from_files
 
     faults = [parse_fault(text) for text in args.fault]
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -227,7 +230,10 @@ def run(args) -> int:
             f"period jitter p50 {j['p50']:.0f} us, p99 {j['p99']:.0f} us, max {j['max']:.0f} us"
         )
         if result.caught:
-            print(f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, max |x| {result.max_abs_x:.3f} m")
+            print(
+                f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, "
+                f"max |x| {result.max_abs_x:.3f} m"
+            )
         elif result.reason == "not_caught":
             print(f"  never caught within {config.catch_timeout_s:g} s (|alpha| never within {config.catch_angle_rad:g} rad of upright)")
         else:

@@ -24,7 +24,6 @@ import math
 import numpy as np
 
 
-
 def add_parser(subparsers):
     parser = subparsers.add_parser(
         "lqr",

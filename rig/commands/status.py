@@ -11,8 +11,8 @@ import json
 import math
 
 from rig.connect import add_connection_arguments, rig_from_args
-from rig.interface import describe_faults
 from rig.errors import RigError
+from rig.interface import describe_faults
 
 
 def add_parser(subparsers):

@@ -48,13 +48,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rig.console import Console, StopSignals
 from rig.control.config import BalanceConfig
 from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, INTERRUPTED, LINK_LOST, TERMINATED, Stop, Supervisor
-from rig.console import Console, StopSignals
 from rig.control.ticklog import TickLog
 from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 from firmware_protocol.messages import Fault
 from rig.control.config import SupervisorConfig
-from rig.interface import describe_faults
 from rig.errors import RigError
+from rig.interface import describe_faults
 
 ANGLE_LIMIT = "angle_limit"
 TRAVEL_LIMIT = "travel_limit"

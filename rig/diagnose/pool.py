@@ -338,7 +338,7 @@ def _serve(connection, parent_pid: int, mask, inherited) -> None:
             function, task = pickle.loads(data)
             outcome = ("ok", function(*task))
             payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception as exc:  # noqa: BLE001 - sent back and raised in the parent
+        except Exception as exc:
             payload = _error_payload(exc)
         try:
             connection.send_bytes(payload)
@@ -352,7 +352,7 @@ def _error_payload(exc: Exception) -> bytes:
         payload = pickle.dumps(("error", exc, text), protocol=pickle.HIGHEST_PROTOCOL)
         pickle.loads(payload)  # an exception whose constructor takes other arguments fails here
         return payload
-    except Exception:  # noqa: BLE001
+    except Exception:
         pass
     if isinstance(exc, RigError):
         substitute: Exception = RemoteRigError(str(exc), exc.exit_code)

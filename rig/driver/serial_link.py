@@ -17,6 +17,7 @@ import re
 import select
 import threading
 import time
+
 from rig.errors import RigConnectionError
 from rig.interface import RealClock
 from rig.transport import Link

@@ -13,6 +13,7 @@
 See each module for its failure modes; all are `RigError`s naming the file.
 """
 
+from rig.errors import LogPathError, LogWriteError
 from rig.logio.export import export_csv
 from rig.logio.reader import (
     ChannelData,
@@ -35,7 +36,6 @@ from rig.logio.session import (
     telemetry_values,
 )
 from rig.logio.timebase import TimeAnchor
-from rig.errors import LogPathError, LogWriteError
 from rig.logio.writer import EVENTS_TOPIC, Attachment, Channel, McapLog
 
 __all__ = [

@@ -25,9 +25,9 @@ from typing import BinaryIO
 
 import numpy as np
 
+from rig.errors import LogPathError
 from rig.logio.reader import BALANCE_TOPIC, list_topics, load_mcap_record, read_channel
 from rig.logio.session import TELEMETRY_TOPIC
-from rig.errors import LogPathError
 from rig.logio.writer import replacing
 
 

@@ -37,10 +37,10 @@ from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
 
 from rig.errors import DataError
-from rig.series import Record
 from rig.logio.schema import SCHEMA_ENCODING, Layout, layout_from_ros2msg
 from rig.logio.session import TELEMETRY_TOPIC
 from rig.logio.writer import EVENTS_TOPIC
+from rig.series import Record
 
 try:  # the decompressors raise their own errors on damaged chunk data
     from zstandard import ZstdError

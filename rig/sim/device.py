@@ -51,7 +51,6 @@ from rig import plant
 from rig.config import SimConfig
 
 
-
 class SimulatedDevice:
     """The simulated rig's firmware and physics (see the module docstring)."""
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-from rig.transport import Link
 from rig.interface import Clock
 from rig.sim.device import SimulatedDevice
+from rig.transport import Link
 
 
 class VirtualClock(Clock):

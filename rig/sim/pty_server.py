@@ -29,7 +29,6 @@ from rig.config import SimConfig
 from rig.errors import RigError
 from rig.sim.device import SimulatedDevice
 
-
 MAX_PENDING_BYTES = 65536
 """Output kept for a slow reader before the oldest whole frames are dropped (about 1.8 s
 of 1 kHz telemetry)."""

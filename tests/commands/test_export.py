@@ -7,9 +7,8 @@ import json
 import numpy as np
 
 from rig.cli import main
-from rig.logio import load_mcap_record
+from rig.logio import TELEMETRY_FIELDS, McapLog, load_mcap_record
 from rig.records import load_record
-from rig.logio import TELEMETRY_FIELDS, McapLog
 from tests.logio.helpers import BASE_NS, damaged_copy, write_balance_log, write_log
 
 

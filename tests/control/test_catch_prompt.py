@@ -28,6 +28,6 @@ def test_without_lift_the_operator_is_prompted_and_a_miss_is_not_caught(pty_simu
     argv = ["balance", "--port", pty_simulator, "--rate", "200", "--balance-config", _short_catch(tmp_path), "--json"]
     assert main([*argv, "--log", str(tmp_path / "p.mcap")]) == 1
     captured = capsys.readouterr()
-    assert PROMPT in captured.err and len([l for l in captured.err.splitlines() if PROMPT in l]) == 1
+    assert PROMPT in captured.err and len([line for line in captured.err.splitlines() if PROMPT in line]) == 1
     result = json.loads(captured.out)
     assert result["outcome"] == "aborted" and result["reason"] == "not_caught"

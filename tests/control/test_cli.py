@@ -9,8 +9,8 @@ import yaml
 
 from rig.cli import main
 from rig.logio import read_channel, read_metadata
-from rig.results import IdentifiedParameters, plant_config, write_results
 from rig.plant import PlantParameters
+from rig.results import IdentifiedParameters, plant_config, write_results
 
 BALANCE_KEYS = {
     "outcome",

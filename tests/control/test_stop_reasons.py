@@ -12,8 +12,7 @@ from rig.connect import open_rig
 from rig.control.config import BalanceConfig
 from rig.control.loop import run_balance
 from rig.control.ticklog import McapTickLog, TickLog
-from rig.errors import RigConnectionError
-from rig.errors import LogWriteError
+from rig.errors import LogWriteError, RigConnectionError
 from tests.control.helpers import balance_on_sim, nominal_design, sim_config
 
 

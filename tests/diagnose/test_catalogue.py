@@ -7,9 +7,9 @@ import math
 import pytest
 
 from rig.diagnose import catalogue
-from rig.synthetic import base_plant, hidden_effect_record, with_effects
 from rig.errors import UsageError
 from rig.identify.fit import TERMS
+from rig.synthetic import base_plant, hidden_effect_record, with_effects
 
 
 def names(candidates):

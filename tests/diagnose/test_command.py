@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
 from rig.results import load_results
+from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from rig import plant
-from rig.synthetic import base_plant, hidden_effect_record, noise_floor
 from rig.diagnose.where import analyse, envelope, noise_floor_estimate, turning_points
 from rig.identify.fit import fit_output_error
+from rig.synthetic import base_plant, hidden_effect_record, noise_floor
 
 
 @pytest.mark.parametrize(

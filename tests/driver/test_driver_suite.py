@@ -168,7 +168,7 @@ def test_error_inside_with_block_zeroes_the_drive(any_rig):
         with any_rig:
             any_rig.set_velocity(-0.3)
             settle(any_rig, 0.02)
-            1 / 0
+            raise ZeroDivisionError("an error inside the block")
     if any_rig.server is not None:
         time.sleep(0.05)
     else:

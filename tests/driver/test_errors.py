@@ -9,8 +9,8 @@ import pytest
 
 from rig.config import RigConfig
 from rig.connect import open_rig
-from rig.driver.serial_link import SerialLink
 from rig.driver.protocol_rig import DriverSettings, ProtocolRig
+from rig.driver.serial_link import SerialLink
 from rig.errors import ProtocolError, RigConnectionError, UsageError
 from rig.sim.device import SimulatedDevice
 from rig.sim.inprocess import InProcessLink

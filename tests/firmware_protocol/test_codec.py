@@ -33,7 +33,6 @@ from firmware_protocol.messages import (
     Status,
     Telemetry,
 )
-
 from tests.firmware_protocol.test_roundtrip import EXAMPLES
 
 REPLY = HelloReply(1, "rig-sim", 4096, -0.4, 0.4, 1.5, (100, 1000), 0.1)

@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 from firmware_protocol.codec import MessageDecoder, decode_payload, encode, encode_payload, quantize
 from firmware_protocol.framing import MAX_ENCODED, FrameDecoder, cobs_decode, cobs_encode, encode_frame
 from firmware_protocol.messages import Ping
-
 from tests.firmware_protocol.strategies import messages, near_micro, seqs
 
 SETTINGS = settings(deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])

@@ -167,9 +167,8 @@ def test_device_to_host_type_sent_to_the_device_is_nacked():
 
 
 def test_bad_length_command_is_nacked():
-    from firmware_protocol import framing
+    from firmware_protocol import codec, framing
     from firmware_protocol.messages import Nack, NackReason
-    from firmware_protocol import codec
     from rig.sim.device import SimulatedDevice
 
     device = SimulatedDevice(quiet())
