@@ -111,8 +111,7 @@ def fit_drive(record: Record) -> DriveFit:
         return plant.simulate_cart(fine_t, fine_u, z[1], z[2], p, substeps)[0][0::2]
 
     def residuals(z):
-        r = simulate(z) - x
-        return r if np.all(np.isfinite(r)) else np.full_like(r, 1e3)
+        return simulate(z) - x
 
     def jacobian(z):
         h = 1e-7 * np.maximum(np.abs(z), [1.0, 1e-3, 1e-3, 10.0])
@@ -127,6 +126,8 @@ def fit_drive(record: Record) -> DriveFit:
     # rig's steps (a to 1e-7 relative), so one start in the middle does.
     z0 = np.array([a_guess, float(x[0]), float(v_s[0]), 0.5])
     solution = levenberg_marquardt(residuals, jacobian, z0, lower, upper, max_nfev=200)
+    if solution.diverged:
+        raise DataError(f"{record.source}: the cart simulation diverged from the first guess: is u in m/s and x in m?")
     z = solution.x
     simulated = simulate(z)
     r = x - simulated

@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -431,10 +432,8 @@ class _Problem:
         return out
 
     def residuals(self, x):
-        r = self.simulate(x) - self.measured
-        if not np.all(np.isfinite(r)):
-            return np.full_like(r, 1e3)
-        return r
+        """Simulated minus measured angle, rad; non-finite where the simulation diverged."""
+        return self.simulate(x) - self.measured
 
     def steps(self, x, upper):
         typical = np.array([_TYPICAL[n] for n in self.terms] + [1e-2] * (len(x) - self.n_terms))
@@ -467,6 +466,16 @@ class _Problem:
         return J
 
 
+class FitStatus(StrEnum):
+    """How `levenberg_marquardt` ended."""
+
+    CONVERGED = "converged"
+    STALLED = "stalled"  # no step lowers the cost any further: a minimum to the solver's precision
+    BUDGET = "budget"  # the evaluation (or the caller's step) budget ran out first
+    SINGULAR = "singular"  # the normal equations stayed singular: no step could be solved for
+    DIVERGED = "diverged"  # the simulation is not finite at the start: nothing to fit from
+
+
 @dataclass
 class _Solution:
     x: np.ndarray
@@ -474,9 +483,16 @@ class _Solution:
     jacobian: np.ndarray
     cost: float
     nfev: int
-    success: bool
+    status: FitStatus
     message: str
-    diverged: bool
+
+    @property
+    def success(self) -> bool:
+        return self.status in (FitStatus.CONVERGED, FitStatus.STALLED)
+
+    @property
+    def diverged(self) -> bool:
+        return self.status is FitStatus.DIVERGED
 
 
 def levenberg_marquardt(
@@ -489,16 +505,21 @@ def levenberg_marquardt(
     step (a projected, active-set variant). Stops when the relative decrease of the cost
     and the scaled step both fall below ``tolerance``, or after ``max_nfev`` residual
     evaluations, or when ``spent()`` (optional) says the caller's budget is spent
-    (message "gave up: ..."). The system is solved by normal equations: the unknowns are
-    few (terms plus two per segment), the samples many. Every pass evaluates the
-    residuals once, so the loop ends within ``max_nfev`` passes plus 40 refused solves.
+    (message "gave up: ...", status BUDGET). The system is solved by normal equations:
+    the unknowns are few (terms plus two per segment), the samples many. Every pass
+    evaluates the residuals once, so the loop ends within ``max_nfev`` passes plus 40
+    refused solves (then status SINGULAR). A step whose residuals are not finite (the
+    simulation diverged there) is refused like one that raises the cost; residuals that
+    are not finite at ``x0`` end the fit at once with status DIVERGED.
     """
     x = np.array(x0, dtype=np.float64)
     r = residuals(x)
+    if not np.all(np.isfinite(r)):
+        return _Solution(x, r, np.empty((0, x.shape[0])), math.inf, 1, FitStatus.DIVERGED, "the simulation diverged at the start")
     cost = 0.5 * float(r @ r)
     J = jacobian(x)
     nfev, lam = 1, 1e-3
-    message, success = "the evaluation budget ran out", False
+    message, status = "the evaluation budget ran out", FitStatus.BUDGET
     singular = 0
     while nfev < max_nfev:
         if spent is not None and spent():
@@ -517,31 +538,30 @@ def levenberg_marquardt(
         except np.linalg.LinAlgError:
             singular += 1
             if singular > 40:
-                message = "gave up: the normal equations stay singular"
+                message, status = "gave up: the normal equations stay singular", FitStatus.SINGULAR
                 break
             lam *= 10.0
             continue
         x_new = np.clip(x + step, lower, upper)
         r_new = residuals(x_new)
         nfev += 1
-        cost_new = 0.5 * float(r_new @ r_new)
+        cost_new = 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else math.inf
         scaled_step = float(np.sqrt(np.sum(d * (x_new - x) ** 2) / max(np.sum(d * x * x), 1e-300)))
         if cost_new < cost:
             decrease = (cost - cost_new) / max(cost, 1e-300)
             x, r, cost = x_new, r_new, cost_new
             lam = max(lam / 5.0, 1e-12)
             if decrease < tolerance and scaled_step < 1e3 * tolerance or scaled_step < tolerance:
-                message, success = "converged", True
+                message, status = "converged", FitStatus.CONVERGED
                 J = jacobian(x)
                 break
             J = jacobian(x)
         else:
             lam *= 4.0
             if scaled_step < tolerance or lam > 1e12:
-                message, success = "converged (no step lowers the cost further)", True
+                message, status = "converged (no step lowers the cost further)", FitStatus.STALLED
                 break
-    diverged = not np.isfinite(cost) or cost >= 0.5 * 1e6 * r.shape[0] * 0.99
-    return _Solution(x, r, J, cost, nfev, success, message, bool(diverged))
+    return _Solution(x, r, J, cost, nfev, status, message)
 
 
 def fit_output_error(
@@ -640,7 +660,7 @@ def fit_output_error(
         )
         if best is None or solution.cost < best.cost:
             best = solution
-    if not np.all(np.isfinite(best.residuals)) or best.diverged:
+    if best.diverged:
         raise ModelError("the simulation diverged from every start: check the stiffness and the window")
     return _result(problem, best, terms, lower, upper, len(starts))
 
