@@ -143,12 +143,13 @@ def cache_directory() -> Path:
 def build_name(module_name: str, source: Path) -> str:
     """The extension module's name for this version of ``source`` (module ``module_name``).
 
-    The hash covers the module's file and this one, so the compiled functions may use only
-    what those two files define (and math, NumPy): constants from other modules would not
-    trigger a rebuild when they change.
+    The hash covers the module's file, this one and rig/parameters.py (whose order gives
+    the plant's index constants), so the compiled functions may use only what those files
+    define (and math, NumPy): constants from other modules would not trigger a rebuild
+    when they change.
     """
     digest = hashlib.sha256()
-    for part in (source.read_bytes(), Path(__file__).read_bytes()):
+    for part in (source.read_bytes(), Path(__file__).read_bytes(), Path(__file__).with_name("parameters.py").read_bytes()):
         digest.update(part)
         digest.update(b"\0")
     digest.update(f"{np.__version__}|{sys.version}|{sys.implementation.cache_tag}".encode())

@@ -15,6 +15,7 @@ declares its own dataclass next to its code and loads it through the same `load`
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -174,8 +175,8 @@ def _looks_numeric(text: str) -> bool:
 
 
 def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,18 +205,21 @@ class RigConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class SimPlantConfig:
-    """The simulated rig's true plant (rig.plant's parameters, SI units).
+class PlantConfig:
+    """A plant section of a config or results file: rig.plant's parameters, SI units.
 
-    Give length_m (a uniform bar, k = 3g/2l) or stiffness_per_s2, not both. friction:
-    linear (viscous only), coulomb, cubic or a combination through the coefficients.
+    The keys are the ``field`` names of `rig.parameters.PARAMETERS`, each checked against
+    its physical range when read (friction and lengths not negative, k and a positive,
+    everything finite). Give length_m (a uniform bar, k = 3g/2l) or stiffness_per_s2,
+    not both. Subclasses only change the defaults (`SimPlantConfig`, the simulator's
+    truth; `rig.control.config.NominalPlantConfig`, the balance design's fallback).
     """
 
     length_m: float | None = 0.5
     stiffness_per_s2: float | None = None
     drive_per_s: float = 20.0
-    viscous_per_s: float = 0.06151
-    coulomb_rad_s2: float = 0.04273
+    viscous_per_s: float = 0.0
+    coulomb_rad_s2: float = 0.0
     cubic_s_rad2: float = 0.0
     quadratic_per_rad: float = 0.0
     stribeck_rad_s2: float = 0.0
@@ -224,32 +228,30 @@ class SimPlantConfig:
     angle_offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
+        from rig.parameters import check_fields
+
         if (self.length_m is None) == (self.stiffness_per_s2 is None):
             raise ValueError("give exactly one of length_m and stiffness_per_s2")
         if self.length_m is not None:
             _positive("length_m", self.length_m)
-        if self.stiffness_per_s2 is not None:
-            _positive("stiffness_per_s2", self.stiffness_per_s2)
-        _positive("drive_per_s", self.drive_per_s)
-        _positive("stribeck_velocity_rad_s", self.stribeck_velocity_rad_s)
+        check_fields(self)
 
     def parameters(self):
         """The plant's `PlantParameters`."""
         from rig.plant import PlantParameters, stiffness_from_length
 
         k = self.stiffness_per_s2 if self.stiffness_per_s2 is not None else stiffness_from_length(self.length_m)
-        return PlantParameters(
-            stiffness_per_s2=k,
-            drive_per_s=self.drive_per_s,
-            viscous_per_s=self.viscous_per_s,
-            coulomb_rad_s2=self.coulomb_rad_s2,
-            cubic_s_rad2=self.cubic_s_rad2,
-            quadratic_per_rad=self.quadratic_per_rad,
-            stribeck_rad_s2=self.stribeck_rad_s2,
-            stribeck_velocity_rad_s=self.stribeck_velocity_rad_s,
-            torque_bias_rad_s2=self.torque_bias_rad_s2,
-            angle_offset_rad=self.angle_offset_rad,
-        )
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("length_m", "stiffness_per_s2")}
+        return PlantParameters(stiffness_per_s2=k, **values)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimPlantConfig(PlantConfig):
+    """The simulated rig's true plant (configs/sim.yaml's plant: section): by default the
+    paper's Coulomb friction, c1 = 0.06151 1/s, c2 = 0.04273 rad/s^2, on a 0.5 m bar."""
+
+    viscous_per_s: float = 0.06151
+    coulomb_rad_s2: float = 0.04273
 
 
 @dataclasses.dataclass(frozen=True)

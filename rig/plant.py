@@ -28,9 +28,10 @@ friction holds it as long as the other torques stay within c_c + c_s.
 
 Parameters travel as one float64 vector, indexed by the constants below, so that the
 same code runs as plain Python and compiled (`rig._jit`: ahead of time into an extension
-module built once from this file, else numba's just-in-time compiler; `BACKEND` says
-which). Each function declares its argument types for that. `PlantParameters` is the
-readable form with names and units.
+module built once from this file and rig/parameters.py, else numba's just-in-time
+compiler; `BACKEND` says which). Each function declares its argument types for that.
+The order, names, units and bounds of the parameters are `rig.parameters.PARAMETERS`;
+`PlantParameters` is the readable form, one field per parameter.
 
 Integration (`step`, `simulate_clamped`): classical RK4 with the sign of the
 discontinuous terms held fixed inside a step; a zero crossing of the velocity is located
@@ -50,24 +51,25 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from rig import parameters
 from rig._jit import compile_module, jit
 from rig.errors import ModelError
 
 GRAVITY = 9.81
 """Gravitational acceleration in m/s^2 (the value the configs and the paper assume)."""
 
-# Indices into the parameter vector.
-K = 0  # stiffness k = m g d / J, 1/s^2 (3g/2l for a uniform bar)
-DRIVE = 1  # drive constant a of eq. (1), 1/s
-VISCOUS = 2  # c_v, 1/s
-COULOMB = 3  # c_c, rad/s^2
-CUBIC = 4  # c_3, s/rad^2
-QUADRATIC = 5  # c_q, 1/rad
-STRIBECK = 6  # c_s, rad/s^2 (static friction above the Coulomb level)
-STRIBECK_VELOCITY = 7  # v_s, rad/s (> 0)
-TORQUE_BIAS = 8  # b, rad/s^2 (a constant torque per inertia)
-ANGLE_OFFSET = 9  # encoder zero error, rad: measured = true + offset (sensor, not dynamics)
-N_PARAMETERS = 10
+# Indices into the parameter vector (the order of rig.parameters.PARAMETERS; units there).
+K = parameters.BY_NAME["stiffness"].index
+DRIVE = parameters.BY_NAME["drive"].index
+VISCOUS = parameters.BY_NAME["viscous"].index
+COULOMB = parameters.BY_NAME["coulomb"].index
+CUBIC = parameters.BY_NAME["cubic"].index
+QUADRATIC = parameters.BY_NAME["quadratic_drag"].index
+STRIBECK = parameters.BY_NAME["stribeck"].index
+STRIBECK_VELOCITY = parameters.BY_NAME["stribeck_velocity"].index
+TORQUE_BIAS = parameters.BY_NAME["torque_bias"].index
+ANGLE_OFFSET = parameters.BY_NAME["angle_offset"].index
+N_PARAMETERS = len(parameters.PARAMETERS)
 
 STUCK = 4
 """Index of the stick flag in the 5-element state vector [theta, omega, x, v, stuck]."""
@@ -75,7 +77,8 @@ STUCK = 4
 
 @dataclass(frozen=True)
 class PlantParameters:
-    """The plant's parameters with names and SI units.
+    """The plant's parameters with names and SI units: one field per record of
+    `rig.parameters.PARAMETERS`, in its order (its ``field`` names; meaning and unit there).
 
     stiffness_per_s2: k = m g d / J in 1/s^2 (3g/(2 l) for a uniform bar of length l).
     drive_per_s: the drive constant a of eq. (1), 1/s.
@@ -108,12 +111,13 @@ class PlantParameters:
 
     def vector(self) -> np.ndarray:
         """The parameter vector indexed by the module's constants."""
-        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+        return np.array([getattr(self, p.field) for p in parameters.PARAMETERS], dtype=np.float64)
 
     @classmethod
     def from_vector(cls, p: np.ndarray) -> "PlantParameters":
         """Inverse of :meth:`vector`."""
-        return cls(*(float(v) for v in np.asarray(p, dtype=np.float64)[:N_PARAMETERS]))
+        values = np.asarray(p, dtype=np.float64)
+        return cls(**{q.field: float(values[q.index]) for q in parameters.PARAMETERS})
 
 
 def stiffness_from_length(length_m: float) -> float:
@@ -425,3 +429,6 @@ def simulate_cart(times, u, x0, v0, p, substeps):
 
 BACKEND = compile_module(globals())
 """How the functions above run: "aot" (compiled ahead of time), "numba" or "python" (`rig._jit`)."""
+
+if tuple(f.name for f in fields(PlantParameters)) != tuple(p.field for p in parameters.PARAMETERS):
+    raise ImportError("rig.plant.PlantParameters' fields are not rig.parameters.PARAMETERS' fields in order")  # pragma: no cover

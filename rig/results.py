@@ -3,7 +3,7 @@
 
 Layout (YAML, loaded through `rig.config`, unknown keys rejected)::
 
-    plant:              # exactly the keys of configs/sim.yaml's plant: section (SimPlantConfig)
+    plant:              # the keys of rig.config.PlantConfig (rig.parameters: one per parameter)
       length_m: null
       stiffness_per_s2: 33.1    # fitted k; length_m is used instead only when k was fixed by --length
       drive_per_s: 20.0         # configs' default unless the drive was identified
@@ -32,11 +32,11 @@ from typing import Any
 
 import yaml
 
-from rig.config import SimPlantConfig, from_mapping, load, to_mapping
+from rig.config import PlantConfig, from_mapping, load, to_mapping
 from rig.errors import UsageError
 from rig.plant import PlantParameters
 
-DEFAULT_DRIVE_PER_S = SimPlantConfig().drive_per_s
+DEFAULT_DRIVE_PER_S = PlantConfig().drive_per_s
 """The drive constant a (1/s) assumed when it has not been identified."""
 
 
@@ -50,7 +50,7 @@ class IdentifiedParameters:
     sources: the recordings used. fits: a free-form summary per model.
     """
 
-    plant: SimPlantConfig
+    plant: PlantConfig
     model: str = "cubic"
     drive_identified: bool = False
     sources: list[str] = dataclasses.field(default_factory=list)
@@ -61,13 +61,13 @@ class IdentifiedParameters:
         return self.plant.parameters()
 
 
-def plant_config(params: PlantParameters, *, length_m: float | None = None) -> SimPlantConfig:
+def plant_config(params: PlantParameters, *, length_m: float | None = None) -> PlantConfig:
     """The plant section for ``params``: ``length_m`` if k came from a given length, else k."""
     values = dataclasses.asdict(params)
     if length_m is not None:
         values.pop("stiffness_per_s2")
-        return SimPlantConfig(length_m=float(length_m), stiffness_per_s2=None, **values)
-    return SimPlantConfig(length_m=None, **values)
+        return PlantConfig(length_m=float(length_m), stiffness_per_s2=None, **values)
+    return PlantConfig(length_m=None, **values)
 
 
 def load_results(path: str | Path) -> IdentifiedParameters:

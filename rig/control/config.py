@@ -13,6 +13,7 @@ import dataclasses
 from pathlib import Path
 
 from rig import config as configuration
+from rig.config import PlantConfig
 
 
 def _positive(name: str, value: float) -> None:
@@ -26,33 +27,16 @@ def _not_negative(name: str, value: float) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class NominalPlantConfig:
+class NominalPlantConfig(PlantConfig):
     """The plant the LQR is designed on when no identified results file is given.
 
     The defaults are the paper's cubic fit (c1 = 0.2107 1/s, c2 = -0.1116 s/rad^2) on a
     uniform bar of 0.5 m and a drive constant of 20 1/s; only c1 enters the linearisation.
+    The keys and their checks are `rig.config.PlantConfig`'s.
     """
 
-    length_m: float = 0.5
-    drive_per_s: float = 20.0
     viscous_per_s: float = 0.2107
     cubic_s_rad2: float = -0.1116
-
-    def __post_init__(self) -> None:
-        _positive("nominal_plant.length_m", self.length_m)
-        _positive("nominal_plant.drive_per_s", self.drive_per_s)
-        _not_negative("nominal_plant.viscous_per_s", self.viscous_per_s)
-
-    def parameters(self):
-        """The `rig.plant.PlantParameters` of this nominal plant."""
-        from rig.plant import PlantParameters
-
-        return PlantParameters.for_uniform_bar(
-            self.length_m,
-            drive_per_s=self.drive_per_s,
-            viscous_per_s=self.viscous_per_s,
-            cubic_s_rad2=self.cubic_s_rad2,
-        )
 
 
 @dataclasses.dataclass(frozen=True)

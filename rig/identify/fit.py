@@ -25,7 +25,7 @@ Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_ide
   the plant terms are shared. This keeps long records (hundreds of cycles) free of
   accumulated phase error. Segments are independent (no continuity constraints).
 
-Bounds (`BOUNDS`), where physics demands them: stiffness > 0 (a hanging pendulum is
+Bounds (`BOUNDS`, from `rig.parameters`), where physics demands them: stiffness > 0 (a hanging pendulum is
 stable); viscous, coulomb, quadratic_drag and stribeck >= 0 (a passive bearing dissipates:
 negative values would feed energy in at low speed, where these terms dominate, and make
 the bar self-excite from rest); stribeck_velocity > 0 (a scale). The cubic coefficient,
@@ -60,57 +60,18 @@ import numpy as np
 from rig import plant
 from rig.errors import DataError, ModelError, UsageError
 from rig.identify.signal import chi2_survival, savgol
+from rig.parameters import BY_NAME, FIT_TERMS
 
-TERMS: dict[str, int] = {
-    "stiffness": plant.K,
-    "viscous": plant.VISCOUS,
-    "coulomb": plant.COULOMB,
-    "cubic": plant.CUBIC,
-    "quadratic_drag": plant.QUADRATIC,
-    "stribeck": plant.STRIBECK,
-    "stribeck_velocity": plant.STRIBECK_VELOCITY,
-    "torque_bias": plant.TORQUE_BIAS,
-    "angle_offset": plant.ANGLE_OFFSET,
-}
-"""Fit-term names and their index in the plant's parameter vector."""
+TERMS: dict[str, int] = {name: BY_NAME[name].index for name in FIT_TERMS}
+"""Fit-term names (`rig.parameters` short names) and their index in the parameter vector."""
 
-UNITS: dict[str, str] = {
-    "stiffness": "1/s^2",
-    "viscous": "1/s",
-    "coulomb": "rad/s^2",
-    "cubic": "s/rad^2",
-    "quadratic_drag": "1/rad",
-    "stribeck": "rad/s^2",
-    "stribeck_velocity": "rad/s",
-    "torque_bias": "rad/s^2",
-    "angle_offset": "rad",
-}
+UNITS: dict[str, str] = {name: BY_NAME[name].unit for name in FIT_TERMS}
 
-BOUNDS: dict[str, tuple[float, float]] = {
-    "stiffness": (1e-6, math.inf),
-    "viscous": (0.0, math.inf),
-    "coulomb": (0.0, math.inf),
-    "cubic": (-math.inf, math.inf),
-    "quadratic_drag": (0.0, math.inf),
-    "stribeck": (0.0, math.inf),
-    "stribeck_velocity": (1e-4, math.inf),
-    "torque_bias": (-math.inf, math.inf),
-    "angle_offset": (-math.inf, math.inf),
-}
-"""Lower and upper bound of each term (see the module docstring for why)."""
+BOUNDS: dict[str, tuple[float, float]] = {name: BY_NAME[name].bounds for name in FIT_TERMS}
+"""Lower and upper bound of each term: its physical range (see the module docstring for why)."""
 
-# Typical magnitudes, for finite-difference steps on values near zero.
-_TYPICAL = {
-    "stiffness": 1.0,
-    "viscous": 1e-2,
-    "coulomb": 1e-2,
-    "cubic": 1e-2,
-    "quadratic_drag": 1e-2,
-    "stribeck": 1e-2,
-    "stribeck_velocity": 1e-2,
-    "torque_bias": 1e-2,
-    "angle_offset": 1e-3,
-}
+_TYPICAL = {name: BY_NAME[name].typical for name in FIT_TERMS}
+"""Typical magnitudes, for finite-difference steps on values near zero."""
 _FD_RELATIVE_STEP = 1e-7
 MAX_STEP_S = 1e-3
 """The longest typical integration step, s (sample intervals are split into substeps)."""

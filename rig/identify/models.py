@@ -33,6 +33,7 @@ from rig import plant
 from rig.errors import DataError, UsageError
 from rig.identify.fit import BOUNDS, FitResult, fit_output_error
 from rig.identify.window import Window, find_window
+from rig.parameters import BY_NAME
 from rig.records import MIN_SAMPLES, Record, describe_gaps
 
 MODELS: dict[str, tuple[str, ...]] = {
@@ -77,11 +78,9 @@ class ModelResult:
 
     def plant_parameters(self) -> plant.PlantParameters:
         """The fitted model as `PlantParameters` (drive constant at its default)."""
-        values = {"stiffness_per_s2": self.k, "viscous_per_s": self.params["c1"]}
-        if self.name == "coulomb":
-            values["coulomb_rad_s2"] = self.params["c2"]
-        elif self.name == "cubic":
-            values["cubic_s_rad2"] = self.params["c2"]
+        values = {BY_NAME["stiffness"].field: self.k}
+        for coefficient, term in zip(COEFFICIENT_NAMES, MODELS[self.name]):
+            values[BY_NAME[term].field] = self.params[coefficient]
         return plant.PlantParameters(**values)
 
     def to_json(self) -> dict:
