@@ -14,7 +14,10 @@ an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` in
 push, link_down or encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
-{p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log.
+{p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log. ``--live [[HOST:]PORT]``
+serves the run to Foxglove while it runs (`rig.live`): the telemetry stream, the ticks and
+the events, with the log's schemas; with ``--sim`` the simulated rig then runs at real
+speed. What the live view dropped is a note and a ``live`` metadata record in the log.
 
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
 outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
@@ -45,6 +48,7 @@ from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
 from rig.errors import UsageError
+from rig.live.options import open_live
 
 EXIT_STATUS = {"balanced": 0, "interrupted": 130, "terminated": 143}
 """Exit status by outcome or reason (the shell's 128 + SIGINT / SIGTERM); 1 otherwise."""
@@ -55,6 +59,7 @@ SIM_START_OFFSET_RAD = 0.05
 
 def add_parser(subparsers):
     from rig.commands.lqr import add_estimator_argument
+    from rig.live.options import add_live_argument
 
     parser = subparsers.add_parser(
         "balance",
@@ -91,6 +96,7 @@ def add_parser(subparsers):
     parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force")
     parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists (never an input file)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
+    add_live_argument(parser)
     return parser
 
 
@@ -124,17 +130,18 @@ def _free_name(directory: Path, stem: str) -> Path:
         n += 1
 
 
-def _open_log(path: Path, stem: str | None, force: bool, virtual: bool = False):
+def _open_log(path: Path, stem: str | None, force: bool, virtual: bool = False, tap=None):
     """The tick log at ``path``; a default name (``stem`` given) taken meanwhile moves on.
 
     On a virtual clock (--sim) a full log queue waits for its writer instead of dropping.
+    ``tap``: the live view's (`rig.live.LiveServer.tap`).
     """
     from rig.control.ticklog import McapTickLog
     from rig.errors import LogPathError
 
     while True:
         try:
-            return McapTickLog(path, overwrite=force and stem is None, when_full="wait" if virtual else "drop")
+            return McapTickLog(path, overwrite=force and stem is None, when_full="wait" if virtual else "drop", tap=tap)
         except LogPathError:
             if stem is None or not path.exists():
                 raise
@@ -198,24 +205,41 @@ def run(args) -> int:
     check_within(faults, duration)
     log_path, log_stem = _log_path(args, config)
     console = Console() if sys.stderr.isatty() else None
-    with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
-        if args.lift and rig.simulator is None:
-            raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
-        check_run(rig, design, config, duration_s=duration, faults=faults)
-        log = _open_log(log_path, log_stem, args.force, virtual=rig.clock.is_virtual)
-        result = None
-        try:
-            if args.lift:
-                rig.simulator.hold(math.pi - SIM_START_OFFSET_RAD)
-            elif not args.sim:
-                print(
-                    f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, console=console)
-        finally:
-            _close_log(log, result)
+    live = open_live(args.live, command="balance")
+    try:
+        with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
+            if args.lift and rig.simulator is None:
+                raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
+            check_run(rig, design, config, duration_s=duration, faults=faults)
+            feed = None
+            if live is not None:
+                from rig.live.feeds import RigTelemetryFeed
+                from rig.live.pace import pace_to_wall_clock
+
+                if pace_to_wall_clock(rig.clock):
+                    print("rig balance: --live with --sim: the simulated rig runs at real speed", file=sys.stderr, flush=True)
+                feed = RigTelemetryFeed(live, rig)
+            log = _open_log(log_path, log_stem, args.force, virtual=rig.clock.is_virtual, tap=live.tap() if live else None)
+            result = None
+            try:
+                if args.lift:
+                    rig.simulator.hold(math.pi - SIM_START_OFFSET_RAD)
+                elif not args.sim:
+                    print(
+                        f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, console=console)
+            finally:
+                if feed is not None:
+                    feed.stop()
+                _close_log(log, result)
+    finally:
+        if live is not None:
+            live.close()
+    if live is not None:
+        result.notes += live.notes + [live.summary()]
     for note in result.notes:
         print(f"rig balance: note: {note}", file=sys.stderr)
     if args.json and result.outcome != "balanced":

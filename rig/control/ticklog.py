@@ -134,7 +134,8 @@ class McapTickLog(TickLog):
     ``background``: write on a writer thread (the default) or, if False, synchronously on
     the calling thread as before (the reference the tests compare with). ``when_full``:
     ``"drop"`` or ``"wait"`` (up to ``wait_s`` a tick) when the ring of
-    ``capacity_ticks`` (a power of two) is full.
+    ``capacity_ticks`` (a power of two) is full. ``tap``: the live view's tap (see
+    `rig.logio.McapLog`), fed on the writer thread as the messages are written.
     """
 
     def __init__(
@@ -146,6 +147,7 @@ class McapTickLog(TickLog):
         when_full: str = "drop",
         capacity_ticks: int = DEFAULT_CAPACITY_TICKS,
         wait_s: float = 5.0,
+        tap=None,
     ):
         from rig.logio import Field, LogWriteError, McapLog
 
@@ -158,7 +160,7 @@ class McapTickLog(TickLog):
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UsageError(f"cannot create the log directory {path.parent}: {exc.strerror} (is it writable?)") from None
-        self._log = McapLog(path, overwrite=overwrite, flush_interval_s=0.25, compression="lz4")
+        self._log = McapLog(path, overwrite=overwrite, flush_interval_s=0.25, compression="lz4", tap=tap)
         self.path = str(path)
         self._channel = self._log.add_channel(TICK_TOPIC, TICK_SCHEMA, [Field(name, "float64") for name in TICK_FIELDS])
         self._write = self._log.write

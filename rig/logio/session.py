@@ -126,13 +126,15 @@ def open_session_log(
     session: Mapping[str, Any] | None = None,
     overwrite: bool = False,
     flush_interval_s: float | None = None,
+    tap=None,
 ) -> tuple[McapLog, Channel, Channel]:
     """A new log with the standard metadata; returns (log, telemetry channel, link channel).
 
     ``kind`` names the session ("free_vibration", "drive_step", "balance"); ``configs``
     maps names to config dataclasses (metadata ``config.<name>``); ``config_files`` maps
     names to the YAML files they came from (attached; None entries are skipped);
-    ``session`` adds keys to the ``session`` metadata record.
+    ``session`` adds keys to the ``session`` metadata record; ``tap``: see `McapLog`
+    (the live view).
     """
     metadata: dict[str, Mapping[str, Any]] = {
         "session": {
@@ -149,7 +151,7 @@ def open_session_log(
         metadata[f"config.{name}"] = config_metadata(config)
     attachments = [yaml_attachment(name, p) for name, p in (config_files or {}).items() if p is not None]
     options = {} if flush_interval_s is None else {"flush_interval_s": flush_interval_s}
-    log = McapLog(path, metadata=metadata, attachments=attachments, overwrite=overwrite, **options)
+    log = McapLog(path, metadata=metadata, attachments=attachments, overwrite=overwrite, tap=tap, **options)
     telemetry = log.add_channel(TELEMETRY_TOPIC, TELEMETRY_SCHEMA, TELEMETRY_FIELDS)
     link = log.add_channel(LINK_TOPIC, LINK_SCHEMA, LINK_FIELDS)
     return log, telemetry, link

@@ -17,7 +17,12 @@ What it guarantees:
   and flushes the file when the interval has passed, so a SIGKILL loses at most that much
   (plus what the caller had not yet written);
 - `close` (also on leaving a ``with`` block by an exception) writes the summary, message
-  and chunk indexes and CRCs (chunk and data section) and fsyncs: a valid, indexed file.
+  and chunk indexes and CRCs (chunk and data section) and fsyncs: a valid, indexed file;
+- with a ``tap`` (the live view, `rig.live`), every channel registered and every message
+  written is also handed to it, on the writing thread, as the CDR bytes the file holds:
+  ``tap.channel(topic, layout)`` returns a handle, ``tap.message(handle, log_time_ns,
+  data)`` takes a message (it must never block: it queues), ``tap.closing(log)`` runs
+  in `close` before the summary (it may add metadata). A tap's exception propagates.
 
 Times are integer Unix-epoch nanoseconds (see `rig.logio.timebase` for deriving them from
 the device clock). Write channels interleaved in time order where you can; readers sort
@@ -189,6 +194,7 @@ class McapLog:
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
         compression: str = "zstd",
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+        tap=None,
     ):
         if not 0 < flush_interval_s <= 1.0:
             raise ValueError(f"flush_interval_s must be in (0, 1] s, got {flush_interval_s!r}")
@@ -201,6 +207,8 @@ class McapLog:
         self._channels: dict[str, Channel] = {}
         self._sequences: dict[int, int] = {}
         self._last_flush_ns: int | None = None
+        self._tap = tap
+        self._tapped: dict[int, Any] = {}
         self.messages_written = 0
         now_ns = time.time_ns()
         try:
@@ -230,6 +238,8 @@ class McapLog:
             self._schemas[key] = schema_id
         channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, dict(metadata or {}))
         channel = Channel(channel_id, topic, layout)
+        if self._tap is not None:
+            self._tapped[channel_id] = self._tap.channel(topic, layout)
         self._channels[topic] = channel
         self._sequences[channel_id] = 0
         return channel
@@ -249,6 +259,8 @@ class McapLog:
             )
         except OSError as exc:
             raise self._write_error(exc) from None
+        if self._tap is not None:
+            self._tap.message(self._tapped[channel.id], log_time_ns, data)
         self.messages_written += 1
         last = self._last_flush_ns
         if last is None:
@@ -281,9 +293,13 @@ class McapLog:
             return
         self._closed = True
         try:
-            self._writer.finish()
-            self._stream.flush()
-            os.fsync(self._stream.fileno())
+            try:
+                if self._tap is not None:
+                    self._tap.closing(self)
+            finally:  # a failing tap still leaves a finished file
+                self._writer.finish()
+                self._stream.flush()
+                os.fsync(self._stream.fileno())
         except OSError as exc:
             self._abandon()
             raise self._write_error(exc) from None
