@@ -17,7 +17,11 @@ a client that stops reading loses messages there, and those are not counted (the
 offers no count: its Python ``Client`` has only an ``id``); what we drop is. The
 publisher also polls "sources" (callables registered with `add_source`: the balance
 loop's telemetry, the simulator's frames) and publishes what they return through
-`publish`. Messages for a channel nobody subscribed to are not queued at all.
+`publish`. Messages for a channel nobody subscribed to are not queued at all; whether
+anyone is subscribed is the SDK's ``has_sinks()``, read by the publisher on every pass.
+No SDK callback into Python is registered: such a callback would take the GIL on one of
+the SDK's threads, which run on normal scheduling and, preempted while holding it, could
+stall the loop.
 
 `tap()` gives a tap for `rig.logio.McapLog` (``tap=``): every channel the log registers
 is served under the same topic and schema, every message it writes is `put`, and when
@@ -72,7 +76,9 @@ class LiveChannel:
     topic: str
     layout: Layout
     sdk_channel: object = field(repr=False)
-    subscribers: int = 0
+    subscribers: bool = False
+    """Whether a client is subscribed: the SDK's ``has_sinks()``, refreshed by the
+    publisher on every pass (so the producers read a plain attribute)."""
     published: int = 0
     dropped: int = 0
 
@@ -102,7 +108,6 @@ class LiveServer:
             )
         try:
             import foxglove
-            from foxglove.websocket import ServerListener
         except ImportError as exc:
             raise RigError(f"the live view needs foxglove-sdk ({exc}): pip install 'foxglove-sdk>=0.30'") from None
         self._foxglove = foxglove
@@ -110,7 +115,6 @@ class LiveServer:
         self.notes: list[str] = []
         self._channels: dict[str, LiveChannel] = {}
         self._by_sdk_id: dict[int, LiveChannel] = {}
-        self._clients: set[int] = set()
         self._queue: collections.deque = collections.deque()
         self._capacity = int(queue_messages)
         self.backlog_messages = int(backlog_messages)
@@ -122,31 +126,12 @@ class LiveServer:
         self._stopping = False
         self._closed = False
         self._context = foxglove.Context()
-        server = self
-
-        class _Listener(ServerListener):
-            """Counts subscribers per channel (called on the SDK's threads)."""
-
-            def on_subscribe(self, client, channel) -> None:
-                with server._lock:
-                    served = server._by_sdk_id.get(channel.id)
-                    if served is not None:
-                        served.subscribers += 1
-                    server._clients.add(client.id)
-
-            def on_unsubscribe(self, client, channel) -> None:
-                with server._lock:
-                    served = server._by_sdk_id.get(channel.id)
-                    if served is not None and served.subscribers > 0:
-                        served.subscribers -= 1
-
         try:
             self._server = foxglove.start_server(
                 name=name,
                 host=address.host,
                 port=address.port,
                 context=self._context,
-                server_listener=_Listener(),
                 message_backlog_size=self.backlog_messages,
             )
         except RuntimeError as exc:
@@ -167,7 +152,7 @@ class LiveServer:
                 return served
         schema = self._foxglove.Schema(name=layout.schema_name, encoding=SCHEMA_ENCODING, data=layout.schema_text.encode())
         sdk_channel = self._foxglove.Channel(topic, schema=schema, message_encoding=MESSAGE_ENCODING, context=self._context)
-        served = LiveChannel(topic, layout, sdk_channel)
+        served = LiveChannel(topic, layout, sdk_channel, subscribers=sdk_channel.has_sinks())
         with self._lock:
             self._channels[topic] = served
             self._by_sdk_id[served.id] = served
@@ -238,6 +223,8 @@ class LiveServer:
         self._pass()
 
     def _pass(self) -> None:
+        for served in list(self._channels.values()):
+            served.subscribers = served.sdk_channel.has_sinks()
         with self._pass_lock:
             for poll in list(self._sources):
                 try:
@@ -269,7 +256,6 @@ class LiveServer:
         """What was served: clients, messages published and dropped (per channel too)."""
         return {
             "url": self.url,
-            "clients": len(self._clients),
             "published": self.published,
             "dropped": self.dropped,
             "queue_messages": self._capacity,
@@ -281,7 +267,7 @@ class LiveServer:
     def summary(self) -> str:
         """One line for the operator: the counts, and where drops would not show."""
         s = self.stats()
-        text = f"live view {self.url}: {s['clients']} client(s), {s['published']} messages sent, {s['dropped']} dropped"
+        text = f"live view {self.url}: {s['published']} messages sent, {s['dropped']} dropped"
         if s["dropped"]:
             worst = ", ".join(f"{t} {c['dropped']}" for t, c in s["channels"].items() if c["dropped"])
             text += f" by the publisher's queue ({worst}): it fell behind"

@@ -39,11 +39,31 @@ def server():
         live.close()
 
 
-def watched(server, topic="/test", clients=1, **client_options):
-    """A channel on ``server`` and ``clients`` spec clients subscribed to it."""
-    channel = server.channel(topic, LAYOUT)
+PROBE = 0xFFFFFFFF
+
+
+def watched(server, topic="/test", clients=1, layout=LAYOUT, **client_options):
+    """A channel on ``server`` and ``clients`` spec clients, each known to receive it.
+
+    The server learns of a subscription on its own threads; until a client has received
+    something the test cannot know it is subscribed there, so probes are sent until each
+    client has one, and then forgotten.
+    """
+    channel = server.channel(topic, layout)
     viewers = [SpecClient(server.url, **client_options) for _ in range(clients)]
-    wait_until(lambda: channel.subscribers >= clients, what=f"{clients} subscribers")
+    for viewer in viewers:
+        viewer.wait_subscribed([topic])
+    probe = layout.pack((PROBE,) + tuple("" if f.type == "string" else 0 for f in layout.fields[1:]))
+    deadline = time.monotonic() + 10
+    while not all(v.messages.get(topic) for v in viewers if v.read):
+        assert time.monotonic() < deadline, "the server did not start sending"
+        server.put(channel, 0, probe)
+        time.sleep(0.01)
+    server.flush()
+    time.sleep(0.05)
+    for viewer in viewers:
+        viewer.messages.pop(topic, None)
+    channel.published = 0
     return channel, viewers
 
 
@@ -142,10 +162,10 @@ BULKY = Layout("rig_msgs/msg/Bulky", (Field("index", "uint32"), Field("padding",
 def test_a_client_that_stops_reading_holds_up_neither_the_producer_nor_the_others():
     live = LiveServer(LiveAddress("127.0.0.1", 0), backlog_messages=64)
     try:
-        channel = live.channel("/bulky", BULKY)
+        channel, (reader,) = watched(live, "/bulky", layout=BULKY)
         stalled = SpecClient(live.url, read=False, receive_buffer_bytes=8192)
-        reader = SpecClient(live.url)
-        wait_until(lambda: channel.subscribers == 2, what="both subscribed")
+        stalled.wait_subscribed(["/bulky"])
+        time.sleep(0.2)  # its subscription reaches the server
         total = 3000  # 6 MB in 1.5 s: more than the stalled client's socket buffers and backlog hold
         for i in range(total):
             live.put(channel, i, BULKY.pack((i, "x" * 2000)))
@@ -256,7 +276,8 @@ def test_a_log_tap_serves_the_files_channels_and_bytes(server, tmp_path):
     log = McapLog(path, tap=server.tap())
     data = log.add_channel("/data", "rig_msgs/msg/Test", LAYOUT.fields)
     client = SpecClient(server.url)
-    wait_until(lambda: all(c.subscribers for c in server.channels.values()) and len(server.channels) == 2, what="subscribed to both")
+    client.wait_subscribed(["/data", "/events"])
+    wait_until(lambda: all(c.sdk_channel.has_sinks() for c in server.channels.values()), what="subscribed to both")
     for i in range(300):
         log.write(data, 1_000_000 * i, (i, i / 3))
     log.event(300_000_000, "done", count=300)
@@ -270,5 +291,5 @@ def test_a_log_tap_serves_the_files_channels_and_bytes(server, tmp_path):
     decoded = [layout_from_ros2msg(served["schemaName"], served["schema"]).unpack(p) for _t, p in client.messages["/events"]]
     assert [(e["name"], json.loads(e["detail"])) for e in decoded] == [(e.name, e.detail) for e in events]
     live = read_metadata(path)["live"]
-    assert (live["published"], live["dropped"], live["clients"]) == ("301", "0", "1")
+    assert (live["published"], live["dropped"]) == ("301", "0")
     client.stop()
