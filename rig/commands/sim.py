@@ -2,7 +2,9 @@
 
 Prints the port path (with --json, the first line is {"port": "/dev/pts/N"}) and serves
 in real time; any serial client, `rig status/record/balance --port PATH` included, talks
-to it as to hardware. SIGINT/SIGTERM stop it cleanly.
+to it as to hardware. SIGINT/SIGTERM stop it cleanly. ``--live [[HOST:]PORT]`` serves
+its telemetry (the frames it sends, decoded) and its true state (``/sim/state``) to
+Foxglove (`rig.live`).
 """
 
 from __future__ import annotations
@@ -14,9 +16,12 @@ import sys
 from rig import config as configuration
 from rig.config import SimConfig
 from rig.console import StopSignals
+from rig.live.options import open_live
 
 
 def add_parser(subparsers):
+    from rig.live.options import add_live_argument
+
     parser = subparsers.add_parser(
         "sim",
         help="serve the simulated rig on a pseudo-terminal",
@@ -32,6 +37,7 @@ def add_parser(subparsers):
     parser.add_argument("--sim-config", metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
     parser.add_argument("--start-angle", type=float, metavar="RAD", help="initial pendulum angle, rad (pi = upright)")
     parser.add_argument("--json", action="store_true", help='print {"port": PATH} as the first line')
+    add_live_argument(parser, sim_note=False)
     return parser
 
 
@@ -41,17 +47,26 @@ def run(args) -> int:
     sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
     if args.start_angle is not None:
         sim_config = dataclasses.replace(sim_config, start_angle_rad=args.start_angle)
-    server = PtyServer(sim_config)
-
-    if args.json:
-        print(json.dumps({"port": server.port}), flush=True)
-    else:
-        print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
-        print(f"try: rig status --port {server.port}", file=sys.stderr, flush=True)
+    live = open_live(args.live, command="sim")
     try:
-        with StopSignals(lambda _signum: server.request_stop(), second_interrupt_raises=False):
-            server.serve_forever()
+        server = PtyServer(sim_config)
+        if live is not None:
+            from rig.live.feeds import SimFeed
+
+            server.observer = SimFeed(live, sim_config.counts_per_turn).observe
+        if args.json:
+            print(json.dumps({"port": server.port}), flush=True)
+        else:
+            print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
+            print(f"try: rig status --port {server.port}", file=sys.stderr, flush=True)
+        try:
+            with StopSignals(lambda _signum: server.request_stop(), second_interrupt_raises=False):
+                server.serve_forever()
+        finally:
+            server.stop()
     finally:
-        server.stop()
+        if live is not None:
+            live.close()
+            print(f"rig sim: {live.summary()}", file=sys.stderr, flush=True)
     return 0
 

@@ -12,6 +12,10 @@ frame is never cut); when nobody reads and more than 64 KiB pile up, the oldest 
 frames are dropped, as a UART with nobody listening would lose them. The simulation
 never blocks.
 
+An ``observer`` (``PtyServer(config, observer=f)`` or the attribute), if set, is called
+on the serve thread after every pass as ``f(device, now_s, written)``: the live view's
+hook (`rig.live.feeds.SimFeed.observe`); it must only queue, never wait.
+
 Failure modes: `RigError` if no pty can be opened; the serve loop ends on `stop()`,
 SIGTERM/SIGINT (via the CLI) or an OS error on the master end.
 """
@@ -37,8 +41,9 @@ of 1 kHz telemetry)."""
 class PtyServer:
     """Serve a simulated rig on a new pty; `port` is the path clients open."""
 
-    def __init__(self, config: SimConfig | None = None):
+    def __init__(self, config: SimConfig | None = None, observer=None):
         self.device = SimulatedDevice(config or SimConfig())
+        self.observer = observer
         try:
             self._master, self._slave = os.openpty()
         except OSError as exc:
@@ -78,6 +83,8 @@ class PtyServer:
             out = device.take_output(now)
             if out or self._pending:
                 self._write(out)
+            if self.observer is not None:
+                self.observer(device, now, out)
 
     def _write(self, data: bytes) -> None:
         """Write what the pty takes now; keep the rest for the next pass.
