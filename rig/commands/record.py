@@ -10,12 +10,16 @@ Exit status: 0 when recorded; 130/143 after Ctrl-C/SIGTERM (the recording ends
 once); 1 when the rig is lost (the file so far is finished and valid), no release came
 within ``release_timeout_s`` (no file left behind) or a fault cannot be cleared; 2 for
 bad input: an output that is a config read, exists without --force, is not ``.mcap`` or
-cannot be created (`rig.outputs`), or a bad --duration, all refused before anything is
-clamped.
+cannot be created (`rig.outputs`), or a bad --duration, or a --live port in use, all
+refused before anything is clamped. ``--live [[HOST:]PORT]`` serves the log's channels
+(/telemetry, /link, /events) to Foxglove while it records (`rig.live`); with ``--sim``
+the simulated rig then runs at real speed; the summary gets a ``live`` object with what
+was sent and dropped.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
@@ -27,10 +31,13 @@ from rig.config import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
 from rig.errors import UsageError
+from rig.live.options import open_live
 from rig.record.config import RecordConfig
 
 
 def add_parser(subparsers):
+    from rig.live.options import add_live_argument
+
     parser = subparsers.add_parser(
         "record",
         help="log the pendulum's free vibration (cart clamped) or drive steps to MCAP",
@@ -51,6 +58,7 @@ def add_parser(subparsers):
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--drive-step", action="store_true", help="record velocity steps of the free cart instead")
     parser.add_argument("--json", action="store_true", help="print only one JSON object (path, samples, rate_hz, duration_s, ...)")
+    add_live_argument(parser)
     return parser
 
 
@@ -68,8 +76,14 @@ def run(args) -> int:
     rig_config = configuration.load(args.config, RigConfig, default_name="rig")
     interactive = sys.stderr.isatty()
     console = Console(show_progress=interactive and not args.json, speak=not args.json or interactive)
-    with StopSignals() as stop:
+    live = open_live(args.live, command="record")
+    with StopSignals() as stop, _closing(live):
         rig = rig_from_args(args, need_port_default=True)
+        if live is not None:
+            from rig.live.pace import pace_to_wall_clock
+
+            if pace_to_wall_clock(rig.clock):
+                print("rig record: --live with --sim: the simulated rig runs at real speed", file=sys.stderr, flush=True)
         try:
             sim_config = None
             if rig.is_simulated:  # for the hold angle; stored only when it is this process's simulator
@@ -92,9 +106,14 @@ def run(args) -> int:
                 overwrite=args.force,
                 stop=stop,
                 console=console,
+                tap=live.tap() if live is not None else None,
             )
         finally:
             rig.close()
+    if live is not None:
+        summary["live"] = live.stats()
+        for note in live.notes + [live.summary()]:
+            print(f"rig record: note: {note}", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -102,6 +121,16 @@ def run(args) -> int:
     if summary["ended"] == "interrupted":
         return stop.exit_code
     return 0
+
+
+@contextlib.contextmanager
+def _closing(live):
+    """Close the live server (if any) when the block ends, however it ends."""
+    try:
+        yield
+    finally:
+        if live is not None:
+            live.close()
 
 
 def _output_path(args, config: RecordConfig, kind: str) -> Path:

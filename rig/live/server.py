@@ -65,7 +65,7 @@ WAKE_EVERY_MESSAGES = 8
 IDLE_POLL_S = 0.01
 """The publisher also polls its sources and the queue this often without being woken."""
 
-LINGER_S = 0.3
+LINGER_S = 0.5
 """At `close`, time left to the SDK to send what it has queued to subscribed clients."""
 
 

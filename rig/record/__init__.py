@@ -49,6 +49,7 @@ def record(
     overwrite: bool = False,
     stop: StopSignals | None = None,
     console: Console | None = None,
+    tap=None,
 ) -> dict:
     """Record a ``kind`` session (free_vibration or drive_step) on ``rig`` into ``path``.
 
@@ -56,6 +57,7 @@ def record(
     (default: the record config alone).
     ``stop`` (a `StopSignals`, active or not) ends the recording when requested;
     ``console`` gets the operator's messages and the progress line (default: silent).
+    ``tap``: the live view's (`rig.live.LiveServer.tap`; see `rig.logio.McapLog`).
     Returns the summary (path, samples, rate_hz, duration_s, ended, amplitudes, ...).
     """
     if kind not in (FREE_VIBRATION, DRIVE_STEP):
@@ -72,6 +74,7 @@ def record(
         config_files=config_files,
         overwrite=overwrite,
         flush_interval_s=config.flush_interval_s,
+        tap=tap,
     )
     session = RecordingSession(
         rig,

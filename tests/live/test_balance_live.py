@@ -11,7 +11,6 @@ have arrived.
 from __future__ import annotations
 
 import json
-import math
 import socket
 import subprocess
 import sys
@@ -19,62 +18,15 @@ import time
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-
 from rig.cli import main
 from rig.control.ticklog import TICK_TOPIC
 from rig.live.feeds import TELEMETRY_LAYOUT
 from rig.logio import read_channel, read_events, read_metadata
-from rig.logio.schema import layout_from_ros2msg
 from rig.logio.session import TELEMETRY_SCHEMA, TELEMETRY_TOPIC
 
 from .conftest import ROOT
+from .mcapcheck import advertised, check_against_the_file
 from .wsclient import SpecClient
-
-
-def file_channels(path):
-    """topic -> (schema name, message encoding, schema encoding, schema text, [(log time, bytes)])."""
-    with open(path, "rb") as stream:
-        reader = make_reader(stream, validate_crcs=True)
-        summary = reader.get_summary()
-        out = {}
-        for channel in summary.channels.values():
-            schema = summary.schemas[channel.schema_id]
-            out[channel.topic] = (schema.name, channel.message_encoding, schema.encoding, schema.data.decode(), [])
-        for _schema, channel, message in reader.iter_messages(log_time_order=False):
-            out[channel.topic][4].append((message.log_time, bytes(message.data)))
-    return out
-
-
-def advertised(client, topic):
-    (channel,) = [c for c in client.channels.values() if c["topic"] == topic]
-    return channel
-
-
-def same(a, b) -> bool:
-    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
-
-
-def check_against_the_file(client, path, topic):
-    """The received messages of ``topic`` against the file's; returns (received, expected from the first)."""
-    name, encoding, schema_encoding, schema, in_file = file_channels(path)[topic]
-    channel = advertised(client, topic)
-    assert (channel["schemaName"], channel["encoding"], channel["schemaEncoding"], channel["schema"]) == (name, encoding, schema_encoding, schema)
-    received = client.messages.get(topic, [])
-    assert received, f"nothing received on {topic}"
-    by_time = {t: data for t, data in in_file}
-    for t, payload in received:
-        assert by_time.get(t) == payload, f"{topic}: a message at {t} that the file does not hold"
-    layout = layout_from_ros2msg(channel["schemaName"], channel["schema"])  # the project's decoder, from what was advertised
-    decoded = [layout.unpack(p) for _t, p in received]
-    if layout.fixed:
-        rows = read_channel(path, topic)
-        index = {int(t): i for i, t in enumerate(rows.log_time_ns)}
-        for (t, _p), values in zip(received, decoded):
-            row = rows.values[index[t]]
-            assert all(same(values[n], row[n].item()) for n in layout.names), f"{topic} at {t}: {values} != {row}"
-    expected = [t for t, _d in in_file if t >= received[0][0]]
-    return received, expected
 
 
 ATTEMPTS = 3

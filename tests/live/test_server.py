@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import struct
 import threading
 import time
 from pathlib import Path
@@ -277,7 +276,7 @@ def test_a_log_tap_serves_the_files_channels_and_bytes(server, tmp_path):
     data = log.add_channel("/data", "rig_msgs/msg/Test", LAYOUT.fields)
     client = SpecClient(server.url)
     client.wait_subscribed(["/data", "/events"])
-    wait_until(lambda: all(c.sdk_channel.has_sinks() for c in server.channels.values()), what="subscribed to both")
+    wait_until(lambda: all(c.subscribers for c in server.channels.values()), what="the server sees both subscribed")
     for i in range(300):
         log.write(data, 1_000_000 * i, (i, i / 3))
     log.event(300_000_000, "done", count=300)

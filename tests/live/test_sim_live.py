@@ -40,9 +40,9 @@ def test_the_pty_simulator_serves_what_its_client_receives_and_its_state(port):
             rig.collect(True)
             rig.start_telemetry(1000)
             rig.clamp(True)
-            rig.sim_hold(1.0)
+            rig.simulator.hold(1.0)
             time.sleep(0.5)
-            rig.sim_release()
+            rig.simulator.release()
             time.sleep(0.5)
             rig.clamp(False)
             time.sleep(0.2)
@@ -74,9 +74,14 @@ def test_the_pty_simulator_serves_what_its_client_receives_and_its_state(port):
     times = state["device_time_us"].astype(np.int64)
     assert len(state) > 200 and np.all(np.diff(times) >= 1000)  # at most every millisecond of device time (a pass of the serve loop)
     assert state["clamped"].any() and not state["clamped"][-1]  # clamped, then released
-    assert state["held"].any() and np.isclose(state["theta_rad"][state["held"]], 1.0).all()
+    held = state["theta_rad"][state["held"]]
+    assert len(held) > 100 and np.isclose(held[1:], 1.0).all()  # (the first: the hold took effect after that pass)
     held_from = times[np.argmax(state["held"])] + 1000  # after the hold's jump from hanging to 1 rad
     inside = (telemetry["device_time_us"] >= held_from) & (telemetry["device_time_us"] <= times[-1])
-    true_angle = np.interp(telemetry["device_time_us"][inside].astype(float), times.astype(float), state["theta_rad"])
-    assert inside.sum() > 500
-    assert np.max(np.abs(telemetry["angle_rad"][inside] - true_angle)) < 0.01  # the true angle under the encoder's noise
+    t = telemetry["device_time_us"][inside].astype(np.int64)
+    nearest = np.clip(np.searchsorted(times, t), 0, len(times) - 1)
+    dt = (t - times[nearest]) * 1e-6
+    near = np.abs(dt) <= 5e-4
+    true_angle = state["theta_rad"][nearest] + state["omega_rad_s"][nearest] * dt  # the state moved on by dt
+    assert near.sum() > 200
+    assert np.max(np.abs(telemetry["angle_rad"][inside][near] - true_angle[near])) < 0.005  # the true angle under the encoder's noise

@@ -58,6 +58,7 @@ class SpecClient:
         self.negotiated: str | None = None
         self.error: BaseException | None = None
         self.closed = threading.Event()
+        self.connected = threading.Event()  # serverInfo read
         self.ready = threading.Event()  # serverInfo and a first advertise read
         self._pause_until = 0.0
         self._stop = False
@@ -131,6 +132,7 @@ class SpecClient:
                     op = message.get("op")
                     if op == "serverInfo":
                         self.server_info = message
+                        self.connected.set()
                     elif op == "advertise":
                         wanted = []
                         for channel in message["channels"]:
