@@ -39,7 +39,7 @@ def check_against_the_file(client, path, topic):
     channel = advertised(client, topic)
     assert (channel["schemaName"], channel["encoding"], channel["schemaEncoding"], channel["schema"]) == (name, encoding, schema_encoding, schema)
     received = client.messages.get(topic, [])
-    assert received, f"nothing received on {topic}"
+    assert received, f"nothing received on {topic}: advertised {client.channels}, subscribed {client.subscribed}, got {sorted(client.messages)}"
     by_time: dict[int, list[bytes]] = {}
     for t, data in in_file:
         by_time.setdefault(t, []).append(data)

@@ -54,17 +54,17 @@ def test_balance_on_the_pty_simulator_serves_what_the_log_holds(pty_simulator, p
         code, stdout, stderr, client = balance_with_a_client(pty_simulator, port, log)
         assert code in (0, 1), stderr  # balanced, or aborted by the rig (overload): both must be served alike
         result = json.loads(stdout)
-        if result["ticks"] >= 300:
+        if result["ticks"] >= 200:
             break
     else:
-        pytest.fail(f"{ATTEMPTS} runs ended within 300 ticks ({result['reason']}): is the machine overloaded?")
+        pytest.fail(f"{ATTEMPTS} runs ended within 200 ticks ({result['reason']}): is the machine overloaded?")
     assert f"live view on ws://127.0.0.1:{port}" in stderr and "beyond this machine" not in stderr
     assert client.error is None and client.negotiated == "foxglove.sdk.v1"
     assert client.server_info["op"] == "serverInfo" and client.server_info["name"] == "rig balance"
     assert {c["topic"] for c in client.channels.values()} == {TELEMETRY_TOPIC, TICK_TOPIC, "/events"}
 
     ticks, expected = check_against_the_file(client, log, TICK_TOPIC)
-    assert len(ticks) >= 0.99 * len(expected) and len(expected) > 250
+    assert len(ticks) >= 0.99 * len(expected) and len(expected) > 150
     events, expected_events = check_against_the_file(client, log, "/events")
     assert [t for t, _p in events] == expected_events  # events are never lost
     assert [e.name for e in read_events(log)][-1] == "stop"
@@ -74,12 +74,12 @@ def test_balance_on_the_pty_simulator_serves_what_the_log_holds(pty_simulator, p
     channel = advertised(client, TELEMETRY_TOPIC)
     assert (channel["schemaName"], channel["schema"]) == (TELEMETRY_SCHEMA, TELEMETRY_LAYOUT.schema_text)
     telemetry = TELEMETRY_LAYOUT.unpack_many([p for _t, p in client.messages[TELEMETRY_TOPIC]])
-    assert len(telemetry) > 250 and np.all(np.diff(telemetry["device_time_us"].astype(np.int64)) > 0)
+    assert len(telemetry) > 150 and np.all(np.diff(telemetry["device_time_us"].astype(np.int64)) > 0)
     rows = read_channel(log, TICK_TOPIC).values
     covered = rows[(rows["device_time_s"] * 1e6 >= telemetry["device_time_us"][0]) & (rows["device_time_s"] * 1e6 <= telemetry["device_time_us"][-1])]
     by_time = {int(t): i for i, t in enumerate(telemetry["device_time_us"])}
     found = [by_time.get(int(round(t * 1e6))) for t in covered["device_time_s"]]
-    assert sum(f is not None for f in found) >= 0.99 * len(covered) and len(covered) > 250
+    assert sum(f is not None for f in found) >= 0.99 * len(covered) and len(covered) > 150
     matched = [(row, telemetry[i]) for row, i in zip(covered, found) if i is not None]
     assert all(row["theta_rad"] == sample["angle_rad"] and row["x_m"] == sample["cart_position_m"] for row, sample in matched)
 

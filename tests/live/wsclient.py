@@ -56,6 +56,7 @@ class SpecClient:
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
         self.subscribed_at: dict[str, float] = {}
         self.negotiated: str | None = None
+        self.resubscribed = 0  # subscriptions sent again after the SDK refused them (see _session)
         self.error: BaseException | None = None
         self.closed = threading.Event()
         self.connected = threading.Event()  # serverInfo read
@@ -130,7 +131,16 @@ class SpecClient:
                 if isinstance(frame, str):
                     message = json.loads(frame)
                     op = message.get("op")
-                    if op == "serverInfo":
+                    if op == "status" and str(message.get("message", "")).startswith("Unknown channel ID:"):
+                        # foxglove-sdk 0.30.3 sends an advertise before it records the channel for
+                        # the connection: a subscription that arrives in between is refused.
+                        # Subscribe again (the refused subscription id was not taken).
+                        channel_id = int(message["message"].rsplit(":", 1)[1])
+                        again = [{"id": sub, "channelId": ch} for sub, ch in self.subscribed.items() if ch == channel_id]
+                        self.resubscribed += len(again)
+                        await asyncio.sleep(0.01)
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": again}))
+                    elif op == "serverInfo":
                         self.server_info = message
                         self.connected.set()
                     elif op == "advertise":
