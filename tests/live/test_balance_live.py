@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+
 from rig.cli import main
 from rig.control.ticklog import TICK_TOPIC
 from rig.live.feeds import TELEMETRY_LAYOUT
@@ -27,7 +28,6 @@ from rig.logio.session import TELEMETRY_SCHEMA, TELEMETRY_TOPIC
 from .conftest import ROOT
 from .mcapcheck import advertised, check_against_the_file
 from .wsclient import SpecClient
-
 
 ATTEMPTS = 3
 """Runs tried before giving up on one that lasts: on an overloaded machine (other agents'

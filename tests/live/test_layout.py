@@ -36,7 +36,10 @@ STATE_KEYS = {
     "paths", "isSynced", "xAxisMaxValue", "xAxisMinValue", "xAxisRange", "xAxisLabel", "timeWindowMode", "playbackBarPosition",
     "showPoints", "showLegend", "legendDisplay", "xAxisDisplayMethod", "foxglovePanelTitle",
 }
-RAW_KEYS = {"diffEnabled", "diffMethod", "diffTopicPath", "expansion", "defaultExpanded", "showFullMessageForDiff", "topicPath", "fontSize", "foxglovePanelTitle"}
+RAW_KEYS = {
+    "diffEnabled", "diffMethod", "diffTopicPath", "expansion", "defaultExpanded", "showFullMessageForDiff", "topicPath", "fontSize",
+    "foxglovePanelTitle",
+}
 
 
 def load():
