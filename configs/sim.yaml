@@ -1,4 +1,4 @@
-# The simulated rig (rig.config.SimConfig): true plant, sensors and device behaviour.
+# The simulated rig (rig.configuration.SimConfig): true plant, sensors and device behaviour.
 # Friction: the paper's Coulomb model, tau = c1 w + c2 sgn(w), c1 = 0.06151, c2 = 0.04273.
 plant:
   length_m: 0.5             # uniform bar: k = 3g/(2l); or give stiffness_per_s2 instead

@@ -34,10 +34,10 @@ def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim
         The simulated rig in this process, on a virtual clock: sleeping on
         ``rig.clock`` advances the simulation, so 10 s of rig time take a fraction of a
         second.
-    rig_config : rig.config.RigConfig, optional
+    rig_config : rig.configuration.RigConfig, optional
         The host's limits (velocity clip, travel margin, answer timeout); default
         ``RigConfig()``, the values of configs/rig.yaml.
-    sim_config : rig.config.SimConfig, optional
+    sim_config : rig.configuration.SimConfig, optional
         The simulated plant and device (with `sim`); default ``SimConfig()``.
 
     Returns
@@ -98,7 +98,7 @@ def record_free_vibration(rig: Rig, path: str | Path, *, duration_s: float | Non
     RigConnectionError
         The rig was lost (the file holds what arrived and is valid).
     """
-    from rig.config import SimConfig
+    from rig.configuration import SimConfig
     from rig.errors import LogPathError
     from rig.logio.writer import path_error
     from rig.record import FREE_VIBRATION, RecordConfig, record

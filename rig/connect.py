@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import argparse
 
-from rig import config as configuration
-from rig.config import RigConfig, SimConfig
+from rig import configuration
+from rig.configuration import RigConfig, SimConfig
 from rig.driver.protocol_rig import DriverSettings, ProtocolRig
 from rig.driver.serial_link import SerialLink
 from rig.errors import UsageError

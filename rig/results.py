@@ -1,9 +1,9 @@
 """The identified-parameters file (results.yaml): written by `rig identify`, read by
 `rig lqr`, `rig balance` and `rig diagnose`.
 
-Layout (YAML, loaded through `rig.config`, unknown keys rejected)::
+Layout (YAML, loaded through `rig.configuration`, unknown keys rejected)::
 
-    plant:              # the keys of rig.config.PlantConfig (rig.parameters: one per parameter)
+    plant:              # the keys of rig.configuration.PlantConfig (rig.parameters: one per parameter)
       length_m: null
       stiffness_per_s2: 33.1    # fitted k; length_m is used instead only when k was fixed by --length
       drive_per_s: 20.0         # configs' default unless the drive was identified
@@ -32,7 +32,7 @@ from typing import Any
 
 import yaml
 
-from rig.config import PlantConfig, from_mapping, load, to_mapping
+from rig.configuration import PlantConfig, from_mapping, load, to_mapping
 from rig.errors import UsageError
 from rig.plant import PlantParameters
 

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from rig.config import SimConfig
+from rig.configuration import SimConfig
 from rig.connect import open_rig
 
 

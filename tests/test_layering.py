@@ -126,7 +126,7 @@ def test_library_packages_never_import_the_command_line():
 def test_the_simulator_does_not_import_the_driver_nor_the_driver_the_application():
     graph = import_graph()
     wrong = [f"{a} -> {b}" for a, targets in graph.items() if _under(a, "rig.sim") for b in targets if _under(b, "rig.driver")]
-    applications = ("rig.config", "rig.control", "rig.record", "rig.identify", "rig.diagnose", "rig.sim", "rig.connect")
+    applications = ("rig.configuration", "rig.control", "rig.record", "rig.identify", "rig.diagnose", "rig.sim", "rig.connect")
     wrong += [f"{a} -> {b}" for a, targets in graph.items() if _under(a, "rig.driver") for b in targets if _under(b, *applications)]
     assert wrong == []
 

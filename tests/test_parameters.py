@@ -8,7 +8,7 @@ import math
 import pytest
 
 from rig import plant
-from rig.config import PlantConfig, SimConfig, SimPlantConfig, load
+from rig.configuration import PlantConfig, SimConfig, SimPlantConfig, load
 from rig.control.config import NominalPlantConfig
 from rig.errors import ConfigError, UsageError
 from rig.identify import fit

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 import yaml
 
-from rig.config import SimPlantConfig
+from rig.configuration import SimPlantConfig
 from rig.errors import ConfigError
 from rig.plant import PlantParameters, stiffness_from_length
 from rig.results import IdentifiedParameters, keep_identified_drive, load_results, plant_config, write_results

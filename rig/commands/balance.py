@@ -43,8 +43,8 @@ import sys
 import time
 from pathlib import Path
 
-from rig import config as configuration
-from rig.config import RigConfig, SimConfig
+from rig import configuration
+from rig.configuration import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
 from rig.errors import UsageError

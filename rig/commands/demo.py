@@ -178,8 +178,8 @@ def run(args) -> int:
         raise UsageError(f"cannot create {out}: {exc.strerror}") from None
     steps = _steps(out, args.balance_seconds)
     if not args.json:
-        from rig import config as configuration
-        from rig.config import SimConfig
+        from rig import configuration
+        from rig.configuration import SimConfig
 
         truth = configuration.load(None, SimConfig, default_name="sim").plant
         print(

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 
-from rig.commands._json import json_safe
+from rig.jsonable import json_safe
 
 
 def add_parser(subparsers):

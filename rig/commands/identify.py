@@ -28,9 +28,9 @@ import signal
 import sys
 from pathlib import Path
 
-from rig.commands._json import json_safe
 from rig.console import Console
 from rig.errors import UsageError
+from rig.jsonable import json_safe
 
 OUT_RULE = (
     "If RESULTS exists it is updated: the friction fit is replaced, and a drive constant "

@@ -19,9 +19,10 @@ stable, 1 when it is not.
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
+
+from rig.jsonable import finite_or_none
 
 
 def add_parser(subparsers):
@@ -54,10 +55,6 @@ def add_estimator_argument(parser) -> None:
 
 def _complex_list(values) -> list[dict]:
     return [{"re": float(np.real(v)), "im": float(np.imag(v))} for v in values]
-
-
-def _finite(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
 
 
 def design_from_args(args):
@@ -112,9 +109,9 @@ def design_summary(design, source: str, config) -> dict:
         "stable_state_feedback": design.stable,
         "stable": stable,
         "verdict": "stable" if stable else "unstable",
-        "delay_margin_s": _finite(design.delay_margin_s),
-        "delay_margin_samples": _finite(design.delay_margin_s * design.rate_hz),
-        "delay_margin_continuous_s": _finite(design.delay_margin_continuous_s),
+        "delay_margin_s": finite_or_none(design.delay_margin_s),
+        "delay_margin_samples": finite_or_none(design.delay_margin_s * design.rate_hz),
+        "delay_margin_continuous_s": finite_or_none(design.delay_margin_continuous_s),
     }
 
 

@@ -26,13 +26,14 @@ import math
 import sys
 from pathlib import Path
 
-from rig import config as configuration
-from rig.config import RigConfig, SimConfig
+from rig import configuration
+from rig.configuration import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
 from rig.errors import UsageError
 from rig.live.options import open_live
 from rig.record.config import RecordConfig
+from rig.record.detect import RecordingEnd
 
 
 def add_parser(subparsers):
@@ -118,7 +119,7 @@ def run(args) -> int:
         print(json.dumps(summary))
     else:
         _print_summary(summary)
-    if summary["ended"] == "interrupted":
+    if summary["ended"] == RecordingEnd.INTERRUPTED:
         return stop.exit_code
     return 0
 
@@ -152,11 +153,11 @@ def _output_path(args, config: RecordConfig, kind: str) -> Path:
 
 def _print_summary(s: dict) -> None:
     ended = {
-        "decayed": "the amplitude decayed into the noise",
-        "duration": "--duration reached",
-        "max_duration": "the configured max_duration_s reached",
-        "interrupted": "interrupted (the file is complete)",
-        "steps_done": "all steps done",
+        RecordingEnd.DECAYED: "the amplitude decayed into the noise",
+        RecordingEnd.DURATION: "--duration reached",
+        RecordingEnd.MAX_DURATION: "the configured max_duration_s reached",
+        RecordingEnd.INTERRUPTED: "interrupted (the file is complete)",
+        RecordingEnd.STEPS_DONE: "all steps done",
     }.get(s["ended"], s["ended"])
     where = f"simulated rig on {s['port']}" if s["simulated"] and "simulated" not in s["port"] else s["port"]
     print(f"recorded {s['path']}  ({s['kind'].replace('_', ' ')}, {where})")

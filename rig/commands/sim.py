@@ -13,8 +13,8 @@ import dataclasses
 import json
 import sys
 
-from rig import config as configuration
-from rig.config import SimConfig
+from rig import configuration
+from rig.configuration import SimConfig
 from rig.console import StopSignals
 from rig.live.options import open_live
 

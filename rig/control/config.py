@@ -1,6 +1,6 @@
 """The balance controller's configuration (configs/balance.yaml), as typed dataclasses.
 
-`load_balance_config(path)` reads the YAML through `rig.config.load`, so unknown keys,
+`load_balance_config(path)` reads the YAML through `rig.configuration.load`, so unknown keys,
 missing keys and wrong types are `ConfigError`s naming the file and the dotted key.
 Values that parse but make no sense (a negative rate, a catch window wider than the
 angle limit, an R that is not positive) are `ConfigError`s too, raised by the
@@ -12,18 +12,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from rig import config as configuration
-from rig.config import PlantConfig
-
-
-def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-
-
-def _not_negative(name: str, value: float) -> None:
-    if not value >= 0:
-        raise ValueError(f"{name} must not be negative, got {value!r}")
+from rig import configuration
+from rig.configuration import PlantConfig, require_not_negative, require_positive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,7 +22,7 @@ class NominalPlantConfig(PlantConfig):
 
     The defaults are the paper's cubic fit (c1 = 0.2107 1/s, c2 = -0.1116 s/rad^2) on a
     uniform bar of 0.5 m and a drive constant of 20 1/s; only c1 enters the linearisation.
-    The keys and their checks are `rig.config.PlantConfig`'s.
+    The keys and their checks are `rig.configuration.PlantConfig`'s.
     """
 
     viscous_per_s: float = 0.2107
@@ -55,8 +45,8 @@ class DesignConfig:
         if len(self.q) != 4:
             raise ValueError(f"design.q must list 4 weights (x, x', alpha, alpha'), got {len(self.q)}")
         for i, value in enumerate(self.q):
-            _not_negative(f"design.q[{i}]", value)
-        _positive("design.r", self.r)
+            require_not_negative(f"design.q[{i}]", value)
+        require_positive("design.r", self.r)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,10 +67,10 @@ class KalmanConfig:
     cart_accel_noise_m_s2: float = 3.0
 
     def __post_init__(self) -> None:
-        _not_negative("kalman.angle_noise_rad", self.angle_noise_rad)
-        _positive("kalman.position_noise_m", self.position_noise_m)
-        _positive("kalman.angle_accel_noise_rad_s2", self.angle_accel_noise_rad_s2)
-        _positive("kalman.cart_accel_noise_m_s2", self.cart_accel_noise_m_s2)
+        require_not_negative("kalman.angle_noise_rad", self.angle_noise_rad)
+        require_positive("kalman.position_noise_m", self.position_noise_m)
+        require_positive("kalman.angle_accel_noise_rad_s2", self.angle_accel_noise_rad_s2)
+        require_positive("kalman.cart_accel_noise_m_s2", self.cart_accel_noise_m_s2)
 
 
 ESTIMATORS = ("filtered", "kalman")
@@ -109,13 +99,13 @@ class SupervisorConfig:
     clamp_on_stop: bool = True
 
     def __post_init__(self) -> None:
-        _positive("supervisor.angle_limit_rad", self.angle_limit_rad)
+        require_positive("supervisor.angle_limit_rad", self.angle_limit_rad)
         if self.travel_margin_m is not None:
-            _not_negative("supervisor.travel_margin_m", self.travel_margin_m)
-        _positive("supervisor.stale_ticks", self.stale_ticks)
-        _positive("supervisor.link_timeout_s", self.link_timeout_s)
-        _positive("supervisor.frozen_encoder_s", self.frozen_encoder_s)
-        _positive("supervisor.frozen_encoder_travel_m", self.frozen_encoder_travel_m)
+            require_not_negative("supervisor.travel_margin_m", self.travel_margin_m)
+        require_positive("supervisor.stale_ticks", self.stale_ticks)
+        require_positive("supervisor.link_timeout_s", self.link_timeout_s)
+        require_positive("supervisor.frozen_encoder_s", self.frozen_encoder_s)
+        require_positive("supervisor.frozen_encoder_travel_m", self.frozen_encoder_travel_m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,11 +125,11 @@ class RealtimeConfig:
     switch_interval_s: float = 5e-5
 
     def __post_init__(self) -> None:
-        _not_negative("realtime.spin_s", self.spin_s)
+        require_not_negative("realtime.spin_s", self.spin_s)
         if not 0 <= self.fifo_priority <= 99:
             raise ValueError(f"realtime.fifo_priority must be 0..99, got {self.fifo_priority!r}")
-        _positive("realtime.timer_slack_ns", self.timer_slack_ns)
-        _positive("realtime.switch_interval_s", self.switch_interval_s)
+        require_positive("realtime.timer_slack_ns", self.timer_slack_ns)
+        require_positive("realtime.switch_interval_s", self.switch_interval_s)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,19 +172,19 @@ class BalanceConfig:
         if not self.rate_hz >= 200:
             raise ValueError(f"rate_hz must be at least 200, got {self.rate_hz!r}")
         if self.telemetry_rate_hz is not None:
-            _positive("telemetry_rate_hz", self.telemetry_rate_hz)
-        _positive("duration_s", self.duration_s)
-        _positive("catch_angle_rad", self.catch_angle_rad)
-        _positive("catch_timeout_s", self.catch_timeout_s)
-        _positive("velocity_filter_hz", self.velocity_filter_hz)
+            require_positive("telemetry_rate_hz", self.telemetry_rate_hz)
+        require_positive("duration_s", self.duration_s)
+        require_positive("catch_angle_rad", self.catch_angle_rad)
+        require_positive("catch_timeout_s", self.catch_timeout_s)
+        require_positive("velocity_filter_hz", self.velocity_filter_hz)
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         if self.encoder_sign not in (1.0, -1.0):
             raise ValueError(f"encoder_sign must be 1 or -1, got {self.encoder_sign!r}")
-        _not_negative("push_rad_s", self.push_rad_s)
-        _not_negative("link_down_s", self.link_down_s)
-        _not_negative("encoder_stuck_s", self.encoder_stuck_s)
-        _positive("status_interval_s", self.status_interval_s)
+        require_not_negative("push_rad_s", self.push_rad_s)
+        require_not_negative("link_down_s", self.link_down_s)
+        require_not_negative("encoder_stuck_s", self.encoder_stuck_s)
+        require_positive("status_interval_s", self.status_interval_s)
         if not self.catch_angle_rad < self.supervisor.angle_limit_rad:
             raise ValueError(
                 f"catch_angle_rad ({self.catch_angle_rad}) must be below supervisor.angle_limit_rad "

@@ -91,8 +91,10 @@ from rig import plant
 from rig.diagnose import catalogue, pool
 from rig.diagnose.where import Where, analyse, noise_floor_estimate
 from rig.errors import RigError, UsageError
-from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, smoothed_derivatives, substeps_for
+from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, near_bound, smoothed_derivatives, substeps_for
+from rig.identify.stats import crossing_period
 from rig.identify.window import Window, find_window
+from rig.jsonable import finite_or_none
 from rig.records import Record, describe_gaps
 
 START_MODELS: dict[str, tuple[str, ...]] = {
@@ -151,9 +153,9 @@ class CandidateFit:
     def summary(self) -> dict:
         return {
             "effect": self.candidate.name,
-            "delta_bic": _finite(self.delta_bic),
+            "delta_bic": finite_or_none(self.delta_bic),
             "sigma": None if self.fit is None else self.fit.sigma,
-            "t_ratio": _finite(self.t_ratio),
+            "t_ratio": finite_or_none(self.t_ratio),
             "earns_place": self.earns_place,
             "reason": self.reason,
         }
@@ -179,9 +181,9 @@ class Step:
         chosen = self.chosen
         evidence = {
             "meaning": chosen.candidate.meaning,
-            "delta_bic": _finite(chosen.delta_bic),
+            "delta_bic": finite_or_none(chosen.delta_bic),
             "n_effective": chosen.n_effective,
-            "t_ratio": _finite(chosen.t_ratio),
+            "t_ratio": finite_or_none(chosen.t_ratio),
             "ljung_box_p_before": self.fit_before.ljung_box_p,
             "ljung_box_p_after": self.fit_after.ljung_box_p,
             "ambiguous_with": list(self.ambiguous_with),
@@ -251,15 +253,10 @@ class Diagnosis:
         return out
 
 
-def _finite(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
-
-
 def _at_bound(fit: FitResult, term: str, bounds: dict[str, tuple[float, float]]) -> bool:
     lo, hi = bounds.get(term, BOUNDS[term])
     value = fit.values[term]
-    span = 1e-6 * max(abs(value), 1e-6)
-    return value - lo <= span or hi - value <= span
+    return near_bound(value, lo, hi, 1e-6 * max(abs(value), 1e-6))
 
 
 def _window(record: Record) -> tuple[Record, Window | None]:
@@ -385,12 +382,11 @@ def _steps(current, bounds, noise, speed, stop_at_floor, fitter, say):
 
 
 def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
-    """(2 pi / period)^2 from the zero crossings of the mean-free angle, 1/s^2."""
-    centred = alpha - np.median(alpha)
-    crossings = np.flatnonzero(np.diff(np.signbit(centred)))
-    if crossings.size < 3:
+    """(2 pi / period)^2 from the zero crossings of the mean-free angle, 1/s^2 (a 0.5 m
+    bar's when it crosses fewer than three times)."""
+    period = crossing_period(t, alpha)
+    if period is None:
         return plant.stiffness_from_length(0.5)
-    period = 2.0 * float(np.median(np.diff(t[crossings])))
     return (2.0 * math.pi / period) ** 2
 
 

@@ -59,7 +59,7 @@ import numpy as np
 
 from rig import plant
 from rig.errors import DataError, ModelError, UsageError
-from rig.identify.signal import chi2_survival, savgol
+from rig.identify.stats import chi2_survival, crossing_period, savgol
 from rig.parameters import BY_NAME, FIT_TERMS
 
 TERMS: dict[str, int] = {name: BY_NAME[name].index for name in FIT_TERMS}
@@ -223,6 +223,11 @@ def _split_run(t: np.ndarray, segment_s: float | None, min_samples: int) -> list
     return slices or [slice(0, n)]
 
 
+def near_bound(value: float, lower: float, upper: float, span: float) -> bool:
+    """Whether ``value`` lies within ``span`` of ``lower`` or ``upper``."""
+    return value - lower <= span or upper - value <= span
+
+
 def substeps_for(t: np.ndarray) -> int:
     """Integration substeps per sample interval so that the typical (median) step is <=
     MAX_STEP_S. Across a longer interval (a few dropped samples, shorter than a gap:
@@ -240,13 +245,8 @@ def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | Non
     n = t.shape[0]
     dt = float(np.median(np.diff(t)))
     if window_s is None:
-        centred = alpha - np.median(alpha)
-        crossings = np.flatnonzero(np.diff(np.signbit(centred)))
-        if crossings.size >= 3:
-            period = 2.0 * float(np.median(np.diff(t[crossings])))
-        else:
-            period = 20.0 * 7 * dt
-        window_s = period / 10.0
+        period = crossing_period(t, alpha)
+        window_s = (20.0 * 7 * dt if period is None else period) / 10.0
     largest = n if n % 2 else n - 1
     window = min(max(7, int(round(window_s / dt)) | 1), largest)
     order = min(3, window - 1)
@@ -661,7 +661,7 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
         stderr[name] = float(err[j])
         # Within one standard error of a bound, the Gaussian error estimate is meaningless.
         span = max(1e-6 * max(abs(x[j]), _TYPICAL[name]), err[j] if np.isfinite(err[j]) else 0.0)
-        at_bound = x[j] - lower[j] <= span or upper[j] - x[j] <= span
+        at_bound = near_bound(x[j], lower[j], upper[j], span)
         if at_bound:
             bound = lower[j] if x[j] - lower[j] <= span else upper[j]
             notes.append(

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.errors import DataError
-from rig.identify.signal import rolling_std, savgol
+from rig.identify.stats import crossing_period, rolling_std, savgol
 from rig.records import Record
 
 REST_WINDOW_S = 0.1
@@ -91,12 +91,10 @@ def _noise_level(t: np.ndarray, alpha: np.ndarray, rest: np.ndarray) -> float:
 
 
 def dominant_period(t: np.ndarray, alpha: np.ndarray) -> float:
-    """The dominant period, s, from zero crossings of the mean-free angle."""
-    centred = alpha - np.median(alpha)
-    crossings = np.flatnonzero(np.diff(np.signbit(centred)))
-    if crossings.size >= 3:
-        return 2.0 * float(np.median(np.diff(t[crossings])))
-    return float(t[-1] - t[0])
+    """The dominant period, s, from zero crossings of the mean-free angle (the whole span
+    when it crosses fewer than three times)."""
+    period = crossing_period(t, alpha)
+    return float(t[-1] - t[0]) if period is None else period
 
 
 def _wrap(angle: np.ndarray | float):

@@ -25,7 +25,7 @@ from rig.console import Console, StopSignals
 from rig.interface import Rig
 from rig.logio import open_session_log
 from rig.record.config import DriveStepConfig, RecordConfig
-from rig.record.detect import DecayDetector, Lifted, Release, ReleaseDetector, wrap_angle
+from rig.record.detect import DecayDetector, Lifted, RecordingEnd, Release, ReleaseDetector, wrap_angle
 from rig.record.drive_steps import plan_drive_steps, record_drive_steps
 from rig.record.free_vibration import record_free_vibration
 from rig.record.session import RecordingCancelled, RecordingSession, ReleaseTimeout
@@ -103,6 +103,7 @@ __all__ = [
     "Lifted",
     "RecordConfig",
     "RecordingCancelled",
+    "RecordingEnd",
     "RecordingSession",
     "Release",
     "ReleaseDetector",

@@ -1,6 +1,6 @@
 """The recorder's settings (configs/record.yaml), validated when loaded.
 
-Failure modes: `ValueError` from a dataclass's checks, which `rig.config.load` turns into
+Failure modes: `ValueError` from a dataclass's checks, which `rig.configuration.load` turns into
 a `ConfigError` naming the file and key.
 """
 

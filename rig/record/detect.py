@@ -25,8 +25,22 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
+
+
+class RecordingEnd(StrEnum):
+    """Why a recording ended (the summary's ``ended``)."""
+
+    DECAYED = "decayed"  # the swing decayed into the noise
+    DURATION = "duration"  # --duration after the release
+    MAX_DURATION = "max_duration"  # the config's max_duration_s
+    STEPS_DONE = "steps_done"  # every drive step ran
+    INTERRUPTED = "interrupted"  # Ctrl-C or SIGTERM (the file is complete)
+    CONNECTION_LOST = "connection_lost"  # the rig was lost (the file so far is complete)
+    SAFETY_STOP = "safety_stop"  # the travel margin or a device fault stopped the drive steps
+    ERROR = "error"  # anything else (the log is closed as far as it can be)
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -162,11 +176,11 @@ class ReleaseDetector:
 class DecayDetector:
     """Says when a free vibration has ended (see the module docstring).
 
-    Feed the samples from the release on; `check` after each batch returns ``"decayed"``,
-    ``limit_reason`` once the last sample reaches ``start_us + limit_s``, or None.
+    Feed the samples from the release on; `check` after each batch returns
+    `RecordingEnd.DECAYED`, ``limit_reason`` once the last sample reaches ``start_us + limit_s``, or None.
     """
 
-    def __init__(self, *, start_us: int, limit_s: float, limit_reason: str, window_s: float, window_n: int, threshold_rad: float):
+    def __init__(self, *, start_us: int, limit_s: float, limit_reason: RecordingEnd, window_s: float, window_n: int, threshold_rad: float):
         self.start_us = start_us
         self.end_us = start_us + round(limit_s * 1e6)
         self.limit_reason = limit_reason
@@ -185,9 +199,9 @@ class DecayDetector:
         window = self._window
         return (max(window) - min(window)) / 2.0 if window else 0.0
 
-    def check(self) -> str | None:
+    def check(self) -> RecordingEnd | None:
         if self.last_us >= self.end_us:
             return self.limit_reason
         if self.last_us - self.start_us >= self.window_us and self.amplitude_rad < self.threshold_rad:
-            return "decayed"
+            return RecordingEnd.DECAYED
         return None

@@ -18,6 +18,7 @@ from __future__ import annotations
 from rig.errors import DeviceFault, RigConnectionError, SafetyStop, UsageError
 from rig.interface import describe_faults
 from rig.record.config import DriveStepConfig
+from rig.record.detect import RecordingEnd
 from rig.record.session import RecordingSession
 
 STEP_CYCLE = (1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0, 0.0)
@@ -76,7 +77,7 @@ def record_drive_steps(session: RecordingSession, duration_s: float | None) -> d
     v, step_s = steps_config.velocity_m_s, steps_config.step_s
     command = 0.0
     session.progress_text = lambda: f"drive steps: u {command:+.3f} m/s  cart {session.cart[-1]:+.4f} m  {len(session.t_us)} samples"
-    ended = "steps_done"
+    ended = RecordingEnd.STEPS_DONE
     start = len(session.t_us)
     lost = None
     try:
@@ -87,20 +88,20 @@ def record_drive_steps(session: RecordingSession, duration_s: float | None) -> d
         for command in plan:
             session.event("step", velocity_m_s=command)
             if not _hold_velocity(session, command, step_s):
-                ended = "interrupted"
+                ended = RecordingEnd.INTERRUPTED
                 break
         command = 0.0
         rig.set_velocity(0.0)
-        if ended == "steps_done":
+        if ended == RecordingEnd.STEPS_DONE:
             _hold_velocity(session, 0.0, steps_config.settle_s)
     except RigConnectionError as exc:
         lost = exc
-        ended = "connection_lost"
+        ended = RecordingEnd.CONNECTION_LOST
     except (SafetyStop, DeviceFault):
-        session.finish_after_error("drive_step", start, "safety_stop")
+        session.finish_after_error("drive_step", start, RecordingEnd.SAFETY_STOP)
         raise
     except BaseException:
-        session.finish_after_error("drive_step", start, "error")
+        session.finish_after_error("drive_step", start, RecordingEnd.ERROR)
         raise
     session.stop_drive()
     end = len(session.t_us)

@@ -19,7 +19,7 @@ the recording ("interrupted"); a lost rig finishes a valid file and raises
 from __future__ import annotations
 
 from rig.errors import RigConnectionError, RigError
-from rig.record.detect import DecayDetector, Lifted, Release, ReleaseDetector
+from rig.record.detect import DecayDetector, Lifted, RecordingEnd, Release, ReleaseDetector
 from rig.record.session import RecordingCancelled, RecordingSession, ReleaseTimeout
 
 
@@ -48,7 +48,7 @@ def record_free_vibration(session: RecordingSession, duration_s: float | None, s
                 exc.args = (f"{exc.args[0]}; {'; '.join(notes)}", *exc.args[1:])
         raise
     limit_s = duration_s if duration_s is not None else config.max_duration_s
-    return _record_decay(session, release, limit_s, "duration" if duration_s is not None else "max_duration")
+    return _record_decay(session, release, limit_s, RecordingEnd.DURATION if duration_s is not None else RecordingEnd.MAX_DURATION)
 
 
 def _await_release(session: RecordingSession, sim_hold_angle_rad: float | None) -> Release:
@@ -107,7 +107,7 @@ def _await_release(session: RecordingSession, sim_hold_angle_rad: float | None) 
                 released_by_sim = True
 
 
-def _record_decay(session: RecordingSession, release: Release, limit_s: float, limit_reason: str) -> dict:
+def _record_decay(session: RecordingSession, release: Release, limit_s: float, limit_reason: RecordingEnd) -> dict:
     config = session.config
     start = release.index
     window_n = max(int(config.decay_window_s * session.rate_hz), 2)
@@ -130,20 +130,20 @@ def _record_decay(session: RecordingSession, release: Release, limit_s: float, l
     try:
         while ended is None:
             if session.stop.requested:
-                ended = "interrupted"
+                ended = RecordingEnd.INTERRUPTED
                 break
             try:
                 session.pump()
             except RigConnectionError as exc:
                 lost = exc
-                ended = "connection_lost"
+                ended = RecordingEnd.CONNECTION_LOST
                 break
             for j in range(fed, len(session.t_us)):
                 decay.feed(session.t_us[j], session.angle[j])
             fed = len(session.t_us)
             ended = decay.check()
     except BaseException:
-        session.finish_after_error("free_vibration", start, "error")
+        session.finish_after_error("free_vibration", start, RecordingEnd.ERROR)
         raise
     end = len(session.t_us)
     if ended == limit_reason:

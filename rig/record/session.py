@@ -23,7 +23,7 @@ from rig.interface import Rig, describe_faults
 from rig.logio import TimeAnchor, link_values, telemetry_values
 from rig.logio.writer import Channel, McapLog
 from rig.record.config import RecordConfig
-from rig.record.detect import wrap_angle
+from rig.record.detect import RecordingEnd, wrap_angle
 
 
 class ReleaseTimeout(RigError):
@@ -178,7 +178,7 @@ class RecordingSession:
             pass
 
     # -- summary and finish --------------------------------------------------------
-    def common_summary(self, kind: str, start: int, end: int, ended: str) -> dict:
+    def common_summary(self, kind: str, start: int, end: int, ended: RecordingEnd) -> dict:
         counters = self.rig.counters()
         samples = max(end - start, 0)
         duration = (self.t_us[end - 1] - self.t_us[start]) * 1e-6 if samples > 1 else 0.0
@@ -208,7 +208,7 @@ class RecordingSession:
         self.console.done()
         return summary
 
-    def finish_after_error(self, kind: str, start: int, ended: str) -> None:
+    def finish_after_error(self, kind: str, start: int, ended: RecordingEnd) -> None:
         """Best effort after an error: end the log, unclamp, close the file."""
         self.stop_drive()
         try:

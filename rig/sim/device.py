@@ -48,7 +48,7 @@ from firmware_protocol.messages import (
     ZeroEncoder,
 )
 from rig import plant
-from rig.config import SimConfig
+from rig.configuration import SimConfig
 
 
 class SimulatedDevice:

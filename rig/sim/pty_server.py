@@ -29,7 +29,7 @@ import threading
 import time
 import tty
 
-from rig.config import SimConfig
+from rig.configuration import SimConfig
 from rig.errors import RigError
 from rig.sim.device import SimulatedDevice
 

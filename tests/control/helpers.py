@@ -6,7 +6,7 @@ import dataclasses
 import functools
 import math
 
-from rig.config import SimConfig, SimPlantConfig
+from rig.configuration import SimConfig, SimPlantConfig
 from rig.connect import open_rig
 from rig.control.config import BalanceConfig
 from rig.control.design import design_lqr

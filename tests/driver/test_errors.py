@@ -7,7 +7,7 @@ import tty
 
 import pytest
 
-from rig.config import RigConfig
+from rig.configuration import RigConfig
 from rig.connect import open_rig
 from rig.driver.protocol_rig import DriverSettings, ProtocolRig
 from rig.driver.serial_link import SerialLink

@@ -10,7 +10,7 @@ import pytest
 
 from firmware_protocol.messages import Fault, SimFaultKind
 from rig import plant
-from rig.config import SimConfig
+from rig.configuration import SimConfig
 
 
 def quiet(**changes):

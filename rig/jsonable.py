@@ -1,8 +1,14 @@
-"""What the subcommands' ``--json`` output shares: JSON has no NaN or infinity."""
+"""Numbers for JSON, which has no NaN or infinity: what every ``--json`` object and
+``to_json`` method shares. Failure modes: none."""
 
 from __future__ import annotations
 
 import math
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value`` as a float, or None when it is NaN or infinite."""
+    return float(value) if math.isfinite(value) else None
 
 
 def json_safe(value):

@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from rig import config
-from rig.config import RigConfig, SimConfig
+from rig import configuration as config
+from rig.configuration import RigConfig, SimConfig
 from rig.errors import ConfigError
 
 

@@ -174,9 +174,17 @@ def _looks_numeric(text: str) -> bool:
     return True
 
 
-def _positive(name: str, value: float) -> None:
+def require_positive(name: str, value: float) -> None:
+    """`ValueError` naming ``name`` unless ``value`` is positive and finite (for a
+    dataclass's checks; the loader adds the file and the key)."""
     if not (value > 0 and math.isfinite(value)):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
+
+
+def require_not_negative(name: str, value: float) -> None:
+    """`ValueError` naming ``name`` unless ``value`` is finite and not negative."""
+    if not (value >= 0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be finite and not negative, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,10 +206,10 @@ class RigConfig:
     answer_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
-        _positive("baud", self.baud)
-        _positive("telemetry_rate_hz", self.telemetry_rate_hz)
-        _positive("max_velocity_m_s", self.max_velocity_m_s)
-        _positive("answer_timeout_s", self.answer_timeout_s)
+        require_positive("baud", self.baud)
+        require_positive("telemetry_rate_hz", self.telemetry_rate_hz)
+        require_positive("max_velocity_m_s", self.max_velocity_m_s)
+        require_positive("answer_timeout_s", self.answer_timeout_s)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,7 +241,7 @@ class PlantConfig:
         if (self.length_m is None) == (self.stiffness_per_s2 is None):
             raise ValueError("give exactly one of length_m and stiffness_per_s2")
         if self.length_m is not None:
-            _positive("length_m", self.length_m)
+            require_positive("length_m", self.length_m)
         check_fields(self)
 
     def parameters(self):
@@ -287,9 +295,9 @@ class SimConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _positive("counts_per_turn", self.counts_per_turn)
-        _positive("watchdog_s", self.watchdog_s)
-        _positive("physics_rate_hz", self.physics_rate_hz)
+        require_positive("counts_per_turn", self.counts_per_turn)
+        require_positive("watchdog_s", self.watchdog_s)
+        require_positive("physics_rate_hz", self.physics_rate_hz)
         if not self.travel_min_m < self.travel_max_m:
             raise ValueError("travel_min_m must be below travel_max_m")
         if self.angle_noise_rad < 0 or self.latency_s < 0:
