@@ -6,7 +6,9 @@ friction models and the drive constant, design the LQR on the cubic fit, balance
 diagnose the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
 and a summary says what each step found. A step that fails is reported with its error
 and the steps that need its output are skipped; the exit code is nonzero then. Ctrl-C
-stops the demo (each step finishes its files as it would on its own).
+stops the demo (each step finishes its files as it would on its own). ``--live
+[[HOST:]PORT]`` serves the record and balance steps to Foxglove on one server for the
+whole demo (`rig.live.options.shared`); the simulated rig then runs at real speed.
 """
 
 from __future__ import annotations
@@ -14,12 +16,14 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from rig.console import Console
 from rig.errors import Terminated, UsageError
+from rig.live.options import shared as shared_live
 
 
 @dataclass
@@ -34,6 +38,8 @@ class Step:
 
 
 def add_parser(subparsers):
+    from rig.live.options import add_live_argument
+
     parser = subparsers.add_parser(
         "demo",
         help="the whole pipeline on the simulated rig",
@@ -51,6 +57,7 @@ def add_parser(subparsers):
         "--force", action="store_true", help="replace the files of an earlier demo in --out-dir (the demo's own names only)"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object with every step's result")
+    add_live_argument(parser, sim_note=False)
     return parser
 
 
@@ -193,18 +200,24 @@ def run(args) -> int:
 
     by_name = {s.name: s for s in steps}
     console = Console()
-    for step in steps:
-        blocked = [n for n in step.needs if by_name[n].outcome != "ok"]
-        if blocked:
-            step.outcome = "skipped"
-            step.summary = f"needs {', '.join(blocked)}"
-        else:
+    with shared_live(args.live, command="demo") as live:  # one server for every step (--live)
+        if live is not None:
+            for step in steps:
+                if step.argv[0] in ("record", "balance"):
+                    step.argv += ["--live", args.live]
+            print("rig demo: --live: the simulated rig runs at real speed, the recording alone for about a minute", file=sys.stderr, flush=True)
+        for step in steps:
+            blocked = [n for n in step.needs if by_name[n].outcome != "ok"]
+            if blocked:
+                step.outcome = "skipped"
+                step.summary = f"needs {', '.join(blocked)}"
+            else:
+                if not args.json:
+                    console.progress(f"  {step.name} ...")
+                _run_step(step)
             if not args.json:
-                console.progress(f"  {step.name} ...")
-            _run_step(step)
-        if not args.json:
-            console.done()
-            print(f"  {step.name:<20} {step.outcome:<9} {step.summary}", flush=True)
+                console.done()
+                print(f"  {step.name:<20} {step.outcome:<9} {step.summary}", flush=True)
     ok = all(s.outcome == "ok" for s in steps)
     if args.json:
         print(json.dumps({"out_dir": str(out), "ok": ok, "steps": [

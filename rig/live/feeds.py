@@ -65,8 +65,8 @@ MAX_WIRE_CHUNKS = 8192
 """Serve-loop passes of simulator output waiting to be decoded (8 s of 1 kHz telemetry
 at one frame a pass, some 300 kB)."""
 
-STATE_PERIOD_S = 1e-3
-"""Device time between two /sim/state messages."""
+STATE_PERIOD_US = 1000
+"""Device time between two /sim/state messages: the first pass of each millisecond."""
 
 
 class RigTelemetryFeed:
@@ -137,7 +137,7 @@ class SimFeed:
         self._decoder = codec.MessageDecoder()
         self._wire: collections.deque = collections.deque()
         self._epoch_ns: int | None = None
-        self._next_state_s = 0.0
+        self._next_state_us = 0
         self._pack_state = SIM_STATE_LAYOUT.pack
         self._pack_telemetry = TELEMETRY_LAYOUT.pack
         server.add_source(self._poll)
@@ -153,10 +153,10 @@ class SimFeed:
                 except IndexError:  # the publisher emptied it meanwhile
                     pass
             self._wire.append(out)
-        t = device.time_s
-        if t >= self._next_state_s and self.state.subscribers:
-            self._next_state_s = t + STATE_PERIOD_S
-            self.server.put(self.state, self._epoch_ns + round(t * 1e9), self._pack_state(sim_state_values(device)))
+        t_us = round(device.time_s * 1e6)
+        if t_us >= self._next_state_us and self.state.subscribers:
+            self._next_state_us = (t_us // STATE_PERIOD_US + 1) * STATE_PERIOD_US  # the next whole millisecond
+            self.server.put(self.state, self._epoch_ns + t_us * 1000, self._pack_state(sim_state_values(device)))
 
     def _poll(self) -> None:
         wire, rpc, epoch = self._wire, self._radians_per_count, self._epoch_ns

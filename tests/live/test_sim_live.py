@@ -72,7 +72,7 @@ def test_the_pty_simulator_serves_what_its_client_receives_and_its_state(port):
     state, channel = decoded(client, SIM_STATE_TOPIC)
     assert (channel["schemaName"], channel["schema"]) == (SIM_STATE_SCHEMA, SIM_STATE_LAYOUT.schema_text)
     times = state["device_time_us"].astype(np.int64)
-    assert len(state) > 200 and np.all(np.diff(times) >= 1000)  # at most every millisecond of device time (a pass of the serve loop)
+    assert len(state) > 200 and np.all(np.diff(times) > 0) and len(set(times // 1000)) == len(times)  # the first pass of each ms
     assert state["clamped"].any() and not state["clamped"][-1]  # clamped, then released
     held = state["theta_rad"][state["held"]]
     assert len(held) > 100 and np.isclose(held[1:], 1.0).all()  # (the first: the hold took effect after that pass)
