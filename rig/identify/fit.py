@@ -472,6 +472,13 @@ def levenberg_marquardt(
     refused solves (then status SINGULAR). A step whose residuals are not finite (the
     simulation diverged there) is refused like one that raises the cost; residuals that
     are not finite at ``x0`` end the fit at once with status DIVERGED.
+
+    Why not `scipy.optimize.least_squares`: measured on the identify benchmark record as
+    whole `rig identify --json` processes (benchmarks/bench_least_squares.py, medians of
+    5 alternated runs, load about 6), 'trf' with the same bounds took 1.40 s CPU and
+    'lm' (MINPACK, unbounded) 1.17 s against 0.49 s for this one with ``--length 0.5``
+    (1.45 / 1.14 / 0.41 s with k fitted), mostly importing scipy.optimize, for the same
+    parameters and sigma to 3e-7 relative.
     """
     x = np.array(x0, dtype=np.float64)
     r = residuals(x)
