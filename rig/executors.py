@@ -95,11 +95,38 @@ class RemoteTraceback(Exception):
         return "\n\n(in the worker process)\n" + self.text
 
 
-def local_pool(count: int, shared_object: Any = None) -> ProcessPoolExecutor:
-    """``count`` worker processes forked from this one now (see the module docstring).
+def os_threads() -> int:
+    """Threads this process runs as the OS counts them (Python's and native, e.g. BLAS)."""
+    try:
+        with open("/proc/self/status") as status:
+            return next(int(line.split()[1]) for line in status if line.startswith("Threads:"))
+    except (OSError, StopIteration, ValueError):
+        return 2  # unknown: assume others
+
+
+def batch_context(preload: Sequence[str] = ()):
+    """How a batch starts its workers: fork while this process runs one thread (as
+    `rig.cli` does, OpenBLAS on one thread: no other thread can hold a lock the child
+    would inherit), else from a clean single-threaded server (forkserver, with
+    ``preload`` imported there once; slower to start: three 10 s records took 4.1 s
+    instead of 3.4 s, medians of 4 runs at load 6). A batch shares nothing at the fork."""
+    methods = get_all_start_methods()
+    if "fork" in methods and os_threads() == 1:
+        return get_context("fork")
+    context = get_context("forkserver")
+    context.set_forkserver_preload(list(preload))
+    return context
+
+
+def local_pool(count: int, shared_object: Any = None, *, context=None) -> ProcessPoolExecutor:
+    """``count`` worker processes started now, forked from this one (see the module
+    docstring) unless ``context`` (a multiprocessing context) says otherwise; only forked
+    workers see ``shared_object``.
 
     Raises OSError when no process can be had (a process limit, memory)."""
     global _SHARED
+    context = context or get_context("fork")
+    forked = context.get_start_method() == "fork"
     for stream in (sys.stdout, sys.stderr):  # else a worker could write pending output again
         try:
             if stream is not None:
@@ -113,9 +140,9 @@ def local_pool(count: int, shared_object: Any = None) -> ProcessPoolExecutor:
     try:
         executor = ProcessPoolExecutor(
             max_workers=count,
-            mp_context=get_context("fork"),
+            mp_context=context,
             initializer=_start_worker,
-            initargs=(os.getpid(), old_mask),
+            initargs=(os.getpid() if forked else None, old_mask),
         )
         # The fork context starts every worker at the first submit. Python 3.12 warns on
         # fork() in a process with other threads, as a lock one of them holds stays held in
@@ -137,15 +164,17 @@ def local_pool(count: int, shared_object: Any = None) -> ProcessPoolExecutor:
     return executor
 
 
-def _start_worker(parent_pid: int, mask) -> None:
+def _start_worker(parent_pid: int | None, mask) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the CLI's handler inherited by fork
     _die_with_parent(parent_pid)
     signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Ask Linux to send SIGTERM when the parent dies; exit now if it already has."""
+def _die_with_parent(parent_pid: int | None) -> None:
+    """Ask Linux to send SIGTERM when the parent dies; exit now if it already has (a
+    forked worker: ``parent_pid``; a fork server's dies with the server, which watches
+    its own parent)."""
     try:
         import ctypes
 
@@ -153,7 +182,7 @@ def _die_with_parent(parent_pid: int) -> None:
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover - not Linux
         pass
-    if os.getppid() != parent_pid:
+    if parent_pid is not None and os.getppid() != parent_pid:
         os._exit(1)
 
 
@@ -283,8 +312,11 @@ def ordered_map(
 
 def terminate(executor: Executor) -> None:
     """Stop ``executor`` now: a local pool's workers are terminated (SIGKILL after
-    `_TERMINATE_WAIT_S`) and waited for; other executors' tasks are cancelled."""
-    processes = list((getattr(executor, "_processes", None) or {}).values())  # ProcessPoolExecutor's own
+    `_TERMINATE_WAIT_S`) and waited for; a Dask executor's tasks are cancelled."""
+    if not isinstance(executor, ProcessPoolExecutor):
+        executor.shutdown(wait=False)  # dask's ClientExecutor cancels its futures
+        return
+    processes = list((getattr(executor, "_processes", None) or {}).values())  # the pool's own
     executor.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         if process.exitcode is None:
@@ -301,12 +333,14 @@ def terminate(executor: Executor) -> None:
 __all__ = [
     "RemoteRigError",
     "RemoteTraceback",
+    "batch_context",
     "call",
     "can_fork",
     "cores",
     "dask_executor",
     "local_pool",
     "openblas_libraries",
+    "os_threads",
     "ordered_map",
     "result",
     "shared",

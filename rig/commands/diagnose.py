@@ -35,7 +35,16 @@ def add_parser(subparsers):
             "repeat until nothing earns its place."
         ),
     )
-    parser.add_argument("file", metavar="FILE", help="recording: CSV with columns t,alpha (s, rad) or MCAP")
+    parser.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help=(
+            "recording: CSV with columns t,alpha (s, rad) or MCAP; several, folders of them (searched "
+            "recursively) or glob patterns are diagnosed one per worker process, and --report/--out are "
+            "then folders holding one report folder and one results file per recording, named after it"
+        ),
+    )
     parser.add_argument(
         "--model",
         choices=("linear", "coulomb", "cubic"),
@@ -66,7 +75,16 @@ def add_parser(subparsers):
         metavar="N",
         help=(
             "worker processes for the candidate fits (default: RIG_DIAGNOSE_JOBS, else one per "
-            "core on records long enough to gain; give 1 while a balance loop needs the cores)"
+            "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
+            "several recordings, for the recordings (each diagnosed serially)"
+        ),
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=(
+            "several recordings: diagnose them on the Dask cluster at ADDRESS (tcp://host:8786; needs the "
+            "extra rig[dask], and the files and folders visible to its workers)"
         ),
     )
     return parser
@@ -83,54 +101,130 @@ def _progress_lines():
 def run(args) -> int:
     import math
 
-    from rig.diagnose.report import results_for, write_report
-    from rig.diagnose.workflow import diagnose
+    from rig.batch import expand_inputs
     from rig.errors import UsageError
-    from rig.records import load_record
-    from rig.results import write_results
 
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
+    files = [str(p) for p in expand_inputs(args.files)]
+    if len(files) > 1:
+        return _run_batch(args, files)
+    if args.scheduler:
+        raise UsageError("--scheduler runs several recordings on a Dask cluster: give more than one FILE")
     from rig.outputs import OutputPlan
 
-    plan = OutputPlan("diagnose", [args.file])
+    plan = OutputPlan("diagnose", files)
     if args.out:
         plan.file(args.out, "--out", force=args.force)
     elif args.force:
         raise UsageError("--force replaces an existing --out file: give --out FILE too")
     if args.report:
         plan.folder(args.report, "--report", writes=("*.png", "report.md"))
-    record = load_record(args.file)
-    diagnosis = diagnose(record, model=args.model, length_m=args.length, progress=_progress_lines(), jobs=args.jobs)
-    report = str(write_report(diagnosis, args.report)) if args.report else None
-    if args.out:
-        write_results(args.out, results_for(diagnosis))
+    payload, text = _diagnose_one(files[0], _options(args), args.report, args.out, args.jobs, _progress_lines())
     if args.json:
-        print(json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain))
-        return 0
-    print(f"{diagnosis.source}: start model {diagnosis.start_model}, sigma {diagnosis.start_fit.sigma:.4g} rad")
+        print(payload)
+    else:
+        print(text)
+    return 0
+
+
+def _options(args) -> dict:
+    return {"model": args.model, "length_m": args.length, "json": args.json}
+
+
+def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress=None) -> tuple[str, str]:
+    """Diagnose one recording, write its report and results files; (JSON text, summary)."""
+    from rig.diagnose.report import results_for, write_report
+    from rig.diagnose.workflow import diagnose
+    from rig.records import load_record
+    from rig.results import write_results
+
+    record = load_record(path)
+    diagnosis = diagnose(record, model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
+    report = str(write_report(diagnosis, report_dir)) if report_dir else None
+    if out_path:
+        write_results(out_path, results_for(diagnosis))
+    payload = json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain)
+    return payload, _summary(diagnosis, report, out_path)
+
+
+def _batch_task(path: str, options: dict, report_dir, out_path) -> tuple[str, str]:
+    """One recording of a batch, diagnosed serially (a Dask worker cannot fork its own
+    workers, and the batch already keeps every core busy)."""
+    return _diagnose_one(path, options, report_dir, out_path, 1)
+
+
+def _run_batch(args, files: list[str]) -> int:
+    from pathlib import Path
+
+    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_failures, run_batch
+    from rig.errors import UsageError
+
+    from rig.outputs import OutputPlan
+
+    if args.force and not args.out:
+        raise UsageError("--force replaces existing --out files: give --out FOLDER too")
+    names = output_names([Path(f) for f in files])
+    plan = OutputPlan("diagnose", files)
+    for option, folder in (("--report", args.report), ("--out", args.out)):
+        if folder:
+            plan.folder(folder, option, writes=("*",) if option == "--report" else ("*.yaml",))
+    for name in names:
+        if args.out:
+            plan.file(Path(args.out) / f"{name}.yaml", "--out", force=args.force)
+        if args.report:
+            plan.folder(Path(args.report) / name, "--report", writes=("*.png", "report.md"))
+    options = _options(args)
+    tasks = [
+        (
+            f,
+            options,
+            str(Path(args.report) / name) if args.report else None,
+            str(Path(args.out) / f"{name}.yaml") if args.out else None,
+        )
+        for f, name in zip(files, names)
+    ]
+    bar = ProgressBar("diagnose")
+    with open_executor(len(files), scheduler=args.scheduler, jobs=args.jobs) as executor:
+        try:
+            results = run_batch(_batch_task, tasks, files, executor, progress=bar)
+        finally:
+            bar.done()
+    code = report_failures("diagnose", results)
+    if args.json:
+        items = [
+            json.dumps({"source": r.source, "error": r.message}) if isinstance(r, Failure) else r[0] for r in results
+        ]
+        print("[\n" + ",\n".join(items) + "\n]")
+    else:
+        print("\n".join(r[1] for r in results if not isinstance(r, Failure)))
+    return code
+
+
+def _summary(diagnosis, report, out_path) -> str:
+    lines = [f"{diagnosis.source}: start model {diagnosis.start_model}, sigma {diagnosis.start_fit.sigma:.4g} rad"]
     if diagnosis.window is not None:
-        print(f"  free vibration {diagnosis.window.start_s:.3f} s to {diagnosis.window.end_s:.3f} s")
+        lines.append(f"  free vibration {diagnosis.window.start_s:.3f} s to {diagnosis.window.end_s:.3f} s")
     for note in diagnosis.notes:
-        print(f"  note: {note}")
+        lines.append(f"  note: {note}")
     for i, step in enumerate(diagnosis.steps, start=1):
         ambiguous = f" (ambiguous with {', '.join(step.ambiguous_with)})" if step.ambiguous_with else ""
-        print(
+        lines.append(
             f"  step {i}: {step.effect}{ambiguous}: sigma {step.fit_before.sigma:.4g} -> "
             f"{step.fit_after.sigma:.4g} rad, dBIC {step.chosen.delta_bic:.4g}"
         )
-        print(f"    where: {step.where.text()}")
+        lines.append(f"    where: {step.where.text()}")
     if not diagnosis.steps:
-        print("  nothing is missing: no candidate effect earns its place")
-    print(f"  final terms: {', '.join(diagnosis.final_terms)}; sigma {diagnosis.final_fit.sigma:.4g} rad")
-    print(f"  noise floor {diagnosis.noise_floor:.3g} rad; stopped: {diagnosis.stop_reason}")
+        lines.append("  nothing is missing: no candidate effect earns its place")
+    lines.append(f"  final terms: {', '.join(diagnosis.final_terms)}; sigma {diagnosis.final_fit.sigma:.4g} rad")
+    lines.append(f"  noise floor {diagnosis.noise_floor:.3g} rad; stopped: {diagnosis.stop_reason}")
     for name, value in diagnosis.final_fit.values.items():
-        print(f"    {name} = {value:.6g} +- {diagnosis.final_fit.stderr[name]:.3g}")
+        lines.append(f"    {name} = {value:.6g} +- {diagnosis.final_fit.stderr[name]:.3g}")
     if report:
-        print(f"  report: {report}")
-    if args.out:
-        print(f"  results: {args.out}")
-    return 0
+        lines.append(f"  report: {report}")
+    if out_path:
+        lines.append(f"  results: {out_path}")
+    return "\n".join(lines)
 
 
 def _plain(value):

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import sys
 from pathlib import Path
 
@@ -49,7 +47,12 @@ def add_parser(subparsers):
             "from drive-step data."
         ),
     )
-    parser.add_argument("files", nargs="*", metavar="FILE", help="free-vibration recordings (.csv or .mcap)")
+    parser.add_argument(
+        "files",
+        nargs="*",
+        metavar="FILE",
+        help="free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns",
+    )
     parser.add_argument(
         "--models",
         default="linear,coulomb,cubic",
@@ -79,11 +82,29 @@ def add_parser(subparsers):
             "is the command in effect at t[i], as the rig's telemetry reports it)"
         ),
     )
+    add_batch_arguments(parser)
     return parser
+
+
+def add_batch_arguments(parser) -> None:
+    """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
+    parser.add_argument(
+        "--jobs", type=int, metavar="N", help="several recordings: local worker processes (default: one per core)"
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=(
+            "several recordings: run them on the Dask cluster at ADDRESS (tcp://host:8786; needs the extra "
+            "rig[dask], and the files visible to its workers) instead of local worker processes"
+        ),
+    )
 
 
 def _check_args(args) -> None:
     from rig.identify.models import METHODS, parse_models
+
+    from rig.batch import expand_inputs
 
     if not args.files and not args.drive:
         raise UsageError("give at least one recording FILE (or --drive FILE)")
@@ -106,6 +127,12 @@ def _check_args(args) -> None:
         raise UsageError(
             "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
         )
+    if args.files:
+        args.files = [str(p) for p in expand_inputs(args.files)]
+        if args.out and len(args.files) > 1 and not args.joint:
+            raise UsageError(
+                f"--out with several recordings ({len(args.files)} found) needs --joint (one parameter set to write)"
+            )
 
 
 def _identify_one(path: str, options: dict, progress=None):
@@ -189,7 +216,7 @@ def run(args) -> int:
             )
         if args.out:
             print(f"parameters written to {args.out}")
-    return 0
+    return getattr(args, "batch_exit_code", 0)
 
 
 def _identify_all(args, options, progress):
@@ -213,77 +240,19 @@ def _identify_all(args, options, progress):
     if len(files) == 1:
         ident, _plots = _identify_one(files[0], options, progress)
         return [ident.to_json()], [format_identification(ident)], ident
-    # Several files: worker processes; the first error (in file order) is raised.
-    results = _in_workers(files, options, progress)
-    for item in results:
-        if isinstance(item, BaseException):
-            raise item
-    return [r[0] for r in results], [r[1] for r in results], None
+    # Several files: a batch on the local pool or a Dask cluster; each failure is one line.
+    from rig.batch import Failure, ProgressBar, open_executor, report_failures, run_batch
 
-
-def _os_threads() -> int:
-    """Threads this process runs as the OS counts them (Python's and native, e.g. BLAS)."""
-    try:
-        with open("/proc/self/status") as status:
-            return next(int(line.split()[1]) for line in status if line.startswith("Threads:"))
-    except (OSError, StopIteration, ValueError):
-        return 2  # unknown: assume others
-
-
-def _start_context():
-    """How to start the workers: fork while this process runs one thread (as `rig.cli`
-    does, OpenBLAS on one thread: no other thread can hold a lock the child would inherit,
-    and Python 3.12 has nothing to warn about), else from a clean single-threaded server
-    (forkserver, 3.14's default; slower to start: three 10 s records took 4.1 s instead of
-    3.4 s, medians of 4 runs at load 6), else spawn."""
-    from multiprocessing import get_all_start_methods, get_context
-
-    methods = get_all_start_methods()
-    if "fork" in methods and _os_threads() == 1:
-        return get_context("fork")
-    if "forkserver" in methods:
-        context = get_context("forkserver")
-        context.set_forkserver_preload(["rig.commands.identify", "rig.identify.models", "rig.records"])
-        return context
-    return get_context("spawn")  # pragma: no cover - not POSIX
-
-
-def _quiet_worker() -> None:
-    """Ctrl-C is the parent's to handle (it ends the workers); SIGTERM kills a worker."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _in_workers(files, options, progress) -> list:
-    """`_worker` on each file in worker processes: its result or its exception, in file
-    order. Any way out but the end (an error here, Ctrl-C, SIGTERM) terminates the workers
-    at once: a Ctrl-C ends the command within a fraction of a second, not after the fits."""
-    count = max(1, min(len(files), os.cpu_count() or 1))
-    workers = _start_context().Pool(count, initializer=_quiet_worker)
-    finished = False
-    try:
-        pending = [workers.apply_async(_worker, (f, options)) for f in files]
-        done = 0
-        while done < len(pending):
-            pending[next(i for i, p in enumerate(pending) if not p.ready())].wait(0.1)
-            now = sum(p.ready() for p in pending)
-            if now != done:
-                done = now
-                progress(f"{done}/{len(files)} recordings identified")
-        results = []
-        for item in pending:
-            try:
-                results.append(item.get())
-            except Exception as exc:  # noqa: BLE001 - re-raised in file order by the caller
-                results.append(exc)
-        finished = True
-        return results
-    finally:
-        if finished:
-            workers.close()
-        else:
-            workers.terminate()
-        workers.join()
+    bar = ProgressBar("identify")
+    with open_executor(len(files), scheduler=args.scheduler, jobs=args.jobs) as executor:
+        try:
+            results = run_batch(_worker, [(f, options) for f in files], files, executor, progress=bar)
+        finally:
+            bar.done()
+    args.batch_exit_code = report_failures("identify", results)
+    objects = [{"source": r.source, "error": r.message} if isinstance(r, Failure) else r[0] for r in results]
+    texts = [r[1] for r in results if not isinstance(r, Failure)]
+    return objects, texts, None
 
 
 def _plan_outputs(args):
