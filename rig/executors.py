@@ -186,7 +186,7 @@ def _die_with_parent(parent_pid: int | None) -> None:
         os._exit(1)
 
 
-def dask_executor(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S):
+def dask_executor(address: str, timeout_s: float | None = None):
     """(client, executor) for the Dask scheduler at ``address`` ("tcp://host:8786", or a
     `LocalCluster`'s address). Close the client when done. UsageError (one line) when dask
     is not installed or the scheduler does not answer."""
@@ -196,6 +196,7 @@ def dask_executor(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S):
         raise UsageError(
             "--scheduler needs dask.distributed, an optional extra: pip install 'rig[dask]'"
         ) from None
+    timeout_s = DASK_CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     try:
         client = Client(address, timeout=timeout_s)
     except (OSError, TimeoutError) as exc:
