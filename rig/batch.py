@@ -225,40 +225,29 @@ def _rerun_lost(function, tasks, sources, lost, finished, alone: bool) -> list[i
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr, shown only when stderr is a terminal:
+    """A progress bar on the `rig.console.Console` line, at a terminal only:
     ``rig identify: [#######.......] 412/1000, 3 failed, 12.3/s, 48 s left``."""
 
     WIDTH = 24
 
     def __init__(self, label: str, stream=None):
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        from rig.console import Console
+
+        self.console = Console(prefix=f"rig {label}: ", stream=stream)
         self.started = time.monotonic()
-        self.width = 0
 
     def __call__(self, done: int, total: int, failed: int) -> None:
-        if not self.enabled:
-            return
         elapsed = max(time.monotonic() - self.started, 1e-9)
         filled = int(self.WIDTH * done / max(total, 1))
         rate = done / elapsed
-        left = (total - done) / rate if rate > 0 else float("inf")
-        line = (
-            f"rig {self.label}: [{'#' * filled}{'.' * (self.WIDTH - filled)}] {done}/{total}"
-            + (f", {failed} failed" if failed else "")
-            + f", {rate:.3g}/s"
-            + (f", {left:.0f} s left" if done < total and left != float("inf") else "")
-        )
-        self.stream.write("\r" + line.ljust(self.width))
-        self.stream.flush()
-        self.width = len(line)
+        text = f"[{'#' * filled}{'.' * (self.WIDTH - filled)}] {done}/{total}"
+        text += (f", {failed} failed" if failed else "") + f", {rate:.3g}/s"
+        if done < total and rate > 0:
+            text += f", {(total - done) / rate:.0f} s left"
+        self.console.progress(text, 0.0 if done == total else 0.1)
 
     def done(self) -> None:
-        if self.enabled and self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-            self.stream.flush()
-            self.width = 0
+        self.console.done()
 
 
 def report_failures(label: str, results: Sequence[Any], stream=None) -> int:
