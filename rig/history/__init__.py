@@ -1,0 +1,14 @@
+"""The rig's history: sessions in an SQLite database (`rig.history.store`) and how they
+are shown over time and across a fleet (`rig.history.view`, `rig history`)."""
+
+from rig.history.store import (
+    DEFAULT_PATH,
+    Estimate,
+    History,
+    HistoryError,
+    ModelFit,
+    Session,
+    open_history,
+)
+
+__all__ = ["DEFAULT_PATH", "Estimate", "History", "HistoryError", "ModelFit", "Session", "open_history"]
