@@ -167,12 +167,15 @@ def test_diagnose_over_many_recordings_writes_a_report_and_results_per_recording
     reports, results = tmp_path / "reports", tmp_path / "results"
     code = cli.main(["diagnose", str(files[0]), str(files[1]), str(bad), "--report", str(reports), "--out", str(results)])
     captured = capsys.readouterr()
-    assert code == 2 and captured.err.count("\n") == 1 and str(bad) in captured.err
+    failures = [line for line in captured.err.splitlines() if "created the folder" not in line]
+    assert code == 2 and failures == [f"rig diagnose: {bad}: only 2 samples, at least 20 are needed: too short to fit"]
     assert sorted(p.name for p in reports.iterdir()) == ["check", "check-2"]
     assert (reports / "check" / "report.md").is_file() and (reports / "check-2" / "report.md").is_file()
     assert sorted(p.name for p in results.iterdir()) == ["check-2.yaml", "check.yaml"]
     assert captured.out.count("start model linear") == 2
     single = tmp_path / "single.yaml"
+    assert cli.main(["diagnose", str(files[0]), str(files[1]), "--out", str(results)]) == 2  # taken: --force
+    assert "already exists" in capsys.readouterr().err
     assert cli.main(["diagnose", str(files[0]), "--out", str(single), "--json"]) == 0
     alone = json.loads(capsys.readouterr().out)
     assert single.read_text() == (results / "check.yaml").read_text()  # the same diagnosis, in a batch or alone
@@ -184,7 +187,7 @@ def test_diagnose_batch_refuses_a_file_as_the_report_folder(recordings, capsys, 
     blocker = tmp_path / "taken"
     blocker.write_text("")
     assert cli.main(["diagnose", str(files[0]), str(files[1]), "--report", str(blocker)]) == 2
-    assert "must be a folder" in capsys.readouterr().err
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 def _dask():
@@ -219,3 +222,16 @@ def test_an_unreachable_scheduler_is_one_line(recordings, capsys, monkeypatch):
     assert cli.main(["identify", str(folder), "--scheduler", "tcp://127.0.0.1:9", "--json"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rig: error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answers") and err.count("\n") == 1
+
+
+@needs_fork
+def test_with_other_threads_running_the_workers_come_from_a_fork_server(monkeypatch):
+    monkeypatch.setattr(executors, "os_threads", lambda: 3)  # a lock another thread holds would stay held
+    tasks = [(i,) for i in range(4)]
+    with batch.open_executor(len(tasks), jobs=2) as executor:
+        assert executor._mp_context.get_start_method() == "forkserver"
+        results = batch.run_batch(_square_or_fail, tasks, [f"r{i}" for i in range(4)], executor)
+    assert results[:3] == [0, 1, 4] and isinstance(results[3], batch.Failure)
+    monkeypatch.setattr(executors, "os_threads", lambda: 1)
+    with batch.open_executor(len(tasks), jobs=2) as executor:
+        assert executor._mp_context.get_start_method() == "fork"

@@ -169,11 +169,9 @@ def _run_batch(args, files: list[str]) -> int:
     for option, folder in (("--report", args.report), ("--out", args.out)):
         if folder:
             plan.folder(folder, option, writes=("*",) if option == "--report" else ("*.yaml",))
-    for name in names:
-        if args.out:
+    if args.out:
+        for name in names:
             plan.file(Path(args.out) / f"{name}.yaml", "--out", force=args.force)
-        if args.report:
-            plan.folder(Path(args.report) / name, "--report", writes=("*.png", "report.md"))
     options = _options(args)
     tasks = [
         (
