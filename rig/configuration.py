@@ -195,9 +195,12 @@ class RigConfig:
     the rate asked of the device. max_velocity_m_s: the safe maximum every velocity
     command is clipped to (also capped by the device's own maximum). travel_margin_m:
     distance from a travel limit at which the supervisor stops. answer_timeout_s: how long
-    to wait for a reply before calling the rig silent.
+    to wait for a reply before calling the rig silent. rig_id: the operator's name for
+    this rig, stored with every recording (metadata ``config.rig``) and every session of
+    its history (`rig check`, `rig history`); give each rig of a lab its own.
     """
 
+    rig_id: str = "rig-1"
     port: str = "/dev/ttyUSB0"
     baud: int = 1_000_000
     telemetry_rate_hz: int = 1000
@@ -210,6 +213,8 @@ class RigConfig:
         require_positive("telemetry_rate_hz", self.telemetry_rate_hz)
         require_positive("max_velocity_m_s", self.max_velocity_m_s)
         require_positive("answer_timeout_s", self.answer_timeout_s)
+        if not self.rig_id.strip():
+            raise ValueError("rig_id must name the rig, got an empty name")
 
 
 @dataclasses.dataclass(frozen=True)

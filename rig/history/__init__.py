@@ -2,6 +2,7 @@
 are shown over time and across a fleet (`rig.history.view`, `rig history`)."""
 
 from rig.history.store import (
+    Comparison,
     DEFAULT_PATH,
     Estimate,
     History,
@@ -11,4 +12,4 @@ from rig.history.store import (
     open_history,
 )
 
-__all__ = ["DEFAULT_PATH", "Estimate", "History", "HistoryError", "ModelFit", "Session", "open_history"]
+__all__ = ["Comparison", "DEFAULT_PATH", "Estimate", "History", "HistoryError", "ModelFit", "Session", "open_history"]

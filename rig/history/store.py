@@ -3,7 +3,8 @@
 A session is one recording analysed: which rig (the operator's ``rig_id``), the firmware
 id, when it was recorded and analysed, the recording, the window fitted, and per
 friction model its sigma and every parameter with its standard error; a `rig check`
-session adds its verdict and the comparison with the baseline. `History.append` writes
+session adds its verdict, the baseline, the amplitude range and each parameter's
+comparison with the baseline (schema 2). `History.append` writes
 a session in one transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``), so a process killed
 mid-write leaves the database as it was before that session, never half a session.
 
@@ -26,7 +27,7 @@ from __future__ import annotations
 
 import datetime
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
@@ -35,7 +36,7 @@ from rig.errors import UsageError
 APPLICATION_ID = 0x52494748
 """SQLite's application_id of a rig history ("RIGH")."""
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """The schema this code writes; older ones are migrated (`MIGRATIONS`)."""
 
 DEFAULT_PATH = Path("logs") / "history.sqlite"
@@ -80,7 +81,25 @@ CREATE TABLE parameters (
 
 OUR_TABLES = {"sessions", "models", "parameters"}
 
-MIGRATIONS: dict[int, str] = {}
+SCHEMA_2 = """
+ALTER TABLE sessions ADD COLUMN baseline TEXT;
+ALTER TABLE sessions ADD COLUMN amplitude_low_rad REAL;
+ALTER TABLE sessions ADD COLUMN amplitude_high_rad REAL;
+CREATE TABLE comparisons (
+    session_id INTEGER NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+    name TEXT NOT NULL,
+    baseline_value REAL NOT NULL,
+    baseline_stderr REAL,
+    value REAL NOT NULL,
+    stderr REAL,
+    z REAL,
+    PRIMARY KEY (session_id, name)
+);
+"""
+"""Version 2 (`rig check`): the baseline a session was checked against, the amplitude
+range fitted, and each parameter's comparison with the baseline."""
+
+MIGRATIONS: dict[int, str] = {2: SCHEMA_2}
 """version -> the SQL that takes a database of version - 1 to it."""
 
 
@@ -108,6 +127,18 @@ class ModelFit:
 
 
 @dataclass(frozen=True)
+class Comparison:
+    """A check's comparison of one parameter: the baseline's value and standard error,
+    the session's, and z = the difference in combined standard errors (None: no errors)."""
+
+    baseline_value: float
+    baseline_stderr: float | None
+    value: float
+    stderr: float | None
+    z: float | None
+
+
+@dataclass(frozen=True)
 class Session:
     """One analysed recording (see the module docstring). Times are ISO 8601 UTC text;
     ``kind`` is "identify" or "check"; ``verdict`` a check's ok/drifted/unexplained."""
@@ -122,6 +153,9 @@ class Session:
     window_s: tuple[float, float] | None = None
     verdict: str | None = None
     summary: str | None = None
+    baseline: str | None = None
+    amplitude_rad: tuple[float, float] | None = None
+    comparisons: Mapping[str, Comparison] = field(default_factory=dict)
     id: int | None = None
 
     @property
@@ -158,7 +192,8 @@ class History:
             try:
                 cursor = c.execute(
                     "INSERT INTO sessions (rig_id, firmware_id, recorded_utc, analysed_utc, source, kind, "
-                    "window_start_s, window_end_s, verdict, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "window_start_s, window_end_s, verdict, summary, baseline, amplitude_low_rad, amplitude_high_rad) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         session.rig_id,
                         session.firmware_id,
@@ -170,6 +205,9 @@ class History:
                         None if session.window_s is None else float(session.window_s[1]),
                         session.verdict,
                         session.summary,
+                        session.baseline,
+                        None if session.amplitude_rad is None else float(session.amplitude_rad[0]),
+                        None if session.amplitude_rad is None else float(session.amplitude_rad[1]),
                     ),
                 )
                 session_id = int(cursor.lastrowid)
@@ -186,6 +224,15 @@ class History:
                             for name, e in fit.parameters.items()
                         ],
                     )
+                c.executemany(
+                    "INSERT INTO comparisons (session_id, name, baseline_value, baseline_stderr, value, stderr, z) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    [
+                        (session_id, name, float(k.baseline_value), _real(k.baseline_stderr), float(k.value),
+                         _real(k.stderr), _real(k.z))
+                        for name, k in session.comparisons.items()
+                    ],
+                )
                 c.execute("COMMIT")
             except BaseException:
                 c.execute("ROLLBACK")
@@ -202,11 +249,13 @@ class History:
             where, args = ("WHERE rig_id = ?", (rig_id,)) if rig_id is not None else ("", ())
             rows = c.execute(
                 "SELECT id, rig_id, firmware_id, recorded_utc, analysed_utc, source, kind, window_start_s, "
-                f"window_end_s, verdict, summary FROM sessions {where} "
+                "window_end_s, verdict, summary, baseline, amplitude_low_rad, amplitude_high_rad "
+                f"FROM sessions {where} "
                 "ORDER BY COALESCE(recorded_utc, analysed_utc), id",
                 args,
             ).fetchall()
             models: dict[int, dict[str, dict]] = {}
+            comparisons: dict[int, dict[str, Comparison]] = {}
             ids = [r[0] for r in rows]
             for chunk in _chunks(ids, 500):
                 marks = ",".join("?" * len(chunk))
@@ -221,6 +270,12 @@ class History:
                 ):
                     entry = models.setdefault(sid, {}).setdefault(model, {"sigma": float("nan"), "p": None, "parameters": {}})
                     entry["parameters"][name] = Estimate(value, stderr, None if reliable is None else bool(reliable))
+                for sid, name, *numbers in c.execute(
+                    "SELECT session_id, name, baseline_value, baseline_stderr, value, stderr, z FROM comparisons "
+                    f"WHERE session_id IN ({marks}) ORDER BY rowid",
+                    chunk,
+                ):
+                    comparisons.setdefault(sid, {})[name] = Comparison(*numbers)
         except sqlite3.Error as exc:
             raise _error(self.path, exc) from None
         out = []
@@ -229,10 +284,12 @@ class History:
                 name: ModelFit(m["sigma"], m["parameters"], m["p"]) for name, m in models.get(r[0], {}).items()
             }
             window = None if r[7] is None else (r[7], r[8])
+            amplitude = None if r[12] is None else (r[12], r[13])
             out.append(
                 Session(
                     rig_id=r[1], firmware_id=r[2], recorded_utc=r[3], analysed_utc=r[4], source=r[5], kind=r[6],
-                    window_s=window, verdict=r[9], summary=r[10], id=r[0], models=fits,
+                    window_s=window, verdict=r[9], summary=r[10], baseline=r[11], amplitude_rad=amplitude,
+                    comparisons=comparisons.get(r[0], {}), id=r[0], models=fits,
                 )
             )
         return out
@@ -358,6 +415,7 @@ def _run_script(connection: sqlite3.Connection, script: str) -> None:
 
 __all__ = [
     "APPLICATION_ID",
+    "Comparison",
     "DEFAULT_PATH",
     "SCHEMA_VERSION",
     "Estimate",
