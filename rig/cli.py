@@ -35,6 +35,7 @@ COMMANDS = (
     "balance",
     "diagnose",
     "demo",
+    "check",
 )
 
 

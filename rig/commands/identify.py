@@ -83,7 +83,20 @@ def add_parser(subparsers):
         ),
     )
     add_batch_arguments(parser)
+    add_history_arguments(parser)
     return parser
+
+
+def add_history_arguments(parser) -> None:
+    """--rig and --history: whose recordings these are, and the history they go to."""
+    parser.add_argument(
+        "--rig", metavar="NAME",
+        help="the rig's name, stored with --out and --history (default: the recording's rig_id; a CSV has none)",
+    )
+    parser.add_argument(
+        "--history", metavar="DB",
+        help="append each recording's identification to this history database (rig history shows it)",
+    )
 
 
 def add_batch_arguments(parser) -> None:
@@ -177,6 +190,14 @@ def run(args) -> int:
         "plots": args.plots,
     }
     out = _plan_outputs(args)
+    identities = None
+    if args.history:
+        from rig.history.store import open_history
+
+        if args.joint:
+            raise UsageError("--history records each recording's own identification: leave out --joint")
+        identities = _history_sessions(args, args.files)
+        open_history(args.history).close()  # a database that is not ours fails before any fit
     drive = None
     if args.drive:
         from rig.identify.drive import fit_drive
@@ -194,6 +215,8 @@ def run(args) -> int:
         console.done()
     if out is not None:
         _write_out(args, out, ident, drive)
+    if identities is not None:
+        _append_history(args, objects, identities)
     if args.json:
         if drive is not None:
             if not objects:
@@ -303,6 +326,7 @@ def _write_out(args, out, ident, drive) -> None:
     fits = {name: json_safe(m.to_json()) for name, m in ident.models.items()}
     fits["window"] = [list(w) for w in ident.windows]
     fits["method"] = ident.method
+    fits.update(_session_facts(args, ident))
     if drive is None:
         fits["drive_note"] = f"drive constant not identified: the configs' default a = {DEFAULT_DRIVE_PER_S} 1/s"
     else:
@@ -322,6 +346,52 @@ def _write_out(args, out, ident, drive) -> None:
                 "identified earlier; --drive FILE re-identifies it, --force drops it\n"
             )
     write_results(args.out, result)
+
+
+def _session_facts(args, ident) -> dict:
+    """What `rig check` needs of a baseline besides the fits: the amplitude range fitted
+    (one recording only), the rig's name and the firmware id (when known)."""
+    from rig.check.amplitude import amplitude_range
+    from rig.check.session import recording_identity
+    from rig.diagnose.where import noise_floor_estimate
+
+    facts = {}
+    if len(ident.sources) == 1 and ident.method == "default":
+        cut, info = ident.data[0], ident.window_info[0]
+        noise = info.noise_rad if info is not None else noise_floor_estimate(ident.best_model().fit.residuals)
+        found = amplitude_range(cut.t, cut.alpha, noise)
+        if found is not None:
+            facts["amplitude_rad"] = [found.low, found.high]
+    identity = recording_identity(ident.sources[0])
+    name = args.rig or identity["rig_id"]
+    if name:
+        facts["rig_id"] = name
+    if identity["firmware_id"]:
+        facts["firmware_id"] = identity["firmware_id"]
+    return facts
+
+
+def _history_sessions(args, files) -> list[dict]:
+    """Each recording's identity for --history, checked before any fit (a CSV needs --rig)."""
+    from rig.check.session import recording_identity, rig_name
+
+    found = []
+    for path in files:
+        identity = recording_identity(path)
+        identity["rig_id"] = rig_name(args.rig, identity["rig_id"], None, str(path))
+        found.append(identity)
+    return found
+
+
+def _append_history(args, objects, identities) -> None:
+    from rig.check.session import identification_session
+    from rig.history.store import open_history
+
+    with open_history(args.history) as history:
+        for obj, identity in zip(objects, identities):
+            if "error" in obj:
+                continue
+            history.append(identification_session(json_safe(obj), **identity))
 
 
 LEGEND = (

@@ -1,0 +1,237 @@
+"""`rig check`: is the rig still the rig it was?
+
+    rig check FILE --baseline RESULTS [--rig NAME] [--model M] [--history DB | --no-history] [--json]
+    rig check --sim | --port P --baseline RESULTS [--duration S] [--out FILE] ...
+
+FILE (a recording made earlier, CSV or MCAP), or a short clamped free vibration recorded
+now on the rig (`rig.record`, into ``logs/check-UTCTIME.mcap`` or --out), is fitted with
+the baseline's model over the baseline's amplitude range and compared parameter by
+parameter (`rig.check.compare`). The verdict and the table go to stdout (``--json``: one
+object), the session to the history database (default logs/history.sqlite) under the
+rig's name: --rig, else the recording's (``rig_id`` of configs/rig.yaml when it was
+recorded), else the baseline's.
+
+Exit status: 0 ok, 3 drifted, 4 unexplained (run `rig diagnose`); 1 a rig failure, 2 bad
+input (a baseline without model fits, a recording that does not reach the baseline's
+amplitudes, no rig name for a CSV, a history database that is not ours), 130/143 after
+Ctrl-C/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import secrets
+import sys
+from pathlib import Path
+
+from rig.commands._json import json_safe
+from rig.errors import UsageError
+
+CHECK_DURATION_S = 20.0
+"""A live check records this long after the release when the baseline's window is unknown."""
+
+MAX_CHECK_DURATION_S = 60.0
+"""The longest live check recording (a baseline of a whole decay is fitted again over the check's range)."""
+
+
+def add_parser(subparsers):
+    from rig.connect import add_connection_arguments
+
+    parser = subparsers.add_parser(
+        "check",
+        help="compare a recording (or one made now) with a baseline: ok, drifted or unexplained",
+        description=(
+            "Fit the baseline's friction model to a free vibration (FILE, or a short one recorded now "
+            "with --sim or --port) over the baseline's amplitude range, compare every parameter with "
+            "the baseline in its units and in combined standard errors, say whether the rig is ok, has "
+            "drifted (and what that likely means) or no longer fits its model (run rig diagnose), and "
+            "append the session to the rig's history. Exit 0 ok, 3 drifted, 4 unexplained."
+        ),
+    )
+    parser.add_argument("file", nargs="?", metavar="FILE", help="a recording made earlier (CSV t,alpha or MCAP)")
+    add_connection_arguments(parser)
+    parser.add_argument(
+        "--baseline", required=True, metavar="RESULTS",
+        help="the results file of the rig as it was (rig identify RECORDING --out RESULTS)",
+    )
+    parser.add_argument("--model", metavar="M", help="the baseline's model to compare (default: its best fit)")
+    parser.add_argument("--rig", metavar="NAME", help="the rig's name (default: the recording's rig_id, else the baseline's)")
+    parser.add_argument(
+        "--recorded", metavar="UTC",
+        help="when FILE was recorded (ISO 8601), for a CSV that does not say; default: the recording's own time",
+    )
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--history", metavar="DB", help="history database to append to (default logs/history.sqlite)")
+    where.add_argument("--no-history", action="store_true", help="do not append the session to a history")
+    parser.add_argument(
+        "--duration", type=float, metavar="S",
+        help="--sim/--port: seconds to record after the release (default: the baseline's window, at most 60)",
+    )
+    parser.add_argument("--out", metavar="FILE", help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)")
+    parser.add_argument(
+        "--sim-seed", type=int, metavar="N",
+        help="--sim: the simulator's noise seed (default: a new one each check, stored in the recording)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def run(args) -> int:
+    from rig.check.compare import check_record, load_baseline
+    from rig.check.session import check_session, recording_identity, rig_name
+    from rig.history.store import DEFAULT_PATH, open_history
+    from rig.records import load_record
+
+    live = bool(args.sim or args.port)
+    if live and args.file:
+        raise UsageError("give a recording FILE or --sim/--port (record one now), not both")
+    if not live and not args.file:
+        raise UsageError("give a recording FILE, or --sim or --port P to record one now")
+    if not live and (args.duration is not None or args.out):
+        raise UsageError("--duration and --out are for a recording made now (--sim or --port)")
+    if args.sim_seed is not None and not args.sim:
+        raise UsageError("--sim-seed is for the simulated rig: give --sim")
+    recorded = _timestamp(args.recorded) if args.recorded else None
+    baseline = load_baseline(args.baseline, args.model)
+    history = None if args.no_history else open_history(args.history or DEFAULT_PATH)
+    try:
+        path = _record_now(args, baseline) if live else args.file
+        record = load_record(path)
+        identity = recording_identity(path)
+        if history is not None:
+            name = rig_name(args.rig, identity["rig_id"], baseline.rig_id, str(path))
+        else:
+            name = args.rig or identity["rig_id"] or baseline.rig_id or "unnamed"
+        check = check_record(record, baseline)
+        session_id = None
+        if history is not None:
+            session = check_session(
+                check, rig_id=name, firmware_id=identity["firmware_id"],
+                recorded_utc=recorded or identity["recorded_utc"],
+            )
+            session_id = history.append(session)
+    finally:
+        if history is not None:
+            history.close()
+    if args.json:
+        out = check.to_json()
+        out["rig_id"] = name
+        out["history"] = None if history is None else {"path": str(history.path), "session": session_id}
+        print(json.dumps(json_safe(out), indent=2))
+    else:
+        print(format_check(check, name))
+        if history is not None:
+            print(f"  history: {history.path} (session {session_id})")
+    return check.exit_code
+
+
+def _timestamp(text: str) -> str:
+    try:
+        moment = datetime.datetime.fromisoformat(text)
+    except ValueError:
+        raise UsageError(f"--recorded {text!r}: not an ISO 8601 time (e.g. 2026-03-01T09:30:00+00:00)") from None
+    if moment.tzinfo is None:
+        moment = moment.replace(tzinfo=datetime.timezone.utc)
+    return moment.astimezone(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _record_now(args, baseline) -> Path:
+    """A short clamped free vibration on the rig (`rig.record`), as `rig record` makes it."""
+    from rig import config as configuration
+    from rig.config import RigConfig, SimConfig
+    from rig.connect import open_rig, rig_from_args
+    from rig.console import Console, StopSignals
+    from rig.outputs import OutputPlan
+    from rig.record import FREE_VIBRATION, record
+    from rig.record.config import RecordConfig
+
+    duration = args.duration
+    if duration is None:
+        window = baseline.window_s
+        duration = min(window[1] - window[0], MAX_CHECK_DURATION_S) if window else CHECK_DURATION_S
+    if not (duration > 0 and math.isfinite(duration)):
+        raise UsageError(f"--duration must be a positive number of seconds, got {duration!r}")
+    record_config = configuration.load(None, RecordConfig, default_name="record")
+    if args.out:
+        out = Path(args.out)
+    else:
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+        out = Path(record_config.out_dir) / f"check-{stamp}.mcap"
+    if out.suffix.lower() != ".mcap":
+        raise UsageError(f"--out {out}: the recording must be an .mcap file")
+    rig_config_path = args.config or configuration.find_config("rig")
+    plan = OutputPlan("check", [args.baseline, rig_config_path])
+    plan.file(out, "--out")
+    rig_config = configuration.load(args.config, RigConfig, default_name="rig")
+    interactive = sys.stderr.isatty()
+    console = Console(prefix="rig check: ", show_progress=interactive and not args.json, speak=True)
+    sim_config = None
+    if args.sim:
+        # A check is a new recording: new noise (the seed is stored in the log's config.sim).
+        sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
+        sim_config = dataclasses.replace(sim_config, seed=args.sim_seed if args.sim_seed is not None else secrets.randbits(31))
+    with StopSignals() as stop:
+        if args.sim:
+            rig = open_rig(sim=True, rig_config=rig_config, sim_config=sim_config)
+        else:
+            rig = rig_from_args(args, need_port_default=True)
+        try:
+            if rig.is_simulated and sim_config is None:
+                sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
+            summary = record(
+                rig,
+                out,
+                kind=FREE_VIBRATION,
+                config=record_config,
+                telemetry_rate_hz=rig_config.telemetry_rate_hz,
+                duration_s=duration,
+                sim_hold_angle_rad=record_config.sim_hold_angle_rad or (sim_config.hold_angle_rad if sim_config else None),
+                note=f"rig check against {args.baseline}",
+                configs={"rig": rig_config, "record": record_config, **({"sim": sim_config} if args.sim else {})},
+                stop=stop,
+                console=console,
+            )
+        finally:
+            rig.close()
+    console.done()
+    if summary.get("ended") == "interrupted":
+        raise KeyboardInterrupt
+    return out
+
+
+def format_check(check, rig_id: str) -> str:
+    """The table and verdict `rig check` prints."""
+    from rig.identify.fit import UNITS
+
+    b = check.baseline
+    lines = [f"{check.source}: rig {rig_id}, checked against {b.path} ({b.model} model)"]
+    if check.window_s is not None:
+        span = ""
+        if check.amplitude is not None:
+            span = f", swings {check.amplitude.low:.3g} to {check.amplitude.high:.3g} rad"
+        lines.append(f"  window {check.window_s[0]:.3f} to {check.window_s[1]:.3f} s{span}")
+    if check.sigma_rad is not None:
+        lines.append(f"  sigma {check.sigma_rad:.4g} rad (baseline {b.sigma_rad:.4g} rad)")
+    if check.differences:
+        lines.append(f"  {'parameter':18} {'baseline':>22} {'now':>22} {'difference':>20} {'z':>7}")
+        for d in check.differences:
+            unit = UNITS.get(d.term, "")
+            then = _value(d.baseline, d.baseline_stderr)
+            now = _value(d.now, d.now_stderr)
+            relative = f" ({d.relative * 100:+.2g}%)" if d.relative is not None else ""
+            z = f"{d.z:+.2f}" if d.z is not None else "-"
+            flag = " <" if d.drifted else ""
+            lines.append(f"  {d.term + ' ' + unit:18} {then:>22} {now:>22} {d.difference:+10.3g}{relative:>10} {z:>7}{flag}")
+    lines.append(f"  verdict: {check.text}")
+    lines.extend(f"  note: {note}" for note in check.notes)
+    return "\n".join(lines)
+
+
+def _value(value: float, stderr: float | None) -> str:
+    return f"{value:.5g} +- {stderr:.2g}" if stderr is not None else f"{value:.5g}"
+
+
+__all__ = ["add_parser", "format_check", "run"]
