@@ -36,6 +36,7 @@ COMMANDS = (
     "diagnose",
     "demo",
     "check",
+    "history",
 )
 
 

@@ -2,10 +2,9 @@
 
 A friction model fitted over one range of amplitudes is not the same model over another
 when it misses something (a cubic law stands in for Coulomb friction only over the speeds
-it saw), so a check compares over the baseline's range. The amplitude of a swing is the
-angle's distance from the centre (the median of the smoothed angle) at a turning point
-(`rig.diagnose.where.turning_points`); a window's range runs from the amplitude of its
-first turning point to that of its last.
+it saw), so a check compares over the baseline's range. The amplitude at a turning point
+(`rig.diagnose.where.turning_points`) is half the swing to the next one; a window's range
+runs from the amplitude of its first turning point to that of its last.
 
 `matched_window` cuts a free vibration to a range: from the first turning point whose
 amplitude is within `MATCH_TOLERANCE` of the range's highest or below it, to the last
@@ -42,11 +41,15 @@ class AmplitudeRange:
 
 
 def swing_amplitudes(t: np.ndarray, alpha: np.ndarray, noise_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """(times s, amplitudes rad) at the turning points of ``alpha``."""
+    """(times s, amplitudes rad) at the turning points of ``alpha``: half the swing from
+    each turning point to the next (to the one before, at the last), so that an offset of
+    the equilibrium or a decay within a few cycles cannot bias it."""
     theta, _w, _a = smoothed_derivatives(t, alpha)
     turns = turning_points(t, alpha, max(noise_rad, 1e-9))
-    centre = float(np.median(theta))
-    return t[turns], np.abs(theta[turns] - centre)
+    if turns.size < 2:
+        return t[turns], np.zeros(turns.size)
+    swings = 0.5 * np.abs(np.diff(theta[turns]))
+    return t[turns], np.concatenate([swings, swings[-1:]])
 
 
 def amplitude_range(t: np.ndarray, alpha: np.ndarray, noise_rad: float) -> AmplitudeRange | None:

@@ -385,6 +385,11 @@ def check_record(record: Record, baseline: Baseline) -> Check:
         if drifted:
             verdict = "drifted"
             text = "drifted: " + "; ".join(d.sentence() for d in drifted)
+            if len(drifted) > 1 and any(d.term == "stiffness" for d in drifted):
+                text += (
+                    " (friction here is torque per unit inertia: a changed bar or mass changes it too, so "
+                    "identify the changed rig as a new baseline)"
+                )
         else:
             verdict = "ok"
             largest = max((abs(d.z) for d in differences if d.z is not None), default=None)

@@ -68,7 +68,7 @@ def add_parser(subparsers):
     where.add_argument("--no-history", action="store_true", help="do not append the session to a history")
     parser.add_argument(
         "--duration", type=float, metavar="S",
-        help="--sim/--port: seconds to record after the release (default: the baseline's window, at most 60)",
+        help="--sim/--port: seconds to record after the release (default: a little over the baseline's window, at most 60)",
     )
     parser.add_argument("--out", metavar="FILE", help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)")
     parser.add_argument(
@@ -151,7 +151,8 @@ def _record_now(args, baseline) -> Path:
     duration = args.duration
     if duration is None:
         window = baseline.window_s
-        duration = min(window[1] - window[0], MAX_CHECK_DURATION_S) if window else CHECK_DURATION_S
+        # A little longer than the baseline's window, so the check covers its amplitudes.
+        duration = min(1.1 * (window[1] - window[0]) + 0.5, MAX_CHECK_DURATION_S) if window else CHECK_DURATION_S
     if not (duration > 0 and math.isfinite(duration)):
         raise UsageError(f"--duration must be a positive number of seconds, got {duration!r}")
     record_config = configuration.load(None, RecordConfig, default_name="record")

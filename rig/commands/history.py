@@ -1,0 +1,92 @@
+"""`rig history`: each parameter of a rig over time, and the rig of a fleet that stands out.
+
+    rig history [--db FILE ...] [--rig ID] [--plots DIR] [--json]
+
+Reads one history database (default logs/history.sqlite, what `rig check` and
+`rig identify --history` append to) or several (``--db`` again for each: one per lab,
+merged here), and prints a table per rig (every session: when, kind, verdict, each
+model's parameters +- standard error, sigma, the recording), then the fleet comparison
+(`rig.history.view.fleet_outliers`). ``--plots DIR`` writes a PNG per model and
+parameter with error bars; ``--json`` prints one object instead.
+
+Failure modes (one line, exit 2): a database that is missing, not ours or newer
+(`rig.history.HistoryError`), a --rig with no sessions, a plot folder that cannot be
+written.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+
+from rig.commands._json import json_safe
+from rig.errors import UsageError
+
+
+def add_parser(subparsers):
+    parser = subparsers.add_parser(
+        "history",
+        help="each parameter of a rig over time (table, plots), and the rig of a fleet that stands out",
+        description=(
+            "Show the sessions of the history database(s) that rig check and rig identify --history "
+            "append to: a table per rig with every parameter and its standard error, a plot per "
+            "parameter over time with error bars (--plots), and which rig's friction stands out of the fleet."
+        ),
+    )
+    parser.add_argument(
+        "--db", action="append", metavar="FILE",
+        help="history database (default logs/history.sqlite); give --db again to merge several",
+    )
+    parser.add_argument("--rig", metavar="ID", help="only this rig's sessions (the fleet comparison still uses all)")
+    parser.add_argument("--plots", metavar="DIR", help="write a PNG per model and parameter into DIR")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def run(args) -> int:
+    from rig.history.store import DEFAULT_PATH, open_history
+    from rig.history.view import fleet_outliers, format_table, plot_series
+
+    paths = args.db or [str(DEFAULT_PATH)]
+    sessions = []
+    for path in dict.fromkeys(paths):
+        with open_history(path, create=False) as history:
+            sessions.extend(history.sessions())
+    shown = [s for s in sessions if args.rig is None or s.rig_id == args.rig]
+    if args.rig is not None and not shown:
+        known = ", ".join(sorted({s.rig_id for s in sessions})) or "none"
+        raise UsageError(f"--rig {args.rig}: no sessions of that rig in {', '.join(paths)} (rigs: {known})")
+    outliers, note = fleet_outliers(sessions)
+    plots = [str(p) for p in plot_series(shown, args.plots)] if args.plots else []
+    if args.json:
+        payload = {
+            "databases": list(paths),
+            "sessions": [_session_json(s) for s in shown],
+            "fleet": {"outliers": [asdict(o) | {"sentence": o.sentence()} for o in outliers], "note": note},
+            "plots": plots,
+        }
+        print(json.dumps(json_safe(payload), indent=2))
+        return 0
+    rigs = sorted({s.rig_id for s in sessions})
+    print(f"rig history: {', '.join(paths)}: {len(sessions)} sessions of {len(rigs)} rigs")
+    if shown:
+        print(format_table(shown))
+    else:
+        print("  no sessions yet (rig check and rig identify --history append them)")
+    print("fleet: " + (note or ("; ".join(o.sentence() for o in outliers) if outliers else "no rig stands out")))
+    for path in plots:
+        print(f"  plot: {path}")
+    return 0
+
+
+def _session_json(s) -> dict:
+    out = asdict(s)
+    out["models"] = {
+        name: {"sigma": fit.sigma_rad, "ljung_box_p": fit.ljung_box_p, "parameters": {t: asdict(e) for t, e in fit.parameters.items()}}
+        for name, fit in s.models.items()
+    }
+    out["comparisons"] = {t: asdict(c) for t, c in s.comparisons.items()}
+    return out
+
+
+__all__ = ["add_parser", "run"]

@@ -1,0 +1,239 @@
+"""The history shown: each parameter over time, per rig, and the rig of a fleet that
+stands out.
+
+- `series(sessions)`: every (rig, model, term)'s estimates in time order.
+- `format_table(sessions)`: a table per rig, one row per session and model, each
+  parameter as value +- standard error, with the check's verdict.
+- `plot_series(sessions, folder)`: a PNG per model and parameter (``coulomb-coulomb.png``:
+  the Coulomb model's Coulomb friction), every rig's estimates over time with error bars
+  (one standard error), drifted sessions marked; matplotlib's Agg backend.
+- `fleet_outliers(sessions)`: for each friction term, each rig's latest estimate against
+  the other rigs' median; a rig stands out when it is more than `FLEET_Z` times the
+  others' spread (1.4826 median absolute deviations, or its own standard error if larger)
+  and more than `FLEET_MIN_RELATIVE` away. Rigs of one build differ by their tolerances,
+  so a fleet needs `FLEET_MIN_RIGS` rigs before one can be said to stand out.
+
+Failure modes: `UsageError` when the plot folder cannot be created or written.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from rig.errors import UsageError
+from rig.history.store import Session
+from rig.identify.fit import UNITS
+
+FLEET_TERMS = ("viscous", "coulomb", "cubic", "quadratic_drag", "stribeck")
+"""The friction terms compared across a fleet."""
+
+FLEET_Z = 3.5
+"""A rig stands out beyond this many spreads of the others."""
+
+FLEET_MIN_RELATIVE = 0.25
+"""... and only if it differs from the others' median by more than this fraction."""
+
+FLEET_MIN_RIGS = 3
+"""Fewer rigs than this cannot say which one stands out."""
+
+
+
+@dataclass(frozen=True)
+class Point:
+    """One estimate of a parameter: when (ISO text), value, standard error (None:
+    unknown), the session's verdict, kind and recording."""
+
+    when: str
+    value: float
+    stderr: float | None
+    verdict: str | None
+    kind: str
+    source: str
+
+
+def series(sessions: Iterable[Session]) -> dict[tuple[str, str, str], list[Point]]:
+    """(rig, model, term) -> its estimates, oldest first (sessions in time order)."""
+    out: dict[tuple[str, str, str], list[Point]] = {}
+    for s in sorted(sessions, key=lambda s: (s.when_utc, s.id or 0)):
+        for model, fit in s.models.items():
+            for term, estimate in fit.parameters.items():
+                out.setdefault((s.rig_id, model, term), []).append(
+                    Point(s.when_utc, estimate.value, estimate.stderr, s.verdict, s.kind, s.source)
+                )
+            out.setdefault((s.rig_id, model, "sigma"), []).append(
+                Point(s.when_utc, fit.sigma_rad, None, s.verdict, s.kind, s.source)
+            )
+    return out
+
+
+def _estimate(value: float, stderr: float | None) -> str:
+    return f"{value:.5g} +- {stderr:.2g}" if stderr is not None else f"{value:.5g}"
+
+
+def format_table(sessions: Sequence[Session]) -> str:
+    """One table per rig (see the module docstring)."""
+    lines = []
+    rigs = sorted({s.rig_id for s in sessions})
+    for rig in rigs:
+        mine = sorted((s for s in sessions if s.rig_id == rig), key=lambda s: (s.when_utc, s.id or 0))
+        firmware = sorted({s.firmware_id for s in mine if s.firmware_id})
+        lines.append(
+            f"{rig}: {len(mine)} session{'s' if len(mine) != 1 else ''}, {_day(mine[0].when_utc)} to "
+            f"{_day(mine[-1].when_utc)}" + (f", firmware {', '.join(firmware)}" if firmware else "")
+        )
+        terms = []
+        for s in mine:
+            for fit in s.models.values():
+                terms.extend(t for t in fit.parameters if t not in terms)
+        header = f"  {'when':16} {'kind':8} {'verdict':11} {'model':8}"
+        header += "".join(f" {t + ' ' + UNITS.get(t, ''):>24}" for t in terms) + f" {'sigma rad':>10}  recording"
+        lines.append(header)
+        for s in mine:
+            for model, fit in s.models.items():
+                cells = "".join(
+                    f" {_estimate(fit.parameters[t].value, fit.parameters[t].stderr) if t in fit.parameters else '':>24}"
+                    for t in terms
+                )
+                lines.append(
+                    f"  {_minute(s.when_utc):16} {s.kind:8} {s.verdict or '-':11} {model:8}{cells} "
+                    f"{fit.sigma_rad:10.3g}  {s.source}"
+                )
+            if not s.models:
+                lines.append(f"  {_minute(s.when_utc):16} {s.kind:8} {s.verdict or '-':11} (no fit)  {s.source}")
+    return "\n".join(lines)
+
+
+def _day(when: str) -> str:
+    return when[:10] if when else "?"
+
+
+def _minute(when: str) -> str:
+    return when[:16].replace("T", " ") if when else "?"
+
+
+@dataclass(frozen=True)
+class Outlier:
+    """A rig whose latest estimate of ``term`` (``model``) stands out of the fleet."""
+
+    rig_id: str
+    model: str
+    term: str
+    value: float
+    stderr: float | None
+    others_median: float
+    others_spread: float
+    rigs: int
+
+    @property
+    def relative(self) -> float:
+        return (self.value - self.others_median) / abs(self.others_median) if self.others_median else math.inf
+
+    def sentence(self) -> str:
+        unit = UNITS.get(self.term, "")
+        spread = max(self.others_spread, self.stderr or 0.0)
+        size = f"{abs(self.value - self.others_median) / spread:.2g} spreads" if spread > 0 else "the others agree exactly"
+        relative = f"{self.relative * 100:+.0f}%" if math.isfinite(self.relative) else "from zero"
+        return (
+            f"{self.rig_id} stands out in {self.term} ({self.model} model): {_estimate(self.value, self.stderr)} {unit} "
+            f"against the other {self.rigs - 1} rigs' median {self.others_median:.4g} ({relative}, {size})"
+        )
+
+
+def fleet_outliers(sessions: Sequence[Session]) -> tuple[list[Outlier], str | None]:
+    """(the outliers, a note when the fleet is too small to tell); see the module docstring."""
+    latest: dict[tuple[str, str], dict[str, tuple[float, float | None]]] = {}
+    for s in sorted(sessions, key=lambda s: (s.when_utc, s.id or 0)):
+        for model, fit in s.models.items():
+            for term in FLEET_TERMS:
+                if term in fit.parameters:
+                    e = fit.parameters[term]
+                    latest.setdefault((model, term), {})[s.rig_id] = (e.value, e.stderr)
+    rigs = {s.rig_id for s in sessions}
+    if len(rigs) < FLEET_MIN_RIGS:
+        return [], f"{len(rigs)} rig{'s' if len(rigs) != 1 else ''}: at least {FLEET_MIN_RIGS} are needed to say which one stands out"
+    found = []
+    for (model, term), by_rig in sorted(latest.items()):
+        if len(by_rig) < FLEET_MIN_RIGS:
+            continue
+        for rig, (value, stderr) in sorted(by_rig.items()):
+            others = np.array([v for r, (v, _e) in by_rig.items() if r != rig])
+            median = float(np.median(others))
+            spread = 1.4826 * float(np.median(np.abs(others - median)))
+            scale = max(spread, stderr or 0.0)
+            gap = abs(value - median)
+            if gap > FLEET_Z * scale and gap > FLEET_MIN_RELATIVE * abs(median):
+                found.append(Outlier(rig, model, term, value, stderr, median, spread, len(by_rig)))
+    return found, None
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _moment(when: str):
+    import datetime
+
+    try:
+        return datetime.datetime.fromisoformat(when)
+    except ValueError:
+        return None
+
+
+def plot_series(sessions: Sequence[Session], folder: str | Path) -> list[Path]:
+    """A PNG per model and parameter in ``folder`` (see the module docstring); the paths."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--plots {folder}: cannot create the folder: {exc.strerror or exc}") from None
+    plt = _pyplot()
+    data = series(sessions)
+    written = []
+    for model, term in sorted({(m, t) for _r, m, t in data}):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for rig in sorted({r for r, m, t in data if (m, t) == (model, term)}):
+            points = data[(rig, model, term)]
+            when = [_moment(p.when) for p in points]
+            x = when if all(w is not None for w in when) else list(range(1, len(points) + 1))
+            y = np.array([p.value for p in points])
+            err = np.array([p.stderr if p.stderr is not None else 0.0 for p in points])
+            line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=3, lw=1, label=rig)
+            drifted = [i for i, p in enumerate(points) if p.verdict in ("drifted", "unexplained")]
+            if drifted:
+                ax.plot(
+                    [x[i] for i in drifted], y[drifted], "o", ms=10, mfc="none",
+                    mec=line.lines[0].get_color(), label=f"{rig}: drifted / unexplained",
+                )
+        unit = "rad" if term == "sigma" else UNITS.get(term, "")
+        ax.set_ylabel(f"{term} ({unit})")
+        ax.set_title(f"{term}, {model} model: estimates +- one standard error")
+        ax.legend(fontsize=8)
+        fig.autofmt_xdate()
+        fig.tight_layout()
+        path = folder / f"{_safe(model)}-{_safe(term)}.png"
+        try:
+            fig.savefig(path, dpi=100)
+        except OSError as exc:
+            raise UsageError(f"--plots {folder}: cannot write {path.name}: {exc.strerror or exc}") from None
+        finally:
+            plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+
+
+__all__ = ["FLEET_MIN_RELATIVE", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series"]
