@@ -32,8 +32,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping
 
-import numpy as np
-
 from rig import plant
 from rig.check.amplitude import AmplitudeRange, amplitude_range, common_range, covers, matched_window
 from rig.errors import RigError, UsageError

@@ -159,7 +159,6 @@ def _run_batch(args, files: list[str]) -> int:
 
     from rig.batch import Failure, ProgressBar, open_executor, output_names, report_failures, run_batch
     from rig.errors import UsageError
-
     from rig.outputs import OutputPlan
 
     if args.force and not args.out:

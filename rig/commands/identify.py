@@ -115,9 +115,8 @@ def add_batch_arguments(parser) -> None:
 
 
 def _check_args(args) -> None:
-    from rig.identify.models import METHODS, parse_models
-
     from rig.batch import expand_inputs
+    from rig.identify.models import METHODS, parse_models
 
     if not args.files and not args.drive:
         raise UsageError("give at least one recording FILE (or --drive FILE)")

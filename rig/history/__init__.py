@@ -2,8 +2,8 @@
 are shown over time and across a fleet (`rig.history.view`, `rig history`)."""
 
 from rig.history.store import (
-    Comparison,
     DEFAULT_PATH,
+    Comparison,
     Estimate,
     History,
     HistoryError,

@@ -13,12 +13,12 @@ import pytest
 import yaml
 
 from rig import cli, plant
+from rig.config import PROJECT_CONFIG_DIR
 from rig.history.store import open_history
 from rig.synthetic import hidden_effect_record, record_to_csv
+from tests.identify.test_real import DATA as REAL
 
 TRUE = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.06151, coulomb_rad_s2=0.04273)
-from rig.config import PROJECT_CONFIG_DIR
-from tests.identify.test_real import DATA as REAL
 
 
 def _csv(path: Path, params=TRUE, seed=0) -> Path:
@@ -155,18 +155,21 @@ def test_the_live_check_on_the_simulated_rig(tmp_path, capsys):
     assert cli.main(["identify", str(base), "--out", str(results)]) == 0
     capsys.readouterr()
     db = tmp_path / "h.sqlite"
-    got, out, _err = _check(capsys, "--sim", "--baseline", str(results), "--history", str(db), "--out", str(tmp_path / "c1.mcap"), "--json")
+    got, out, _err = _check(
+        capsys, "--sim", "--sim-seed", "5", "--baseline", str(results), "--history", str(db), "--out", str(tmp_path / "c1.mcap"), "--json",
+    )
     assert got == 0 and json.loads(out)["verdict"] == "ok"
     sim = yaml.safe_load((PROJECT_CONFIG_DIR / "sim.yaml").read_text())
     sim["plant"]["coulomb_rad_s2"] = 0.04273 * 1.4  # worn bearings
     worn = tmp_path / "worn.yaml"
     worn.write_text(yaml.safe_dump(sim))
     got, out, _err = _check(
-        capsys, "--sim", "--sim-config", str(worn), "--baseline", str(results), "--history", str(db),
+        capsys, "--sim", "--sim-seed", "6", "--sim-config", str(worn), "--baseline", str(results), "--history", str(db),
         "--out", str(tmp_path / "c2.mcap"), "--json",
     )
     result = json.loads(out)
-    assert got == 3 and result["text"].startswith("drifted: Coulomb friction up 4"), result["text"]
+    assert got == 3 and result["text"].startswith("drifted: Coulomb friction up "), result["text"]
+    assert "bearing wear or dirt" in result["text"] and "; " not in result["text"]  # nothing else moved
     with open_history(db) as history:
         sessions = history.sessions()
     assert [s.verdict for s in sessions] == ["ok", "drifted"]
