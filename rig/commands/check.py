@@ -94,7 +94,7 @@ def run(args) -> int:
         raise UsageError("--duration and --out are for a recording made now (--sim or --port)")
     if args.sim_seed is not None and not args.sim:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
-    recorded = _timestamp(args.recorded) if args.recorded else None
+    recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     baseline = load_baseline(args.baseline, args.model)
     history = None if args.no_history else open_history(args.history or DEFAULT_PATH)
     try:
@@ -128,11 +128,12 @@ def run(args) -> int:
     return check.exit_code
 
 
-def _timestamp(text: str) -> str:
+def iso_utc(text: str, option: str) -> str:
+    """``text`` (ISO 8601, UTC when no zone is given) as UTC ISO text; UsageError if not a time."""
     try:
         moment = datetime.datetime.fromisoformat(text)
     except ValueError:
-        raise UsageError(f"--recorded {text!r}: not an ISO 8601 time (e.g. 2026-03-01T09:30:00+00:00)") from None
+        raise UsageError(f"{option} {text!r}: not an ISO 8601 time (e.g. 2026-03-01T09:30:00+00:00)") from None
     if moment.tzinfo is None:
         moment = moment.replace(tzinfo=datetime.timezone.utc)
     return moment.astimezone(datetime.timezone.utc).isoformat(timespec="seconds")
@@ -235,4 +236,4 @@ def _value(value: float, stderr: float | None) -> str:
     return f"{value:.5g} +- {stderr:.2g}" if stderr is not None else f"{value:.5g}"
 
 
-__all__ = ["add_parser", "format_check", "run"]
+__all__ = ["add_parser", "format_check", "iso_utc", "run"]

@@ -97,6 +97,10 @@ def add_history_arguments(parser) -> None:
         "--history", metavar="DB",
         help="append each recording's identification to this history database (rig history shows it)",
     )
+    parser.add_argument(
+        "--recorded", metavar="UTC",
+        help="with --history: when the recordings were made (ISO 8601), for CSVs that do not say",
+    )
 
 
 def add_batch_arguments(parser) -> None:
@@ -190,6 +194,8 @@ def run(args) -> int:
     }
     out = _plan_outputs(args)
     identities = None
+    if args.recorded and not args.history:
+        raise UsageError("--recorded says when recordings were made for --history: give --history DB too")
     if args.history:
         from rig.history.store import open_history
 
@@ -373,11 +379,14 @@ def _session_facts(args, ident) -> dict:
 def _history_sessions(args, files) -> list[dict]:
     """Each recording's identity for --history, checked before any fit (a CSV needs --rig)."""
     from rig.check.session import recording_identity, rig_name
+    from rig.commands.check import iso_utc
 
+    recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     found = []
     for path in files:
         identity = recording_identity(path)
         identity["rig_id"] = rig_name(args.rig, identity["rig_id"], None, str(path))
+        identity["recorded_utc"] = recorded or identity["recorded_utc"]
         found.append(identity)
     return found
 
