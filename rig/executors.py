@@ -317,8 +317,11 @@ def terminate(executor: Executor) -> None:
     if not isinstance(executor, ProcessPoolExecutor):
         executor.shutdown(wait=False)  # dask's ClientExecutor cancels its futures
         return
-    processes = list((getattr(executor, "_processes", None) or {}).values())  # the pool's own
-    executor.shutdown(wait=False, cancel_futures=True)
+    # The pool's own processes and manager thread (ProcessPoolExecutor has no public way
+    # to stop running tasks before Python 3.14): the workers go first, then shutdown
+    # lets the manager thread see them gone and waits for it, so no thread of the pool
+    # is left to touch its pipes while the interpreter exits.
+    processes = list((getattr(executor, "_processes", None) or {}).values())
     for process in processes:
         if process.exitcode is None:
             process.terminate()
@@ -327,8 +330,7 @@ def terminate(executor: Executor) -> None:
         if process.exitcode is None:  # pragma: no cover - SIGTERM is not ignored
             process.kill()
             process.join()
-    if processes:
-        executor.shutdown(wait=True)  # its manager thread, which notices the workers gone
+    executor.shutdown(wait=True, cancel_futures=True)
 
 
 __all__ = [
