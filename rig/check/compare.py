@@ -38,6 +38,7 @@ from rig.errors import RigError, UsageError
 from rig.identify.fit import UNITS, FitResult, fit_output_error
 from rig.identify.models import LONG_RECORD_S, MODELS, SEGMENT_S
 from rig.identify.window import find_window
+from rig.jsonable import finite_or_none
 from rig.records import Record
 from rig.results import IdentifiedParameters, load_results
 
@@ -143,11 +144,11 @@ def _model_fits(results: IdentifiedParameters) -> dict[str, dict]:
 
 
 def _number(value) -> float | None:
+    """A standard error from the results file: None when missing, not a number or not finite."""
     try:
-        value = float(value)
+        return finite_or_none(float(value))
     except (TypeError, ValueError):
         return None
-    return value if math.isfinite(value) else None
 
 
 def load_baseline(path: str | Path, model: str | None = None) -> Baseline:

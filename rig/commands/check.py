@@ -27,8 +27,8 @@ import secrets
 import sys
 from pathlib import Path
 
-from rig.commands._json import json_safe
 from rig.errors import UsageError
+from rig.jsonable import json_safe
 
 CHECK_DURATION_S = 20.0
 """A live check records this long after the release when the baseline's window is unknown."""
@@ -141,8 +141,8 @@ def iso_utc(text: str, option: str) -> str:
 
 def _record_now(args, baseline) -> Path:
     """A short clamped free vibration on the rig (`rig.record`), as `rig record` makes it."""
-    from rig import config as configuration
-    from rig.config import RigConfig, SimConfig
+    from rig import configuration
+    from rig.configuration import RigConfig, SimConfig
     from rig.connect import open_rig, rig_from_args
     from rig.console import Console, StopSignals
     from rig.outputs import OutputPlan

@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 from dataclasses import asdict
 
-from rig.commands._json import json_safe
 from rig.errors import UsageError
+from rig.jsonable import json_safe
 
 
 def add_parser(subparsers):

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from rig import cli, plant
-from rig.config import PROJECT_CONFIG_DIR
+from rig.configuration import PROJECT_CONFIG_DIR
 from rig.history.store import open_history
 from rig.synthetic import hidden_effect_record, record_to_csv
 from tests.identify.test_real import DATA as REAL
