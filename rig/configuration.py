@@ -24,6 +24,7 @@ from typing import Any, TypeVar
 import yaml
 
 from rig.errors import ConfigError
+from rig.parameters import check_fields, with_parameter_fields
 
 T = TypeVar("T")
 
@@ -217,7 +218,7 @@ class RigConfig:
             raise ValueError("rig_id must name the rig, got an empty name")
 
 
-@dataclasses.dataclass(frozen=True)
+@with_parameter_fields
 class PlantConfig:
     """A plant section of a config or results file: rig.plant's parameters, SI units.
 
@@ -230,19 +231,8 @@ class PlantConfig:
 
     length_m: float | None = 0.5
     stiffness_per_s2: float | None = None
-    drive_per_s: float = 20.0
-    viscous_per_s: float = 0.0
-    coulomb_rad_s2: float = 0.0
-    cubic_s_rad2: float = 0.0
-    quadratic_per_rad: float = 0.0
-    stribeck_rad_s2: float = 0.0
-    stribeck_velocity_rad_s: float = 0.1
-    torque_bias_rad_s2: float = 0.0
-    angle_offset_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        from rig.parameters import check_fields
-
         if (self.length_m is None) == (self.stiffness_per_s2 is None):
             raise ValueError("give exactly one of length_m and stiffness_per_s2")
         if self.length_m is not None:

@@ -22,6 +22,7 @@ Failure modes: `parameter` raises `UsageError` for an unknown name; `check_value
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -117,6 +118,21 @@ def parameter(name: str) -> Parameter:
     if found is None:
         raise UsageError(f"unknown plant parameter {name!r} (known: {', '.join(BY_NAME)})")
     return found
+
+
+def with_parameter_fields(cls):
+    """Class decorator: a frozen dataclass with one float field per parameter, in
+    `PARAMETERS` order, after the fields the class declares itself (which may take a
+    parameter's field, e.g. to make it optional). A parameter without a default is
+    required; so the records are the only list of the fields."""
+    annotations = dict(cls.__dict__.get("__annotations__", {}))
+    for p in PARAMETERS:
+        if p.field not in annotations:
+            annotations[p.field] = "float"
+            if p.default is not None:
+                setattr(cls, p.field, p.default)
+    cls.__annotations__ = annotations
+    return dataclasses.dataclass(frozen=True)(cls)
 
 
 def check_fields(obj, prefix: str = "") -> None:

@@ -47,7 +47,6 @@ Stribeck present), because then there is no linearisation to design on.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -75,7 +74,7 @@ STUCK = 4
 """Index of the stick flag in the 5-element state vector [theta, omega, x, v, stuck]."""
 
 
-@dataclass(frozen=True)
+@parameters.with_parameter_fields
 class PlantParameters:
     """The plant's parameters with names and SI units: one field per record of
     `rig.parameters.PARAMETERS`, in its order (its ``field`` names; meaning and unit there).
@@ -87,17 +86,6 @@ class PlantParameters:
     torque_bias_rad_s2: a constant torque per inertia, rad/s^2.
     angle_offset_rad: the encoder's zero error, measured angle = true angle + offset.
     """
-
-    stiffness_per_s2: float
-    drive_per_s: float = 20.0
-    viscous_per_s: float = 0.0
-    coulomb_rad_s2: float = 0.0
-    cubic_s_rad2: float = 0.0
-    quadratic_per_rad: float = 0.0
-    stribeck_rad_s2: float = 0.0
-    stribeck_velocity_rad_s: float = 0.1
-    torque_bias_rad_s2: float = 0.0
-    angle_offset_rad: float = 0.0
 
     @classmethod
     def for_uniform_bar(cls, length_m: float, **kwargs: float) -> "PlantParameters":
@@ -429,6 +417,3 @@ def simulate_cart(times, u, x0, v0, p, substeps):
 
 BACKEND = compile_module(globals())
 """How the functions above run: "aot" (compiled ahead of time), "numba" or "python" (`rig._jit`)."""
-
-if tuple(f.name for f in fields(PlantParameters)) != tuple(p.field for p in parameters.PARAMETERS):
-    raise ImportError("rig.plant.PlantParameters' fields are not rig.parameters.PARAMETERS' fields in order")  # pragma: no cover
