@@ -40,3 +40,24 @@ realtime:
   lock_memory: true         # mlockall
   timer_slack_ns: 1         # prctl(PR_SET_TIMERSLACK)
   switch_interval_s: 0.00005 # interpreter thread switch interval during the run (GIL hand-over)
+swing_up:                   # rig balance --swing-up (rig.control.swingup); gains chosen by measurement (benchmarks/bench_swingup.py)
+  acceleration_m_s2: 4.0    # limit of the wanted cart acceleration
+  energy_gain: 20.0         # gain on the energy error (fraction of the upright's energy)
+  energy_target_fraction: 1.01  # the energy aimed at: a little above the upright's, so the bar passes the top slowly
+  position_gain_per_s2: 20.0  # spring on the cart position (keeps the swing-up inside the track)
+  velocity_gain_per_s: 3.0  # damper on the cart velocity
+  max_velocity_m_s: 1.0     # clip of the swing-up's commands (the rig's safe maximum clips too)
+  kick_energy_fraction: 0.01  # below this energy (fraction of the upright's) and rest_rate_rad_s ...
+  rest_rate_rad_s: 0.2      # ... the bar is at rest: the law pushes to start it
+  catch_angle_rad: 0.2      # the LQR takes over within this of upright ...
+  catch_rate_rad_s: 2.0     # ... with |alpha'| below this ...
+  catch_energy_fraction: 0.2  # ... and the energy within this fraction of the upright's
+  catching_s: 0.5           # the catching phase's length; then balancing
+  timeout_s: 15.0           # cap on one swing-up (from the start or a fall to the catch)
+  max_attempts: 3           # swing-ups in all (a failed catch or a fall starts the next)
+  energy_limit_fraction: 1.4  # stop if the energy passes this fraction of the upright's while swinging or letting down
+  let_down_damping_m_s2_per_rad_s: 0.6  # let-down: x'' = this * theta' cos(theta), energy only out
+  let_down_position_gain_per_s2: 5.0    # let-down: spring on the cart
+  let_down_velocity_gain_per_s: 1.0     # let-down: damper on the cart
+  hanging_energy_fraction: 0.002 # the let-down ends below this energy with the cart still ...
+  let_down_timeout_s: 15.0  # ... or after this long

@@ -154,6 +154,23 @@ def static_friction_limit(p):
 
 
 @jit("f8", "f8", "f8[::1]", returns="f8")
+def energy(theta, omega, p):
+    """The pendulum's energy per unit inertia, 0.5 theta'^2 + k (1 - cos theta), rad^2/s^2.
+
+    0 hanging at rest, 2k upright at rest (`upright_energy`). With the cart still and no
+    friction it is conserved; the cart's push changes it at the rate
+    -(k/g) x'' theta' cos(theta), friction at -tau(theta') theta' (the swing-up's law).
+    """
+    return 0.5 * omega * omega + p[K] * (1.0 - math.cos(theta))
+
+
+@jit("f8[::1]", returns="f8")
+def upright_energy(p):
+    """`energy` of the bar at rest upright, 2k in rad^2/s^2."""
+    return energy(math.pi, 0.0, p)
+
+
+@jit("f8", "f8", "f8[::1]", returns="f8")
 def cart_acceleration(u, v, p):
     """Eq. (1): x'' = a (u - x') in m/s^2, for commanded velocity u and velocity v (m/s)."""
     return p[DRIVE] * (u - v)

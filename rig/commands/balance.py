@@ -7,14 +7,25 @@ otherwise; on a `rig sim --pty` port ``--lift`` has the simulated operator hold 
 and let go as the loop starts; otherwise a line on stderr asks the operator to lift it,
 and a run that catches nothing reports "never caught within N s", reason not_caught),
 balances for ``--duration`` seconds, stops (zero velocity, then clamp if configured) and
-reports. ``--estimator filtered|kalman`` picks the state estimate (default: the
+reports. ``--swing-up``: the bar starts hanging (at rest, or swinging: with ``--sim``
+``--start-angle`` sets where it is let go, default 0) and is swung up by energy control
+(`rig.control.swingup`, designed on the results file's k, a and Coulomb fit), caught by
+the LQR, held, and let down again at the end (after ``--duration`` or Ctrl-C) before
+the cart is clamped; a failed catch or a fall swings it up again (swing_up.max_attempts
+in all). It is refused before anything moves when the identified plant cannot be swung
+up within the track and the velocity limit, or when the LQR cannot hold the catch.
+``--plots DIR`` draws angle, cart position, energy and phase over time from the log.
+``--estimator filtered|kalman`` picks the state estimate (default: the
 config's ``estimator``). Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects
-push, link_down or encoder_stuck T seconds after the catch (simulated rig only). At a terminal a status
+push, link_down or encoder_stuck T seconds after the catch (``NAME@start+T``: after the
+start of the run; simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
-{p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log. ``--live [[HOST:]PORT]``
+{p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log, with ``--swing-up``
+swing_up {caught, time_s (start to the first catch), max_abs_x_m (the largest |x| while
+swinging up), attempts}. ``--live [[HOST:]PORT]``
 serves the run to Foxglove while it runs (`rig.live`): the telemetry stream, the ticks and
 the events, with the log's schemas; with ``--sim`` the simulated rig then runs at real
 speed. What the live view dropped is a note and a ``live`` metadata record in the log.
@@ -80,11 +91,22 @@ def add_parser(subparsers):
         action="append",
         default=[],
         metavar="NAME@T",
-        help="simulated rig only: push, link_down or encoder_stuck at T s after the catch (repeatable)",
+        help="simulated rig only: push, link_down or encoder_stuck at T s after the catch, or NAME@start+T: after the start (repeatable)",
     )
+    parser.add_argument(
+        "--swing-up",
+        action="store_true",
+        help="start from hanging: swing the pendulum up by energy control, catch and hold it, let it down at the end",
+    )
+    parser.add_argument("--plots", metavar="DIR", help="write balance.png (angle, cart position, energy, phase over time) into DIR")
     parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
     add_estimator_argument(parser)
-    parser.add_argument("--start-angle", type=float, metavar="RAD", help=f"with --sim: initial encoder angle (default pi - {SIM_START_OFFSET_RAD})")
+    parser.add_argument(
+        "--start-angle",
+        type=float,
+        metavar="RAD",
+        help=f"with --sim: initial encoder angle (default pi - {SIM_START_OFFSET_RAD}; 0, hanging, with --swing-up)",
+    )
     parser.add_argument(
         "--lift",
         action="store_true",
@@ -171,10 +193,58 @@ def _may_be_simulator(port: str) -> bool:
     return real.startswith("/dev/pts/") or re.fullmatch(r"/dev/ttys\d+", real) is not None
 
 
+def _swing_up_plant(args, config):
+    """The swing-up's identified plant: --params' k, a and Coulomb fit, or the nominal plant."""
+    from rig.control.swingup import swing_up_plant
+
+    if args.params is None:
+        return swing_up_plant(nominal=config.nominal_plant.parameters())
+    from rig.results import load_results
+
+    return swing_up_plant(load_results(args.params))
+
+
+def _safe_span(rig, config) -> tuple[float, float]:
+    """The cart's safe span (m): the travel less the supervisor's margin."""
+    margin = config.supervisor.travel_margin_m
+    if margin is None:
+        margin = rig.travel_margin_m
+    return rig.info.travel_min_m + margin, rig.info.travel_max_m - margin
+
+
+def _check_swing_up(rig, design, config, swing_plant) -> None:
+    """Refuse (UsageError) a plant that cannot be swung up here, or whose catch the LQR cannot hold."""
+    from rig.control.swingup import check_catch, check_swing_up, predict
+
+    low, high = _safe_span(rig, config)
+    centre = config.x_ref_m if config.x_ref_m is not None else 0.5 * (rig.info.travel_min_m + rig.info.travel_max_m)
+    half_span = min(high - centre, centre - low)
+    limit = min(config.swing_up.max_velocity_m_s, rig.safe_max_velocity_m_s)
+    prediction = predict(swing_plant, config.swing_up, rate_hz=config.rate_hz, half_span_m=half_span, velocity_limit_m_s=limit)
+    check_swing_up(prediction, swing_plant, config.swing_up, half_span_m=half_span, velocity_limit_m_s=limit)
+    check_catch(
+        design, swing_plant, config.swing_up, angle_limit_rad=config.supervisor.angle_limit_rad, half_span_m=half_span,
+        velocity_limit_m_s=rig.safe_max_velocity_m_s,
+    )
+
+
+def _plot(args, result, design, config, swing_plant, span) -> None:
+    from rig.control.swingup_plots import plot_run
+    from rig.plant import upright_energy
+
+    params = swing_plant.vector if swing_plant is not None else design.params.vector()
+    title = f"rig balance{' --swing-up' if swing_plant is not None else ''}: {result.outcome} ({result.reason})"
+    for path in plot_run(
+        result.log, args.plots, upright_energy_rad2_s2=float(upright_energy(params)), span_m=span,
+        energy_cap_fraction=config.swing_up.energy_limit_fraction if swing_plant is not None else None, title=title,
+    ):
+        print(f"rig balance: plot {path}", file=sys.stderr)
+
+
 def run(args) -> int:
     from rig.control.design import loop_verdict
     from rig.control.faults import check_within, parse_fault
-    from rig.control.loop import check_run, run_balance
+    from rig.control.loop import check_run, run_balance, run_limit_s
     from rig.control.params import design_from_files
 
     faults = [parse_fault(text) for text in args.fault]
@@ -182,6 +252,8 @@ def run(args) -> int:
         raise UsageError(f"--duration {args.duration:g}: must be a positive number of seconds")
     if not args.sim and args.start_angle is not None:
         raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
+    if args.swing_up and args.lift:
+        raise UsageError("--swing-up starts from hanging: leave out --lift")
     design, config, _source = design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=args.estimator)
     if not loop_verdict(design, config)[0]:
         raise UsageError(
@@ -193,7 +265,7 @@ def run(args) -> int:
     sim_config = None
     if args.sim:
         sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
-        start = args.start_angle if args.start_angle is not None else math.pi - SIM_START_OFFSET_RAD
+        start = args.start_angle if args.start_angle is not None else (0.0 if args.swing_up else math.pi - SIM_START_OFFSET_RAD)
         sim_config = dataclasses.replace(sim_config, start_angle_rad=start)
     port = args.port or (None if args.sim else rig_config.port)
     if not args.sim and (args.lift or faults) and not _may_be_simulator(str(port)):
@@ -202,7 +274,8 @@ def run(args) -> int:
             f"{what} works only on the simulated rig (--sim, or a `rig sim --pty` port), and {port or 'the configured port'} is not a "
             "pseudo-terminal: on hardware, lift the pendulum by hand and leave out --lift and --fault"
         )
-    check_within(faults, duration)
+    swing_plant = _swing_up_plant(args, config) if args.swing_up else None
+    check_within(faults, duration, run_limit_s(config, duration, args.swing_up))
     log_path, log_stem = _log_path(args, config)
     console = Console() if sys.stderr.isatty() else None
     live = open_live(args.live, command="balance")
@@ -210,7 +283,9 @@ def run(args) -> int:
         with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
             if args.lift and rig.simulator is None:
                 raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
-            check_run(rig, design, config, duration_s=duration, faults=faults)
+            check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
+            if swing_plant is not None:
+                _check_swing_up(rig, design, config, swing_plant)
             feed = None
             if live is not None:
                 from rig.live.feeds import RigTelemetryFeed
@@ -224,20 +299,25 @@ def run(args) -> int:
             try:
                 if args.lift:
                     rig.simulator.hold(math.pi - SIM_START_OFFSET_RAD)
-                elif not args.sim:
+                elif not args.sim and not args.swing_up:
                     print(
                         f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",
                         file=sys.stderr,
                         flush=True,
                     )
-                result = run_balance(rig, design, config, duration_s=duration, faults=faults, log=log, console=console)
+                result = run_balance(
+                    rig, design, config, duration_s=duration, faults=faults, log=log, console=console, swing_up=swing_plant
+                )
             finally:
                 if feed is not None:
                     feed.stop()
                 _close_log(log, result)
+            span = _safe_span(rig, config)
     finally:
         if live is not None:
             live.close()
+    if args.plots:
+        _plot(args, result, design, config, swing_plant, span)
     if live is not None:
         result.notes += live.notes + [live.summary()]
     for note in result.notes:
@@ -262,5 +342,9 @@ def run(args) -> int:
             print(f"  never caught within {config.catch_timeout_s:g} s (|alpha| never within {config.catch_angle_rad:g} rad of upright)")
         else:
             print("  never caught: the run stopped before the pendulum came upright")
+        if result.swing_up is not None:
+            su = result.swing_up
+            when = f"caught {su['time_s']:.2f} s after the start" if su["caught"] else "never caught"
+            print(f"  swing-up: {when}, {su['attempts']} attempt(s), max |x| {su['max_abs_x_m']:.3f} m while swinging")
         print(f"  log {result.log}")
     return EXIT_STATUS.get(result.outcome, EXIT_STATUS.get(result.reason, 1))

@@ -2,8 +2,10 @@
 
 Runs, each as the real subcommand would run (in this process, against the in-process
 simulated rig in virtual time): record a free vibration and drive steps, identify the
-friction models and the drive constant, design the LQR on the cubic fit, balance, and
-diagnose the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
+friction models and the drive constant, design the LQR on the cubic fit, swing the
+pendulum up from hanging (energy control on the Coulomb fit), balance it through a push
+and let it down (with a plot of angle, cart position, energy and phase), and diagnose
+the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
 and a summary says what each step found. A step that fails is reported with its error
 and the steps that need its output are skipped; the exit code is nonzero then. Ctrl-C
 stops the demo (each step finishes its files as it would on its own). ``--live
@@ -46,8 +48,8 @@ def add_parser(subparsers):
         description=(
             "Record a free vibration on the simulated rig (true friction: the paper's "
             "Coulomb model), identify the linear, Coulomb and cubic models and the drive "
-            "constant, design the LQR on the cubic model's linearisation, balance for a "
-            "while with a push, and diagnose the recording. Prints what each step found; "
+            "constant, design the LQR on the cubic model's linearisation, swing the pendulum up "
+            "from hanging, balance it for a while with a push, let it down, and diagnose the recording. Prints what each step found; "
             "every file lands in --out-dir."
         ),
     )
@@ -103,8 +105,8 @@ def _steps(out: Path, balance_seconds: float) -> list[Step]:
         Step("lqr", ["lqr", "--params", results, "--json"], needs=["identify"]),
         Step(
             "balance",
-            ["balance", "--sim", "--params", results, "--duration", f"{balance_seconds:g}", "--fault", f"push@{balance_seconds / 2:g}",
-             "--log", str(out / "balance.mcap"), "--force", "--json"],
+            ["balance", "--sim", "--swing-up", "--params", results, "--duration", f"{balance_seconds:g}", "--fault",
+             f"push@{balance_seconds / 2:g}", "--log", str(out / "balance.mcap"), "--force", "--plots", str(out / "plots"), "--json"],
             needs=["lqr"],
         ),
         Step("diagnose", ["diagnose", free, "--report", str(out / "diagnosis"), "--json"], needs=["record"]),
@@ -167,7 +169,10 @@ def _summarise(step: Step) -> str:
         margin_text = f", delay margin {margin * 1e3:.0f} ms" if isinstance(margin, (int, float)) else ""
         return f"K = [{gain}] at {d.get('rate_hz', 0):.0f} Hz, {d.get('verdict', '?')}, slowest mode {d.get('slowest_decay_per_s', 0):.2f} 1/s{margin_text}"
     if step.name == "balance":
-        return (f"{d.get('outcome')} ({d.get('reason')}), {d.get('achieved_hz', 0):.0f} Hz, "
+        swing = d.get("swing_up") or {}
+        swung = (f"swung up in {swing['time_s']:.2f} s using {swing.get('max_abs_x_m', 0):.2f} m of track, "
+                 if swing.get("caught") and swing.get("time_s") is not None else "")
+        return (f"{swung}{d.get('outcome')} ({d.get('reason')}), {d.get('achieved_hz', 0):.0f} Hz, "
                 f"max |alpha| {d.get('max_abs_alpha', 0):.3f} rad, max |x| {d.get('max_abs_x', 0):.3f} m")
     if step.name == "diagnose":
         steps = d.get("steps", [])

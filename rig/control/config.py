@@ -133,6 +133,70 @@ class RealtimeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class SwingUpConfig:
+    """`rig balance --swing-up` (rig.control.swingup): the energy law, the catch, the limits.
+
+    The law: acceleration_m_s2 is the limit A of the wanted cart acceleration, energy_gain
+    the gain on the energy error (as a fraction of the upright's), energy_target_fraction the energy
+the swing-up aims at (a fraction of the upright's: above 1 the bar passes the top slowly
+instead of creeping towards it), position_gain_per_s2
+    and velocity_gain_per_s the spring and damper that keep the cart near its centre,
+    max_velocity_m_s the clip of the swing-up's commands (the rig's safe maximum clips
+    too). kick_energy_fraction, rest_rate_rad_s: below this energy (fraction of the
+    upright's) and rate the bar counts as at rest and the law pushes to start it.
+    The catch: the LQR takes over when |alpha| < catch_angle_rad, |alpha'| <
+    catch_rate_rad_s and the energy is within catch_energy_fraction of the upright's;
+    catching_s later the phase is balancing. The limits: timeout_s is the cap on one
+    swing-up (start or fall to catch), max_attempts the number of swing-ups (a failed
+    catch or a fall starts the next), energy_limit_fraction the cap on the energy while
+    swinging or letting down (above it the run stops: the bar must never go over the top
+    at speed). The end: the let-down's law is x'' = let_down_damping theta' cos(theta)
+    (it only takes energy out) with its own spring and damper on the cart
+    (let_down_position_gain_per_s2, let_down_velocity_gain_per_s); it lasts until the
+    energy is below hanging_energy_fraction of the upright's and the cart is still, at
+    most let_down_timeout_s.
+    """
+
+    acceleration_m_s2: float = 4.0
+    energy_gain: float = 20.0
+    energy_target_fraction: float = 1.01
+    position_gain_per_s2: float = 20.0
+    velocity_gain_per_s: float = 3.0
+    max_velocity_m_s: float = 1.0
+    kick_energy_fraction: float = 0.01
+    rest_rate_rad_s: float = 0.2
+    catch_angle_rad: float = 0.2
+    catch_rate_rad_s: float = 2.0
+    catch_energy_fraction: float = 0.2
+    catching_s: float = 0.5
+    timeout_s: float = 15.0
+    max_attempts: int = 3
+    energy_limit_fraction: float = 1.4
+    let_down_damping_m_s2_per_rad_s: float = 0.6
+    let_down_position_gain_per_s2: float = 5.0
+    let_down_velocity_gain_per_s: float = 1.0
+    hanging_energy_fraction: float = 0.002
+    let_down_timeout_s: float = 15.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "acceleration_m_s2", "energy_gain", "energy_target_fraction", "max_velocity_m_s", "kick_energy_fraction", "rest_rate_rad_s", "catch_angle_rad",
+            "catch_rate_rad_s", "catch_energy_fraction", "catching_s", "timeout_s", "max_attempts", "hanging_energy_fraction",
+            "let_down_timeout_s", "let_down_damping_m_s2_per_rad_s",
+        ):
+            _positive(f"swing_up.{name}", getattr(self, name))
+        _not_negative("swing_up.position_gain_per_s2", self.position_gain_per_s2)
+        _not_negative("swing_up.velocity_gain_per_s", self.velocity_gain_per_s)
+        _not_negative("swing_up.let_down_position_gain_per_s2", self.let_down_position_gain_per_s2)
+        _not_negative("swing_up.let_down_velocity_gain_per_s", self.let_down_velocity_gain_per_s)
+        if not self.energy_limit_fraction > 1.0 + self.catch_energy_fraction:
+            raise ValueError(
+                f"swing_up.energy_limit_fraction ({self.energy_limit_fraction}) must be above 1 + catch_energy_fraction "
+                f"({1.0 + self.catch_energy_fraction}): the catch region would be over the cap"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
 class BalanceConfig:
     """The balance loop (configs/balance.yaml).
 
@@ -146,6 +210,7 @@ class BalanceConfig:
     Kalman filter also uses it until the catch). encoder_sign: +1, or -1 for an encoder mounted reversed.
     push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
     rest of the run). status_interval_s: how often the terminal status line is redrawn.
+    swing_up: `rig balance --swing-up` (`SwingUpConfig`).
     """
 
     rate_hz: float = 1000.0
@@ -167,6 +232,7 @@ class BalanceConfig:
     design: DesignConfig = dataclasses.field(default_factory=DesignConfig)
     supervisor: SupervisorConfig = dataclasses.field(default_factory=SupervisorConfig)
     realtime: RealtimeConfig = dataclasses.field(default_factory=RealtimeConfig)
+    swing_up: SwingUpConfig = dataclasses.field(default_factory=SwingUpConfig)
 
     def __post_init__(self) -> None:
         if not self.rate_hz >= 200:
@@ -188,6 +254,11 @@ class BalanceConfig:
         if not self.catch_angle_rad < self.supervisor.angle_limit_rad:
             raise ValueError(
                 f"catch_angle_rad ({self.catch_angle_rad}) must be below supervisor.angle_limit_rad "
+                f"({self.supervisor.angle_limit_rad})"
+            )
+        if not self.swing_up.catch_angle_rad < self.supervisor.angle_limit_rad:
+            raise ValueError(
+                f"swing_up.catch_angle_rad ({self.swing_up.catch_angle_rad}) must be below supervisor.angle_limit_rad "
                 f"({self.supervisor.angle_limit_rad})"
             )
 

@@ -31,8 +31,8 @@ the default (README, balance section, has the figures).
 
 Failure modes: none raised. Neither estimator allocates per update (plain floats), so
 both are safe inside the loop's tick. Both offer the same attributes (x, x_dot, alpha,
-alpha_dot, alpha_measured, updates) and calls (update, start at the catch, command after
-each send), so the loop treats them alike.
+alpha_dot, alpha_measured, updates) and calls (update, start at the catch, release when the controller lets go,
+command after each send), so the loop treats them alike.
 """
 
 from __future__ import annotations
@@ -95,6 +95,9 @@ class DifferenceEstimator:
     def start(self) -> None:
         """The catch (nothing changes here)."""
 
+    def release(self) -> None:
+        """The controller let go (a fall, or the let-down; nothing changes here)."""
+
 
 class KalmanEstimator:
     """The steady-state Kalman filter of `rig.control.design.design_observer`, in plain floats.
@@ -139,6 +142,10 @@ class KalmanEstimator:
         self._last_time_us = inner._last_time_us
         self._since = 0
         self.running = True
+
+    def release(self) -> None:
+        """Back to the difference estimate (a fall or the let-down: far from upright the model means nothing)."""
+        self.running = False
 
     def _predict(self, u: float) -> None:
         F, g = self.F, self.g

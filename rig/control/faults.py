@@ -2,8 +2,9 @@
 
 `parse_fault("push@1.5")` gives a `ScheduledFault`; `FaultSchedule` hands the balance
 loop the faults that are due, in time order, counted in seconds from the moment the
-controller engages (the catch), so "push@2" means two seconds into the balance whatever
-the catch took. Sizes come from the balance config: ``push_rad_s`` (the pendulum's
+controller engages (the first catch), so "push@2" means two seconds into the balance
+whatever the catch took; "push@start+2" counts from the start of the run instead (for a
+fault during a swing-up). Sizes come from the balance config: ``push_rad_s`` (the pendulum's
 velocity jumps by it), ``link_down_s`` and ``encoder_stuck_s`` (0: for the rest of the
 run).
 
@@ -31,20 +32,33 @@ FAULT_KINDS = {
 
 @dataclass(frozen=True)
 class ScheduledFault:
-    """One fault: its name, the simulator's kind, and when (s after the catch)."""
+    """One fault: its name, the simulator's kind, and when (s after the catch, or after
+    the start of the run with ``from_start``)."""
 
     name: str
     kind: SimFaultKind
     at_s: float
+    from_start: bool = False
+
+    @property
+    def label(self) -> str:
+        """The ``--fault`` argument's form: NAME@T or NAME@start+T."""
+        return f"{self.name}@{'start+' if self.from_start else ''}{self.at_s:g}"
 
 
 def parse_fault(text: str) -> ScheduledFault:
-    """``NAME@T`` -> ScheduledFault; UsageError with the argument and the known names."""
+    """``NAME@T`` or ``NAME@start+T`` -> ScheduledFault; UsageError with the argument and the known names."""
     known = ", ".join(FAULT_KINDS)
     name, sep, when = text.partition("@")
     name = name.strip()
     if not sep:
-        raise UsageError(f"--fault {text!r}: expected NAME@T (T in seconds after the catch), NAME one of {known}")
+        raise UsageError(
+            f"--fault {text!r}: expected NAME@T (T in seconds after the catch) or NAME@start+T (after the start), NAME one of {known}"
+        )
+    when = when.strip()
+    from_start = when.startswith("start+")
+    if from_start:
+        when = when[len("start+"):]
     if name not in FAULT_KINDS:
         raise UsageError(f"--fault {text!r}: unknown fault {name!r}; known: {known}")
     try:
@@ -53,12 +67,20 @@ def parse_fault(text: str) -> ScheduledFault:
         raise UsageError(f"--fault {text!r}: time {when!r} is not a number of seconds") from None
     if not (math.isfinite(at_s) and at_s >= 0):
         raise UsageError(f"--fault {text!r}: time must be a finite number of seconds >= 0")
-    return ScheduledFault(name, FAULT_KINDS[name], at_s)
+    return ScheduledFault(name, FAULT_KINDS[name], at_s, from_start)
 
 
-def check_within(faults, duration_s: float) -> None:
-    """UsageError naming the first fault not before ``duration_s`` (it would never fire)."""
+def check_within(faults, duration_s: float, run_limit_s: float = math.inf) -> None:
+    """UsageError naming the first fault that would never fire: one after the catch not
+    before ``duration_s``, one from the start not before ``run_limit_s`` (the longest the
+    run can last)."""
     for fault in faults:
+        if fault.from_start:
+            if fault.at_s >= run_limit_s:
+                raise UsageError(
+                    f"--fault {fault.label}: the run lasts at most {run_limit_s:g} s from its start, so it would never be injected"
+                )
+            continue
         if fault.at_s >= duration_s:
             raise UsageError(
                 f"--fault {fault.name}@{fault.at_s:g}: {fault.at_s:g} s after the catch is not within the "
@@ -67,25 +89,42 @@ def check_within(faults, duration_s: float) -> None:
 
 
 class FaultSchedule:
-    """The faults of one run, handed out as they fall due."""
+    """The faults of one run, handed out as they fall due.
+
+    ``next_s``: when the next fault after the catch is due (s after the first catch);
+    ``next_start_s``: the next one counted from the start (s after the start).
+    """
 
     def __init__(self, faults, *, push_rad_s: float, link_down_s: float, encoder_stuck_s: float):
-        self.pending = sorted(faults, key=lambda f: f.at_s)
+        self.pending = sorted((f for f in faults if not f.from_start), key=lambda f: f.at_s)
+        self.pending_start = sorted((f for f in faults if f.from_start), key=lambda f: f.at_s)
         self.values = {
             SimFaultKind.PUSH: push_rad_s,
             SimFaultKind.LINK_DOWN: link_down_s,
             SimFaultKind.ENCODER_STUCK: encoder_stuck_s,
         }
-        self.next_s = self.pending[0].at_s if self.pending else math.inf
         self.injected: list[tuple[str, float]] = []
+        self._update()
 
     def __bool__(self) -> bool:
-        return bool(self.pending)
+        return bool(self.pending or self.pending_start)
 
-    def inject_due(self, simulator: SimulatorControls, since_catch_s: float) -> None:
-        """Send every fault due by ``since_catch_s`` to the simulated rig's ``simulator``."""
-        while self.pending and self.pending[0].at_s <= since_catch_s:
-            fault = self.pending.pop(0)
-            simulator.fault(fault.kind, self.values[fault.kind])
-            self.injected.append((fault.name, since_catch_s))
+    def _update(self) -> None:
         self.next_s = self.pending[0].at_s if self.pending else math.inf
+        self.next_start_s = self.pending_start[0].at_s if self.pending_start else math.inf
+
+    def inject_due(self, simulator: SimulatorControls, since_catch_s: float, since_start_s: float = -math.inf) -> list[ScheduledFault]:
+        """Send every fault due by ``since_catch_s`` (or ``since_start_s``) to the simulated rig's ``simulator``; returns them.
+
+        ``injected`` lists (name, time): s after the catch, or after the start for a
+        fault counted from there.
+        """
+        sent = []
+        for queue, now in ((self.pending_start, since_start_s), (self.pending, since_catch_s)):
+            while queue and queue[0].at_s <= now:
+                fault = queue.pop(0)
+                simulator.fault(fault.kind, self.values[fault.kind])
+                self.injected.append((fault.name, now))
+                sent.append(fault)
+        self._update()
+        return sent

@@ -55,6 +55,19 @@ from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, INTERRUPTED, LINK_LOST, TERMINATED, Stop, Supervisor
+from rig.control.swingup import (
+    BALANCING,
+    CATCHING,
+    LETTING_DOWN,
+    PHASE_CODE,
+    SWINGING,
+    WAITING,
+    SwingUpController,
+    SwingUpPlant,
+    in_catch_region,
+)
+from rig.plant import energy as plant_energy
+from rig.plant import upright_energy
 from rig.control.ticklog import TickLog
 from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
@@ -64,6 +77,10 @@ NOT_CAUGHT = "not_caught"
 BAD_COMMAND = "bad_command"
 FAULT_FAILED = "fault_failed"
 LOG_FAILED = "log_failed"
+
+LET_DOWN_SETTLE_S = 0.5
+"""The let-down ends when the energy stayed below swing_up.hanging_energy_fraction of the
+upright's, with the cart still (|x'| < 1 cm/s), for this long."""
 
 
 @dataclass
@@ -87,8 +104,12 @@ class BalanceResult:
     caught: bool = False
     notes: list = field(default_factory=list)
     faults_injected: list = field(default_factory=list)
+    swing_up: dict | None = None
+    """With --swing-up: {caught, time_s (start to first catch, None if none), max_abs_x_m
+    (largest |x| while swinging up), attempts}."""
 
     def to_json(self) -> dict:
+        extra = {} if self.swing_up is None else {"swing_up": self.swing_up}
         return {
             "outcome": self.outcome,
             "reason": self.reason,
@@ -101,6 +122,7 @@ class BalanceResult:
             "max_abs_x": self.max_abs_x,
             "rms_alpha": self.rms_alpha,
             "log": self.log,
+            **extra,
         }
 
 
@@ -162,12 +184,21 @@ class DurationHistogram:
         return {"p50": self.percentile(50) * 1e6, "p99": self.percentile(99) * 1e6, "max": self.max * 1e6}
 
 
-def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float | None = None, faults=()) -> int:
+def run_limit_s(config: BalanceConfig, duration_s: float, swing_up: bool) -> float:
+    """The longest a run can last from its start, s (faults counted from the start must fall within)."""
+    if swing_up:
+        su = config.swing_up
+        return su.max_attempts * su.timeout_s + duration_s + su.let_down_timeout_s
+    return config.catch_timeout_s + duration_s
+
+
+def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float | None = None, faults=(), swing_up: bool = False) -> int:
     """The telemetry rate for a run, or the `UsageError` `run_balance` would raise.
 
     Touches nothing on the rig (reads its info), so a caller can refuse a run before it
     creates a log. Faults must fall within the duration: one at or after it is never
-    injected, so it is refused, named.
+    injected, so it is refused, named (one counted from the start: within the longest
+    the run can last).
     """
     rate = float(config.rate_hz)
     if abs(design.rate_hz - rate) > 1e-9 * rate:
@@ -176,7 +207,7 @@ def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float |
     if not duration > 0:
         raise UsageError(f"--duration must be positive, got {duration!r}")
     faults = list(faults)
-    check_within(faults, duration)
+    check_within(faults, duration, run_limit_s(config, duration, swing_up))
     if faults and not rig.is_simulated:
         raise UsageError("--fault works only on the simulated rig (--sim, or a `rig sim --pty` port)")
     return choose_telemetry_rate(rig.info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
@@ -201,12 +232,15 @@ def run_balance(
     faults=(),
     log: TickLog | None = None,
     console: Console | None = None,
+    swing_up: SwingUpPlant | None = None,
 ) -> BalanceResult:
-    """Balance on ``rig`` with ``design`` (see the module docstring)."""
+    """Balance on ``rig`` with ``design`` (see the module docstring); with ``swing_up``
+    (the identified plant of `rig.control.swingup`) swing the bar up first."""
     rate = float(config.rate_hz)
     duration = float(config.duration_s if duration_s is None else duration_s)
     faults = list(faults)
-    telemetry_rate = check_run(rig, design, config, duration_s=duration, faults=faults)
+    swing = swing_up is not None
+    telemetry_rate = check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=swing)
     log = log or TickLog()
     info = rig.info
     margin = config.supervisor.travel_margin_m
@@ -219,11 +253,22 @@ def run_balance(
     schedule = FaultSchedule(faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s)
     estimator = make_estimator(design, config, info.counts_per_turn)
 
+    su = config.swing_up
+    energy_p = (swing_up.vector if swing else design.params.vector())
+    upright = float(upright_energy(energy_p))
+    controller = None
+    if swing:
+        controller = SwingUpController(
+            swing_up, su, x_ref_m=x_ref, velocity_limit_m_s=min(su.max_velocity_m_s, rig.safe_max_velocity_m_s)
+        )
+    energy_cap = su.energy_limit_fraction * upright
+    hanging = su.hanging_energy_fraction * upright
+
     clock = rig.clock
     if isinstance(clock, RealClock):
         clock = RealClock(spin_s=config.realtime.spin_s)
     period = 1.0 / rate
-    max_ticks = int((config.catch_timeout_s + duration) * rate) + 16
+    max_ticks = int(run_limit_s(config, duration, swing) * rate) + 16
     jitter = DurationHistogram()
     lateness = DurationHistogram()
     first_wake = last_wake = 0.0
@@ -231,16 +276,27 @@ def run_balance(
     held_sum_sq = 0.0
     held_max_alpha = 0.0
     held_max_x = 0.0
+    swing_max_x = 0.0
     k0, k1, k2, k3, k4 = (float(v) for v in np.asarray(design.K_discrete).ravel())
     catch = config.catch_angle_rad
     catch_timeout = config.catch_timeout_s
     status_every = max(1, int(round(config.status_interval_s * rate)))
     nan = math.nan
+    pi = math.pi
     isfinite = math.isfinite
+    energy_of = plant_energy
 
     stop: Stop | None = None
+    ending: Stop | None = None  # with --swing-up: the stop that waits for the let-down
     engaged = False
+    phase = SWINGING if swing else WAITING
+    phase_code = PHASE_CODE[phase]
+    phase_t = 0.0
+    attempts = 1 if swing else 0
     catch_t = math.inf
+    first_catch_t = math.inf
+    held_before_s = 0.0
+    settled_since = math.inf
     u_prev = 0.0
     misses = 0
     i = 0
@@ -261,11 +317,19 @@ def run_balance(
             rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
             epoch_ns = time.time_ns()
             t0 = clock.now()
+            phase_t = t0
             next_t = t0 + period
             now = clock.now
             sleep_until = clock.sleep_until
             latest = rig.latest
             send = rig.set_velocity
+
+            def change_phase(new_phase: str, wake: float, **fields) -> None:
+                nonlocal phase, phase_code, phase_t, settled_since
+                settled_since = wake
+                log.event(epoch_ns + int((wake - t0) * 1e9), "phase", phase=new_phase, previous=phase, t_s=wake - t0, **fields)
+                phase, phase_code, phase_t = new_phase, PHASE_CODE[new_phase], wake
+
             while i < max_ticks:
                 sleep_until(next_t)
                 wake = now()
@@ -273,43 +337,119 @@ def run_balance(
                 if sample is not None:
                     estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
                 alpha = estimator.alpha_measured
+                energy = energy_of(alpha + pi, estimator.alpha_dot, energy_p)
                 stop = supervisor.check(sample, rig.link_lost, alpha, engaged)
+                if swing and stop is None and (phase == SWINGING or phase == LETTING_DOWN):
+                    stop = supervisor.check_energy(energy, energy_cap, upright)
+                if stop is not None and swing:
+                    try:
+                        if stop.reason == ANGLE_LIMIT and attempts < su.max_attempts:
+                            # a failed catch or a fall: swing up again
+                            held_before_s += wake - catch_t
+                            engaged = False
+                            attempts += 1
+                            estimator.release()
+                            change_phase(SWINGING, wake, attempt=attempts, because=stop.message)
+                            stop = None
+                        elif (stop.reason == INTERRUPTED or stop.reason == TERMINATED) and phase != LETTING_DOWN:
+                            ending = supervisor.take_request() or stop
+                            if engaged:
+                                held_before_s += wake - catch_t
+                            engaged = False
+                            estimator.release()
+                            change_phase(LETTING_DOWN, wake, because=stop.message)
+                            stop = None
+                    except LogWriteError as exc:
+                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
                 if stop is not None:
                     break
                 u = 0.0
                 if not engaged:
-                    if estimator.updates and abs(alpha) < catch:
-                        engaged = True
+                    if not swing:
+                        if estimator.updates and abs(alpha) < catch:
+                            engaged = True
+                    elif phase == SWINGING:
+                        if estimator.updates and in_catch_region(alpha, estimator.alpha_dot, energy / upright, su):
+                            engaged = True
+                        elif wake - phase_t > su.timeout_s:
+                            stop = Stop(
+                                NOT_CAUGHT,
+                                f"the swing-up did not reach the catch region in {su.timeout_s:g} s (attempt {attempts} of {su.max_attempts})",
+                            )
+                            break
+                    if engaged:
                         catch_t = wake
+                        if first_catch_t == math.inf:
+                            first_catch_t = wake
                         estimator.start()
                         try:
                             log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
+                            if swing:
+                                change_phase(CATCHING, wake, attempt=attempts)
                         except LogWriteError as exc:
                             stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
                             break
-                    elif wake - t0 > catch_timeout:
+                    elif not swing and wake - t0 > catch_timeout:
                         stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
                         break
-                if engaged:
-                    since = wake - catch_t
-                    if since >= duration:
-                        stop = Stop(DURATION, f"held for {duration:g} s")
+                since = wake - first_catch_t
+                if since >= schedule.next_s or wake - t0 >= schedule.next_start_s:
+                    try:
+                        sent_faults = schedule.inject_due(rig.simulator, since, wake - t0)
+                    except RigConnectionError as exc:
+                        stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
                         break
-                    if since >= schedule.next_s:
-                        try:
-                            schedule.inject_due(rig.simulator, since)
-                        except RigConnectionError as exc:
-                            stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
+                    except RigError as exc:
+                        stop = Stop(FAULT_FAILED, f"fault injection failed: {exc}")
+                        break
+                    try:
+                        for fault in sent_faults:
+                            at = wake - t0 if fault.from_start else since
+                            log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=fault.name, t_s=at, phase=phase,
+                                      **({"from_start": True} if fault.from_start else {}))
+                    except LogWriteError as exc:
+                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                        break
+                if engaged:
+                    if since >= duration:
+                        if not swing:
+                            stop = Stop(DURATION, f"held for {duration:g} s")
                             break
-                        except RigError as exc:
-                            stop = Stop(FAULT_FAILED, f"fault injection failed: {exc}")
-                            break
+                        ending = Stop(DURATION, f"held for {duration:g} s, then let down")
+                        held_before_s += wake - catch_t
+                        engaged = False
+                        estimator.release()
                         try:
-                            log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=schedule.injected[-1][0], t_s=since)
+                            change_phase(LETTING_DOWN, wake)
                         except LogWriteError as exc:
                             stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
                             break
-                    u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * estimator.alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+                    else:
+                        if phase == CATCHING and wake - phase_t >= su.catching_s:
+                            try:
+                                change_phase(BALANCING, wake)
+                            except LogWriteError as exc:
+                                stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                                break
+                        elif phase == WAITING:
+                            phase, phase_code = BALANCING, PHASE_CODE[BALANCING]
+                        u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * estimator.alpha + k3 * estimator.alpha_dot + k4 * u_prev)
+                if not engaged and swing:
+                    if phase == LETTING_DOWN:
+                        if energy >= hanging or abs(estimator.x_dot) >= 0.01:
+                            settled_since = wake
+                        if wake - settled_since >= LET_DOWN_SETTLE_S or wake - phase_t > su.let_down_timeout_s:
+                            stop = ending
+                            if wake - settled_since < LET_DOWN_SETTLE_S:
+                                stop = Stop(ending.reason, f"{ending.message}; the let-down did not settle in {su.let_down_timeout_s:g} s")
+                            break
+                        u = controller.let_down(alpha + pi, estimator.alpha_dot, estimator.x, estimator.x_dot)
+                    else:
+                        u = controller.command(alpha + pi, estimator.alpha_dot, estimator.x, estimator.x_dot, controller.target)
+                        if sample is not None:
+                            x_abs = abs(sample.cart_position_m)
+                            if x_abs > swing_max_x:
+                                swing_max_x = x_abs
                 if not isfinite(u):
                     stop = Stop(
                         BAD_COMMAND,
@@ -352,7 +492,7 @@ def run_balance(
                                 i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
                                 sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
                                 estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
-                                misses,
+                                misses, phase_code, energy,
                             ),
                         )
                     except LogWriteError as exc:
@@ -361,9 +501,10 @@ def run_balance(
                 i += 1
                 if console is not None and i % status_every == 0:
                     elapsed = wake - t0
+                    doing = phase.replace("_", " ") if swing else ("holding" if engaged else "waiting for catch")
                     console.progress(
                         f"alpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
-                        f"misses {misses}  {'holding' if engaged else 'waiting for catch'}"
+                        f"misses {misses}  {doing}{f'  energy {energy / upright:4.0%}' if swing else ''}"
                     )
                 next_t += period
                 after = now()
@@ -372,7 +513,10 @@ def run_balance(
                     next_t += missed * period
                     misses += missed
             else:
-                stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
+                if ending is not None:
+                    stop = Stop(ending.reason, f"{ending.message}; ran out of ticks while letting down")
+                else:
+                    stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
             notes = list(session.notes)
         stop = supervisor.confirm_link(rig, stop)
         notes += supervisor.stop(rig, stop.reason)
@@ -389,6 +533,7 @@ def run_balance(
         console.done()
 
     outcome = "balanced" if stop.reason == DURATION else ("fell" if stop.reason == ANGLE_LIMIT else "aborted")
+    caught_once = first_catch_t < math.inf
     result = BalanceResult(
         outcome=outcome,
         reason=stop.reason,
@@ -403,9 +548,15 @@ def run_balance(
         max_abs_x=float(held_max_x),
         rms_alpha=float(math.sqrt(held_sum_sq / held_ticks)) if held_ticks else 0.0,
         log=log.path,
-        engaged_s=float(end_t - catch_t) if engaged else 0.0,
-        caught=engaged,
+        engaged_s=float(held_before_s + (end_t - catch_t if engaged else 0.0)),
+        caught=caught_once,
         notes=notes,
         faults_injected=list(schedule.injected),
+        swing_up=None if not swing else {
+            "caught": caught_once,
+            "time_s": float(first_catch_t - t0) if caught_once else None,
+            "max_abs_x_m": float(swing_max_x),
+            "attempts": attempts,
+        },
     )
     return result

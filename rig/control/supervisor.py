@@ -13,6 +13,8 @@ decides whether the run may go on. `check` returns None or a `Stop` with a named
   cart moved more than `frozen_encoder_travel_m` (a loose or dead encoder: a controller
   that keeps driving a cart against a frozen angle is what spun up a Furuta arm once);
 - ``device_fault``: the device latched a fault (watchdog, e-stop);
+- ``energy_limit`` (`check_energy`, swinging up or letting down): the bar's energy above
+  the cap (a swing-up must never fling the bar over the top at speed);
 - ``interrupted`` / ``terminated``: Ctrl-C or SIGTERM, through `request_stop`.
 
 `stop(rig)` is the action for every reason: zero velocity, then clamp if configured. The
@@ -38,6 +40,7 @@ STALE_TELEMETRY = "stale_telemetry"
 LINK_LOST = "link_lost"
 ENCODER_FROZEN = "encoder_frozen"
 DEVICE_FAULT = "device_fault"
+ENERGY_LIMIT = "energy_limit"
 INTERRUPTED = "interrupted"
 TERMINATED = "terminated"
 
@@ -71,6 +74,11 @@ class Supervisor:
         if self.requested is None:
             self.requested = Stop(reason, message)
 
+    def take_request(self) -> Stop | None:
+        """The pending signal request, cleared (a swing-up lets the bar down first; a second signal then stops at once)."""
+        requested, self.requested = self.requested, None
+        return requested
+
     def check(self, sample, link_lost: str | None, alpha: float, engaged: bool) -> Stop | None:
         """One tick's verdict on the newest ``sample`` (None before the first one)."""
         if self.requested is not None:
@@ -94,6 +102,16 @@ class Supervisor:
         if engaged and abs(alpha) > self.config.angle_limit_rad:
             return Stop(ANGLE_LIMIT, f"|alpha| = {abs(alpha):.3f} rad beyond the limit {self.config.angle_limit_rad:.3f} rad")
         return self._check_frozen(sample.angle_rad, x, sample.device_time_us)
+
+    def check_energy(self, energy_rad2_s2: float, limit_rad2_s2: float, upright_rad2_s2: float) -> Stop | None:
+        """A stop when the bar's energy (per unit inertia) is above ``limit_rad2_s2``."""
+        if energy_rad2_s2 > limit_rad2_s2:
+            return Stop(
+                ENERGY_LIMIT,
+                f"the bar's energy reached {energy_rad2_s2 / upright_rad2_s2:.0%} of the upright's, above the cap of "
+                f"{limit_rad2_s2 / upright_rad2_s2:.0%}: the swing-up stopped before flinging it over the top",
+            )
+        return None
 
     def _check_frozen(self, angle: float, x: float, time_us: int) -> Stop | None:
         if angle != self._frozen_angle:

@@ -92,8 +92,15 @@ TICK_FIELDS = (
     "u_sent_m_s",
     "engaged",
     "deadline_misses",
+    "phase",
+    "energy_rad2_s2",
 )
-"""The float64 fields of one tick message, in order (times on the loop clock, s)."""
+"""The float64 fields of one tick message, in order (times on the loop clock, s).
+
+phase: the loop's phase as `rig.control.swingup.PHASES` numbers it (0 waiting for the
+catch, 1 swinging up, 2 catching, 3 balancing, 4 letting down). energy_rad2_s2: the
+bar's energy per unit inertia from the estimate (`rig.plant.energy`; 2k upright at rest).
+"""
 
 TICK_TOPIC = "/balance/tick"
 TICK_SCHEMA = "rig_msgs/msg/BalanceTick"

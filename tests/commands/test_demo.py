@@ -23,6 +23,8 @@ def test_demo_runs_every_step_and_recovers_the_simulated_truth(tmp_path):
     assert coulomb["c2"] == pytest.approx(0.04273, rel=0.03)
     assert steps["lqr"]["result"]["stable"] is True
     assert steps["balance"]["result"]["outcome"] == "balanced"
+    assert steps["balance"]["result"]["swing_up"]["caught"] is True  # from hanging, no hands
+    assert (tmp_path / "demo" / "plots" / "balance.png").is_file()
     assert [s["effect"] for s in steps["diagnose"]["result"]["steps"]] == ["coulomb"]
     for name in ("free_vibration.mcap", "drive_steps.mcap", "results.yaml", "balance.mcap"):
         assert (tmp_path / "demo" / name).is_file()
