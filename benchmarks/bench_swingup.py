@@ -30,7 +30,6 @@ import contextlib
 import dataclasses
 import io
 import json
-import math
 import sys
 import tempfile
 import time
@@ -43,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rig.cli import main as rig_main  # noqa: E402
-from rig.config import SimConfig, to_mapping  # noqa: E402
+from rig.configuration import SimConfig, to_mapping  # noqa: E402
 
 
 def _run(argv: list[str]) -> tuple[int, str, str]:

@@ -184,11 +184,11 @@ instead of creeping towards it), position_gain_per_s2
             "catch_rate_rad_s", "catch_energy_fraction", "catching_s", "timeout_s", "max_attempts", "hanging_energy_fraction",
             "let_down_timeout_s", "let_down_damping_m_s2_per_rad_s",
         ):
-            _positive(f"swing_up.{name}", getattr(self, name))
-        _not_negative("swing_up.position_gain_per_s2", self.position_gain_per_s2)
-        _not_negative("swing_up.velocity_gain_per_s", self.velocity_gain_per_s)
-        _not_negative("swing_up.let_down_position_gain_per_s2", self.let_down_position_gain_per_s2)
-        _not_negative("swing_up.let_down_velocity_gain_per_s", self.let_down_velocity_gain_per_s)
+            require_positive(f"swing_up.{name}", getattr(self, name))
+        require_not_negative("swing_up.position_gain_per_s2", self.position_gain_per_s2)
+        require_not_negative("swing_up.velocity_gain_per_s", self.velocity_gain_per_s)
+        require_not_negative("swing_up.let_down_position_gain_per_s2", self.let_down_position_gain_per_s2)
+        require_not_negative("swing_up.let_down_velocity_gain_per_s", self.let_down_velocity_gain_per_s)
         if not self.energy_limit_fraction > 1.0 + self.catch_energy_fraction:
             raise ValueError(
                 f"swing_up.energy_limit_fraction ({self.energy_limit_fraction}) must be above 1 + catch_energy_fraction "

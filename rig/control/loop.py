@@ -66,11 +66,11 @@ from rig.control.swingup import (
     SwingUpPlant,
     in_catch_region,
 )
-from rig.plant import energy as plant_energy
-from rig.plant import upright_energy
 from rig.control.ticklog import TickLog
 from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
+from rig.plant import energy as plant_energy
+from rig.plant import upright_energy
 
 DURATION = "duration"
 NOT_CAUGHT = "not_caught"

@@ -20,7 +20,7 @@ import pytest
 
 from firmware_protocol.messages import Fault
 from rig import plant
-from rig.config import SimPlantConfig
+from rig.configuration import SimPlantConfig
 from rig.connect import open_rig
 from rig.control.config import BalanceConfig, SwingUpConfig
 from rig.control.faults import check_within, parse_fault
