@@ -58,10 +58,11 @@ from rig import configuration
 from rig.configuration import RigConfig, SimConfig
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
+from rig.control.supervisor import Outcome, StopReason
 from rig.errors import UsageError
 from rig.live.options import open_live
 
-EXIT_STATUS = {"balanced": 0, "interrupted": 130, "terminated": 143}
+EXIT_STATUS = {Outcome.BALANCED: 0, StopReason.INTERRUPTED: 130, StopReason.TERMINATED: 143}
 """Exit status by outcome or reason (the shell's 128 + SIGINT / SIGTERM); 1 otherwise."""
 
 SIM_START_OFFSET_RAD = 0.05
@@ -322,7 +323,7 @@ def run(args) -> int:
         result.notes += live.notes + [live.summary()]
     for note in result.notes:
         print(f"rig balance: note: {note}", file=sys.stderr)
-    if args.json and result.outcome != "balanced":
+    if args.json and result.outcome != Outcome.BALANCED:
         print(f"rig balance: {result.outcome}: {result.reason}: {result.message}", file=sys.stderr)
     if args.json:
         print(json.dumps(result.to_json()))

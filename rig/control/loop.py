@@ -54,29 +54,13 @@ from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.realtime import RealtimeSession
-from rig.control.supervisor import ANGLE_LIMIT, DEVICE_FAULT, INTERRUPTED, LINK_LOST, TERMINATED, Stop, Supervisor
-from rig.control.swingup import (
-    BALANCING,
-    CATCHING,
-    LETTING_DOWN,
-    PHASE_CODE,
-    SWINGING,
-    WAITING,
-    SwingUpController,
-    SwingUpPlant,
-    in_catch_region,
-)
+from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
+from rig.control.swingup import PHASE_CODE, Phase, SwingUpController, SwingUpPlant, in_catch_region
 from rig.control.ticklog import TickLog
 from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
 from rig.plant import energy as plant_energy
 from rig.plant import upright_energy
-
-DURATION = "duration"
-NOT_CAUGHT = "not_caught"
-BAD_COMMAND = "bad_command"
-FAULT_FAILED = "fault_failed"
-LOG_FAILED = "log_failed"
 
 LET_DOWN_SETTLE_S = 0.5
 """The let-down ends when the energy stayed below swing_up.hanging_energy_fraction of the
@@ -87,8 +71,8 @@ upright's, with the cart still (|x'| < 1 cm/s), for this long."""
 class BalanceResult:
     """The outcome of a run. `to_json` gives exactly the documented `--json` object."""
 
-    outcome: str
-    reason: str
+    outcome: Outcome
+    reason: StopReason
     message: str
     rate_hz: float
     achieved_hz: float
@@ -289,7 +273,7 @@ def run_balance(
     stop: Stop | None = None
     ending: Stop | None = None  # with --swing-up: the stop that waits for the let-down
     engaged = False
-    phase = SWINGING if swing else WAITING
+    phase = Phase.SWINGING if swing else Phase.WAITING
     phase_code = PHASE_CODE[phase]
     phase_t = 0.0
     attempts = 1 if swing else 0
@@ -302,9 +286,9 @@ def run_balance(
     i = 0
     def on_signal(signum: int) -> None:
         if signum == signal.SIGTERM:
-            supervisor.request_stop(TERMINATED, "stopped by SIGTERM")
+            supervisor.request_stop(StopReason.TERMINATED, "stopped by SIGTERM")
         else:
-            supervisor.request_stop(INTERRUPTED, "stopped by Ctrl-C")
+            supervisor.request_stop(StopReason.INTERRUPTED, "stopped by Ctrl-C")
 
     with StopSignals(on_signal, second_interrupt_raises=False):
         # the signals stay requests until the rig is stopped and the stop is logged
@@ -339,28 +323,28 @@ def run_balance(
                 alpha = estimator.alpha_measured
                 energy = energy_of(alpha + pi, estimator.alpha_dot, energy_p)
                 stop = supervisor.check(sample, rig.link_lost, alpha, engaged)
-                if swing and stop is None and (phase == SWINGING or phase == LETTING_DOWN):
+                if swing and stop is None and (phase == Phase.SWINGING or phase == Phase.LETTING_DOWN):
                     stop = supervisor.check_energy(energy, energy_cap, upright)
                 if stop is not None and swing:
                     try:
-                        if stop.reason == ANGLE_LIMIT and attempts < su.max_attempts:
+                        if stop.reason == StopReason.ANGLE_LIMIT and attempts < su.max_attempts:
                             # a failed catch or a fall: swing up again
                             held_before_s += wake - catch_t
                             engaged = False
                             attempts += 1
                             estimator.release()
-                            change_phase(SWINGING, wake, attempt=attempts, because=stop.message)
+                            change_phase(Phase.SWINGING, wake, attempt=attempts, because=stop.message)
                             stop = None
-                        elif (stop.reason == INTERRUPTED or stop.reason == TERMINATED) and phase != LETTING_DOWN:
+                        elif (stop.reason == StopReason.INTERRUPTED or stop.reason == StopReason.TERMINATED) and phase != Phase.LETTING_DOWN:
                             ending = supervisor.take_request() or stop
                             if engaged:
                                 held_before_s += wake - catch_t
                             engaged = False
                             estimator.release()
-                            change_phase(LETTING_DOWN, wake, because=stop.message)
+                            change_phase(Phase.LETTING_DOWN, wake, because=stop.message)
                             stop = None
                     except LogWriteError as exc:
-                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                        stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                 if stop is not None:
                     break
                 u = 0.0
@@ -368,12 +352,12 @@ def run_balance(
                     if not swing:
                         if estimator.updates and abs(alpha) < catch:
                             engaged = True
-                    elif phase == SWINGING:
+                    elif phase == Phase.SWINGING:
                         if estimator.updates and in_catch_region(alpha, estimator.alpha_dot, energy / upright, su):
                             engaged = True
                         elif wake - phase_t > su.timeout_s:
                             stop = Stop(
-                                NOT_CAUGHT,
+                                StopReason.NOT_CAUGHT,
                                 f"the swing-up did not reach the catch region in {su.timeout_s:g} s (attempt {attempts} of {su.max_attempts})",
                             )
                             break
@@ -385,22 +369,22 @@ def run_balance(
                         try:
                             log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
                             if swing:
-                                change_phase(CATCHING, wake, attempt=attempts)
+                                change_phase(Phase.CATCHING, wake, attempt=attempts)
                         except LogWriteError as exc:
-                            stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                            stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                             break
                     elif not swing and wake - t0 > catch_timeout:
-                        stop = Stop(NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
+                        stop = Stop(StopReason.NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
                         break
                 since = wake - first_catch_t
                 if since >= schedule.next_s or wake - t0 >= schedule.next_start_s:
                     try:
                         sent_faults = schedule.inject_due(rig.simulator, since, wake - t0)
                     except RigConnectionError as exc:
-                        stop = Stop(LINK_LOST, f"fault injection failed: {exc}")
+                        stop = Stop(StopReason.LINK_LOST, f"fault injection failed: {exc}")
                         break
                     except RigError as exc:
-                        stop = Stop(FAULT_FAILED, f"fault injection failed: {exc}")
+                        stop = Stop(StopReason.FAULT_FAILED, f"fault injection failed: {exc}")
                         break
                     try:
                         for fault in sent_faults:
@@ -408,34 +392,34 @@ def run_balance(
                             log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=fault.name, t_s=at, phase=phase,
                                       **({"from_start": True} if fault.from_start else {}))
                     except LogWriteError as exc:
-                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                        stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                         break
                 if engaged:
                     if since >= duration:
                         if not swing:
-                            stop = Stop(DURATION, f"held for {duration:g} s")
+                            stop = Stop(StopReason.DURATION, f"held for {duration:g} s")
                             break
-                        ending = Stop(DURATION, f"held for {duration:g} s, then let down")
+                        ending = Stop(StopReason.DURATION, f"held for {duration:g} s, then let down")
                         held_before_s += wake - catch_t
                         engaged = False
                         estimator.release()
                         try:
-                            change_phase(LETTING_DOWN, wake)
+                            change_phase(Phase.LETTING_DOWN, wake)
                         except LogWriteError as exc:
-                            stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                            stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                             break
                     else:
-                        if phase == CATCHING and wake - phase_t >= su.catching_s:
+                        if phase == Phase.CATCHING and wake - phase_t >= su.catching_s:
                             try:
-                                change_phase(BALANCING, wake)
+                                change_phase(Phase.BALANCING, wake)
                             except LogWriteError as exc:
-                                stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                                stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                                 break
-                        elif phase == WAITING:
-                            phase, phase_code = BALANCING, PHASE_CODE[BALANCING]
+                        elif phase == Phase.WAITING:
+                            phase, phase_code = Phase.BALANCING, PHASE_CODE[Phase.BALANCING]
                         u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * estimator.alpha + k3 * estimator.alpha_dot + k4 * u_prev)
                 if not engaged and swing:
-                    if phase == LETTING_DOWN:
+                    if phase == Phase.LETTING_DOWN:
                         if energy >= hanging or abs(estimator.x_dot) >= 0.01:
                             settled_since = wake
                         if wake - settled_since >= LET_DOWN_SETTLE_S or wake - phase_t > su.let_down_timeout_s:
@@ -452,7 +436,7 @@ def run_balance(
                                 swing_max_x = x_abs
                 if not isfinite(u):
                     stop = Stop(
-                        BAD_COMMAND,
+                        StopReason.BAD_COMMAND,
                         f"the controller computed a non-finite command ({u!r}) from x {estimator.x!r} m, x' {estimator.x_dot!r} m/s, "
                         f"alpha {alpha!r} rad, alpha' {estimator.alpha_dot!r} rad/s: is the design or the telemetry broken?",
                     )
@@ -460,13 +444,13 @@ def run_balance(
                 try:
                     sent = send(u)
                 except RigConnectionError as exc:
-                    stop = Stop(LINK_LOST, f"the command could not be sent: {exc}")
+                    stop = Stop(StopReason.LINK_LOST, f"the command could not be sent: {exc}")
                     break
                 except DeviceFault as exc:
-                    stop = Stop(DEVICE_FAULT, f"the command was refused: {exc}")
+                    stop = Stop(StopReason.DEVICE_FAULT, f"the command was refused: {exc}")
                     break
                 except RigError as exc:
-                    stop = Stop(BAD_COMMAND, f"the command was refused: {exc}")
+                    stop = Stop(StopReason.BAD_COMMAND, f"the command was refused: {exc}")
                     break
                 u_prev = sent
                 estimator.command(sent)
@@ -496,7 +480,7 @@ def run_balance(
                             ),
                         )
                     except LogWriteError as exc:
-                        stop = Stop(LOG_FAILED, f"{exc}; the rig was stopped")
+                        stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                         break
                 i += 1
                 if console is not None and i % status_every == 0:
@@ -516,12 +500,12 @@ def run_balance(
                 if ending is not None:
                     stop = Stop(ending.reason, f"{ending.message}; ran out of ticks while letting down")
                 else:
-                    stop = Stop(DURATION if engaged else NOT_CAUGHT, "ran out of ticks")
+                    stop = Stop(StopReason.DURATION if engaged else StopReason.NOT_CAUGHT, "ran out of ticks")
             notes = list(session.notes)
         stop = supervisor.confirm_link(rig, stop)
         notes += supervisor.stop(rig, stop.reason)
         end_t = clock.now()
-        if stop.reason != LOG_FAILED:
+        if stop.reason != StopReason.LOG_FAILED:
             try:
                 log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
             except LogWriteError as exc:
@@ -532,7 +516,7 @@ def run_balance(
     if console is not None:
         console.done()
 
-    outcome = "balanced" if stop.reason == DURATION else ("fell" if stop.reason == ANGLE_LIMIT else "aborted")
+    outcome = Outcome.BALANCED if stop.reason == StopReason.DURATION else (Outcome.FELL if stop.reason == StopReason.ANGLE_LIMIT else Outcome.ABORTED)
     caught_once = first_catch_t < math.inf
     result = BalanceResult(
         outcome=outcome,

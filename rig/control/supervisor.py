@@ -28,28 +28,47 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 from firmware_protocol.messages import Fault
 from rig.control.config import SupervisorConfig
 from rig.errors import RigError
 from rig.interface import describe_faults
 
-ANGLE_LIMIT = "angle_limit"
-TRAVEL_LIMIT = "travel_limit"
-STALE_TELEMETRY = "stale_telemetry"
-LINK_LOST = "link_lost"
-ENCODER_FROZEN = "encoder_frozen"
-DEVICE_FAULT = "device_fault"
-ENERGY_LIMIT = "energy_limit"
-INTERRUPTED = "interrupted"
-TERMINATED = "terminated"
+
+class StopReason(StrEnum):
+    """Why a balance run ended: the supervisor's reasons and the loop's own."""
+
+    DURATION = "duration"  # held (or swung up and held) for the whole --duration
+    NOT_CAUGHT = "not_caught"  # never within the catch window
+    ANGLE_LIMIT = "angle_limit"  # fell
+    TRAVEL_LIMIT = "travel_limit"
+    STALE_TELEMETRY = "stale_telemetry"
+    LINK_LOST = "link_lost"
+    ENCODER_FROZEN = "encoder_frozen"
+    DEVICE_FAULT = "device_fault"
+    ENERGY_LIMIT = "energy_limit"
+    BAD_COMMAND = "bad_command"
+    FAULT_FAILED = "fault_failed"
+    LOG_FAILED = "log_failed"
+    INTERRUPTED = "interrupted"
+    TERMINATED = "terminated"
+
+
+class Outcome(StrEnum):
+    """How a balance run went: held for the duration, fell, or stopped for another reason."""
+
+    BALANCED = "balanced"
+    FELL = "fell"
+    ABORTED = "aborted"
+
 
 
 @dataclass(frozen=True)
 class Stop:
     """Why the supervisor stopped the run: a reason name and a sentence for people."""
 
-    reason: str
+    reason: StopReason
     message: str
 
 
@@ -69,7 +88,7 @@ class Supervisor:
         self._frozen_since_us = 0
         self._frozen_travel = 0.0
 
-    def request_stop(self, reason: str, message: str) -> None:
+    def request_stop(self, reason: StopReason, message: str) -> None:
         """Ask for a stop at the next tick (signal handlers call this)."""
         if self.requested is None:
             self.requested = Stop(reason, message)
@@ -84,30 +103,30 @@ class Supervisor:
         if self.requested is not None:
             return self.requested
         if link_lost:
-            return Stop(LINK_LOST, f"the link reports itself lost: {link_lost}")
+            return Stop(StopReason.LINK_LOST, f"the link reports itself lost: {link_lost}")
         if sample is None or sample.device_time_us == self._last_time_us:
             self._stale += 1
             if self._stale >= self.config.stale_ticks:
-                return Stop(STALE_TELEMETRY, f"no new telemetry sample for {self._stale} ticks ({self._stale / self.rate_hz * 1e3:.0f} ms)")
+                return Stop(StopReason.STALE_TELEMETRY, f"no new telemetry sample for {self._stale} ticks ({self._stale / self.rate_hz * 1e3:.0f} ms)")
             return None
         self._stale = 0
         self._last_time_us = sample.device_time_us
         if sample.faults:
             if sample.faults & Fault.TRAVEL_LIMIT:
-                return Stop(TRAVEL_LIMIT, f"the device latched its travel-limit fault at x = {sample.cart_position_m:+.3f} m")
-            return Stop(DEVICE_FAULT, f"the device latched a fault: {describe_faults(int(sample.faults))}")
+                return Stop(StopReason.TRAVEL_LIMIT, f"the device latched its travel-limit fault at x = {sample.cart_position_m:+.3f} m")
+            return Stop(StopReason.DEVICE_FAULT, f"the device latched a fault: {describe_faults(int(sample.faults))}")
         x = sample.cart_position_m
         if x < self.low_m or x > self.high_m:
-            return Stop(TRAVEL_LIMIT, f"cart at x = {x:+.3f} m, outside the safe span [{self.low_m:+.3f}, {self.high_m:+.3f}] m")
+            return Stop(StopReason.TRAVEL_LIMIT, f"cart at x = {x:+.3f} m, outside the safe span [{self.low_m:+.3f}, {self.high_m:+.3f}] m")
         if engaged and abs(alpha) > self.config.angle_limit_rad:
-            return Stop(ANGLE_LIMIT, f"|alpha| = {abs(alpha):.3f} rad beyond the limit {self.config.angle_limit_rad:.3f} rad")
+            return Stop(StopReason.ANGLE_LIMIT, f"|alpha| = {abs(alpha):.3f} rad beyond the limit {self.config.angle_limit_rad:.3f} rad")
         return self._check_frozen(sample.angle_rad, x, sample.device_time_us)
 
     def check_energy(self, energy_rad2_s2: float, limit_rad2_s2: float, upright_rad2_s2: float) -> Stop | None:
         """A stop when the bar's energy (per unit inertia) is above ``limit_rad2_s2``."""
         if energy_rad2_s2 > limit_rad2_s2:
             return Stop(
-                ENERGY_LIMIT,
+                StopReason.ENERGY_LIMIT,
                 f"the bar's energy reached {energy_rad2_s2 / upright_rad2_s2:.0%} of the upright's, above the cap of "
                 f"{limit_rad2_s2 / upright_rad2_s2:.0%}: the swing-up stopped before flinging it over the top",
             )
@@ -124,7 +143,7 @@ class Supervisor:
         frozen_s = (time_us - self._frozen_since_us) * 1e-6
         if frozen_s >= self.config.frozen_encoder_s and self._frozen_travel > self.config.frozen_encoder_travel_m:
             return Stop(
-                ENCODER_FROZEN,
+                StopReason.ENCODER_FROZEN,
                 f"the angle reading stayed at {angle:.4f} rad for {frozen_s * 1e3:.0f} ms while the cart moved "
                 f"{self._frozen_travel * 1e3:.1f} mm: is the encoder loose or disconnected?",
             )
@@ -135,7 +154,7 @@ class Supervisor:
 
         None arriving means the link is gone (``link_lost``); otherwise ``stop`` stands.
         """
-        if stop.reason != STALE_TELEMETRY:
+        if stop.reason != StopReason.STALE_TELEMETRY:
             return stop
         clock = rig.clock
         sample, age = rig.latest()
@@ -153,12 +172,12 @@ class Supervisor:
         silent = age if math.isfinite(age) else math.inf
         silent = max(silent, self.config.link_timeout_s)
         return Stop(
-            LINK_LOST,
+            StopReason.LINK_LOST,
             f"no telemetry for {silent * 1e3:.0f} ms: the link is down (cable, power, USB?); "
             "the drive was told to stop and the device watchdog stops it if that did not arrive",
         )
 
-    def stop(self, rig, reason: str) -> list[str]:
+    def stop(self, rig, reason: StopReason) -> list[str]:
         """Zero the velocity, then clamp if configured; returns notes on what failed.
 
         With the link lost the clamp is not tried (no answer could come back); the zero
@@ -169,7 +188,7 @@ class Supervisor:
             rig.set_velocity(0.0)
         except RigError as exc:
             notes.append(f"zero velocity not sent: {exc}")
-        if self.config.clamp_on_stop and reason == LINK_LOST:
+        if self.config.clamp_on_stop and reason == StopReason.LINK_LOST:
             notes.append("clamp not sent: the link is lost; the device watchdog stops the drive")
         elif self.config.clamp_on_stop:
             try:

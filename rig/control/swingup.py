@@ -40,18 +40,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
 from rig import plant
 from rig.errors import UsageError
 
-SWINGING = "swinging"
-CATCHING = "catching"
-BALANCING = "balancing"
-LETTING_DOWN = "letting_down"
-WAITING = "waiting"
-PHASES = (WAITING, SWINGING, CATCHING, BALANCING, LETTING_DOWN)
+
+class Phase(StrEnum):
+    """What the balance loop is doing (in this order, the tick log's phase codes 0-4)."""
+
+    WAITING = "waiting"
+    SWINGING = "swinging"
+    CATCHING = "catching"
+    BALANCING = "balancing"
+    LETTING_DOWN = "letting_down"
+
+
+PHASES = tuple(Phase)
 """The loop's phases; the tick log stores the index (waiting 0 ... letting_down 4)."""
 PHASE_CODE = {name: float(i) for i, name in enumerate(PHASES)}
 

@@ -13,7 +13,7 @@ import pytest
 
 from firmware_protocol.messages import Fault
 from rig.control.faults import parse_fault
-from rig.control.supervisor import ENCODER_FROZEN, LINK_LOST
+from rig.control.supervisor import StopReason
 from rig.plant import PlantParameters
 from rig.sim.device import SimulatedDevice
 from tests.control.helpers import (
@@ -81,7 +81,7 @@ def test_push_is_rejected(tmp_path):
 
 def test_link_loss_aborts_with_the_cart_stopped():
     result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("link_down@1")])
-    assert result.outcome == "aborted" and result.reason == LINK_LOST
+    assert result.outcome == "aborted" and result.reason == StopReason.LINK_LOST
     assert result.engaged_s == pytest.approx(1.0 + 0.1, abs=0.05)  # stale ticks + link timeout
     device: SimulatedDevice = rig.link.device
     rig.clock.sleep(0.5)
@@ -92,7 +92,7 @@ def test_link_loss_aborts_with_the_cart_stopped():
 
 def test_stuck_encoder_is_detected():
     result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("encoder_stuck@1")])
-    assert result.outcome == "aborted" and result.reason == ENCODER_FROZEN
+    assert result.outcome == "aborted" and result.reason == StopReason.ENCODER_FROZEN
     assert result.engaged_s < 1.5
 
 

@@ -10,16 +10,10 @@ import numpy as np
 import pytest
 
 from rig.control.config import BalanceConfig
-from rig.control.design import (
-    closed_loop_eigenvalues,
-    design_observer,
-    observer_from_config,
-    observer_loop_eigenvalues,
-    steady_state_kalman,
-)
+from rig.control.design import closed_loop_eigenvalues, design_observer, observer_from_config, observer_loop_eigenvalues, steady_state_kalman
 from rig.control.estimator import KalmanEstimator
 from rig.control.faults import parse_fault
-from rig.control.supervisor import ENCODER_FROZEN
+from rig.control.supervisor import StopReason
 from rig.errors import ModelError, UsageError
 from rig.plant import PlantParameters
 from tests.control.helpers import balance_config, balance_on_sim, design_for, nominal_design, read_ticks, sim_config
@@ -209,7 +203,7 @@ def test_kalman_robust_to_20_percent_errors_in_a_l_c1(fa, fl, fc):
 def test_stuck_encoder_is_still_detected_with_the_observer():
     # the supervisor judges the measured angle, not the (moving) estimate
     result, _rig = balance_on_sim(sim_config(), config=KALMAN, duration_s=4.0, faults=[parse_fault("encoder_stuck@1")])
-    assert result.outcome == "aborted" and result.reason == ENCODER_FROZEN
+    assert result.outcome == "aborted" and result.reason == StopReason.ENCODER_FROZEN
 
 
 def test_kalman_on_the_identified_design_and_another_rate():

@@ -25,16 +25,8 @@ from rig.connect import open_rig
 from rig.control.config import BalanceConfig, SwingUpConfig
 from rig.control.faults import check_within, parse_fault
 from rig.control.loop import run_balance
-from rig.control.supervisor import ENCODER_FROZEN, ENERGY_LIMIT, LINK_LOST
-from rig.control.swingup import (
-    PHASE_CODE,
-    SwingUpController,
-    SwingUpPlant,
-    check_catch,
-    check_swing_up,
-    predict,
-    swing_up_plant,
-)
+from rig.control.supervisor import StopReason
+from rig.control.swingup import PHASE_CODE, SwingUpController, SwingUpPlant, check_catch, check_swing_up, predict, swing_up_plant
 from rig.control.ticklog import McapTickLog
 from rig.errors import UsageError
 from rig.logio import read_events
@@ -266,7 +258,7 @@ def test_the_swing_up_time_is_capped():
 def test_the_energy_cap_stops_a_bar_flung_over_the_top(tmp_path):
     config = dataclasses.replace(BalanceConfig(), push_rad_s=6.0)
     result, rig = swing_on_sim(config=config, faults=[parse_fault("push@start+1.3")], log_path=tmp_path / "e.mcap")
-    assert result.reason == ENERGY_LIMIT and result.outcome == "aborted"
+    assert result.reason == StopReason.ENERGY_LIMIT and result.outcome == "aborted"
     assert rig.link.device.clamped
     ticks = read_ticks(tmp_path / "e.mcap")
     pushed = ticks["actual_wake_s"] >= 1.3
@@ -293,7 +285,7 @@ def test_every_fault_in_every_phase(phase, fault, tmp_path):
         assert result.outcome == "balanced", result.message
         assert plant.energy(float(device.state[0]), float(device.state[1]), SWING_PLANT.vector) < 0.04 * UPRIGHT
         return
-    assert result.outcome == "aborted" and result.reason == (LINK_LOST if fault == "link_down" else ENCODER_FROZEN)
+    assert result.outcome == "aborted" and result.reason == (StopReason.LINK_LOST if fault == "link_down" else StopReason.ENCODER_FROZEN)
     stopped_at = read_ticks(log)["actual_wake_s"][-1]
     assert stopped_at - injected[0].detail.get("t_s", 0) >= 0
     rig.clock.sleep(0.3)

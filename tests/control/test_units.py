@@ -10,15 +10,7 @@ from firmware_protocol.messages import Fault, Status
 from rig.control.config import BalanceConfig, SupervisorConfig
 from rig.control.estimator import DifferenceEstimator, upright_angle
 from rig.control.loop import choose_telemetry_rate
-from rig.control.supervisor import (
-    ANGLE_LIMIT,
-    DEVICE_FAULT,
-    ENCODER_FROZEN,
-    LINK_LOST,
-    STALE_TELEMETRY,
-    TRAVEL_LIMIT,
-    Supervisor,
-)
+from rig.control.supervisor import StopReason, Supervisor
 from rig.errors import ConfigError, UsageError
 from rig.interface import Sample
 
@@ -59,11 +51,11 @@ def _supervisor(**changes):
 
 
 def test_supervisor_names_each_stop():
-    assert _supervisor().check(sample(1, x=0.36), None, 0.0, True).reason == TRAVEL_LIMIT
-    assert _supervisor().check(sample(1, faults=Fault.TRAVEL_LIMIT), None, 0.0, True).reason == TRAVEL_LIMIT
-    assert _supervisor().check(sample(1, faults=Fault.WATCHDOG), None, 0.0, True).reason == DEVICE_FAULT
-    assert _supervisor().check(sample(1), "read failed", 0.0, True).reason == LINK_LOST
-    assert _supervisor().check(sample(1), None, 0.6, True).reason == ANGLE_LIMIT
+    assert _supervisor().check(sample(1, x=0.36), None, 0.0, True).reason == StopReason.TRAVEL_LIMIT
+    assert _supervisor().check(sample(1, faults=Fault.TRAVEL_LIMIT), None, 0.0, True).reason == StopReason.TRAVEL_LIMIT
+    assert _supervisor().check(sample(1, faults=Fault.WATCHDOG), None, 0.0, True).reason == StopReason.DEVICE_FAULT
+    assert _supervisor().check(sample(1), "read failed", 0.0, True).reason == StopReason.LINK_LOST
+    assert _supervisor().check(sample(1), None, 0.6, True).reason == StopReason.ANGLE_LIMIT
     assert _supervisor().check(sample(1), None, 0.6, False) is None  # not engaged: no fall yet
     sup = _supervisor()
     sup.request_stop("interrupted", "stopped by Ctrl-C")
@@ -75,7 +67,7 @@ def test_supervisor_counts_stale_ticks():
     assert sup.check(sample(1), None, 0.0, True) is None
     assert sup.check(sample(1), None, 0.0, True) is None
     assert sup.check(sample(1), None, 0.0, True) is None
-    assert sup.check(sample(1), None, 0.0, True).reason == STALE_TELEMETRY
+    assert sup.check(sample(1), None, 0.0, True).reason == StopReason.STALE_TELEMETRY
     sup = _supervisor(stale_ticks=3)
     for k in range(10):  # fresh samples every tick: never stale
         assert sup.check(sample(k + 1), None, 0.0, True) is None
@@ -88,7 +80,7 @@ def test_supervisor_frozen_encoder_needs_the_cart_to_move():
     moving = _supervisor(frozen_encoder_s=0.05, frozen_encoder_travel_m=0.003)
     stops = [moving.check(sample(1000 * (k + 1), angle=3.0, x=1e-4 * k), None, 0.0, True) for k in range(100)]
     reasons = [s.reason for s in stops if s is not None]
-    assert reasons and reasons[0] == ENCODER_FROZEN
+    assert reasons and reasons[0] == StopReason.ENCODER_FROZEN
 
 
 def test_choose_telemetry_rate():
