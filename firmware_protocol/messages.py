@@ -51,7 +51,7 @@ class Status(enum.IntFlag):
     NONE = 0
     CLAMPED = 0x0001  # the cart is held by the brake
     TELEMETRY_ON = 0x0002
-    DRIVE_ENABLED = 0x0004  # velocity commands are being followed (no fault latched)
+    DRIVE_ENABLED = 0x0004  # no fault latched: SetVelocity is accepted (not followed while clamped)
     HELD = 0x0008  # simulated rig only: the "operator" holds the pendulum
     SIMULATED = 0x0010  # this device is the simulated rig
 
@@ -78,15 +78,21 @@ class NackReason(enum.IntEnum):
     OUT_OF_RANGE = 3  # a value is outside what the device allows
     FAULTED = 4  # a fault is latched; clear it first
     UNSUPPORTED = 5  # known, but not on this device (e.g. SIM_* on real firmware)
-    CAUSE_PRESENT = 6  # ClearFaults refused: the cause (e.g. at a limit) is still there
+    CAUSE_PRESENT = 6  # ClearFaults kept a fault: its cause (e-stop pressed, encoder error) is still there
 
 
 class SimFaultKind(enum.IntEnum):
-    """Faults the simulated rig can inject on command (`SimFault`)."""
+    """Faults the simulated rig can inject on command (`SimFault`).
 
-    LINK_DOWN = 1  # the device stops answering for `value` seconds (0 = forever)
-    ENCODER_STUCK = 2  # the encoder reading freezes for `value` seconds (0 = forever)
-    PUSH = 3  # an impulse on the pendulum: its velocity jumps by `value` rad/s
+    For the kinds with a duration, `value` is in seconds, 0 means until power-off and a
+    negative value is refused (Nack(OUT_OF_RANGE)); see PROTOCOL.md section 4.
+    """
+
+    LINK_DOWN = 1  # for `value` s every byte either way is lost (frames still use their seq)
+    ENCODER_STUCK = 2  # the encoder reading freezes for `value` seconds
+    PUSH = 3  # an impulse on the pendulum: its velocity jumps by `value` rad/s (0: the configured push)
+    ESTOP_BUTTON = 4  # the e-stop button is pressed for `value` seconds (latches ESTOP, blocks ClearFaults)
+    ENCODER_ERROR = 5  # the encoder signals an error for `value` seconds (latches ENCODER, blocks ClearFaults)
 
 
 @dataclass(frozen=True)
@@ -144,7 +150,10 @@ class EStop:
 
 @dataclass(frozen=True)
 class SimHold:
-    """Simulated rig only: the operator holds the pendulum at ``angle_rad`` (encoder frame)."""
+    """Simulated rig only: the operator holds the pendulum where the encoder reads ``angle_rad`` now.
+
+    Until SimRelease or Clamp(False). A later ZeroEncoder changes the reading, not the hand.
+    """
 
     angle_rad: float
 

@@ -8,8 +8,10 @@ its own, so the same object serves the real-time pty server (`rig.sim.pty_server
 the in-process lockstep link (`rig.sim.inprocess`).
 
 Behaviour follows firmware_protocol/PROTOCOL.md; sensors (encoder quantisation, angle
-noise), the clamp, the operator's hold (SIM_HOLD / SIM_RELEASE), link latency and the
-injectable faults (link_down, encoder_stuck, push) are modelled here. Physics runs at
+noise), the clamp, the operator's hold (SIM_HOLD / SIM_RELEASE), link latency, the
+inputs a real board has and a simulation must stand in for (an e-stop button and the
+encoder's error line, the causes ClearFaults checks) and the injectable faults
+(link_down, encoder_stuck, push, estop_button, encoder_error) are modelled here. Physics runs at
 `physics_rate_hz` with the event-located integrator of `rig.plant.step`, so Coulomb
 friction's switching and sticking are exact to RK4's error.
 
@@ -50,6 +52,10 @@ from firmware_protocol.messages import (
 from rig import plant
 from rig.configuration import SimConfig
 
+DURATION_FAULTS = frozenset(
+    {SimFaultKind.LINK_DOWN, SimFaultKind.ENCODER_STUCK, SimFaultKind.ESTOP_BUTTON, SimFaultKind.ENCODER_ERROR}
+)
+"""SimFault kinds whose value is a duration in seconds (0 = until power-off, negative: refused)."""
 
 class SimulatedDevice:
     """The simulated rig's firmware and physics (see the module docstring)."""
@@ -85,7 +91,12 @@ class SimulatedDevice:
         self._outbound: list[tuple[float, bytes]] = []
         self._link_down_until = -1.0
         self._encoder_stuck_until = -1.0
-        self._stuck_counts = 0
+        self._stuck_raw_counts = 0  # the frozen reading before the ZeroEncoder offset
+        # Simulated board inputs (PROTOCOL.md 5.4): the e-stop button is pressed, and the
+        # encoder signals an error, until these device times (math.inf: until power-off).
+        self.estop_button_until_s = -1.0
+        self.encoder_error_until_s = -1.0
+        self._estop_was_pressed = False
         self.frames_handled = 0
         self._inside_travel = True
         self.protocol_version = PROTOCOL_VERSION  # tests set another to check the host refuses it
@@ -100,6 +111,16 @@ class SimulatedDevice:
 
     def _link_down(self, now: float) -> bool:
         return self._link_down_until == math.inf or now < self._link_down_until
+
+    @property
+    def estop_pressed(self) -> bool:
+        """The simulated e-stop button is pressed now."""
+        return self.time_s < self.estop_button_until_s
+
+    @property
+    def encoder_in_error(self) -> bool:
+        """The simulated encoder signals an error now."""
+        return self.time_s < self.encoder_error_until_s
 
     # -- wire ----------------------------------------------------------------------
     def receive(self, data: bytes, now_s: float) -> None:
@@ -117,10 +138,11 @@ class SimulatedDevice:
         return b"".join(out)
 
     def _send(self, message) -> None:
+        frame = codec.encode(message, self._tx_seq)
+        # A frame lost on a broken link still used its number: the host counts it as a gap.
+        self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         if self._link_down(self.time_s):
             return
-        frame = codec.encode(message, self._tx_seq)
-        self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         self._outbound.append((self.time_s + self.config.latency_s, frame))
 
     # -- main loop -----------------------------------------------------------------
@@ -130,6 +152,7 @@ class SimulatedDevice:
         while self._tick < target_tick:
             self._handle_inbound(self.time_s)
             self._check_watchdog()
+            self._check_inputs()
             self._physics_step()
             self._tick += 1
             self._check_travel()
@@ -150,7 +173,7 @@ class SimulatedDevice:
 
     def _physics_step(self) -> None:
         if self.held:
-            self.state[0] = self.hold_angle_rad
+            self.state[0] = self.hold_angle_rad  # the true angle (see SimHold in _handle)
             self.state[1] = 0.0
             self.state[plant.STUCK] = 0.0
             return
@@ -164,6 +187,23 @@ class SimulatedDevice:
         if self._watchdog_armed and self.time_s - self._last_command_s > self.config.watchdog_s:
             self._latch(Fault.WATCHDOG)
             self._watchdog_armed = False
+
+    def _check_inputs(self) -> None:
+        """The e-stop button and the encoder's error line, as a board samples them."""
+        pressed = self.estop_pressed
+        if pressed and not self._estop_was_pressed:
+            self._estop()
+        elif pressed:
+            self.faults |= Fault.ESTOP
+        self._estop_was_pressed = pressed
+        if self.encoder_in_error:
+            self._latch(Fault.ENCODER)
+
+    def _estop(self) -> None:
+        """EStop, by command or button: quick stop, clamp engaged, ESTOP latched."""
+        self._latch(Fault.ESTOP)
+        self.clamped = True
+        self.state[3] = 0.0
 
     def _check_travel(self) -> None:
         x = self.state[2]
@@ -185,14 +225,22 @@ class SimulatedDevice:
         self.state[3] = 0.0
 
     # -- sensors -------------------------------------------------------------------
-    def _encoder_counts(self) -> int:
-        cpt = self.config.counts_per_turn
+    def _raw_counts(self) -> int:
+        """The encoder's reading before the ZeroEncoder offset (quantised, with noise)."""
         if self.time_s < self._encoder_stuck_until or self._encoder_stuck_until == math.inf:
-            return self._stuck_counts
+            return self._stuck_raw_counts
         measured = self.state[0] + self.params.angle_offset_rad
         if self.config.angle_noise_rad > 0:
             measured += self._rng.normal(0.0, self.config.angle_noise_rad)
-        return int(round(measured / (2.0 * math.pi) * cpt)) - self._zero_counts
+        return int(round(measured / (2.0 * math.pi) * self.config.counts_per_turn))
+
+    def _encoder_counts(self) -> int:
+        return self._raw_counts() - self._zero_counts
+
+    def _true_angle_rad(self, encoder_angle_rad: float) -> float:
+        """The pendulum angle at which the encoder reads ``encoder_angle_rad`` now."""
+        zero_rad = self._zero_counts * 2.0 * math.pi / self.config.counts_per_turn
+        return encoder_angle_rad + zero_rad - self.params.angle_offset_rad
 
     def _status(self) -> Status:
         status = Status.SIMULATED
@@ -288,29 +336,45 @@ class SimulatedDevice:
             self._zero_counts += self._encoder_counts()
             self._ack(seq, message)
         elif kind is ClearFaults:
-            self.faults = Fault.NONE
-            self._ack(seq, message)
+            cause = Fault.NONE
+            if self.estop_pressed:
+                cause |= Fault.ESTOP
+            if self.encoder_in_error:
+                cause |= Fault.ENCODER
+            self.faults &= cause
+            if self.faults:
+                self._nack(seq, message, NackReason.CAUSE_PRESENT)
+            else:
+                self._ack(seq, message)
         elif kind is EStop:
-            self._latch(Fault.ESTOP)
-            self.clamped = True
-            self.state[3] = 0.0
+            self._estop()
             self._ack(seq, message)
         elif kind is SimHold:
+            # the angle is in the encoder frame as it reads now; the hand holds that
+            # physical angle (a later ZeroEncoder changes the reading, not the hand)
             self.held = True
-            self.hold_angle_rad = float(message.angle_rad)
+            self.hold_angle_rad = self._true_angle_rad(float(message.angle_rad))
             self._ack(seq, message)
         elif kind is SimRelease:
             self.held = False
             self._ack(seq, message)
         elif kind is SimFault:
+            value = float(message.value)
+            if value < 0 and message.kind in DURATION_FAULTS:
+                self._nack(seq, message, NackReason.OUT_OF_RANGE)
+                return
             self._ack(seq, message)
-            self._inject(message.kind, float(message.value))
+            self._inject(message.kind, value)
 
     def _nack_undecodable(self, error) -> None:
-        """A CRC-valid frame that is not a valid command: answered with Nack, per PROTOCOL.md."""
+        """A CRC-valid frame that is not a valid command: answered with Nack, per PROTOCOL.md 5.1.
+
+        A type code that is not a command is UNKNOWN_TYPE whatever its length or fields.
+        """
         if error.seq is None or error.msg_type is None:
             return
-        self._send(Nack(acked_seq=error.seq, acked_type=error.msg_type, reason=error.nack_reason))
+        reason = error.nack_reason if error.msg_type in codec.COMMAND_TYPES else NackReason.UNKNOWN_TYPE
+        self._send(Nack(acked_seq=error.seq, acked_type=error.msg_type, reason=reason))
 
     def _beyond_limit_outwards(self, velocity: float) -> bool:
         x = self.state[2]
@@ -318,11 +382,16 @@ class SimulatedDevice:
 
     def _inject(self, kind: SimFaultKind, value: float) -> None:
         now = self.time_s
+        until = math.inf if value == 0 else now + value
         if kind == SimFaultKind.LINK_DOWN:
-            self._link_down_until = math.inf if value <= 0 else now + value
+            self._link_down_until = until
         elif kind == SimFaultKind.ENCODER_STUCK:
-            self._stuck_counts = self._encoder_counts()
-            self._encoder_stuck_until = math.inf if value <= 0 else now + value
+            self._stuck_raw_counts = self._raw_counts()
+            self._encoder_stuck_until = until
         elif kind == SimFaultKind.PUSH:
             self.state[1] += value if value else self.config.push_rad_s
             self.state[plant.STUCK] = 0.0
+        elif kind == SimFaultKind.ESTOP_BUTTON:
+            self.estop_button_until_s = until
+        elif kind == SimFaultKind.ENCODER_ERROR:
+            self.encoder_error_until_s = until
