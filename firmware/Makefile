@@ -1,0 +1,108 @@
+# The rig firmware: host builds (tests, fuzzing, benchmarks) and the Cortex-M build.
+#
+#   make host [CC=gcc|clang] [SAN=1] [BUILD=dir]   the host programs (SAN=1: ASan + UBSan)
+#   make tests [...]                               the test programs only
+#   make warnings [CC=...]                         compile the core at -O2 and -Os, warnings as errors
+#   make check [CC=...]                            build with sanitizers and run the C tests
+#   make target                                    the lm3s6965evb image, then its size
+#   make size                                      flash and RAM of the image and of the core
+#   make clean
+#
+# tests/firmware/ (pytest) runs these with gcc and clang; firmware/README.md says more.
+
+BUILD ?= build
+SAN ?= 0
+
+CORE_SRC := src/rig_crc32.c src/rig_frame.c src/rig_codec.c src/rig_device.c
+CORE_HDR := $(wildcard src/*.h)
+WARNINGS := -std=c11 -Wall -Wextra -Wconversion -Wshadow -pedantic -Werror -Wstrict-prototypes -Wmissing-prototypes
+
+HOST_CFLAGS := $(WARNINGS) -Isrc -Itests -g
+ifeq ($(SAN),1)
+HOST_CFLAGS += -O0 -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+else
+HOST_CFLAGS += -O2
+endif
+HOST_CFLAGS += $(EXTRA_CFLAGS)
+
+TEST_PROGRAMS := vectors_tool_sim vectors_tool_real test_device_sim test_device_real \
+                 fuzz_device_sim fuzz_device_real
+HOST_PROGRAMS := $(TEST_PROGRAMS) bench_device
+
+.PHONY: host tests warnings check target size clean
+.SECONDARY:
+host: $(addprefix $(BUILD)/,$(HOST_PROGRAMS))
+tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS))
+
+# the core alone, optimised (some warnings need the optimiser's data flow), both builds
+warnings:
+	@for sim in 0 1; do for opt in -O2 -Os; do for f in $(CORE_SRC); do \
+	  $(CC) $(WARNINGS) -Isrc $$opt -DRIG_FW_SIM=$$sim -c -o /dev/null $$f || exit 1; done; done; done
+
+# the core and the fake board compiled once per variant (sim: RIG_FW_SIM=1, real: 0)
+$(BUILD)/obj-sim/%.o: %.c $(CORE_HDR) tests/fake_board.h tests/test_util.h
+	@mkdir -p $(dir $@)
+	$(CC) $(HOST_CFLAGS) -DRIG_FW_SIM=1 -c -o $@ $<
+
+$(BUILD)/obj-real/%.o: %.c $(CORE_HDR) tests/fake_board.h tests/test_util.h
+	@mkdir -p $(dir $@)
+	$(CC) $(HOST_CFLAGS) -DRIG_FW_SIM=0 -c -o $@ $<
+
+LIB_OBJ = $(patsubst %.c,$(BUILD)/obj-$(1)/%.o,$(CORE_SRC) tests/fake_board.c)
+
+$(BUILD)/%_sim: $(BUILD)/obj-sim/tests/%.o $(call LIB_OBJ,sim)
+	$(CC) $(HOST_CFLAGS) -o $@ $^
+
+$(BUILD)/%_real: $(BUILD)/obj-real/tests/%.o $(call LIB_OBJ,real)
+	$(CC) $(HOST_CFLAGS) -o $@ $^
+
+$(BUILD)/bench_device: $(BUILD)/obj-real/tests/bench_device.o $(call LIB_OBJ,real)
+	$(CC) $(HOST_CFLAGS) -o $@ $^
+
+$(BUILD):
+	mkdir -p $@
+
+check:
+	$(MAKE) host SAN=1 BUILD=$(BUILD)/san-$(notdir $(CC))
+	$(BUILD)/san-$(notdir $(CC))/test_device_sim
+	$(BUILD)/san-$(notdir $(CC))/test_device_real
+	$(BUILD)/san-$(notdir $(CC))/fuzz_device_sim --count 20000
+	$(BUILD)/san-$(notdir $(CC))/fuzz_device_real --count 20000
+
+# -- Cortex-M build ------------------------------------------------------------------
+
+ARM_CC ?= arm-none-eabi-gcc
+ARM_SIZE ?= arm-none-eabi-size
+BOARD ?= lm3s6965evb
+BOARD_DIR := board/$(BOARD)
+TARGET_DIR := $(BUILD)/$(BOARD)
+TARGET_CFLAGS := $(WARNINGS) -mcpu=cortex-m3 -mthumb -Os -g -ffunction-sections -fdata-sections \
+                 -ffreestanding -fstack-usage -Isrc -I$(BOARD_DIR) -DRIG_FW_SIM=0
+TARGET_LDFLAGS := -mcpu=cortex-m3 -mthumb -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
+                  -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
+BOARD_SRC := $(wildcard $(BOARD_DIR)/*.c)
+CORE_OBJ := $(patsubst src/%.c,$(TARGET_DIR)/core/%.o,$(CORE_SRC))
+BOARD_OBJ := $(patsubst $(BOARD_DIR)/%.c,$(TARGET_DIR)/board/%.o,$(BOARD_SRC))
+
+target: $(TARGET_DIR)/rig-fw.elf
+	@$(ARM_SIZE) $<
+
+$(TARGET_DIR)/core/%.o: src/%.c $(CORE_HDR)
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
+
+$(TARGET_DIR)/board/%.o: $(BOARD_DIR)/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/*.h)
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
+
+$(TARGET_DIR)/rig-fw.elf: $(CORE_OBJ) $(BOARD_OBJ) $(BOARD_DIR)/link.ld
+	$(ARM_CC) $(TARGET_LDFLAGS) -o $@ $(CORE_OBJ) $(BOARD_OBJ) -lc -lgcc
+
+size: $(TARGET_DIR)/rig-fw.elf
+	@echo "whole image (startup, board, stand-in plant, core, libc's memcpy/memset):"
+	@$(ARM_SIZE) $<
+	@echo "protocol + state machine (the core objects, before linking drops unused code):"
+	@$(ARM_SIZE) -t $(CORE_OBJ)
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,202 @@
+/*
+ * Cost of the device's work on the host build: per received frame (by kind of frame,
+ * from the first byte to the answer handed to uart_write), per telemetry sample (a
+ * poll that takes one, encodes and frames it) and per idle poll. Run by
+ * benchmarks/bench_firmware.py, which builds it per CRC method and prints the table.
+ *
+ *     bench_device [--rounds 15] [--iterations 20000]
+ *
+ * Prints one JSON line per case: best and median nanoseconds over the rounds, each
+ * round the mean of `iterations` runs. Host only; timing figures, not checks.
+ */
+#define _POSIX_C_SOURCE 200809L /* clock_gettime */
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "fake_board.h"
+#include "rig_crc32.h"
+#include "rig_device.h"
+
+static double now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+static int compare(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+typedef struct {
+    fake_board board;
+    rig_hal hal;
+    rig_device device;
+} bench_rig;
+
+static bench_rig *rig;
+
+static void fresh(void)
+{
+    if (rig) {
+        fake_board_free(&rig->board);
+        free(rig);
+    }
+    rig = calloc(1, sizeof *rig);
+    if (!rig) {
+        abort();
+    }
+    fake_board_init(&rig->board, &rig->hal);
+    rig_device_config config = fake_board_vector_config();
+    if (!rig_device_init(&rig->device, &config, &rig->hal)) {
+        abort();
+    }
+}
+
+static size_t frame_of(rig_message m, uint8_t *frame)
+{
+    uint8_t payload[RIG_MAX_PAYLOAD];
+    return rig_frame_encode(payload, rig_encode_payload(&m, payload), frame);
+}
+
+static volatile uint32_t sink;
+
+static void report(const char *name, const char *what, double *rounds, int count, unsigned long work)
+{
+    qsort(rounds, (size_t)count, sizeof *rounds, compare);
+    printf("{\"case\": \"%s\", \"what\": \"%s\", \"best_ns\": %.1f, \"median_ns\": %.1f, \"crc_table\": %d, \"work\": %lu}\n",
+           name, what, rounds[0], rounds[count / 2], RIG_CRC32_TABLE, work);
+}
+
+/* A frame fed over and over to a device in a given state. */
+static void bench_frame(const char *name, const char *what, const uint8_t *frame, size_t length, int rounds,
+                        long iterations, void (*prepare)(void))
+{
+    double times[64];
+    fresh();
+    if (prepare) {
+        prepare();
+    }
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig_device_receive(&rig->device, frame, length);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    report(name, what, times, rounds, rig->board.frames_written);
+}
+
+static void fault(void)
+{
+    rig->board.estop = true;
+    rig_device_poll(&rig->device);
+    rig->board.estop = false;
+}
+
+int main(int argc, char **argv)
+{
+    int rounds = 15;
+    long iterations = 20000;
+    for (int i = 1; i + 1 < argc; i += 2) {
+        if (strcmp(argv[i], "--rounds") == 0) {
+            rounds = atoi(argv[i + 1]);
+        } else if (strcmp(argv[i], "--iterations") == 0) {
+            iterations = atol(argv[i + 1]);
+        }
+    }
+    if (rounds < 1 || rounds > 64 || iterations < 1) {
+        fprintf(stderr, "usage: %s [--rounds 1..64] [--iterations N]\n", argv[0]);
+        return 2;
+    }
+    uint8_t frame[RIG_MAX_FRAME];
+    size_t n;
+    rig_message m;
+
+    memset(&m, 0, sizeof m);
+    m.type = RIG_SET_VELOCITY;
+    m.body.set_velocity.velocity_um_s = 250000;
+    n = frame_of(m, frame);
+    bench_frame("set_velocity", "SetVelocity accepted (13 B, no answer)", frame, n, rounds, iterations, NULL);
+    m.body.set_velocity.velocity_um_s = 9000000;
+    n = frame_of(m, frame);
+    bench_frame("set_velocity_refused", "SetVelocity beyond max: Nack", frame, n, rounds, iterations, NULL);
+    m.body.set_velocity.velocity_um_s = 250000;
+    n = frame_of(m, frame);
+    bench_frame("set_velocity_faulted", "SetVelocity while faulted: Nack", frame, n, rounds, iterations, fault);
+    memset(&m, 0, sizeof m);
+    m.type = RIG_PING;
+    n = frame_of(m, frame);
+    bench_frame("ping", "Ping: Ack", frame, n, rounds, iterations, NULL);
+    m.type = RIG_CLEAR_FAULTS;
+    n = frame_of(m, frame);
+    bench_frame("clear_faults", "ClearFaults: Ack", frame, n, rounds, iterations, NULL);
+    m.type = RIG_START_TELEMETRY;
+    m.body.start_telemetry.rate_hz = 1000;
+    n = frame_of(m, frame);
+    bench_frame("start_telemetry", "StartTelemetry: Ack", frame, n, rounds, iterations, NULL);
+    memset(&m, 0, sizeof m);
+    m.type = RIG_HELLO;
+    m.body.hello.protocol_version = 1;
+    n = frame_of(m, frame);
+    bench_frame("hello", "Hello: HelloReply (the longest answer, 54 B)", frame, n, rounds, iterations, NULL);
+    uint8_t payload[RIG_MAX_PAYLOAD];
+    memset(payload, 0x5A, sizeof payload);
+    n = rig_frame_encode(payload, sizeof payload, frame);
+    frame[10] ^= 1u; /* the longest frame, failing its CRC at the end */
+    bench_frame("bad_crc_64", "64-byte payload failing its CRC (no answer)", frame, n, rounds, iterations, NULL);
+    const uint8_t unknown[] = {0x55, 1, 0};
+    n = rig_frame_encode(unknown, sizeof unknown, frame);
+    bench_frame("unknown_type", "unknown type: Nack", frame, n, rounds, iterations, NULL);
+
+    /* polls: idle, and one that takes a telemetry sample */
+    double times[64];
+    fresh();
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.now_us += 10;
+            rig_device_poll(&rig->device);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    report("poll_idle", "poll, nothing due (watchdog, inputs, travel)", times, rounds, 0);
+    fresh();
+    memset(&m, 0, sizeof m);
+    m.type = RIG_START_TELEMETRY;
+    m.body.start_telemetry.rate_hz = 1000;
+    n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += 1000;
+            rig_device_poll(&rig->device);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    report("poll_telemetry", "poll taking a telemetry sample (37 B frame)", times, rounds, rig->board.frames_written);
+
+    /* the CRC alone over a telemetry payload */
+    uint8_t bytes[31];
+    memset(bytes, 0xA5, sizeof bytes);
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            bytes[0] = (uint8_t)i;
+            sink += rig_crc32(bytes, sizeof bytes);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    report("crc32_31", "CRC-32 of 31 bytes (a telemetry payload)", times, rounds, 0);
+    fake_board_free(&rig->board);
+    free(rig);
+    return 0;
+}

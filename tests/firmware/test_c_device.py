@@ -1,0 +1,26 @@
+"""The C device state machine's own tests (firmware/tests/test_device.c), under ASan + UBSan.
+
+Built by gcc and by clang, each in the simulator build (RIG_FW_SIM=1) and the real
+firmware build; the program checks PROTOCOL.md section 5 against a fake board and exits
+nonzero on any failed check or sanitizer report.
+"""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+
+@pytest.mark.parametrize("variant", ["sim", "real"])
+def test_state_machine(host_build, variant):
+    done = host_build.run(f"test_device_{variant}")
+    assert done.returncode == 0, f"{host_build.cc} {variant}:\n{done.stdout}{done.stderr}"
+    checks = int(re.search(r"(\d+) checks, 0 failed", done.stdout).group(1))
+    assert checks > 100
+
+
+def test_core_is_warning_free_when_optimised(host_build):
+    from tests.firmware.conftest import make
+
+    make("warnings", CC=host_build.cc)
