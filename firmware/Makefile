@@ -76,8 +76,9 @@ ARM_SIZE ?= arm-none-eabi-size
 BOARD ?= lm3s6965evb
 BOARD_DIR := board/$(BOARD)
 TARGET_DIR := $(BUILD)/$(BOARD)
+-include $(BOARD_DIR)/board.mk
 TARGET_CFLAGS := $(WARNINGS) -mcpu=cortex-m3 -mthumb -Os -g -ffunction-sections -fdata-sections \
-                 -ffreestanding -fstack-usage -Isrc -I$(BOARD_DIR) -DRIG_FW_SIM=0
+                 -ffreestanding -fstack-usage -Isrc -I$(BOARD_DIR) -DRIG_FW_SIM=0 $(BOARD_CFLAGS)
 TARGET_LDFLAGS := -mcpu=cortex-m3 -mthumb -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
                   -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
 BOARD_SRC := $(wildcard $(BOARD_DIR)/*.c)
@@ -87,11 +88,11 @@ BOARD_OBJ := $(patsubst $(BOARD_DIR)/%.c,$(TARGET_DIR)/board/%.o,$(BOARD_SRC))
 target: $(TARGET_DIR)/rig-fw.elf
 	@$(ARM_SIZE) $<
 
-$(TARGET_DIR)/core/%.o: src/%.c $(CORE_HDR)
+$(TARGET_DIR)/core/%.o: src/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/board.mk)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 
-$(TARGET_DIR)/board/%.o: $(BOARD_DIR)/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/*.h)
+$(TARGET_DIR)/board/%.o: $(BOARD_DIR)/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/*.h) $(wildcard $(BOARD_DIR)/board.mk)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 

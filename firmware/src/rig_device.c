@@ -368,7 +368,7 @@ static void send_telemetry(rig_device *d, uint64_t sample_us)
     send(d, &m);
 }
 
-void rig_device_poll(rig_device *d)
+bool rig_device_poll(rig_device *d)
 {
     rig_device_state *s = &d->state;
     uint64_t now = d->hal.now_us(d->hal.ctx);
@@ -405,6 +405,7 @@ void rig_device_poll(rig_device *d)
         send_telemetry(d, s->next_sample_us);
         s->next_sample_us += s->telemetry_period_us;
     }
+    return s->telemetry_rate_hz != 0u && now >= s->next_sample_us;
 }
 
 size_t rig_device_size(void)

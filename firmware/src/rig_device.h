@@ -33,7 +33,9 @@
 
 /* A poll later than this after a telemetry sample was due skips the samples missed
  * (the host sees a gap in device time) instead of sending them late one by one. */
+#ifndef RIG_TELEMETRY_MAX_LAG_US
 #define RIG_TELEMETRY_MAX_LAG_US 100000u
+#endif
 
 /* What the device announces in HelloReply and enforces. */
 typedef struct {
@@ -83,8 +85,10 @@ bool rig_device_init(rig_device *device, const rig_device_config *config, const 
 /* Take received bytes; every command they complete is handled and answered now. */
 void rig_device_receive(rig_device *device, const uint8_t *data, size_t length);
 
-/* The periodic work; call at least once per millisecond (more often is fine). */
-void rig_device_poll(rig_device *device);
+/* The periodic work; call at least once per millisecond (more often is fine). Takes at
+ * most one telemetry sample per call; returns true if another one is already due (a
+ * late poll: call again before sleeping, so the stream catches up). */
+bool rig_device_poll(rig_device *device);
 
 /* -- observers (for tests, a simulator harness and a board's diagnostics) ------------ */
 

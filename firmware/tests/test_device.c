@@ -603,9 +603,12 @@ static void test_late_polls(void)
     run_to(10000);
     take();
     t->board.now_us = 30000; /* 20 ms without a poll */
-    for (int i = 0; i < 30; i++) {
-        rig_device_poll(&t->device);
+    int behind = 0;
+    while (rig_device_poll(&t->device) && behind < 100) {
+        behind++;
     }
+    CHECK(behind == 19, "poll says when another sample is due");
+    CHECK(!rig_device_poll(&t->device), "and not once caught up");
     take();
     int stamps = 1;
     for (size_t i = 0; i < t->count; i++) {
