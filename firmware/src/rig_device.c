@@ -378,11 +378,10 @@ bool rig_device_poll(rig_device *d)
         s->watchdog_armed = false;
     }
 
+    /* the press acts like EStop; while held, ClearFaults keeps ESTOP (the cause check) */
     bool pressed = d->hal.estop_pressed(d->hal.ctx);
     if (pressed && !s->estop_was_pressed) {
         estop(d);
-    } else if (pressed) {
-        s->faults |= RIG_FAULT_ESTOP;
     }
     s->estop_was_pressed = pressed;
     if (d->hal.encoder_error(d->hal.ctx)) {

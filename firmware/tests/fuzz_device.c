@@ -225,7 +225,7 @@ static bool same_payload(const uint8_t *a, size_t a_length, const sample *s)
 typedef struct {
     unsigned long cases[KINDS], rejected[KINDS], intact[KINDS], next_lost[KINDS];
     unsigned long false_acceptances, state_mismatches, invalid_changes, out_of_step;
-    unsigned long invalid_commands, frames_answered;
+    unsigned long invalid_commands;
 } tally;
 
 #define MAX_ACCEPTED 4
@@ -381,7 +381,12 @@ int main(int argc, char **argv)
         reference = device;
         rig_device_state before = device.state;
         uint32_t frames_before = device.rx.counters.frames_ok;
-        size_t device_sent = feed(&device, &board, stream, length, sent_device);
+        /* the case's own frame first (an invalid one is checked before the follower
+         * feeds the watchdog), then the rest of the stream */
+        size_t head = kind == INVALID ? s->frame_length : 0u;
+        size_t device_sent = feed(&device, &board, stream, head, sent_device);
+        rig_device_state after_frame = device.state;
+        device_sent += feed(&device, &board, stream + head, length - head, sent_device + device_sent);
         size_t reference_sent = 0;
         for (size_t a = 0; a < accepted_count + (follower_came ? 1u : 0u) && a < MAX_ACCEPTED; a++) {
             uint8_t frame[RIG_MAX_FRAME];
@@ -405,18 +410,9 @@ int main(int argc, char **argv)
          * seq of its one answer */
         if (kind == INVALID && accepted_count == 1 && !valid_command(s->payload, s->payload_length)) {
             t.invalid_commands++;
-            rig_device_state after = device.state;
-            uint16_t answers = (uint16_t)(after.tx_seq - before.tx_seq - (follower_came ? 1u : 0u));
-            t.frames_answered += answers;
-            after.tx_seq = before.tx_seq;
-            /* the follower Ping feeds the watchdog, and nothing else may have changed */
-            rig_device_state expected = before;
-            if (follower_came) {
-                expected.watchdog_armed = true;
-                expected.last_command_us = board.now_us;
-            }
-            expected.tx_seq = before.tx_seq;
-            if (!rig_device_state_equal(&after, &expected) || answers > 1u
+            uint16_t answers = (uint16_t)(after_frame.tx_seq - before.tx_seq);
+            after_frame.tx_seq = before.tx_seq;
+            if (!rig_device_state_equal(&after_frame, &before) || answers > 1u
                 || (s->payload_length >= RIG_HEADER_SIZE) != (answers == 1u)) {
                 t.invalid_changes++;
                 if (!example[0]) {

@@ -321,13 +321,23 @@ static void test_simulator_commands(void)
     const uint8_t short_hold[] = {RIG_SIM_HOLD, 0x41, 0, 1};
     send_payload(short_hold, sizeof short_hold);
     CHECK(answer_now(0x41) == RIG_NACK_BAD_LENGTH, "the length is");
+    cmd(RIG_HELLO); /* disarm (the SimFault above armed it) */
+    send_payload(short_hold, sizeof short_hold); /* wrong length: not valid, does not arm */
+    run_for(200000);
+    CHECK(faults() == 0, "an invalid frame does not arm the watchdog");
+    cmd(RIG_SIM_RELEASE); /* valid, UNSUPPORTED: arms it */
+    run_for(100250);
+    CHECK(faults() == RIG_FAULT_WATCHDOG, "an UNSUPPORTED simulator command arms the watchdog");
+    cmd(RIG_CLEAR_FAULTS);
     for (int i = 0; i < 10; i++) {
         run_for(50000);
         cmd(RIG_SIM_RELEASE);
     }
     CHECK(faults() == 0, "UNSUPPORTED simulator commands feed the watchdog");
+    run_for(100250);
+    CHECK(faults() == RIG_FAULT_WATCHDOG, "and it trips after the last one");
     t->board.sim_status_bits = RIG_STATUS_HELD;
-    CHECK(rig_device_status(&t->device) == RIG_STATUS_DRIVE_ENABLED, "never SIMULATED or HELD");
+    CHECK((rig_device_status(&t->device) & (RIG_STATUS_SIMULATED | RIG_STATUS_HELD)) == 0, "never SIMULATED or HELD");
 #endif
     teardown();
 }

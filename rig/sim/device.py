@@ -192,9 +192,7 @@ class SimulatedDevice:
         """The e-stop button and the encoder's error line, as a board samples them."""
         pressed = self.estop_pressed
         if pressed and not self._estop_was_pressed:
-            self._estop()
-        elif pressed:
-            self.faults |= Fault.ESTOP
+            self._estop()  # while held, ClearFaults keeps ESTOP (its cause check)
         self._estop_was_pressed = pressed
         if self.encoder_in_error:
             self._latch(Fault.ENCODER)
