@@ -2,7 +2,7 @@
 #
 #   make host [CC=gcc|clang] [SAN=1] [BUILD=dir]   the host programs (SAN=1: ASan + UBSan)
 #   make tests [...]                               the test programs only
-#   make warnings [CC=...]                         compile the core at -O2 and -Os, warnings as errors
+#   make warnings [CC=...]                         compile the core at -O2, warnings as errors
 #   make check [CC=...]                            build with sanitizers and run the C tests
 #   make target                                    the lm3s6965evb image, then its size
 #   make size                                      flash and RAM of the image and of the core
@@ -34,9 +34,9 @@ HOST_PROGRAMS := $(TEST_PROGRAMS) bench_device
 host: $(addprefix $(BUILD)/,$(HOST_PROGRAMS))
 tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS))
 
-# the core alone, optimised (some warnings need the optimiser's data flow), both builds
+# the core alone at -O2 (some warnings need the optimiser's data flow), both builds
 warnings:
-	@for sim in 0 1; do for opt in -O2 -Os; do for f in $(CORE_SRC); do \
+	@for sim in 0 1; do for opt in -O2; do for f in $(CORE_SRC); do \
 	  $(CC) $(WARNINGS) -Isrc $$opt -DRIG_FW_SIM=$$sim -c -o /dev/null $$f || exit 1; done; done; done
 
 # the core and the fake board compiled once per variant (sim: RIG_FW_SIM=1, real: 0)

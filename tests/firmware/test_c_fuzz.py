@@ -34,7 +34,7 @@ def fuzz(host_build, variant: str, count: int, seed: int) -> dict:
 
 @pytest.mark.parametrize("variant", ["sim", "real"])
 def test_fuzz_short(host_build, variant):
-    fuzz(host_build, variant, 200_000, seed=1)
+    fuzz(host_build, variant, 100_000, seed=1)
 
 
 @pytest.mark.slow

@@ -334,11 +334,24 @@ def test_rig_status_command(emulator):
     assert "rig-fw lm3s 0.1 (protocol 1)" in done.stdout and "faults none" in done.stdout
 
 
+def children_of(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (from /proc, no procps needed)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_emulate_stops_qemu_when_it_is_killed(emulator, how):
     process, ports = start_emulator()
     assert Path(ports["port"]).exists() and set(ports) == {"port"}
-    qemu = [int(p) for p in subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()]
+    qemu = children_of(process.pid)
     assert len(qemu) == 1
     process.send_signal(how)
     status = process.wait(timeout=10)
