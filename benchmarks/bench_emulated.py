@@ -33,7 +33,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from firmware_protocol import codec  # noqa: E402
 from firmware_protocol.messages import (  # noqa: E402
-    Ack, ClearFaults, Fault, Hello, HelloReply, Ping, SetVelocity, StartTelemetry, StopTelemetry, Telemetry,
+    Ack,
+    ClearFaults,
+    Fault,
+    Hello,
+    HelloReply,
+    Ping,
+    SetVelocity,
+    StartTelemetry,
+    StopTelemetry,
+    Telemetry,
 )
 
 EMULATE = Path(__file__).resolve().parents[1] / "firmware" / "emulate"

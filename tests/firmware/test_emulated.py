@@ -30,7 +30,6 @@ from firmware_protocol.messages import (
     Fault,
     Hello,
     HelloReply,
-    Nack,
     NackReason,
     Ping,
     SetVelocity,

@@ -199,9 +199,9 @@ def test_velocity_zero_decays_with_the_drive_lag_and_a_fault_stops_at_once(make_
 
 
 def test_power_up_state(make_rig):
+    from firmware_protocol import codec
     from firmware_protocol.codec import MessageDecoder
     from firmware_protocol.messages import StartTelemetry
-    from firmware_protocol import codec
     from rig.sim.device import SimulatedDevice
 
     rig = make_rig("inprocess")
