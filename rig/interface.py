@@ -131,7 +131,9 @@ class SimulatorControls(ABC):
 
     @abstractmethod
     def fault(self, kind: SimFaultKind, value: float = 0.0) -> None:
-        """Inject a fault (link down, encoder stuck, push; ``value`` as PROTOCOL.md says)."""
+        """Inject a fault (link down, encoder stuck, push, e-stop button, encoder error;
+        ``value`` as PROTOCOL.md section 4 says: seconds, 0 = until power-off, negative
+        refused, or the push in rad/s)."""
 
 
 class Rig(ABC):

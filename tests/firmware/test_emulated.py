@@ -33,7 +33,10 @@ from firmware_protocol.messages import (
     NackReason,
     Ping,
     SetVelocity,
+    SimFault,
     SimFaultKind,
+    SimHold,
+    SimRelease,
     Status,
 )
 from rig.connect import open_rig
@@ -319,10 +322,11 @@ def test_zero_encoder_and_the_fixed_stand_in_angle(rig):
 
 
 def test_simulator_commands_are_unsupported(rig):
-    with pytest.raises(UsageError, match="not supported"):
-        rig.sim_hold(0.5)
-    with pytest.raises(UsageError, match="not supported"):
-        rig.sim_fault(SimFaultKind.PUSH, 0.1)
+    assert rig.simulator is None  # the driver offers them only to a simulated rig
+    for command in (SimHold(0.5), SimRelease(), SimFault(SimFaultKind.PUSH, 0.1)):
+        with pytest.raises(UsageError, match="not supported"):
+            rig._request(command)  # sent anyway: the firmware answers Nack(UNSUPPORTED)
+        assert rig.last_nack.reason == NackReason.UNSUPPORTED
 
 
 def test_rig_status_command(emulator):

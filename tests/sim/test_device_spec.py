@@ -26,12 +26,12 @@ def test_sim_hold_is_in_the_encoder_frame_after_zero_encoder(make_rig):
     rig = make_rig("inprocess", angle_noise_rad=0.0)
     rig.start_telemetry(1000)
     rig.clamp(True)
-    rig.sim_hold(0.5)
+    rig.simulator.hold(0.5)
     rig.clock.sleep(0.01)
     rig.zero_encoder()
     rig.clock.sleep(0.01)
     assert rig.latest()[0].angle_rad == pytest.approx(0.0, abs=1e-3)  # the hand did not move
-    rig.sim_hold(0.2)
+    rig.simulator.hold(0.2)
     rig.clock.sleep(0.01)
     assert rig.latest()[0].angle_rad == pytest.approx(0.2, abs=1e-3)
 
@@ -43,7 +43,7 @@ def test_sim_hold_is_in_the_encoder_frame_with_an_encoder_offset(make_rig, offse
     rig = make_rig("inprocess", angle_noise_rad=0.0, plant=SimPlantConfig(angle_offset_rad=offset_rad))
     rig.start_telemetry(1000)
     rig.clamp(True)
-    rig.sim_hold(0.8)
+    rig.simulator.hold(0.8)
     rig.clock.sleep(0.01)
     assert rig.latest()[0].angle_rad == pytest.approx(0.8, abs=1e-3)
     assert device_of(rig).state[0] == pytest.approx(0.8 - offset_rad, abs=1e-3)  # the true angle
@@ -53,9 +53,9 @@ def test_zero_encoder_while_the_encoder_is_stuck_reads_zero(make_rig):
     rig = make_rig("inprocess", angle_noise_rad=0.0)
     rig.start_telemetry(1000)
     rig.clamp(True)
-    rig.sim_hold(0.7)
+    rig.simulator.hold(0.7)
     rig.clock.sleep(0.01)
-    rig.sim_fault(SimFaultKind.ENCODER_STUCK, 0.0)
+    rig.simulator.fault(SimFaultKind.ENCODER_STUCK, 0.0)
     rig.zero_encoder()
     rig.clock.sleep(0.01)
     assert rig.latest()[0].angle_rad == 0.0
@@ -65,7 +65,7 @@ def test_estop_button_blocks_clear_faults_until_released(make_rig):
     rig = make_rig("inprocess")
     rig.start_telemetry(1000)
     rig.keepalive(True)
-    rig.sim_fault(SimFaultKind.ESTOP_BUTTON, 0.2)
+    rig.simulator.fault(SimFaultKind.ESTOP_BUTTON, 0.2)
     rig.clock.sleep(0.01)
     sample, _ = rig.latest()
     assert sample.faults == Fault.ESTOP and sample.status & Status.CLAMPED
@@ -87,7 +87,7 @@ def test_clear_faults_clears_the_faults_whose_cause_is_gone(make_rig):
     rig.set_velocity(0.0)
     rig.clock.sleep(rig.info.watchdog_s + 0.01)  # no keepalive: the watchdog trips
     rig.keepalive(True)
-    rig.sim_fault(SimFaultKind.ENCODER_ERROR, 0.0)  # until power-off
+    rig.simulator.fault(SimFaultKind.ENCODER_ERROR, 0.0)  # until power-off
     rig.clock.sleep(0.01)
     assert rig.latest()[0].faults == Fault.WATCHDOG | Fault.ENCODER
     with pytest.raises(DeviceFault):
@@ -110,7 +110,7 @@ def test_estop_button_press_stops_a_moving_cart_at_once(make_rig):
         rig.clock.sleep_until(start + i * 0.001)
     assert rig.latest()[0].cart_velocity_m_s > 0.25
     rig.collect(True)
-    rig.sim_fault(SimFaultKind.ESTOP_BUTTON, 0.05)
+    rig.simulator.fault(SimFaultKind.ESTOP_BUTTON, 0.05)
     rig.clock.sleep(0.005)
     samples = rig.drain()
     pressed = [s for s in samples if s.faults & Fault.ESTOP]
@@ -124,7 +124,7 @@ def test_negative_durations_are_refused_and_change_nothing(make_rig, kind):
     rig.start_telemetry(1000)
     rig.keepalive(True)
     with pytest.raises(RigError, match="OUT_OF_RANGE"):
-        rig.sim_fault(kind, -0.5)
+        rig.simulator.fault(kind, -0.5)
     rig.clock.sleep(0.02)
     sample, age = rig.latest()
     assert age < 0.002 and sample.faults == Fault.NONE
@@ -140,7 +140,7 @@ def test_link_down_loses_frames_that_still_use_their_sequence_numbers(make_rig):
     rig.wait_for_sample(0.1)
     rig.collect(True)
     before = rig.counters()
-    rig.sim_fault(SimFaultKind.LINK_DOWN, 0.05)  # acked: the Ack is the last frame before the outage
+    rig.simulator.fault(SimFaultKind.LINK_DOWN, 0.05)  # acked: the Ack is the last frame before the outage
     last_before_us = rig.latest()[0].device_time_us
     rig.clock.sleep(0.1)
     samples = rig.drain()
