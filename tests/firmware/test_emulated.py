@@ -261,8 +261,11 @@ def test_watchdog_trip_stops_the_cart_and_latches(rig):
     last_command = without_stalls(rig, moving)
     tripped = wait_for(rig, lambda s: s.faults & Fault.WATCHDOG, timeout_s=5.0)
     samples = rig.drain()
-    # on the device clock: not before the watchdog time after the last command arrived
-    assert tripped.device_time_us - last_command.device_time_us >= 100_000 - 2_000
+    # on the device clock, after the last sample seen while commands flowed and within a
+    # second of it (when the last command arrived is not known here: the host's bytes can
+    # take tens of ms through a busy QEMU; the trip's timing to the 250 us is checked by
+    # firmware/tests/test_device.c)
+    assert 0 < tripped.device_time_us - last_command.device_time_us < 1_000_000
     after = [s for s in samples if s.faults & Fault.WATCHDOG]
     assert after and all(s.cart_velocity_m_s == 0.0 and s.commanded_velocity_m_s == 0.0 for s in after)
     nacks = rig.counters().nacks
