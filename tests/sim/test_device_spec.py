@@ -38,7 +38,7 @@ def test_sim_hold_is_in_the_encoder_frame_after_zero_encoder(make_rig):
 
 @pytest.mark.parametrize("offset_rad", [0.03, -2 * math.pi])
 def test_sim_hold_is_in_the_encoder_frame_with_an_encoder_offset(make_rig, offset_rad):
-    from rig.config import SimPlantConfig
+    from rig.configuration import SimPlantConfig
 
     rig = make_rig("inprocess", angle_noise_rad=0.0, plant=SimPlantConfig(angle_offset_rad=offset_rad))
     rig.start_telemetry(1000)

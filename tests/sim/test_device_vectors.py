@@ -14,7 +14,7 @@ import pytest
 
 from firmware_protocol import codec
 from firmware_protocol.codec import MessageDecoder, message_fields
-from rig.config import SimConfig
+from rig.configuration import SimConfig
 from rig.sim.device import SimulatedDevice
 
 VECTORS = json.loads((Path(codec.__file__).parent / "vectors.json").read_text())
