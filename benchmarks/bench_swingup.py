@@ -17,7 +17,11 @@ trial as one JSON line.
     python benchmarks/bench_swingup.py [--trials 100] [--seed 0] [--json-out FILE] [--keep DIR]
 
 Also ``--default``: the default simulated rig from hanging at rest (the issue's first
-target), once, with its JSON.
+target), once, with its JSON. ``--realtime N``: N runs of `rig balance --port P --swing-up
+--duration 10` at 1 kHz over `rig sim --pty` (the simulator on SCHED_FIFO 40 when
+permitted, as benchmarks/bench_loop.py does), each a table row with the loop statistics
+balance reports (achieved rate, deadline misses, period jitter) and the load average;
+these depend on the machine's load, so say it with every figure.
 
 Failure modes: a trial whose record or identify step fails is counted and listed as
 such (its exit code and last error line), never silently dropped.
@@ -122,7 +126,11 @@ def main() -> int:
     parser.add_argument("--json-out", metavar="FILE", help="write every trial as one JSON line")
     parser.add_argument("--keep", metavar="DIR", help="keep each trial's files in DIR/trial-N (default: a temporary directory)")
     parser.add_argument("--default", action="store_true", help="only the default simulated rig from hanging at rest")
+    parser.add_argument("--realtime", type=int, metavar="N", help="N real-time runs at 1 kHz over `rig sim --pty`")
     args = parser.parse_args()
+
+    if args.realtime:
+        return realtime(args.realtime)
 
     if args.default:
         with tempfile.TemporaryDirectory() as tmp:
@@ -168,6 +176,43 @@ def main() -> int:
             factors = ", ".join(f"{k.split('_')[0]} x{v:.3f}" for k, v in r["factors"].items())
             print(f"  trial {r['trial']} ({factors}, start {r['start_angle_rad']:+.2f} rad): {r['outcome']} {r.get('reason')}: {r.get('message')}")
     print(f"wall time {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+def realtime(runs: int) -> int:
+    """The --realtime table (see the module docstring)."""
+    import os
+    import subprocess
+
+    print("| run | load (1 min) | outcome | caught at | achieved | misses | period jitter p50/p99/max |")
+    print("|---|---|---|---|---|---|---|")
+    for n in range(1, runs + 1):
+        sim = subprocess.Popen([sys.executable, "-m", "rig.cli", "sim", "--pty", "--json"], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True)
+        try:
+            port = json.loads(sim.stdout.readline())["port"]
+            try:
+                os.sched_setscheduler(sim.pid, os.SCHED_FIFO, os.sched_param(40))
+            except OSError:
+                pass
+            load = os.getloadavg()[0]
+            with tempfile.TemporaryDirectory() as tmp:
+                done = subprocess.run(
+                    [sys.executable, "-m", "rig.cli", "balance", "--port", port, "--swing-up", "--duration", "10", "--json", "--log",
+                     str(Path(tmp) / "rt.mcap")], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                )
+        finally:
+            sim.terminate()
+            sim.wait(timeout=5)
+        r = json.loads(done.stdout)
+        j, su = r["period_jitter_us"], r["swing_up"]
+        periods = max(r["ticks"] + r["deadline_misses"], 1)
+        caught = f"{su['time_s']:.2f} s" if su["caught"] else "never"
+        print(
+            f"| {n} | {load:.1f} | {r['outcome']} ({r['reason']}) | {caught} | {r['achieved_hz']:.1f} Hz | "
+            f"{r['deadline_misses']} ({100.0 * r['deadline_misses'] / periods:.2f} %) | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} us |",
+            flush=True,
+        )
     return 0
 
 
