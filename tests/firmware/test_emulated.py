@@ -224,8 +224,12 @@ def test_set_velocity_moves_the_stand_in_cart_and_is_refused_beyond_max(rig):
 def test_travel_limit_latches_and_outward_motion_is_refused(rig):
     rig.keepalive(True)
     rig.start_telemetry(1000)
+    rig.wait_for_sample(2.0)
 
     def to_the_limit(rig):
+        if rig.latest()[0].cart_position_m > 0.2:  # a try cut short by a stall: start inside again
+            clear_until(rig, Fault.NONE)
+            drive(rig, -1.0, 0.5)
         drive(rig, 1.5, 0.35)
         tripped = wait_for(rig, lambda s: s.faults, timeout_s=5.0)
         assert tripped.faults == Fault.TRAVEL_LIMIT and tripped.cart_position_m >= 0.4 - 1e-6
@@ -273,9 +277,8 @@ def test_watchdog_trip_stops_the_cart_and_latches(rig):
     rig.set_velocity(0.1)
     wait_for(rig, lambda s: rig.counters().nacks == nacks + 1)
     assert rig.last_nack.reason == NackReason.FAULTED
-    rig.clear_faults()
-    cleared = wait_for(rig, lambda s: s.faults == Fault.NONE)
-    assert cleared.commanded_velocity_m_s == 0.0  # ClearFaults does not restart motion
+    clear_until(rig, Fault.NONE)  # again if a stall trips it anew meanwhile
+    assert rig.latest()[0].commanded_velocity_m_s == 0.0  # ClearFaults does not restart motion
     drive(rig, -0.3, 0.3)
     rig.set_velocity(0.0)
 
