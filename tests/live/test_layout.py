@@ -101,5 +101,4 @@ def test_it_plots_what_the_operator_watches():
     assert one_panel_with("/telemetry.commanded_velocity_m_s", "/telemetry.cart_velocity_m_s")  # commanded vs measured
     assert {"/balance/tick.est_x_m", "/balance/tick.est_x_dot_m_s", "/balance/tick.est_alpha_dot_rad_s"} <= every
     assert "/events.name" in every and any(c.get("topicPath") == "/events" for c in layout["configById"].values())
-    if "phase" in TICK_FIELDS:  # the swing-up's phase, once the tick has it
-        assert "/balance/tick.phase" in every
+    assert {"/balance/tick.phase", "/balance/tick.energy_rad2_s2"} <= every  # the swing-up's phase and energy
