@@ -294,3 +294,15 @@ def test_a_log_tap_serves_the_files_channels_and_bytes(server, tmp_path):
     live = read_metadata(path)["live"]
     assert (live["published"], live["dropped"]) == ("301", "0")
     client.stop()
+
+
+@pytest.mark.parametrize("host", ["::1", "localhost"])
+def test_other_loopback_hosts_need_no_permission(host):
+    live = LiveServer(LiveAddress(host, 0, explicit_host=True))
+    try:
+        channel, (client,) = watched(live)
+        live.put(channel, 5, LAYOUT.pack((5, 0.0)))
+        wait_until(lambda: values(client) == [5], what="a message over " + host)
+        client.stop()
+    finally:
+        live.close()
