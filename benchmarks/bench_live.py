@@ -12,7 +12,17 @@ balance tick's layout (152-byte messages), and puts ``--messages`` ticks at ``--
   and the SDK's threads encoding and sending), less the same pacing without a server;
 - what the client received of what was sent.
 
+``--loop S`` measures instead what the live path costs a 1 kHz loop paced as the balance
+loop is (RealClock sleep-then-spin, `RealtimeSession`: SCHED_FIFO, mlockall, gc frozen),
+without the pty simulator, whose kernel path a loaded machine stalls: each tick hands a
+telemetry sample to a stand-in driver (collected, as `rig balance --live` has the real
+one do) and a tick to a `McapTickLog`. Rounds alternate: without the live view, with it
+and a client, and (``--stall T``) with a client that stops reading for T s, 2 s in.
+Reported: deadline misses, period jitter p99/max, ticks and telemetry received, and the
+process's resident memory as the client sampled it.
+
     python benchmarks/bench_live.py [--messages 20000] [--rate 2000] [--rounds 3]
+    python benchmarks/bench_live.py --loop 10 --rounds 3 --stall 5
 
 Failure modes: exits with a message when the client does not subscribe.
 """
@@ -88,12 +98,162 @@ def one_round(n: int, rate_hz: float) -> dict:
     }
 
 
+class StandInRig:
+    """What `RigTelemetryFeed` needs of a rig: collect, drain, clock; the loop pushes samples."""
+
+    def __init__(self, clock):
+        import collections
+        import threading
+
+        self.clock = clock
+        self._samples = collections.deque()
+        self._lock = threading.Lock()
+        self.collecting = False
+
+    def collect(self, enabled):
+        self.collecting = enabled
+
+    def push(self, sample):
+        if self.collecting:
+            with self._lock:
+                self._samples.append(sample)
+
+    def drain(self):
+        with self._lock:
+            out = list(self._samples)
+            self._samples.clear()
+        return out
+
+
+def loop_round(duration_s: float, mode: str, stall_s: float) -> dict:
+    """One paced 1 kHz run; ``mode``: "off", "client" or "stall"."""
+    import tempfile
+
+    import numpy as np
+
+    from firmware_protocol.messages import Fault, Status
+    from rig.control.config import load_balance_config
+    from rig.control.loop import DurationHistogram
+    from rig.control.realtime import RealtimeSession
+    from rig.control.ticklog import McapTickLog
+    from rig.interface import RealClock, Sample
+    from rig.live.feeds import RigTelemetryFeed
+    from rig.logio import TELEMETRY_TOPIC, read_channel
+
+    config = load_balance_config(None)
+    clock = RealClock(spin_s=config.realtime.spin_s)
+    rig = StandInRig(clock)
+    period = 1e-3
+    ticks = int(duration_s / period)
+    server = feed = client = None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "loop.mcap"
+        if mode != "off":
+            server = LiveServer(LiveAddress("127.0.0.1", 0), name="bench_live")
+            feed = RigTelemetryFeed(server, rig)
+        log = McapTickLog(path, tap=server.tap() if server is not None else None)
+        if server is not None:
+            client = subprocess.Popen(
+                [sys.executable, str(ROOT / "benchmarks" / "live_client.py"), server.url, "--topics", TICK_TOPIC, TELEMETRY_TOPIC,
+                 "--pid", str(os.getpid()), "--stall", str(stall_s if mode == "stall" else 0.0), "--stall-at", "2"],
+                stdout=subprocess.PIPE, text=True,
+            )
+            if client.stdout.readline().strip() != "ready":
+                client.kill()
+                raise SystemExit("bench_live: the client did not subscribe")
+            deadline = time.monotonic() + 10
+            while not all(c.subscribers for c in server.channels.values()) and time.monotonic() < deadline:
+                time.sleep(0.01)
+        jitter = DurationHistogram()
+        misses = 0
+        values = [0.0] * len(TICK_FIELDS)
+        epoch_ns = time.time_ns()
+        try:
+            with RealtimeSession(config.realtime) as session:
+                t0 = clock.now()
+                next_t = t0 + period
+                last = None
+                for i in range(ticks):
+                    clock.sleep_until(next_t)
+                    wake = clock.now()
+                    rig.push(Sample(i * 1000, 3.1, 0.0, 0.0, 0.0, Status.DRIVE_ENABLED, Fault.NONE, wake, i & 0xFFFF))
+                    values[0], values[2], values[17] = float(i), wake - t0, float(misses)
+                    log.tick(epoch_ns + int((wake - t0) * 1e9), tuple(values))
+                    if last is not None:
+                        jitter.add(abs(wake - last - period))
+                    last = wake
+                    next_t += period
+                    after = clock.now()
+                    if after > next_t:
+                        missed = int((after - next_t) / period) + 1
+                        next_t += missed * period
+                        misses += missed
+                notes = session.notes
+        finally:
+            if feed is not None:
+                feed.stop()
+            log.close()
+            if server is not None:
+                server.close()
+        logged = read_channel(path, TICK_TOPIC).values
+    received = json.loads(client.communicate(timeout=30)[0].strip().splitlines()[-1]) if client is not None else None
+    window = None
+    if received and received["stall"]["from_s"] is not None:
+        first = (received["first_log_time_ns"][TICK_TOPIC] - epoch_ns) * 1e-9
+        window = (first + received["stall"]["from_s"], first + received["stall"]["to_s"])
+    else:
+        window = (2.0, 2.0 + (stall_s or 5.0))
+    inside = (logged["actual_wake_s"] >= window[0]) & (logged["actual_wake_s"] <= window[1])
+    in_window = int(np.ptp(logged["deadline_misses"][inside])) if inside.sum() > 1 else 0
+    return {
+        "mode": mode, "misses": misses, "window_misses": in_window, "jitter_us": jitter.summary_us(), "ticks": ticks,
+        "logged": len(logged), "dropped": server.dropped if server is not None else 0,
+        "received": received["counts"] if received else None, "rss_kib": received["rss_kib"] if received else None,
+        "telemetry_sent": server.stats()["channels"][TELEMETRY_TOPIC]["published"] if server is not None else 0,
+        "notes": notes,
+    }
+
+
+def loop_main(args) -> int:
+    from rig.logio import TELEMETRY_TOPIC
+
+    load = os.getloadavg()[0]
+    modes = ["off", "client"] + (["stall"] if args.stall > 0 else [])
+    print("| round | live view | misses | misses in the stall window | jitter p99/max | ticks received | telemetry received "
+          "| dropped | memory first/max/last | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    notes = set()
+    for k in range(args.rounds):
+        for mode in modes:
+            r = loop_round(args.loop, mode, args.stall)
+            notes |= set(r["notes"])
+            j, got = r["jitter_us"], r["received"]
+            ticks = telemetry = memory = ""
+            if got is not None:
+                ticks = f"{got.get(TICK_TOPIC, 0)} / {r['logged']} ({100 * got.get(TICK_TOPIC, 0) / max(r['logged'], 1):.2f} %)"
+                sent = r["telemetry_sent"]
+                telemetry = f"{got.get(TELEMETRY_TOPIC, 0)} / {sent} sent ({100 * got.get(TELEMETRY_TOPIC, 0) / max(sent, 1):.2f} %)"
+                m = r["rss_kib"]
+                memory = f"{m['first'] / 1024:.1f} / {m['max'] / 1024:.1f} / {m['last'] / 1024:.1f} MiB" if m else ""
+            label = {"off": "off", "client": "one client", "stall": f"client stalls {args.stall:g} s"}[mode]
+            print(f"| {k + 1} | {label} | {r['misses']} | {r['window_misses']} | {j['p99']:.0f} / {j['max']:.0f} us | {ticks} | {telemetry} "
+                  f"| {r['dropped'] if got is not None else ''} | {memory} | {os.getloadavg()[0]:.1f} |")
+    print(f"{args.loop:g} s at 1 kHz a run; load average (1 min) before: {load:.2f} on {os.cpu_count()} CPUs")
+    for note in sorted(notes):
+        print(f"note: {note}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--messages", type=int, default=20_000)
     parser.add_argument("--rate", type=float, default=2000.0, help="messages per second (1 kHz ticks + 1 kHz telemetry: 2000)")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--loop", type=float, default=0.0, metavar="S", help="measure a paced 1 kHz loop for S s a run instead")
+    parser.add_argument("--stall", type=float, default=0.0, metavar="T", help="with --loop: add a run whose client stops reading for T s")
     args = parser.parse_args()
+    if args.loop > 0:
+        return loop_main(args)
     load = os.getloadavg()[0]
     print("| round | put, producer thread | whole process | at the rate, of one core | sent | dropped | received |")
     print("|---|---|---|---|---|---|---|")
