@@ -52,14 +52,15 @@ def watched(server, topic="/test", clients=1, layout=LAYOUT, **client_options):
     viewers = [SpecClient(server.url, **client_options) for _ in range(clients)]
     for viewer in viewers:
         viewer.wait_subscribed([topic])
-    probe = layout.pack((PROBE,) + tuple("" if f.type == "string" else 0 for f in layout.fields[1:]))
+    rest = tuple("" if f.type == "string" else 0 for f in layout.fields[1:])
+    probe, marker = layout.pack((PROBE,) + rest), layout.pack((PROBE - 1,) + rest)
     deadline = time.monotonic() + 10
     while not all(v.messages.get(topic) for v in viewers if v.read):
         assert time.monotonic() < deadline, "the server did not start sending"
         server.put(channel, 0, probe)
         time.sleep(0.01)
-    server.flush()
-    time.sleep(0.05)
+    server.put(channel, 0, marker)  # a client gets its messages in order: after the marker, no probe
+    wait_until(lambda: all(v.messages.get(topic, [])[-1][1] == marker for v in viewers if v.read), what="the marker")
     for viewer in viewers:
         viewer.messages.pop(topic, None)
     channel.published = 0
