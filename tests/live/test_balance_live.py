@@ -106,8 +106,10 @@ def test_sim_is_paced_to_real_time_and_simulates_the_same(port, tmp_path, capsys
     assert len(a) == len(b) >= duration * 1000
     for name in a.values.dtype.names:  # pacing changes the wall clock, not the simulation
         assert np.array_equal(a.values[name], b.values[name], equal_nan=True), name
-    assert elapsed >= duration  # the paced run took at least its simulated time
+    assert elapsed >= duration
     assert client.wait_closed(15) and len(client.messages[TICK_TOPIC]) > 0.9 * len(b)
+    arrived = client.arrived_s[TICK_TOPIC]  # paced: the ticks came over the run's simulated time, not in a burst
+    assert arrived[-1] - arrived[0] >= 0.8 * (len(arrived) - 1) / 1000.0
 
 
 def test_a_port_in_use_is_refused_before_the_rig_or_the_log_is_touched(tmp_path, capsys):

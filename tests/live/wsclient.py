@@ -54,6 +54,7 @@ class SpecClient:
         self.channels: dict[int, dict] = {}  # channel id -> the advertised channel
         self.subscribed: dict[int, int] = {}  # subscription id -> channel id
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
+        self.arrived_s: dict[str, list[float]] = {}  # time.monotonic() at each message's arrival
         self.subscribed_at: dict[str, float] = {}
         self.negotiated: str | None = None
         self.resubscribed = 0  # subscriptions sent again after the SDK refused them (see _session)
@@ -164,5 +165,6 @@ class SpecClient:
                     continue
                 topic = self.channels[self.subscribed[subscription]]["topic"]
                 self.messages.setdefault(topic, []).append((log_time_ns, bytes(frame[_HEADER.size :])))
+                self.arrived_s.setdefault(topic, []).append(time.monotonic())
         finally:
             await ws.close()
