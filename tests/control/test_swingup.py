@@ -84,8 +84,11 @@ def test_the_law_pushes_against_theta_dot_cos_theta_below_the_upright_energy_and
         assert law.command(theta, omega, 0.0, 0.0, 0.0) * s > 0.0  # target 0: energy out
     # from rest hanging it starts with a push of its own (s = 0 there)
     assert law.command(0.0, 0.0, 0.0, 0.0, UPRIGHT) != 0.0
-    # every command within the velocity clip
-    assert abs(law.command(1.0, 8.0, 0.0, 0.9, UPRIGHT)) <= 1.0
+    # the command is clipped to the velocity limit (here 0.9 m/s + 4 m/s^2 / a would be 1.1)
+    clipped = SwingUpController(SWING_PLANT, SwingUpConfig(), x_ref_m=0.0, velocity_limit_m_s=1.0)
+    assert clipped.command(1.0, -8.0, -0.3, 0.9, UPRIGHT) == 1.0
+    assert clipped.command(-1.0, 8.0, 0.3, -0.9, UPRIGHT) == -1.0
+    assert clipped.let_down(1.0, 8.0, -0.3, 0.9) == 1.0
 
 
 def test_the_let_down_law_never_adds_energy():
