@@ -40,13 +40,21 @@ COMMANDS = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors, as every other error of rig: ``rig balance: error:
+    argument --rate: 1e+09 is outside its range: 200 to 10000 Hz (rig balance --help)``."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help)\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every command, or of the command ``only`` alone.
 
     Each command's module is imported to add its options, so building one command's parser
     keeps a run's start-up to what that command needs.
     """
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rig",
         description=(
             "Host software for the inverted-pendulum rig: record free vibrations, identify "
@@ -67,6 +75,30 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command ``argv`` (default: this process's arguments) and return its exit code.
+
+    As the program itself (``argv`` None: the ``rig`` script, ``python -m rig.cli``), a run
+    ended by Ctrl-C or SIGTERM leaves at once once every ``finally`` has run (logs finished,
+    drive zeroed, workers ended): Python's own clean-up after SciPy and python-control are
+    loaded takes 0.5-1 s (`rig balance`: 0.7-1.0 s at load 4), which a stop must not wait for.
+    """
+    code = _main(argv)
+    if argv is None and code in (130, 143):
+        _leave_now(code)
+    return code
+
+
+def _leave_now(code: int) -> None:
+    """Flush what was printed and end the process without the interpreter's clean-up."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+def _main(argv: list[str] | None) -> int:
     arguments = sys.argv[1:] if argv is None else list(argv)
     chosen = arguments[0] if arguments and arguments[0] in COMMANDS else None
     signal.signal(signal.SIGTERM, _raise_terminated)

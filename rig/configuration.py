@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Callable, TypeVar
 
 import yaml
 
-from rig.errors import ConfigError
+from rig.errors import ConfigError, OutOfRange
 from rig.parameters import check_fields, with_parameter_fields
 
 T = TypeVar("T")
@@ -56,7 +57,7 @@ def load(path: str | Path | None, cls: type[T], *, default_name: str | None = No
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=NumberLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
@@ -64,6 +65,118 @@ def load(path: str | Path | None, cls: type[T], *, default_name: str | None = No
     if data is None:
         data = {}
     return from_mapping(data, cls, source=str(path))
+
+
+class NumberLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, which also reads ``1e3``, ``2.5E-4`` and ``-1e9`` as numbers
+    (YAML 1.1 wants a dot and a signed exponent, so PyYAML reads them as text; YAML 1.2
+    and every lab user read them as numbers). Integers stay integers, quoted text stays
+    text."""
+
+
+NumberLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+NumberLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """Where a number may lie: ``low``/``high`` (None: no bound), each bound allowed
+    unless ``*_open``; ``unit`` and ``why`` (the reason for the bound) for messages."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    unit: str = ""
+    why: str = ""
+
+    def contains(self, value: float) -> bool:
+        if self.low is not None and not (value > self.low if self.low_open else value >= self.low):
+            return False
+        if self.high is not None and not (value < self.high if self.high_open else value <= self.high):
+            return False
+        return True
+
+    def text(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        if self.low is not None and self.high is not None:
+            if not self.low_open and not self.high_open:
+                text = f"{self.low:g} to {self.high:g}{unit}"
+            else:
+                text = f"{'above' if self.low_open else 'at least'} {self.low:g} and {'below' if self.high_open else 'at most'} {self.high:g}{unit}"
+        elif self.low is not None:
+            text = f"{'above' if self.low_open else 'at least'} {self.low:g}{unit}"
+        elif self.high is not None:
+            text = f"{'below' if self.high_open else 'at most'} {self.high:g}{unit}"
+        else:
+            text = f"any finite number{' of ' + self.unit if self.unit else ''}"
+        return f"{text}: {self.why}" if self.why else text
+
+
+def number(default: Any, low: float | None = None, high: float | None = None, *, low_open: bool = False,
+           high_open: bool = False, unit: str = "", why: str = "") -> Any:
+    """A dataclass field holding a number (or None, or a tuple of numbers) and its `Range`,
+    checked by `check_numbers`."""
+    return dataclasses.field(default=default, metadata={"range": Range(low, high, low_open, high_open, unit, why)})
+
+
+def field_range(cls: type, name: str) -> Range | None:
+    """The `Range` declared for field ``name`` of dataclass ``cls`` (None: none declared)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return f.metadata.get("range")
+    raise KeyError(name)
+
+
+def check_number(name: str, value: Any, where: Range | None) -> None:
+    """`OutOfRange` unless ``value`` (a number, None, or a tuple of them) is finite and in
+    ``where``."""
+    values = value if isinstance(value, (tuple, list)) else (value,)
+    for i, v in enumerate(values):
+        label = f"{name}[{i}]" if isinstance(value, (tuple, list)) else name
+        if v is None or isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        if not math.isfinite(v):
+            allowed = f" (allowed: {where.text()})" if where is not None else ""
+            raise OutOfRange(label, f"{v} is not a finite number{allowed}")
+        if where is not None and not where.contains(v):
+            raise OutOfRange(label, f"{v:g} is outside its range: {where.text()}")
+
+
+def check_numbers(obj: Any) -> None:
+    """`OutOfRange` for the first number field of dataclass ``obj`` that is not finite or
+    outside its declared `Range` (call it from ``__post_init__``)."""
+    for f in dataclasses.fields(obj):
+        check_number(f.name, getattr(obj, f.name), f.metadata.get("range"))
+
+
+def option(where: Range | tuple[type, str] | None = None, *, integer: bool = False) -> Callable[[str], Any]:
+    """An argparse ``type`` for a number option: parsed, finite, and within ``where`` (a
+    `Range`, or (dataclass, field) to use the range that field declares, so that the
+    option and the config key it overrides are held to the same limits). Errors are
+    argparse's one line: ``argument --rate: 1e+09 is outside its range: 200 to 10000 Hz``."""
+    import argparse
+
+    if isinstance(where, tuple):
+        where = field_range(*where)
+
+    def parse(text: str):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if integer else 'a number'}") from None
+        try:
+            check_number("", value, where)
+        except OutOfRange as exc:
+            raise argparse.ArgumentTypeError(exc.detail) from None
+        return value
+
+    parse.__name__ = "int" if integer else "number"
+    return parse
 
 
 def from_mapping(data: Any, cls: type[T], *, source: str = "config", key: str = "") -> T:
@@ -83,11 +196,13 @@ def from_mapping(data: Any, cls: type[T], *, source: str = "config", key: str = 
     for name, f in known.items():
         dotted = f"{key}.{name}" if key else name
         if name in data:
-            values[name] = _convert(data[name], hints[name], source, dotted)
+            values[name] = _convert(data[name], hints[name], source, dotted, _allowed(f))
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{source}: {dotted}: required key is missing")
     try:
         return cls(**values)
+    except OutOfRange as exc:
+        raise ConfigError(f"{source}: {key + '.' if key else ''}{exc.name}: {exc.detail}") from None
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{where}{exc}") from None
 
@@ -108,7 +223,18 @@ def _describe(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
+def _allowed(f: dataclasses.Field) -> str | None:
+    """The allowed values of field ``f`` in words: its declared `Range`, or the physical
+    range of the plant parameter it holds (`rig.parameters`), or None."""
+    if f.metadata.get("range") is not None:
+        return f.metadata["range"].text()
+    from rig.parameters import BY_FIELD
+
+    p = BY_FIELD.get(f.name)
+    return f"{p.allowed()} {p.unit}" if p is not None else None
+
+
+def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None = None) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
@@ -119,7 +245,7 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
             if option is type(None):
                 continue
             try:
-                return _convert(value, option, source, key)
+                return _convert(value, option, source, key, allowed)
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{source}: {key}: unexpected null")
@@ -129,7 +255,7 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{source}: {key}: expected a list, got {_describe(value)}")
         item = args[0] if args else Any
-        items = [_convert(v, item, source, f"{key}[{i}]") for i, v in enumerate(value)]
+        items = [_convert(v, item, source, f"{key}[{i}]", allowed) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
@@ -137,22 +263,26 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
         return {str(k): _convert(v, args[1] if args else Any, source, f"{key}.{k}") for k, v in value.items()}
     if hint is Any:
         return value
+    if hint in (float, int) and isinstance(value, str) and _looks_numeric(value):
+        raise ConfigError(
+            f"{source}: {key}: expected a number, got the text {_describe(value)}: write it without quotes"
+        )
     if hint is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{source}: {key}: expected true or false, got {_describe(value)}")
         return value
     if hint is int:
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer() and abs(value) < 2**53:
+            return int(value)  # 1e3 where a whole number is wanted
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{source}: {key}: expected an integer, got {_describe(value)}")
         return value
     if hint is float:
-        if isinstance(value, str) and _looks_numeric(value):
-            raise ConfigError(
-                f"{source}: {key}: expected a number, got the text {_describe(value)} "
-                f"(YAML reads 1e9 as text: write 1.0e9, and no quotes)"
-            )
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: {key}: expected a number, got {_describe(value)}")
+        if not math.isfinite(value):
+            where = f" (allowed: {allowed})" if allowed is not None else ""
+            raise ConfigError(f"{source}: {key}: {value} is not a finite number{where}")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
@@ -175,9 +305,13 @@ def _looks_numeric(text: str) -> bool:
     return True
 
 
+TWO_TURNS = 4 * math.pi
+"""Two turns, rad: the widest angle a config may give."""
+
+
 def require_positive(name: str, value: float) -> None:
     """`ValueError` naming ``name`` unless ``value`` is positive and finite (for a
-    dataclass's checks; the loader adds the file and the key)."""
+    dataclass's checks that declare no `Range`; the loader adds the file and the key)."""
     if not (value > 0 and math.isfinite(value)):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
@@ -194,26 +328,25 @@ class RigConfig:
 
     port: serial device path or pyserial URL. baud: line rate, bit/s. telemetry_rate_hz:
     the rate asked of the device. max_velocity_m_s: the safe maximum every velocity
-    command is clipped to (also capped by the device's own maximum). travel_margin_m:
-    distance from a travel limit at which the supervisor stops. answer_timeout_s: how long
-    to wait for a reply before calling the rig silent. rig_id: the operator's name for
-    this rig, stored with every recording (metadata ``config.rig``) and every session of
-    its history (`rig check`, `rig history`); give each rig of a lab its own.
+    command is clipped to (it must not exceed the device's own maximum: checked after the
+    handshake). travel_margin_m: distance from a travel limit at which the supervisor
+    stops (below half the device's travel: checked after the handshake).
+    answer_timeout_s: how long to wait for a reply before calling the rig silent. rig_id:
+    the operator's name for this rig, stored with every recording (metadata ``config.rig``)
+    and every session of its history (`rig check`, `rig history`); give each rig of a lab
+    its own.
     """
 
     rig_id: str = "rig-1"
     port: str = "/dev/ttyUSB0"
-    baud: int = 1_000_000
-    telemetry_rate_hz: int = 1000
-    max_velocity_m_s: float = 1.0
-    travel_margin_m: float = 0.05
-    answer_timeout_s: float = 1.0
+    baud: int = number(1_000_000, 0, 100_000_000, low_open=True, unit="bit/s")
+    telemetry_rate_hz: int = number(1000, 0, 100_000, low_open=True, unit="Hz")
+    max_velocity_m_s: float = number(1.0, 0, 10, low_open=True, unit="m/s", why="the safety clip of every command")
+    travel_margin_m: float = number(0.05, 0, 5, unit="m")
+    answer_timeout_s: float = number(1.0, 0, 60, low_open=True, unit="s")
 
     def __post_init__(self) -> None:
-        require_positive("baud", self.baud)
-        require_positive("telemetry_rate_hz", self.telemetry_rate_hz)
-        require_positive("max_velocity_m_s", self.max_velocity_m_s)
-        require_positive("answer_timeout_s", self.answer_timeout_s)
+        check_numbers(self)
         if not self.rig_id.strip():
             raise ValueError("rig_id must name the rig, got an empty name")
 
@@ -229,15 +362,14 @@ class PlantConfig:
     truth; `rig.control.config.NominalPlantConfig`, the balance design's fallback).
     """
 
-    length_m: float | None = 0.5
+    length_m: float | None = number(0.5, 0, 100, low_open=True, unit="m")
     stiffness_per_s2: float | None = None
 
     def __post_init__(self) -> None:
         if (self.length_m is None) == (self.stiffness_per_s2 is None):
             raise ValueError("give exactly one of length_m and stiffness_per_s2")
-        if self.length_m is not None:
-            require_positive("length_m", self.length_m)
-        check_fields(self)
+        check_fields(self)  # the plant parameters, against rig.parameters
+        check_numbers(self)  # length_m
 
     def parameters(self):
         """The plant's `PlantParameters`."""
@@ -274,28 +406,24 @@ class SimConfig:
 
     plant: SimPlantConfig = dataclasses.field(default_factory=SimPlantConfig)
     firmware_id: str = "rig-sim 0.1"
-    counts_per_turn: int = 4096 * 4
-    angle_noise_rad: float = 2e-4
-    cart_position_noise_m: float = 0.0
-    travel_min_m: float = -0.4
-    travel_max_m: float = 0.4
-    max_velocity_m_s: float = 1.5
-    watchdog_s: float = 0.1
-    latency_s: float = 0.0
-    telemetry_rates_hz: tuple[int, ...] = (100, 200, 500, 1000)
-    physics_rate_hz: int = 4000
-    hold_angle_rad: float = 1.0
-    start_angle_rad: float = 0.0
-    push_rad_s: float = 0.5
-    seed: int = 0
+    counts_per_turn: int = number(4096 * 4, 1, 1 << 24, unit="counts")
+    angle_noise_rad: float = number(2e-4, 0, 0.1, unit="rad")
+    cart_position_noise_m: float = number(0.0, 0, 0.1, unit="m")
+    travel_min_m: float = number(-0.4, -10, 10, unit="m")
+    travel_max_m: float = number(0.4, -10, 10, unit="m")
+    max_velocity_m_s: float = number(1.5, 0, 10, low_open=True, unit="m/s")
+    watchdog_s: float = number(0.1, 0, 10, low_open=True, unit="s")
+    latency_s: float = number(0.0, 0, 1, unit="s")
+    telemetry_rates_hz: tuple[int, ...] = number((100, 200, 500, 1000), 1, 100_000, unit="Hz")
+    physics_rate_hz: int = number(4000, 1, 1_000_000, unit="Hz")
+    hold_angle_rad: float = number(1.0, -TWO_TURNS, TWO_TURNS, unit="rad")
+    start_angle_rad: float = number(0.0, -TWO_TURNS, TWO_TURNS, unit="rad")
+    push_rad_s: float = number(0.5, -100, 100, unit="rad/s")
+    seed: int = number(0, 0, None)
 
     def __post_init__(self) -> None:
-        require_positive("counts_per_turn", self.counts_per_turn)
-        require_positive("watchdog_s", self.watchdog_s)
-        require_positive("physics_rate_hz", self.physics_rate_hz)
+        check_numbers(self)
         if not self.travel_min_m < self.travel_max_m:
             raise ValueError("travel_min_m must be below travel_max_m")
-        if self.angle_noise_rad < 0 or self.latency_s < 0:
-            raise ValueError("angle_noise_rad and latency_s must not be negative")
         if not self.telemetry_rates_hz:
             raise ValueError("telemetry_rates_hz must list at least one rate")

@@ -79,3 +79,16 @@ class SafetyStop(RigError):
 class Terminated(KeyboardInterrupt):
     """SIGTERM arrived; raised like Ctrl-C so every ``finally`` (zero the drive, finish
     the log) runs. The CLI installs the handler and exits with 143."""
+
+
+class OutOfRange(ValueError):
+    """A number of a config dataclass that is not finite or outside its physical range:
+    ``name`` is the field, ``detail`` what is wrong and what is allowed. Raised by the
+    dataclasses' own checks (a ValueError, so code that builds one directly sees the
+    usual exception); `rig.config.load` turns it into a `ConfigError` naming the file and
+    the dotted key."""
+
+    def __init__(self, name: str, detail: str):
+        super().__init__(f"{name}: {detail}")
+        self.name = name
+        self.detail = detail

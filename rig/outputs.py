@@ -89,16 +89,15 @@ class OutputPlan:
         """Another file the command reads."""
         self._inputs.append(_identity(path))
 
-    def _check_against_inputs_and_outputs(self, path: Path, option: str, *, is_input_ok: bool = False) -> _Identity:
+    def _check_against_inputs_and_outputs(self, path: Path, option: str) -> _Identity:
         me = _identity(path)
-        if not is_input_ok:
-            for other in self._inputs:
-                if _same(me, other):
-                    how = "" if os.path.normpath(other.shown) == os.path.normpath(me.shown) else f" ({other.shown}, the same file)"
-                    raise OutputRefused(
-                        f"{option} {path}: that is an input of this command{how}; a file read as data is "
-                        "never written, with --force or without: give another name"
-                    )
+        for other in self._inputs:
+            if _same(me, other):
+                how = "" if os.path.normpath(other.shown) == os.path.normpath(me.shown) else f" ({other.shown}, the same file)"
+                raise OutputRefused(
+                    f"{option} {path}: that is an input of this command{how}; a file read as data is "
+                    "never written, with --force or without: give another name"
+                )
         for other_option, other in self._planned:
             if _same(me, other):
                 raise OutputRefused(f"{option} {path}: {other_option} writes that file already: give them different names")

@@ -26,7 +26,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from rig.errors import UsageError
+from rig.errors import OutOfRange, UsageError
 
 
 @dataclass(frozen=True)
@@ -75,10 +75,10 @@ class Parameter:
         """``value`` if it is finite and in range, else `ValueError` naming ``key``."""
         where = key or self.field
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            raise ValueError(f"{where} must be a finite number ({self.unit}), got {value!r}")
+            raise OutOfRange(where, f"{value!r} is not a finite number: it must be a finite number of {self.unit}, {self.allowed()}")
         low_ok = value > 0 if self.positive else value >= self.lower
         if not (low_ok and value <= self.upper):
-            raise ValueError(f"{where} = {value:g} {self.unit} is out of range: {self.meaning} must be {self.allowed()}")
+            raise OutOfRange(where, f"{value:g} {self.unit} is out of range: {self.meaning} must be {self.allowed()}")
         return float(value)
 
 

@@ -33,7 +33,7 @@ from typing import Any
 import yaml
 
 from rig.configuration import PlantConfig, from_mapping, load, to_mapping
-from rig.errors import UsageError
+from rig.errors import ModelError, UsageError
 from rig.plant import PlantParameters
 
 DEFAULT_DRIVE_PER_S = PlantConfig().drive_per_s
@@ -63,11 +63,14 @@ class IdentifiedParameters:
 
 def plant_config(params: PlantParameters, *, length_m: float | None = None) -> PlantConfig:
     """The plant section for ``params``: ``length_m`` if k came from a given length, else k."""
-    values = dataclasses.asdict(params)
-    if length_m is not None:
-        values.pop("stiffness_per_s2")
-        return PlantConfig(length_m=float(length_m), stiffness_per_s2=None, **values)
-    return PlantConfig(length_m=None, **values)
+    values = {k: float(v) for k, v in dataclasses.asdict(params).items()}
+    try:
+        if length_m is not None:
+            values.pop("stiffness_per_s2")
+            return PlantConfig(length_m=float(length_m), stiffness_per_s2=None, **values)
+        return PlantConfig(length_m=None, **values)
+    except ValueError as exc:  # a value outside its physical range (rig.parameters)
+        raise ModelError(f"the identification is not physical ({exc}): not written as a results file") from None
 
 
 def load_results(path: str | Path) -> IdentifiedParameters:

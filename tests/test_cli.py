@@ -74,3 +74,68 @@ def test_openblas_runs_one_thread_unless_the_user_says_otherwise(preset, expecte
     setting, *threads = done.stdout.split()
     assert setting == expected
     assert all(count == expected for count in threads)  # OpenBLAS itself, where threadpoolctl can ask
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["balance", "--sim", "--rate", "1e9"], "argument --rate: 1e+09 is outside its range: 200 to 10000 Hz"),
+        (["balance", "--sim", "--rate", "nan"], "argument --rate: nan is not a finite number (allowed: 200 to 10000 Hz"),
+        (["balance", "--sim", "--rate", "150"], "argument --rate: 150 is outside its range"),
+        (["balance", "--sim", "--start-angle", "nan"], "argument --start-angle: nan is not a finite number"),
+        (["balance", "--sim", "--start-angle", "inf"], "argument --start-angle: inf is not a finite number"),
+        (["balance", "--sim", "--start-angle", "1e9"], "argument --start-angle: 1e+09 is outside its range"),
+        (["balance", "--sim", "--duration", "-1"], "argument --duration: -1 is outside its range: above 0"),
+        (["balance", "--sim", "--duration", "inf"], "argument --duration: inf is not a finite number"),
+        (["lqr", "--rate", "1e9"], "argument --rate: 1e+09 is outside its range: 200 to 10000 Hz"),
+        (["lqr", "--rate=-inf"], "argument --rate: -inf is not a finite number"),
+        (["sim", "--pty", "--start-angle", "nan"], "argument --start-angle: nan is not a finite number"),
+        (["identify", "x.csv", "--length", "nan"], "argument --length: nan is not a finite number"),
+        (["identify", "x.csv", "--length", "-0.5"], "argument --length: -0.5 is outside its range: above 0 and at most 100 m"),
+        (["identify", "x.csv", "--start", "nan"], "argument --start: nan is not a finite number"),
+        (["identify", "x.csv", "--end", "half"], "argument --end: 'half' is not a number"),
+        (["diagnose", "x.csv", "--length", "inf"], "argument --length: inf is not a finite number"),
+        (["record", "--sim", "--duration", "nan"], "argument --duration: nan is not a finite number"),
+        (["record", "--sim", "--duration", "1e9"], "argument --duration: 1e+09 is outside its range"),
+        (["demo", "--balance-seconds", "-1"], "argument --balance-seconds: -1 is outside its range"),
+    ],
+)
+def test_a_number_option_is_checked_where_it_is_read(argv, fragment, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"rig {argv[0]}: error: ") and fragment in err, err
+    assert f"(rig {argv[0]} --help)" in err
+
+
+def test_ctrl_c_during_start_up_is_one_line(tmp_path):
+    """Ctrl-C while the plant model compiles (a fresh cache): one line, exit 130."""
+    import os
+    import signal
+
+    env = {**os.environ, "RIG_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "lqr"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        first = process.stderr.readline().decode()
+        os.killpg(process.pid, signal.SIGINT)
+        _out, rest = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert first.startswith("rig: compiling the plant model ahead of time")
+    assert process.returncode == 130 and rest.decode() == "rig: interrupted\n"
+
+
+def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch, capsys):
+    from rig import cli
+
+    def interrupted(_only=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert main(["identify", "x.csv"]) == 130
+    assert capsys.readouterr().err == "rig: interrupted\n"

@@ -28,7 +28,7 @@ def test_default_sim_is_the_papers_coulomb_rig():
     [
         ("plant:\n  lenght_m: 0.5\n", r"plant.lenght_m: unknown key"),
         ("plant:\n  length_m: '0.5'\n", r"plant.length_m: expected a number, got the text '0.5'"),
-        ("plant:\n  drive_per_s: 2e1\n", r"plant.drive_per_s: expected a number.*write 1.0e9"),
+        ("plant:\n  drive_per_s: '2e1'\n", r"plant.drive_per_s: expected a number, got the text '2e1': write it without quotes"),
         ("counts_per_turn: 4096.5\n", r"counts_per_turn: expected an integer"),
         ("telemetry_rates_hz: 1000\n", r"telemetry_rates_hz: expected a list"),
         ("plant:\n  length_m: 0.5\n  stiffness_per_s2: 30\n", r"plant: give exactly one of length_m"),
@@ -66,3 +66,143 @@ def test_binary_file_is_not_yaml(tmp_path):
     path.write_bytes(b"\x89MCAP0\r\n\xff\xfe")
     with pytest.raises(ConfigError, match="not a YAML text file"):
         config.load(path, RigConfig)
+
+
+# --- numbers: finite and in their physical range, checked where they are read (issue 10) ---
+
+from rig.control.config import BalanceConfig  # noqa: E402
+from rig.record.config import RecordConfig  # noqa: E402
+from rig.results import IdentifiedParameters  # noqa: E402
+
+NOT_FINITE = [".inf", "-.inf", ".nan", ".NaN", "+.inf"]
+
+
+@pytest.mark.parametrize("value", NOT_FINITE)
+@pytest.mark.parametrize(
+    "cls, key",
+    [
+        (SimConfig, "angle_noise_rad"),
+        (SimConfig, "plant.viscous_per_s"),
+        (SimConfig, "plant.length_m"),
+        (SimConfig, "start_angle_rad"),
+        (RigConfig, "max_velocity_m_s"),
+        (RigConfig, "travel_margin_m"),
+        (BalanceConfig, "rate_hz"),
+        (BalanceConfig, "kalman.angle_accel_noise_rad_s2"),
+        (BalanceConfig, "x_ref_m"),
+        (RecordConfig, "flush_interval_s"),
+        (RecordConfig, "drive_step.velocity_m_s"),
+    ],
+)
+def test_a_number_that_is_not_finite_is_refused_naming_file_and_key(tmp_path, cls, key, value):
+    path = tmp_path / "config.yaml"
+    *parents, leaf = key.split(".")
+    path.write_text("".join(f"{'  ' * i}{p}:\n" for i, p in enumerate(parents)) + f"{'  ' * len(parents)}{leaf}: {value}\n")
+    with pytest.raises(ConfigError, match=rf"^{path}: {key}: .*not a finite number") as error:
+        config.load(path, cls)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "cls, text, message",
+    [
+        (SimConfig, "plant:\n  viscous_per_s: -5\n", r"plant.viscous_per_s: -5 1/s is out of range: viscous friction .* must be at least 0"),
+        (SimConfig, "plant:\n  coulomb_rad_s2: -0.01\n", r"plant.coulomb_rad_s2: -0.01 rad/s\^2 is out of range: Coulomb"),
+        (SimConfig, "plant:\n  length_m: 0\n", r"plant.length_m: 0 is outside its range: above 0 and at most 100 m"),
+        (SimConfig, "angle_noise_rad: -1e-4\n", r"angle_noise_rad: -0.0001 is outside its range: 0 to 0.1 rad"),
+        (SimConfig, "telemetry_rates_hz: [100, 0]\n", r"telemetry_rates_hz\[1\]: 0 is outside its range: 1 to 100000 Hz"),
+        (SimConfig, "start_angle_rad: 1e9\n", r"start_angle_rad: 1e\+09 is outside its range"),
+        (RigConfig, "max_velocity_m_s: 0\n", r"max_velocity_m_s: 0 is outside its range: above 0 and at most 10 m/s: the safety clip"),
+        (RigConfig, "max_velocity_m_s: 1e3\n", r"max_velocity_m_s: 1000 is outside its range"),
+        (RigConfig, "travel_margin_m: -0.1\n", r"travel_margin_m: -0.1 is outside its range: 0 to 5 m"),
+        (BalanceConfig, "rate_hz: 1e9\n", r"rate_hz: 1e\+09 is outside its range: 200 to 10000 Hz"),
+        (BalanceConfig, "rate_hz: 100\n", r"rate_hz: 100 is outside its range: 200 to 10000 Hz"),
+        (BalanceConfig, "design:\n  r: 0\n", r"design.r: 0 is outside its range"),
+        (BalanceConfig, "design:\n  q: [1, -1, 1, 1]\n", r"design.q\[1\]: -1 is outside its range"),
+        (BalanceConfig, "nominal_plant:\n  viscous_per_s: -0.2\n", r"nominal_plant.viscous_per_s: -0.2 1/s is out of range"),
+        (BalanceConfig, "realtime:\n  fifo_priority: 100\n", r"realtime.fifo_priority: 100 is outside its range: 0 to 99"),
+        (RecordConfig, "flush_interval_s: 2\n", r"flush_interval_s: 2 is outside its range: .*the crash-loss budget"),
+        (RecordConfig, "drive_step:\n  cycles: 0\n", r"drive_step.cycles: 0 is outside its range"),
+    ],
+)
+def test_a_number_outside_its_physical_range_is_refused_with_the_range(tmp_path, cls, text, message):
+    path = tmp_path / "config.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=rf"^{path}: {message}"):
+        config.load(path, cls)
+
+
+def test_the_results_file_is_checked_like_a_config(tmp_path):
+    from rig.plant import PlantParameters
+    from rig.results import load_results, plant_config, write_results
+
+    good = IdentifiedParameters(plant=plant_config(PlantParameters.for_uniform_bar(0.5), length_m=0.5))
+    path = tmp_path / "results.yaml"
+    write_results(path, good)
+    text = path.read_text()
+    for key, bad, expected in (("viscous_per_s", ".nan", "not a finite number"), ("viscous_per_s", "-5", "is out of range"),
+                               ("drive_per_s", ".inf", "not a finite number"), ("length_m", "-0.5", "is outside its range")):
+        path.write_text(text.replace(f"  {key}: ", f"  {key}: {bad} #", 1))
+        with pytest.raises(ConfigError, match=rf"{path}: plant.{key}: .*{expected}"):
+            load_results(path)
+
+
+@pytest.mark.parametrize(
+    "text, key, expected",
+    [
+        ("rate_hz: 1e3\n", "rate_hz", 1000.0),
+        ("rate_hz: 2.5E3\n", "rate_hz", 2500.0),
+        ("duration_s: 1.0e+1\n", "duration_s", 10.0),
+        ("kalman:\n  position_noise_m: 1e-5\n", "kalman.position_noise_m", 1e-5),
+        ("telemetry_rate_hz: 1e3\n", "telemetry_rate_hz", 1000),
+        ("supervisor:\n  stale_ticks: 2e1\n", "supervisor.stale_ticks", 20),
+    ],
+)
+def test_exponents_without_a_dot_are_numbers(tmp_path, text, key, expected):
+    path = tmp_path / "balance.yaml"
+    path.write_text(text)
+    value = config.load(path, BalanceConfig)
+    for part in key.split("."):
+        value = getattr(value, part)
+    assert value == expected and type(value) is type(expected)
+
+
+@pytest.mark.parametrize("text", ["rate_hz: '1000'\n", 'rate_hz: "1e3"\n', "telemetry_rate_hz: '1000'\n"])
+def test_a_quoted_number_is_refused_with_a_hint_that_fits(tmp_path, text):
+    path = tmp_path / "balance.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"expected a number, got the text '1(000|e3)': write it without quotes$"):
+        config.load(path, BalanceConfig)
+
+
+def test_a_whole_number_is_still_wanted_where_one_is_expected(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text("counts_per_turn: 1.5e0\n")
+    with pytest.raises(ConfigError, match="counts_per_turn: expected an integer, got 1.5"):
+        config.load(path, SimConfig)
+
+
+def test_the_loader_leaves_pyyaml_alone():
+    import yaml
+
+    assert yaml.safe_load("a: 1e3") == {"a": "1e3"}  # other users of PyYAML see YAML 1.1
+    assert yaml.load("a: 1e3\nb: 12\nc: 1_000\nd: '1e3'\ne: 1e3x", Loader=config.NumberLoader) == {
+        "a": 1000.0, "b": 12, "c": 1000, "d": "1e3", "e": "1e3x"}
+
+
+def test_every_shipped_default_is_in_its_range():
+    for cls in (RigConfig, SimConfig, BalanceConfig, RecordConfig):
+        config.check_numbers(cls())  # the dataclasses' own defaults
+        assert config.load(config.find_config(cls.__name__.removesuffix("Config").lower()), cls) == cls()
+
+
+def test_a_dataclass_without_declared_ranges_still_gets_only_finite_numbers():
+    @dataclasses.dataclass(frozen=True)
+    class Plain:  # e.g. a later stage's config that declares no ranges yet
+        gain: float = 1.0
+        limits: tuple[float, ...] = (0.0, 1.0)
+
+    assert config.from_mapping({"gain": 2.5e3}, Plain).gain == 2500.0
+    for data, key in (({"gain": float("inf")}, "gain"), ({"limits": [0.0, float("nan")]}, r"limits\[1\]")):
+        with pytest.raises(ConfigError, match=rf"^plain.yaml: {key}: (inf|nan) is not a finite number$"):
+            config.from_mapping(data, Plain, source="plain.yaml")

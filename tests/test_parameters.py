@@ -53,10 +53,10 @@ def test_lookup_by_either_spelling():
         ("drive_per_s", 0.0, "must be positive"),
         ("stiffness_per_s2", -3.0, "must be positive"),
         ("stribeck_velocity_rad_s", 0.0, "must be positive"),
-        ("viscous_per_s", math.nan, "must be a finite number"),
-        ("cubic_s_rad2", math.inf, "must be a finite number"),
-        ("torque_bias_rad_s2", -math.inf, "must be a finite number"),
-        ("angle_offset_rad", math.nan, "must be a finite number"),
+        ("viscous_per_s", math.nan, "is not a finite number: it must be a finite number"),
+        ("cubic_s_rad2", math.inf, "is not a finite number: it must be a finite number"),
+        ("torque_bias_rad_s2", -math.inf, "is not a finite number: it must be a finite number"),
+        ("angle_offset_rad", math.nan, "is not a finite number: it must be a finite number"),
     ],
 )
 def test_each_parameter_refuses_values_outside_its_physical_range(field, value, words):
@@ -78,18 +78,18 @@ def test_values_in_range_pass_unchanged():
 def test_a_config_file_with_an_unphysical_plant_names_the_file_and_the_key(tmp_path):
     path = tmp_path / "sim.yaml"
     path.write_text("plant:\n  viscous_per_s: -5\n")
-    with pytest.raises(ConfigError, match=r"sim\.yaml: plant: viscous_per_s = -5 1/s is out of range"):
+    with pytest.raises(ConfigError, match=r"sim\.yaml: plant.viscous_per_s: -5 1/s is out of range: viscous friction .* must be at least 0$"):
         load(path, SimConfig)
     path.write_text("plant:\n  coulomb_rad_s2: .nan\n")
-    with pytest.raises(ConfigError, match=r"sim\.yaml: plant: coulomb_rad_s2 must be a finite number"):
+    with pytest.raises(ConfigError, match=r"sim\.yaml: plant.coulomb_rad_s2: nan is not a finite number \(allowed: at least 0 rad/s\^2\)$"):
         load(path, SimConfig)
 
 
 def test_a_results_file_with_a_nan_or_negative_friction_is_refused(tmp_path):
-    for value, words in ((".nan", "must be a finite number"), ("-5", "out of range")):
+    for value, words in ((".nan", "is not a finite number"), ("-5", "is out of range")):
         path = tmp_path / "results.yaml"
         path.write_text(f"plant:\n  length_m: null\n  stiffness_per_s2: 29.4\n  viscous_per_s: {value}\nmodel: cubic\n")
-        with pytest.raises(ConfigError, match=rf"results\.yaml: plant: viscous_per_s .*{words}"):
+        with pytest.raises(ConfigError, match=rf"results\.yaml: plant.viscous_per_s: .*{words}"):
             load_results(path)
 
 

@@ -55,9 +55,10 @@ import time
 from pathlib import Path
 
 from rig import configuration
-from rig.configuration import RigConfig, SimConfig
+from rig.configuration import RigConfig, SimConfig, option
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
+from rig.control.config import BalanceConfig
 from rig.control.supervisor import Outcome, StopReason
 from rig.errors import UsageError
 from rig.live.options import open_live
@@ -85,8 +86,15 @@ def add_parser(subparsers):
     )
     add_connection_arguments(parser)
     parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
-    parser.add_argument("--duration", type=float, metavar="S", help="seconds to hold after the catch (default: duration_s of the config)")
-    parser.add_argument("--rate", type=float, metavar="HZ", help="loop rate (default: rate_hz of the config; at least 200)")
+    parser.add_argument(
+        "--duration", type=option((BalanceConfig, "duration_s")), metavar="S", help="seconds to hold after the catch (default: duration_s of the config)"
+    )
+    parser.add_argument(
+        "--rate",
+        type=option((BalanceConfig, "rate_hz")),
+        metavar="HZ",
+        help="loop rate, 200 to 10000 (default: rate_hz of the config; at most the device's fastest telemetry)",
+    )
     parser.add_argument(
         "--fault",
         action="append",
@@ -104,7 +112,7 @@ def add_parser(subparsers):
     add_estimator_argument(parser)
     parser.add_argument(
         "--start-angle",
-        type=float,
+        type=option((SimConfig, "start_angle_rad")),
         metavar="RAD",
         help=f"with --sim: initial encoder angle (default pi - {SIM_START_OFFSET_RAD}; 0, hanging, with --swing-up)",
     )
@@ -279,14 +287,16 @@ def run(args) -> int:
     check_within(faults, duration, run_limit_s(config, duration, args.swing_up))
     log_path, log_stem = _log_path(args, config)
     console = Console() if sys.stderr.isatty() else None
+    source = str(args.config or configuration.find_config("rig") or "the rig config (defaults)")
     live = open_live(args.live, command="balance")
     try:
-        with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config) as rig:
+        with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config, rig_config_source=source) as rig:
             if args.lift and rig.simulator is None:
                 raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
             check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
             if swing_plant is not None:
                 _check_swing_up(rig, design, config, swing_plant)
+            simulated = rig.simulator is not None
             feed = None
             if live is not None:
                 from rig.live.feeds import RigTelemetryFeed
@@ -300,6 +310,13 @@ def run(args) -> int:
             try:
                 if args.lift:
                     rig.simulator.hold(math.pi - SIM_START_OFFSET_RAD)
+                elif not args.sim and not args.swing_up and simulated:
+                    print(
+                        f"rig balance: {port} is the simulated rig, whose pendulum nobody can lift by hand: give --lift to "
+                        f"have its operator hold it upright; waiting for a catch as it stands",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 elif not args.sim and not args.swing_up:
                     print(
                         f"rig balance: lift the pendulum upright by hand; the controller engages within {config.catch_angle_rad:g} rad",
@@ -340,7 +357,8 @@ def run(args) -> int:
                 f"max |x| {result.max_abs_x:.3f} m"
             )
         elif result.reason == "not_caught":
-            print(f"  never caught within {config.catch_timeout_s:g} s (|alpha| never within {config.catch_angle_rad:g} rad of upright)")
+            hint = "; on the simulated rig --lift lifts it" if not args.sim and not args.lift and simulated else ""
+            print(f"  never caught within {config.catch_timeout_s:g} s (|alpha| never within {config.catch_angle_rad:g} rad of upright{hint})")
         else:
             print("  never caught: the run stopped before the pendulum came upright")
         if result.swing_up is not None:

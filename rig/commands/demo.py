@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rig.configuration import Range, option
 from rig.console import Console
 from rig.errors import Terminated, UsageError
 from rig.live.options import shared as shared_live
@@ -37,6 +38,13 @@ class Step:
     summary: str = ""
     data: dict | list | None = None
     seconds: float = 0.0
+
+
+DEMO_FILES = ("free_vibration.mcap", "drive_steps.mcap", "results.yaml", "plots", "balance.mcap", "diagnosis")
+"""What the demo writes into its folder."""
+
+MAX_BALANCE_S = 600.0
+"""The longest balance run the demo does (`rig balance` runs any length)."""
 
 
 def add_parser(subparsers):
@@ -54,7 +62,13 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("--out-dir", metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
-    parser.add_argument("--balance-seconds", type=float, default=10.0, metavar="S", help="length of the balance run (default 10)")
+    parser.add_argument(
+        "--balance-seconds",
+        type=option(Range(0, MAX_BALANCE_S, low_open=True, unit="s", why="longer runs: rig balance --sim --duration S")),
+        default=10.0,
+        metavar="S",
+        help=f"length of the balance run, at most {MAX_BALANCE_S:g} s (default 10)",
+    )
     parser.add_argument(
         "--force", action="store_true", help="replace the files of an earlier demo in --out-dir (the demo's own names only)"
     )
@@ -63,23 +77,9 @@ def add_parser(subparsers):
     return parser
 
 
-DEMO_FILES = ("free_vibration.mcap", "drive_steps.mcap", "results.yaml", "plots", "balance.mcap", "diagnosis")
-"""What the demo writes into its folder."""
-
-MAX_BALANCE_S = 600.0
-"""The longest balance run the demo does (`rig balance` runs any length)."""
-
-
 def _check_options(args, out: Path) -> None:
-    """Every option checked before the first step starts (UsageError naming it)."""
-    import math
-
-    seconds = args.balance_seconds
-    if not (math.isfinite(seconds) and 0 < seconds <= MAX_BALANCE_S):
-        raise UsageError(
-            f"--balance-seconds {seconds:g}: must be a number of seconds above 0 and at most {MAX_BALANCE_S:g} "
-            "(longer runs: rig balance --sim --duration S)"
-        )
+    """The folder checked before the first step starts (the options are checked as they
+    are read, by argparse: `rig.configuration.option`)."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out-dir {out}: is a file, not a folder")
     taken = [name for name in DEMO_FILES if (out / name).exists()]

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import json
 
+from rig.configuration import SimPlantConfig
+from rig.configuration import option as number_option
 from rig.jsonable import json_safe
 
 
@@ -53,7 +55,7 @@ def add_parser(subparsers):
     )
     parser.add_argument(
         "--length",
-        type=float,
+        type=number_option((SimPlantConfig, "length_m")),
         metavar="L",
         help="pendulum length in m: fixes the stiffness 3g/(2L) (default: stiffness fitted)",
     )
@@ -210,7 +212,7 @@ def _summary(diagnosis, report, out_path) -> str:
             f"  step {i}: {step.effect}{ambiguous}: sigma {step.fit_before.sigma:.4g} -> "
             f"{step.fit_after.sigma:.4g} rad, dBIC {step.chosen.delta_bic:.4g}"
         )
-        lines.append(f"    where: {step.where.text()}")
+        lines.append(f"    where: {step.to_json()['where']}")
     if not diagnosis.steps:
         lines.append("  nothing is missing: no candidate effect earns its place")
     lines.append(f"  final terms: {', '.join(diagnosis.final_terms)}; sigma {diagnosis.final_fit.sigma:.4g} rad")

@@ -26,6 +26,7 @@ import math
 import sys
 from pathlib import Path
 
+from rig.configuration import SimPlantConfig, option
 from rig.console import Console
 from rig.errors import UsageError
 from rig.jsonable import json_safe
@@ -58,9 +59,9 @@ def add_parser(subparsers):
         default="linear,coulomb,cubic",
         help="comma-separated, any of linear, coulomb, cubic (default: %(default)s)",
     )
-    parser.add_argument("--length", type=float, metavar="L", help="bar length in m: fixes k = 3g/(2L)")
-    parser.add_argument("--start", type=float, metavar="S", help="window start, s (default: found)")
-    parser.add_argument("--end", type=float, metavar="E", help="window end, s (default: found)")
+    parser.add_argument("--length", type=option((SimPlantConfig, "length_m")), metavar="L", help="bar length in m: fixes k = 3g/(2L)")
+    parser.add_argument("--start", type=option(), metavar="S", help="window start, s (default: found)")
+    parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
     parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
     parser.add_argument(
         "--out", metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE

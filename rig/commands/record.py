@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 from rig import configuration
-from rig.configuration import RigConfig, SimConfig
+from rig.configuration import RigConfig, SimConfig, option
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
 from rig.errors import UsageError
@@ -53,7 +53,9 @@ def add_parser(subparsers):
     )
     add_connection_arguments(parser)
     parser.add_argument("--record-config", metavar="FILE", help="recorder config YAML (default configs/record.yaml)")
-    parser.add_argument("--duration", type=float, metavar="S", help="seconds to record after the release (drive steps: in total)")
+    parser.add_argument(
+        "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S", help="seconds to record after the release (drive steps: in total)"
+    )
     parser.add_argument("--out", metavar="FILE", help="output .mcap (default logs/free-vibration-UTCTIME.mcap)")
     parser.add_argument("--note", default="", metavar="TEXT", help="operator's note, stored in the log's metadata")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")

@@ -10,10 +10,11 @@ dataclasses' checks. All quantities in SI units: s, Hz, m, m/s, rad, rad/s.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 from rig import configuration
-from rig.configuration import PlantConfig, require_not_negative, require_positive
+from rig.configuration import PlantConfig, check_numbers, number, require_not_negative, require_positive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +29,6 @@ class NominalPlantConfig(PlantConfig):
     viscous_per_s: float = 0.2107
     cubic_s_rad2: float = -0.1116
 
-
 @dataclasses.dataclass(frozen=True)
 class DesignConfig:
     """LQR weights: cost sum of z' Q z + R u^2, z = [x - x_ref, x', alpha, alpha'].
@@ -38,16 +38,13 @@ class DesignConfig:
     sample (the scaling by the period cancels in the gain).
     """
 
-    q: tuple[float, ...] = (100.0, 0.0, 10.0, 0.0)
-    r: float = 1.0
+    q: tuple[float, ...] = number((100.0, 0.0, 10.0, 0.0), 0, 1e12)
+    r: float = number(1.0, 0, 1e12, low_open=True, unit="s^2/m^2")
 
     def __post_init__(self) -> None:
         if len(self.q) != 4:
             raise ValueError(f"design.q must list 4 weights (x, x', alpha, alpha'), got {len(self.q)}")
-        for i, value in enumerate(self.q):
-            require_not_negative(f"design.q[{i}]", value)
-        require_positive("design.r", self.r)
-
+        check_numbers(self)
 
 @dataclasses.dataclass(frozen=True)
 class KalmanConfig:
@@ -61,21 +58,16 @@ class KalmanConfig:
     (a faster, noisier observer).
     """
 
-    angle_noise_rad: float = 2e-4
-    position_noise_m: float = 1e-5
-    angle_accel_noise_rad_s2: float = 20.0
-    cart_accel_noise_m_s2: float = 3.0
+    angle_noise_rad: float = number(2e-4, 0, 1, unit="rad")
+    position_noise_m: float = number(1e-5, 0, 1, low_open=True, unit="m")
+    angle_accel_noise_rad_s2: float = number(20.0, 0, 1e6, low_open=True, unit="rad/s^2")
+    cart_accel_noise_m_s2: float = number(3.0, 0, 1e6, low_open=True, unit="m/s^2")
 
     def __post_init__(self) -> None:
-        require_not_negative("kalman.angle_noise_rad", self.angle_noise_rad)
-        require_positive("kalman.position_noise_m", self.position_noise_m)
-        require_positive("kalman.angle_accel_noise_rad_s2", self.angle_accel_noise_rad_s2)
-        require_positive("kalman.cart_accel_noise_m_s2", self.cart_accel_noise_m_s2)
-
+        check_numbers(self)
 
 ESTIMATORS = ("filtered", "kalman")
 """The balance loop's state estimates: the filtered difference, or the Kalman observer."""
-
 
 @dataclasses.dataclass(frozen=True)
 class SupervisorConfig:
@@ -90,23 +82,16 @@ class SupervisorConfig:
     cart after zeroing the velocity.
     """
 
-    angle_limit_rad: float = 0.5
-    travel_margin_m: float | None = None
-    stale_ticks: int = 20
-    link_timeout_s: float = 0.1
-    frozen_encoder_s: float = 0.08
-    frozen_encoder_travel_m: float = 0.003
+    angle_limit_rad: float = number(0.5, 0, math.pi, low_open=True, unit="rad")
+    travel_margin_m: float | None = number(None, 0, 5, unit="m")
+    stale_ticks: int = number(20, 1, 1_000_000, unit="ticks")
+    link_timeout_s: float = number(0.1, 0, 60, low_open=True, unit="s")
+    frozen_encoder_s: float = number(0.08, 0, 60, low_open=True, unit="s")
+    frozen_encoder_travel_m: float = number(0.003, 0, 1, low_open=True, unit="m")
     clamp_on_stop: bool = True
 
     def __post_init__(self) -> None:
-        require_positive("supervisor.angle_limit_rad", self.angle_limit_rad)
-        if self.travel_margin_m is not None:
-            require_not_negative("supervisor.travel_margin_m", self.travel_margin_m)
-        require_positive("supervisor.stale_ticks", self.stale_ticks)
-        require_positive("supervisor.link_timeout_s", self.link_timeout_s)
-        require_positive("supervisor.frozen_encoder_s", self.frozen_encoder_s)
-        require_positive("supervisor.frozen_encoder_travel_m", self.frozen_encoder_travel_m)
-
+        check_numbers(self)
 
 @dataclasses.dataclass(frozen=True)
 class RealtimeConfig:
@@ -118,19 +103,18 @@ class RealtimeConfig:
     during the run, so the driver's reader thread gets the GIL promptly.
     """
 
-    spin_s: float = 3e-4
-    fifo_priority: int = 50
+    spin_s: float = number(3e-4, 0, 0.01, unit="s")
+    fifo_priority: int = number(50, 0, 99)
     lock_memory: bool = True
-    timer_slack_ns: int = 1
-    switch_interval_s: float = 5e-5
+    timer_slack_ns: int = number(1, 1, 1_000_000_000, unit="ns")
+    switch_interval_s: float = number(5e-5, 0, 1, low_open=True, unit="s")
 
     def __post_init__(self) -> None:
-        require_not_negative("realtime.spin_s", self.spin_s)
-        if not 0 <= self.fifo_priority <= 99:
-            raise ValueError(f"realtime.fifo_priority must be 0..99, got {self.fifo_priority!r}")
-        require_positive("realtime.timer_slack_ns", self.timer_slack_ns)
-        require_positive("realtime.switch_interval_s", self.switch_interval_s)
+        check_numbers(self)
 
+MAX_RATE_HZ = 10_000.0
+"""The fastest loop asked for: the loop runs in Python, and 1 kHz already takes most of a
+core (README); the device's fastest telemetry rate is checked after the handshake."""
 
 @dataclasses.dataclass(frozen=True)
 class SwingUpConfig:
@@ -200,7 +184,7 @@ instead of creeping towards it), position_gain_per_s2
 class BalanceConfig:
     """The balance loop (configs/balance.yaml).
 
-    rate_hz: loop rate (at least 200). telemetry_rate_hz: asked of the device (None: the
+    rate_hz: loop rate (200 to 10,000). telemetry_rate_hz: asked of the device (None: the
     smallest offered rate at or above rate_hz). duration_s: how long to hold once caught.
     catch_angle_rad: the controller engages when |alpha| is within this of upright.
     catch_timeout_s: give up when nothing was caught within this. x_ref_m: cart set point
@@ -213,20 +197,20 @@ class BalanceConfig:
     swing_up: `rig balance --swing-up` (`SwingUpConfig`).
     """
 
-    rate_hz: float = 1000.0
-    telemetry_rate_hz: int | None = None
-    duration_s: float = 10.0
-    catch_angle_rad: float = 0.15
-    catch_timeout_s: float = 30.0
-    x_ref_m: float | None = None
-    velocity_filter_hz: float = 40.0
+    rate_hz: float = number(1000.0, 200, MAX_RATE_HZ, unit="Hz", why="at least 200 to hold the bar; the loop runs in Python")
+    telemetry_rate_hz: int | None = number(None, 1, 100_000, unit="Hz")
+    duration_s: float = number(10.0, 0, None, low_open=True, unit="s")  # any length: the loop runs in constant memory
+    catch_angle_rad: float = number(0.15, 0, 1, low_open=True, unit="rad")
+    catch_timeout_s: float = number(30.0, 0, 3600, low_open=True, unit="s")
+    x_ref_m: float | None = number(None, -10, 10, unit="m")
+    velocity_filter_hz: float = number(40.0, 0, 1e5, low_open=True, unit="Hz")
     estimator: str = "filtered"
     kalman: KalmanConfig = dataclasses.field(default_factory=KalmanConfig)
     encoder_sign: float = 1.0
-    push_rad_s: float = 0.5
-    link_down_s: float = 0.0
-    encoder_stuck_s: float = 0.0
-    status_interval_s: float = 0.2
+    push_rad_s: float = number(0.5, 0, 100, unit="rad/s")
+    link_down_s: float = number(0.0, 0, 3600, unit="s")
+    encoder_stuck_s: float = number(0.0, 0, 3600, unit="s")
+    status_interval_s: float = number(0.2, 0, 60, low_open=True, unit="s")
     log_dir: str = "logs"
     nominal_plant: NominalPlantConfig = dataclasses.field(default_factory=NominalPlantConfig)
     design: DesignConfig = dataclasses.field(default_factory=DesignConfig)
@@ -235,22 +219,11 @@ class BalanceConfig:
     swing_up: SwingUpConfig = dataclasses.field(default_factory=SwingUpConfig)
 
     def __post_init__(self) -> None:
-        if not self.rate_hz >= 200:
-            raise ValueError(f"rate_hz must be at least 200, got {self.rate_hz!r}")
-        if self.telemetry_rate_hz is not None:
-            require_positive("telemetry_rate_hz", self.telemetry_rate_hz)
-        require_positive("duration_s", self.duration_s)
-        require_positive("catch_angle_rad", self.catch_angle_rad)
-        require_positive("catch_timeout_s", self.catch_timeout_s)
-        require_positive("velocity_filter_hz", self.velocity_filter_hz)
+        check_numbers(self)
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         if self.encoder_sign not in (1.0, -1.0):
             raise ValueError(f"encoder_sign must be 1 or -1, got {self.encoder_sign!r}")
-        require_not_negative("push_rad_s", self.push_rad_s)
-        require_not_negative("link_down_s", self.link_down_s)
-        require_not_negative("encoder_stuck_s", self.encoder_stuck_s)
-        require_positive("status_interval_s", self.status_interval_s)
         if not self.catch_angle_rad < self.supervisor.angle_limit_rad:
             raise ValueError(
                 f"catch_angle_rad ({self.catch_angle_rad}) must be below supervisor.angle_limit_rad "
@@ -261,7 +234,6 @@ class BalanceConfig:
                 f"swing_up.catch_angle_rad ({self.swing_up.catch_angle_rad}) must be below supervisor.angle_limit_rad "
                 f"({self.supervisor.angle_limit_rad})"
             )
-
 
 def load_balance_config(path: str | Path | None) -> BalanceConfig:
     """configs/balance.yaml (or ``path``), validated; ConfigError naming the file otherwise."""

@@ -137,8 +137,11 @@ def continuous_lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -
 
     try:
         K, _S, E = control.lqr(A, B, Q, R)
-    except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:
-        raise ModelError(f"continuous LQR has no solution: {exc} (is every unstable mode weighted and reachable?)") from None
+    except (ValueError, np.linalg.LinAlgError, control.ControlArgument):
+        raise ModelError(
+            "continuous LQR has no solution: the Riccati equation has no stabilising solution (is every unstable "
+            "mode weighted in design.q and reachable by the cart, and the plant finite?)"
+        ) from None
     return np.asarray(K, dtype=float), np.asarray(E)
 
 
@@ -148,8 +151,11 @@ def discrete_lqr(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -
 
     try:
         K, _S, E = control.dlqr(Ad, Bd, Q, R)
-    except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:
-        raise ModelError(f"discrete LQR has no solution: {exc} (is every unstable mode weighted and reachable?)") from None
+    except (ValueError, np.linalg.LinAlgError, control.ControlArgument):
+        raise ModelError(
+            "discrete LQR has no solution: the Riccati equation has no stabilising solution at this rate (is every "
+            "unstable mode weighted in design.q and reachable by the cart, and the rate within 200 to 10000 Hz?)"
+        ) from None
     return np.asarray(K, dtype=float), np.asarray(E)
 
 
@@ -317,8 +323,11 @@ def steady_state_kalman(Ad: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndar
     """
     try:
         P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Q, R)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise ModelError(f"the Kalman filter has no steady state: {exc} (is every unstable mode measured and excited?)") from None
+    except (ValueError, np.linalg.LinAlgError):
+        raise ModelError(
+            "the Kalman filter has no steady state: its Riccati equation has no solution (is every unstable mode "
+            "measured and excited by the process noise in kalman:?)"
+        ) from None
     M = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
     return P, M
 

@@ -182,7 +182,9 @@ def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float |
     Touches nothing on the rig (reads its info), so a caller can refuse a run before it
     creates a log. Faults must fall within the duration: one at or after it is never
     injected, so it is refused, named (one counted from the start: within the longest
-    the run can last).
+    the run can last). What depends on the device is checked against its handshake: a
+    telemetry rate at or above the loop rate, the supervisor's travel margin below half
+    the travel, x_ref_m inside the travel less the margins.
     """
     rate = float(config.rate_hz)
     if abs(design.rate_hz - rate) > 1e-9 * rate:
@@ -194,7 +196,21 @@ def check_run(rig, design: Design, config: BalanceConfig, *, duration_s: float |
     check_within(faults, duration, run_limit_s(config, duration, swing_up))
     if faults and not rig.is_simulated:
         raise UsageError("--fault works only on the simulated rig (--sim, or a `rig sim --pty` port)")
-    return choose_telemetry_rate(rig.info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
+    info = rig.info
+    margin = config.supervisor.travel_margin_m
+    half = (info.travel_max_m - info.travel_min_m) / 2
+    if margin is not None and not margin < half:
+        raise UsageError(
+            f"balance config: supervisor.travel_margin_m: {margin:g} m is not below half the travel of {info.port} "
+            f"({info.travel_min_m:g} to {info.travel_max_m:g} m): the cart could never move"
+        )
+    margin = rig.travel_margin_m if margin is None else margin
+    if config.x_ref_m is not None and not info.travel_min_m + margin < config.x_ref_m < info.travel_max_m - margin:
+        raise UsageError(
+            f"balance config: x_ref_m: {config.x_ref_m:g} m is not inside the travel of {info.port} less its margins "
+            f"({info.travel_min_m + margin:g} to {info.travel_max_m - margin:g} m)"
+        )
+    return choose_telemetry_rate(info.telemetry_rates_hz, rate, config.telemetry_rate_hz)
 
 
 def make_estimator(design: Design, config: BalanceConfig, counts_per_turn: int):

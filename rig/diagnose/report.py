@@ -19,6 +19,7 @@ Failure modes: `UsageError` naming the directory when it cannot be created or wr
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +90,13 @@ def _terms(fit: FitResult) -> str:
     return ", ".join(fit.terms)
 
 
+def law_label(law: str, r2: float) -> str:
+    """The legend entry of a decrement law fitted to the record: its R^2, or that it does
+    not fit (R^2 below 0: worse than a constant, or a curve that leaves the data)."""
+    fit = f"R^2 {r2:.3f}" if math.isfinite(r2) and r2 >= 0 else "does not fit: R^2 below 0"
+    return f"{law} law fitted to the record ({fit})"
+
+
 def _envelope_figure(plt, path: Path, d: Diagnosis) -> None:
     noise = d.noise_floor
     start, final = d.start_fit, d.final_fit
@@ -97,8 +105,7 @@ def _envelope_figure(plt, path: Path, d: Diagnosis) -> None:
     if rec.times.size:
         ax.plot(rec.times, rec.amplitudes, "o", color="0.3", ms=4, label="record (half-cycle amplitude)")
         for law, curve in rec.law_curves.items():
-            label = f"{law} law fitted to the record (R^2 {rec.laws[law]:.3f})"
-            ax.plot(rec.times, curve, lw=0.8, ls=":", label=label)
+            ax.plot(rec.times, np.where(np.isfinite(curve), curve, np.nan), lw=0.8, ls=":", label=law_label(law, rec.laws[law]))
     for fit, colour, label in ((start, "C0", f"start model ({d.start_model})"), (final, "C3", "final model")):
         env = envelope(fit.t, fit.simulated, noise)
         if env.times.size:
@@ -106,7 +113,8 @@ def _envelope_figure(plt, path: Path, d: Diagnosis) -> None:
     ax.set_xlabel("time, s")
     ax.set_ylabel("amplitude, rad")
     slope = f", log-log decrement slope {rec.log_slope:.2f}" if rec.log_slope is not None else ""
-    ax.set_title(f"Decay envelope: record best fitted by the {rec.best_law} law{slope}")
+    best = f"record best fitted by the {rec.best_law} law{slope}" if rec.best_law else "too few cycles to fit a decrement law"
+    ax.set_title(f"Decay envelope: {best}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

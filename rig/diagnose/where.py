@@ -343,8 +343,32 @@ def analyse(fit: FitResult, noise_floor_rad: float | None = None) -> Where:
     return where
 
 
+LAW_SLOPES = (("Coulomb friction", 0.0), ("viscous friction", 1.0), ("quadratic drag", 2.0), ("cubic friction", 3.0))
+"""The log-log decrement slope of each friction law alone (dA/dt against A)."""
+
+PURE_SLOPE_TOLERANCE = 0.2
+"""A slope this close to a law's is called that law's mark; between two, a mix of both."""
+
+SAME_SHAPE_TOLERANCE = 0.05
+"""Record and model slopes this close: the envelope shows nothing the model lacks."""
+
+
+def _slope_words(slope: float) -> str:
+    for name, value in LAW_SLOPES:
+        if abs(slope - value) < PURE_SLOPE_TOLERANCE:
+            return f"near the {value:g} of {name} alone"
+    below = max((v for v in LAW_SLOPES if v[1] < slope), key=lambda v: v[1], default=LAW_SLOPES[0])
+    above = min((v for v in LAW_SLOPES if v[1] > slope), key=lambda v: v[1], default=LAW_SLOPES[-1])
+    return f"between the {below[1]:g} of {below[0]} and the {above[1]:g} of {above[0]}: both at work"
+
+
 def _law_sentence(env: Envelope, who: str) -> str | None:
     if env.best_law is None:
+        if env.times.size:
+            return (
+                f"{who} envelope has too few cycles above the noise to fit a decrement law: the envelope "
+                "test is inconclusive on this record."
+            )
         return None
     a, t = env.amplitudes, env.times
     cycles = max((t[-1] - t[0]) / (2.0 * float(np.median(np.diff(t)))), 1e-9)
@@ -354,12 +378,74 @@ def _law_sentence(env: Envelope, who: str) -> str | None:
         detail = f"by a nearly constant {100 * (1 - (a[-1] / a[0]) ** (1 / cycles)):.3g}% per cycle"
     else:
         detail = "ever more slowly: 1/amplitude grows linearly in time"
-    slope = f", log-log decrement slope {env.log_slope:.2f}" if env.log_slope is not None else ""
+    if env.log_slope is not None:
+        return f"{who} amplitude falls {detail} (log-log decrement slope {env.log_slope:.2f}, {_slope_words(env.log_slope)})."
+    fits = sorted(v for v in (env.laws or {}).values() if math.isfinite(v))
+    if len(fits) >= 2 and fits[-1] - fits[0] < 0.02:
+        shown = ", ".join(f"{name} {value:.3f}" for name, value in (env.laws or {}).items() if math.isfinite(value))
+        return (
+            f"{who} amplitude falls {detail}; over so small a decay every decrement law fits alike "
+            f"(R^2 {shown}): the envelope test is inconclusive on this record."
+        )
     article = "an" if env.best_law[0] in "aeiou" else "a"
     return (
         f"{who} amplitude falls {detail} (best fitted by {article} {env.best_law} envelope, the mark of "
-        f"{LAW_EFFECT[env.best_law]}{slope})."
+        f"{LAW_EFFECT[env.best_law]}; too little decay to measure the decrement slope)."
     )
+
+
+def envelope_pointer(w: "Where") -> str | None:
+    """What the envelopes point to: "dry" (the record decays more like Coulomb friction
+    than the model: slope lower), "drag" (more like drag: higher), or None (same shape,
+    or not measurable)."""
+    record, model = w.envelope_record.log_slope, w.envelope_model.log_slope
+    if record is None or model is None or abs(record - model) <= SAME_SHAPE_TOLERANCE:
+        return None
+    return "dry" if record < model else "drag"
+
+
+POINTER_EFFECTS = {"dry": ("coulomb", "stribeck"), "drag": ("quadratic_drag", "cubic")}
+FEATURE_EFFECTS = {
+    "sgn w": ("coulomb", "stribeck"),
+    "w|w|": ("quadratic_drag", "stribeck"),
+    "w^3": ("cubic", "quadratic_drag"),
+    "sin alpha": ("natural_frequency",),
+    "cos alpha": ("angle_offset", "torque_bias"),
+    "constant": ("torque_bias", "angle_offset"),
+}
+
+
+def reconcile(w: "Where", effect: str) -> str | None:
+    """A sentence when the hints of ``w`` (the envelopes' shapes, the unexplained torque's
+    best feature) point to another effect than the one the fits named, so that the words
+    agree with the verdict; None when they agree or point nowhere."""
+    hints = []
+    pointer = envelope_pointer(w)
+    if pointer is not None and effect not in POINTER_EFFECTS[pointer]:
+        hints.append("the envelope" + (" (more Coulomb-like than the model)" if pointer == "dry" else " (more drag-like than the model)"))
+    ranked = sorted(w.feature_r2.items(), key=lambda kv: -kv[1])
+    if ranked and ranked[0][1] > 0.05 and effect not in FEATURE_EFFECTS.get(ranked[0][0], (effect,)):
+        hints.append(f"the unexplained torque ({ranked[0][0]})")
+    if not hints:
+        return None
+    return (
+        f"These hints ({' and '.join(hints)}) do not single out {effect}; they look at one feature "
+        f"at a time, while the fits of every candidate compare the whole motion, and name {effect}."
+    )
+
+
+def _envelope_comparison(w: "Where") -> str | None:
+    record, model = w.envelope_record.log_slope, w.envelope_model.log_slope
+    if record is None or model is None:
+        return None
+    pointer = envelope_pointer(w)
+    if pointer is None:
+        return (
+            f"The model's envelope has the record's shape (decrement slope {model:.2f} against {record:.2f}): "
+            "the decay does not show what is missing."
+        )
+    like = "Coulomb friction (slope 0)" if pointer == "dry" else "drag growing faster than speed (slope 2 or more)"
+    return f"The record decays more like {like} than the model does: decrement slope {record:.2f} against the model's {model:.2f}."
 
 
 def _sentences(w: Where, fit: FitResult) -> list[str]:
@@ -378,7 +464,10 @@ def _sentences(w: Where, fit: FitResult) -> list[str]:
     record = _law_sentence(w.envelope_record, "The recorded")
     if record:
         out.append(record)
-    if w.envelope_model.best_law and w.envelope_record.best_law and (
+    comparison = _envelope_comparison(w)
+    if comparison:
+        out.append(comparison)
+    elif w.envelope_model.best_law and w.envelope_record.best_law and (
         w.envelope_model.best_law != w.envelope_record.best_law
     ):
         out.append(

@@ -89,7 +89,7 @@ import numpy as np
 
 from rig import plant
 from rig.diagnose import catalogue, pool
-from rig.diagnose.where import Where, analyse, noise_floor_estimate
+from rig.diagnose.where import Where, analyse, noise_floor_estimate, reconcile
 from rig.errors import RigError, UsageError
 from rig.identify.fit import BOUNDS, TERMS, FitResult, fit_output_error, near_bound, smoothed_derivatives, substeps_for
 from rig.identify.stats import crossing_period
@@ -191,6 +191,9 @@ class Step:
             **self.where.evidence(),
         }
         where = self.where.text()
+        disagreement = reconcile(self.where, self.effect)
+        if disagreement:
+            where += " " + disagreement
         if self.ambiguous_with:
             where += (
                 f" {self.effect} and {', '.join(self.ambiguous_with)} explain the record about equally "

@@ -17,8 +17,11 @@ Known weaknesses (kept on purpose, this is the reference to beat): the 0.1 s lin
 biases the initial velocity low; sgn() inside adaptive RK45 makes the cost rough, so on
 Coulomb data the fit can stop far from the truth; it is slow (seconds per model).
 
-Failure modes: `ModelError` when solve_ivp or curve_fit fails outright (the message keeps
-SciPy's reason); the caller's window checks catch short records.
+Work is bounded: windows over `MAX_WINDOW_S` are refused (`UsageError`), curve_fit gets
+`MAX_SIMULATIONS_PER_TERM` evaluations per coefficient.
+
+Failure modes: `ModelError` when curve_fit does not converge within its budget or the
+simulation diverges (said in our words); the caller's window checks catch short records.
 """
 
 from __future__ import annotations
@@ -30,13 +33,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig import plant
-from rig.errors import ModelError
+from rig.errors import ModelError, UsageError
 
 INITIAL_FIT_S = 0.1
 """Length of the paper's straight-line fit for the initial state, s."""
 
 START_COEFFICIENT = 0.1
 """curve_fit's starting value for every friction coefficient."""
+
+MAX_WINDOW_S = 60.0
+"""The longest window the paper's procedure is run on: its RK45 takes about 10 s of CPU
+per model for a 10 s window here (README), so this bounds a call at minutes."""
+
+MAX_SIMULATIONS_PER_TERM = 200
+"""curve_fit's evaluation budget per fitted coefficient and one (its default for 'lm',
+stated here so the bound is ours)."""
 
 
 @dataclass
@@ -93,6 +104,12 @@ def fit_paper(
     from rig.identify.window import dominant_period
 
     started = time.perf_counter()
+    if t[-1] - t[0] > MAX_WINDOW_S:
+        raise UsageError(
+            f"--method paper: the window is {t[-1] - t[0]:.4g} s long; the paper's procedure is run on at "
+            f"most {MAX_WINDOW_S:g} s (it takes about 10 s per model for 10 s): cut it with --start/--end, "
+            "or use the default method"
+        )
     state = initial_state_linear_fit(t, alpha)
     names = tuple(terms) if stiffness is not None else ("stiffness", *terms)
     base = plant.PlantParameters(stiffness_per_s2=stiffness or 1.0).vector()
@@ -107,10 +124,16 @@ def fit_paper(
         return simulate_rk45(times, state, p)
 
     try:
-        values, covariance = curve_fit(model, t, alpha, p0=p0, nan_policy="raise")
+        budget = MAX_SIMULATIONS_PER_TERM * (len(names) + 1)
+        values, covariance = curve_fit(model, t, alpha, p0=p0, nan_policy="raise", maxfev=budget)
         message = "curve_fit converged"
-    except (RuntimeError, ValueError) as exc:
-        raise ModelError(f"the paper's procedure failed: {exc}") from None
+    except RuntimeError:
+        raise ModelError(
+            f"the paper's procedure did not converge within {budget} simulations (its weakness on Coulomb "
+            "friction: the default method fits this record)"
+        ) from None
+    except ValueError:
+        raise ModelError("the paper's procedure failed: its simulation left the finite numbers (a diverging fit)") from None
     simulated = model(t, *values)
     residuals = alpha - simulated
     sigma = float(math.sqrt(np.sum(residuals**2) / residuals.shape[0]))

@@ -91,8 +91,9 @@ def plot_identification(ident, directory: str | Path) -> list[Path]:
         residuals = measured - simulated
         params = ", ".join(f"{k} = {v:.4g}" for k, v in model.params.items())
         fig, ax = plt.subplots(figsize=(9, 4))
-        ax.plot(t, measured, lw=0.6, color="0.3", label="recorded")
-        ax.plot(t, simulated, lw=0.6, color="tab:red", alpha=0.8, label="simulated")
+        # Two colours and widths that stay apart where the curves lie on each other.
+        ax.plot(t, measured, lw=2.2, color="0.7", label="recorded")
+        ax.plot(t, simulated, lw=0.7, color="tab:blue", label="simulated")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("alpha (rad)")
         ax.set_title(f"{name} model: {params}, k = {model.k:.4g} 1/s^2, sigma = {model.sigma:.3g} rad")

@@ -16,9 +16,10 @@ BALANCE_TOPIC)` reads its ticks and `rig.logio.export_csv` writes them as CSV.
 ``whole=True`` returns every sample instead. Messages are read with CRC validation.
 
 Failure modes, each a `DataError` naming the file: missing or unreadable file, not an
-MCAP file, an incomplete file (no summary/footer: cut short by a crash; the message says
-to run `rig recover`), damaged data (a CRC mismatch, a chunk that does not decompress:
-the message says `rig recover` keeps every message outside the damaged chunk), no /telemetry
+MCAP file, a file cut off (it does not end with the closing magic bytes: crash, kill,
+full disk; the message says so and to run `rig recover`), damaged data (a finished file
+with a CRC mismatch, a chunk that does not decompress: the message says what, in our
+words, and that `rig recover` keeps every message outside the damaged chunk), no /telemetry
 channel (the message says when it is a balance log), a schema this reader does not
 understand.
 """
@@ -78,24 +79,56 @@ class Event:
     detail: dict[str, Any]
 
 
-def _incomplete(path: Path, exc: Exception) -> DataError:
+MAGIC = b"\x89MCAP0\r\n"
+"""What an MCAP file starts and, when it was finished, ends with."""
+
+
+def ends_complete(path: Path) -> bool:
+    """Whether the file ends as a finished MCAP file does (its closing magic bytes): one
+    that does not was cut off (crash, kill, power loss, full disk)."""
+    try:
+        with open(path, "rb") as stream:
+            size = stream.seek(0, 2)
+            if size < 2 * len(MAGIC):
+                return False
+            stream.seek(size - len(MAGIC))
+            return stream.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
+
+
+def damage_in_words(exc: BaseException) -> str:
+    """What is wrong with the bytes, in our words (never the library's exception text)."""
+    if isinstance(exc, CRCValidationError):
+        return "a chunk fails its CRC check"
+    if isinstance(exc, (ZstdError, RuntimeError)):
+        return "a chunk does not decompress"
+    if isinstance(exc, RecordLengthLimitExceeded):
+        return "a record's length field is impossible"
+    if isinstance(exc, UnicodeDecodeError):
+        return "a record's text is not UTF-8"
+    return "a record cannot be decoded"
+
+
+def _cut_off(path: Path) -> DataError:
     return DataError(
-        f"{path}: not a complete MCAP file ({type(exc).__name__}: {exc}); if the recording was "
-        f"cut short (crash, power loss, kill), rebuild it with `rig recover {path} --out FIXED.mcap`"
+        f"{path}: the recording is cut off: the file ends before its closing records (the recorder "
+        f"was killed, the machine lost power or the disk filled up); rebuild it from what reached the "
+        f"disk with `rig recover {path} --out FIXED.mcap`"
     )
 
 
 def _damaged(path: Path, exc: Exception) -> DataError:
     return DataError(
-        f"{path}: damaged data ({type(exc).__name__}: {exc}): a byte of the file changed on the disk "
-        f"or in a copy; `rig recover {path} --out FIXED.mcap` keeps every message outside the damaged chunk"
+        f"{path}: damaged data: {damage_in_words(exc)}, so a byte of the file changed on the disk or in "
+        f"a copy; `rig recover {path} --out FIXED.mcap` keeps every message outside the damaged chunk"
     )
 
 
-def _read_error(path: Path, exc: Exception, finished: bool) -> DataError:
-    """The DataError for ``exc``: damage when the bytes are wrong or the file was finished
-    (its summary was read), else a file cut short."""
-    return _damaged(path, exc) if finished or isinstance(exc, _DAMAGE_ERRORS) else _incomplete(path, exc)
+def _read_error(path: Path, exc: Exception, finished: bool = False) -> DataError:
+    """The DataError for ``exc``: cut off when the file does not end as a finished one does
+    (whatever the reader tripped over first), else damaged."""
+    return _damaged(path, exc) if ends_complete(path) else _cut_off(path)
 
 
 def _open(path: Path):
@@ -123,7 +156,7 @@ def read_logs(path: str | Path, topics: list[str]) -> dict[str, ChannelData]:
             reader = make_reader(stream, validate_crcs=True)
             summary = reader.get_summary()
             if summary is None:
-                raise _incomplete(path, EOFError("no summary section"))
+                raise _read_error(path, EOFError("no summary section"))
             layouts: dict[int, Layout] = {}
             wanted: dict[int, str] = {}
             for channel in summary.channels.values():

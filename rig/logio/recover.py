@@ -30,6 +30,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Me
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from rig.errors import DataError, LogPathError, UsageError
+from rig.logio.reader import damage_in_words
 from rig.logio.writer import LIBRARY, metadata_strings, new_writer, replacing
 
 try:  # the decompressors raise their own errors on a cut-off chunk
@@ -91,8 +92,7 @@ def _stop_cause(exc: Exception, good_to: int) -> str:
     """Why the stream ended, in words: cut off (the bytes run out) or damaged."""
     if isinstance(exc, (EndOfFile, struct.error, EOFError)):
         return "the file ends inside a record (cut off by a crash)"
-    detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    return f"unreadable data after byte {good_to} ({detail}); the rest of the file is not read"
+    return f"unreadable data after byte {good_to} ({damage_in_words(exc)}); the rest of the file is not read"
 
 
 def _records(source, damaged: list[tuple[int, Exception]]):
@@ -176,7 +176,7 @@ def _copy(in_path: Path, source, sink, report: RecoveryReport) -> None:
         first = damaged[0][1]
         skipped = (
             f"damaged data in {len(damaged)} chunk(s) at byte {', '.join(map(str, report.damaged_chunks))} "
-            f"({type(first).__name__}: {first}): skipped"
+            f"({damage_in_words(first)}): skipped"
         )
         report.stopped_by = f"{skipped}; {report.stopped_by}" if report.stopped_by else f"{skipped}; {report.messages} messages recovered from the rest"
         cause = cause or skipped

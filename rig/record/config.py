@@ -1,12 +1,16 @@
 """The recorder's settings (configs/record.yaml), validated when loaded.
 
+Every number is finite and within its declared range (`rig.configuration.number`).
+
 Failure modes: `ValueError` from a dataclass's checks, which `rig.configuration.load` turns into
-a `ConfigError` naming the file and key.
+a `ConfigError` naming the file, the key and the allowed range.
 """
 
 from __future__ import annotations
 
 import dataclasses
+
+from rig.configuration import TWO_TURNS, check_numbers, number
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,17 +21,13 @@ class DriveStepConfig:
     fill it instead). settle_s: time at rest before the first step and after the last.
     """
 
-    velocity_m_s: float = 0.2
-    step_s: float = 0.5
-    cycles: int = 2
-    settle_s: float = 0.5
+    velocity_m_s: float = number(0.2, 0, 10, low_open=True, unit="m/s")
+    step_s: float = number(0.5, 0, 60, low_open=True, unit="s")
+    cycles: int = number(2, 1, 1000)
+    settle_s: float = number(0.5, 0, 60, unit="s")
 
     def __post_init__(self) -> None:
-        for name in ("velocity_m_s", "step_s", "cycles"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"drive_step.{name} must be positive")
-        if self.settle_s < 0:
-            raise ValueError("drive_step.settle_s must not be negative")
+        check_numbers(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,38 +50,23 @@ class RecordConfig:
     """
 
     out_dir: str = "logs"
-    max_duration_s: float = 300.0
-    release_timeout_s: float = 60.0
-    lift_threshold_rad: float = 0.1
-    still_window_s: float = 0.2
-    release_drop_rad: float = 0.02
-    sim_hold_angle_rad: float | None = None
-    sim_hold_s: float = 0.5
-    decay_window_s: float = 2.0
-    end_noise_factor: float = 8.0
-    end_min_counts: int = 3
-    poll_interval_s: float = 0.02
-    link_timeout_s: float = 0.5
-    progress_interval_s: float = 0.2
-    flush_interval_s: float = 0.5
+    max_duration_s: float = number(300.0, 0, 86_400, low_open=True, unit="s")
+    release_timeout_s: float = number(60.0, 0, 3600, low_open=True, unit="s")
+    lift_threshold_rad: float = number(0.1, 0, 3, low_open=True, unit="rad")
+    still_window_s: float = number(0.2, 0, 60, low_open=True, unit="s")
+    release_drop_rad: float = number(0.02, 0, 3, low_open=True, unit="rad")
+    sim_hold_angle_rad: float | None = number(None, -TWO_TURNS, TWO_TURNS, unit="rad")
+    sim_hold_s: float = number(0.5, 0, 60, unit="s")
+    decay_window_s: float = number(2.0, 0, 60, low_open=True, unit="s")
+    end_noise_factor: float = number(8.0, 0, 1e6, low_open=True)
+    end_min_counts: int = number(3, 0, 1 << 24, unit="counts")
+    poll_interval_s: float = number(0.02, 0, 1, low_open=True, unit="s")
+    link_timeout_s: float = number(0.5, 0, 60, low_open=True, unit="s")
+    progress_interval_s: float = number(0.2, 0, 60, low_open=True, unit="s")
+    flush_interval_s: float = number(0.5, 0, 1, low_open=True, unit="s", why="the crash-loss budget is 1 s")
     drive_step: DriveStepConfig = dataclasses.field(default_factory=DriveStepConfig)
 
     def __post_init__(self) -> None:
-        for name in (
-            "max_duration_s",
-            "release_timeout_s",
-            "lift_threshold_rad",
-            "still_window_s",
-            "release_drop_rad",
-            "decay_window_s",
-            "end_noise_factor",
-            "poll_interval_s",
-            "link_timeout_s",
-            "progress_interval_s",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive")
-        if not 0 < self.flush_interval_s <= 1.0:
-            raise ValueError("flush_interval_s must be in (0, 1] s")
+        check_numbers(self)
         if self.release_drop_rad >= self.lift_threshold_rad:
             raise ValueError("release_drop_rad must be below lift_threshold_rad")

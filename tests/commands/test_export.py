@@ -56,7 +56,7 @@ def test_export_of_a_damaged_recording_is_one_line_naming_recover(tmp_path, caps
     csv = tmp_path / "bad.csv"
     assert main(["export", str(bad), "--csv", str(csv)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"rig: error: {bad}: damaged data (ZstdError") and err.count("\n") == 1
+    assert err.startswith(f"rig: error: {bad}: damaged data: a chunk does not decompress") and err.count("\n") == 1
     assert f"rig recover {bad} --out" in err
     assert not csv.exists()
 

@@ -167,10 +167,13 @@ def test_export_to_standard_output(lab, capfdbinary):
 
 
 def test_demo_checks_its_options_and_folder_before_starting(lab, capsys):
-    for seconds in ("-1", "0", "nan", "inf", "1e9"):
-        assert main(["demo", "--balance-seconds", seconds, "--out-dir", "d"]) == 2
+    for seconds in ("-1", "0", "nan", "inf", "1e9", "ten"):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["demo", "--balance-seconds", seconds, "--out-dir", "d"])
+        assert exit_info.value.code == 2
         err = capsys.readouterr().err
-        assert err.startswith(f"rig: error: --balance-seconds {float(seconds):g}: must be") and err.count("\n") == 1
+        assert err.startswith("rig demo: error: argument --balance-seconds: ") and err.count("\n") == 1
+        assert "not a finite number" in err or "outside its range: above 0 and at most 600 s" in err or "not a number" in err
     assert not (lab / "d").exists()
     (lab / "d").mkdir()
     (lab / "d" / "results.yaml").write_text("mine\n")

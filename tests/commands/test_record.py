@@ -22,7 +22,10 @@ from tests.logio.jscheck import js_checker
 
 
 def record(capsys, *argv):
-    code = main(["record", "--sim", *map(str, argv)])
+    try:
+        code = main(["record", "--sim", *map(str, argv)])
+    except SystemExit as exc:  # an option argparse refused
+        code = exc.code
     out, err = capsys.readouterr()
     return code, out, err
 

@@ -73,7 +73,7 @@ def test_recover_of_a_damaged_chunk_says_so(tmp_path, capsys):
     assert main(["recover", str(bad), "--out", str(out), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert not report["complete"] and len(report["damaged_chunks"]) == 1
-    assert report["stopped_by"].startswith(f"damaged data in 1 chunk(s) at byte {report['damaged_chunks'][0]} (ZstdError: ")
+    assert report["stopped_by"].startswith(f"damaged data in 1 chunk(s) at byte {report['damaged_chunks'][0]} (a chunk does not decompress)")
     assert report["stopped_by"].endswith(f"): skipped; {report['messages']} messages recovered from the rest")
     # only the damaged chunk (the second of six, 500 samples) is lost: the end of the recording is kept
     original = read_channel(path, "/telemetry")

@@ -24,10 +24,12 @@ def test_a_sim_run_that_catches_nothing_says_never_caught(tmp_path, capsys):
     assert PROMPT not in captured.err  # --sim starts near upright: nobody is asked to lift
 
 
-def test_without_lift_the_operator_is_prompted_and_a_miss_is_not_caught(pty_simulator, tmp_path, capsys):
-    argv = ["balance", "--port", pty_simulator, "--rate", "200", "--balance-config", _short_catch(tmp_path), "--json"]
-    assert main([*argv, "--log", str(tmp_path / "p.mcap")]) == 1
+def test_without_lift_the_simulator_says_lift_does_it_and_a_miss_is_not_caught(pty_simulator, tmp_path, capsys):
+    argv = ["balance", "--port", pty_simulator, "--rate", "200", "--balance-config", _short_catch(tmp_path)]
+    assert main([*argv, "--json", "--log", str(tmp_path / "p.mcap")]) == 1
     captured = capsys.readouterr()
-    assert PROMPT in captured.err and len([line for line in captured.err.splitlines() if PROMPT in line]) == 1
+    hint = f"rig balance: {pty_simulator} is the simulated rig, whose pendulum nobody can lift by hand: give --lift"
+    assert PROMPT not in captured.err  # the device says it is simulated: no hand will lift it
+    assert len([line for line in captured.err.splitlines() if line.startswith(hint)]) == 1
     result = json.loads(captured.out)
     assert result["outcome"] == "aborted" and result["reason"] == "not_caught"

@@ -108,10 +108,10 @@ def test_bad_fault_syntax_is_a_usage_error(fault, message, capsys):
 
 
 def test_bad_rate_and_duration(capsys):
-    assert main(["balance", "--sim", "--rate", "50"]) == 2
-    assert "at least 200" in capsys.readouterr().err
-    assert main(["balance", "--sim", "--duration", "0"]) == 2
-    assert "--duration" in capsys.readouterr().err
+    for argv, fragment in ((["--rate", "50"], "200 to 10000 Hz"), (["--duration", "0"], "--duration")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["balance", "--sim", *argv])
+        assert exit_info.value.code == 2 and fragment in capsys.readouterr().err
 
 
 def test_bad_balance_config_names_the_key(tmp_path, capsys):
@@ -143,3 +143,27 @@ def test_balance_exit_status_says_when_the_pendulum_fell(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["outcome"] == "fell"
     assert "angle_limit" in captured.err
+
+
+@pytest.mark.parametrize(
+    "key, bad, expected",
+    [
+        ("viscous_per_s", ".nan", "plant.viscous_per_s: nan is not a finite number (allowed: at least 0 1/s)"),
+        ("viscous_per_s", "-5", "plant.viscous_per_s: -5 1/s is out of range: viscous friction (a passive bearing dissipates) must be at least 0"),
+        ("drive_per_s", ".inf", "plant.drive_per_s: inf is not a finite number"),
+        ("drive_per_s", "0", "plant.drive_per_s: 0 1/s is out of range: the drive constant a of eq. (1) must be positive"),
+        ("length_m", "-0.6", "plant.length_m: -0.6 is outside its range"),
+    ],
+)
+@pytest.mark.parametrize("command", [["lqr"], ["balance", "--sim", "--duration", "1"]])
+def test_an_unphysical_results_file_is_refused_by_lqr_and_balance(tmp_path, capsys, key, bad, expected, command):
+    path = tmp_path / "results.yaml"
+    params = PlantParameters.for_uniform_bar(0.6, drive_per_s=18.0, viscous_per_s=0.25, cubic_s_rad2=-0.1)
+    write_results(path, IdentifiedParameters(plant=plant_config(params, length_m=0.6), model="cubic"))
+    data = yaml.safe_load(path.read_text())
+    data["plant"][key] = yaml.safe_load(bad)
+    path.write_text(yaml.safe_dump(data))
+    assert main([*command, "--params", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"rig: error: {path}: {expected}" + err[len(f"rig: error: {path}: {expected}"):] and err.count("\n") == 1
+    assert "STABLE" not in capsys.readouterr().out

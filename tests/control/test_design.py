@@ -145,3 +145,23 @@ def test_robust_to_20_percent_errors_in_a_l_c1_linear_check():
                     nominal.equivalent_length_m * fl, drive_per_s=nominal.drive_per_s * fa, viscous_per_s=nominal.viscous_per_s * fc
                 )
                 assert np.max(np.abs(closed_loop_eigenvalues(design, true))) < 1.0, (fa, fl, fc)
+
+
+@pytest.mark.parametrize("function", ["lqr", "dlqr"])
+def test_a_riccati_failure_is_said_in_our_words_not_the_librarys(monkeypatch, function):
+    import control
+
+    from rig.control import design
+    from rig.errors import ModelError
+
+    library_text = "The associated symplectic pencil has eigenvalues too close to the unit circle"
+
+    def fails(*_args, **_kwargs):
+        raise ValueError(library_text)
+
+    monkeypatch.setattr(control, function, fails)
+    solve = design.continuous_lqr if function == "lqr" else design.discrete_lqr
+    with pytest.raises(ModelError) as caught:
+        solve(np.eye(2), np.ones((2, 1)), np.eye(2), np.eye(1))
+    message = str(caught.value)
+    assert library_text not in message and "the Riccati equation has no stabilising solution" in message

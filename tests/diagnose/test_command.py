@@ -77,7 +77,9 @@ def test_bad_recordings_fail_with_one_line(tmp_path, capsys, content, match):
 
 @pytest.mark.parametrize("length", ["0", "-0.3", "nan"])
 def test_bad_length_is_a_usage_error(coulomb_csv, capsys, length):
-    assert main(["diagnose", str(coulomb_csv), "--length", length]) == 2
+    with pytest.raises(SystemExit) as exit_info:  # argparse reads it: rig.config.option
+        main(["diagnose", str(coulomb_csv), "--length", length])
+    assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "--length" in err and err.count("\n") == 1
 

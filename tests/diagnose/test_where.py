@@ -76,4 +76,68 @@ def test_a_missing_coulomb_term_gives_the_envelope_the_wrong_shape():
     where = analyse(_linear_fit(record))
     assert where.envelope_record.best_law == "linear"
     assert where.envelope_model.best_law == "exponential"
-    assert "wrong shape" in where.text()
+    assert "The record decays more like Coulomb friction (slope 0) than the model does" in where.text()
+
+
+# --- the words agree with the verdict, or say the envelope is inconclusive (issue 10) ------
+
+
+def _step_words(params, seed=5, **record):
+    from rig.diagnose import diagnose
+
+    rec = hidden_effect_record(params, noise_rad=3e-4, seed=seed, **record)
+    d = diagnose(rec)
+    return d, [s.to_json()["where"] for s in d.steps]
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_a_coulomb_record_is_described_as_coulomb_like_not_as_viscous_or_drag(seed):
+    from rig.synthetic import with_effects
+
+    d, words = _step_words(with_effects(base_plant(0.5), "coulomb"), seed=seed, rate_hz=500, duration_s=10, theta0_rad=1.0)
+    assert d.effects[0] == "coulomb"
+    assert "The record decays more like Coulomb friction (slope 0) than the model does" in words[0]
+    assert "the mark of viscous friction" not in words[0]
+    assert "not single out coulomb" not in words[0]  # every hint agrees
+
+
+def test_a_drag_record_is_described_as_drag_like():
+    from rig.synthetic import with_effects
+
+    d, words = _step_words(with_effects(base_plant(0.5), "quadratic_drag"), rate_hz=500, duration_s=10, theta0_rad=1.0)
+    assert d.effects[0] == "quadratic_drag"
+    assert "The record decays more like drag growing faster than speed" in words[0]
+
+
+def test_a_short_record_says_the_envelope_test_is_inconclusive():
+    from rig.synthetic import with_effects
+
+    d, words = _step_words(with_effects(base_plant(0.5), "coulomb"), rate_hz=500, duration_s=2.5, theta0_rad=0.5)
+    text = " ".join(words) or d.final_where.text()
+    assert "the envelope test is inconclusive on this record" in text
+    assert "the mark of" not in text
+
+
+def test_hints_pointing_elsewhere_are_reconciled_with_the_effect_named():
+    import dataclasses
+
+    from rig.diagnose.where import reconcile
+    from rig.synthetic import with_effects
+
+    d, _words = _step_words(with_effects(base_plant(0.5), "coulomb"), rate_hz=500, duration_s=10, theta0_rad=1.0)
+    where = d.steps[0].where
+    assert reconcile(where, "coulomb") is None
+    sentence = reconcile(where, "quadratic_drag")
+    assert sentence.startswith("These hints (the envelope (more Coulomb-like than the model)")
+    assert sentence.endswith("and name quadratic_drag.")
+    flat = dataclasses.replace(where, envelope_record=dataclasses.replace(where.envelope_record, log_slope=None))
+    assert reconcile(flat, "coulomb") is None
+
+
+@pytest.mark.parametrize("r2", [float("-inf"), float("nan"), -3.5e5, -0.01])
+def test_a_law_that_does_not_fit_is_labelled_so_not_with_an_infinite_r2(r2):
+    from rig.diagnose.report import law_label
+
+    label = law_label("inverse", r2)
+    assert label == "inverse law fitted to the record (does not fit: R^2 below 0)"
+    assert law_label("linear", 0.9876) == "linear law fitted to the record (R^2 0.988)"

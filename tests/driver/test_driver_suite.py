@@ -202,3 +202,42 @@ def test_host_that_stops_sending_trips_the_watchdog(any_rig):
     any_rig.set_velocity(0.1)
     settle(any_rig, any_rig.info.watchdog_s + 0.1)
     assert _device(any_rig).faults & Fault.WATCHDOG
+
+
+def _arrives(rig, expected, within_s=1.0):
+    """Whether the device applies ``expected`` m/s within ``within_s`` (its fixed point: 1 um/s)."""
+    deadline = rig.clock.now() + within_s
+    while rig.clock.now() < deadline:
+        if abs(_device(rig).commanded_velocity_m_s - expected) <= 1e-6:
+            return True
+        rig.clock.sleep(0.002)
+    return abs(_device(rig).commanded_velocity_m_s - expected) <= 1e-6
+
+
+def test_the_velocity_clip_holds_both_signs_and_its_exact_limits(any_rig):
+    """The safety clip in the last step before sending: what is returned is what the device
+    is told, for every command, whatever its sign or size."""
+    from rig.errors import RigError
+
+    limit = any_rig.safe_max_velocity_m_s
+    assert 0 < limit <= any_rig.info.max_velocity_m_s
+    any_rig.start_telemetry(1000)
+    any_rig.keepalive(True)  # the waits below send nothing: keep the device watchdog fed
+    cases = [
+        (99.0, limit), (-99.0, -limit), (limit, limit), (-limit, -limit),
+        (limit * (1 + 1e-12), limit), (-limit * (1 + 1e-12), -limit), (limit * 0.999, limit * 0.999),
+        (-0.25, -0.25), (1e308, limit), (-1e308, -limit), (0.0, 0.0), (-0.0, 0.0),
+    ]
+    for command, expected in cases:
+        sent = any_rig.set_velocity(command)
+        assert sent == pytest.approx(expected, abs=1e-12), command
+        assert -limit <= sent <= limit
+        assert _arrives(any_rig, expected), (command, _device(any_rig).commanded_velocity_m_s)
+        any_rig.set_velocity(0.0)
+        assert _arrives(any_rig, 0.0)
+    for bad in (math.nan, math.inf, -math.inf, float("-nan")):
+        any_rig.set_velocity(-0.3)
+        assert _arrives(any_rig, -0.3)
+        with pytest.raises(RigError, match=r"refused a non-finite velocity command .*; sent 0 instead"):
+            any_rig.set_velocity(bad)
+        assert _arrives(any_rig, 0.0), bad  # and the drive was zeroed, not left at -0.3

@@ -157,7 +157,6 @@ def test_bad_input_gives_one_error_line_and_exit_code_2(tmp_path, capsys):
         ([], "at least one recording"),
         (["x.csv", "--models", "quadratic"], "unknown model 'quadratic'"),
         (["x.csv", "--method", "fast"], "unknown method 'fast'"),
-        (["x.csv", "--length", "-1"], "--length: must be a positive"),
         (["x.csv", "--start", "3", "--end", "2"], "is empty"),
         (["a.csv", "b.csv", "--out", "r.yaml"], "needs --joint"),
         (["missing.csv"], "no such recording"),
@@ -344,3 +343,40 @@ def test_drive_data_with_a_gap_is_refused(tmp_path, capsys):
     assert main(["identify", "--drive", str(drive)]) == 2
     err = capsys.readouterr().err
     assert "samples are missing from the drive data (a gap of 0.50" in err and "t = 0.998 s" in err
+
+
+def test_in_every_figure_the_recorded_and_simulated_curves_look_different(coulomb_csv, tmp_path, monkeypatch):
+    from matplotlib.colors import to_rgba
+
+    from rig.identify import plots
+
+    seen = {}
+
+    def capture(fig, path):
+        seen[path.name] = [(line.get_label(), to_rgba(line.get_color()), line.get_linewidth()) for ax in fig.axes for line in ax.get_lines()]
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return path
+
+    monkeypatch.setattr(plots, "_save", capture)
+    assert main(["identify", coulomb_csv, "--plots", str(tmp_path / "figs")]) == 0
+    compared = 0
+    for name, lines in seen.items():
+        styles = {label: (colour, width) for label, colour, width in lines}
+        if "recorded" in styles and "simulated" in styles:
+            compared += 1
+            (c1, w1), (c2, w2) = styles["recorded"], styles["simulated"]
+            assert max(abs(a - b) for a, b in zip(c1[:3], c2[:3])) > 0.3, name  # clearly other colours
+            assert abs(w1 - w2) >= 1.0, name  # and widths, where the curves lie on each other
+    assert compared == 3  # linear, coulomb, cubic
+
+
+def test_the_papers_procedure_is_refused_on_a_window_too_long_for_it(tmp_path, capsys):
+    long = make_record(TRUTH, duration_s=70.0, rate_hz=100.0, theta0=1.0, seed=23)
+    path = write(tmp_path / "long.csv", long)
+    started = time.monotonic()
+    assert main(["identify", path, "--method", "paper", "--length", "0.5"]) == 2
+    assert time.monotonic() - started < 60
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--method paper: the window is " in err and "at most 60 s" in err and "--start/--end" in err

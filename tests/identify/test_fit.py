@@ -134,3 +134,27 @@ def test_whiteness_statistics():
     assert ljung_box(correlated)[2] < 1e-10
     assert effective_sample_size(white) > 4000
     assert effective_sample_size(correlated) < 500
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.3, 0.6, 0.9, 0.97])
+def test_the_effective_sample_size_of_an_ar1_series_is_its_closed_form(phi):
+    """For x_k = phi x_(k-1) + e_k the autocorrelation at lag j is phi^j, so
+    n_eff = n / (1 + 2 sum phi^j) = n (1 - phi) / (1 + phi)."""
+    n = 200_000
+    rng = np.random.default_rng(int(phi * 100))
+    e = rng.normal(size=n)
+    x = np.empty(n)
+    x[0] = e[0] / np.sqrt(1 - phi**2)
+    for k in range(1, n):
+        x[k] = phi * x[k - 1] + e[k]
+    expected = n * (1 - phi) / (1 + phi)
+    assert effective_sample_size(x) == pytest.approx(expected, rel=0.06 if phi < 0.95 else 0.15)
+
+
+def test_the_effective_sample_size_is_at_most_n_and_n_for_white_noise():
+    rng = np.random.default_rng(1)
+    white = rng.normal(size=50_000)
+    assert 0.9 * 50_000 < effective_sample_size(white) <= 50_000
+    alternating = np.tile([1.0, -1.0], 1000)  # negative correlation counts as no correlation
+    assert effective_sample_size(alternating) == 2000
+    assert effective_sample_size(np.zeros(100)) == 100

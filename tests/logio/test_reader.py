@@ -76,7 +76,7 @@ def test_a_damaged_chunk_is_a_data_error_naming_the_file_and_recover(tmp_path, w
     with pytest.raises(DataError) as caught:
         load_mcap_record(bad)
     message = str(caught.value)
-    assert message.startswith(f"{bad}: damaged data (") and "\n" not in message
+    assert message.startswith(f"{bad}: damaged data: a chunk ") and "\n" not in message
     assert f"rig recover {bad} --out" in message
 
 
@@ -108,3 +108,37 @@ def test_csv_export_of_a_balance_log_writes_every_tick_field(tmp_path):
     assert table.shape == (50, len(fields))
     np.testing.assert_array_equal(table[:, 0], np.arange(50))
     np.testing.assert_allclose(table[7, 1:], [0.007 + k for k in range(1, len(fields))], rtol=1e-14)
+
+
+LIBRARY_WORDS = ("Error", "Exceeded", "struct", "mcap.", "Traceback", "EOF")
+
+
+@pytest.mark.parametrize("fraction", [0.02, 0.3, 0.5, 0.77, 0.999])
+def test_a_recording_cut_anywhere_is_called_cut_off_in_our_words(tmp_path, fraction):
+    from rig.logio import read_metadata
+    from rig.records import load_record
+
+    path = tmp_path / "log.mcap"
+    write_log(path, 3000)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: max(9, int(len(data) * fraction))])
+    for read in (load_mcap_record, load_record, read_metadata):
+        with pytest.raises(DataError) as caught:
+            read(cut)
+        message = str(caught.value)
+        assert message.startswith(f"{cut}: the recording is cut off: the file ends before its closing records")
+        assert f"rig recover {cut} --out FIXED.mcap" in message
+        assert not any(word in message for word in LIBRARY_WORDS), message
+
+
+@pytest.mark.parametrize("where, words", [("frame", "a chunk does not decompress"), ("middle", "a chunk ")])
+def test_a_finished_recording_with_a_changed_byte_is_damaged_in_our_words(tmp_path, where, words):
+    path = tmp_path / "log.mcap"
+    write_log(path, 3000)
+    bad = damaged_copy(path, tmp_path, where)
+    with pytest.raises(DataError) as caught:
+        load_mcap_record(bad)
+    message = str(caught.value)
+    assert message.startswith(f"{bad}: damaged data: {words}") and "a byte of the file changed" in message
+    assert not any(word in message for word in LIBRARY_WORDS), message
