@@ -7,11 +7,13 @@ stands out.
 - `plot_series(sessions, folder)`: a PNG per model and parameter (``coulomb-coulomb.png``:
   the Coulomb model's Coulomb friction), every rig's estimates over time with error bars
   (one standard error), drifted sessions marked; matplotlib's Agg backend.
-- `fleet_outliers(sessions)`: for each friction term, each rig's latest estimate against
-  the other rigs' median; a rig stands out when it is more than `FLEET_Z` times the
-  others' spread (1.4826 median absolute deviations, or its own standard error if larger)
-  and more than `FLEET_MIN_RELATIVE` away. Rigs of one build differ by their tolerances,
-  so a fleet needs `FLEET_MIN_RIGS` rigs before one can be said to stand out.
+- `fleet_outliers(sessions)`: for each friction term of the Coulomb model, each rig's
+  latest reliable estimate against the other rigs' median, as logarithms (rigs differ by
+  factors, and friction is positive); the rig furthest out stands out when it is more
+  than `FLEET_Z` times the others' spread (1.4826 median absolute deviations, or its own
+  relative standard error if larger) and more than `FLEET_MIN_RELATIVE` away from their
+  median. Rigs of one build differ by their tolerances, so a fleet needs `FLEET_MIN_RIGS`
+  rigs before one can be said to stand out.
 
 Failure modes: `UsageError` when the plot folder cannot be created or written.
 """
@@ -30,8 +32,12 @@ from rig.errors import UsageError
 from rig.history.store import Session
 from rig.identify.fit import UNITS
 
-FLEET_TERMS = ("viscous", "coulomb", "cubic", "quadratic_drag", "stribeck")
-"""The friction terms compared across a fleet."""
+FLEET_TERMS = ("viscous", "coulomb", "quadratic_drag", "stribeck")
+"""The friction terms compared across a fleet (all positive: compared as logarithms)."""
+
+FLEET_MODELS = ("coulomb",)
+"""The models whose estimates are compared across a fleet: the one with both kinds of
+friction (the cubic model's terms stand in for each other and change sign)."""
 
 FLEET_Z = 3.5
 """A rig stands out beyond this many spreads of the others."""
@@ -119,7 +125,8 @@ def _minute(when: str) -> str:
 
 @dataclass(frozen=True)
 class Outlier:
-    """A rig whose latest estimate of ``term`` (``model``) stands out of the fleet."""
+    """A rig whose latest estimate of ``term`` (``model``) stands out of the fleet;
+    ``others_spread`` is relative (of the logarithms)."""
 
     rig_id: str
     model: str
@@ -136,24 +143,32 @@ class Outlier:
 
     def sentence(self) -> str:
         unit = UNITS.get(self.term, "")
-        spread = max(self.others_spread, self.stderr or 0.0)
-        size = f"{abs(self.value - self.others_median) / spread:.2g} spreads" if spread > 0 else "the others agree exactly"
-        relative = f"{self.relative * 100:+.0f}%" if math.isfinite(self.relative) else "from zero"
+        spread = max(self.others_spread, (self.stderr or 0.0) / self.value)
+        gap = abs(math.log(self.value / self.others_median))
+        size = f"{gap / spread:.2g} spreads" if spread > 1e-12 else "the others agree exactly"
+        relative = f"{self.relative * 100:+.0f}%"
         return (
             f"{self.rig_id} stands out in {self.term} ({self.model} model): {_estimate(self.value, self.stderr)} {unit} "
             f"against the other {self.rigs - 1} rigs' median {self.others_median:.4g} ({relative}, {size})"
         )
 
 
-def fleet_outliers(sessions: Sequence[Session]) -> tuple[list[Outlier], str | None]:
+def fleet_outliers(sessions: Sequence[Session], models: Sequence[str] = FLEET_MODELS) -> tuple[list[Outlier], str | None]:
     """(the outliers, a note when the fleet is too small to tell); see the module docstring."""
     latest: dict[tuple[str, str], dict[str, tuple[float, float | None]]] = {}
     for s in sorted(sessions, key=lambda s: (s.when_utc, s.id or 0)):
         for model, fit in s.models.items():
+            if model not in models:
+                continue
             for term in FLEET_TERMS:
-                if term in fit.parameters:
-                    e = fit.parameters[term]
-                    latest.setdefault((model, term), {})[s.rig_id] = (e.value, e.stderr)
+                e = fit.parameters.get(term)
+                if e is None:
+                    continue
+                by_rig = latest.setdefault((model, term), {})
+                if e.value > 0 and e.reliable is not False:
+                    by_rig[s.rig_id] = (e.value, e.stderr)
+                else:
+                    by_rig.pop(s.rig_id, None)  # its latest estimate is at zero or unreliable
     rigs = {s.rig_id for s in sessions}
     if len(rigs) < FLEET_MIN_RIGS:
         return [], f"{len(rigs)} rig{'s' if len(rigs) != 1 else ''}: at least {FLEET_MIN_RIGS} are needed to say which one stands out"
@@ -161,14 +176,18 @@ def fleet_outliers(sessions: Sequence[Session]) -> tuple[list[Outlier], str | No
     for (model, term), by_rig in sorted(latest.items()):
         if len(by_rig) < FLEET_MIN_RIGS:
             continue
+        best = None
         for rig, (value, stderr) in sorted(by_rig.items()):
-            others = np.array([v for r, (v, _e) in by_rig.items() if r != rig])
+            others = np.log([v for r, (v, _e) in by_rig.items() if r != rig])
             median = float(np.median(others))
             spread = 1.4826 * float(np.median(np.abs(others - median)))
-            scale = max(spread, stderr or 0.0)
-            gap = abs(value - median)
-            if gap > FLEET_Z * scale and gap > FLEET_MIN_RELATIVE * abs(median):
-                found.append(Outlier(rig, model, term, value, stderr, median, spread, len(by_rig)))
+            scale = max(spread, (stderr or 0.0) / value, 1e-12)
+            z = abs(math.log(value) - median) / scale
+            if best is None or z > best[0]:
+                best = (z, rig, value, stderr, math.exp(median), spread)
+        z, rig, value, stderr, median, spread = best
+        if z > FLEET_Z and abs(value / median - 1.0) > FLEET_MIN_RELATIVE:
+            found.append(Outlier(rig, model, term, value, stderr, median, spread, len(by_rig)))
     return found, None
 
 
@@ -236,4 +255,4 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
-__all__ = ["FLEET_MIN_RELATIVE", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series"]
+__all__ = ["FLEET_MIN_RELATIVE", "FLEET_MODELS", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series"]
