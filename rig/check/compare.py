@@ -47,9 +47,9 @@ DRIFT_Z = 4.0
 
 SIGMA_RATIO_LIMIT = 2.0
 """The baseline's model no longer fits when sigma grows past this factor. The same rig
-recorded again gave up to 1.52 (rotary_1 against rotary_3 over their common amplitudes:
-real recordings' misfit varies from one to the next); unchanged simulated runs stay
-within 2%."""
+recorded again gave up to 1.44 (rotary_1 against rotary_3 over their common amplitudes:
+real recordings' misfit varies from one to the next); 60 unchanged simulated runs
+stayed within 1.3% of the baseline's sigma."""
 
 ERROR_INFLATION = 1.0
 """Extra factor on the combined standard errors."""

@@ -117,3 +117,18 @@ def test_a_baseline_without_model_fits_is_refused(tmp_path):
 def test_an_unknown_model_is_refused(baseline):
     with pytest.raises(UsageError, match="holds fits of linear, coulomb, cubic only"):
         load_baseline(baseline.path, "stribeck")
+
+
+def test_a_baseline_written_before_amplitudes_were_stored_still_checks(baseline, tmp_path):
+    import yaml
+
+    data = yaml.safe_load(open(baseline.path).read())
+    for key in ("amplitude_rad", "rig_id", "firmware_id"):
+        data["fits"].pop(key, None)
+    old = tmp_path / "old.yaml"
+    old.write_text(yaml.safe_dump(data))
+    loaded = load_baseline(old)
+    assert loaded.amplitude is None and loaded.rig_id is None
+    check = check_record(_record(seed=12), loaded)
+    assert check.verdict == "ok", check.text
+    assert any("does not say which amplitudes" in note for note in check.notes)
