@@ -9,8 +9,9 @@ model (the same free terms, the others at the baseline's values) to the recordin
 the same amplitude range (`rig.check.amplitude`), and compares:
 
 - each parameter's difference in its units, in percent and in combined standard errors
-  z = (now - then) / sqrt(se_now^2 + se_then^2) (the fit core's errors, already inflated
-  by sqrt(n / n_effective) for correlated residuals, times `ERROR_INFLATION`);
+  z = (now - then) / sqrt(se_now^2 + se_then^2) (the fit core's errors, inflated by
+  sqrt(n / n_effective) for correlated residuals: about tenfold on the real recordings
+  here, not at all on the simulated rig's white residual);
 - the verdict: ``unexplained`` when the model no longer fits (sigma above
   `SIGMA_RATIO_LIMIT` times the baseline's, or the fit fails): something new, to be
   named by `rig diagnose`; else ``drifted`` when a parameter is more than `DRIFT_Z`
@@ -43,16 +44,16 @@ from rig.records import Record
 from rig.results import IdentifiedParameters, load_results
 
 DRIFT_Z = 4.0
-"""A parameter more than this many combined standard errors from the baseline has drifted."""
+"""A parameter more than this many combined standard errors from the baseline has drifted.
+Chosen for a false-alarm rate well under 1% with three parameters compared at once (a
+Gaussian z beyond 4 has odds of 6e-5 each) and checked by benchmarks/bench_check.py on
+unchanged simulated runs; the same real rotary rig recorded again stays within 1.8."""
 
 SIGMA_RATIO_LIMIT = 2.0
 """The baseline's model no longer fits when sigma grows past this factor. The same rig
 recorded again gave up to 1.44 (rotary_1 against rotary_3 over their common amplitudes:
 real recordings' misfit varies from one to the next); 60 unchanged simulated runs
 stayed within 1.3% of the baseline's sigma."""
-
-ERROR_INFLATION = 1.0
-"""Extra factor on the combined standard errors."""
 
 VERDICTS = ("ok", "drifted", "unexplained")
 EXIT_CODES = {"ok": 0, "drifted": 3, "unexplained": 4}
@@ -368,7 +369,7 @@ def check_record(record: Record, baseline: Baseline) -> Check:
         now_err = fit.stderr.get(term) if fit.reliable.get(term, False) else None
         z = None
         if then_err is not None and now_err is not None:
-            combined = math.hypot(then_err, now_err) * ERROR_INFLATION
+            combined = math.hypot(then_err, now_err)
             z = (fit.values[term] - baseline.values[term]) / combined if combined > 0 else None
         differences.append(Difference(term, baseline.values[term], then_err, fit.values[term], now_err, z))
     ratio = fit.sigma / baseline.sigma_rad if baseline.sigma_rad > 0 else math.inf
