@@ -18,7 +18,7 @@ Prints the false-alarm rate (any verdict but ok) over ``--null`` unchanged runs 
 ``drifted`` verdicts that name that parameter at each change, with the smallest change
 reaching 95%.
 
-    python benchmarks/bench_check.py [--null 500] [--runs 40] [--jobs N]
+    python benchmarks/bench_check.py [--null 500] [--runs 40] [--jobs N] [--only coulomb viscous length]
 
 Failure modes: none beyond a failing identification (printed, counted as a failed run).
 """
@@ -52,8 +52,8 @@ TRUE = plant.PlantParameters.for_uniform_bar(LENGTH_M, viscous_per_s=0.06151, co
 """configs/sim.yaml's plant."""
 
 CHANGES = {
-    "coulomb": [0.004, 0.006, 0.008, 0.010, 0.012, 0.015, 0.02],
-    "viscous": [0.001, 0.0015, 0.002, 0.0025, 0.003, 0.004, 0.006],
+    "coulomb": [0.02, 0.025, 0.03, 0.035, 0.04, 0.05, 0.06],
+    "viscous": [0.006, 0.007, 0.008, 0.01, 0.012, 0.015, 0.02],
     "length": [2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 8e-6, 1.2e-5],
 }
 """Relative changes tried per parameter (around where the standard errors put 95%)."""
@@ -111,11 +111,13 @@ def main() -> int:
     parser.add_argument("--null", type=int, default=500, help="unchanged runs (default 500)")
     parser.add_argument("--runs", type=int, default=40, help="runs per change (default 40)")
     parser.add_argument("--jobs", type=int, default=executors.cores(), help="worker processes")
+    parser.add_argument("--only", nargs="*", choices=list(CHANGES), help="only these parameters' changes")
     args = parser.parse_args()
     started = time.perf_counter()
     print(f"load average {os.getloadavg()[0]:.2f} at the start, {args.jobs} workers")
+    changes = {k: v for k, v in CHANGES.items() if not args.only or k in args.only}
     tasks = [(None, 0.0, 10_000 + i) for i in range(args.null)]
-    for parameter, deltas in CHANGES.items():
+    for parameter, deltas in changes.items():
         for delta in deltas:
             tasks += [(parameter, delta, 20_000 + 1000 * list(CHANGES).index(parameter) + i) for i in range(args.runs)]
     pool = executors.local_pool(args.jobs)
@@ -124,17 +126,18 @@ def main() -> int:
     finally:
         executors.terminate(pool)
     null = outcomes[: args.null]
-    alarms = [o for o in null if o[0] != "ok"]
-    zs = np.array([o[2] for o in null if math.isfinite(o[2])])
-    print(
-        f"unchanged: {len(alarms)} of {args.null} runs not ok ({100 * len(alarms) / args.null:.2f}%, 95% upper bound "
-        f"{100 * upper_bound(len(alarms), args.null):.2f}%); largest |z| per run: median {np.median(zs):.2f}, "
-        f"99th percentile {np.percentile(zs, 99):.2f}, max {zs.max():.2f}"
-    )
-    for verdict, text, _z in alarms[:5]:
-        print(f"  {verdict}: {text}")
+    if null:
+        alarms = [o for o in null if o[0] != "ok"]
+        zs = np.array([o[2] for o in null if math.isfinite(o[2])])
+        print(
+            f"unchanged: {len(alarms)} of {args.null} runs not ok ({100 * len(alarms) / args.null:.2f}%, 95% upper "
+            f"bound {100 * upper_bound(len(alarms), args.null):.2f}%); largest |z| per run: median {np.median(zs):.2f}, "
+            f"99th percentile {np.percentile(zs, 99):.2f}, max {zs.max():.2f}"
+        )
+        for verdict, text, _z in alarms[:5]:
+            print(f"  {verdict}: {text}")
     index = args.null
-    for parameter, deltas in CHANGES.items():
+    for parameter, deltas in changes.items():
         smallest = None
         cells = []
         for delta in deltas:

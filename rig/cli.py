@@ -59,9 +59,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         description=(
             "Host software for the inverted-pendulum rig: record free vibrations, identify "
             "friction, design and run an LQR balance loop, diagnose model gaps. The commands "
-            "that talk to a rig (status, record, balance) take --port P (hardware, or the port "
+            "that talk to a rig (status, record, balance, check) take --port P (hardware, or the port "
             "`rig sim --pty` prints) or --sim (the simulated rig in the process); identify, "
-            "lqr, diagnose, export and recover work on files."
+            "lqr, diagnose, export, recover and history work on files (check on a file too)."
         ),
         epilog="Start with `rig demo`: the whole pipeline on the simulated rig.",
     )
