@@ -10,9 +10,16 @@ from rig.configuration import SimConfig
 from rig.connect import open_rig
 
 
+SUITE_WATCHDOG_S = 0.3
+"""The simulated rig's watchdog in the shared fixtures (configs/sim.yaml says 0.1 s). The
+driver suite reads it from the handshake, so every watchdog test holds at any value; on a
+loaded two-core virtual machine a process can miss 100-150 ms of its schedule, which at
+0.1 s the pty rig would call a dead host in tests that are not about the watchdog."""
+
+
 @pytest.fixture
 def sim_config() -> SimConfig:
-    return SimConfig()
+    return SimConfig(watchdog_s=SUITE_WATCHDOG_S)
 
 
 def _open(kind: str, config: SimConfig):

@@ -160,6 +160,9 @@ class ProtocolRig(Rig):
         return seq
 
     def _wait(self, predicate, timeout_s: float) -> bool:
+        """Until ``predicate()`` or ``timeout_s``; a waiter keeps the keepalive going too, so
+        the watchdog stays fed when the reader thread is held up (a pty whose kernel worker
+        is starved delays both directions' reads by up to 100 ms)."""
         deadline = self.clock.now() + timeout_s
         while True:
             if self.link.lost:
@@ -172,8 +175,10 @@ class ProtocolRig(Rig):
                     return False
                 if not self.clock.is_virtual:
                     self._arrived.wait(min(deadline - now, 0.01))
-                    continue
-            self.clock.sleep(min(deadline - now, 2.5e-4))
+            if self.clock.is_virtual:
+                self.clock.sleep(min(deadline - now, 2.5e-4))
+            else:
+                self._on_idle(self.clock.now())
 
     def _request(self, message, timeout_s: float | None = None) -> None:
         timeout_s = self.settings.answer_timeout_s if timeout_s is None else timeout_s

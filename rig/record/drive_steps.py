@@ -129,6 +129,7 @@ def _hold_velocity(session: RecordingSession, velocity: float, seconds: float) -
     low = rig.info.travel_min_m + rig.travel_margin_m / 2
     high = rig.info.travel_max_m - rig.travel_margin_m / 2
     rig.set_velocity(velocity)
+    session.commanded_m_s = velocity
     while session.clock.now() < end - 1e-9:
         if session.stop.requested:
             return False

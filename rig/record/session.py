@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from rig.console import Console, StopSignals
-from rig.errors import DeviceFault, RigError
+from rig.errors import DeviceFault, RigConnectionError, RigError
 from rig.interface import Rig, describe_faults
 from rig.logio import TimeAnchor, link_values, telemetry_values
 from rig.logio.writer import Channel, McapLog
@@ -77,6 +77,7 @@ class RecordingSession:
         self._next_poll = 0.0
         self._next_link_us = 0
         self.progress_text = None
+        self.commanded_m_s: float | None = None
 
     # -- start ---------------------------------------------------------------------
     def start(self) -> None:
@@ -112,13 +113,32 @@ class RecordingSession:
         self.log.event(self.now_ns() if log_time_ns is None else log_time_ns, name, **detail)
 
     def pump(self) -> int:
-        """Wait for the next poll, write every new sample; returns how many arrived."""
+        """Wait for the next poll, write every new sample; returns how many arrived.
+
+        While the samples are late, the velocity being held (``commanded_m_s``, during
+        drive steps) is sent again every poll interval, so a short hold-up of the telemetry
+        alone does not trip the device watchdog; `RigConnectionError` when nothing arrives
+        within ``link_timeout_s``.
+        """
         self.clock.sleep_until(self._next_poll)
         self._next_poll = max(self._next_poll + self.config.poll_interval_s, self.clock.now())
         batch = self.rig.drain()
         if not batch:
-            self.rig.wait_for_sample(self.config.link_timeout_s)
-            batch = self.rig.drain()
+            give_up = self.clock.now() + self.config.link_timeout_s
+            while not batch:
+                try:
+                    self.rig.wait_for_sample(min(self.config.poll_interval_s, max(give_up - self.clock.now(), 0.0)))
+                except RigConnectionError:
+                    if self.rig.link_lost:
+                        raise
+                    if self.clock.now() >= give_up:
+                        raise RigConnectionError(
+                            f"no telemetry from {self.rig.info.port} within {self.config.link_timeout_s:g} s: "
+                            "is the link up and telemetry started?"
+                        ) from None
+                    if self.commanded_m_s is not None:
+                        self.rig.set_velocity(self.commanded_m_s)
+                batch = self.rig.drain()
         anchor, log, channel = self.anchor, self.log, self.telemetry
         period_us = 1e6 / self.rate_hz
         last = self.t_us[-1] if self.t_us else None

@@ -6,6 +6,14 @@ arrival time, advances the device to the wall clock (monotonic), and writes what
 device sends. Clients open the slave path (printed by `rig sim --pty`) exactly as they
 would open /dev/ttyUSB0; the driver's real serial path is exercised end to end.
 
+The device's clock follows the wall clock except across a stall of this process: a pass of
+the serve loop longer than `MAX_PASS_S` (the kernel can hold a pty's select for 100 ms
+when its buffer worker is starved, a loaded virtual machine loses its CPU) advances the
+device by `MAX_PASS_S` only, as if the world had paused. A microcontroller does not stall,
+so the simulated one must not see its own stall as the host's silence (its watchdog would
+trip, its telemetry would come in a burst); device time then runs behind the wall clock
+by the stalls' length.
+
 A pty ignores the baud rate, so wire time is not modelled beyond the device's
 configured latency. Output the pty does not take at once waits for the next pass (a
 frame is never cut); when nobody reads and more than 64 KiB pile up, the oldest whole
@@ -32,6 +40,11 @@ import tty
 from rig.configuration import SimConfig
 from rig.errors import RigError
 from rig.sim.device import SimulatedDevice
+
+MAX_PASS_S = 0.02
+"""The longest step of device time one pass of the serve loop may take, s (see the module
+docstring): well above a normal pass (a 0.25 ms wait plus the work), well below the
+100 ms watchdog."""
 
 MAX_PENDING_BYTES = 65536
 """Output kept for a slow reader before the oldest whole frames are dropped (about 1.8 s
@@ -61,13 +74,17 @@ class PtyServer:
         start = time.monotonic()
         device = self.device
         tick = 1.0 / device.config.physics_rate_hz
+        previous = 0.0
         while not self._stop.is_set():
-            now = time.monotonic() - start
             try:
                 readable, _w, _x = select.select([self._master], [], [], tick)
             except InterruptedError:
                 continue
             now = time.monotonic() - start
+            if now - previous > MAX_PASS_S:  # this process stalled: freeze the excess out of device time
+                start += now - previous - MAX_PASS_S
+                now = previous + MAX_PASS_S
+            previous = now
             if readable:
                 try:
                     data = os.read(self._master, 65536)

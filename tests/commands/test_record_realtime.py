@@ -22,6 +22,7 @@ from mcap.reader import make_reader
 
 from firmware_protocol.messages import Fault
 from rig.cli import main
+from rig.configuration import SimConfig
 from rig.logio import read_channel, read_events
 from rig.sim.pty_server import PtyServer
 
@@ -57,9 +58,15 @@ def wait_for_release(server: PtyServer, proc, timeout_s: float = 15.0) -> None:
     raise AssertionError("the recorder never released the pendulum")
 
 
+REALTIME_WATCHDOG_S = 0.3
+"""The simulator's watchdog in these tests: none of them is about its timing (the driver
+suite is), and on a loaded two-core virtual machine a process can miss 100-150 ms of its
+schedule, which a 0.1 s watchdog would call a dead host."""
+
+
 @pytest.fixture
 def server():
-    with PtyServer() as running:
+    with PtyServer(SimConfig(watchdog_s=REALTIME_WATCHDOG_S)) as running:
         yield running
 
 
