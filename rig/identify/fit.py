@@ -475,10 +475,11 @@ def levenberg_marquardt(
 
     Why not `scipy.optimize.least_squares`: measured on the identify benchmark record as
     whole `rig identify --json` processes (benchmarks/bench_least_squares.py, medians of
-    5 alternated runs, load about 6), 'trf' with the same bounds took 1.40 s CPU and
-    'lm' (MINPACK, unbounded) 1.17 s against 0.49 s for this one with ``--length 0.5``
-    (1.45 / 1.14 / 0.41 s with k fitted), mostly importing scipy.optimize, for the same
-    parameters and sigma to 3e-7 relative.
+    5 alternated runs, load 0.5-1.5), 'trf' with the same bounds took 1.49 s CPU and
+    'lm' (MINPACK, unbounded) 1.34 s against 0.45 s for this one with ``--length 0.5``
+    (2.04 / 1.62 / 0.65 s with k fitted), for the same parameters and sigma to 3e-7
+    relative. The fits themselves take about as long (0.17-0.69 s each way): importing
+    scipy.optimize is the difference.
     """
     x = np.array(x0, dtype=np.float64)
     r = residuals(x)
