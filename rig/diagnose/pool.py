@@ -19,11 +19,13 @@ than the fits it shares out), or when NumPy's BLAS may run several threads (see
 The processes are a `concurrent.futures.ProcessPoolExecutor` on the fork context
 (`rig.executors.local_pool`). It replaced a home-made pool (multiprocessing pipes and
 its own dispatch loop, 376 lines) after both were measured side by side
-(`python benchmarks/bench_diagnose.py --pools`, two workers, five alternated runs, load
-1.9-6.6): the same diagnoses to the last bit, CPU 0.97 s against 1.01 s on the 10 s,
-1 kHz speed record, 22.5 / 22.8 s (kawata), 0.58 / 0.59 s (rotary_3), 11.8 / 11.1 s
-(aau_2), whole processes 3.50 s / 3.56 s wall: no measurable difference, so the
-standard library's is kept.
+(`python benchmarks/bench_diagnose.py --pools`, two workers, alternated runs): the same
+diagnoses to the last bit every time. Busy machine (load 1.9-6.6, 5 runs): CPU 0.97 s
+against the home-made 1.01 s on the 10 s, 1 kHz speed record, 22.5 / 22.8 s kawata, 11.8
+/ 11.1 s aau_2, whole processes 3.50 / 3.56 s. Quieter (load 1.5-3.7): wall 1.08 / 1.00 s
+on the speed record (8 runs; the workers' CPU 12% higher), 21.7 / 20.7 s kawata, 11.5 /
+11.8 s aau_2, 0.49 / 0.55 s rotary_3, whole processes 1.72 / 1.67 s (9 runs). Within
+about 10% either way, record by record: not worth 376 lines of our own.
 
 Errors (`rig.executors`): an exception raised by a task is re-raised in the diagnosing
 process, the same type with the same message (so a `RigError` still prints as the CLI's
