@@ -26,8 +26,8 @@ threaded BLAS sums long vectors in another order, so a fit on a Dask worker (whi
 not inherit rig.cli's setting) would differ from the local pool's in the last digits.
 
 Why ProcessPoolExecutor and no home-made pool: measured side by side on the diagnose
-benchmark and on real recordings (benchmarks/bench_diagnose.py --pools, README), it gave
-the same results to the last bit at the same speed, in a quarter of the code.
+benchmark and on real recordings (`rig.diagnose.pool`'s docstring, README), the same
+results to the last bit, the speed within about 10% either way.
 
 Failure modes: a worker that dies (killed, crashed) raises
 `concurrent.futures.process.BrokenProcessPool` (a RuntimeError) for its task;
