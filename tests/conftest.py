@@ -9,7 +9,6 @@ import pytest
 from rig.configuration import SimConfig
 from rig.connect import open_rig
 
-
 SUITE_WATCHDOG_S = 0.3
 """The simulated rig's watchdog in the shared fixtures (configs/sim.yaml says 0.1 s). The
 driver suite reads it from the handshake, so every watchdog test holds at any value; on a
