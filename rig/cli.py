@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     As the program itself (``argv`` None: the ``rig`` script, ``python -m rig.cli``), a run
     ended by Ctrl-C or SIGTERM leaves at once once every ``finally`` has run (logs finished,
     drive zeroed, workers ended): Python's own clean-up after SciPy and python-control are
-    loaded takes 0.5-1 s (`rig balance`: 0.7-1.0 s at load 4), which a stop must not wait for.
+    loaded takes most of a second (README, "What rig refuses, and why"), which a stop must not wait for.
     """
     code = _main(argv)
     if argv is None and code in (130, 143):

@@ -400,7 +400,8 @@ class SimConfig:
     latency_s: one-way link latency added to every frame. telemetry_rates_hz: rates the
     device offers. physics_rate_hz: integration rate. hold_angle_rad: where the simulated
     operator holds the bar while the cart is clamped, until SimRelease. start_angle_rad:
-    the encoder angle at power-up when not held (pi - 0.05 starts near upright).
+    the pendulum's true angle at power-up when not held (0 hanging, pi upright; the
+    encoder reads it plus the plant's angle_offset_rad; pi - 0.05 starts near upright).
     push_rad_s: size of a `push` fault. seed: noise seed.
     """
 

@@ -108,8 +108,8 @@ def batch_context(preload: Sequence[str] = ()):
     """How a batch starts its workers: fork while this process runs one thread (as
     `rig.cli` does, OpenBLAS on one thread: no other thread can hold a lock the child
     would inherit), else from a clean single-threaded server (forkserver, with
-    ``preload`` imported there once; slower to start: three 10 s records took 4.1 s
-    instead of 3.4 s, medians of 4 runs at load 6). A batch shares nothing at the fork."""
+    ``preload`` imported there once; slower to start, see the README's batch section).
+    A batch shares nothing at the fork."""
     methods = get_all_start_methods()
     if "fork" in methods and os_threads() == 1:
         return get_context("fork")

@@ -20,21 +20,8 @@ the same order with the same sequence numbers, and chunks closed at the same log
 `rig.control.realtime.RealtimeSession` puts it on SCHED_FIFO one below the loop, like
 the driver's reader: it shares the GIL with the loop, and preempted while holding it
 it would stall the loop. It is woken right after a tick, so its work falls in the
-loop's sleep: 8 messages in p50 86 us (about 11 us each), p99 415 us with a chunk
-close, in a loop paced at 1 kHz; in three instrumented benchmark runs p50 94-129 us,
-p99 0.6-1.0 ms, max 2.8 ms, and 16 of the 18 longest gaps between wakes (six a run)
-had no writer activity in them.
-
-Measured (this two-core machine, other work running; a loop paced at 1 kHz as the
-balance loop sleeps and spins): `tick` on the loop thread p50 6 us, p99 51-58 us, 26-30 us
-when it wakes the writer (the synchronous writer: p50 31-35 us, p99 101-126 us, up to
-760 us when it closed a chunk). `python benchmarks/bench_loop.py --rates 1000`, 7 runs of each
-alternating at load 1.4-2.2, median (range): synchronous 99.87 % achieved (99.79-99.96),
-13 misses (0.13 %; 4-21), jitter p50/p99/max 1/197/3303 us (p99 70-302, max
-1738-4206); writer thread 99.85 % (99.26-99.99), 15 misses (0.15 %; 1-74), 1/216/5000
-us (p99 124-338, max 970-10769). No difference beyond the machine's noise: at 1 kHz
-the synchronous chunk close fitted in the tick's slack, and the millisecond maxima come
-from outside the process (the writer was idle during most of them).
+loop's sleep; the loop thread's own cost per tick and the loop's rate with each writer
+are in the README (benchmarks/bench_loop.py).
 
 When the writer falls behind and the ring is full (``when_full``): ``"drop"`` (the
 default, for real time) skips the tick without waiting and counts it; ``"wait"`` (for

@@ -17,15 +17,9 @@ than the fits it shares out), or when NumPy's BLAS may run several threads (see
 `blas_single_threaded`; the CLI limits it to one).
 
 The processes are a `concurrent.futures.ProcessPoolExecutor` on the fork context
-(`rig.executors.local_pool`). It replaced a home-made pool (multiprocessing pipes and
-its own dispatch loop, 376 lines) after both were measured side by side
-(`python benchmarks/bench_diagnose.py --pools`, two workers, alternated runs): the same
-diagnoses to the last bit every time. Busy machine (load 1.9-6.6, 5 runs): CPU 0.97 s
-against the home-made 1.01 s on the 10 s, 1 kHz speed record, 22.5 / 22.8 s kawata, 11.8
-/ 11.1 s aau_2, whole processes 3.50 / 3.56 s. Quieter (load 1.5-3.7): wall 1.08 / 1.00 s
-on the speed record (8 runs; the workers' CPU 12% higher), 21.7 / 20.7 s kawata, 11.5 /
-11.8 s aau_2, 0.49 / 0.55 s rotary_3, whole processes 1.72 / 1.67 s (9 runs). Within
-about 10% either way, record by record: not worth 376 lines of our own.
+(`rig.executors.local_pool`), not a pool of our own: measured side by side with the
+home-made one it replaced (`python benchmarks/bench_diagnose.py --pools`; README, "Home-made
+or standard"), the same diagnoses to the last bit and the speed within the noise.
 
 Errors (`rig.executors`): an exception raised by a task is re-raised in the diagnosing
 process, the same type with the same message (so a `RigError` still prints as the CLI's
@@ -52,13 +46,9 @@ JOBS_ENV = "RIG_DIAGNOSE_JOBS"
 
 PARALLEL_MIN_WORK = 2_000
 """Below this many integration steps per simulation (samples x substeps: 2 s of motion,
-whatever the sample rate), auto fits serially. Measured on two cores (in-process, 1 kHz
-synthetic records, medians of 11 alternated runs, load 0.9): starting two workers costs
-about 5 ms, and a diagnosis starts them once; at 500-750 steps (a whole diagnosis in
-0.05 s) two processes were 12-18% slower, at 1,000 13% faster, at 2,000 25% and at 5,000
-32% faster, for 0.03-0.07 s more CPU (the forked workers' first touches of memory, the
-fits sent back). The break-even is near 1,000 steps; below 2,000 the gain is a few
-hundredths of a second for up to half as much CPU again."""
+whatever the sample rate), auto fits serially: starting the workers and sending the fits
+back then costs about what two processes gain (the break-even measured near 1,000 steps
+on two cores; README, "What is the model missing")."""
 
 
 def requested_jobs(jobs: int | None = None) -> int | None:

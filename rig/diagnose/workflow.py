@@ -44,11 +44,11 @@ Stop rule (checked before each step):
   the real recordings of the README where Coulomb leaves sigma 6-16 times the floor;
 - `MAX_STEPS` effects have been added.
 
-An earlier shortcut, stopping as soon as the residual is white (Ljung-Box p > `WHITE_P`)
-and within `FLOOR_RATIO` of the noise floor, is kept as an option (``stop_at_floor``)
-but off by default: measured on the benchmark suite it stopped before a weak second
-effect (Coulomb under 1e-3 rad noise) that the model comparison still found, and it
-never prevented a false alarm the comparison would have raised.
+Stopping as soon as the residual is white (Ljung-Box p > `WHITE_P`) and within
+`FLOOR_RATIO` of the noise floor is an option (``stop_at_floor``), off by default: on the
+benchmark suite (benchmarks/bench_diagnose.py) it stopped before a weak second effect
+(Coulomb under 1e-3 rad noise) that the model comparison still found, and it never
+prevented a false alarm the comparison would have raised.
 
 Ambiguity: every other candidate whose own dBIC is below -`BIC_MARGIN` and whose BIC is
 within `AMBIGUITY_MARGIN` of the chosen one's (on the chosen fit's n_e) is listed in
@@ -242,7 +242,7 @@ class Diagnosis:
         return [s.effect for s in self.steps]
 
     def to_json(self, report: str | None = None) -> dict:
-        """The object `rig diagnose --json` prints (see issue 6)."""
+        """The object `rig diagnose --json` prints (README, "What is the model missing")."""
         out = {
             "start_model": self.start_model,
             "sigma_start": self.start_fit.sigma,

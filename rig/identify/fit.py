@@ -3,8 +3,8 @@
 `fit_output_error` adjusts named terms of the plant (`TERMS`) and the initial state
 (theta0, omega0) of every segment so that `rig.plant.simulate_clamped` (plus the encoder
 offset) matches the measured angle in least squares, i.e. it minimises the paper's
-sigma, eq. (4). It is shared by the identifier (issue 4) and the discrepancy workflow
-(issue 6), which fits augmented models with the same function.
+sigma, eq. (4). It is shared by the identifier (`rig.identify.models`) and the
+discrepancy workflow (`rig.diagnose`), which fits augmented models with the same function.
 
 Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_identify.py):
 
@@ -37,7 +37,7 @@ Standard errors come from the Jacobian at the solution, cov = s^2 (J^T J)^-1, in
 sqrt(n / n_effective) for correlated residuals (`effective_sample_size`). They are flagged
 unreliable at a bound, when J^T J is near singular, or when larger than the value itself.
 
-Work is bounded (issue 10): the integrator's typical step is `MAX_STEP_S` whatever the
+Work is bounded: the integrator's typical step is `MAX_STEP_S` whatever the
 sample intervals, gaps cut the record into segments (`split_segments`), no segment's
 simulation exceeds `MAX_SEGMENT_STEPS`, a simulation over `MAX_SIMULATION_STEPS` is
 refused up front, and a fit stops after `MAX_FIT_STEPS` integration steps with a note.
@@ -473,13 +473,10 @@ def levenberg_marquardt(
     simulation diverged there) is refused like one that raises the cost; residuals that
     are not finite at ``x0`` end the fit at once with status DIVERGED.
 
-    Why not `scipy.optimize.least_squares`: measured on the identify benchmark record as
-    whole `rig identify --json` processes (benchmarks/bench_least_squares.py, medians of
-    5 alternated runs, load 0.5-1.5), 'trf' with the same bounds took 1.49 s CPU and
-    'lm' (MINPACK, unbounded) 1.34 s against 0.45 s for this one with ``--length 0.5``
-    (2.04 / 1.62 / 0.65 s with k fitted), for the same parameters and sigma to 3e-7
-    relative. The fits themselves take about as long (0.17-0.69 s each way): importing
-    scipy.optimize is the difference.
+    Why not `scipy.optimize.least_squares`: it finds the same parameters and sigma, the
+    fits take about as long, but a whole `rig identify` process is about three times
+    slower with it, importing scipy.optimize being the difference
+    (benchmarks/bench_least_squares.py; figures in the README, "Home-made or standard").
     """
     x = np.array(x0, dtype=np.float64)
     r = residuals(x)

@@ -139,7 +139,7 @@ class Identification:
         return min(self.models.values(), key=lambda m: m.sigma)
 
     def to_json(self) -> dict:
-        """The `rig identify --json` object (issue 4's format, plus a few extra keys)."""
+        """The `rig identify --json` object (the format README.md documents)."""
         alpha0, omega0 = self.initial_conditions
         out = {
             "source": self.sources[0] if len(self.sources) == 1 else list(self.sources),
