@@ -36,6 +36,7 @@ Failure modes: a worker that dies (killed, crashed) raises
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -320,17 +321,35 @@ def terminate(executor: Executor) -> None:
     # The pool's own processes and manager thread (ProcessPoolExecutor has no public way
     # to stop running tasks before Python 3.14): the workers go first, then shutdown
     # lets the manager thread see them gone and waits for it, so no thread of the pool
-    # is left to touch its pipes while the interpreter exits.
+    # is left to touch its pipes while the interpreter exits. A worker killed halfway
+    # through sending its result would leave the manager thread waiting for the rest of
+    # that message forever (and shutdown, and the interpreter's exit, waiting for it):
+    # the workers are killed while this process holds the result pipe's write lock, so
+    # none is in the middle of a send.
     processes = list((getattr(executor, "_processes", None) or {}).values())
-    for process in processes:
-        if process.exitcode is None:
-            process.terminate()
-    for process in processes:
-        process.join(_TERMINATE_WAIT_S)
-        if process.exitcode is None:  # pragma: no cover - SIGTERM is not ignored
-            process.kill()
-            process.join()
+    with _result_pipe_quiet(executor):
+        for process in processes:
+            if process.exitcode is None:
+                process.terminate()
+        for process in processes:
+            process.join(_TERMINATE_WAIT_S)
+            if process.exitcode is None:  # pragma: no cover - SIGTERM is not ignored
+                process.kill()
+                process.join()
     executor.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def _result_pipe_quiet(executor: ProcessPoolExecutor):
+    """Hold the write lock of the pool's result pipe (the lock every worker takes to send a
+    result), waiting at most `_TERMINATE_WAIT_S` for a send under way to end."""
+    lock = getattr(getattr(executor, "_result_queue", None), "_wlock", None)
+    held = lock is not None and lock.acquire(timeout=_TERMINATE_WAIT_S)
+    try:
+        yield
+    finally:
+        if held:
+            lock.release()
 
 
 __all__ = [

@@ -121,7 +121,7 @@ def _run_step(step: Step) -> None:
     try:
         with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
             code = cli.main(step.argv)
-    except SystemExit as exc:  # argparse: an option this step's command does not know yet
+    except SystemExit as exc:  # argparse refused the step's arguments (exit 2)
         code = exc.code if isinstance(exc.code, int) else 2
     step.seconds = time.perf_counter() - start
     errors = [line for line in stderr.getvalue().splitlines() if line.startswith("rig: error:")]
