@@ -16,6 +16,8 @@ encoder_sign: 1.0           # -1 for an encoder mounted reversed
 push_rad_s: 0.5             # --fault push: the pendulum's velocity jumps by this
 link_down_s: 0.0            # --fault link_down: for this long (0: the rest of the run)
 encoder_stuck_s: 0.0        # --fault encoder_stuck: for this long (0: the rest of the run)
+estop_button_s: 0.5         # --fault estop_button: the e-stop button held this long (0: until the simulator stops)
+encoder_error_s: 0.5        # --fault encoder_error: the encoder signals an error this long (0: likewise)
 status_interval_s: 0.2      # terminal status line redraw interval
 log_dir: logs               # where the per-tick MCAP logs go (unless --log)
 nominal_plant:              # designed on when no --params results file is given

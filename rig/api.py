@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from rig.series import Record
 
 
-def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim_config=None) -> Rig:
+def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim_config=None, sim_firmware=None) -> Rig:
     """Connect to a rig: hardware on a serial port, or the simulated rig in this process.
 
     Parameters
@@ -39,6 +39,10 @@ def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim
         ``RigConfig()``, the values of configs/rig.yaml.
     sim_config : rig.configuration.SimConfig, optional
         The simulated plant and device (with `sim`); default ``SimConfig()``.
+    sim_firmware : {"python", "c"}, optional
+        The simulated rig's device logic (with `sim`): the Python state machine or the C
+        firmware core of firmware/ (built on first use with the system's C compiler);
+        default: `sim_config`'s ``firmware``.
 
     Returns
     -------
@@ -50,7 +54,9 @@ def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim
     Raises
     ------
     UsageError
-        Neither or both of `port` and `sim` given.
+        Neither or both of `port` and `sim` given, or `sim_firmware` without `sim`.
+    rig.sim.cbuild.CFirmwareUnavailable
+        The C device was asked for and cannot be built here (no C compiler).
     RigConnectionError
         No such port, the port is busy, or the device does not answer the handshake.
     ProtocolError
@@ -58,7 +64,7 @@ def open_rig(port: str | None = None, *, sim: bool = False, rig_config=None, sim
     """
     from rig.connect import open_rig as connect
 
-    return connect(port, sim=sim, rig_config=rig_config, sim_config=sim_config)
+    return connect(port, sim=sim, rig_config=rig_config, sim_config=sim_config, sim_firmware=sim_firmware)
 
 
 def record_free_vibration(rig: Rig, path: str | Path, *, duration_s: float | None = None, note: str = "", overwrite: bool = False) -> dict:

@@ -403,9 +403,12 @@ class SimConfig:
     the pendulum's true angle at power-up when not held (0 hanging, pi upright; the
     encoder reads it plus the plant's angle_offset_rad; pi - 0.05 starts near upright).
     push_rad_s: size of a `push` fault. seed: noise seed.
+    firmware: the device logic behind the simulated plant, "python" (rig/sim/firmware.py)
+    or "c" (the C firmware core of firmware/src, built on first use; needs a C compiler).
     """
 
     plant: SimPlantConfig = dataclasses.field(default_factory=SimPlantConfig)
+    firmware: str = "python"
     firmware_id: str = "rig-sim 0.1"
     counts_per_turn: int = number(4096 * 4, 1, 1 << 24, unit="counts")
     angle_noise_rad: float = number(2e-4, 0, 0.1, unit="rad")
@@ -428,3 +431,5 @@ class SimConfig:
             raise ValueError("travel_min_m must be below travel_max_m")
         if not self.telemetry_rates_hz:
             raise ValueError("telemetry_rates_hz must list at least one rate")
+        if self.firmware not in ("python", "c"):
+            raise ValueError(f"firmware must be python or c, not {self.firmware!r}")

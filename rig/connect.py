@@ -36,10 +36,12 @@ def open_rig(
     rig_config: RigConfig | None = None,
     sim_config: SimConfig | None = None,
     rig_config_source: str | None = None,
+    sim_firmware: str | None = None,
 ) -> Rig:
-    """Connect to the rig on ``port``, or to an in-process simulated rig with ``sim``;
+    """Connect to the rig on ``port``, or to an in-process simulated rig with ``sim`` (its
+    device logic ``sim_firmware``, "python" or "c"; default: the sim config's ``firmware``);
     then `check_device` (``rig_config_source`` names the rig config in its messages)."""
-    rig = _connect(port, sim, rig_config or RigConfig(), sim_config)
+    rig = _connect(port, sim, rig_config or RigConfig(), sim_config, sim_firmware)
     try:
         check_device(rig, rig_config or RigConfig(), rig_config_source or "the rig config")
     except BaseException:
@@ -89,7 +91,7 @@ def check_device(rig: Rig, rig_config: RigConfig, source: str = "the rig config"
         )
 
 
-def _connect(port: str | None, sim: bool, rig_config: RigConfig, sim_config: SimConfig | None) -> Rig:
+def _connect(port: str | None, sim: bool, rig_config: RigConfig, sim_config: SimConfig | None, sim_firmware: str | None) -> Rig:
     settings = DriverSettings(
         max_velocity_m_s=rig_config.max_velocity_m_s,
         travel_margin_m=rig_config.travel_margin_m,
@@ -97,11 +99,15 @@ def _connect(port: str | None, sim: bool, rig_config: RigConfig, sim_config: Sim
     )
     if sim and port:
         raise UsageError("give either --port or --sim, not both")
+    if sim_firmware is not None and not sim:
+        raise UsageError("--sim-firmware chooses the simulated rig's device logic: give it with --sim (a --port rig runs its own)")
     if sim:
-        from rig.sim.device import SimulatedDevice
+        from rig.sim import device
         from rig.sim.inprocess import InProcessLink
 
-        link = InProcessLink(SimulatedDevice(sim_config or SimConfig()))
+        if sim_firmware is not None and sim_firmware not in device.FIRMWARES:
+            raise UsageError(f"--sim-firmware {sim_firmware!r}: one of {', '.join(device.FIRMWARES)}")
+        link = InProcessLink(device.make_device(sim_config or SimConfig(), sim_firmware))
         return ProtocolRig(link, settings)
     if not port:
         raise UsageError("no rig given: use --port PATH (a serial device, a pty from `rig sim --pty`) or --sim")
@@ -116,6 +122,11 @@ def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--sim", action="store_true", help="use the simulated rig in this process (virtual time)")
     group.add_argument("--config", metavar="FILE", help="rig config YAML (default configs/rig.yaml)")
     group.add_argument("--sim-config", metavar="FILE", help="simulated rig config YAML (default configs/sim.yaml)")
+    group.add_argument(
+        "--sim-firmware", choices=("python", "c"), metavar="{python,c}",
+        help="with --sim: the simulated rig's device logic, python or c (the C firmware core of firmware/, "
+        "built on first use with the system's C compiler); default: the sim config's firmware key (python)",
+    )
 
 
 def rig_from_args(args: argparse.Namespace, *, need_port_default: bool = False) -> Rig:
@@ -128,5 +139,8 @@ def rig_from_args(args: argparse.Namespace, *, need_port_default: bool = False) 
     if not port and not getattr(args, "sim", False) and need_port_default:
         port = rig_config.port
     source = str(getattr(args, "config", None) or configuration.find_config("rig") or "the rig config (defaults)")
-    return open_rig(port, sim=getattr(args, "sim", False), rig_config=rig_config, sim_config=sim_config, rig_config_source=source)
+    return open_rig(
+        port, sim=getattr(args, "sim", False), rig_config=rig_config, sim_config=sim_config,
+        rig_config_source=source, sim_firmware=getattr(args, "sim_firmware", None),
+    )
 

@@ -1,8 +1,10 @@
-"""Shared fixtures: the simulated rig in-process (virtual time) and on a pty (real time)."""
+"""Shared fixtures: the simulated rig in-process (virtual time) and on a pty (real time),
+with either device logic (the Python one, or the C firmware core behind the same plant)."""
 
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import pytest
 
@@ -16,25 +18,45 @@ loaded two-core virtual machine a process can miss 100-150 ms of its schedule, w
 0.1 s the pty rig would call a dead host in tests that are not about the watchdog."""
 
 
+RIG_KINDS = [("inprocess", "python"), ("inprocess", "c"), ("pty", "python"), ("pty", "c")]
+
+
+def require_c_device() -> None:
+    """Skip (outside CI) or fail (under CI=true) unless the C firmware core builds and loads here."""
+    from rig.sim import cbuild
+
+    try:
+        cbuild.load_library()
+    except cbuild.CFirmwareUnavailable as exc:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"the C device is needed under CI ({exc}); .ci/run installs gcc")
+        pytest.skip(f"no C device here: {exc}")
+
+
+def _open(kind: str, config: SimConfig, firmware: str = "python"):
+    if firmware == "c":
+        require_c_device()
+    if kind == "inprocess":
+        return open_rig(sim=True, sim_config=config, sim_firmware=firmware), None
+    from rig.sim.pty_server import PtyServer
+
+    server = PtyServer(config, firmware=firmware).start()
+    return open_rig(port=server.port), server
+
+
 @pytest.fixture
 def sim_config() -> SimConfig:
     return SimConfig(watchdog_s=SUITE_WATCHDOG_S)
 
 
-def _open(kind: str, config: SimConfig):
-    if kind == "inprocess":
-        return open_rig(sim=True, sim_config=config), None
-    from rig.sim.pty_server import PtyServer
-
-    server = PtyServer(config).start()
-    return open_rig(port=server.port), server
-
-
-@pytest.fixture(params=["inprocess", "pty"])
+@pytest.fixture(params=RIG_KINDS, ids=[f"{kind}-{firmware}" for kind, firmware in RIG_KINDS])
 def any_rig(request, sim_config):
-    """The same driver over both simulated rigs: a test using it must pass unchanged on each."""
-    rig, server = _open(request.param, sim_config)
-    rig.kind = request.param
+    """The same driver over the simulated rigs, in process and on a pty, with the Python
+    device and the C device: a test using it must pass unchanged on each."""
+    kind, firmware = request.param
+    rig, server = _open(kind, sim_config, firmware)
+    rig.kind = kind
+    rig.firmware = firmware
     rig.server = server
     try:
         yield rig
@@ -46,11 +68,12 @@ def any_rig(request, sim_config):
 
 @pytest.fixture
 def make_rig():
-    """Open a rig of a kind with a modified SimConfig: make_rig('pty', watchdog_s=0.05)."""
+    """Open a rig of a kind with a modified SimConfig: make_rig('pty', watchdog_s=0.05);
+    make_rig('inprocess', firmware='c') for the C device."""
     opened = []
 
-    def make(kind: str = "inprocess", **changes):
-        rig, server = _open(kind, dataclasses.replace(SimConfig(), **changes))
+    def make(kind: str = "inprocess", firmware: str = "python", **changes):
+        rig, server = _open(kind, dataclasses.replace(SimConfig(), **changes), firmware)
         rig.server = server
         opened.append((rig, server))
         return rig

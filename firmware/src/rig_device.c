@@ -242,6 +242,12 @@ static uint8_t carry_out(rig_device *d, const rig_message *m, uint64_t now)
     case RIG_CLAMP:
         s->clamped = m->body.clamp.clamped;
         s->requested_velocity_um_s = 0;
+#if RIG_FW_SIM
+        if (!s->clamped && d->hal.sim_command) {
+            /* every Clamp(false) ends a SimHold, clamped before or not (PROTOCOL.md 4) */
+            d->hal.sim_command(d->hal.ctx, m);
+        }
+#endif
         return 0;
     case RIG_START_TELEMETRY:
         return start_telemetry(d, m->body.start_telemetry.rate_hz, now);

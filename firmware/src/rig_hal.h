@@ -70,8 +70,8 @@ typedef struct rig_hal {
     /* -- simulator build only (RIG_FW_SIM=1; leave NULL on a board) --------------- */
 
     /* Carry out SimHold, SimRelease or SimFault: decoded, checked (no negative
-     * durations) and about to be acked. The simulator also ends a hold when it sees
-     * set_clamp(ctx, false), as PROTOCOL.md 4 says. */
+     * durations) and acked. Clamp(false) is handed over too, once carried out and before
+     * its Ack, whether or not the clamp was engaged: it ends a SimHold (PROTOCOL.md 4). */
     void (*sim_command)(void *ctx, const rig_message *command);
 
     /* Status bits only the simulator knows (RIG_STATUS_HELD). */

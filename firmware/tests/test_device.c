@@ -307,6 +307,14 @@ static void test_simulator_commands(void)
     CHECK(answer_now(seq) == RIG_NACK_OUT_OF_RANGE && t->board.sim_commands == 1, "for every duration kind");
     seq = sim_fault(RIG_SIM_PUSH, -500000);
     CHECK(answer_now(seq) == 0 && t->board.sim_commands == 2, "a negative push is a push");
+    seq = clamp(true);
+    CHECK(answer_now(seq) == 0 && t->board.sim_commands == 2, "Clamp(true) is not handed over");
+    seq = clamp(false);
+    CHECK(answer_now(seq) == 0 && t->board.sim_commands == 3 && t->board.last_sim_command.type == RIG_CLAMP
+              && !t->board.last_sim_command.body.clamp.clamped,
+          "Clamp(false) is: it ends a hold");
+    seq = clamp(false);
+    CHECK(answer_now(seq) == 0 && t->board.sim_commands == 4, "also when the clamp was released already");
     const uint8_t bad_kind[] = {RIG_SIM_FAULT, 0x40, 0, 9, 0, 0, 0, 0};
     send_payload(bad_kind, sizeof bad_kind);
     CHECK(answer_now(0x40) == RIG_NACK_OUT_OF_RANGE, "unknown kind");
@@ -315,6 +323,8 @@ static void test_simulator_commands(void)
           "HELD from the simulator, nothing else");
 #else
     CHECK(answer_to(seq) == RIG_NACK_UNSUPPORTED && t->board.sim_commands == 0, "real firmware: UNSUPPORTED");
+    seq = clamp(false);
+    CHECK(answer_now(seq) == 0 && t->board.sim_commands == 0, "real firmware: Clamp(false) is not handed over");
     const uint8_t bad_kind[] = {RIG_SIM_FAULT, 0x40, 0, 9, 0, 0, 0, 0};
     send_payload(bad_kind, sizeof bad_kind);
     CHECK(answer_now(0x40) == RIG_NACK_UNSUPPORTED, "fields are not looked at");

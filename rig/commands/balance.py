@@ -19,7 +19,7 @@ up within the track and the velocity limit, or when the LQR cannot hold the catc
 config's ``estimator``). Every tick is logged to an MCAP file (``--log``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects
-push, link_down or encoder_stuck T seconds after the catch (``NAME@start+T``: after the
+push, link_down, encoder_stuck, estop_button or encoder_error T seconds after the catch (``NAME@start+T``: after the
 start of the run; simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
@@ -100,7 +100,8 @@ def add_parser(subparsers):
         action="append",
         default=[],
         metavar="NAME@T",
-        help="simulated rig only: push, link_down or encoder_stuck at T s after the catch, or NAME@start+T: after the start (repeatable)",
+        help="simulated rig only: push, link_down, encoder_stuck, estop_button or encoder_error at T s after the catch, "
+        "or NAME@start+T: after the start (repeatable; sizes and durations in configs/balance.yaml)",
     )
     parser.add_argument(
         "--swing-up",
@@ -290,7 +291,8 @@ def run(args) -> int:
     source = str(args.config or configuration.find_config("rig") or "the rig config (defaults)")
     live = open_live(args.live, command="balance")
     try:
-        with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config, rig_config_source=source) as rig:
+        with open_rig(port, sim=args.sim, rig_config=rig_config, sim_config=sim_config, rig_config_source=source,
+                      sim_firmware=args.sim_firmware) as rig:
             if args.lift and rig.simulator is None:
                 raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
             check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)

@@ -177,7 +177,7 @@ def _record_now(args, baseline) -> Path:
         sim_config = dataclasses.replace(sim_config, seed=args.sim_seed if args.sim_seed is not None else secrets.randbits(31))
     with StopSignals() as stop:
         if args.sim:
-            rig = open_rig(sim=True, rig_config=rig_config, sim_config=sim_config)
+            rig = open_rig(sim=True, rig_config=rig_config, sim_config=sim_config, sim_firmware=args.sim_firmware)
         else:
             rig = rig_from_args(args, need_port_default=True)
         try:

@@ -1,7 +1,7 @@
 """`rig sim --pty`: serve the simulated rig on a pseudo-terminal until killed.
 
 Prints the port path (with --json, the first line is {"port": "/dev/pts/N"}) and serves
-in real time; any serial client, `rig status/record/balance --port PATH` included, talks
+in real time, with the Python device logic or (``--firmware c``) the C firmware core; any serial client, `rig status/record/balance --port PATH` included, talks
 to it as to hardware. SIGINT/SIGTERM stop it cleanly. ``--live [[HOST:]PORT]`` serves
 its telemetry (the frames it sends, decoded) and its true state (``/sim/state``) to
 Foxglove (`rig.live`).
@@ -36,6 +36,11 @@ def add_parser(subparsers):
     parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the default and only mode; accepted for clarity)")
     parser.add_argument("--sim-config", metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
     parser.add_argument("--start-angle", type=option((SimConfig, "start_angle_rad")), metavar="RAD", help="initial pendulum angle, rad (pi = upright)")
+    parser.add_argument(
+        "--firmware", choices=("python", "c"), metavar="{python,c}",
+        help="the device logic behind the simulated plant: python, or c (the C firmware core of firmware/, "
+        "built on first use with the system's C compiler); default: the sim config's firmware key (python)",
+    )
     parser.add_argument("--json", action="store_true", help='print {"port": PATH} as the first line')
     add_live_argument(parser, sim_note=False)
     return parser
@@ -49,7 +54,7 @@ def run(args) -> int:
         sim_config = dataclasses.replace(sim_config, start_angle_rad=args.start_angle)
     live = open_live(args.live, command="sim")
     try:
-        server = PtyServer(sim_config)
+        server = PtyServer(sim_config, firmware=args.firmware)
         if live is not None:
             from rig.live.feeds import SimFeed
 
@@ -57,7 +62,9 @@ def run(args) -> int:
         if args.json:
             print(json.dumps({"port": server.port}), flush=True)
         else:
+            logic = "the C firmware core" if server.device.firmware_name == "c" else "the Python device logic"
             print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
+            print(f"rig sim: device logic: {logic}", file=sys.stderr, flush=True)
             print(f"try: rig status --port {server.port}", file=sys.stderr, flush=True)
         try:
             with StopSignals(lambda _signum: server.request_stop(), second_interrupt_raises=False):

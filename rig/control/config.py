@@ -193,7 +193,8 @@ class BalanceConfig:
     design's model, noise model in `kalman`) or "filtered" (the filtered difference; the
     Kalman filter also uses it until the catch). encoder_sign: +1, or -1 for an encoder mounted reversed.
     push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
-    rest of the run). status_interval_s: how often the terminal status line is redrawn.
+    rest of the run). estop_button_s, encoder_error_s: how long the simulated e-stop button
+    is held, or the encoder signals an error (0 s: until the simulator is powered off). status_interval_s: how often the terminal status line is redrawn.
     swing_up: `rig balance --swing-up` (`SwingUpConfig`).
     """
 
@@ -210,6 +211,8 @@ class BalanceConfig:
     push_rad_s: float = number(0.5, 0, 100, unit="rad/s")
     link_down_s: float = number(0.0, 0, 3600, unit="s")
     encoder_stuck_s: float = number(0.0, 0, 3600, unit="s")
+    estop_button_s: float = number(0.5, 0, 3600, unit="s")
+    encoder_error_s: float = number(0.5, 0, 3600, unit="s")
     status_interval_s: float = number(0.2, 0, 60, low_open=True, unit="s")
     log_dir: str = "logs"
     nominal_plant: NominalPlantConfig = dataclasses.field(default_factory=NominalPlantConfig)

@@ -6,7 +6,10 @@ controller engages (the first catch), so "push@2" means two seconds into the bal
 whatever the catch took; "push@start+2" counts from the start of the run instead (for a
 fault during a swing-up). Sizes come from the balance config: ``push_rad_s`` (the pendulum's
 velocity jumps by it), ``link_down_s`` and ``encoder_stuck_s`` (0: for the rest of the
-run).
+run), ``estop_button_s`` and ``encoder_error_s`` (how long the simulated e-stop button is
+held, or the encoder signals an error: either latches a fault in the device, which
+quick-stops the cart, and the run stops with ``device_fault``; 0: until the simulator is
+powered off, so that ClearFaults is refused until then).
 
 Failure modes: `UsageError` naming the bad ``--fault`` argument (unknown name, missing
 or negative time, no '@'), and listing the known names; `UsageError` from
@@ -27,6 +30,8 @@ FAULT_KINDS = {
     "push": SimFaultKind.PUSH,
     "link_down": SimFaultKind.LINK_DOWN,
     "encoder_stuck": SimFaultKind.ENCODER_STUCK,
+    "estop_button": SimFaultKind.ESTOP_BUTTON,
+    "encoder_error": SimFaultKind.ENCODER_ERROR,
 }
 
 
@@ -95,13 +100,16 @@ class FaultSchedule:
     ``next_start_s``: the next one counted from the start (s after the start).
     """
 
-    def __init__(self, faults, *, push_rad_s: float, link_down_s: float, encoder_stuck_s: float):
+    def __init__(self, faults, *, push_rad_s: float, link_down_s: float, encoder_stuck_s: float,
+                 estop_button_s: float = 0.5, encoder_error_s: float = 0.5):
         self.pending = sorted((f for f in faults if not f.from_start), key=lambda f: f.at_s)
         self.pending_start = sorted((f for f in faults if f.from_start), key=lambda f: f.at_s)
         self.values = {
             SimFaultKind.PUSH: push_rad_s,
             SimFaultKind.LINK_DOWN: link_down_s,
             SimFaultKind.ENCODER_STUCK: encoder_stuck_s,
+            SimFaultKind.ESTOP_BUTTON: estop_button_s,
+            SimFaultKind.ENCODER_ERROR: encoder_error_s,
         }
         self.injected: list[tuple[str, float]] = []
         self._update()

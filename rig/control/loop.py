@@ -250,7 +250,10 @@ def run_balance(
     supervisor = Supervisor(
         config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
     )
-    schedule = FaultSchedule(faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s)
+    schedule = FaultSchedule(
+        faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s,
+        estop_button_s=config.estop_button_s, encoder_error_s=config.encoder_error_s,
+    )
     estimator = make_estimator(design, config, info.counts_per_turn)
 
     su = config.swing_up

@@ -1,7 +1,8 @@
 """The simulated rig on a pseudo-terminal, in real time, for any serial client.
 
-`PtyServer` opens a pty pair, puts the slave end in raw mode and serves the
-`SimulatedDevice` on the master end: it feeds arriving bytes to the device with their
+`PtyServer` opens a pty pair, puts the slave end in raw mode and serves a simulated
+device (`rig.sim.device`: the Python device logic or the C firmware core, the sim
+config's ``firmware`` or the ``firmware`` argument) on the master end: it feeds arriving bytes to the device with their
 arrival time, advances the device to the wall clock (monotonic), and writes whatever the
 device sends. Clients open the slave path (printed by `rig sim --pty`) exactly as they
 would open /dev/ttyUSB0; the driver's real serial path is exercised end to end.
@@ -24,7 +25,8 @@ An ``observer`` (``PtyServer(config, observer=f)`` or the attribute), if set, is
 on the serve thread after every pass as ``f(device, now_s, written)``: the live view's
 hook (`rig.live.feeds.SimFeed.observe`); it must only queue, never wait.
 
-Failure modes: `RigError` if no pty can be opened; the serve loop ends on `stop()`,
+Failure modes: `RigError` if no pty can be opened, `CFirmwareUnavailable` (a RigError)
+if the C device is asked for and cannot be built; the serve loop ends on `stop()`,
 SIGTERM/SIGINT (via the CLI) or an OS error on the master end.
 """
 
@@ -39,7 +41,7 @@ import tty
 
 from rig.configuration import SimConfig
 from rig.errors import RigError
-from rig.sim.device import SimulatedDevice
+from rig.sim.device import make_device
 
 MAX_PASS_S = 0.02
 """The longest step of device time one pass of the serve loop may take, s (see the module
@@ -54,8 +56,8 @@ of 1 kHz telemetry)."""
 class PtyServer:
     """Serve a simulated rig on a new pty; `port` is the path clients open."""
 
-    def __init__(self, config: SimConfig | None = None, observer=None):
-        self.device = SimulatedDevice(config or SimConfig())
+    def __init__(self, config: SimConfig | None = None, observer=None, firmware: str | None = None):
+        self.device = make_device(config or SimConfig(), firmware)
         self.observer = observer
         try:
             self._master, self._slave = os.openpty()

@@ -142,6 +142,10 @@ def test_physics_rate_must_be_a_multiple_of_telemetry_rates():
 
     with pytest.raises(ValueError, match="not a multiple"):
         SimulatedDevice(dataclasses.replace(SimConfig(), physics_rate_hz=3500))
+    with pytest.raises(ValueError, match="whole microseconds"):
+        SimulatedDevice(dataclasses.replace(SimConfig(), physics_rate_hz=3000))
+    with pytest.raises(ValueError, match="whole number of milliseconds"):
+        SimulatedDevice(dataclasses.replace(SimConfig(), watchdog_s=0.0125))
 
 
 def test_garbage_to_the_device_is_dropped_and_counted():

@@ -210,7 +210,7 @@ def test_power_up_state(make_rig):
     assert sample.faults == Fault.NONE and sample.commanded_velocity_m_s == 0.0
     assert sample.status == Status.SIMULATED | Status.TELEMETRY_ON | Status.DRIVE_ENABLED
     device = SimulatedDevice()
-    assert device.telemetry_rate_hz == 0 and not device.clamped and not device.held and not device._watchdog_armed
+    assert device.telemetry_rate_hz == 0 and not device.clamped and not device.held and not device.firmware.watchdog_armed
     device.receive(codec.encode(StartTelemetry(100), 0), 0.0)
     device.advance_to(0.0105)
     frames = MessageDecoder().feed(device.take_output(0.0105))

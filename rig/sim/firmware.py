@@ -1,0 +1,411 @@
+"""The simulated rig's device logic: the state machine of PROTOCOL.md section 5, in Python.
+
+A firmware sits on a board (`rig.sim.board.SimulatedBoard`) and sees it only through the
+HAL of firmware/src/rig_hal.h, in the wire's integers: inputs it reads (``now_us``,
+``encoder_raw_counts``, ``position_um``, ``velocity_um_s``, ``encoder_in_error``,
+``estop_pressed``, ``end_switch_min``/``end_switch_max``, ``held``) and outputs it calls
+(``set_drive_velocity``, ``set_quick_stop``, ``set_clamp``, ``transmit``,
+``sim_command``). The board calls `Firmware.receive` with the bytes that arrive and
+`Firmware.poll` once per physics step.
+
+`PythonFirmware` is the C core's state machine (firmware/src/rig_device.c, simulator
+build) written in Python, check for check and in the same order, so that the two give
+the same frames from the same bytes and clock (tests/sim/test_conformance.py holds them
+to it); `rig.sim.cfirmware.CFirmware` runs the C core itself. Nothing here models the
+plant, the sensors, the operator or the link: those are the board's.
+
+Failure modes: `FirmwareConfig.from_sim` raises ValueError for a configuration the wire
+cannot announce (a watchdog that is not whole milliseconds, a rate whose period is not
+whole microseconds, more than 8 rates, a firmware id that is not 16 ASCII characters);
+nothing else raises: bad bytes are counted and answered as the spec says.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from firmware_protocol import codec
+from firmware_protocol.messages import (
+    PROTOCOL_VERSION,
+    Ack,
+    Fault,
+    HelloReply,
+    MessageType,
+    Nack,
+    NackReason,
+    SimFaultKind,
+    Status,
+    Telemetry,
+)
+from rig.configuration import SimConfig
+
+US_PER_S = 1_000_000
+TELEMETRY_MAX_LAG_US = 100_000
+"""rig_device.h's RIG_TELEMETRY_MAX_LAG_US: a poll this late after a sample fell due skips
+the samples missed (never reached on the simulated board, which polls every physics step)."""
+
+COUNTER_NAMES = (
+    "frames_ok", "crc_errors", "cobs_errors", "oversized", "too_short", "bytes_discarded", "resyncs",
+    "messages_ok", "unknown_type", "bad_length", "bad_value", "sequence_gaps", "sequence_restarts",
+)
+"""The device receiver's counters (PROTOCOL.md 7.1), in rig_counters' order."""
+
+_ANSWER_NONE = -1
+_TYPE_OF = {cls: int(code) for cls, code in codec.TYPE_OF.items()}
+_COMMANDS = frozenset(int(code) for code in codec.COMMAND_TYPES)
+_SIM_COMMANDS = frozenset(int(code) for code in codec.SIM_TYPES)
+
+
+def wrap_int32(value: int) -> int:
+    """``value`` in int32 arithmetic that wraps, as the C core computes counts."""
+    return ((value + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """What the device announces in HelloReply and enforces, in the wire's integers
+    (rig_device_config)."""
+
+    firmware_id: str
+    counts_per_turn: int
+    travel_min_um: int
+    travel_max_um: int
+    max_velocity_um_s: int
+    watchdog_ms: int
+    rates_hz: tuple[int, ...]
+
+    @classmethod
+    def from_sim(cls, config: SimConfig) -> "FirmwareConfig":
+        """The firmware configuration of a simulated rig; ValueError if the wire cannot carry it."""
+        watchdog_ms = round(config.watchdog_s * 1000)
+        if abs(watchdog_ms - config.watchdog_s * 1000) > 1e-6 or not 1 <= watchdog_ms <= 0xFFFF:
+            raise ValueError(f"watchdog_s {config.watchdog_s:g} is not a whole number of milliseconds from 1 to 65535 (the wire carries ms)")
+        rates = tuple(int(r) for r in config.telemetry_rates_hz)
+        if len(rates) > codec.MAX_TELEMETRY_RATES or any(r <= 0 or r > 0xFFFF or US_PER_S % r for r in rates):
+            raise ValueError(
+                f"telemetry_rates_hz {list(rates)}: at most {codec.MAX_TELEMETRY_RATES} rates, each dividing "
+                "1,000,000 (a period of whole microseconds)"
+            )
+        fid = config.firmware_id
+        if not fid.isascii() or "\x00" in fid or len(fid) > codec.FIRMWARE_ID_SIZE:
+            raise ValueError(f"firmware_id {fid!r}: at most {codec.FIRMWARE_ID_SIZE} ASCII characters")
+        return cls(
+            firmware_id=fid,
+            counts_per_turn=int(config.counts_per_turn),
+            travel_min_um=round(config.travel_min_m * US_PER_S),
+            travel_max_um=round(config.travel_max_m * US_PER_S),
+            max_velocity_um_s=round(config.max_velocity_m_s * US_PER_S),
+            watchdog_ms=watchdog_ms,
+            rates_hz=rates,
+        )
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A firmware's observable state (rig_device's observers): latched faults, the status
+    bits a sample would carry now, the commanded velocity (um/s, 0 while faulted or
+    clamped), the telemetry rate (0: off), the ZeroEncoder offset (counts), the seq of
+    the next frame sent, the clamp."""
+
+    faults: int
+    status: int
+    commanded_velocity_um_s: int
+    telemetry_rate_hz: int
+    encoder_zero: int
+    tx_seq: int
+    clamped: bool
+
+
+class Firmware(ABC):
+    """A device logic on a simulated board (see the module docstring)."""
+
+    name: str
+    """"python" or "c"."""
+
+    @abstractmethod
+    def receive(self, data: bytes) -> None:
+        """Bytes that arrived now; every command they complete is handled and answered."""
+
+    @abstractmethod
+    def poll(self) -> None:
+        """The periodic work at the board's present time (watchdog, inputs, travel, telemetry)."""
+
+    @abstractmethod
+    def observe(self) -> Observation:
+        """The observable state now."""
+
+    @abstractmethod
+    def counters(self) -> dict[str, int]:
+        """The receiver's counters by name (`COUNTER_NAMES`)."""
+
+
+class PythonFirmware(Firmware):
+    """rig_device.c's state machine (simulator build) in Python (see the module docstring)."""
+
+    name = "python"
+
+    def __init__(self, hal, config: FirmwareConfig):
+        self.hal = hal
+        self.config = config
+        self.protocol_version = PROTOCOL_VERSION  # tests set another to check the host refuses it
+        self._decoder = codec.MessageDecoder()
+        self._watchdog_us = config.watchdog_ms * 1000
+        self._rates = frozenset(config.rates_hz)
+        # rig_device_state, power-up (PROTOCOL.md 5.9)
+        self.tx_seq = 0
+        self.faults = 0
+        self.clamped = False
+        self.watchdog_armed = False
+        self.inside_travel = True
+        self.estop_was_pressed = False
+        self.requested_velocity_um_s = 0
+        self.encoder_zero = 0
+        self.telemetry_rate_hz = 0
+        self.telemetry_period_us = 0
+        self.next_sample_us = 0
+        self.last_command_us = 0
+        self._out_velocity_um_s = 0
+        self._out_quick_stop = False
+        self._out_clamp = False
+        self._apply_outputs(force=True)
+
+    # -- observers -------------------------------------------------------------------
+    def observe(self) -> Observation:
+        return Observation(self.faults, self.status(), self.effective_velocity_um_s(), self.telemetry_rate_hz,
+                           self.encoder_zero, self.tx_seq, self.clamped)
+
+    def counters(self) -> dict[str, int]:
+        return self._decoder.counters.as_dict()
+
+    def effective_velocity_um_s(self) -> int:
+        return 0 if self.faults or self.clamped else self.requested_velocity_um_s
+
+    def status(self) -> int:
+        status = Status.SIMULATED
+        if self.clamped:
+            status |= Status.CLAMPED
+        if self.telemetry_rate_hz:
+            status |= Status.TELEMETRY_ON
+        if not self.faults:
+            status |= Status.DRIVE_ENABLED
+        if self.hal.held:
+            status |= Status.HELD
+        return int(status)
+
+    # -- outputs ---------------------------------------------------------------------
+    def _apply_outputs(self, force: bool = False) -> None:
+        """Tell the HAL what changed: quick stop and clamp before a new velocity."""
+        hal = self.hal
+        quick_stop = self.faults != 0
+        velocity = self.effective_velocity_um_s()
+        if force or quick_stop != self._out_quick_stop:
+            self._out_quick_stop = quick_stop
+            hal.set_quick_stop(quick_stop)
+        if force or self.clamped != self._out_clamp:
+            self._out_clamp = self.clamped
+            hal.set_clamp(self.clamped)
+        if force or velocity != self._out_velocity_um_s:
+            self._out_velocity_um_s = velocity
+            hal.set_drive_velocity(velocity)
+
+    def _send(self, message) -> None:
+        frame = codec.encode(message, self.tx_seq)
+        self.tx_seq = (self.tx_seq + 1) & 0xFFFF
+        self.hal.transmit(frame)
+
+    def _answer(self, seq: int, msg_type: int, reason: int) -> None:
+        if reason == 0:
+            self._send(Ack(acked_seq=seq, acked_type=msg_type))
+        else:
+            self._send(Nack(acked_seq=seq, acked_type=msg_type, reason=NackReason(reason)))
+
+    def _send_hello_reply(self) -> None:
+        c = self.config
+        self._send(
+            HelloReply(
+                protocol_version=self.protocol_version,
+                firmware_id=c.firmware_id,
+                counts_per_turn=c.counts_per_turn,
+                travel_min_m=c.travel_min_um / US_PER_S,
+                travel_max_m=c.travel_max_um / US_PER_S,
+                max_velocity_m_s=c.max_velocity_um_s / US_PER_S,
+                telemetry_rates_hz=c.rates_hz,
+                watchdog_s=c.watchdog_ms / 1000,
+            )
+        )
+
+    # -- state -----------------------------------------------------------------------
+    def latch(self, fault: int) -> None:
+        """Latch ``fault``: the quick stop follows in the outputs; no motion after it is cleared."""
+        self.faults |= int(fault)
+        self.requested_velocity_um_s = 0
+
+    def _estop(self) -> None:
+        """EStop, by command or by the button's press: quick stop, clamp, ESTOP latched."""
+        self.latch(Fault.ESTOP)
+        self.clamped = True
+
+    def _at_min(self, x_um: int) -> bool:
+        return x_um <= self.config.travel_min_um or self.hal.end_switch_min
+
+    def _at_max(self, x_um: int) -> bool:
+        return x_um >= self.config.travel_max_um or self.hal.end_switch_max
+
+    # -- commands (PROTOCOL.md 5.1-5.7) -----------------------------------------------
+    def _set_velocity(self, v: int) -> int:
+        if self.faults:
+            self.requested_velocity_um_s = 0
+            return NackReason.FAULTED
+        vmax = self.config.max_velocity_um_s
+        if v > vmax or v < -vmax:
+            self.requested_velocity_um_s = 0
+            return NackReason.OUT_OF_RANGE
+        x = self.hal.position_um
+        if (v < 0 and self._at_min(x)) or (v > 0 and self._at_max(x)):
+            self.requested_velocity_um_s = 0
+            return NackReason.OUT_OF_RANGE
+        self.requested_velocity_um_s = v
+        return 0
+
+    def _start_telemetry(self, rate_hz: int, now: int) -> int:
+        if rate_hz not in self._rates:
+            return NackReason.OUT_OF_RANGE
+        if rate_hz != self.telemetry_rate_hz:
+            self.telemetry_rate_hz = rate_hz
+            self.telemetry_period_us = US_PER_S // rate_hz
+            # the first grid point of the new rate after now (PROTOCOL.md 5.7)
+            self.next_sample_us = (now // self.telemetry_period_us + 1) * self.telemetry_period_us
+        return 0
+
+    def _clear_faults(self) -> int:
+        cause = 0
+        if self.hal.estop_pressed:
+            cause |= Fault.ESTOP
+        if self.hal.encoder_in_error:
+            cause |= Fault.ENCODER
+        self.faults &= int(cause)
+        return NackReason.CAUSE_PRESENT if self.faults else 0
+
+    def _carry_out(self, code: int, message, now: int) -> int:
+        """A valid command other than Hello and the simulator's: the answer (0 Ack, a
+        NackReason, or _ANSWER_NONE)."""
+        if code == MessageType.SET_VELOCITY:
+            reason = self._set_velocity(round(message.velocity_m_s * US_PER_S))
+            return reason if reason else _ANSWER_NONE  # an accepted SetVelocity is not answered
+        if code == MessageType.CLAMP:
+            self.clamped = bool(message.clamped)
+            self.requested_velocity_um_s = 0
+            if not self.clamped:
+                # every Clamp(false) ends a SimHold, clamped before or not (PROTOCOL.md 4)
+                self.hal.sim_command(MessageType.CLAMP, 0, 0, self.encoder_zero)
+            return 0
+        if code == MessageType.START_TELEMETRY:
+            return self._start_telemetry(int(message.rate_hz), now)
+        if code == MessageType.STOP_TELEMETRY:
+            self.telemetry_rate_hz = 0
+            return 0
+        if code == MessageType.ZERO_ENCODER:
+            self.encoder_zero = self.hal.encoder_raw_counts
+            return 0
+        if code == MessageType.CLEAR_FAULTS:
+            return self._clear_faults()
+        if code == MessageType.ESTOP:
+            self._estop()
+            return 0
+        return 0  # Ping
+
+    def _carry_out_sim(self, seq: int, code: int, message) -> None:
+        """SimHold, SimRelease, SimFault: checked, acked, then handed to the simulator
+        (after the Ack: a LINK_DOWN starts once its Ack is on its way)."""
+        a = b = 0
+        if code == MessageType.SIM_HOLD:
+            a = round(message.angle_rad * US_PER_S)
+        elif code == MessageType.SIM_FAULT:
+            a = int(message.kind)
+            b = round(message.value * US_PER_S)
+            if a != SimFaultKind.PUSH and b < 0:
+                self._answer(seq, code, NackReason.OUT_OF_RANGE)  # a negative duration
+                return
+        self._answer(seq, code, 0)
+        self.hal.sim_command(code, a, b, self.encoder_zero)
+
+    def _handle(self, seq: int, message) -> None:
+        code = _TYPE_OF[type(message)]
+        if code not in _COMMANDS:  # a device-to-host message sent to the device
+            self._answer(seq, code, NackReason.UNKNOWN_TYPE)
+            return
+        now = self.hal.now_us
+        if code == MessageType.HELLO:
+            self.watchdog_armed = False
+            self._send_hello_reply()
+            return
+        self.watchdog_armed = True
+        self.last_command_us = now
+        if code in _SIM_COMMANDS:
+            self._carry_out_sim(seq, code, message)
+            return
+        reason = self._carry_out(code, message, now)
+        self._apply_outputs()  # the cart is stopped or clamped before the answer goes out
+        if reason != _ANSWER_NONE:
+            self._answer(seq, code, reason)
+
+    def _handle_undecodable(self, error: codec.DecodeError) -> None:
+        """A CRC-valid payload that is not a valid command (PROTOCOL.md 5.1)."""
+        if error.seq is None or error.msg_type is None:
+            return  # no header: no seq to answer with
+        if error.msg_type not in _COMMANDS:
+            self._answer(error.seq, error.msg_type, NackReason.UNKNOWN_TYPE)
+        elif error.nack_reason == NackReason.BAD_LENGTH:
+            self._answer(error.seq, error.msg_type, NackReason.BAD_LENGTH)
+        else:
+            self._answer(error.seq, error.msg_type, NackReason.OUT_OF_RANGE)
+
+    # -- entry points ------------------------------------------------------------------
+    def receive(self, data: bytes) -> None:
+        for item in self._decoder.feed_items(data):
+            if type(item) is tuple:
+                self._handle(*item)
+            else:
+                self._handle_undecodable(item)
+            self._apply_outputs()
+
+    def poll(self) -> None:
+        hal = self.hal
+        now = hal.now_us
+        if self.watchdog_armed and now - self.last_command_us > self._watchdog_us:
+            self.latch(Fault.WATCHDOG)
+            self.watchdog_armed = False
+        # the press acts like EStop; while held, ClearFaults keeps ESTOP (the cause check)
+        pressed = hal.estop_pressed
+        if pressed and not self.estop_was_pressed:
+            self._estop()
+        self.estop_was_pressed = pressed
+        if hal.encoder_in_error:
+            self.latch(Fault.ENCODER)
+        x = hal.position_um
+        at_limit = self._at_min(x) or self._at_max(x)
+        if at_limit and self.inside_travel:
+            self.latch(Fault.TRAVEL_LIMIT)
+        self.inside_travel = not at_limit
+        self._apply_outputs()
+        if self.telemetry_rate_hz and now >= self.next_sample_us:
+            if now - self.next_sample_us >= TELEMETRY_MAX_LAG_US:
+                self.next_sample_us = now - now % self.telemetry_period_us
+            self._send_telemetry(self.next_sample_us)
+            self.next_sample_us += self.telemetry_period_us
+
+    def _send_telemetry(self, sample_us: int) -> None:
+        hal = self.hal
+        velocity = hal.velocity_um_s
+        self._send(
+            Telemetry(
+                device_time_us=sample_us,
+                encoder_counts=wrap_int32(hal.encoder_raw_counts - self.encoder_zero),
+                cart_position_m=hal.position_um / US_PER_S,
+                cart_velocity_m_s=None if velocity == codec.VELOCITY_NONE else velocity / US_PER_S,
+                commanded_velocity_m_s=self.effective_velocity_um_s() / US_PER_S,
+                status=self.status(),
+                faults=self.faults,
+            )
+        )

@@ -1,0 +1,241 @@
+"""The two device logics behave the same, frame by frame: the Python device and the C core.
+
+The simulated rig can run its device logic in Python (rig/sim/firmware.py) or as the C
+firmware core itself (firmware/src, simulator build, through ctypes). Both sit on the one
+simulated board (plant, sensors, operator, link, injected faults: rig/sim/board.py), so
+what differs is only the state machine; this suite holds the two to the same behaviour.
+Each case feeds the same bytes at the same times into both (tests/sim/lockstep.py) and
+compares, after every step, the observable state (faults, status, commanded velocity,
+telemetry rate, encoder offset, transmit seq, clamp, every receiver counter) and the
+board's state (plant state bit for bit, hold, drive outputs), and the bytes each sends,
+byte for byte. The streams: vectors.json's device streams, every scenario of the driver
+suite (tests/driver/test_driver_suite.py, run on the pair), `rig record`, `rig balance
+--lift` with faults, and randomized command streams on a virtual clock (valid commands
+with values at and past their limits, simulator commands and faults, garbage and
+corrupted frames, gaps long enough for the watchdog), a few seeds here and many with
+``-m slow``.
+
+Where real firmware must differ from both: the simulator build answers SimHold, SimRelease
+and SimFault (real firmware: Nack(UNSUPPORTED), vectors.json's answers_real_firmware,
+checked in tests/firmware/test_c_vectors.py), sets Status.SIMULATED and reports HELD, and
+hands Clamp(false) to the simulator (it ends a SimHold). Nothing else of the state
+machine depends on the build.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import random
+from pathlib import Path
+
+import pytest
+
+import rig.sim.device
+from firmware_protocol import codec, framing
+from firmware_protocol.messages import (
+    Clamp,
+    ClearFaults,
+    EStop,
+    Hello,
+    Ping,
+    SetVelocity,
+    SimFault,
+    SimFaultKind,
+    SimHold,
+    SimRelease,
+    StartTelemetry,
+    StopTelemetry,
+    ZeroEncoder,
+)
+from rig.cli import main
+from rig.configuration import SimConfig
+from rig.connect import open_rig
+from tests.conftest import require_c_device
+from tests.driver import test_driver_suite
+from tests.sim.lockstep import Divergence, LockstepDevice
+
+VECTORS = json.loads((Path(codec.__file__).parent / "vectors.json").read_text())
+
+
+@pytest.fixture(autouse=True)
+def c_device():
+    require_c_device()
+
+
+@pytest.fixture
+def lockstep(monkeypatch):
+    """Every simulated rig opened in this test is a Python/C pair in lockstep."""
+    pairs = []
+
+    def make(config=None, firmware=None):
+        pair = LockstepDevice(config or SimConfig())
+        pairs.append(pair)
+        return pair
+
+    monkeypatch.setattr(rig.sim.device, "make_device", make)
+    return pairs
+
+
+# -- vectors.json ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", VECTORS["device"], ids=[c["name"] for c in VECTORS["device"]])
+def test_vector_streams_give_the_same_frames(case):
+    pair = LockstepDevice(dataclasses.replace(SimConfig(), angle_noise_rad=0.0))
+    pair.receive(bytes.fromhex(case["stream_hex"]), 0.0)
+    for t in (0.00025, 0.0005, 0.001, 0.0105):
+        pair.advance_to(t)
+        pair.take_output(t)
+    assert pair.frames >= len(case["answers"])
+
+
+def test_a_divergence_is_seen():
+    """The comparison itself can fail: a frame, a counter or the plant state that differs."""
+    pair = LockstepDevice(SimConfig())
+    pair.devices[1].firmware.observe = lambda real=pair.devices[1].firmware.observe: dataclasses.replace(real(), tx_seq=9)
+    with pytest.raises(Divergence, match="tx_seq"):
+        pair.advance_to(0.001)
+    pair = LockstepDevice(SimConfig())
+    pair.receive(codec.encode(Ping(), 0), 0.0)
+    pair.devices[1].receive(codec.encode(Ping(), 1), 0.0)
+    with pytest.raises(Divergence, match="counters|bytes differ"):
+        pair.advance_to(0.001)
+        pair.take_output(0.001)
+
+
+# -- the driver suite's scenarios, on the pair ------------------------------------------
+
+SCENARIOS = {name: f for name, f in vars(test_driver_suite).items() if name.startswith("test_") and callable(f)}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_driver_suite_scenario_gives_the_same_frames(name, lockstep):
+    scenario = SCENARIOS[name]
+    config = SimConfig()
+    opened = open_rig(sim=True, sim_config=config)
+    opened.kind, opened.firmware, opened.server = "inprocess", "lockstep", None
+    arguments = {"any_rig": opened, "sim_config": config}
+    try:
+        scenario(**{p: arguments[p] for p in inspect.signature(scenario).parameters})
+    finally:
+        opened.close()
+    (pair,) = lockstep
+    now = opened.clock.now()
+    for i in range(1, 801):  # and on after the host has gone (the watchdog's trip)
+        pair.advance_to(now + i * 0.00025)
+        pair.take_output(now + i * 0.00025)
+    assert pair.steps > 800 and pair.frames > 0
+
+
+# -- commands on the pair ------------------------------------------------------------------
+
+
+def test_record_gives_the_same_frames(lockstep, tmp_path, capsys):
+    assert main(["record", "--sim", "--duration", "2", "--out", str(tmp_path / "free.mcap"), "--json"]) == 0
+    assert main(["record", "--sim", "--drive-step", "--out", str(tmp_path / "drive.mcap"), "--json"]) == 0
+    assert [pair.frames > 2000 for pair in lockstep] == [True, True]
+
+
+def test_balance_with_faults_gives_the_same_frames(lockstep, tmp_path, capsys):
+    code = main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@0.5", "--fault", "estop_button@1.5",
+                 "--log", str(tmp_path / "b.mcap"), "--json"])
+    out = capsys.readouterr().out
+    assert json.loads(out)["reason"] == "device_fault", out  # the e-stop button stops the run
+    (pair,) = lockstep
+    assert pair.frames > 1500
+
+
+# -- randomized command streams ------------------------------------------------------------
+
+
+def sim_fault(kind: SimFaultKind, value: float) -> SimFault:
+    """A SimFault; a link down for good would end the stream, so that one lasts 50 ms."""
+    return SimFault(kind, 0.05 if kind == SimFaultKind.LINK_DOWN and value == 0 else value)
+
+
+def random_stream(rng: random.Random, steps: int):
+    """(time, bytes) pairs: commands valid and not, simulator faults, garbage and gaps."""
+    t = 0.0
+    seq = 0
+    stream = []
+    messages = [
+        lambda: Hello(1),
+        lambda: Ping(),
+        lambda: SetVelocity(rng.choice([0.0, 0.2, -0.3, 1.5, -1.5, 1.500001, 2.0, rng.uniform(-1.6, 1.6)])),
+        lambda: Clamp(rng.random() < 0.5),
+        lambda: StartTelemetry(rng.choice([100, 200, 500, 1000, 1000, 333, 0])),
+        lambda: StopTelemetry(),
+        lambda: ZeroEncoder(),
+        lambda: ClearFaults(),
+        lambda: EStop(),
+        lambda: SimHold(rng.uniform(-3.5, 3.5)),
+        lambda: SimRelease(),
+        lambda: sim_fault(rng.choice(list(SimFaultKind)), rng.choice([0.0, 0.01, 0.05, 0.3, -0.1, rng.uniform(-1, 1)])),
+    ]
+    weights = [1, 3, 12, 2, 2, 1, 1, 3, 1, 1, 1, 2]
+    for _ in range(steps):
+        roll = rng.random()
+        if roll < 0.85:
+            message = rng.choices(messages, weights)[0]()
+            frame = codec.encode(message, seq)
+            seq = (seq + 1) & 0xFFFF if rng.random() > 0.02 else rng.randrange(0x10000)
+            if rng.random() < 0.05:  # a corrupted frame: a flipped bit, a lost byte
+                data = bytearray(frame)
+                if rng.random() < 0.5:
+                    data[rng.randrange(len(data) - 1)] ^= 1 << rng.randrange(8)
+                else:
+                    del data[rng.randrange(len(data) - 1)]
+                frame = bytes(data)
+        elif roll < 0.93:  # a CRC-valid payload that is not a valid command
+            code = rng.choice([0x10, 0x11, 0x12, 0x72, 0x70, 0x81, 0x83, 0x05, 0x7F])
+            frame = framing.encode_frame(bytes([code, seq & 0xFF, seq >> 8]) + rng.randbytes(rng.randrange(0, 9)))
+            seq = (seq + 1) & 0xFFFF
+        else:
+            frame = rng.randbytes(rng.randrange(1, 40))
+        stream.append((t, frame))
+        t += rng.choices([0.0, 0.00025, 0.001, 0.002, 0.005, rng.uniform(0, 0.01), 0.12], [2, 2, 4, 2, 1, 2, 0.4])[0]
+    return stream
+
+
+def run_random(seed: int, steps: int) -> LockstepDevice:
+    rng = random.Random(seed)
+    config = dataclasses.replace(
+        SimConfig(), seed=seed, travel_min_m=-0.05, travel_max_m=0.05, latency_s=rng.choice([0.0, 0.0003]),
+        cart_position_noise_m=rng.choice([0.0, 2e-6]), start_angle_rad=rng.uniform(-3, 3),
+    )
+    pair = LockstepDevice(config)
+    now = 0.0
+    for t, frame in random_stream(rng, steps):
+        while now < t:  # the in-process link's quantum
+            now = min(t, now + 0.00025)
+            pair.advance_to(now)
+            pair.take_output(now)
+        pair.receive(frame, t)
+    end = now + 0.2
+    while now < end:
+        now += 0.00025
+        pair.advance_to(now)
+        pair.take_output(now)
+    return pair
+
+
+def test_random_command_streams_give_the_same_frames():
+    reasons, faults, status = set(), 0, 0
+    for seed in range(6):
+        pair = run_random(seed, 400)
+        assert pair.frames > 200, seed
+        reasons |= set(pair.nack_reasons)
+        faults |= pair.faults_seen
+        status |= pair.status_seen
+    # the streams reached every refusal, every fault and every status bit
+    assert reasons == {1, 2, 3, 4, 6}  # and no UNSUPPORTED: the simulator build carries the sim commands out
+    assert faults == 0xF and status == 0x1F
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(100, 300))
+def test_long_random_command_streams_give_the_same_frames(seed):
+    pair = run_random(seed, 4000)
+    assert pair.frames > 2000
