@@ -3,6 +3,8 @@
 #   make host [CC=gcc|clang] [SAN=1] [BUILD=dir]   the host programs (SAN=1: ASan + UBSan)
 #   make tests [...]                               the test programs only
 #   make warnings [CC=...]                         compile the core at -O2, warnings as errors
+#   make sim-lib [CC=...]                          the simulator's shared library (rig/sim/cbuild.py
+#                                                  builds the same into the user cache on first use)
 #   make check [CC=...]                            build with sanitizers and run the C tests
 #   make target                                    the lm3s6965evb image, then its size
 #   make size                                      flash and RAM of the image and of the core
@@ -29,7 +31,7 @@ TEST_PROGRAMS := vectors_tool_sim vectors_tool_real test_device_sim test_device_
                  fuzz_device_sim fuzz_device_real
 HOST_PROGRAMS := $(TEST_PROGRAMS) bench_device
 
-.PHONY: host tests warnings check target size clean
+.PHONY: host tests warnings sim-lib check target size clean
 .SECONDARY:
 host: $(addprefix $(BUILD)/,$(HOST_PROGRAMS))
 tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS))
@@ -38,6 +40,13 @@ tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS))
 warnings:
 	@for sim in 0 1; do for opt in -O2; do for f in $(CORE_SRC); do \
 	  $(CC) $(WARNINGS) -Isrc $$opt -DRIG_FW_SIM=$$sim -c -o /dev/null $$f || exit 1; done; done; done
+	@$(CC) $(WARNINGS) -Isrc -Isim -O2 -DRIG_FW_SIM=1 -fPIC -c -o /dev/null sim/rig_sim.c
+
+# the core (simulator build) and the simulator's board as one shared library
+sim-lib: $(BUILD)/librigsim.so
+$(BUILD)/librigsim.so: $(CORE_SRC) sim/rig_sim.c $(CORE_HDR) sim/rig_sim.h
+	@mkdir -p $(dir $@)
+	$(CC) $(WARNINGS) -Isrc -Isim -O2 -fPIC -shared -DRIG_FW_SIM=1 -o $@ $(CORE_SRC) sim/rig_sim.c
 
 # the core and the fake board compiled once per variant (sim: RIG_FW_SIM=1, real: 0)
 $(BUILD)/obj-sim/%.o: %.c $(CORE_HDR) tests/fake_board.h tests/test_util.h

@@ -33,6 +33,16 @@ def require_c_device() -> None:
         pytest.skip(f"no C device here: {exc}")
 
 
+def require_c_compiler() -> None:
+    """Skip (outside CI) or fail (under CI=true) unless a C compiler is on the PATH (or $CC)."""
+    from rig.sim import cbuild
+
+    if cbuild.compiler() is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail("no C compiler under CI; .ci/run installs gcc")
+        pytest.skip("no C compiler here (cc, gcc, clang or $CC): install gcc")
+
+
 def _open(kind: str, config: SimConfig, firmware: str = "python"):
     if firmware == "c":
         require_c_device()

@@ -59,13 +59,13 @@ def run(args) -> int:
             from rig.live.feeds import SimFeed
 
             server.observer = SimFeed(live, sim_config.counts_per_turn).observe
+        logic = "the C firmware core" if server.device.firmware_name == "c" else "the Python device logic"
         if args.json:
             print(json.dumps({"port": server.port}), flush=True)
-        else:
-            logic = "the C firmware core" if server.device.firmware_name == "c" else "the Python device logic"
-            print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
             print(f"rig sim: device logic: {logic}", file=sys.stderr, flush=True)
-            print(f"try: rig status --port {server.port}", file=sys.stderr, flush=True)
+        else:
+            print(f"simulated rig serving on {server.port} (Ctrl-C to stop)", flush=True)
+            print(f"rig sim: device logic: {logic}; try: rig status --port {server.port}", file=sys.stderr, flush=True)
         try:
             with StopSignals(lambda _signum: server.request_stop(), second_interrupt_raises=False):
                 server.serve_forever()

@@ -74,14 +74,16 @@ def compiler() -> list[str] | None:
     return None
 
 
-def source_files(directory: Path = FIRMWARE_DIRECTORY) -> list[Path]:
+def source_files(directory: Path | None = None) -> list[Path]:
     """The files the library is built from (sources and headers), in a fixed order."""
+    directory = directory or FIRMWARE_DIRECTORY
     headers = sorted(p for d in HEADER_DIRECTORIES for p in (directory / d).glob("*.h"))
     return [directory / s for s in SOURCES] + headers
 
 
-def build_name(directory: Path = FIRMWARE_DIRECTORY) -> str:
+def build_name(directory: Path | None = None) -> str:
     """The library's file name for this version of the sources and flags."""
+    directory = directory or FIRMWARE_DIRECTORY
     digest = hashlib.sha256()
     for path in source_files(directory):
         digest.update(path.relative_to(directory).as_posix().encode())

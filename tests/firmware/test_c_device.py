@@ -24,3 +24,16 @@ def test_core_is_warning_free_when_optimised(host_build):
     from tests.firmware.conftest import make
 
     make("warnings", CC=host_build.cc)
+
+
+def test_the_simulator_library_builds_warning_free_from_the_same_sources(host_build, tmp_path):
+    """`make sim-lib` (warnings as errors) and rig/sim/cbuild.py build the same files."""
+    import re
+
+    from rig.sim import cbuild
+    from tests.firmware.conftest import FIRMWARE, make
+
+    make("sim-lib", CC=host_build.cc, BUILD=str(tmp_path))
+    assert (tmp_path / "librigsim.so").is_file()
+    core = re.search(r"^CORE_SRC := (.*)$", (FIRMWARE / "Makefile").read_text(), re.M).group(1).split()
+    assert list(cbuild.SOURCES) == core + ["sim/rig_sim.c"]

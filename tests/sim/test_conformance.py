@@ -142,7 +142,7 @@ def test_balance_with_faults_gives_the_same_frames(lockstep, tmp_path, capsys):
     code = main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@0.5", "--fault", "estop_button@1.5",
                  "--log", str(tmp_path / "b.mcap"), "--json"])
     out = capsys.readouterr().out
-    assert json.loads(out)["reason"] == "device_fault", out  # the e-stop button stops the run
+    assert code == 1 and json.loads(out)["reason"] == "device_fault", out  # the e-stop button stops the run
     (pair,) = lockstep
     assert pair.frames > 1500
 

@@ -3,7 +3,9 @@
 Each test names the section: the encoder frame of SimHold (4), the e-stop button and
 encoder error as ClearFaults' causes (5.4), negative SimFault durations and LINK_DOWN's
 sequence numbers (4), how the cart stops (5.8), the power-up state (5.9), the telemetry
-grid across a rate change (5.7) and DRIVE_ENABLED while clamped (4).
+grid across a rate change (5.7) and DRIVE_ENABLED while clamped (4). Each runs on both
+device logics, the Python one and the C core (the conformance suite holds them to the
+same frames; these hold them to the spec).
 """
 
 from __future__ import annotations
@@ -15,6 +17,20 @@ import pytest
 
 from firmware_protocol.messages import Fault, SimFaultKind, Status
 from rig.errors import DeviceFault, RigError
+from tests.conftest import require_c_device
+
+
+@pytest.fixture(params=["python", "c"])
+def firmware(request):
+    if request.param == "c":
+        require_c_device()
+    return request.param
+
+
+@pytest.fixture
+def make_rig(make_rig, firmware):
+    """The shared make_rig, with this module's device logic."""
+    return lambda kind="inprocess", **changes: make_rig(kind, firmware=firmware, **changes)
 
 
 def device_of(rig):
@@ -198,23 +214,30 @@ def test_velocity_zero_decays_with_the_drive_lag_and_a_fault_stops_at_once(make_
     assert next_velocities(2)[-1] == 0.0
 
 
-def test_power_up_state(make_rig):
+def test_power_up_state(make_rig, firmware):
     from firmware_protocol import codec
     from firmware_protocol.codec import MessageDecoder
     from firmware_protocol.messages import StartTelemetry
-    from rig.sim.device import SimulatedDevice
+    from rig.configuration import SimConfig
+    from rig.sim.device import make_device
 
     rig = make_rig("inprocess")
     rig.start_telemetry(1000)
     sample = rig.wait_for_sample(0.1)
     assert sample.faults == Fault.NONE and sample.commanded_velocity_m_s == 0.0
     assert sample.status == Status.SIMULATED | Status.TELEMETRY_ON | Status.DRIVE_ENABLED
-    device = SimulatedDevice()
-    assert device.telemetry_rate_hz == 0 and not device.clamped and not device.held and not device.firmware.watchdog_armed
+    device = make_device(SimConfig(), firmware)
+    assert device.telemetry_rate_hz == 0 and not device.clamped and not device.held and device.faults == Fault.NONE
+    assert device.counters == dict.fromkeys(device.counters, 0) and device.firmware.observe().tx_seq == 0
     device.receive(codec.encode(StartTelemetry(100), 0), 0.0)
     device.advance_to(0.0105)
     frames = MessageDecoder().feed(device.take_output(0.0105))
     assert [seq for seq, _ in frames] == [0, 1]  # the device's seq starts at 0
+    device.advance_to(0.2)
+    assert device.faults == Fault.WATCHDOG  # armed by the command
+    device = make_device(SimConfig(), firmware)
+    device.advance_to(0.2)
+    assert device.faults == Fault.NONE  # the watchdog starts disarmed
 
 
 def test_telemetry_stays_on_the_grid_across_a_rate_change(make_rig):
