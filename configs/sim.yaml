@@ -11,6 +11,7 @@ plant:
   stribeck_velocity_rad_s: 0.1
   torque_bias_rad_s2: 0.0
   angle_offset_rad: 0.0
+firmware: python            # device logic: python, or c (the C firmware core of firmware/, built on first use)
 firmware_id: rig-sim 0.1
 counts_per_turn: 16384      # encoder resolution
 angle_noise_rad: 0.0002     # white noise on the angle before quantisation, rad

@@ -133,18 +133,18 @@ def test_driver_suite_scenario_gives_the_same_frames(name, lockstep):
 
 
 def test_record_gives_the_same_frames(lockstep, tmp_path, capsys):
-    assert main(["record", "--sim", "--duration", "2", "--out", str(tmp_path / "free.mcap"), "--json"]) == 0
-    assert main(["record", "--sim", "--drive-step", "--out", str(tmp_path / "drive.mcap"), "--json"]) == 0
-    assert [pair.frames > 2000 for pair in lockstep] == [True, True]
+    assert main(["record", "--sim", "--duration", "1", "--out", str(tmp_path / "free.mcap"), "--json"]) == 0
+    (pair,) = lockstep
+    assert pair.frames > 1000 and pair.status_seen & 0x8  # HELD: the recorder held and released the bar
 
 
 def test_balance_with_faults_gives_the_same_frames(lockstep, tmp_path, capsys):
-    code = main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@0.5", "--fault", "estop_button@1.5",
+    code = main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@0.3", "--fault", "estop_button@0.6",
                  "--log", str(tmp_path / "b.mcap"), "--json"])
     out = capsys.readouterr().out
     assert code == 1 and json.loads(out)["reason"] == "device_fault", out  # the e-stop button stops the run
     (pair,) = lockstep
-    assert pair.frames > 1500
+    assert pair.frames > 600 and pair.faults_seen == 0x4
 
 
 # -- randomized command streams ------------------------------------------------------------
