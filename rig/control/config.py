@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 
 from rig import configuration
-from rig.configuration import PlantConfig, check_numbers, number, require_not_negative, require_positive
+from rig.configuration import PlantConfig, check_numbers, number
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,38 +141,29 @@ instead of creeping towards it), position_gain_per_s2
     most let_down_timeout_s.
     """
 
-    acceleration_m_s2: float = 4.0
-    energy_gain: float = 20.0
-    energy_target_fraction: float = 1.01
-    position_gain_per_s2: float = 20.0
-    velocity_gain_per_s: float = 3.0
-    max_velocity_m_s: float = 1.0
-    kick_energy_fraction: float = 0.01
-    rest_rate_rad_s: float = 0.2
-    catch_angle_rad: float = 0.2
-    catch_rate_rad_s: float = 2.0
-    catch_energy_fraction: float = 0.2
-    catching_s: float = 0.5
-    timeout_s: float = 15.0
-    max_attempts: int = 3
-    energy_limit_fraction: float = 1.4
-    let_down_damping_m_s2_per_rad_s: float = 0.6
-    let_down_position_gain_per_s2: float = 5.0
-    let_down_velocity_gain_per_s: float = 1.0
-    hanging_energy_fraction: float = 0.002
-    let_down_timeout_s: float = 15.0
+    acceleration_m_s2: float = number(4.0, 0, 100, low_open=True, unit="m/s^2")
+    energy_gain: float = number(20.0, 0, 1e4, low_open=True)
+    energy_target_fraction: float = number(1.01, 0, 2, low_open=True, why="a fraction of the upright's energy")
+    position_gain_per_s2: float = number(20.0, 0, 1e4, unit="1/s^2")
+    velocity_gain_per_s: float = number(3.0, 0, 1e3, unit="1/s")
+    max_velocity_m_s: float = number(1.0, 0, 10, low_open=True, unit="m/s")
+    kick_energy_fraction: float = number(0.01, 0, 1, low_open=True)
+    rest_rate_rad_s: float = number(0.2, 0, 100, low_open=True, unit="rad/s")
+    catch_angle_rad: float = number(0.2, 0, 1, low_open=True, unit="rad")
+    catch_rate_rad_s: float = number(2.0, 0, 100, low_open=True, unit="rad/s")
+    catch_energy_fraction: float = number(0.2, 0, 1, low_open=True)
+    catching_s: float = number(0.5, 0, 60, low_open=True, unit="s")
+    timeout_s: float = number(15.0, 0, 3600, low_open=True, unit="s")
+    max_attempts: int = number(3, 1, 1000)
+    energy_limit_fraction: float = number(1.4, 1, 10, low_open=True, why="above the upright's energy, which the catch needs")
+    let_down_damping_m_s2_per_rad_s: float = number(0.6, 0, 100, low_open=True, unit="m/s^2 per rad/s")
+    let_down_position_gain_per_s2: float = number(5.0, 0, 1e4, unit="1/s^2")
+    let_down_velocity_gain_per_s: float = number(1.0, 0, 1e3, unit="1/s")
+    hanging_energy_fraction: float = number(0.002, 0, 1, low_open=True)
+    let_down_timeout_s: float = number(15.0, 0, 3600, low_open=True, unit="s")
 
     def __post_init__(self) -> None:
-        for name in (
-            "acceleration_m_s2", "energy_gain", "energy_target_fraction", "max_velocity_m_s", "kick_energy_fraction", "rest_rate_rad_s", "catch_angle_rad",
-            "catch_rate_rad_s", "catch_energy_fraction", "catching_s", "timeout_s", "max_attempts", "hanging_energy_fraction",
-            "let_down_timeout_s", "let_down_damping_m_s2_per_rad_s",
-        ):
-            require_positive(f"swing_up.{name}", getattr(self, name))
-        require_not_negative("swing_up.position_gain_per_s2", self.position_gain_per_s2)
-        require_not_negative("swing_up.velocity_gain_per_s", self.velocity_gain_per_s)
-        require_not_negative("swing_up.let_down_position_gain_per_s2", self.let_down_position_gain_per_s2)
-        require_not_negative("swing_up.let_down_velocity_gain_per_s", self.let_down_velocity_gain_per_s)
+        check_numbers(self)
         if not self.energy_limit_fraction > 1.0 + self.catch_energy_fraction:
             raise ValueError(
                 f"swing_up.energy_limit_fraction ({self.energy_limit_fraction}) must be above 1 + catch_energy_fraction "
