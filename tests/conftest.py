@@ -4,12 +4,18 @@ with either device logic (the Python one, or the C firmware core behind the same
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from rig.configuration import SimConfig
 from rig.connect import open_rig
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SUITE_WATCHDOG_S = 0.3
 """The simulated rig's watchdog in the shared fixtures (configs/sim.yaml says 0.1 s). The
@@ -93,3 +99,16 @@ def make_rig():
         rig.close()
         if server is not None:
             server.stop()
+
+
+@pytest.fixture
+def pty_simulator():
+    """A `rig sim --pty` process (configs/sim.yaml: the bar hanging); yields its port."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "sim", "--pty", "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        yield json.loads(proc.stdout.readline())["port"]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)

@@ -1,4 +1,4 @@
-"""Fixtures of the live-view tests: the packages they need, free ports, the pty simulator.
+"""Fixtures of the live-view tests: the packages they need, free ports.
 
 The live view needs foxglove-sdk (a dependency) and the independent test client needs
 `websockets` (the test extra). Without them these tests skip, except under CI=true, where
@@ -8,11 +8,8 @@ they fail: a clean clone must not pass by skipping them.
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -44,16 +41,3 @@ def free_port() -> int:
 @pytest.fixture
 def port() -> int:
     return free_port()
-
-
-@pytest.fixture
-def pty_simulator():
-    """A `rig sim --pty` process; yields its port."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "sim", "--pty", "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-    )
-    try:
-        yield json.loads(proc.stdout.readline())["port"]
-    finally:
-        proc.terminate()
-        proc.wait(timeout=5)
