@@ -248,7 +248,7 @@ def _build_in_subprocess(module_name: str, source: Path, directory: Path, name: 
 
 
 def _load(name: str, path: Path, directory: Path):
-    if not _trusted(directory):
+    if not trusted_directory(directory):
         _LOG.warning(
             "rig: not loading compiled code from %s: others can write there (chmod go-w it); "
             "using numba's just-in-time compiler",
@@ -269,7 +269,7 @@ def _load(name: str, path: Path, directory: Path):
     return module
 
 
-def _trusted(directory: Path) -> bool:
+def trusted_directory(directory: Path) -> bool:
     """Only the user (or root) can have put code there."""
     try:
         info = directory.stat()

@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 from rig._jit import cache_directory as _plant_cache_directory
+from rig._jit import trusted_directory
 from rig.errors import RigError
 
 _LOG = logging.getLogger(__name__)
@@ -133,7 +134,7 @@ def _load_or_build() -> ctypes.PyDLL:
         finally:
             os.close(lock)
         _remove_old_builds(directory, keep=name)
-    if not _trusted(directory):
+    if not trusted_directory(directory):
         raise CFirmwareUnavailable(f"not loading the C firmware from {directory}: others can write there (chmod go-w it)")
     try:
         # PyDLL: the calls are microseconds long, so they keep the GIL (no hand-over to
@@ -178,15 +179,6 @@ def _build(directory: Path, name: str) -> None:
             os.fsync(handle.fileno())
         os.replace(built, directory / name)
     _LOG.debug("rig: built %s in %.1f s", name, time.monotonic() - started)
-
-
-def _trusted(directory: Path) -> bool:
-    """Only the user (or root) can have put code there."""
-    try:
-        info = directory.stat()
-    except OSError:
-        return False
-    return info.st_uid in (os.getuid(), 0) and not info.st_mode & 0o022
 
 
 def _remove_old_builds(directory: Path, keep: str) -> None:
