@@ -40,6 +40,7 @@ import contextlib
 import os
 import pickle
 import signal
+import socket
 import sys
 import traceback
 import warnings
@@ -198,6 +199,9 @@ def dask_executor(address: str, timeout_s: float | None = None):
             "--scheduler needs dask.distributed, an optional extra: pip install 'rig[dask]'"
         ) from None
     timeout_s = DASK_CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+    endpoint = scheduler_endpoint(address)
+    if endpoint is not None:
+        _probe_scheduler(address, endpoint, timeout_s)
     try:
         client = Client(address, timeout=timeout_s)
     except (OSError, TimeoutError) as exc:
@@ -205,7 +209,46 @@ def dask_executor(address: str, timeout_s: float | None = None):
             f"--scheduler {address}: no Dask scheduler answers there within {timeout_s:g} s ({exc}): "
             "is `dask scheduler` running and the address right?"
         ) from None
+    except Exception as exc:  # dask's own errors on an address it cannot use
+        raise UsageError(f"--scheduler {address}: Dask cannot connect there ({type(exc).__name__}: {exc})") from None
     return client, client.get_executor()
+
+
+_SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
+
+
+def scheduler_endpoint(address: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp://HOST:PORT`` (or bare ``HOST:PORT``) scheduler address, None
+    for the other schemes Dask speaks; UsageError (one line) for an address that is none."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in _SCHEMES:
+        raise UsageError(f"--scheduler {address}: expected tcp://HOST:PORT (a Dask scheduler's address), not the scheme {scheme}://")
+    if scheme != "tcp":
+        return None
+    host, colon, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--scheduler {address}: expected tcp://HOST:PORT with a port from 1 to 65535 (dask scheduler prints its address)")
+    return host, int(port)
+
+
+def _probe_scheduler(address: str, endpoint: tuple[str, int], timeout_s: float) -> None:
+    """A Dask scheduler speaks first (its handshake) as soon as a connection is made: a port
+    that refuses, or accepts and stays silent (another server), is a UsageError within
+    ``timeout_s`` instead of a wait that Dask does not bound."""
+    try:
+        with socket.create_connection(endpoint, timeout=timeout_s) as connection:
+            connection.settimeout(timeout_s)
+            first = connection.recv(1)
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(
+            f"--scheduler {address}: no Dask scheduler answers there within {timeout_s:g} s ({exc}): "
+            "is `dask scheduler` running and the address right?"
+        ) from None
+    if not first:
+        raise UsageError(f"--scheduler {address}: something there closed the connection at once: not a Dask scheduler?")
 
 
 _OPENBLAS_NAMES = (

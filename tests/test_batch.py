@@ -8,6 +8,9 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -222,6 +225,87 @@ def test_an_unreachable_scheduler_is_one_line(recordings, capsys, monkeypatch):
     assert cli.main(["identify", str(folder), "--scheduler", "tcp://127.0.0.1:9", "--json"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rig: error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answers") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "address, message",
+    [
+        ("bogus", "expected tcp://HOST:PORT with a port"),
+        ("tcp://", "expected tcp://HOST:PORT with a port"),
+        ("tcp://127.0.0.1", "expected tcp://HOST:PORT with a port"),
+        ("tcp://127.0.0.1:0", "expected tcp://HOST:PORT with a port"),
+        ("tcp://127.0.0.1:99999", "expected tcp://HOST:PORT with a port"),
+        ("tcp://127.0.0.1:port", "expected tcp://HOST:PORT with a port"),
+        ("http://127.0.0.1:8786", "not the scheme http://"),
+        ("ftp://x", "not the scheme ftp://"),
+    ],
+)
+@pytest.mark.parametrize("command", ["identify", "diagnose"])
+def test_a_scheduler_address_that_is_none_is_one_line(recordings, capsys, address, message, command):
+    _dask()
+    _folder, files, _bad = recordings
+    assert cli.main([command, str(files[0]), str(files[1]), "--scheduler", address, "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
+
+
+def _server(behaviour: str):
+    """A loopback TCP server that is not a Dask scheduler: it stays silent, or closes each
+    connection at once. Returns (address, stop)."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    held = []
+    stopping = threading.Event()
+
+    def serve():
+        listener.settimeout(0.1)
+        while not stopping.is_set():
+            try:
+                connection, _ = listener.accept()
+            except OSError:
+                continue
+            if behaviour == "close":
+                connection.close()
+            else:
+                held.append(connection)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+
+    def stop():
+        stopping.set()
+        thread.join()
+        for c in held:
+            c.close()
+        listener.close()
+
+    return f"tcp://127.0.0.1:{listener.getsockname()[1]}", stop
+
+
+@pytest.mark.parametrize("behaviour, message", [("silent", "no Dask scheduler answers there within 1 s"), ("close", "not a Dask scheduler")])
+def test_a_server_that_is_not_a_scheduler_is_one_line_within_the_timeout(recordings, capsys, monkeypatch, behaviour, message):
+    _dask()
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT_S", 1.0)
+    _folder, files, _bad = recordings
+    address, stop = _server(behaviour)
+    try:
+        start = time.monotonic()
+        assert cli.main(["identify", str(files[0]), str(files[1]), "--scheduler", address, "--json"]) == 2
+        elapsed = time.monotonic() - start
+    finally:
+        stop()
+    err = capsys.readouterr().err
+    assert err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
+    assert elapsed < 30.0  # bounded by the timeout, not Dask's own unbounded wait
+
+
+def test_a_scheduler_for_one_recording_or_a_joint_fit_is_refused(recordings, capsys):
+    _folder, files, _bad = recordings
+    assert cli.main(["identify", str(files[0]), "--scheduler", "tcp://127.0.0.1:8786"]) == 2
+    assert "give more than one FILE" in capsys.readouterr().err
+    assert cli.main(["identify", str(files[0]), str(files[1]), "--joint", "--scheduler", "tcp://127.0.0.1:8786"]) == 2
+    assert "without --joint" in capsys.readouterr().err
 
 
 @needs_fork

@@ -253,6 +253,10 @@ def _identify_all(args, options, progress):
     files = list(args.files)
     if not files:
         return [], [], None
+    if args.scheduler and (args.joint or len(files) == 1):
+        raise UsageError(
+            "--scheduler runs several recordings on a Dask cluster, each on its own: give more than one FILE, without --joint"
+        )
     if args.joint:
         from rig.identify.models import identify_joint
         from rig.records import load_record
