@@ -140,11 +140,19 @@ def check_number(name: str, value: Any, where: Range | None) -> None:
         label = f"{name}[{i}]" if isinstance(value, (tuple, list)) else name
         if v is None or isinstance(v, bool) or not isinstance(v, (int, float)):
             continue
-        if not math.isfinite(v):
+        if isinstance(v, float) and not math.isfinite(v):
             allowed = f" (allowed: {where.text()})" if where is not None else ""
             raise OutOfRange(label, f"{v} is not a finite number{allowed}")
         if where is not None and not where.contains(v):
-            raise OutOfRange(label, f"{v:g} is outside its range: {where.text()}")
+            raise OutOfRange(label, f"{number_text(v)} is outside its range: {where.text()}")
+
+
+def number_text(value: int | float) -> str:
+    """A number as messages show it (%g), also an integer too large for a float."""
+    try:
+        return f"{value:g}"
+    except OverflowError:
+        return f"an integer of {len(str(abs(value)))} digits"
 
 
 def check_numbers(obj: Any) -> None:
@@ -280,6 +288,8 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: {key}: expected a number, got {_describe(value)}")
+        if isinstance(value, int) and abs(value) > 1e300:
+            raise ConfigError(f"{source}: {key}: {number_text(value)} is too large for a number here")
         if not math.isfinite(value):
             where = f" (allowed: {allowed})" if allowed is not None else ""
             raise ConfigError(f"{source}: {key}: {value} is not a finite number{where}")
@@ -423,7 +433,7 @@ class SimConfig:
     hold_angle_rad: float = number(1.0, -TWO_TURNS, TWO_TURNS, unit="rad")
     start_angle_rad: float = number(0.0, -TWO_TURNS, TWO_TURNS, unit="rad")
     push_rad_s: float = number(0.5, -100, 100, unit="rad/s")
-    seed: int = number(0, 0, None)
+    seed: int = number(0, 0, 2**63 - 1)
 
     def __post_init__(self) -> None:
         check_numbers(self)

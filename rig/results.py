@@ -75,6 +75,13 @@ def plant_config(params: PlantParameters, *, length_m: float | None = None) -> P
 
 def load_results(path: str | Path) -> IdentifiedParameters:
     """Read a results file; ConfigError (naming file and key) if it is missing or malformed."""
+    from rig.errors import ConfigError
+
+    if not Path(path).is_file():
+        what = "a folder, not a results file" if Path(path).is_dir() else "no such results file"
+        raise ConfigError(f"{path}: {what} (`rig identify RECORDING --out FILE` writes one)")
+    if Path(path).suffix.lower() in (".csv", ".mcap"):
+        raise ConfigError(f"{path}: a recording, not a results file (`rig identify RECORDING --out FILE` writes one)")
     return load(Path(path), IdentifiedParameters)
 
 

@@ -144,6 +144,23 @@ def test_a_number_outside_its_physical_range_is_refused_with_the_range(tmp_path,
         config.load(path, cls)
 
 
+@pytest.mark.parametrize(
+    "cls, text, message",
+    [
+        (BalanceConfig, "swing_up:\n  energy_gain: 1" + "0" * 400 + "\n", r"swing_up.energy_gain: an integer of 401 digits is too large"),
+        (BalanceConfig, "swing_up:\n  max_attempts: 1" + "0" * 400 + "\n", r"swing_up.max_attempts: an integer of 401 digits is outside its range"),
+        (SimConfig, "seed: 1" + "0" * 40 + "\n", r"seed: 1e\+40 is outside its range"),
+        (SimConfig, "plant:\n  length_m: -1" + "0" * 400 + "\n", r"plant.length_m: an integer of 401 digits is too large"),
+        (RigConfig, "telemetry_rate_hz: 1" + "0" * 30 + "\n", r"telemetry_rate_hz: 1e\+30 is outside its range"),
+    ],
+)
+def test_an_integer_too_large_for_a_float_is_one_line(tmp_path, cls, text, message):
+    path = tmp_path / "config.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=rf"^{path}: {message}"):
+        config.load(path, cls)
+
+
 def test_the_results_file_is_checked_like_a_config(tmp_path):
     from rig.plant import PlantParameters
     from rig.results import load_results, plant_config, write_results

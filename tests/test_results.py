@@ -58,7 +58,7 @@ def test_unknown_keys_are_rejected(tmp_path):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ConfigError, match="no such config file"):
+    with pytest.raises(ConfigError, match="no such results file"):
         load_results(tmp_path / "none.yaml")
 
 

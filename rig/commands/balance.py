@@ -147,6 +147,8 @@ def _log_path(args, config) -> tuple[Path, str | None]:
 
     plan = OutputPlan("balance", _inputs(args))
     if args.log:
+        if Path(args.log).suffix.lower() != ".mcap" and args.log != os.devnull:
+            raise UsageError(f"--log {args.log}: the balance log must be an .mcap file (or {os.devnull}: no log)")
         return plan.file(args.log, "--log", force=args.force).path, None
     stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     return plan.file(_free_name(Path(config.log_dir), stem), "the log").path, stem

@@ -38,6 +38,7 @@ MAX_CHECK_DURATION_S = 60.0
 
 
 def add_parser(subparsers):
+    from rig.configuration import SimConfig, option
     from rig.connect import add_connection_arguments
 
     parser = subparsers.add_parser(
@@ -71,8 +72,9 @@ def add_parser(subparsers):
         help="--sim/--port: seconds to record after the release (default: a little over the baseline's window, at most 60)",
     )
     parser.add_argument("--out", metavar="FILE", help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out recording")
     parser.add_argument(
-        "--sim-seed", type=int, metavar="N",
+        "--sim-seed", type=option((SimConfig, "seed"), integer=True), metavar="N",
         help="--sim: the simulator's noise seed (default: a new one each check, stored in the recording)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -166,7 +168,7 @@ def _record_now(args, baseline) -> Path:
         raise UsageError(f"--out {out}: the recording must be an .mcap file")
     rig_config_path = args.config or configuration.find_config("rig")
     plan = OutputPlan("check", [args.baseline, rig_config_path])
-    plan.file(out, "--out")
+    plan.file(out, "--out", force=args.force)
     rig_config = configuration.load(args.config, RigConfig, default_name="rig")
     interactive = sys.stderr.isatty()
     console = Console(prefix="rig check: ", show_progress=interactive and not args.json, speak=True)
@@ -192,6 +194,7 @@ def _record_now(args, baseline) -> Path:
                 duration_s=duration,
                 sim_hold_angle_rad=record_config.sim_hold_angle_rad or (sim_config.hold_angle_rad if sim_config else None),
                 note=f"rig check against {args.baseline}",
+                overwrite=args.force,
                 configs={"rig": rig_config, "record": record_config, **({"sim": sim_config} if args.sim else {})},
                 stop=stop,
                 console=console,

@@ -15,6 +15,7 @@ import yaml
 from rig import cli, plant
 from rig.configuration import PROJECT_CONFIG_DIR
 from rig.history.store import open_history
+from rig.results import load_results
 from rig.synthetic import hidden_effect_record, record_to_csv
 from tests.identify.test_real import DATA as REAL
 
@@ -98,6 +99,8 @@ def test_a_csv_of_an_unnamed_rig_needs_a_name(tmp_path, capsys):
         (["REC", "--baseline", "MISSING"], "MISSING"),
         (["REC", "--baseline", "BASE", "--model", "stribeck"], "holds fits of"),
         (["REC", "--baseline", "BASE", "--history", "NOTOURS"], "not a rig history"),
+        (["REC", "--baseline", "MISSING"], "no such results file"),
+        (["REC", "--baseline", "REC"], "a recording, not a results file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(bench, tmp_path, capsys, argv, expected):
@@ -109,6 +112,16 @@ def test_bad_input_is_one_line_and_exit_2(bench, tmp_path, capsys, argv, expecte
     got, out, err = _check(capsys, *[names.get(a, a) for a in argv])
     assert got == 2 and out == "" and err.startswith("rig: error: ") and err.count("\n") == 1, err
     assert expected.replace("MISSING", names["MISSING"]) in err
+
+
+@pytest.mark.parametrize("seed, expected", [("-1", "-1 is outside its range"), ("1" + "0" * 400, "an integer of 401 digits is outside"),
+                                            ("2.5", "not a whole number")])
+def test_a_bad_sim_seed_is_argparses_one_line(bench, capsys, seed, expected):
+    _folder, results = bench
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["check", "--sim", "--baseline", str(results), "--sim-seed", seed])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.startswith("rig check: error: argument --sim-seed: ") and expected in err, err
 
 
 def test_history_shows_every_session_and_plots_each_parameter(bench, tmp_path, capsys):
@@ -174,6 +187,12 @@ def test_the_live_check_on_the_simulated_rig(tmp_path, capsys):
         sessions = history.sessions()
     assert [s.verdict for s in sessions] == ["ok", "drifted"]
     assert {s.rig_id for s in sessions} == {"rig-1"} and {s.firmware_id for s in sessions} == {"rig-sim 0.1"}
+    again = ["--sim", "--sim-seed", "7", "--baseline", str(results), "--no-history", "--out", str(tmp_path / "c1.mcap"), "--json"]
+    got, out, err = _check(capsys, *again)
+    assert got == 2 and out == "" and "--force" in err and err.count("\n") == 1, err
+    assert _check(capsys, *again, "--force")[0] == 0
+    got, out, err = _check(capsys, *again[:-3], "--out", str(results), "--force")
+    assert got == 2 and ".mcap" in err and load_results(results).fits  # the baseline it reads is never written
 
 
 def _real(name: str) -> Path:

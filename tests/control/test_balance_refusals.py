@@ -46,3 +46,14 @@ def test_a_pyserial_url_is_left_to_the_rig_to_say_whether_it_is_simulated(tmp_pa
     err = capsys.readouterr().err
     assert "--lift works only" not in err and "rig: error:" in err
     assert not log.exists()
+
+
+@pytest.mark.parametrize("name", ["victim.csv", "balance.yaml", "log", "tick.MCAP.bak"])
+@pytest.mark.parametrize("force", [False, True])
+def test_the_log_must_be_an_mcap_file_and_nothing_there_is_touched(name, force, tmp_path, capsys):
+    log = tmp_path / name
+    log.write_text("t,alpha\n0,0.1\n")
+    code = main(["balance", "--sim", "--lift", "--duration", "0.5", "--log", str(log), *(["--force"] if force else [])])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "must be an .mcap file" in err and len(err.splitlines()) == 1, err
+    assert log.read_text() == "t,alpha\n0,0.1\n"
