@@ -127,6 +127,7 @@ def test_a_number_that_is_not_finite_is_refused_naming_file_and_key(tmp_path, cl
         (BalanceConfig, "swing_up:\n  acceleration_m_s2: 1e9\n", r"swing_up.acceleration_m_s2: 1e\+09 is outside its range: above 0 and at most 100 m/s\^2"),
         (BalanceConfig, "swing_up:\n  acceleration_m_s2: 0\n", r"swing_up.acceleration_m_s2: 0 is outside its range"),
         (BalanceConfig, "swing_up:\n  energy_target_fraction: 3\n", r"swing_up.energy_target_fraction: 3 is outside its range: .*upright's energy"),
+        (BalanceConfig, "swing_up:\n  energy_target_fraction: 0.5\n", r"swing_up.energy_target_fraction: 0.5 is outside its range: 1 to 2: .*never gets there"),
         (BalanceConfig, "swing_up:\n  position_gain_per_s2: -1\n", r"swing_up.position_gain_per_s2: -1 is outside its range: 0 to 10000 1/s\^2"),
         (BalanceConfig, "swing_up:\n  max_velocity_m_s: 20\n", r"swing_up.max_velocity_m_s: 20 is outside its range"),
         (BalanceConfig, "swing_up:\n  max_attempts: 0\n", r"swing_up.max_attempts: 0 is outside its range: 1 to 1000"),

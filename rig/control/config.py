@@ -143,7 +143,7 @@ instead of creeping towards it), position_gain_per_s2
 
     acceleration_m_s2: float = number(4.0, 0, 100, low_open=True, unit="m/s^2")
     energy_gain: float = number(20.0, 0, 1e4, low_open=True)
-    energy_target_fraction: float = number(1.01, 0, 2, low_open=True, why="a fraction of the upright's energy")
+    energy_target_fraction: float = number(1.01, 1, 2, why="a fraction of the upright's energy: below 1 the bar never gets there")
     position_gain_per_s2: float = number(20.0, 0, 1e4, unit="1/s^2")
     velocity_gain_per_s: float = number(3.0, 0, 1e3, unit="1/s")
     max_velocity_m_s: float = number(1.0, 0, 10, low_open=True, unit="m/s")

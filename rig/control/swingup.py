@@ -90,7 +90,7 @@ def swing_up_plant(results=None, nominal=None) -> SwingUpPlant:
     if results is None:
         p = nominal
         params = plant.PlantParameters(stiffness_per_s2=p.stiffness_per_s2, drive_per_s=p.drive_per_s, viscous_per_s=p.viscous_per_s)
-        return SwingUpPlant(params, "the nominal plant's k, a and viscous c1 (its cubic term left out: anti-damping at swing-up speeds)")
+        return SwingUpPlant(params, "the nominal plant's k, a and viscous c1 (no --params given; its cubic term left out: anti-damping at swing-up speeds)")
     base = results.parameters()
     fit = results.fits.get("coulomb") if isinstance(results.fits, dict) else None
     values = fit.get("params") if isinstance(fit, dict) else None
@@ -307,19 +307,19 @@ def check_swing_up(prediction: Prediction, swing_plant: SwingUpPlant, config, *,
     if prediction.reached:
         return
     p = swing_plant.params
-    plant_text = f"l = {p.equivalent_length_m:.3f} m (k = {p.stiffness_per_s2:.3g} 1/s^2), a = {p.drive_per_s:.3g} 1/s"
+    plant_text = f"l = {p.equivalent_length_m:.3f} m (k = {p.stiffness_per_s2:.3g} 1/s^2), a = {p.drive_per_s:.3g} 1/s: {swing_plant.source}"
     budget = (
         f"energy per swing at best {prediction.best_swing_gain:+.3g} rad^2/s^2 against a friction loss of "
         f"{prediction.friction_loss:.3g} per swing near upright, {2.0 * p.stiffness_per_s2:.3g} needed in all"
     )
     if prediction.left_span:
         raise UsageError(
-            f"swing-up refused: on the identified plant ({plant_text}) the swing-up law needs more track than the safe span "
+            f"swing-up refused: on the plant it is designed on ({plant_text}) the swing-up law needs more track than the safe span "
             f"of +-{half_span_m:.3f} m (the cart reached {prediction.max_abs_x_m:.3f} m at {prediction.peak_energy_fraction:.0%} of "
             f"the upright's energy; {budget}): a longer pendulum swings slower and needs more track for the same energy"
         )
     raise UsageError(
-        f"swing-up refused: on the identified plant ({plant_text}) the swing-up law reached only "
+        f"swing-up refused: on the plant it is designed on ({plant_text}) the swing-up law reached only "
         f"{prediction.peak_energy_fraction:.0%} of the upright's energy in {config.timeout_s:g} s with commands within "
         f"{velocity_limit_m_s:g} m/s and +-{half_span_m:.3f} m of track ({budget}): the drive is too slow or the track too short"
     )
