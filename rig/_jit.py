@@ -171,6 +171,14 @@ def _load_or_build(module_name: str, source: Path):
         return None
     try:
         directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        _LOG.warning("rig: cannot write %s (%s); using numba's just-in-time compiler", directory, exc)
+        return None
+    why = distrust(directory)
+    if why is not None:  # said before 12 s of compiling, not after
+        _LOG.warning("rig: not compiling into %s: %s; using numba's just-in-time compiler", directory, why)
+        return None
+    try:
         lock = os.open(directory / (name + ".lock"), os.O_RDONLY | os.O_CREAT, 0o644)
     except OSError as exc:
         _LOG.warning("rig: cannot write %s (%s); using numba's just-in-time compiler", directory, exc)
@@ -248,12 +256,9 @@ def _build_in_subprocess(module_name: str, source: Path, directory: Path, name: 
 
 
 def _load(name: str, path: Path, directory: Path):
-    if not trusted_directory(directory):
-        _LOG.warning(
-            "rig: not loading compiled code from %s: others can write there (chmod go-w it); "
-            "using numba's just-in-time compiler",
-            directory,
-        )
+    why = distrust(directory)
+    if why is not None:
+        _LOG.warning("rig: not loading compiled code from %s: %s; using numba's just-in-time compiler", directory, why)
         return None
     try:
         spec = importlib.util.spec_from_file_location(name, path)
@@ -269,13 +274,20 @@ def _load(name: str, path: Path, directory: Path):
     return module
 
 
-def trusted_directory(directory: Path) -> bool:
-    """Only the user (or root) can have put code there."""
-    try:
-        info = directory.stat()
-    except OSError:
-        return False
-    return info.st_uid in (os.getuid(), 0) and not info.st_mode & 0o022
+def distrust(directory: Path) -> str | None:
+    """Why code in ``directory`` could be someone else's (None: only the user or root can
+    have put it there): the folder, or the one holding it, belongs to another user, or
+    others can write in it."""
+    for folder in (directory, directory.parent):
+        try:
+            info = folder.stat()
+        except OSError as exc:
+            return f"{folder} cannot be read ({exc.strerror})"
+        if info.st_uid not in (os.getuid(), 0):
+            return f"{folder} belongs to another user (uid {info.st_uid})"
+        if info.st_mode & 0o022 and not (folder == directory.parent and info.st_mode & 0o1000):
+            return f"others can write in {folder} (chmod go-w it)"
+    return None
 
 
 def _remove_old_builds(directory: Path, module_name: str, keep: str) -> None:

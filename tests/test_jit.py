@@ -118,7 +118,7 @@ def test_compiled_code_others_can_write_to_is_not_loaded(tmp_path):
         shutil.copy(_jit.cache_directory() / (name + ending), cache / "aot" / (name + ending))
     (cache / "aot").chmod(0o777)
     result, err = probe(RIG_CACHE_DIR=str(cache))
-    assert result["backend"] == "numba" and "others can write there" in err
+    assert result["backend"] == "numba" and "others can write in" in err
     (cache / "aot").chmod(0o755)
     result, err = probe(RIG_CACHE_DIR=str(cache))
     assert result["backend"] == "aot" and err == ""

@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 from rig._jit import cache_directory as _plant_cache_directory
-from rig._jit import trusted_directory
+from rig._jit import distrust
 from rig.errors import RigError
 
 _LOG = logging.getLogger(__name__)
@@ -124,6 +124,10 @@ def _load_or_build() -> ctypes.PyDLL:
     if not path.is_file():
         try:
             directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CFirmwareUnavailable(f"cannot write the C firmware build to {directory}: {exc.strerror}") from None
+        _refuse_untrusted(directory)
+        try:
             lock = os.open(directory / (name + ".lock"), os.O_RDONLY | os.O_CREAT, 0o644)
         except OSError as exc:
             raise CFirmwareUnavailable(f"cannot write the C firmware build to {directory}: {exc.strerror}") from None
@@ -134,8 +138,7 @@ def _load_or_build() -> ctypes.PyDLL:
         finally:
             os.close(lock)
         _remove_old_builds(directory, keep=name)
-    if not trusted_directory(directory):
-        raise CFirmwareUnavailable(f"not loading the C firmware from {directory}: others can write there (chmod go-w it)")
+    _refuse_untrusted(directory)
     try:
         # PyDLL: the calls are microseconds long, so they keep the GIL (no hand-over to
         # another thread at each of the 4000 polls a second; the callbacks need it anyway)
@@ -146,6 +149,12 @@ def _load_or_build() -> ctypes.PyDLL:
         except OSError:
             pass
         raise CFirmwareUnavailable(f"cannot load {path} ({exc}): removed, it is rebuilt on the next run") from None
+
+
+def _refuse_untrusted(directory: Path) -> None:
+    why = distrust(directory)
+    if why is not None:
+        raise CFirmwareUnavailable(f"not building or loading the C firmware in {directory}: {why}")
 
 
 def _build(directory: Path, name: str) -> None:
@@ -173,11 +182,17 @@ def _build(directory: Path, name: str) -> None:
                 log.write_text(" ".join(command) + "\n" + done.stdout + done.stderr)
             except OSError:
                 pass
-            first = next((line for line in done.stderr.splitlines() if "error" in line), done.stderr.strip()[:200])
-            raise CFirmwareUnavailable(f"the C firmware core did not compile with {cc[0]} ({first.strip()}; all of it in {log})")
+            output = done.stdout + done.stderr
+            first = next((line for line in output.splitlines() if "error" in line), output.strip()[:200]).strip()
+            said = first or f"exit status {done.returncode} and no output"
+            raise CFirmwareUnavailable(f"the C firmware core did not compile with {cc[0]} ({said}; all of it in {log})")
         with open(built, "rb") as handle:
             os.fsync(handle.fileno())
         os.replace(built, directory / name)
+    try:
+        (directory / (name + ".failed")).unlink()  # an earlier failure's output, no longer true
+    except OSError:
+        pass
     _LOG.debug("rig: built %s in %.1f s", name, time.monotonic() - started)
 
 

@@ -106,3 +106,50 @@ def test_old_builds_are_pruned(fresh):
         (directory / f"librigsim-{i:016x}.so").write_bytes(b"old")
     cbuild.load_library()
     assert len(list(directory.glob("librigsim-*.so"))) == 4  # this one and the three newest others
+
+
+def test_a_compiler_that_fails_without_a_word_says_its_exit_status(fresh, monkeypatch):
+    monkeypatch.setenv("CC", "false")
+    with pytest.raises(cbuild.CFirmwareUnavailable) as caught:
+        cbuild.load_library()
+    message = str(caught.value)
+    assert "did not compile with false (exit status 1 and no output; all of it in " in message and "\n" not in message
+
+
+def test_a_stale_failure_record_goes_with_the_next_good_build(fresh):
+    require_c_compiler()
+    directory = fresh / "cache" / "cfirmware"
+    directory.mkdir(parents=True)
+    stale = directory / (cbuild.build_name() + ".failed")
+    stale.write_text("an earlier compiler's complaint")
+    cbuild.load_library()
+    assert not stale.exists()
+
+
+@pytest.mark.parametrize("folder", ["cache", "cache/cfirmware"])
+def test_a_cache_others_can_write_to_is_refused_before_anything_is_built(fresh, folder):
+    directory = fresh / "cache" / "cfirmware"
+    directory.mkdir(parents=True)
+    (fresh / folder).chmod(0o777)
+    try:
+        with pytest.raises(cbuild.CFirmwareUnavailable, match=rf"not building or loading .*: others can write in {fresh / folder} \(chmod go-w it\)"):
+            cbuild.load_library()
+        assert list(directory.iterdir()) == []
+    finally:
+        (fresh / folder).chmod(0o755)
+
+
+def test_a_cache_of_another_user_is_refused_naming_the_owner(fresh, monkeypatch):
+    import os
+
+    directory = fresh / "cache" / "cfirmware"
+    directory.mkdir(parents=True)
+    if os.getuid() == 0:
+        os.chown(directory, 12345, -1)  # root can give it away
+        owner = 12345
+    else:
+        monkeypatch.setattr("os.getuid", lambda: 12345)  # as if this process were another user's
+        owner = directory.stat().st_uid
+    with pytest.raises(cbuild.CFirmwareUnavailable, match=rf"belongs to another user \(uid {owner}\)"):
+        cbuild.load_library()
+    assert list(directory.iterdir()) == []
