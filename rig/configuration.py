@@ -71,7 +71,25 @@ class NumberLoader(yaml.SafeLoader):
     """PyYAML's safe loader, which also reads ``1e3``, ``2.5E-4`` and ``-1e9`` as numbers
     (YAML 1.1 wants a dot and a signed exponent, so PyYAML reads them as text; YAML 1.2
     and every lab user read them as numbers). Integers stay integers, quoted text stays
-    text."""
+    text. A key given twice in one mapping is an error (PyYAML keeps the last silently:
+    the first of two ``max_velocity_m_s`` lines would be ignored)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _value in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":  # "<<: *anchor" merges; its keys may be overridden
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node)
+                except TypeError:  # an unhashable key: PyYAML's own error follows
+                    continue
+                if first is not key_node:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"the key {key!r} is given twice (first on line {first.start_mark.line + 1})", key_node.start_mark
+                    )
+        return super().construct_mapping(node, deep=deep)
 
 
 NumberLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}

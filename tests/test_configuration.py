@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
@@ -236,3 +237,28 @@ def test_a_dataclass_without_declared_ranges_still_gets_only_finite_numbers():
     for data, key in (({"gain": float("inf")}, "gain"), ({"limits": [0.0, float("nan")]}, r"limits\[1\]")):
         with pytest.raises(ConfigError, match=rf"^plain.yaml: {key}: (inf|nan) is not a finite number$"):
             config.from_mapping(data, Plain, source="plain.yaml")
+
+
+@pytest.mark.parametrize(
+    "cls, text, line",
+    [
+        (RigConfig, "max_velocity_m_s: 1.0\ntravel_margin_m: 0.05\nmax_velocity_m_s: 3.0\n", "line 3): the key 'max_velocity_m_s' is given twice (first on line 1)"),
+        (BalanceConfig, "swing_up:\n  energy_gain: 1\n  energy_gain: 2\n", "line 3): the key 'energy_gain' is given twice (first on line 2)"),
+        (SimConfig, "plant: {length_m: 0.5, length_m: 0.6}\n", "the key 'length_m' is given twice"),
+        (SimConfig, "seed: 1\nplant:\n  length_m: 0.5\nseed: 2\n", "line 4): the key 'seed' is given twice (first on line 1)"),
+    ],
+)
+def test_a_key_given_twice_is_refused_naming_both_lines(tmp_path, cls, text, line):
+    path = tmp_path / "config.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=rf"^{path}: not valid YAML \(.*{re.escape(line)}"):
+        config.load(path, cls)
+
+
+def test_a_merge_key_may_be_overridden(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text("base: &base {length_m: 0.5, viscous_per_s: 0.06}\nplant:\n  <<: *base\n  length_m: 0.6\n")
+    with pytest.raises(ConfigError, match="base: unknown key"):  # the anchor's holder is not a SimConfig key ...
+        config.load(path, SimConfig)
+    path.write_text("plant: &p\n  length_m: 0.5\n")
+    assert config.load(path, SimConfig).plant.length_m == 0.5  # ... and an anchor alone changes nothing

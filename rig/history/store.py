@@ -332,6 +332,8 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
     if path.is_dir():
         raise HistoryError(f"{path}: a folder, not a history database file")
     if path.exists():
+        if not create and path.stat().st_size == 0:
+            raise HistoryError(f"{path}: an empty file, not a history database (`rig check` or `rig identify --history` write one)")
         _check_header(path)
     elif not create:
         raise HistoryError(f"{path}: no such history database")

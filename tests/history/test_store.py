@@ -162,6 +162,17 @@ def test_a_database_that_is_not_ours_is_refused_in_one_line(tmp_path):
         open_history(tmp_path)
 
 
+def test_a_viewer_never_turns_an_empty_file_into_a_history(tmp_path):
+    empty = tmp_path / "empty.sqlite"
+    empty.touch()
+    with pytest.raises(HistoryError) as refused:
+        open_history(empty, create=False)
+    assert "an empty file, not a history database" in _one_line(refused.value)
+    assert empty.stat().st_size == 0
+    with open_history(empty) as history:  # a writer may start one there (an empty file is nothing yet)
+        assert history.sessions() == []
+
+
 def test_a_newer_schema_is_refused(tmp_path):
     path = tmp_path / "new.sqlite"
     open_history(path).close()
