@@ -70,7 +70,7 @@ def test_the_readme_example_runs(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert "stable True" in done.stdout
-    assert (tmp_path / "logs" / "free.mcap").is_file()
+    assert (tmp_path / "logs" / "api-free.mcap").is_file()
 
 
 def _env() -> dict:

@@ -242,7 +242,8 @@ def test_a_dataclass_without_declared_ranges_still_gets_only_finite_numbers():
 @pytest.mark.parametrize(
     "cls, text, line",
     [
-        (RigConfig, "max_velocity_m_s: 1.0\ntravel_margin_m: 0.05\nmax_velocity_m_s: 3.0\n", "line 3): the key 'max_velocity_m_s' is given twice (first on line 1)"),
+        (RigConfig, "max_velocity_m_s: 1.0\ntravel_margin_m: 0.05\nmax_velocity_m_s: 3.0\n",
+         "line 3): the key 'max_velocity_m_s' is given twice (first on line 1)"),
         (BalanceConfig, "swing_up:\n  energy_gain: 1\n  energy_gain: 2\n", "line 3): the key 'energy_gain' is given twice (first on line 2)"),
         (SimConfig, "plant: {length_m: 0.5, length_m: 0.6}\n", "the key 'length_m' is given twice"),
         (SimConfig, "seed: 1\nplant:\n  length_m: 0.5\nseed: 2\n", "line 4): the key 'seed' is given twice (first on line 1)"),

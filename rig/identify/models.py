@@ -22,6 +22,7 @@ names or a bad length or method, `ModelError` when a fit diverges.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -176,8 +177,11 @@ def cut_window(record: Record, start_s: float | None, end_s: float | None) -> tu
     info = None
     if start_s is None or end_s is None:
         info = find_window(record)
-        start_s = info.start_s if start_s is None else start_s
-        end_s = info.end_s if end_s is None else end_s
+        if start_s is not None:
+            info = dataclasses.replace(info, start_s=start_s, start_reason="given (--start)")
+        if end_s is not None:
+            info = dataclasses.replace(info, end_s=end_s, end_reason="given (--end)")
+        start_s, end_s = info.start_s, info.end_s
     if not end_s > start_s:
         raise UsageError(f"--start/--end: the window [{start_s}, {end_s}] s is empty (start must be before end)")
     cut = record.between(start_s, end_s)

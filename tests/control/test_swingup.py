@@ -271,7 +271,7 @@ def test_the_energy_cap_stops_a_bar_flung_over_the_top(tmp_path):
 
 # -- faults in every phase -----------------------------------------------------------------
 
-# when each phase is on: the default rig catches 2.39 s after the start; catching lasts
+# when each phase is on: the default rig catches 2.44 s after the start; catching lasts
 # 0.5 s; with --duration 1.5 the let-down starts 3.9 s after the start
 PHASE_TIMES = {"swinging": "start+1.0", "catching": "0.2", "balancing": "1.0", "letting_down": "start+4.5"}
 

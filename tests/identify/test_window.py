@@ -118,3 +118,17 @@ def test_leaving_the_hand_out_is_what_lets_coulomb_friction_be_found():
     assert found.sigma < 1.1e-3
     with_hand = identify_record(record, ("coulomb",), length_m=0.5, start_s=0.3).models["coulomb"]
     assert with_hand.params["c2"] < 0.5 * TRUTH.coulomb_rad_s2 and with_hand.sigma > 10 * found.sigma
+
+
+def test_a_window_end_given_is_said_to_be_given_and_the_other_end_still_found():
+    from rig.identify.models import cut_window
+
+    record = make_record(TRUTH, duration_s=6.0, rate_hz=500.0, rest_s=1.5, seed=1)
+    found = find_window(record)
+    _cut, info = cut_window(record, None, 4.0)
+    assert (info.end_s, info.end_reason) == (4.0, "given (--end)")
+    assert (info.start_s, info.start_reason) == (found.start_s, found.start_reason)
+    _cut, info = cut_window(record, 2.0, None)
+    assert (info.start_s, info.start_reason) == (2.0, "given (--start)")
+    assert (info.end_s, info.end_reason) == (found.end_s, found.end_reason)
+    assert cut_window(record, 2.0, 4.0)[1] is None  # both given: nothing was found
