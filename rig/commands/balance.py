@@ -355,6 +355,10 @@ def run(args) -> int:
             f"  {result.ticks} ticks at {result.achieved_hz:.1f} of {result.rate_hz:g} Hz, {result.deadline_misses} deadline misses, "
             f"period jitter p50 {j['p50']:.0f} us, p99 {j['p99']:.0f} us, max {j['max']:.0f} us"
         )
+        said = [f"{f['fault']} at {f['t_s']:.2f} s after the {f['counted_from']}" for f in result.faults_injected]
+        said += [f"{label} not injected (the run ended first)" for label in result.faults_not_injected]
+        if said:
+            print(f"  faults: {'; '.join(said)}")
         if result.caught:
             print(
                 f"  held {result.engaged_s:.2f} s: max |alpha| {result.max_abs_alpha:.4f} rad, rms {result.rms_alpha:.4f} rad, "

@@ -111,11 +111,15 @@ class FaultSchedule:
             SimFaultKind.ESTOP_BUTTON: estop_button_s,
             SimFaultKind.ENCODER_ERROR: encoder_error_s,
         }
-        self.injected: list[tuple[str, float]] = []
+        self.injected: list[dict] = []
         self._update()
 
     def __bool__(self) -> bool:
         return bool(self.pending or self.pending_start)
+
+    def not_injected(self) -> list[str]:
+        """The ``--fault`` arguments whose time never came (the run ended first)."""
+        return [f.label for f in (*self.pending_start, *self.pending)]
 
     def _update(self) -> None:
         self.next_s = self.pending[0].at_s if self.pending else math.inf
@@ -124,15 +128,16 @@ class FaultSchedule:
     def inject_due(self, simulator: SimulatorControls, since_catch_s: float, since_start_s: float = -math.inf) -> list[ScheduledFault]:
         """Send every fault due by ``since_catch_s`` (or ``since_start_s``) to the simulated rig's ``simulator``; returns them.
 
-        ``injected`` lists (name, time): s after the catch, or after the start for a
-        fault counted from there.
+        ``injected`` lists {"fault": name, "t_s": when, "counted_from": "catch" or
+        "start"}: t_s is seconds after the first catch, or after the start for a fault
+        counted from there.
         """
         sent = []
         for queue, now in ((self.pending_start, since_start_s), (self.pending, since_catch_s)):
             while queue and queue[0].at_s <= now:
                 fault = queue.pop(0)
                 simulator.fault(fault.kind, self.values[fault.kind])
-                self.injected.append((fault.name, now))
+                self.injected.append({"fault": fault.name, "t_s": float(now), "counted_from": "start" if fault.from_start else "catch"})
                 sent.append(fault)
         self._update()
         return sent

@@ -88,12 +88,17 @@ class BalanceResult:
     caught: bool = False
     notes: list = field(default_factory=list)
     faults_injected: list = field(default_factory=list)
+    """{"fault", "t_s", "counted_from": "catch" or "start"} of every fault sent, in order."""
+    faults_not_injected: list = field(default_factory=list)
+    """The --fault arguments whose time never came (the run ended first)."""
     swing_up: dict | None = None
     """With --swing-up: {caught, time_s (start to first catch, None if none), max_abs_x_m
     (largest |x| while swinging up), attempts}."""
 
     def to_json(self) -> dict:
         extra = {} if self.swing_up is None else {"swing_up": self.swing_up}
+        if self.faults_injected or self.faults_not_injected:
+            extra["faults"] = {"injected": self.faults_injected, "not_injected": self.faults_not_injected}
         return {
             "outcome": self.outcome,
             "reason": self.reason,
@@ -555,6 +560,7 @@ def run_balance(
         caught=caught_once,
         notes=notes,
         faults_injected=list(schedule.injected),
+        faults_not_injected=schedule.not_injected(),
         swing_up=None if not swing else {
             "caught": caught_once,
             "time_s": float(first_catch_t - t0) if caught_once else None,

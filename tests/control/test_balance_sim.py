@@ -68,7 +68,7 @@ def test_hanging_pendulum_is_never_caught_at_the_bottom():
 def test_push_is_rejected(tmp_path):
     result, rig = balance_on_sim(sim_config(), duration_s=4.0, faults=[parse_fault("push@1.5")], log_path=tmp_path / "push.mcap")
     assert result.outcome == "balanced", result.message
-    assert [name for name, _t in result.faults_injected] == ["push"]
+    assert [f["fault"] for f in result.faults_injected] == ["push"]
     ticks = read_ticks(tmp_path / "push.mcap")
     engaged = ticks[ticks["engaged"] > 0]
     since = engaged["actual_wake_s"] - engaged["actual_wake_s"][0]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 import yaml
@@ -167,3 +168,26 @@ def test_an_unphysical_results_file_is_refused_by_lqr_and_balance(tmp_path, caps
     err = capsys.readouterr().err
     assert err == f"rig: error: {path}: {expected}" + err[len(f"rig: error: {path}: {expected}"):] and err.count("\n") == 1
     assert "STABLE" not in capsys.readouterr().out
+
+
+def test_balance_says_which_faults_it_injected_and_which_never_came(tmp_path, capsys):
+    argv = ["balance", "--sim", "--lift", "--duration", "2", "--log", os.devnull, "--force",
+            "--fault", "push@1", "--fault", "push@start+0.4", "--fault", "encoder_stuck@1.9"]
+    code = main([*argv, "--json"])
+    result = json.loads(capsys.readouterr().out)
+    assert set(result) == BALANCE_KEYS | {"faults"}
+    injected = result["faults"]["injected"]
+    assert [(f["fault"], f["counted_from"]) for f in injected] == [("push", "start"), ("push", "catch"), ("encoder_stuck", "catch")]
+    assert code == 1 and result["reason"] == "encoder_frozen"  # the stuck encoder stopped the run
+    assert [round(f["t_s"], 2) for f in injected] == [0.4, 1.0, 1.9]
+    assert result["faults"]["not_injected"] == []
+    assert main(["balance", "--sim", "--lift", "--duration", "1", "--log", os.devnull, "--force", "--fault", "push@0.5",
+                 "--fault", "push@start+30", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [f["fault"] for f in result["faults"]["injected"]] == ["push"]
+    assert result["faults"]["not_injected"] == ["push@start+30"]
+    assert main(["balance", "--sim", "--duration", "1", "--log", os.devnull, "--force", "--fault", "push@0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "  faults: push at 0.50 s after the catch" in out
+    assert main(["balance", "--sim", "--duration", "1", "--json", "--log", os.devnull, "--force"]) == 0
+    assert "faults" not in json.loads(capsys.readouterr().out)  # none asked for: the key is left out
