@@ -13,6 +13,7 @@ Failure modes: `UsageError` (exit 2) naming the text for a port that is not a nu
 from __future__ import annotations
 
 import ipaddress
+import re
 import socket
 from dataclasses import dataclass
 
@@ -51,13 +52,18 @@ def parse_live_address(text: str | None) -> LiveAddress:
         host, port_text = text.rsplit(":", 1)
         explicit = True
         if ":" in host:
-            raise UsageError(f"--live {text}: write an IPv6 host in brackets, e.g. --live [{host}]:{port_text or DEFAULT_PORT}")
+            if _is_ip(text):  # a bare IPv6 address, no port
+                raise UsageError(f"--live {text}: write an IPv6 host in brackets, e.g. --live [{text}]:{DEFAULT_PORT}")
+            if _is_ip(host):
+                raise UsageError(f"--live {text}: write an IPv6 host in brackets, e.g. --live [{host}]:{port_text or DEFAULT_PORT}")
+            raise UsageError(f"--live {text}: give PORT or HOST:PORT, with one colon (an IPv6 host in brackets: [::1]:{DEFAULT_PORT})")
     else:
         port_text = text
         if not text.isdigit():
-            raise UsageError(
-                f"--live {text}: give a PORT or HOST:PORT (e.g. --live {DEFAULT_PORT} or --live {text}:{DEFAULT_PORT})"
-            )
+            looks_like_host = re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9.-]*", text) is not None and not re.fullmatch(r"[0-9.]+", text) \
+                or _is_ip(text)
+            example = f" or --live {text}:{DEFAULT_PORT}" if looks_like_host else ""
+            raise UsageError(f"--live {text}: give a PORT or HOST:PORT (PORT 0 to 65535, e.g. --live {DEFAULT_PORT}{example})")
     if explicit and not host:
         raise UsageError(f"--live {text}: the host is empty; give HOST:PORT, or only PORT for {DEFAULT_HOST}")
     if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
@@ -81,3 +87,11 @@ def is_loopback(host: str) -> bool:
         return False
     addresses = {info[4][0] for info in infos}
     return bool(addresses) and all(ipaddress.ip_address(a.split("%", 1)[0]).is_loopback for a in addresses)
+
+
+def _is_ip(text: str) -> bool:
+    try:
+        ipaddress.ip_address(text)
+    except ValueError:
+        return False
+    return True

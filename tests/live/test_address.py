@@ -40,6 +40,9 @@ def test_addresses_parse(text, expected):
         ("[::1]8765", "[ADDRESS]:PORT"),
         ("[::1", "[ADDRESS]:PORT"),
         ("1.2.3.4:99999", "0 to 65535"),
+        ("8765.5", "PORT 0 to 65535"),
+        ("host:with:colons", "with one colon"),
+        ("::1", "[::1]:8765"),
     ],
 )
 def test_bad_addresses_are_one_line_usage_errors(text, says):
@@ -62,3 +65,16 @@ def test_loopback_hosts(host):
 @pytest.mark.parametrize("host", ["0.0.0.0", "::", "192.0.2.2", "10.0.0.1", "8.8.8.8", "no-such-host.invalid", ""])
 def test_other_hosts_are_not_loopback(host):
     assert not is_loopback(host)
+
+
+@pytest.mark.parametrize("text", ["-1", "8765.5", "-8765", "1.5"])
+def test_a_number_that_is_no_port_is_not_offered_as_a_host(text):
+    with pytest.raises(UsageError) as info:
+        parse_live_address(text)
+    assert f"{text}:8765" not in str(info.value)
+
+
+@pytest.mark.parametrize("text", ["localhost", "rig-pc.lab", "10.0.0.1"])
+def test_a_host_without_a_port_is_offered_one(text):
+    with pytest.raises(UsageError, match=rf"--live {text}:8765"):
+        parse_live_address(text)
