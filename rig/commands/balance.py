@@ -327,10 +327,19 @@ def run(args) -> int:
                         file=sys.stderr,
                         flush=True,
                     )
+                remote_stop = None
+                if live is not None:
+                    from rig.control.loop import RemoteStop
+
+                    remote_stop = RemoteStop()
+                    live.on_estop(remote_stop.request)
                 result = run_balance(
-                    rig, design, config, duration_s=duration, faults=faults, log=log, console=console, swing_up=swing_plant
+                    rig, design, config, duration_s=duration, faults=faults, log=log, console=console, swing_up=swing_plant,
+                    remote_stop=remote_stop,
                 )
             finally:
+                if live is not None:
+                    live.on_estop(None)
                 if feed is not None:
                     feed.stop()
                 _close_log(log, result)

@@ -67,6 +67,20 @@ LET_DOWN_SETTLE_S = 0.5
 upright's, with the cart still (|x'| < 1 cm/s), for this long."""
 
 
+class RemoteStop:
+    """A stop asked for from another thread (the live view's e-stop service): `request`
+    only records it; the loop reads ``requested`` every tick and then stops at once, zeroes
+    the drive and e-stops the device (`StopReason.REMOTE_ESTOP`), in any phase."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+
+    def request(self, who: str) -> str:
+        if self.requested is None:
+            self.requested = f"e-stop from {who}"
+        return "e-stop requested: the drive stops at the next tick and the device is e-stopped"
+
+
 @dataclass
 class BalanceResult:
     """The outcome of a run. `to_json` gives exactly the documented `--json` object."""
@@ -238,9 +252,11 @@ def run_balance(
     log: TickLog | None = None,
     console: Console | None = None,
     swing_up: SwingUpPlant | None = None,
+    remote_stop: RemoteStop | None = None,
 ) -> BalanceResult:
     """Balance on ``rig`` with ``design`` (see the module docstring); with ``swing_up``
-    (the identified plant of `rig.control.swingup`) swing the bar up first."""
+    (the identified plant of `rig.control.swingup`) swing the bar up first; a request on
+    ``remote_stop`` stops the run at the next tick."""
     rate = float(config.rate_hz)
     duration = float(config.duration_s if duration_s is None else duration_s)
     faults = list(faults)
@@ -346,6 +362,8 @@ def run_balance(
                     estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
                 alpha = estimator.alpha_measured
                 energy = energy_of(alpha + pi, estimator.alpha_dot, energy_p)
+                if remote_stop is not None and remote_stop.requested is not None:
+                    supervisor.requested = Stop(StopReason.REMOTE_ESTOP, remote_stop.requested)  # over any signal's request
                 stop = supervisor.check(sample, rig.link_lost, alpha, engaged)
                 if swing and stop is None and (phase == Phase.SWINGING or phase == Phase.LETTING_DOWN):
                     stop = supervisor.check_energy(energy, energy_cap, upright)

@@ -53,6 +53,7 @@ class StopReason(StrEnum):
     LOG_FAILED = "log_failed"
     INTERRUPTED = "interrupted"
     TERMINATED = "terminated"
+    REMOTE_ESTOP = "remote_estop"  # the live view's e-stop service: stopped at once, the device e-stopped
 
 
 class Outcome(StrEnum):
@@ -178,7 +179,8 @@ class Supervisor:
         )
 
     def stop(self, rig, reason: StopReason) -> list[str]:
-        """Zero the velocity, then clamp if configured; returns notes on what failed.
+        """Zero the velocity (and e-stop the device for a remote e-stop), then clamp if
+        configured; returns notes on what failed.
 
         With the link lost the clamp is not tried (no answer could come back); the zero
         command is still sent in case the link recovers, and the watchdog does the rest.
@@ -188,6 +190,11 @@ class Supervisor:
             rig.set_velocity(0.0)
         except RigError as exc:
             notes.append(f"zero velocity not sent: {exc}")
+        if reason == StopReason.REMOTE_ESTOP:
+            try:
+                rig.estop()  # latched on the device until ClearFaults: a remote stop stays a stop
+            except RigError as exc:
+                notes.append(f"EStop not confirmed: {exc}")
         if self.config.clamp_on_stop and reason == StopReason.LINK_LOST:
             notes.append("clamp not sent: the link is lost; the device watchdog stops the drive")
         elif self.config.clamp_on_stop:

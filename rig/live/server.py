@@ -19,9 +19,16 @@ publisher also polls "sources" (callables registered with `add_source`: the bala
 loop's telemetry, the simulator's frames) and publishes what they return through
 `publish`. Messages for a channel nobody subscribed to are not queued at all; whether
 anyone is subscribed is the SDK's ``has_sinks()``, read by the publisher on every pass.
-No SDK callback into Python is registered: such a callback would take the GIL on one of
-the SDK's threads, which run on normal scheduling and, preempted while holding it, could
-stall the loop.
+One SDK callback into Python is registered, the e-stop service's: a callback takes the
+GIL on one of the SDK's threads, which run on normal scheduling and, preempted while
+holding it, could stall the loop, so the service runs only when a client calls it and
+its handler only sets a flag.
+
+The e-stop service (``/rig/estop``, JSON; the ws-protocol's services): while a run
+listens (`on_estop`), a call asks it to stop at once and e-stop the device
+(`rig.control.loop.RemoteStop`) and is answered ``{"accepted": true, "message": ...}``;
+with nothing listening the call fails with a sentence saying so. It adds a way to stop,
+never one to move: the same rule as the CLI, where every stop is allowed.
 
 `tap()` gives a tap for `rig.logio.McapLog` (``tap=``): every channel the log registers
 is served under the same topic and schema, every message it writes is `put`, and when
@@ -40,6 +47,7 @@ ValueError (a programming error).
 from __future__ import annotations
 
 import collections
+import json
 import threading
 import time
 from dataclasses import dataclass, field
@@ -64,6 +72,9 @@ WAKE_EVERY_MESSAGES = 8
 
 IDLE_POLL_S = 0.01
 """The publisher also polls its sources and the queue this often without being woken."""
+
+ESTOP_SERVICE = "/rig/estop"
+"""The live view's e-stop service (see the module docstring)."""
 
 LINGER_S = 0.5
 """At `close`, time left to the SDK to send what it has queued to subscribed clients."""
@@ -126,6 +137,7 @@ class LiveServer:
         self._stopping = False
         self._closed = False
         self._context = foxglove.Context()
+        self._estop: Callable[[str], str] | None = None
         try:
             self._server = foxglove.start_server(
                 name=name,
@@ -133,6 +145,9 @@ class LiveServer:
                 port=address.port,
                 context=self._context,
                 message_backlog_size=self.backlog_messages,
+                capabilities=[foxglove.websocket.Capability.Services],
+                supported_encodings=["json"],
+                services=[self._estop_service()],
             )
         except RuntimeError as exc:
             raise _bind_error(address, exc) from None
@@ -140,6 +155,34 @@ class LiveServer:
         self.url = address.url(self.port)
         self._thread = threading.Thread(target=self._run, name="rig-live-publisher", daemon=True)
         self._thread.start()
+
+    # -- the e-stop service ---------------------------------------------------------------
+    def on_estop(self, handler: Callable[[str], str] | None) -> None:
+        """While a run listens: ``handler(who)`` is called (on an SDK thread) when a client
+        calls the e-stop service and returns the answer's sentence; None: nothing listens."""
+        self._estop = handler
+
+    def _estop_service(self):
+        from foxglove import Schema
+        from foxglove.websocket import MessageSchema, Service, ServiceSchema
+
+        def json_schema(name: str, properties: dict) -> MessageSchema:
+            data = json.dumps({"type": "object", "properties": properties}).encode()
+            return MessageSchema(encoding="json", schema=Schema(name=name, encoding="jsonschema", data=data))
+
+        schema = ServiceSchema(
+            name="rig/EStop",
+            request=json_schema("rig/EStopRequest", {}),
+            response=json_schema("rig/EStopResponse", {"accepted": {"type": "boolean"}, "message": {"type": "string"}}),
+        )
+        return Service(name=ESTOP_SERVICE, schema=schema, handler=self._on_estop_call)
+
+    def _on_estop_call(self, request) -> bytes:
+        handler = self._estop
+        if handler is None:
+            raise RuntimeError("nothing this server shows is running now: no stop to ask for")
+        message = handler(f"live view client {request.client_id}")
+        return json.dumps({"accepted": True, "message": message}).encode()
 
     # -- channels ----------------------------------------------------------------------
     def channel(self, topic: str, layout: Layout) -> LiveChannel:

@@ -131,3 +131,36 @@ def test_a_bad_live_address_is_exit_2(spec, says, tmp_path, capsys):
     code = main(["balance", "--sim", "--duration", "0.2", "--log", str(tmp_path / "b.mcap"), "--live", spec])
     err = capsys.readouterr().err
     assert code == 2 and says in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "b.mcap").exists()
+
+
+@pytest.mark.parametrize("swing", [False, True])
+def test_the_live_views_estop_stops_the_run_at_once_and_estops_the_device(port, tmp_path, swing):
+    log = tmp_path / "estop.mcap"
+    start = ["--swing-up"] if swing else ["--lift"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "balance", "--sim", *start, "--duration", "60", "--live", str(port), "--log", str(log), "--json"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    client = SpecClient(f"ws://127.0.0.1:{port}", topics=[TICK_TOPIC])
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # the service answers "nothing running" until the loop listens
+            kind, answer = client.call_service("/rig/estop", timeout_s=60)
+            if kind == "ok":
+                break
+            assert "nothing this server shows is running now" in answer and time.monotonic() < deadline, answer
+            time.sleep(0.1)
+        called = time.monotonic()
+        assert "e-stop requested" in json.loads(answer)["message"]
+        stdout, stderr = proc.communicate(timeout=30)
+        took = time.monotonic() - called
+    finally:
+        client.stop()
+        if proc.poll() is None:
+            proc.kill()
+    result = json.loads(stdout)
+    assert proc.returncode == 1 and result["outcome"] == "aborted" and result["reason"] == "remote_estop", stderr
+    assert "e-stop from live view client" in stderr
+    assert took < 10.0  # at the next tick; the rest is the process's own exit
+    stop = [e for e in read_events(log) if e.name == "stop"][-1]
+    assert stop.detail["reason"] == "remote_estop"

@@ -12,7 +12,7 @@ import pytest
 
 from rig.errors import UsageError
 from rig.live.address import LiveAddress
-from rig.live.server import SUBPROTOCOL, LiveServer
+from rig.live.server import ESTOP_SERVICE, SUBPROTOCOL, LiveServer
 from rig.logio import McapLog, read_channel, read_events, read_metadata
 from rig.logio.schema import Field, Layout, layout_from_ros2msg
 
@@ -307,3 +307,24 @@ def test_other_loopback_hosts_need_no_permission(host):
         client.stop()
     finally:
         live.close()
+
+
+def test_the_estop_service_is_advertised_and_calls_the_run_listening(server):
+    server.channel("/test", LAYOUT)
+    client = SpecClient(server.url)
+    try:
+        assert client.ready.wait(10), client.error
+        assert "services" in client.server_info.get("capabilities", []), client.server_info
+        kind, said = client.call_service(ESTOP_SERVICE)
+        assert kind == "failed" and "nothing this server shows is running now" in said  # no run listening
+        calls = []
+        server.on_estop(lambda who: calls.append(who) or "stopping")
+        kind, answer = client.call_service(ESTOP_SERVICE)
+        assert kind == "ok" and json.loads(answer) == {"accepted": True, "message": "stopping"}
+        assert len(calls) == 1 and calls[0].startswith("live view client ")
+        server.on_estop(None)
+        assert client.call_service(ESTOP_SERVICE)[0] == "failed"
+        service = client.services[ESTOP_SERVICE]
+        assert service["request"]["encoding"] == "json" and service["response"]["encoding"] == "json"
+    finally:
+        client.stop()

@@ -14,12 +14,19 @@ list of (log_time_ns, payload bytes). ``read=False`` makes a client that connect
 subscribes but never reads another frame (a stalled viewer) until ``read`` is set True;
 ``pause(s)`` stops reading for ``s`` seconds; ``receive_buffer_bytes`` sets a small socket
 receive buffer, so that a stalled client backs up into the server quickly.
+
+Services (spec: ``advertiseServices`` with ``services`` (id, name, type, request,
+response); a call is a binary frame, opcode 0x02, uint32 service id, uint32 call id,
+uint32 encoding length, the encoding, the payload; the answer opcode 0x03 with the same
+header, or a text ``serviceCallFailure`` with ``callId`` and ``message``):
+``call_service(name, payload)`` sends a call and waits for its answer.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import queue
 import socket
 import struct
 import threading
@@ -28,7 +35,10 @@ import time
 import websockets
 
 MESSAGE_DATA = 0x01
+SERVICE_CALL_REQUEST = 0x02
+SERVICE_CALL_RESPONSE = 0x03
 _HEADER = struct.Struct("<BIQ")
+_SERVICE_HEADER = struct.Struct("<BIII")
 
 
 class SpecClient:
@@ -62,6 +72,10 @@ class SpecClient:
         self.closed = threading.Event()
         self.connected = threading.Event()  # serverInfo read
         self.ready = threading.Event()  # serverInfo and a first advertise read
+        self.services: dict[str, dict] = {}  # name -> the advertised service
+        self.answers: dict[int, tuple[str, bytes | str]] = {}  # call id -> ("ok", payload) or ("failed", message)
+        self._outgoing: queue.SimpleQueue = queue.SimpleQueue()
+        self._next_call = 1
         self._pause_until = 0.0
         self._stop = False
         self._thread = threading.Thread(target=self._main, name="spec-client", daemon=True)
@@ -73,6 +87,25 @@ class SpecClient:
     def stop(self) -> None:
         self._stop = True
         self._thread.join(timeout=10)
+
+    def call_service(self, name: str, payload: bytes = b"{}", *, encoding: str = "json", timeout_s: float = 10.0):
+        """("ok", response payload) or ("failed", the server's message) of one call."""
+        deadline = time.monotonic() + timeout_s
+        while name not in self.services:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{name} was not advertised within {timeout_s} s (services: {sorted(self.services)})")
+            time.sleep(0.01)
+        call_id, self._next_call = self._next_call, self._next_call + 1
+        code = encoding.encode()
+        frame = _SERVICE_HEADER.pack(SERVICE_CALL_REQUEST, self.services[name]["id"], call_id, len(code)) + code + payload
+        self._outgoing.put(frame)
+        while call_id not in self.answers:
+            if self.error is not None:
+                raise self.error
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no answer to the call of {name} within {timeout_s} s")
+            time.sleep(0.01)
+        return self.answers[call_id]
 
     def wait_closed(self, timeout_s: float) -> bool:
         return self.closed.wait(timeout_s)
@@ -123,8 +156,10 @@ class SpecClient:
                 if time.monotonic() < self._pause_until:
                     await asyncio.sleep(0.01)
                     continue
+                while not self._outgoing.empty():
+                    await ws.send(self._outgoing.get())
                 try:
-                    frame = await asyncio.wait_for(ws.recv(), 0.2)
+                    frame = await asyncio.wait_for(ws.recv(), 0.05)
                 except asyncio.TimeoutError:
                     continue
                 except websockets.ConnectionClosed:
@@ -141,6 +176,11 @@ class SpecClient:
                         self.resubscribed += len(again)
                         await asyncio.sleep(0.01)
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": again}))
+                    elif op == "advertiseServices":
+                        for service in message["services"]:
+                            self.services[service["name"]] = service
+                    elif op == "serviceCallFailure":
+                        self.answers[int(message["callId"])] = ("failed", str(message["message"]))
                     elif op == "serverInfo":
                         self.server_info = message
                         self.connected.set()
@@ -159,6 +199,10 @@ class SpecClient:
                                 self.subscribed_at.setdefault(self.channels[sub["channelId"]]["topic"], now)
                         if self.server_info is not None:
                             self.ready.set()
+                    continue
+                if frame[0] == SERVICE_CALL_RESPONSE:
+                    _op, _service, call_id, length = _SERVICE_HEADER.unpack_from(frame)
+                    self.answers[call_id] = ("ok", bytes(frame[_SERVICE_HEADER.size + length :]))
                     continue
                 opcode, subscription, log_time_ns = _HEADER.unpack_from(frame)
                 if opcode != MESSAGE_DATA:
