@@ -103,6 +103,11 @@ class OutputPlan:
                 raise OutputRefused(f"{option} {path}: {other_option} writes that file already: give them different names")
         return me
 
+    def refuse_inputs(self, path: str | Path, option: str) -> None:
+        """`OutputRefused` if ``path`` is an input (or another output) of the command, with
+        the message `file` would give; nothing is created or planned."""
+        self._check_against_inputs_and_outputs(Path(path), option)
+
     def _inputs_missing(self) -> bool:
         return any(not os.path.exists(i.shown) for i in self._inputs)
 

@@ -148,6 +148,7 @@ def _log_path(args, config) -> tuple[Path, str | None]:
     plan = OutputPlan("balance", _inputs(args))
     if args.log:
         if Path(args.log).suffix.lower() != ".mcap" and args.log != os.devnull:
+            plan.refuse_inputs(args.log, "--log")  # an input by another name is refused as such first
             raise UsageError(f"--log {args.log}: the balance log must be an .mcap file (or {os.devnull}: no log)")
         return plan.file(args.log, "--log", force=args.force).path, None
     stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
