@@ -432,7 +432,7 @@ def run_balance(
                         for fault in sent_faults:
                             at = wake - t0 if fault.from_start else since
                             log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=fault.name, t_s=at, phase=phase,
-                                      **({"from_start": True} if fault.from_start else {}))
+                                      counted_from="start" if fault.from_start else "catch", run_t_s=wake - t0)
                     except LogWriteError as exc:
                         stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                         break

@@ -283,6 +283,9 @@ def test_every_fault_in_every_phase(phase, fault, tmp_path):
     result, rig = swing_on_sim(config=QUICK_END, duration_s=1.5, faults=[parse_fault(f"{fault}@{PHASE_TIMES[phase]}")], log_path=log)
     injected = [e for e in read_events(log) if e.name == "fault"]
     assert [e.detail["phase"] for e in injected] == [phase]
+    (event,) = injected
+    assert event.detail["counted_from"] == ("start" if PHASE_TIMES[phase].startswith("start+") else "catch")
+    assert event.detail["run_t_s"] >= event.detail["t_s"] - 1e-9  # the run's clock, as the phase events have it
     device = rig.link.device
     if fault == "push":  # swung up, held or let down all the same
         assert result.outcome == "balanced", result.message
