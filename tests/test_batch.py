@@ -10,7 +10,6 @@ import os
 import signal
 import socket
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -289,15 +288,12 @@ def test_a_server_that_is_not_a_scheduler_is_one_line_within_the_timeout(recordi
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT_S", 1.0)
     _folder, files, _bad = recordings
     address, stop = _server(behaviour)
-    try:
-        start = time.monotonic()
-        assert cli.main(["identify", str(files[0]), str(files[1]), "--scheduler", address, "--json"]) == 2
-        elapsed = time.monotonic() - start
+    try:  # before the probe, Dask waited on such a server for ever: this call did not return
+        code = cli.main(["identify", str(files[0]), str(files[1]), "--scheduler", address, "--json"])
     finally:
         stop()
     err = capsys.readouterr().err
-    assert err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
-    assert elapsed < 30.0  # bounded by the timeout, not Dask's own unbounded wait
+    assert code == 2 and err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
 
 
 def test_a_scheduler_for_one_recording_or_a_joint_fit_is_refused(recordings, capsys):

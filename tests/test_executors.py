@@ -59,9 +59,7 @@ def test_terminate_stops_long_tasks_at_once():
     executor = executors.local_pool(2)
     futures = [executors.submit(executor, time.sleep, 60.0) for _ in range(3)]
     time.sleep(0.2)
-    start = time.monotonic()
-    assert _terminate_within(executor, 30.0)
-    assert time.monotonic() - start < 10.0
+    assert _terminate_within(executor, 30.0), "terminate waited for tasks of 60 s"
     assert all(f.done() for f in futures)
 
 

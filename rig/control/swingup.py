@@ -158,6 +158,12 @@ class SwingUpController:
             wanted = 0.5 * a
         else:
             wanted = self.damping * omega * math.cos(theta) - self.kx_down * (x - self.x_ref) - self.kv_down * v
+        return self._velocity(wanted, v)
+
+    def _velocity(self, wanted: float, v: float) -> float:
+        """The velocity command (m/s) for the wanted cart acceleration: saturated at the
+        acceleration limit, through eq. (1) (u = v + x''/a), clipped to the velocity limit."""
+        a = self.acceleration
         if wanted > a:
             wanted = a
         elif wanted < -a:
@@ -186,17 +192,7 @@ class SwingUpController:
             error = -1.0
         a = self.acceleration
         wanted = -a * error * direction - self.kx * (x - self.x_ref) - self.kv * v
-        if wanted > a:
-            wanted = a
-        elif wanted < -a:
-            wanted = -a
-        u = v + wanted / self.drive
-        limit = self.limit
-        if u > limit:
-            return limit
-        if u < -limit:
-            return -limit
-        return u
+        return self._velocity(wanted, v)
 
 
 @dataclass(frozen=True)

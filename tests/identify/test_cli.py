@@ -372,11 +372,16 @@ def test_in_every_figure_the_recorded_and_simulated_curves_look_different(coulom
     assert compared == 3  # linear, coulomb, cubic
 
 
-def test_the_papers_procedure_is_refused_on_a_window_too_long_for_it(tmp_path, capsys):
+def test_the_papers_procedure_is_refused_on_a_window_too_long_for_it(tmp_path, capsys, monkeypatch):
+    from rig.identify import paper
+
     long = make_record(TRUTH, duration_s=70.0, rate_hz=100.0, theta0=1.0, seed=23)
     path = write(tmp_path / "long.csv", long)
-    started = time.monotonic()
+
+    def never(*args, **kwargs):
+        raise AssertionError("the paper's integrator ran before the refusal")
+
+    monkeypatch.setattr(paper, "simulate_rk45", never)  # refused up front, not after minutes of fitting
     assert main(["identify", path, "--method", "paper", "--length", "0.5"]) == 2
-    assert time.monotonic() - started < 60
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--method paper: the window is " in err and "at most 60 s" in err and "--start/--end" in err

@@ -41,3 +41,16 @@ def free_port() -> int:
 @pytest.fixture
 def port() -> int:
     return free_port()
+
+
+@pytest.fixture
+def server():
+    """A `LiveServer` on a free loopback port, closed after the test."""
+    from rig.live.address import LiveAddress
+    from rig.live.server import LiveServer
+
+    live = LiveServer(LiveAddress("127.0.0.1", 0))
+    try:
+        yield live
+    finally:
+        live.close()

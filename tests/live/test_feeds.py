@@ -7,27 +7,15 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from firmware_protocol import codec
 from firmware_protocol.messages import Fault, Status, Telemetry
 from rig.interface import RealClock, Sample
 from rig.live import feeds
-from rig.live.address import LiveAddress
 from rig.live.feeds import SIM_STATE_LAYOUT, SIM_STATE_TOPIC, TELEMETRY_LAYOUT, RigTelemetryFeed, SimFeed
-from rig.live.server import LiveServer
 from rig.logio.session import TELEMETRY_TOPIC
 
 from .test_server import wait_until, watched
-
-
-@pytest.fixture
-def server():
-    live = LiveServer(LiveAddress("127.0.0.1", 0))
-    try:
-        yield live
-    finally:
-        live.close()
 
 
 class FakeRig:

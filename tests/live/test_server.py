@@ -29,15 +29,6 @@ def wait_until(condition, timeout_s: float = 10.0, what: str = "condition") -> N
         time.sleep(0.005)
 
 
-@pytest.fixture
-def server():
-    live = LiveServer(LiveAddress("127.0.0.1", 0))
-    try:
-        yield live
-    finally:
-        live.close()
-
-
 PROBE = 0xFFFFFFFF
 
 
