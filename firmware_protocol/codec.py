@@ -2,9 +2,10 @@
 
 A payload is ``[type u8][seq u16 LE][body]``; the body layouts are in PROTOCOL.md. The
 wire carries fixed-point integers (micrometres, micrometres per second, microradians,
-microseconds, milliseconds, encoder counts); the dataclasses in `messages` carry SI
-floats. Decoding divides by the scale exactly (``raw / 1_000_000``), encoding rounds to
-the nearest step, so ``decode(encode(m))`` equals `quantize` (m) and re-encoding a
+microseconds, milliseconds, encoder counts), and IEEE 754 binary32 for the device
+loop's coefficients; the dataclasses in `messages` carry SI floats. Decoding divides by
+the scale exactly (``raw / 1_000_000``), encoding rounds to the nearest step (binary32:
+to the nearest float32), so ``decode(encode(m))`` equals `quantize` (m) and re-encoding a
 decoded message gives the same bytes.
 
 How it fails: `encode` raises `ValueError` for a value the wire cannot carry (out of
@@ -27,17 +28,31 @@ from typing import Callable
 from firmware_protocol.framing import FrameCounters, FrameDecoder, encode_frame
 from firmware_protocol.messages import (
     Ack,
+    Arm,
+    Capabilities,
     Clamp,
     ClearFaults,
+    Diagnostics,
+    Disarm,
     EStop,
     Fault,
+    Feature,
+    GetCapabilities,
+    GetDiagnostics,
     Hello,
     HelloReply,
+    LoadEstimator,
+    LoadGain,
+    LoadLimits,
+    LoopReport,
+    LoopState,
+    LoopStop,
     Message,
     MessageType,
     Nack,
     NackReason,
     Ping,
+    ResetCause,
     SetVelocity,
     SimFault,
     SimFaultKind,
@@ -61,6 +76,11 @@ VELOCITY_NONE = 0x7FFFFFFF
 
 FIRMWARE_ID_SIZE = 16
 MAX_TELEMETRY_RATES = 8
+MAX_LOOP_RATES = 8
+GAINS = 5
+"""LoadGain's gains: [x - x_ref, x', alpha, alpha', u_prev]."""
+ESTIMATOR_ROWS = 4
+"""LoadEstimator's rows (x, x', alpha, alpha'), each with 4 transition and 3 correction terms."""
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
@@ -74,11 +94,21 @@ _U16 = struct.Struct("<BHH")
 _SIM_FAULT = struct.Struct("<BHBi")
 _ACK = struct.Struct("<BHHB")
 _NACK = struct.Struct("<BHHBB")
+_LOAD_GAIN = struct.Struct("<BHH5f")
+_LOAD_ESTIMATOR = struct.Struct("<BHB4ff3f")
+_LOAD_LIMITS = struct.Struct("<BHiiiiiHbf")
+_CAPABILITIES_FIXED = struct.Struct("<BHHHHB")
+_DIAGNOSTICS = struct.Struct("<BHHBB9I")
+_LOOP_REPORT = struct.Struct("<BHQIiiiiiHBB")
+_F32 = struct.Struct("<f")
+_F32_EXPONENT = 0x7F800000
 
 COMMAND_TYPES = frozenset(
     {
         MessageType.HELLO,
         MessageType.PING,
+        MessageType.GET_CAPABILITIES,
+        MessageType.GET_DIAGNOSTICS,
         MessageType.SET_VELOCITY,
         MessageType.CLAMP,
         MessageType.START_TELEMETRY,
@@ -86,6 +116,11 @@ COMMAND_TYPES = frozenset(
         MessageType.ZERO_ENCODER,
         MessageType.CLEAR_FAULTS,
         MessageType.ESTOP,
+        MessageType.LOAD_GAIN,
+        MessageType.LOAD_ESTIMATOR,
+        MessageType.LOAD_LIMITS,
+        MessageType.ARM,
+        MessageType.DISARM,
         MessageType.SIM_HOLD,
         MessageType.SIM_RELEASE,
         MessageType.SIM_FAULT,
@@ -96,14 +131,29 @@ COMMAND_TYPES = frozenset(
 SIM_TYPES = frozenset({MessageType.SIM_HOLD, MessageType.SIM_RELEASE, MessageType.SIM_FAULT})
 """Commands only the simulated rig carries out (real firmware: Nack(UNSUPPORTED))."""
 
+CONTROLLER_TYPES = frozenset(
+    {MessageType.LOAD_GAIN, MessageType.LOAD_ESTIMATOR, MessageType.LOAD_LIMITS, MessageType.ARM, MessageType.DISARM}
+)
+"""The device loop's commands (a device without Feature.CONTROLLER: Nack(UNSUPPORTED))."""
+
 DEVICE_TYPES = frozenset(
-    {MessageType.HELLO_REPLY, MessageType.TELEMETRY, MessageType.ACK, MessageType.NACK}
+    {
+        MessageType.HELLO_REPLY,
+        MessageType.TELEMETRY,
+        MessageType.ACK,
+        MessageType.NACK,
+        MessageType.CAPABILITIES,
+        MessageType.DIAGNOSTICS,
+        MessageType.LOOP_REPORT,
+    }
 )
 """Device-to-host type codes."""
 
 TYPE_OF: dict[type, MessageType] = {
     Hello: MessageType.HELLO,
     Ping: MessageType.PING,
+    GetCapabilities: MessageType.GET_CAPABILITIES,
+    GetDiagnostics: MessageType.GET_DIAGNOSTICS,
     SetVelocity: MessageType.SET_VELOCITY,
     Clamp: MessageType.CLAMP,
     StartTelemetry: MessageType.START_TELEMETRY,
@@ -111,6 +161,11 @@ TYPE_OF: dict[type, MessageType] = {
     ZeroEncoder: MessageType.ZERO_ENCODER,
     ClearFaults: MessageType.CLEAR_FAULTS,
     EStop: MessageType.ESTOP,
+    LoadGain: MessageType.LOAD_GAIN,
+    LoadEstimator: MessageType.LOAD_ESTIMATOR,
+    LoadLimits: MessageType.LOAD_LIMITS,
+    Arm: MessageType.ARM,
+    Disarm: MessageType.DISARM,
     SimHold: MessageType.SIM_HOLD,
     SimRelease: MessageType.SIM_RELEASE,
     SimFault: MessageType.SIM_FAULT,
@@ -118,6 +173,9 @@ TYPE_OF: dict[type, MessageType] = {
     Telemetry: MessageType.TELEMETRY,
     Ack: MessageType.ACK,
     Nack: MessageType.NACK,
+    Capabilities: MessageType.CAPABILITIES,
+    Diagnostics: MessageType.DIAGNOSTICS,
+    LoopReport: MessageType.LOOP_REPORT,
 }
 """The type code of each message class."""
 
@@ -170,6 +228,30 @@ def _fixed(value: float, name: str, scale: int, lo: int = INT32_MIN, hi: int = I
     return raw
 
 
+def _f32(value: float, name: str) -> float:
+    """``value`` as it goes on the wire as binary32: finite, and finite after rounding."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    try:
+        return _F32.unpack(_F32.pack(value))[0]
+    except OverflowError:
+        raise ValueError(f"{name} = {value!r} is beyond the binary32 range (about 3.4e38)") from None
+
+
+def _f32s(values, count: int, name: str) -> list[float]:
+    try:
+        values = tuple(values)
+    except TypeError:
+        raise ValueError(f"{name} must be {count} numbers, got {values!r}") from None
+    if len(values) != count:
+        raise ValueError(f"{name} must be {count} numbers, got {len(values)}")
+    return [_f32(v, f"{name}[{i}]") for i, v in enumerate(values)]
+
+
 def _check_seq(seq: int) -> int:
     return _int(seq, "seq", 0, 0xFFFF)
 
@@ -209,6 +291,98 @@ def _enc_sim_fault(m: SimFault, seq: int) -> bytes:
     except ValueError:
         raise ValueError(f"kind must be a SimFaultKind, got {m.kind!r}") from None
     return _SIM_FAULT.pack(MessageType.SIM_FAULT, seq, kind, _fixed(m.value, "value", MICRO))
+
+
+def _enc_load_gain(m: LoadGain, seq: int) -> bytes:
+    return _LOAD_GAIN.pack(
+        MessageType.LOAD_GAIN, seq, _int(m.rate_hz, "rate_hz", 0, 0xFFFF), *_f32s(m.gain, GAINS, "gain")
+    )
+
+
+def _enc_load_estimator(m: LoadEstimator, seq: int) -> bytes:
+    return _LOAD_ESTIMATOR.pack(
+        MessageType.LOAD_ESTIMATOR,
+        seq,
+        _int(m.row, "row", 0, ESTIMATOR_ROWS - 1),
+        *_f32s(m.transition, 4, "transition"),
+        _f32(m.input_gain, "input_gain"),
+        *_f32s(m.correction, 3, "correction"),
+    )
+
+
+def _enc_load_limits(m: LoadLimits, seq: int) -> bytes:
+    if m.encoder_sign not in (1, -1) or isinstance(m.encoder_sign, bool):
+        raise ValueError(f"encoder_sign must be +1 or -1, got {m.encoder_sign!r}")
+    return _LOAD_LIMITS.pack(
+        MessageType.LOAD_LIMITS,
+        seq,
+        _fixed(m.setpoint_m, "setpoint_m", MICRO),
+        _fixed(m.angle_limit_rad, "angle_limit_rad", MICRO),
+        _fixed(m.travel_margin_m, "travel_margin_m", MICRO),
+        _fixed(m.velocity_clip_m_s, "velocity_clip_m_s", MICRO),
+        _fixed(m.innovation_limit_rad, "innovation_limit_rad", MICRO),
+        _fixed(m.link_grace_s, "link_grace_s", 1000, 0, 0xFFFF),
+        int(m.encoder_sign),
+        _f32(m.tracking_gain, "tracking_gain"),
+    )
+
+
+def _enc_capabilities(m: Capabilities, seq: int) -> bytes:
+    rates = tuple(m.loop_rates_hz)
+    if len(rates) > MAX_LOOP_RATES:
+        raise ValueError(f"loop_rates_hz has {len(rates)} entries, at most {MAX_LOOP_RATES}")
+    raw_rates = [_int(r, "loop_rates_hz[]", 0, 0xFFFF) for r in rates]
+    head = _CAPABILITIES_FIXED.pack(
+        MessageType.CAPABILITIES,
+        seq,
+        _int(m.acked_seq, "acked_seq", 0, 0xFFFF),
+        _int(m.features, "features", 0, 0xFFFF),
+        _fixed(m.max_link_grace_s, "max_link_grace_s", 1000, 0, 0xFFFF),
+        len(raw_rates),
+    )
+    return head + struct.pack(f"<{len(raw_rates)}H", *raw_rates)
+
+
+_DIAGNOSTIC_COUNTERS = (
+    "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped", "late_samples",
+    "output_failures", "worst_loop_us", "worst_loop_cycles",
+)
+
+
+def _enc_diagnostics(m: Diagnostics, seq: int) -> bytes:
+    try:
+        cause = ResetCause(m.reset_cause)
+    except ValueError:
+        raise ValueError(f"reset_cause must be a ResetCause, got {m.reset_cause!r}") from None
+    return _DIAGNOSTICS.pack(
+        MessageType.DIAGNOSTICS,
+        seq,
+        _int(m.acked_seq, "acked_seq", 0, 0xFFFF),
+        cause,
+        _int(m.reset_exception, "reset_exception", 0, 0xFF),
+        *(_int(getattr(m, name), name, 0, 0xFFFFFFFF) for name in _DIAGNOSTIC_COUNTERS),
+    )
+
+
+def _enc_loop_report(m: LoopReport, seq: int) -> bytes:
+    try:
+        state, stop = LoopState(m.state), LoopStop(m.stop_reason)
+    except ValueError:
+        raise ValueError(f"state / stop_reason must be a LoopState / LoopStop, got {m.state!r}, {m.stop_reason!r}") from None
+    return _LOOP_REPORT.pack(
+        MessageType.LOOP_REPORT,
+        seq,
+        _int(m.device_time_us, "device_time_us", 0, 2**64 - 1),
+        _int(m.tick, "tick", 0, 0xFFFFFFFF),
+        _fixed(m.applied_velocity_m_s, "applied_velocity_m_s", MICRO),
+        _fixed(m.x_m, "x_m", MICRO),
+        _fixed(m.x_dot_m_s, "x_dot_m_s", MICRO),
+        _fixed(m.alpha_rad, "alpha_rad", MICRO),
+        _fixed(m.alpha_dot_rad_s, "alpha_dot_rad_s", MICRO),
+        _int(m.overruns, "overruns", 0, 0xFFFF),
+        state,
+        stop,
+    )
 
 
 def _enc_hello_reply(m: HelloReply, seq: int) -> bytes:
@@ -299,6 +473,8 @@ def _enc_nack(m: Nack, seq: int) -> bytes:
 _ENCODERS: dict[type, Callable[[object, int], bytes]] = {
     Hello: _enc_hello,
     Ping: _enc_empty(MessageType.PING),
+    GetCapabilities: _enc_empty(MessageType.GET_CAPABILITIES),
+    GetDiagnostics: _enc_empty(MessageType.GET_DIAGNOSTICS),
     SetVelocity: _enc_set_velocity,
     Clamp: _enc_clamp,
     StartTelemetry: _enc_start_telemetry,
@@ -306,6 +482,11 @@ _ENCODERS: dict[type, Callable[[object, int], bytes]] = {
     ZeroEncoder: _enc_empty(MessageType.ZERO_ENCODER),
     ClearFaults: _enc_empty(MessageType.CLEAR_FAULTS),
     EStop: _enc_empty(MessageType.ESTOP),
+    LoadGain: _enc_load_gain,
+    LoadEstimator: _enc_load_estimator,
+    LoadLimits: _enc_load_limits,
+    Arm: _enc_empty(MessageType.ARM),
+    Disarm: _enc_empty(MessageType.DISARM),
     SimHold: _enc_sim_hold,
     SimRelease: _enc_empty(MessageType.SIM_RELEASE),
     SimFault: _enc_sim_fault,
@@ -313,6 +494,9 @@ _ENCODERS: dict[type, Callable[[object, int], bytes]] = {
     Telemetry: _enc_telemetry,
     Ack: _enc_ack,
     Nack: _enc_nack,
+    Capabilities: _enc_capabilities,
+    Diagnostics: _enc_diagnostics,
+    LoopReport: _enc_loop_report,
 }
 
 
@@ -440,6 +624,104 @@ def _dec_hello_reply(payload: bytes, code: int, seq: int) -> Message:
     )
 
 
+def _finite_f32(payload: bytes, offsets, code: int, seq: int) -> None:
+    """A field outside its set: an f32 with every exponent bit set (infinity, NaN)."""
+    for offset in offsets:
+        bits = int.from_bytes(payload[offset : offset + 4], "little")
+        if bits & _F32_EXPONENT == _F32_EXPONENT:
+            raise _value_error(code, seq, f"the f32 at offset {offset} is not finite (0x{bits:08x})")
+
+
+@_fixed_size(_LOAD_GAIN)
+def _dec_load_gain(v: tuple, code: int, seq: int) -> Message:
+    return LoadGain(rate_hz=v[0], gain=tuple(v[1:6]))
+
+
+def _dec_load_gain_checked(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) == _LOAD_GAIN.size:
+        _finite_f32(payload, range(5, 25, 4), code, seq)
+    return _dec_load_gain(payload, code, seq)
+
+
+@_fixed_size(_LOAD_ESTIMATOR)
+def _dec_load_estimator(v: tuple, code: int, seq: int) -> Message:
+    if v[0] >= ESTIMATOR_ROWS:
+        raise _value_error(code, seq, f"estimator row {v[0]}, the rows are 0..{ESTIMATOR_ROWS - 1}")
+    return LoadEstimator(row=v[0], transition=tuple(v[1:5]), input_gain=v[5], correction=tuple(v[6:9]))
+
+
+def _dec_load_estimator_checked(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) == _LOAD_ESTIMATOR.size:
+        _finite_f32(payload, range(4, 36, 4), code, seq)
+    return _dec_load_estimator(payload, code, seq)
+
+
+@_fixed_size(_LOAD_LIMITS)
+def _dec_load_limits(v: tuple, code: int, seq: int) -> Message:
+    if v[6] not in (1, -1):
+        raise _value_error(code, seq, f"encoder_sign {v[6]} is neither +1 nor -1")
+    return LoadLimits(
+        setpoint_m=v[0] / MICRO,
+        angle_limit_rad=v[1] / MICRO,
+        travel_margin_m=v[2] / MICRO,
+        velocity_clip_m_s=v[3] / MICRO,
+        innovation_limit_rad=v[4] / MICRO,
+        link_grace_s=v[5] / 1000,
+        encoder_sign=v[6],
+        tracking_gain=v[7],
+    )
+
+
+def _dec_load_limits_checked(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) == _LOAD_LIMITS.size:
+        _finite_f32(payload, (26,), code, seq)
+    return _dec_load_limits(payload, code, seq)
+
+
+def _dec_capabilities(payload: bytes, code: int, seq: int) -> Message:
+    size = len(payload)
+    fixed = _CAPABILITIES_FIXED.size
+    if size < fixed:
+        raise _length_error(code, seq, size, f"{fixed} + 2 * rates")
+    _, _, acked, features, grace_ms, count = _CAPABILITIES_FIXED.unpack_from(payload)
+    if count > MAX_LOOP_RATES:
+        raise _value_error(code, seq, f"{count} loop rates, at most {MAX_LOOP_RATES}")
+    if size != fixed + 2 * count:
+        raise _length_error(code, seq, size, fixed + 2 * count)
+    rates = struct.unpack_from(f"<{count}H", payload, fixed)
+    return Capabilities(acked_seq=acked, features=Feature(features), max_link_grace_s=grace_ms / 1000,
+                        loop_rates_hz=rates)
+
+
+@_fixed_size(_DIAGNOSTICS)
+def _dec_diagnostics(v: tuple, code: int, seq: int) -> Message:
+    try:
+        cause = ResetCause(v[1])
+    except ValueError:
+        raise _value_error(code, seq, f"unknown ResetCause {v[1]}") from None
+    return Diagnostics(v[0], cause, v[2], *v[3:])
+
+
+@_fixed_size(_LOOP_REPORT)
+def _dec_loop_report(v: tuple, code: int, seq: int) -> Message:
+    try:
+        state, stop = LoopState(v[8]), LoopStop(v[9])
+    except ValueError:
+        raise _value_error(code, seq, f"unknown LoopState {v[8]} or LoopStop {v[9]}") from None
+    return LoopReport(
+        device_time_us=v[0],
+        tick=v[1],
+        applied_velocity_m_s=v[2] / MICRO,
+        x_m=v[3] / MICRO,
+        x_dot_m_s=v[4] / MICRO,
+        alpha_rad=v[5] / MICRO,
+        alpha_dot_rad_s=v[6] / MICRO,
+        overruns=v[7],
+        state=state,
+        stop_reason=stop,
+    )
+
+
 _STATUS: dict[int, Status] = {}
 _FAULT: dict[int, Fault] = {}
 
@@ -478,6 +760,8 @@ def _dec_nack(v: tuple, code: int, seq: int) -> Message:
 _DECODERS: dict[int, Callable[[bytes, int, int], Message]] = {
     MessageType.HELLO: _dec_hello,
     MessageType.PING: _dec_empty(Ping),
+    MessageType.GET_CAPABILITIES: _dec_empty(GetCapabilities),
+    MessageType.GET_DIAGNOSTICS: _dec_empty(GetDiagnostics),
     MessageType.SET_VELOCITY: _dec_set_velocity,
     MessageType.CLAMP: _dec_clamp,
     MessageType.START_TELEMETRY: _dec_start_telemetry,
@@ -485,6 +769,11 @@ _DECODERS: dict[int, Callable[[bytes, int, int], Message]] = {
     MessageType.ZERO_ENCODER: _dec_empty(ZeroEncoder),
     MessageType.CLEAR_FAULTS: _dec_empty(ClearFaults),
     MessageType.ESTOP: _dec_empty(EStop),
+    MessageType.LOAD_GAIN: _dec_load_gain_checked,
+    MessageType.LOAD_ESTIMATOR: _dec_load_estimator_checked,
+    MessageType.LOAD_LIMITS: _dec_load_limits_checked,
+    MessageType.ARM: _dec_empty(Arm),
+    MessageType.DISARM: _dec_empty(Disarm),
     MessageType.SIM_HOLD: _dec_sim_hold,
     MessageType.SIM_RELEASE: _dec_empty(SimRelease),
     MessageType.SIM_FAULT: _dec_sim_fault,
@@ -492,6 +781,9 @@ _DECODERS: dict[int, Callable[[bytes, int, int], Message]] = {
     MessageType.TELEMETRY: _dec_telemetry,
     MessageType.ACK: _dec_ack,
     MessageType.NACK: _dec_nack,
+    MessageType.CAPABILITIES: _dec_capabilities,
+    MessageType.DIAGNOSTICS: _dec_diagnostics,
+    MessageType.LOOP_REPORT: _dec_loop_report,
 }
 
 

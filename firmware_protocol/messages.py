@@ -1,7 +1,8 @@
 """Typed messages of the rig's wire protocol, in SI units.
 
 These dataclasses are what both ends of the wire work with; `firmware_protocol.codec`
-turns them into bytes and back (fixed-point integers on the wire, see PROTOCOL.md).
+turns them into bytes and back (fixed-point integers on the wire, IEEE 754 binary32 for
+the controller's coefficients, see PROTOCOL.md).
 Host-to-device messages are commands; device-to-host messages are replies and
 telemetry. Messages with type codes 0x70-0x7F exist only on the simulated rig (a real
 firmware answers them with `Nack(UNSUPPORTED)`).
@@ -17,7 +18,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """The protocol version this package speaks; the handshake refuses any other."""
 
 
@@ -27,6 +28,8 @@ class MessageType(enum.IntEnum):
     # host -> device
     HELLO = 0x01
     PING = 0x02
+    GET_CAPABILITIES = 0x03
+    GET_DIAGNOSTICS = 0x04
     SET_VELOCITY = 0x10
     CLAMP = 0x11
     START_TELEMETRY = 0x12
@@ -34,6 +37,12 @@ class MessageType(enum.IntEnum):
     ZERO_ENCODER = 0x14
     CLEAR_FAULTS = 0x15
     ESTOP = 0x16
+    # host -> device: the balance loop on the device (PROTOCOL.md 5.10)
+    LOAD_GAIN = 0x20
+    LOAD_ESTIMATOR = 0x21
+    LOAD_LIMITS = 0x22
+    ARM = 0x23
+    DISARM = 0x24
     # host -> simulated device only
     SIM_HOLD = 0x70
     SIM_RELEASE = 0x71
@@ -43,6 +52,9 @@ class MessageType(enum.IntEnum):
     TELEMETRY = 0x82
     ACK = 0x83
     NACK = 0x84
+    CAPABILITIES = 0x85
+    DIAGNOSTICS = 0x86
+    LOOP_REPORT = 0x87
 
 
 class Status(enum.IntFlag):
@@ -51,9 +63,12 @@ class Status(enum.IntFlag):
     NONE = 0
     CLAMPED = 0x0001  # the cart is held by the brake
     TELEMETRY_ON = 0x0002
-    DRIVE_ENABLED = 0x0004  # no fault latched: SetVelocity is accepted (not followed while clamped)
+    DRIVE_ENABLED = 0x0004  # the drive-enable output is on: a session runs, no fault latched (or still braking)
     HELD = 0x0008  # simulated rig only: the "operator" holds the pendulum
     SIMULATED = 0x0010  # this device is the simulated rig
+    STAND_IN = 0x0020  # real firmware on a stand-in plant (an emulated board, a bench): not a cart
+    LOOP_RUNNING = 0x0040  # the device's own balance loop runs (PROTOCOL.md 5.10)
+    DRIVE_READY = 0x0080  # the drive's ready input says ready (always set without one)
 
 
 class Fault(enum.IntFlag):
@@ -68,6 +83,9 @@ class Fault(enum.IntFlag):
     TRAVEL_LIMIT = 0x0002  # the cart reached a travel limit
     ESTOP = 0x0004  # e-stop commanded (or the e-stop button)
     ENCODER = 0x0008  # the pendulum encoder reported an error
+    DRIVE_FAULT = 0x0010  # the drive reported a fault (not ready), or a write to an output failed
+    DEVICE_RESET = 0x0020  # the device started after a reset by its MCU watchdog or a fault handler
+    LOOP_STOPPED = 0x0040  # the device's balance loop stopped itself (angle, travel, estimator, overruns)
 
 
 class NackReason(enum.IntEnum):
@@ -79,6 +97,59 @@ class NackReason(enum.IntEnum):
     FAULTED = 4  # a fault is latched; clear it first
     UNSUPPORTED = 5  # known, but not on this device (e.g. SIM_* on real firmware)
     CAUSE_PRESENT = 6  # ClearFaults kept a fault: its cause (e-stop pressed, encoder error) is still there
+    BUSY = 7  # the device's balance loop runs: Disarm first
+    INCOMPLETE = 8  # Arm before the gain, the four estimator rows and the limits were loaded
+
+
+class Feature(enum.IntFlag):
+    """What a device has (`Capabilities.features`, constant for a device)."""
+
+    NONE = 0
+    SIMULATED = 0x0001  # the simulated rig: SimHold, SimRelease and SimFault are carried out
+    STAND_IN = 0x0002  # a stand-in plant, not a cart (Status.STAND_IN)
+    CONTROLLER = 0x0004  # the balance loop on the device (PROTOCOL.md 5.10)
+    CART_VELOCITY = 0x0008  # the drive measures the cart's velocity
+    DRIVE_ENABLE = 0x0010  # a drive-enable output
+    DRIVE_READY = 0x0020  # a drive ready/fault input
+    MCU_WATCHDOG = 0x0040  # a hardware watchdog resets the device when its main loop stops
+    END_SWITCHES = 0x0080  # end-of-travel switches
+    ESTOP_INPUT = 0x0100  # an e-stop button input
+    ENCODER_ERROR_INPUT = 0x0200  # an encoder error input
+    CLAMP = 0x0400  # a clamp or brake
+
+
+class ResetCause(enum.IntEnum):
+    """Why the device last started (`Diagnostics.reset_cause`, PROTOCOL.md 5.9)."""
+
+    UNKNOWN = 0  # the hardware does not say (an emulator without reset flags)
+    POWER_ON = 1
+    PIN = 2  # the reset pin or a debugger
+    BROWN_OUT = 3
+    SOFTWARE = 4  # a deliberate reset request
+    MCU_WATCHDOG = 5  # the hardware watchdog: the main loop stopped
+    FAULT_HANDLER = 6  # a fault handler stopped the drive and waited for the watchdog
+
+
+class LoopState(enum.IntEnum):
+    """The device balance loop's state (`LoopReport.state`)."""
+
+    IDLE = 0
+    RUNNING = 1
+    GRACE = 2  # the link is lost and the loop balances on for link_grace_s (PROTOCOL.md 5.3)
+
+
+class LoopStop(enum.IntEnum):
+    """Why the device balance loop last stopped (`LoopReport.stop_reason`)."""
+
+    NONE = 0
+    DISARM = 1
+    ANGLE = 2
+    TRAVEL = 3
+    ESTIMATOR = 4
+    FAULT = 5
+    LINK_LOST = 6
+    OVERRUN = 7
+    CLAMP = 8
 
 
 class SimFaultKind(enum.IntEnum):
@@ -93,6 +164,7 @@ class SimFaultKind(enum.IntEnum):
     PUSH = 3  # an impulse on the pendulum: its velocity jumps by `value` rad/s (0: the configured push)
     ESTOP_BUTTON = 4  # the e-stop button is pressed for `value` seconds (latches ESTOP, blocks ClearFaults)
     ENCODER_ERROR = 5  # the encoder signals an error for `value` seconds (latches ENCODER, blocks ClearFaults)
+    DRIVE_FAULT = 6  # the drive reports not ready for `value` seconds (latches DRIVE_FAULT, blocks ClearFaults)
 
 
 @dataclass(frozen=True)
@@ -105,6 +177,16 @@ class Hello:
 @dataclass(frozen=True)
 class Ping:
     """Keeps the watchdog fed without changing anything; answered with `Ack`."""
+
+
+@dataclass(frozen=True)
+class GetCapabilities:
+    """Ask what the device has; answered with `Capabilities`. Arms and feeds the watchdog."""
+
+
+@dataclass(frozen=True)
+class GetDiagnostics:
+    """Ask the device's own health counters and reset cause; answered with `Diagnostics`."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +228,61 @@ class ClearFaults:
 @dataclass(frozen=True)
 class EStop:
     """Emergency stop: drive to zero, clamp, latch Fault.ESTOP; acked."""
+
+
+@dataclass(frozen=True)
+class LoadGain:
+    """The device loop's discrete LQR gain for ``rate_hz`` (PROTOCOL.md 5.10).
+
+    gain: five f32, K for [x - x_ref, x', alpha, alpha', u_prev]; u_k = -K z_k (m/s).
+    """
+
+    rate_hz: int
+    gain: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class LoadEstimator:
+    """One row (0 x, 1 x', 2 alpha, 3 alpha') of the device loop's estimator (5.10).
+
+    transition: F[row][0..3]; input_gain: g[row]; correction: M[row][0..2] for the
+    measurements [x, x' measured, alpha]. All f32.
+    """
+
+    row: int
+    transition: tuple[float, ...]
+    input_gain: float
+    correction: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class LoadLimits:
+    """The device loop's set-point and supervision limits (PROTOCOL.md 5.10), SI units.
+
+    setpoint_m: x_ref. angle_limit_rad, innovation_limit_rad: stop thresholds.
+    travel_margin_m: distance kept from each travel limit. velocity_clip_m_s: |u| limit.
+    link_grace_s: how long the loop balances on after the link is lost (5.3).
+    encoder_sign: +1 or -1. tracking_gain: beta of the tracking estimate's filter.
+    """
+
+    setpoint_m: float
+    angle_limit_rad: float
+    travel_margin_m: float
+    velocity_clip_m_s: float
+    innovation_limit_rad: float
+    link_grace_s: float
+    encoder_sign: int
+    tracking_gain: float
+
+
+@dataclass(frozen=True)
+class Arm:
+    """Start the loaded device loop at its next tick; acked (or Nack, PROTOCOL.md 5.10)."""
+
+
+@dataclass(frozen=True)
+class Disarm:
+    """Stop the device loop (velocity zero, no fault); acked."""
 
 
 @dataclass(frozen=True)
@@ -228,9 +365,72 @@ class Nack:
     reason: NackReason
 
 
+@dataclass(frozen=True)
+class Capabilities:
+    """What the device has, in answer to `GetCapabilities` (its ``acked_seq``).
+
+    features: `Feature` flags. max_link_grace_s: the longest link grace LoadLimits may
+    ask for, s. loop_rates_hz: the device loop's tick rates (empty without a controller).
+    """
+
+    acked_seq: int
+    features: Feature
+    max_link_grace_s: float = 0.0
+    loop_rates_hz: tuple[int, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """The device's own health since it started, in answer to `GetDiagnostics`.
+
+    reset_cause: why it last started; reset_exception: the exception number of the
+    fault handler that reset it (0 otherwise); watchdog_resets: MCU watchdog and
+    fault-handler resets since power-on. Counters (PROTOCOL.md section 4): uart_errors,
+    rx_overruns, rx_frame_errors, tx_frames_dropped, late_samples, output_failures.
+    worst_loop_us / worst_loop_cycles: the longest main-loop pass (0: not measured).
+    """
+
+    acked_seq: int
+    reset_cause: ResetCause
+    reset_exception: int = 0
+    watchdog_resets: int = 0
+    uart_errors: int = 0
+    rx_overruns: int = 0
+    rx_frame_errors: int = 0
+    tx_frames_dropped: int = 0
+    late_samples: int = 0
+    output_failures: int = 0
+    worst_loop_us: int = 0
+    worst_loop_cycles: int = 0
+
+
+@dataclass(frozen=True)
+class LoopReport:
+    """The device loop's state at one tick (PROTOCOL.md 5.10), SI units.
+
+    device_time_us: when the tick's sensors were read. tick: ticks since Arm.
+    applied_velocity_m_s: the command applied at this tick. x_m, x_dot_m_s, alpha_rad,
+    alpha_dot_rad_s: the state estimate. overruns: late ticks since Arm. state,
+    stop_reason: `LoopState`, `LoopStop`.
+    """
+
+    device_time_us: int
+    tick: int
+    applied_velocity_m_s: float
+    x_m: float
+    x_dot_m_s: float
+    alpha_rad: float
+    alpha_dot_rad_s: float
+    overruns: int
+    state: LoopState
+    stop_reason: LoopStop
+
+
 Message = (
     Hello
     | Ping
+    | GetCapabilities
+    | GetDiagnostics
     | SetVelocity
     | Clamp
     | StartTelemetry
@@ -238,6 +438,11 @@ Message = (
     | ZeroEncoder
     | ClearFaults
     | EStop
+    | LoadGain
+    | LoadEstimator
+    | LoadLimits
+    | Arm
+    | Disarm
     | SimHold
     | SimRelease
     | SimFault
@@ -245,4 +450,7 @@ Message = (
     | Telemetry
     | Ack
     | Nack
+    | Capabilities
+    | Diagnostics
+    | LoopReport
 )

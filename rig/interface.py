@@ -16,7 +16,7 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-from firmware_protocol.messages import Fault, SimFaultKind, Status
+from firmware_protocol.messages import Fault, Feature, ResetCause, SimFaultKind, Status
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,58 @@ class Sample:
 
 
 @dataclass(frozen=True)
+class DeviceHealth:
+    """The device's own account of itself (PROTOCOL.md: Diagnostics), since it last started.
+
+    reset_cause: why it last started ("power_on", "mcu_watchdog", "fault_handler", ...);
+    reset_exception: the exception number of the fault handler that reset it (0 if
+    none). Counters: watchdog_resets (since power-on), uart_errors, rx_overruns (bytes
+    its receive queue had no room for), rx_frame_errors (frames it dropped: CRC, COBS,
+    length), tx_frames_dropped, late_samples (telemetry read off its grid),
+    output_failures (drive/brake writes that failed). worst_loop_s: its longest
+    main-loop pass (None: not measured), worst_loop_cycles (0: not measured).
+    """
+
+    reset_cause: str = "unknown"
+    reset_exception: int = 0
+    watchdog_resets: int = 0
+    uart_errors: int = 0
+    rx_overruns: int = 0
+    rx_frame_errors: int = 0
+    tx_frames_dropped: int = 0
+    late_samples: int = 0
+    output_failures: int = 0
+    worst_loop_s: float | None = None
+    worst_loop_cycles: int = 0
+
+    @property
+    def abnormal_reset(self) -> bool:
+        """The device restarted after its MCU watchdog or a fault handler reset it."""
+        return self.reset_cause in (ResetCause.MCU_WATCHDOG.name.lower(), ResetCause.FAULT_HANDLER.name.lower())
+
+    def describe_reset(self) -> str:
+        """'power on', 'MCU watchdog', 'fault handler (HardFault)', ... for a person."""
+        names = {"mcu_watchdog": "MCU watchdog (its main loop stopped)", "power_on": "power on",
+                 "pin": "reset pin", "brown_out": "brown-out", "software": "software reset",
+                 "unknown": "unknown (the hardware does not say)"}
+        if self.reset_cause == "fault_handler":
+            return f"fault handler ({EXCEPTION_NAMES.get(self.reset_exception, f'exception {self.reset_exception}')})"
+        return names.get(self.reset_cause, self.reset_cause.replace("_", " "))
+
+
+EXCEPTION_NAMES = {2: "NMI", 3: "HardFault", 4: "MemManage", 5: "BusFault", 6: "UsageFault"}
+"""Cortex-M exception numbers below 16; 16 + n is interrupt n."""
+
+
+@dataclass(frozen=True)
 class DeviceInfo:
-    """What the handshake told us about the device, plus where it is."""
+    """What the handshake told us about the device, plus where it is.
+
+    features: what it has (`Feature`: a stand-in plant, the simulator, a drive-enable
+    line, a hardware watchdog, the balance loop on the device, ...); loop_rates_hz and
+    max_link_grace_s: its balance loop's tick rates and longest link grace (empty and 0
+    without one); health: its Diagnostics at the handshake.
+    """
 
     port: str
     protocol_version: int
@@ -57,10 +107,24 @@ class DeviceInfo:
     max_velocity_m_s: float
     telemetry_rates_hz: tuple[int, ...]
     watchdog_s: float
+    features: Feature = Feature.NONE
+    loop_rates_hz: tuple[int, ...] = ()
+    max_link_grace_s: float = 0.0
+    health: DeviceHealth = DeviceHealth()
 
     @property
     def radians_per_count(self) -> float:
         return 2.0 * math.pi / self.counts_per_turn
+
+    @property
+    def stand_in(self) -> bool:
+        """Real firmware on a stand-in plant (an emulated board, a bench), not a cart."""
+        return bool(self.features & Feature.STAND_IN)
+
+    @property
+    def has_controller(self) -> bool:
+        """The device can run the balance loop itself (PROTOCOL.md 5.10)."""
+        return bool(self.features & Feature.CONTROLLER)
 
 
 @dataclass(frozen=True)
@@ -237,6 +301,11 @@ class Rig(ABC):
     @abstractmethod
     def counters(self) -> LinkCounters:
         """Link health counters."""
+
+    @abstractmethod
+    def device_health(self) -> DeviceHealth:
+        """Ask the device for its own counters and reset cause now (RigConnectionError if
+        it does not answer); `info.health` holds what it said at the handshake."""
 
     @abstractmethod
     def close(self) -> None:

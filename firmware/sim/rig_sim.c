@@ -22,23 +22,39 @@ typedef struct {
 } rig_sim;
 
 static uint64_t now_us(void *ctx) { return ((rig_sim *)ctx)->now_us; }
-static int32_t encoder_counts(void *ctx) { return ((rig_sim *)ctx)->encoder_counts; }
-static int32_t cart_position_um(void *ctx) { return ((rig_sim *)ctx)->position_um; }
-static int32_t cart_velocity_um_s(void *ctx) { return ((rig_sim *)ctx)->velocity_um_s; }
 static bool flag(void *ctx, uint32_t bit) { return (((rig_sim *)ctx)->flags & bit) != 0u; }
+
+/* The simulated sensors are sampled once per physics step, at its time (rig/sim/board.py). */
+static void read_sensors(void *ctx, rig_sensors *out)
+{
+    const rig_sim *sim = ctx;
+    out->time_us = sim->now_us;
+    out->encoder_counts = sim->encoder_counts;
+    out->cart_position_um = sim->position_um;
+    out->cart_velocity_um_s = sim->velocity_um_s;
+}
+
+static bool drive_ready(void *ctx) { return !flag(ctx, RIG_SIM_IN_DRIVE_NOT_READY); }
 static bool encoder_error(void *ctx) { return flag(ctx, RIG_SIM_IN_ENCODER_ERROR); }
 static bool estop_pressed(void *ctx) { return flag(ctx, RIG_SIM_IN_ESTOP); }
 static bool end_switch_min(void *ctx) { return flag(ctx, RIG_SIM_IN_SWITCH_MIN); }
 static bool end_switch_max(void *ctx) { return flag(ctx, RIG_SIM_IN_SWITCH_MAX); }
 static uint16_t sim_status(void *ctx) { return flag(ctx, RIG_SIM_IN_HELD) ? RIG_STATUS_HELD : 0u; }
 
-static void set_drive_velocity(void *ctx, int32_t v) { ((rig_sim *)ctx)->output(RIG_SIM_OUT_VELOCITY, v); }
-static void set_quick_stop(void *ctx, bool on) { ((rig_sim *)ctx)->output(RIG_SIM_OUT_QUICK_STOP, on ? 1 : 0); }
-static void set_clamp(void *ctx, bool on) { ((rig_sim *)ctx)->output(RIG_SIM_OUT_CLAMP, on ? 1 : 0); }
+static bool set_drive_velocity(void *ctx, int32_t v) { return ((rig_sim *)ctx)->output(RIG_SIM_OUT_VELOCITY, v); }
+static bool set_quick_stop(void *ctx, bool on) { return ((rig_sim *)ctx)->output(RIG_SIM_OUT_QUICK_STOP, on ? 1 : 0); }
+static bool set_clamp(void *ctx, bool on) { return ((rig_sim *)ctx)->output(RIG_SIM_OUT_CLAMP, on ? 1 : 0); }
+static bool set_drive_enable(void *ctx, bool on) { return ((rig_sim *)ctx)->output(RIG_SIM_OUT_ENABLE, on ? 1 : 0); }
 
-static void uart_write(void *ctx, const uint8_t *frame, size_t length)
+static bool uart_write(void *ctx, const uint8_t *frame, size_t length)
 {
-    ((rig_sim *)ctx)->write(frame, (uint32_t)length);
+    return ((rig_sim *)ctx)->write(frame, (uint32_t)length);
+}
+
+static void board_diagnostics(void *ctx, rig_board_diagnostics *out)
+{
+    (void)ctx;
+    out->reset_cause = RIG_RESET_POWER_ON;
 }
 
 static void sim_command(void *ctx, const rig_message *m)
@@ -62,12 +78,12 @@ size_t rig_sim_size(void)
 
 bool rig_sim_init(void *memory, const char *firmware_id, uint32_t counts_per_turn, int32_t travel_min_um,
                   int32_t travel_max_um, int32_t max_velocity_um_s, uint16_t watchdog_ms, uint8_t rate_count,
-                  const uint16_t *rates_hz, rig_sim_output_fn output, rig_sim_write_fn write,
-                  rig_sim_command_fn command)
+                  const uint16_t *rates_hz, const rig_sim_settings *settings, rig_sim_output_fn output,
+                  rig_sim_write_fn write, rig_sim_command_fn command)
 {
     rig_sim *sim = memory;
     memset(sim, 0, sizeof *sim);
-    if (!output || !write || !command || rate_count > RIG_MAX_TELEMETRY_RATES) {
+    if (!settings || !output || !write || !command || rate_count > RIG_MAX_TELEMETRY_RATES) {
         return false;
     }
     sim->output = output;
@@ -83,20 +99,25 @@ bool rig_sim_init(void *memory, const char *firmware_id, uint32_t counts_per_tur
     config.watchdog_ms = watchdog_ms;
     config.rate_count = rate_count;
     memcpy(config.rates_hz, rates_hz, rate_count * sizeof rates_hz[0]);
+    config.features = settings->features;
+    config.stop_hold_ms = settings->stop_hold_ms;
+    config.sample_window_us = settings->sample_window_us;
+    config.output_refresh_ms = settings->output_refresh_ms;
     rig_hal hal = {
         .ctx = sim,
         .now_us = now_us,
-        .encoder_counts = encoder_counts,
+        .read_sensors = read_sensors,
         .encoder_error = encoder_error,
-        .cart_position_um = cart_position_um,
-        .cart_velocity_um_s = cart_velocity_um_s,
         .estop_pressed = estop_pressed,
         .end_switch_min = end_switch_min,
         .end_switch_max = end_switch_max,
+        .drive_ready = drive_ready,
         .set_drive_velocity = set_drive_velocity,
         .set_quick_stop = set_quick_stop,
         .set_clamp = set_clamp,
+        .set_drive_enable = set_drive_enable,
         .uart_write = uart_write,
+        .board_diagnostics = board_diagnostics,
         .sim_command = sim_command,
         .sim_status = sim_status,
     };
@@ -118,13 +139,13 @@ void rig_sim_receive(void *memory, const uint8_t *data, size_t length)
     rig_device_receive(&((rig_sim *)memory)->device, data, length);
 }
 
-bool rig_sim_poll(void *memory, uint64_t now, int32_t counts, int32_t position, int32_t velocity, uint32_t flags)
+uint64_t rig_sim_poll(void *memory, uint64_t now, int32_t counts, int32_t position, int32_t velocity, uint32_t flags)
 {
     rig_sim_inputs(memory, now, counts, position, velocity, flags);
     return rig_device_poll(&((rig_sim *)memory)->device);
 }
 
-void rig_sim_observe(const void *memory, int64_t out[7])
+void rig_sim_observe(const void *memory, int64_t out[RIG_SIM_OBSERVED])
 {
     const rig_device *d = &((const rig_sim *)memory)->device;
     out[0] = rig_device_faults(d);
@@ -134,6 +155,10 @@ void rig_sim_observe(const void *memory, int64_t out[7])
     out[4] = rig_device_encoder_zero(d);
     out[5] = d->state.tx_seq;
     out[6] = d->state.clamped ? 1 : 0;
+    out[7] = rig_device_drive_enabled(d) ? 1 : 0;
+    out[8] = d->state.late_samples;
+    out[9] = d->state.output_failures;
+    out[10] = d->state.tx_frames_dropped;
 }
 
 void rig_sim_counters(const void *memory, uint32_t out[13])

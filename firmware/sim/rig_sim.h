@@ -27,16 +27,18 @@ enum {
     RIG_SIM_IN_ESTOP = 2u,
     RIG_SIM_IN_SWITCH_MIN = 4u,
     RIG_SIM_IN_SWITCH_MAX = 8u,
-    RIG_SIM_IN_HELD = 16u
+    RIG_SIM_IN_HELD = 16u,
+    RIG_SIM_IN_DRIVE_NOT_READY = 32u
 };
 
 /* Which output rig_sim_output_fn reports. */
-enum { RIG_SIM_OUT_VELOCITY = 0, RIG_SIM_OUT_QUICK_STOP = 1, RIG_SIM_OUT_CLAMP = 2 };
+enum { RIG_SIM_OUT_VELOCITY = 0, RIG_SIM_OUT_QUICK_STOP = 1, RIG_SIM_OUT_CLAMP = 2, RIG_SIM_OUT_ENABLE = 3 };
 
-/* An output changed: RIG_SIM_OUT_VELOCITY (um/s), _QUICK_STOP or _CLAMP (0 or 1). */
-typedef void (*rig_sim_output_fn)(int32_t output, int32_t value);
-/* One whole frame to transmit (delimiter included). */
-typedef void (*rig_sim_write_fn)(const uint8_t *frame, uint32_t length);
+/* An output changed: RIG_SIM_OUT_VELOCITY (um/s), _QUICK_STOP, _CLAMP or _ENABLE (0 or
+ * 1); returns whether the write succeeded (rig_hal.h's output status). */
+typedef bool (*rig_sim_output_fn)(int32_t output, int32_t value);
+/* One whole frame to transmit (delimiter included); false: dropped. */
+typedef bool (*rig_sim_write_fn)(const uint8_t *frame, uint32_t length);
 /* A simulator command to carry out (rig_hal.sim_command): `type` RIG_SIM_HOLD (a: the
  * angle in urad), RIG_SIM_RELEASE, RIG_SIM_FAULT (a: kind, b: value in millionths) or
  * RIG_CLAMP (released); encoder_zero is the ZeroEncoder offset now, in counts. */
@@ -45,12 +47,21 @@ typedef void (*rig_sim_command_fn)(uint8_t type, int32_t a, int32_t b, int32_t e
 /* Bytes to allocate for one device. */
 size_t rig_sim_size(void);
 
+/* The rig_device_config board settings (rig_device.h) that the simulator chooses. */
+typedef struct {
+    uint16_t features;
+    uint16_t stop_hold_ms;
+    uint32_t sample_window_us;
+    uint16_t output_refresh_ms;
+} rig_sim_settings;
+
 /* Power-up with this configuration (firmware_id: 16 bytes, NUL-padded) and these
- * callbacks; false if the core refuses the configuration (rig_device_init). */
+ * callbacks; false if the core refuses the configuration (rig_device_init). The
+ * simulated board's reset cause is POWER_ON, its board counters zero. */
 bool rig_sim_init(void *memory, const char *firmware_id, uint32_t counts_per_turn, int32_t travel_min_um,
                   int32_t travel_max_um, int32_t max_velocity_um_s, uint16_t watchdog_ms, uint8_t rate_count,
-                  const uint16_t *rates_hz, rig_sim_output_fn output, rig_sim_write_fn write,
-                  rig_sim_command_fn command);
+                  const uint16_t *rates_hz, const rig_sim_settings *settings, rig_sim_output_fn output,
+                  rig_sim_write_fn write, rig_sim_command_fn command);
 
 /* The board's inputs from now on. */
 void rig_sim_inputs(void *memory, uint64_t now_us, int32_t encoder_counts, int32_t position_um,
@@ -59,14 +70,16 @@ void rig_sim_inputs(void *memory, uint64_t now_us, int32_t encoder_counts, int32
 /* Received bytes (rig_device_receive). */
 void rig_sim_receive(void *memory, const uint8_t *data, size_t length);
 
-/* Set the inputs, then rig_device_poll; returns what it returns. */
-bool rig_sim_poll(void *memory, uint64_t now_us, int32_t encoder_counts, int32_t position_um,
-                  int32_t velocity_um_s, uint32_t flags);
+/* Set the inputs, then rig_device_poll; returns what it returns (its next deadline). */
+uint64_t rig_sim_poll(void *memory, uint64_t now_us, int32_t encoder_counts, int32_t position_um,
+                      int32_t velocity_um_s, uint32_t flags);
 
 /* The observable state: out[0] faults, [1] status, [2] commanded velocity (um/s),
  * [3] telemetry rate (Hz), [4] encoder zero (counts), [5] seq of the next frame sent,
- * [6] clamped (0/1). */
-void rig_sim_observe(const void *memory, int64_t out[7]);
+ * [6] clamped (0/1), [7] drive enabled (0/1), [8] late samples, [9] output failures,
+ * [10] frames dropped. */
+#define RIG_SIM_OBSERVED 11
+void rig_sim_observe(const void *memory, int64_t out[RIG_SIM_OBSERVED]);
 
 /* The receiver counters in rig_counters' order (13 values). */
 void rig_sim_counters(const void *memory, uint32_t out[13]);

@@ -57,14 +57,24 @@ static int32_t get_i32(const uint8_t *p)
 bool rig_is_command(uint8_t type)
 {
     switch (type) {
-    case RIG_HELLO: case RIG_PING: case RIG_SET_VELOCITY: case RIG_CLAMP:
-    case RIG_START_TELEMETRY: case RIG_STOP_TELEMETRY: case RIG_ZERO_ENCODER:
-    case RIG_CLEAR_FAULTS: case RIG_ESTOP: case RIG_SIM_HOLD: case RIG_SIM_RELEASE:
-    case RIG_SIM_FAULT:
+    case RIG_HELLO: case RIG_PING: case RIG_GET_CAPABILITIES: case RIG_GET_DIAGNOSTICS:
+    case RIG_SET_VELOCITY: case RIG_CLAMP: case RIG_START_TELEMETRY: case RIG_STOP_TELEMETRY:
+    case RIG_ZERO_ENCODER: case RIG_CLEAR_FAULTS: case RIG_ESTOP: case RIG_SIM_HOLD:
+    case RIG_SIM_RELEASE: case RIG_SIM_FAULT:
         return true;
     default:
-        return false;
+        return rig_is_controller_command(type);
     }
+}
+
+bool rig_is_controller_command(uint8_t type)
+{
+    return type >= RIG_LOAD_GAIN && type <= RIG_DISARM;
+}
+
+bool rig_f32_finite(uint32_t bits)
+{
+    return (bits & 0x7F800000u) != 0x7F800000u;
 }
 
 bool rig_is_sim_command(uint8_t type)
@@ -73,14 +83,22 @@ bool rig_is_sim_command(uint8_t type)
 }
 
 #define HELLO_REPLY_FIXED 40u
+#define CAPABILITIES_FIXED 10u
 
-/* The payload length of each fixed-size type; 0 for HelloReply (variable) and unknown codes. */
+/* The payload length of each fixed-size type; 0 for HelloReply and Capabilities (variable)
+ * and unknown codes. */
 static size_t fixed_length(uint8_t type)
 {
     switch (type) {
     case RIG_PING: case RIG_STOP_TELEMETRY: case RIG_ZERO_ENCODER: case RIG_CLEAR_FAULTS:
-    case RIG_ESTOP: case RIG_SIM_RELEASE:
+    case RIG_ESTOP: case RIG_SIM_RELEASE: case RIG_GET_CAPABILITIES: case RIG_GET_DIAGNOSTICS:
+    case RIG_ARM: case RIG_DISARM:
         return 3;
+    case RIG_LOAD_GAIN: return 25;
+    case RIG_LOAD_ESTIMATOR: return 36;
+    case RIG_LOAD_LIMITS: return 30;
+    case RIG_DIAGNOSTICS: return 43;
+    case RIG_LOOP_REPORT: return 39;
     case RIG_CLAMP: return 4;
     case RIG_HELLO: case RIG_START_TELEMETRY: return 5;
     case RIG_SET_VELOCITY: case RIG_SIM_HOLD: return 7;
@@ -94,18 +112,43 @@ static size_t fixed_length(uint8_t type)
 
 static bool known_type(uint8_t type)
 {
-    return rig_is_command(type) || type == RIG_HELLO_REPLY || type == RIG_TELEMETRY
-           || type == RIG_ACK || type == RIG_NACK;
+    return rig_is_command(type) || (type >= RIG_HELLO_REPLY && type <= RIG_LOOP_REPORT);
 }
 
 static bool valid_reason(uint8_t reason)
 {
-    return reason >= RIG_NACK_UNKNOWN_TYPE && reason <= RIG_NACK_CAUSE_PRESENT;
+    return reason >= RIG_NACK_UNKNOWN_TYPE && reason <= RIG_NACK_INCOMPLETE;
 }
 
 static bool valid_sim_fault_kind(uint8_t kind)
 {
-    return kind >= RIG_SIM_LINK_DOWN && kind <= RIG_SIM_ENCODER_ERROR;
+    return kind >= RIG_SIM_LINK_DOWN && kind <= RIG_SIM_DRIVE_FAULT;
+}
+
+static bool valid_loop_report(uint8_t state, uint8_t stop_reason)
+{
+    return state <= RIG_LOOP_GRACE && stop_reason <= RIG_STOP_CLAMP;
+}
+
+static bool finite_all(const uint32_t *bits, unsigned count)
+{
+    for (unsigned i = 0; i < count; i++) {
+        if (!rig_f32_finite(bits[i])) {
+            return false;
+        }
+    }
+    return true;
+}
+
+/* The f32 words of a payload at `offset`, `count` of them, all finite? */
+static bool finite_at(const uint8_t *p, unsigned offset, unsigned count)
+{
+    for (unsigned i = 0; i < count; i++) {
+        if (!rig_f32_finite(get_u32(p + offset + 4u * i))) {
+            return false;
+        }
+    }
+    return true;
 }
 
 /* ASCII 0x01-0x7F, then only NULs. */
@@ -145,6 +188,71 @@ static size_t encode_hello_reply(const rig_hello_reply *r, uint8_t *p)
     return HELLO_REPLY_FIXED + 2u * r->rate_count;
 }
 
+static size_t encode_capabilities(const rig_capabilities *c, uint8_t *p)
+{
+    if (c->rate_count > RIG_MAX_LOOP_RATES) {
+        return 0;
+    }
+    put_u16(p + 3, c->acked_seq);
+    put_u16(p + 5, c->features);
+    put_u16(p + 7, c->max_link_grace_ms);
+    p[9] = c->rate_count;
+    for (unsigned i = 0; i < c->rate_count; i++) {
+        put_u16(p + CAPABILITIES_FIXED + 2u * i, c->rates_hz[i]);
+    }
+    return CAPABILITIES_FIXED + 2u * c->rate_count;
+}
+
+static bool encode_controller(const rig_message *m, uint8_t *p)
+{
+    switch (m->type) {
+    case RIG_LOAD_GAIN:
+        if (!finite_all(m->body.load_gain.gain_bits, RIG_GAINS)) {
+            return false;
+        }
+        put_u16(p + 3, m->body.load_gain.rate_hz);
+        for (unsigned i = 0; i < RIG_GAINS; i++) {
+            put_u32(p + 5u + 4u * i, m->body.load_gain.gain_bits[i]);
+        }
+        return true;
+    case RIG_LOAD_ESTIMATOR: {
+        const uint32_t *f = m->body.load_estimator.transition_bits;
+        const uint32_t *c = m->body.load_estimator.correction_bits;
+        uint32_t g = m->body.load_estimator.input_gain_bits;
+        if (m->body.load_estimator.row >= RIG_ESTIMATOR_ROWS || !finite_all(f, 4) || !finite_all(c, 3)
+            || !rig_f32_finite(g)) {
+            return false;
+        }
+        p[3] = m->body.load_estimator.row;
+        for (unsigned i = 0; i < 4u; i++) {
+            put_u32(p + 4u + 4u * i, f[i]);
+        }
+        put_u32(p + 20, g);
+        for (unsigned i = 0; i < 3u; i++) {
+            put_u32(p + 24u + 4u * i, c[i]);
+        }
+        return true;
+    }
+    case RIG_LOAD_LIMITS: {
+        const rig_load_limits *l = &m->body.load_limits;
+        if ((l->encoder_sign != 1 && l->encoder_sign != -1) || !rig_f32_finite(l->tracking_gain_bits)) {
+            return false;
+        }
+        put_i32(p + 3, l->setpoint_um);
+        put_i32(p + 7, l->angle_limit_urad);
+        put_i32(p + 11, l->travel_margin_um);
+        put_i32(p + 15, l->velocity_clip_um_s);
+        put_i32(p + 19, l->innovation_limit_urad);
+        put_u16(p + 23, l->link_grace_ms);
+        p[25] = l->encoder_sign == 1 ? 0x01u : 0xFFu;
+        put_u32(p + 26, l->tracking_gain_bits);
+        return true;
+    }
+    default: /* Arm, Disarm: no body */
+        return true;
+    }
+}
+
 size_t rig_encode_payload(const rig_message *m, uint8_t payload[RIG_MAX_PAYLOAD])
 {
     uint8_t *p = payload;
@@ -167,7 +275,45 @@ size_t rig_encode_payload(const rig_message *m, uint8_t payload[RIG_MAX_PAYLOAD]
         p[3] = m->body.sim_fault.kind;
         put_i32(p + 4, m->body.sim_fault.value_micro);
         break;
+    case RIG_GET_CAPABILITIES: case RIG_GET_DIAGNOSTICS:
+        break;
+    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS: case RIG_ARM: case RIG_DISARM:
+        if (!encode_controller(m, p)) {
+            return 0;
+        }
+        break;
     case RIG_HELLO_REPLY: return encode_hello_reply(&m->body.hello_reply, p);
+    case RIG_CAPABILITIES: return encode_capabilities(&m->body.capabilities, p);
+    case RIG_DIAGNOSTICS: {
+        const rig_diagnostics *g = &m->body.diagnostics;
+        if (g->reset_cause > RIG_RESET_FAULT_HANDLER) {
+            return 0;
+        }
+        put_u16(p + 3, g->acked_seq);
+        p[5] = g->reset_cause;
+        p[6] = g->reset_exception;
+        for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
+            put_u32(p + 7u + 4u * i, g->counter[i]);
+        }
+        break;
+    }
+    case RIG_LOOP_REPORT: {
+        const rig_loop_report *r = &m->body.loop_report;
+        if (!valid_loop_report(r->state, r->stop_reason)) {
+            return 0;
+        }
+        put_u64(p + 3, r->device_time_us);
+        put_u32(p + 11, r->tick);
+        put_i32(p + 15, r->applied_velocity_um_s);
+        put_i32(p + 19, r->x_um);
+        put_i32(p + 23, r->x_dot_um_s);
+        put_i32(p + 27, r->alpha_urad);
+        put_i32(p + 31, r->alpha_dot_urad_s);
+        put_u16(p + 35, r->overruns);
+        p[37] = r->state;
+        p[38] = r->stop_reason;
+        break;
+    }
     case RIG_TELEMETRY: {
         const rig_telemetry *t = &m->body.telemetry;
         put_u64(p + 3, t->device_time_us);
@@ -228,6 +374,74 @@ static rig_decode_status decode_hello_reply(const uint8_t *p, size_t length, rig
     return RIG_DECODE_OK;
 }
 
+static rig_decode_status decode_capabilities(const uint8_t *p, size_t length, rig_capabilities *c)
+{
+    if (length < CAPABILITIES_FIXED) {
+        return RIG_DECODE_BAD_LENGTH;
+    }
+    uint8_t count = p[9];
+    if (count > RIG_MAX_LOOP_RATES) {
+        return RIG_DECODE_BAD_VALUE; /* as HelloReply: before the length, which n decides */
+    }
+    if (length != CAPABILITIES_FIXED + 2u * count) {
+        return RIG_DECODE_BAD_LENGTH;
+    }
+    c->acked_seq = get_u16(p + 3);
+    c->features = get_u16(p + 5);
+    c->max_link_grace_ms = get_u16(p + 7);
+    c->rate_count = count;
+    for (unsigned i = 0; i < RIG_MAX_LOOP_RATES; i++) {
+        c->rates_hz[i] = i < count ? get_u16(p + CAPABILITIES_FIXED + 2u * i) : 0u;
+    }
+    return RIG_DECODE_OK;
+}
+
+static rig_decode_status decode_controller(const uint8_t *p, rig_message *m)
+{
+    switch (m->type) {
+    case RIG_LOAD_GAIN:
+        if (!finite_at(p, 5, RIG_GAINS)) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        m->body.load_gain.rate_hz = get_u16(p + 3);
+        for (unsigned i = 0; i < RIG_GAINS; i++) {
+            m->body.load_gain.gain_bits[i] = get_u32(p + 5u + 4u * i);
+        }
+        break;
+    case RIG_LOAD_ESTIMATOR:
+        if (!finite_at(p, 4, 8) || p[3] >= RIG_ESTIMATOR_ROWS) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        m->body.load_estimator.row = p[3];
+        for (unsigned i = 0; i < 4u; i++) {
+            m->body.load_estimator.transition_bits[i] = get_u32(p + 4u + 4u * i);
+        }
+        m->body.load_estimator.input_gain_bits = get_u32(p + 20);
+        for (unsigned i = 0; i < 3u; i++) {
+            m->body.load_estimator.correction_bits[i] = get_u32(p + 24u + 4u * i);
+        }
+        break;
+    case RIG_LOAD_LIMITS: {
+        rig_load_limits *l = &m->body.load_limits;
+        if (!finite_at(p, 26, 1) || (p[25] != 0x01u && p[25] != 0xFFu)) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        l->setpoint_um = get_i32(p + 3);
+        l->angle_limit_urad = get_i32(p + 7);
+        l->travel_margin_um = get_i32(p + 11);
+        l->velocity_clip_um_s = get_i32(p + 15);
+        l->innovation_limit_urad = get_i32(p + 19);
+        l->link_grace_ms = get_u16(p + 23);
+        l->encoder_sign = p[25] == 0x01u ? 1 : -1;
+        l->tracking_gain_bits = get_u32(p + 26);
+        break;
+    }
+    default: /* Arm, Disarm */
+        break;
+    }
+    return RIG_DECODE_OK;
+}
+
 rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_message *m)
 {
     if (length < RIG_HEADER_SIZE) {
@@ -240,6 +454,9 @@ rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_messag
     }
     if (m->type == RIG_HELLO_REPLY) {
         return decode_hello_reply(p, length, &m->body.hello_reply);
+    }
+    if (m->type == RIG_CAPABILITIES) {
+        return decode_capabilities(p, length, &m->body.capabilities);
     }
     if (length != fixed_length(m->type)) {
         return RIG_DECODE_BAD_LENGTH;
@@ -285,6 +502,38 @@ rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_messag
         m->body.nack.acked_type = p[5];
         m->body.nack.reason = p[6];
         break;
+    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS:
+        return decode_controller(p, m);
+    case RIG_DIAGNOSTICS: {
+        rig_diagnostics *g = &m->body.diagnostics;
+        if (p[5] > RIG_RESET_FAULT_HANDLER) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        g->acked_seq = get_u16(p + 3);
+        g->reset_cause = p[5];
+        g->reset_exception = p[6];
+        for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
+            g->counter[i] = get_u32(p + 7u + 4u * i);
+        }
+        break;
+    }
+    case RIG_LOOP_REPORT: {
+        rig_loop_report *r = &m->body.loop_report;
+        if (!valid_loop_report(p[37], p[38])) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        r->device_time_us = get_u64(p + 3);
+        r->tick = get_u32(p + 11);
+        r->applied_velocity_um_s = get_i32(p + 15);
+        r->x_um = get_i32(p + 19);
+        r->x_dot_um_s = get_i32(p + 23);
+        r->alpha_urad = get_i32(p + 27);
+        r->alpha_dot_urad_s = get_i32(p + 31);
+        r->overruns = get_u16(p + 35);
+        r->state = p[37];
+        r->stop_reason = p[38];
+        break;
+    }
     default: /* the empty-bodied commands */
         break;
     }

@@ -4,6 +4,7 @@
 #include <string.h>
 
 #define US_PER_S 1000000u
+#define MAX_STOP_HOLD_MS 10000u
 
 /* -- configuration --------------------------------------------------------------- */
 
@@ -22,45 +23,128 @@ static bool valid_config(const rig_device_config *c)
         return false;
     }
     for (unsigned i = 0; i < c->rate_count; i++) {
-        if (c->rates_hz[i] == 0u || US_PER_S % c->rates_hz[i] != 0u) {
+        if (c->rates_hz[i] == 0u || US_PER_S % c->rates_hz[i] != 0u
+            || c->sample_window_us >= US_PER_S / c->rates_hz[i]) {
             return false;
         }
     }
-    return c->travel_min_um < c->travel_max_um && c->max_velocity_um_s > 0 && c->watchdog_ms > 0u;
+    /* a core without the balance loop must not announce one; the simulator's flag is the build's */
+    if ((c->features & (RIG_FEATURE_CONTROLLER | RIG_FEATURE_SIMULATED)) != 0u) {
+        return false;
+    }
+    return c->travel_min_um < c->travel_max_um && c->max_velocity_um_s > 0 && c->watchdog_ms > 0u
+           && c->stop_hold_ms <= MAX_STOP_HOLD_MS;
 }
 
 static bool complete_hal(const rig_hal *h)
 {
-    return h->now_us && h->encoder_counts && h->encoder_error && h->cart_position_um
-           && h->cart_velocity_um_s && h->estop_pressed && h->end_switch_min && h->end_switch_max
-           && h->set_drive_velocity && h->set_quick_stop && h->set_clamp && h->uart_write;
+    return h->now_us && h->read_sensors && h->encoder_error && h->estop_pressed && h->end_switch_min
+           && h->end_switch_max && h->drive_ready && h->set_drive_velocity && h->set_quick_stop
+           && h->set_clamp && h->set_drive_enable && h->uart_write;
 }
 
-/* -- outputs --------------------------------------------------------------------- */
+static uint16_t features(const rig_device *d)
+{
+    return (uint16_t)(d->config.features | (RIG_FW_SIM ? RIG_FEATURE_SIMULATED : 0u));
+}
+
+/* -- outputs (PROTOCOL.md 5.8) ----------------------------------------------------- */
 
 static int32_t effective_velocity(const rig_device_state *s)
 {
     return (s->faults != 0u || s->clamped) ? 0 : s->requested_velocity_um_s;
 }
 
-/* Tell the HAL what changed: quick stop and clamp before a new velocity. */
-static void apply_outputs(rig_device *d, bool force)
+/* One output write; a failure is counted here and latched by the caller. */
+static bool written(rig_device *d, bool ok)
+{
+    if (!ok) {
+        d->state.output_failures++;
+    }
+    return ok;
+}
+
+/* Write what changed, the safe side first: an enable that goes off and a quick stop that
+ * goes on before the clamp and the velocity, an enable that goes on last. Returns false
+ * if a write failed (what failed stays as it was in out_*, so it is written again). */
+static bool output_pass(rig_device *d, bool force)
 {
     rig_device_state *s = &d->state;
-    bool quick_stop = s->faults != 0u;
+    const rig_hal *h = &d->hal;
+    uint64_t now = h->now_us(h->ctx);
+    bool engaged = s->watchdog_armed && s->faults == 0u;
+    if (s->engaged && !engaged) {
+        s->release_until_us = now + (uint64_t)d->config.stop_hold_ms * 1000u;
+    }
+    s->engaged = engaged;
+    bool releasing = !engaged && now < s->release_until_us;
+    bool enable = (s->faults & RIG_FAULT_DRIVE) == 0u && (engaged || releasing);
+    bool quick_stop = s->faults != 0u || releasing;
     int32_t velocity = effective_velocity(s);
-    if (force || quick_stop != s->out_quick_stop) {
-        s->out_quick_stop = quick_stop;
-        d->hal.set_quick_stop(d->hal.ctx, quick_stop);
+    if (d->config.output_refresh_ms != 0u
+        && now - s->last_refresh_us >= (uint64_t)d->config.output_refresh_ms * 1000u) {
+        s->last_refresh_us = now;
+        force = true;
+    }
+    bool ok = true;
+    if (!enable && (force || s->out_enable)) {
+        if (written(d, h->set_drive_enable(h->ctx, false))) {
+            s->out_enable = false;
+        } else {
+            ok = false;
+        }
+    }
+    if (quick_stop && (force || !s->out_quick_stop)) {
+        if (written(d, h->set_quick_stop(h->ctx, true))) {
+            s->out_quick_stop = true;
+        } else {
+            ok = false;
+        }
     }
     if (force || s->clamped != s->out_clamp) {
-        s->out_clamp = s->clamped;
-        d->hal.set_clamp(d->hal.ctx, s->clamped);
+        if (written(d, h->set_clamp(h->ctx, s->clamped))) {
+            s->out_clamp = s->clamped;
+        } else {
+            ok = false;
+        }
+    }
+    if (!quick_stop && (force || s->out_quick_stop)) {
+        if (written(d, h->set_quick_stop(h->ctx, false))) {
+            s->out_quick_stop = false;
+        } else {
+            ok = false;
+        }
     }
     if (force || velocity != s->out_velocity_um_s) {
-        s->out_velocity_um_s = velocity;
-        d->hal.set_drive_velocity(d->hal.ctx, velocity);
+        if (written(d, h->set_drive_velocity(h->ctx, velocity))) {
+            s->out_velocity_um_s = velocity;
+        } else {
+            ok = false;
+        }
     }
+    if (enable && (force || !s->out_enable)) {
+        if (written(d, h->set_drive_enable(h->ctx, true))) {
+            s->out_enable = true;
+        } else {
+            ok = false;
+        }
+    }
+    return ok;
+}
+
+static void latch(rig_device *d, uint16_t fault);
+
+/* Tell the HAL what changed. A failed write latches DRIVE_FAULT and the outputs are
+ * written once more at once (enable off, quick stop on); what still fails is retried at
+ * the next poll. */
+static void apply_outputs(rig_device *d, bool force)
+{
+    bool ok = output_pass(d, force);
+    if (!ok) {
+        latch(d, RIG_FAULT_DRIVE);
+        ok = output_pass(d, force);
+    }
+    d->state.output_pending = !ok;
 }
 
 static void send(rig_device *d, rig_message *m)
@@ -71,8 +155,8 @@ static void send(rig_device *d, rig_message *m)
     d->state.tx_seq = (uint16_t)(d->state.tx_seq + 1u);
     size_t length = rig_encode_payload(m, payload);
     size_t size = rig_frame_encode(payload, length, frame);
-    if (size != 0u) {
-        d->hal.uart_write(d->hal.ctx, frame, size);
+    if (size != 0u && !d->hal.uart_write(d->hal.ctx, frame, size)) {
+        d->state.tx_frames_dropped++;
     }
 }
 
@@ -112,26 +196,87 @@ static void send_hello_reply(rig_device *d)
     send(d, &m);
 }
 
+static void send_capabilities(rig_device *d, uint16_t acked_seq)
+{
+    rig_message m;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_CAPABILITIES;
+    m.body.capabilities.acked_seq = acked_seq;
+    m.body.capabilities.features = features(d);
+    send(d, &m);
+}
+
+static void board_diagnostics(const rig_device *d, rig_board_diagnostics *b)
+{
+    memset(b, 0, sizeof *b);
+    if (d->hal.board_diagnostics) {
+        d->hal.board_diagnostics(d->hal.ctx, b);
+    }
+}
+
+void rig_device_diagnostics(const rig_device *d, rig_diagnostics *g)
+{
+    rig_board_diagnostics b;
+    board_diagnostics(d, &b);
+    const rig_counters *c = &d->rx.counters;
+    memset(g, 0, sizeof *g);
+    g->reset_cause = b.reset_cause <= RIG_RESET_FAULT_HANDLER ? b.reset_cause : (uint8_t)RIG_RESET_UNKNOWN;
+    g->reset_exception = b.reset_exception;
+    g->counter[RIG_DIAG_WATCHDOG_RESETS] = b.watchdog_resets;
+    g->counter[RIG_DIAG_UART_ERRORS] = b.uart_errors;
+    g->counter[RIG_DIAG_RX_OVERRUNS] = b.rx_overruns;
+    g->counter[RIG_DIAG_RX_FRAME_ERRORS] = c->oversized + c->cobs_errors + c->too_short + c->crc_errors;
+    g->counter[RIG_DIAG_TX_FRAMES_DROPPED] = d->state.tx_frames_dropped;
+    g->counter[RIG_DIAG_LATE_SAMPLES] = d->state.late_samples;
+    g->counter[RIG_DIAG_OUTPUT_FAILURES] = d->state.output_failures;
+    g->counter[RIG_DIAG_WORST_LOOP_US] = b.worst_loop_us;
+    g->counter[RIG_DIAG_WORST_LOOP_CYCLES] = b.worst_loop_cycles;
+}
+
+static void send_diagnostics(rig_device *d, uint16_t acked_seq)
+{
+    rig_message m;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_DIAGNOSTICS;
+    rig_device_diagnostics(d, &m.body.diagnostics);
+    m.body.diagnostics.acked_seq = acked_seq;
+    send(d, &m);
+}
+
 /* -- state ----------------------------------------------------------------------- */
 
-static int32_t encoder_reading(const rig_device *d)
+static rig_sensors read_sensors(const rig_device *d)
+{
+    rig_sensors s;
+    memset(&s, 0, sizeof s);
+    d->hal.read_sensors(d->hal.ctx, &s);
+    return s;
+}
+
+static int32_t encoder_reading(const rig_device *d, int32_t raw)
 {
     /* raw - zero in int32 arithmetic that wraps (no signed overflow) */
-    uint32_t diff = (uint32_t)d->hal.encoder_counts(d->hal.ctx) - (uint32_t)d->state.encoder_zero;
+    uint32_t diff = (uint32_t)raw - (uint32_t)d->state.encoder_zero;
     return diff <= 0x7FFFFFFFu ? (int32_t)diff : -(int32_t)(diff ^ 0xFFFFFFFFu) - 1;
 }
 
 uint16_t rig_device_status(const rig_device *d)
 {
     uint16_t status = RIG_FW_SIM ? RIG_STATUS_SIMULATED : 0u;
+    if ((d->config.features & RIG_FEATURE_STAND_IN) != 0u) {
+        status |= RIG_STATUS_STAND_IN;
+    }
     if (d->state.clamped) {
         status |= RIG_STATUS_CLAMPED;
     }
     if (d->state.telemetry_rate_hz != 0u) {
         status |= RIG_STATUS_TELEMETRY_ON;
     }
-    if (d->state.faults == 0u) {
+    if (d->state.out_enable) {
         status |= RIG_STATUS_DRIVE_ENABLED;
+    }
+    if (d->hal.drive_ready(d->hal.ctx)) {
+        status |= RIG_STATUS_DRIVE_READY;
     }
 #if RIG_FW_SIM
     if (d->hal.sim_status) {
@@ -189,7 +334,7 @@ static uint8_t set_velocity(rig_device *d, int32_t v)
         s->requested_velocity_um_s = 0;
         return RIG_NACK_OUT_OF_RANGE;
     }
-    int32_t x = d->hal.cart_position_um(d->hal.ctx);
+    int32_t x = read_sensors(d).cart_position_um;
     if ((v < 0 && at_min(d, x)) || (v > 0 && at_max(d, x))) {
         s->requested_velocity_um_s = 0;
         return RIG_NACK_OUT_OF_RANGE;
@@ -215,12 +360,16 @@ static uint8_t start_telemetry(rig_device *d, uint16_t rate_hz, uint64_t now)
 
 static uint8_t clear_faults(rig_device *d)
 {
+    const rig_hal *h = &d->hal;
     uint16_t cause = 0;
-    if (d->hal.estop_pressed(d->hal.ctx)) {
+    if (h->estop_pressed(h->ctx)) {
         cause |= RIG_FAULT_ESTOP;
     }
-    if (d->hal.encoder_error(d->hal.ctx)) {
+    if (h->encoder_error(h->ctx)) {
         cause |= RIG_FAULT_ENCODER;
+    }
+    if (!h->drive_ready(h->ctx) || d->state.output_pending) {
+        cause |= RIG_FAULT_DRIVE;
     }
     d->state.faults &= cause;
     return d->state.faults != 0u ? RIG_NACK_CAUSE_PRESENT : 0u;
@@ -229,7 +378,7 @@ static uint8_t clear_faults(rig_device *d)
 
 #define NO_ANSWER 0xFFu
 
-/* A valid command other than Hello (and other than the simulator's): carry it out.
+/* A valid command other than Hello, the queries and the simulator's: carry it out.
  * Returns the answer, 0 for Ack, a RIG_NACK_* reason, or NO_ANSWER. */
 static uint8_t carry_out(rig_device *d, const rig_message *m, uint64_t now)
 {
@@ -255,7 +404,7 @@ static uint8_t carry_out(rig_device *d, const rig_message *m, uint64_t now)
         s->telemetry_rate_hz = 0;
         return 0;
     case RIG_ZERO_ENCODER:
-        s->encoder_zero = d->hal.encoder_counts(d->hal.ctx);
+        s->encoder_zero = read_sensors(d).encoder_counts;
         return 0;
     case RIG_CLEAR_FAULTS:
         return clear_faults(d);
@@ -285,6 +434,12 @@ static void carry_out_sim(rig_device *d, const rig_message *m)
 }
 #endif
 
+static void arm_watchdog(rig_device *d, uint64_t now)
+{
+    d->state.watchdog_armed = true;
+    d->state.last_command_us = now;
+}
+
 static void handle(rig_device *d, rig_decode_status status, const rig_message *m)
 {
     if (status == RIG_DECODE_NO_HEADER) {
@@ -299,10 +454,10 @@ static void handle(rig_device *d, rig_decode_status status, const rig_message *m
         return;
     }
     uint64_t now = d->hal.now_us(d->hal.ctx);
-    if (!RIG_FW_SIM && rig_is_sim_command(m->type)) {
-        /* real firmware: the length was right, the fields are not looked at; valid */
-        d->state.watchdog_armed = true;
-        d->state.last_command_us = now;
+    if ((!RIG_FW_SIM && rig_is_sim_command(m->type)) || rig_is_controller_command(m->type)) {
+        /* known, not implemented here (no balance loop in this core): the length was
+         * right, the fields are not looked at; a valid command (PROTOCOL.md 5.1 step 4) */
+        arm_watchdog(d, now);
         answer(d, m, RIG_NACK_UNSUPPORTED);
         return;
     }
@@ -310,13 +465,22 @@ static void handle(rig_device *d, rig_decode_status status, const rig_message *m
         answer(d, m, RIG_NACK_OUT_OF_RANGE);
         return;
     }
-    if (m->type == RIG_HELLO) {
+    switch (m->type) {
+    case RIG_HELLO:
         d->state.watchdog_armed = false;
+        d->state.requested_velocity_um_s = 0; /* the session ends (PROTOCOL.md 5.3) */
         send_hello_reply(d);
         return;
+    case RIG_GET_CAPABILITIES: /* a query: the watchdog is left as it is */
+        send_capabilities(d, m->seq);
+        return;
+    case RIG_GET_DIAGNOSTICS:
+        send_diagnostics(d, m->seq);
+        return;
+    default:
+        break;
     }
-    d->state.watchdog_armed = true;
-    d->state.last_command_us = now;
+    arm_watchdog(d, now);
 #if RIG_FW_SIM
     if (rig_is_sim_command(m->type)) {
         carry_out_sim(d, m);
@@ -342,6 +506,11 @@ bool rig_device_init(rig_device *d, const rig_device_config *config, const rig_h
     d->config = *config;
     rig_receiver_init(&d->rx);
     d->state.inside_travel = true;
+    rig_board_diagnostics b;
+    board_diagnostics(d, &b);
+    if (b.reset_cause == RIG_RESET_MCU_WATCHDOG || b.reset_cause == RIG_RESET_FAULT_HANDLER) {
+        d->state.faults = RIG_FAULT_DEVICE_RESET; /* the drive stays off until a host clears it */
+    }
     apply_outputs(d, true);
     return true;
 }
@@ -358,59 +527,84 @@ void rig_device_receive(rig_device *d, const uint8_t *data, size_t length)
     }
 }
 
-static void send_telemetry(rig_device *d, uint64_t sample_us)
+static void send_telemetry(rig_device *d, const rig_sensors *reading)
 {
     rig_message m;
     memset(&m, 0, sizeof m);
     m.type = RIG_TELEMETRY;
     rig_telemetry *t = &m.body.telemetry;
-    t->device_time_us = sample_us;
-    t->encoder_counts = encoder_reading(d);
-    t->cart_position_um = d->hal.cart_position_um(d->hal.ctx);
-    t->cart_velocity_um_s = d->hal.cart_velocity_um_s(d->hal.ctx);
+    t->device_time_us = reading->time_us;
+    t->encoder_counts = encoder_reading(d, reading->encoder_counts);
+    t->cart_position_um = reading->cart_position_um;
+    t->cart_velocity_um_s = reading->cart_velocity_um_s;
     t->commanded_velocity_um_s = effective_velocity(&d->state);
     t->status = rig_device_status(d);
     t->faults = d->state.faults;
     send(d, &m);
 }
 
-bool rig_device_poll(rig_device *d)
+static uint64_t earlier(uint64_t a, uint64_t b)
+{
+    return a < b ? a : b;
+}
+
+uint64_t rig_device_poll(rig_device *d)
 {
     rig_device_state *s = &d->state;
-    uint64_t now = d->hal.now_us(d->hal.ctx);
+    const rig_hal *h = &d->hal;
+    uint64_t now = h->now_us(h->ctx);
+    uint64_t watchdog_us = (uint64_t)d->config.watchdog_ms * 1000u;
 
-    if (s->watchdog_armed && now - s->last_command_us > (uint64_t)d->config.watchdog_ms * 1000u) {
+    if (s->watchdog_armed && now - s->last_command_us > watchdog_us) {
         latch(d, RIG_FAULT_WATCHDOG);
         s->watchdog_armed = false;
     }
 
     /* the press acts like EStop; while held, ClearFaults keeps ESTOP (the cause check) */
-    bool pressed = d->hal.estop_pressed(d->hal.ctx);
+    bool pressed = h->estop_pressed(h->ctx);
     if (pressed && !s->estop_was_pressed) {
         estop(d);
     }
     s->estop_was_pressed = pressed;
-    if (d->hal.encoder_error(d->hal.ctx)) {
+    if (h->encoder_error(h->ctx)) {
         latch(d, RIG_FAULT_ENCODER);
     }
+    if (!h->drive_ready(h->ctx)) {
+        latch(d, RIG_FAULT_DRIVE);
+    }
 
-    int32_t x = d->hal.cart_position_um(d->hal.ctx);
+    int32_t x = read_sensors(d).cart_position_um;
     bool at_limit = at_min(d, x) || at_max(d, x);
     if (at_limit && s->inside_travel) {
         latch(d, RIG_FAULT_TRAVEL_LIMIT);
     }
     s->inside_travel = !at_limit;
 
-    apply_outputs(d, false);
+    apply_outputs(d, s->output_pending); /* a failed write is written again */
 
     if (s->telemetry_rate_hz != 0u && now >= s->next_sample_us) {
-        if (now - s->next_sample_us >= RIG_TELEMETRY_MAX_LAG_US) {
-            s->next_sample_us = now - now % s->telemetry_period_us;
+        rig_sensors reading = read_sensors(d);
+        uint64_t off = reading.time_us >= s->next_sample_us ? reading.time_us - s->next_sample_us
+                                                             : s->next_sample_us - reading.time_us;
+        if (off > d->config.sample_window_us) {
+            s->late_samples++;
         }
-        send_telemetry(d, s->next_sample_us);
-        s->next_sample_us += s->telemetry_period_us;
+        send_telemetry(d, &reading);
+        /* the next grid point after now: missed ones are skipped, never caught up (5.7) */
+        s->next_sample_us = (now / s->telemetry_period_us + 1u) * s->telemetry_period_us;
     }
-    return s->telemetry_rate_hz != 0u && now >= s->next_sample_us;
+
+    uint64_t next = now + RIG_INPUT_PERIOD_US;
+    if (s->telemetry_rate_hz != 0u) {
+        next = earlier(next, s->next_sample_us);
+    }
+    if (s->watchdog_armed) {
+        next = earlier(next, s->last_command_us + watchdog_us + 1u);
+    }
+    if (!s->engaged && now < s->release_until_us) {
+        next = earlier(next, s->release_until_us);
+    }
+    return next;
 }
 
 size_t rig_device_size(void)
@@ -443,6 +637,11 @@ const rig_counters *rig_device_counters(const rig_device *d)
     return &d->rx.counters;
 }
 
+bool rig_device_drive_enabled(const rig_device *d)
+{
+    return d->state.out_enable;
+}
+
 bool rig_device_state_equal(const rig_device_state *a, const rig_device_state *b)
 {
     return a->tx_seq == b->tx_seq && a->faults == b->faults && a->clamped == b->clamped
@@ -452,6 +651,10 @@ bool rig_device_state_equal(const rig_device_state *a, const rig_device_state *b
            && a->encoder_zero == b->encoder_zero && a->telemetry_rate_hz == b->telemetry_rate_hz
            && a->telemetry_period_us == b->telemetry_period_us
            && a->next_sample_us == b->next_sample_us && a->last_command_us == b->last_command_us
+           && a->engaged == b->engaged && a->release_until_us == b->release_until_us
+           && a->output_pending == b->output_pending && a->last_refresh_us == b->last_refresh_us
+           && a->late_samples == b->late_samples && a->output_failures == b->output_failures
+           && a->tx_frames_dropped == b->tx_frames_dropped
            && a->out_velocity_um_s == b->out_velocity_um_s && a->out_quick_stop == b->out_quick_stop
-           && a->out_clamp == b->out_clamp;
+           && a->out_clamp == b->out_clamp && a->out_enable == b->out_enable;
 }

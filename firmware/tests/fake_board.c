@@ -6,36 +6,83 @@
 #include <string.h>
 
 static uint64_t now_us(void *ctx) { return ((fake_board *)ctx)->now_us; }
-static int32_t encoder_counts(void *ctx) { return ((fake_board *)ctx)->encoder_counts; }
 static bool encoder_error(void *ctx) { return ((fake_board *)ctx)->encoder_error; }
-static int32_t cart_position_um(void *ctx) { return ((fake_board *)ctx)->position_um; }
-static int32_t cart_velocity_um_s(void *ctx) { return ((fake_board *)ctx)->velocity_um_s; }
 static bool estop_pressed(void *ctx) { return ((fake_board *)ctx)->estop; }
 static bool end_switch_min(void *ctx) { return ((fake_board *)ctx)->switch_min; }
 static bool end_switch_max(void *ctx) { return ((fake_board *)ctx)->switch_max; }
+static bool drive_ready(void *ctx) { return !((fake_board *)ctx)->drive_not_ready; }
 
-static void set_drive_velocity(void *ctx, int32_t v)
+static void read_sensors(void *ctx, rig_sensors *out)
 {
     fake_board *b = ctx;
+    b->sensor_reads++;
+    out->time_us = b->now_us + b->reading_delay_us;
+    out->encoder_counts = b->encoder_counts;
+    out->cart_position_um = b->position_um;
+    out->cart_velocity_um_s = b->velocity_um_s;
+}
+
+static void board_diagnostics(void *ctx, rig_board_diagnostics *out)
+{
+    *out = ((fake_board *)ctx)->diagnostics;
+}
+
+static void log_output(fake_board *b, char what, bool failed)
+{
+    if (b->output_log_length == sizeof b->output_log - 1u) {
+        memmove(b->output_log, b->output_log + 1, sizeof b->output_log - 2u);
+        b->output_log_length--;
+    }
+    b->output_log[b->output_log_length++] = failed ? 'x' : what;
+    b->output_log[b->output_log_length] = 0;
+    b->output_calls++;
+}
+
+static bool set_drive_velocity(void *ctx, int32_t v)
+{
+    fake_board *b = ctx;
+    log_output(b, 'V', b->fail_velocity);
+    if (b->fail_velocity) {
+        return false;
+    }
     b->drive_velocity_um_s = v;
-    b->output_calls++;
+    return true;
 }
 
-static void set_quick_stop(void *ctx, bool stop)
+static bool set_quick_stop(void *ctx, bool stop)
 {
     fake_board *b = ctx;
+    log_output(b, stop ? 'Q' : 'q', b->fail_quick_stop);
+    if (b->fail_quick_stop) {
+        return false;
+    }
     b->quick_stop = stop;
-    b->output_calls++;
+    return true;
 }
 
-static void set_clamp(void *ctx, bool clamped)
+static bool set_clamp(void *ctx, bool clamped)
 {
     fake_board *b = ctx;
+    log_output(b, clamped ? 'C' : 'c', b->fail_clamp);
+    if (b->fail_clamp) {
+        return false;
+    }
     b->clamp = clamped;
-    b->output_calls++;
+    return true;
 }
 
-static void uart_write(void *ctx, const uint8_t *frame, size_t length)
+static bool set_drive_enable(void *ctx, bool enabled)
+{
+    fake_board *b = ctx;
+    log_output(b, enabled ? 'E' : 'e', b->fail_enable);
+    if (b->fail_enable) {
+        return false;
+    }
+    b->enable = enabled;
+    return true;
+}
+
+static bool uart_write(void *ctx, const uint8_t *frame, size_t length)
 {
     fake_board *b = ctx;
     if (length == 0 || length > RIG_MAX_FRAME || frame[length - 1] != 0) {
@@ -45,7 +92,7 @@ static void uart_write(void *ctx, const uint8_t *frame, size_t length)
     b->clamp_at_last_write = b->clamp;
     b->quick_stop_at_last_write = b->quick_stop;
     if (b->tx_drops) {
-        return;
+        return false;
     }
     if (b->tx_length + length > FAKE_TX_CAPACITY) {
         fprintf(stderr, "fake board: transmit buffer full (take the frames)\n");
@@ -54,6 +101,7 @@ static void uart_write(void *ctx, const uint8_t *frame, size_t length)
     memcpy(b->tx + b->tx_length, frame, length);
     b->tx_length += length;
     b->frames_written++;
+    return true;
 }
 
 static void sim_command(void *ctx, const rig_message *m)
@@ -72,20 +120,22 @@ void fake_board_init(fake_board *b, rig_hal *hal)
     if (!b->tx) {
         abort();
     }
+    b->diagnostics.reset_cause = RIG_RESET_POWER_ON;
     *hal = (rig_hal){
         .ctx = b,
         .now_us = now_us,
-        .encoder_counts = encoder_counts,
+        .read_sensors = read_sensors,
         .encoder_error = encoder_error,
-        .cart_position_um = cart_position_um,
-        .cart_velocity_um_s = cart_velocity_um_s,
         .estop_pressed = estop_pressed,
         .end_switch_min = end_switch_min,
         .end_switch_max = end_switch_max,
+        .drive_ready = drive_ready,
         .set_drive_velocity = set_drive_velocity,
         .set_quick_stop = set_quick_stop,
         .set_clamp = set_clamp,
+        .set_drive_enable = set_drive_enable,
         .uart_write = uart_write,
+        .board_diagnostics = board_diagnostics,
         .sim_command = sim_command,
         .sim_status = sim_status,
     };
@@ -101,7 +151,7 @@ void fake_board_free(fake_board *b)
 
 static void plant_step(fake_board *b, uint64_t dt_us)
 {
-    if (b->quick_stop || b->clamp) {
+    if (b->quick_stop || b->clamp || !b->enable) {
         b->plant_velocity_nm_s = 0;
     } else {
         int64_t target = (int64_t)b->drive_velocity_um_s * 1000;
@@ -166,5 +216,9 @@ rig_device_config fake_board_vector_config(void)
     c.rates_hz[1] = 200;
     c.rates_hz[2] = 500;
     c.rates_hz[3] = 1000;
+    c.features = RIG_FEATURE_CART_VELOCITY | RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_DRIVE_READY
+                 | RIG_FEATURE_ESTOP_INPUT | RIG_FEATURE_ENCODER_ERROR_INPUT | RIG_FEATURE_CLAMP;
+    c.stop_hold_ms = RIG_DEFAULT_STOP_HOLD_MS;
+    c.sample_window_us = RIG_DEFAULT_SAMPLE_WINDOW_US;
     return c;
 }

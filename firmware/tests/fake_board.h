@@ -1,7 +1,8 @@
 /*
  * A board for host tests: the HAL backed by plain variables the test sets (clock,
- * encoder, cart, buttons, switches), recording what the device does (drive outputs,
- * transmitted frames, simulator commands). Optionally a kinematic cart: each
+ * encoder, cart, buttons, switches, the drive's ready line, outputs that fail, a
+ * reading taken late), recording what the device does (drive outputs in the order they
+ * were written, transmitted frames, simulator commands). Optionally a kinematic cart: each
  * fake_board_advance integrates position from velocity, and the velocity follows the
  * drive through eq. (1)'s first-order lag, at rest while quick-stopped or clamped.
  * Host only (uses libc).
@@ -27,11 +28,21 @@ typedef struct {
     bool switch_max;
     int32_t position_um;
     int32_t velocity_um_s;
+    bool drive_not_ready;     /* the drive's ready input says not ready */
+    uint64_t reading_delay_us; /* read_sensors reports its reading this much after now */
+    rig_board_diagnostics diagnostics; /* what board_diagnostics reports (reset cause, counters) */
+    /* outputs that report failure (and do not act) while set */
+    bool fail_velocity, fail_quick_stop, fail_clamp, fail_enable;
     /* outputs, as the device last set them */
     int32_t drive_velocity_um_s;
     bool quick_stop;
     bool clamp;
+    bool enable;
     unsigned output_calls;
+    char output_log[64];      /* the last writes, oldest first: V velocity, Q/q quick stop
+                                 on/off, C/c clamp, E/e enable (a lower-case X: failed) */
+    unsigned output_log_length;
+    unsigned sensor_reads;
     /* transmitted bytes since the last fake_board_take */
     uint8_t *tx;
     size_t tx_length;

@@ -67,13 +67,22 @@ static uint32_t below(uint32_t n) { return (uint32_t)(next_random() % n); }
 static int32_t any_i32(void) { return (int32_t)(uint32_t)next_random() ; }
 static uint16_t any_u16(void) { return (uint16_t)next_random(); }
 
+/* A finite f32 bit pattern (any sign, mantissa and exponent but all ones). */
+static uint32_t any_f32(void)
+{
+    uint32_t bits = (uint32_t)next_random() & ~0x7F800000u;
+    return bits | (below(255) << 23);
+}
+
 /* A random valid message of any type, values over their whole wire range. */
 static rig_message random_message(void)
 {
     static const uint8_t types[] = {RIG_HELLO, RIG_PING, RIG_SET_VELOCITY, RIG_CLAMP, RIG_START_TELEMETRY,
                                     RIG_STOP_TELEMETRY, RIG_ZERO_ENCODER, RIG_CLEAR_FAULTS, RIG_ESTOP,
                                     RIG_SIM_HOLD, RIG_SIM_RELEASE, RIG_SIM_FAULT, RIG_HELLO_REPLY,
-                                    RIG_TELEMETRY, RIG_ACK, RIG_NACK};
+                                    RIG_TELEMETRY, RIG_ACK, RIG_NACK, RIG_GET_CAPABILITIES,
+                                    RIG_GET_DIAGNOSTICS, RIG_LOAD_GAIN, RIG_LOAD_ESTIMATOR, RIG_LOAD_LIMITS,
+                                    RIG_ARM, RIG_DISARM, RIG_CAPABILITIES, RIG_DIAGNOSTICS, RIG_LOOP_REPORT};
     static const uint16_t rates[] = {100, 200, 500, 1000, 0, 333, 65535};
     rig_message m;
     memset(&m, 0, sizeof m);
@@ -88,7 +97,7 @@ static rig_message random_message(void)
     case RIG_START_TELEMETRY: m.body.start_telemetry.rate_hz = below(2) ? rates[below(7)] : any_u16(); break;
     case RIG_SIM_HOLD: m.body.sim_hold.angle_urad = any_i32(); break;
     case RIG_SIM_FAULT:
-        m.body.sim_fault.kind = (uint8_t)(1u + below(5));
+        m.body.sim_fault.kind = (uint8_t)(1u + below(6));
         m.body.sim_fault.value_micro = any_i32();
         break;
     case RIG_HELLO_REPLY: {
@@ -116,8 +125,8 @@ static rig_message random_message(void)
         t->cart_position_um = (int32_t)below(1000001) - 500000;
         t->cart_velocity_um_s = any_i32();
         t->commanded_velocity_um_s = (int32_t)below(4000001) - 2000000;
-        t->status = (uint16_t)below(32);
-        t->faults = (uint16_t)below(16);
+        t->status = (uint16_t)below(256);
+        t->faults = (uint16_t)below(128);
         break;
     }
     case RIG_ACK:
@@ -127,8 +136,69 @@ static rig_message random_message(void)
     case RIG_NACK:
         m.body.nack.acked_seq = any_u16();
         m.body.nack.acked_type = (uint8_t)below(256);
-        m.body.nack.reason = (uint8_t)(1u + below(6));
+        m.body.nack.reason = (uint8_t)(1u + below(8));
         break;
+    case RIG_LOAD_GAIN:
+        m.body.load_gain.rate_hz = any_u16();
+        for (unsigned i = 0; i < RIG_GAINS; i++) {
+            m.body.load_gain.gain_bits[i] = any_f32();
+        }
+        break;
+    case RIG_LOAD_ESTIMATOR:
+        m.body.load_estimator.row = (uint8_t)below(RIG_ESTIMATOR_ROWS);
+        for (unsigned i = 0; i < 4u; i++) {
+            m.body.load_estimator.transition_bits[i] = any_f32();
+        }
+        m.body.load_estimator.input_gain_bits = any_f32();
+        for (unsigned i = 0; i < 3u; i++) {
+            m.body.load_estimator.correction_bits[i] = any_f32();
+        }
+        break;
+    case RIG_LOAD_LIMITS: {
+        rig_load_limits *l = &m.body.load_limits;
+        l->setpoint_um = any_i32();
+        l->angle_limit_urad = any_i32();
+        l->travel_margin_um = any_i32();
+        l->velocity_clip_um_s = any_i32();
+        l->innovation_limit_urad = any_i32();
+        l->link_grace_ms = any_u16();
+        l->encoder_sign = below(2) ? 1 : -1;
+        l->tracking_gain_bits = any_f32();
+        break;
+    }
+    case RIG_CAPABILITIES: {
+        rig_capabilities *c = &m.body.capabilities;
+        c->acked_seq = any_u16();
+        c->features = any_u16();
+        c->max_link_grace_ms = any_u16();
+        c->rate_count = (uint8_t)below(RIG_MAX_LOOP_RATES + 1u);
+        for (unsigned i = 0; i < c->rate_count; i++) {
+            c->rates_hz[i] = any_u16();
+        }
+        break;
+    }
+    case RIG_DIAGNOSTICS: {
+        rig_diagnostics *g = &m.body.diagnostics;
+        g->acked_seq = any_u16();
+        g->reset_cause = (uint8_t)below(RIG_RESET_FAULT_HANDLER + 1u);
+        g->reset_exception = (uint8_t)below(256);
+        for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
+            g->counter[i] = (uint32_t)next_random();
+        }
+        break;
+    }
+    case RIG_LOOP_REPORT: {
+        rig_loop_report *r = &m.body.loop_report;
+        r->device_time_us = next_random();
+        r->tick = (uint32_t)next_random();
+        r->applied_velocity_um_s = any_i32();
+        r->x_um = any_i32();
+        r->alpha_urad = any_i32();
+        r->overruns = any_u16();
+        r->state = (uint8_t)below(RIG_LOOP_GRACE + 1u);
+        r->stop_reason = (uint8_t)below(RIG_STOP_CLAMP + 1u);
+        break;
+    }
     default: break;
     }
     return m;
@@ -247,8 +317,8 @@ static bool valid_command(const uint8_t *payload, size_t length)
     if (length < RIG_HEADER_SIZE || !rig_is_command(m.type) || status == RIG_DECODE_BAD_LENGTH) {
         return false;
     }
-    if (!RIG_FW_SIM && rig_is_sim_command(m.type)) {
-        return true; /* real firmware: right length, UNSUPPORTED, but valid (feeds the watchdog) */
+    if ((!RIG_FW_SIM && rig_is_sim_command(m.type)) || rig_is_controller_command(m.type)) {
+        return true; /* right length, UNSUPPORTED here, but valid (feeds the watchdog) */
     }
     return status == RIG_DECODE_OK;
 }

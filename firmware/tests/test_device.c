@@ -165,11 +165,13 @@ static uint16_t faults(void) { return rig_device_faults(&t->device); }
 static void test_power_up_state(void)
 {
     setup();
-    CHECK(t->board.output_calls == 3, "init tells the HAL every output once");
-    CHECK(t->board.drive_velocity_um_s == 0 && !t->board.quick_stop && !t->board.clamp, "all off");
+    CHECK(t->board.output_calls == 4, "init tells the HAL every output once");
+    CHECK(strcmp(t->board.output_log, "ecqV") == 0, "the enable off first, then clamp, quick stop, velocity");
+    CHECK(t->board.drive_velocity_um_s == 0 && !t->board.quick_stop && !t->board.clamp && !t->board.enable,
+          "all off, the drive disabled");
     CHECK(faults() == 0 && rig_device_telemetry_rate_hz(&t->device) == 0, "no faults, no telemetry");
-    uint16_t expected = RIG_STATUS_DRIVE_ENABLED | (RIG_FW_SIM ? RIG_STATUS_SIMULATED : 0);
-    CHECK(rig_device_status(&t->device) == expected, "status at power-up");
+    uint16_t expected = RIG_STATUS_DRIVE_READY | (RIG_FW_SIM ? RIG_STATUS_SIMULATED : 0);
+    CHECK(rig_device_status(&t->device) == expected, "status at power-up: no session, the drive not enabled");
     run_to(500000);
     CHECK(take() == 0, "nothing is sent unasked, and the disarmed watchdog does not trip");
     CHECK(faults() == 0, "no fault after 0.5 s idle");
@@ -319,7 +321,8 @@ static void test_simulator_commands(void)
     send_payload(bad_kind, sizeof bad_kind);
     CHECK(answer_now(0x40) == RIG_NACK_OUT_OF_RANGE, "unknown kind");
     t->board.sim_status_bits = RIG_STATUS_HELD | 0x8000;
-    CHECK(rig_device_status(&t->device) == (RIG_STATUS_SIMULATED | RIG_STATUS_DRIVE_ENABLED | RIG_STATUS_HELD),
+    CHECK(rig_device_status(&t->device)
+              == (RIG_STATUS_SIMULATED | RIG_STATUS_DRIVE_ENABLED | RIG_STATUS_DRIVE_READY | RIG_STATUS_HELD),
           "HELD from the simulator, nothing else");
 #else
     CHECK(answer_to(seq) == RIG_NACK_UNSUPPORTED && t->board.sim_commands == 0, "real firmware: UNSUPPORTED");
@@ -363,7 +366,11 @@ static void test_estop_command(void)
     CHECK(t->board.clamp_at_last_write && t->board.quick_stop_at_last_write, "stopped and clamped before the Ack");
     CHECK(faults() == RIG_FAULT_ESTOP && t->board.drive_velocity_um_s == 0, "ESTOP latched, velocity 0");
     CHECK(rig_device_status(&t->device) & RIG_STATUS_CLAMPED, "CLAMPED");
-    CHECK(!(rig_device_status(&t->device) & RIG_STATUS_DRIVE_ENABLED), "DRIVE_ENABLED clear");
+    CHECK((rig_device_status(&t->device) & RIG_STATUS_DRIVE_ENABLED) && t->board.enable,
+          "the drive stays enabled while the quick stop brakes");
+    run_for(RIG_DEFAULT_STOP_HOLD_MS * 1000u + 250u);
+    CHECK(!(rig_device_status(&t->device) & RIG_STATUS_DRIVE_ENABLED) && !t->board.enable && t->board.quick_stop,
+          "then disabled, the quick stop kept");
     seq = set_velocity(100000);
     CHECK(answer_now(seq) == RIG_NACK_FAULTED && t->board.drive_velocity_um_s == 0, "FAULTED");
     seq = clamp(false);
@@ -546,14 +553,14 @@ static void test_zero_encoder(void)
 static void test_telemetry_on_the_device_clock(void)
 {
     setup();
-    t->board.now_us = 12345;
+    t->board.now_us = 12250;
     t->board.position_um = -12;
     t->board.velocity_um_s = RIG_VELOCITY_NONE;
     t->board.encoder_counts = 77;
     uint16_t seq = start_telemetry(1000);
     take();
     CHECK(t->count == 1 && answer_to(seq) == 0, "Ack first");
-    run_to(12345 + 100000);
+    run_to(12250 + 100000);
     take();
     CHECK(t->count == 100, "100 samples in 100 ms at 1 kHz");
     int grid = 1, continuous = 1;
@@ -568,8 +575,10 @@ static void test_telemetry_on_the_device_clock(void)
     CHECK(s->cart_position_um == -12 && s->cart_velocity_um_s == RIG_VELOCITY_NONE && s->encoder_counts == 77
               && s->commanded_velocity_um_s == 0 && s->faults == 0,
           "the sample's fields");
-    CHECK(s->status == (RIG_STATUS_TELEMETRY_ON | RIG_STATUS_DRIVE_ENABLED | (RIG_FW_SIM ? RIG_STATUS_SIMULATED : 0)),
+    CHECK(s->status == (RIG_STATUS_TELEMETRY_ON | RIG_STATUS_DRIVE_ENABLED | RIG_STATUS_DRIVE_READY
+                        | (RIG_FW_SIM ? RIG_STATUS_SIMULATED : 0)),
           "status");
+    CHECK(t->device.state.late_samples == 0, "polled on the grid: none late");
     seq = start_telemetry(333);
     CHECK(answer_now(seq) == RIG_NACK_OUT_OF_RANGE && rig_device_telemetry_rate_hz(&t->device) == 1000, "unchanged");
     seq = start_telemetry(0);
@@ -585,7 +594,7 @@ static void test_telemetry_across_a_rate_change(void)
 {
     setup();
     start_telemetry(200);
-    run_to(12300);
+    run_to(12250);
     start_telemetry(500);
     run_to(30000);
     take();
@@ -596,7 +605,7 @@ static void test_telemetry_across_a_rate_change(void)
             continue;
         }
         uint64_t at = t->seen[i].body.telemetry.device_time_us;
-        if (at < 12300) {
+        if (at < 12250) {
             ok &= at % 5000 == 0;
             last_old = at;
         } else {
@@ -622,23 +631,76 @@ static void test_late_polls(void)
     start_telemetry(1000);
     run_to(10000);
     take();
-    t->board.now_us = 30000; /* 20 ms without a poll */
-    int behind = 0;
-    while (rig_device_poll(&t->device) && behind < 100) {
-        behind++;
-    }
-    CHECK(behind == 19, "poll says when another sample is due");
-    CHECK(!rig_device_poll(&t->device), "and not once caught up");
+    t->board.now_us = 30000; /* 20 ms without a poll: a stalled main loop */
+    uint64_t next = rig_device_poll(&t->device);
+    take();
+    CHECK(t->count == 1 && t->seen[0].body.telemetry.device_time_us == 30000,
+          "one sample, stamped when it was read, never a burst of samples read at one moment");
+    CHECK(next == 31000 && rig_device_poll(&t->device) == 31000, "the grid points missed are skipped");
+    take();
+    CHECK(t->count == 0, "nothing more until the next grid point");
+    t->board.now_us = 31000;
+    rig_device_poll(&t->device);
+    take();
+    CHECK(t->count == 1 && t->seen[0].body.telemetry.device_time_us == 31000, "back on the grid");
+    teardown();
+}
+
+/* PROTOCOL.md 5.7: device_time_us is when the sensors were read, which the HAL reports. A
+ * port whose main loop polls off the grid gets true stamps and counts late samples; a
+ * core that stamped the grid point instead would hide it. */
+static void test_telemetry_is_stamped_when_read(void)
+{
+    setup();
+    t->board.now_us = 95;
+    start_telemetry(1000);
+    take();
+    run_to(95 + 10000); /* polls every 250 us, 95 us after each 1 ms grid point */
     take();
     int stamps = 1;
     for (size_t i = 0; i < t->count; i++) {
-        stamps &= t->seen[i].body.telemetry.device_time_us == 11000u + 1000u * i;
+        stamps &= t->seen[i].body.telemetry.device_time_us == 1095u + 1000u * i;
     }
-    CHECK(t->count == 20 && stamps, "a late poll catches up one sample per poll, stamped on the grid");
-    t->board.now_us = 1000000; /* far behind */
-    rig_device_poll(&t->device);
+    CHECK(t->count == 10 && stamps, "stamped at the reading (the poll 95 us after each grid point)");
+    CHECK(t->device.state.late_samples == 10, "each read 95 us off its grid point: late (window 50 us)");
+    teardown();
+
+    setup();
+    start_telemetry(1000);
     take();
-    CHECK(t->count == 1 && t->seen[0].body.telemetry.device_time_us == 1000000, "beyond the lag limit: skips ahead");
+    t->board.reading_delay_us = 30; /* a HAL that latches its sensors 30 us after the call */
+    run_to(5000);
+    take();
+    stamps = 1;
+    for (size_t i = 0; i < t->count; i++) {
+        stamps &= t->seen[i].body.telemetry.device_time_us == 1030u + 1000u * i;
+    }
+    CHECK(t->count == 5 && stamps, "the HAL's reading time, not the poll's");
+    CHECK(t->device.state.late_samples == 0, "30 us: inside the sample window");
+    rig_diagnostics d;
+    t->board.reading_delay_us = 60;
+    run_to(7000);
+    rig_device_diagnostics(&t->device, &d);
+    CHECK(d.counter[RIG_DIAG_LATE_SAMPLES] == 2, "60 us: outside, counted in Diagnostics");
+    teardown();
+}
+
+static void test_poll_says_when_it_next_wants_to_run(void)
+{
+    setup();
+    t->board.now_us = 5000;
+    CHECK(rig_device_poll(&t->device) == 6000, "idle: within the input period (1 ms)");
+    t->board.now_us = 5100;
+    start_telemetry(200);
+    CHECK(rig_device_poll(&t->device) == 6100, "the input period first");
+    t->board.now_us = 9500;
+    CHECK(rig_device_poll(&t->device) == 10000, "then the next grid point (200 Hz: 10 ms)");
+    cmd(RIG_STOP_TELEMETRY); /* re-arms the watchdog at 9500: due at 109501 */
+    t->board.now_us = 109000;
+    CHECK(rig_device_poll(&t->device) == 109501, "the watchdog's deadline when it is nearer");
+    cmd(RIG_HELLO); /* the session ends: the drive is released */
+    t->board.now_us += 150000;
+    rig_device_poll(&t->device);
     teardown();
 }
 
@@ -682,6 +744,243 @@ static void test_garbage_costs_at_most_the_frame_it_is_glued_to(void)
     teardown();
 }
 
+
+/* -- 5.3, 5.8 the session and the drive's enable ----------------------------------- */
+
+static void test_the_drive_is_enabled_only_during_a_session(void)
+{
+    setup();
+    run_to(50000);
+    CHECK(!t->board.enable, "no session at power-up: the drive stays disabled");
+    cmd(RIG_PING);
+    CHECK(t->board.enable && !t->board.quick_stop, "the first valid command starts a session: enabled");
+    CHECK(t->board.output_log[t->board.output_log_length - 1] == 'E', "the enable is written last");
+    set_velocity(200000);
+    CHECK(t->board.drive_velocity_um_s == 200000, "the drive follows");
+    cmd(RIG_HELLO); /* the session ends */
+    CHECK(t->board.drive_velocity_um_s == 0 && t->board.quick_stop && t->board.enable,
+          "Hello: velocity zero, the quick stop brakes with the drive still enabled");
+    run_for(RIG_DEFAULT_STOP_HOLD_MS * 1000u - 250u);
+    CHECK(t->board.enable, "for the stop-hold time");
+    run_for(500);
+    CHECK(!t->board.enable && !t->board.quick_stop && faults() == 0, "then disabled, no fault");
+    uint16_t seq = set_velocity(100000);
+    take();
+    CHECK(answer_to(seq) == -1 && t->board.enable && t->board.drive_velocity_um_s == 100000,
+          "a new session enables it again");
+    teardown();
+}
+
+static void test_a_watchdog_trip_releases_the_drive(void)
+{
+    setup();
+    set_velocity(300000);
+    run_for(100250);
+    CHECK(faults() == RIG_FAULT_WATCHDOG && t->board.quick_stop && t->board.enable, "tripped: quick stop, braking");
+    run_for(RIG_DEFAULT_STOP_HOLD_MS * 1000u);
+    CHECK(!t->board.enable && t->board.quick_stop, "then disabled, the quick stop held while latched");
+    cmd(RIG_CLEAR_FAULTS);
+    CHECK(t->board.enable && !t->board.quick_stop && t->board.drive_velocity_um_s == 0,
+          "ClearFaults in a new session: enabled at rest");
+    teardown();
+}
+
+/* -- 5.4 DRIVE_FAULT, 5.8 failed outputs ----------------------------------------------- */
+
+static void test_drive_fault_from_the_ready_input(void)
+{
+    setup();
+    set_velocity(200000);
+    t->board.drive_not_ready = true;
+    run_for(250);
+    CHECK(faults() == RIG_FAULT_DRIVE, "not ready: DRIVE_FAULT latched");
+    CHECK(!t->board.enable && t->board.quick_stop && t->board.drive_velocity_um_s == 0,
+          "the enable off at once (a drive in fault is not trusted to brake), quick stop, velocity 0");
+    CHECK(!(rig_device_status(&t->device) & (RIG_STATUS_DRIVE_READY | RIG_STATUS_DRIVE_ENABLED)),
+          "DRIVE_READY and DRIVE_ENABLED clear");
+    uint16_t seq = cmd(RIG_CLEAR_FAULTS);
+    CHECK(answer_now(seq) == RIG_NACK_CAUSE_PRESENT && faults() == RIG_FAULT_DRIVE, "cannot clear while not ready");
+    t->board.drive_not_ready = false;
+    seq = cmd(RIG_CLEAR_FAULTS);
+    CHECK(answer_now(seq) == 0 && faults() == 0 && t->board.enable, "ready again: cleared, enabled at rest");
+    teardown();
+}
+
+static void test_a_failed_output_latches_drive_fault_and_is_written_again(void)
+{
+    setup();
+    cmd(RIG_PING);
+    t->board.fail_velocity = true;
+    set_velocity(200000);
+    CHECK(faults() == RIG_FAULT_DRIVE && t->device.state.output_failures == 1, "latched and counted");
+    CHECK(!t->board.enable && t->board.quick_stop && t->board.drive_velocity_um_s == 0,
+          "the enable off and the quick stop on at once; the drive never took the velocity");
+    t->board.fail_velocity = false;
+    uint16_t seq = cmd(RIG_CLEAR_FAULTS);
+    CHECK(answer_now(seq) == 0 && faults() == 0 && t->board.enable, "nothing pending: ClearFaults clears it");
+    teardown();
+
+    setup();
+    set_velocity(200000);
+    t->board.fail_quick_stop = true;
+    cmd(RIG_ESTOP);
+    CHECK(faults() == (RIG_FAULT_ESTOP | RIG_FAULT_DRIVE) && !t->board.enable && t->board.drive_velocity_um_s == 0
+              && t->board.clamp,
+          "a quick stop that fails: DRIVE_FAULT, so the enable goes off at once; velocity 0, clamped");
+    unsigned before = t->device.state.output_failures;
+    run_for(5000);
+    CHECK(t->device.state.output_failures >= before + 20 && t->device.state.output_pending,
+          "written again at every poll (250 us) while it fails");
+    seq = cmd(RIG_CLEAR_FAULTS);
+    CHECK(answer_now(seq) == RIG_NACK_CAUSE_PRESENT && (faults() & RIG_FAULT_DRIVE), "not cleared while it fails");
+    t->board.fail_quick_stop = false;
+    run_for(250);
+    CHECK(t->board.quick_stop && !t->device.state.output_pending, "the retry took");
+    seq = cmd(RIG_CLEAR_FAULTS);
+    CHECK(answer_now(seq) == 0 && faults() == 0, "then ClearFaults clears it");
+    rig_diagnostics d;
+    rig_device_diagnostics(&t->device, &d);
+    CHECK(d.counter[RIG_DIAG_OUTPUT_FAILURES] == t->device.state.output_failures && d.counter[RIG_DIAG_OUTPUT_FAILURES] > 20,
+          "in Diagnostics");
+    teardown();
+
+    setup();
+    cmd(RIG_PING);
+    t->board.fail_enable = true;
+    cmd(RIG_ESTOP);
+    run_for(RIG_DEFAULT_STOP_HOLD_MS * 1000u + 500u);
+    CHECK((faults() & (RIG_FAULT_ESTOP | RIG_FAULT_DRIVE)) == (RIG_FAULT_ESTOP | RIG_FAULT_DRIVE) && t->board.quick_stop
+              && t->board.clamp && t->device.state.output_pending,
+          "an enable that cannot be switched off: DRIVE_FAULT, the quick stop and the clamp hold");
+    teardown();
+}
+
+static void test_outputs_go_to_the_safe_side_first(void)
+{
+    setup();
+    set_velocity(200000);
+    t->board.output_log_length = 0;
+    t->board.drive_not_ready = true;
+    run_for(250);
+    CHECK(strcmp(t->board.output_log, "eQV") == 0, "drive fault: enable off, quick stop on, then velocity 0");
+    teardown();
+
+    setup();
+    set_velocity(200000);
+    t->board.output_log_length = 0;
+    cmd(RIG_ESTOP);
+    CHECK(strcmp(t->board.output_log, "QCV") == 0, "e-stop: quick stop, clamp, then velocity 0 (enable braking)");
+    teardown();
+}
+
+static void test_outputs_are_refreshed_when_the_board_asks(void)
+{
+    rig_device_config c = fake_board_vector_config();
+    c.output_refresh_ms = 5;
+    setup_with(&c);
+    set_velocity(100000);
+    unsigned before = t->board.output_calls;
+    run_for(20000);
+    CHECK(t->board.output_calls - before == 4u * 4u, "every output written again every 5 ms");
+    CHECK(t->board.drive_velocity_um_s == 100000 && t->board.enable, "with the values in force");
+    teardown();
+}
+
+/* -- 5.9 the reset cause ---------------------------------------------------------- */
+
+static void test_device_reset_is_latched_after_an_abnormal_reset(void)
+{
+    static const uint8_t causes[] = {RIG_RESET_MCU_WATCHDOG, RIG_RESET_FAULT_HANDLER, RIG_RESET_POWER_ON,
+                                     RIG_RESET_PIN, RIG_RESET_UNKNOWN, RIG_RESET_SOFTWARE, RIG_RESET_BROWN_OUT};
+    for (unsigned i = 0; i < sizeof causes; i++) {
+        t = calloc(1, sizeof *t);
+        fake_board_init(&t->board, &t->hal);
+        t->board.diagnostics.reset_cause = causes[i];
+        t->board.diagnostics.reset_exception = causes[i] == RIG_RESET_FAULT_HANDLER ? 3 : 0;
+        rig_device_config c = fake_board_vector_config();
+        CHECK(rig_device_init(&t->device, &c, &t->hal), "init");
+        bool abnormal = i < 2;
+        CHECK((faults() == RIG_FAULT_DEVICE_RESET) == abnormal, "DEVICE_RESET only after a watchdog or fault handler");
+        CHECK(t->board.quick_stop == abnormal && !t->board.enable, "the drive disabled either way");
+        uint16_t seq = set_velocity(100000);
+        CHECK(answer_now(seq) == (abnormal ? RIG_NACK_FAULTED : -1), "no motion before it is cleared");
+        rig_message q = {.type = RIG_GET_DIAGNOSTICS};
+        seq = send_message(q);
+        take();
+        const rig_message *d = last_of(RIG_DIAGNOSTICS);
+        CHECK(d && d->body.diagnostics.acked_seq == seq && d->body.diagnostics.reset_cause == causes[i]
+                  && d->body.diagnostics.reset_exception == (causes[i] == RIG_RESET_FAULT_HANDLER ? 3 : 0),
+              "the host sees why");
+        seq = cmd(RIG_CLEAR_FAULTS);
+        CHECK(answer_now(seq) == 0 && faults() == 0, "its cause is gone: ClearFaults clears it");
+        teardown();
+    }
+}
+
+/* -- queries, controller commands -------------------------------------------------- */
+
+static void test_queries_answer_and_leave_the_watchdog_alone(void)
+{
+    setup();
+    t->board.diagnostics.uart_errors = 3;
+    t->board.diagnostics.rx_overruns = 4;
+    t->board.diagnostics.watchdog_resets = 5;
+    t->board.diagnostics.worst_loop_us = 42;
+    t->board.diagnostics.worst_loop_cycles = 2100;
+    const uint8_t garbage[] = {0x05, 0x01, 0x02, 0x03, 0x04, 0x00};
+    rig_device_receive(&t->device, garbage, sizeof garbage); /* a frame with a bad CRC */
+    t->board.tx_drops = true;
+    cmd(RIG_PING); /* its Ack is dropped */
+    t->board.tx_drops = false;
+    cmd(RIG_HELLO);
+    take();
+    rig_message q = {.type = RIG_GET_CAPABILITIES};
+    uint16_t caps = send_message(q);
+    q.type = RIG_GET_DIAGNOSTICS;
+    uint16_t diag = send_message(q);
+    take();
+    CHECK(t->count == 2 && t->seen[0].type == RIG_CAPABILITIES && t->seen[1].type == RIG_DIAGNOSTICS,
+          "answered in order, no Ack");
+    const rig_capabilities *c = &t->seen[0].body.capabilities;
+    uint16_t features = (uint16_t)(fake_board_vector_config().features | (RIG_FW_SIM ? RIG_FEATURE_SIMULATED : 0));
+    CHECK(c->acked_seq == caps && c->features == features && c->rate_count == 0 && c->max_link_grace_ms == 0,
+          "the board's features, no balance loop");
+    const rig_diagnostics *d = &t->seen[1].body.diagnostics;
+    CHECK(d->acked_seq == diag && d->reset_cause == RIG_RESET_POWER_ON && d->counter[RIG_DIAG_UART_ERRORS] == 3
+              && d->counter[RIG_DIAG_RX_OVERRUNS] == 4 && d->counter[RIG_DIAG_WATCHDOG_RESETS] == 5
+              && d->counter[RIG_DIAG_WORST_LOOP_US] == 42 && d->counter[RIG_DIAG_WORST_LOOP_CYCLES] == 2100,
+          "the board's counters");
+    CHECK(d->counter[RIG_DIAG_RX_FRAME_ERRORS] == 1 && d->counter[RIG_DIAG_TX_FRAMES_DROPPED] == 1
+              && d->counter[RIG_DIAG_LATE_SAMPLES] == 0 && d->counter[RIG_DIAG_OUTPUT_FAILURES] == 0,
+          "the core's counters");
+    run_for(300000);
+    CHECK(faults() == 0 && !t->board.enable, "queries start no session: no trip, the drive stays disabled");
+    teardown();
+}
+
+static void test_controller_commands_on_a_device_without_the_loop(void)
+{
+    setup();
+    rig_message m = {.type = RIG_LOAD_GAIN};
+    m.body.load_gain.rate_hz = 1000;
+    uint16_t gain = send_message(m);
+    m = (rig_message){.type = RIG_ARM};
+    uint16_t arm = send_message(m);
+    const uint8_t nan_gain[] = {RIG_LOAD_GAIN, 0x30, 0, 0xe8, 0x03, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                0, 0, 0xc0, 0x7f};
+    send_payload(nan_gain, sizeof nan_gain);
+    const uint8_t short_limits[] = {RIG_LOAD_LIMITS, 0x31, 0, 1, 2, 3};
+    send_payload(short_limits, sizeof short_limits);
+    take();
+    CHECK(answer_to(gain) == RIG_NACK_UNSUPPORTED && answer_to(arm) == RIG_NACK_UNSUPPORTED, "UNSUPPORTED");
+    CHECK(answer_to(0x30) == RIG_NACK_UNSUPPORTED, "the fields are not looked at (a NaN gain)");
+    CHECK(answer_to(0x31) == RIG_NACK_BAD_LENGTH, "the length is");
+    CHECK(!(rig_device_status(&t->device) & RIG_STATUS_LOOP_RUNNING), "no loop runs");
+    run_for(100250);
+    CHECK(faults() == RIG_FAULT_WATCHDOG, "valid commands: they armed the watchdog");
+    teardown();
+}
+
 static void test_invalid_configurations_are_refused(void)
 {
     fake_board board;
@@ -721,9 +1020,28 @@ static void test_invalid_configurations_are_refused(void)
     partial.end_switch_max = NULL;
     CHECK(!rig_device_init(&device, &good, &partial), "a missing HAL function");
     partial = hal;
+    partial.drive_ready = NULL;
+    CHECK(!rig_device_init(&device, &good, &partial), "no drive-ready input function");
+    partial = hal;
+    partial.set_drive_enable = NULL;
+    CHECK(!rig_device_init(&device, &good, &partial), "no drive-enable output function");
+    partial = hal;
     partial.sim_command = NULL;
     partial.sim_status = NULL;
-    CHECK(rig_device_init(&device, &good, &partial), "the simulator hooks are optional");
+    partial.board_diagnostics = NULL;
+    CHECK(rig_device_init(&device, &good, &partial), "the simulator hooks and the board diagnostics are optional");
+    c = good;
+    c.features |= RIG_FEATURE_CONTROLLER;
+    CHECK(!rig_device_init(&device, &c, &hal), "a balance loop this core does not have");
+    c = good;
+    c.features |= RIG_FEATURE_SIMULATED;
+    CHECK(!rig_device_init(&device, &c, &hal), "the simulator's flag is the build's");
+    c = good;
+    c.stop_hold_ms = 10001;
+    CHECK(!rig_device_init(&device, &c, &hal), "a stop hold over 10 s");
+    c = good;
+    c.sample_window_us = 1000;
+    CHECK(!rig_device_init(&device, &c, &hal), "a sample window as long as the shortest period");
     fake_board_free(&board);
 }
 
@@ -773,7 +1091,18 @@ int main(void)
     test_telemetry_on_the_device_clock();
     test_telemetry_across_a_rate_change();
     test_late_polls();
+    test_telemetry_is_stamped_when_read();
+    test_poll_says_when_it_next_wants_to_run();
     test_frames_dropped_by_the_uart_use_their_seq();
+    test_the_drive_is_enabled_only_during_a_session();
+    test_a_watchdog_trip_releases_the_drive();
+    test_drive_fault_from_the_ready_input();
+    test_a_failed_output_latches_drive_fault_and_is_written_again();
+    test_outputs_go_to_the_safe_side_first();
+    test_outputs_are_refreshed_when_the_board_asks();
+    test_device_reset_is_latched_after_an_abnormal_reset();
+    test_queries_answer_and_leave_the_watchdog_alone();
+    test_controller_commands_on_a_device_without_the_loop();
     test_garbage_costs_at_most_the_frame_it_is_glued_to();
     test_invalid_configurations_are_refused();
     test_quick_stop_against_the_kinematic_cart();

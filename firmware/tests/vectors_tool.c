@@ -13,7 +13,8 @@
  * Every answer ends with a line "end". A "msg" line is
  *   msg <ok|no_header|unknown_type|bad_length|bad_value> <type> <seq> name=raw ...
  * with the fields (raw wire integers, the names of vectors.json) only when ok;
- * firmware_id is printed as hex, telemetry_rates_hz as a comma list. Host only.
+ * firmware_id is printed as hex, telemetry_rates_hz and the other lists as comma lists,
+ * f32 values as their bit patterns (decimal u32). Host only.
  */
 #define _POSIX_C_SOURCE 200809L /* strnlen, strtok_r */
 
@@ -48,6 +49,22 @@ static void print_hex(const uint8_t *data, size_t n)
 {
     for (size_t i = 0; i < n; i++) {
         printf("%02x", data[i]);
+    }
+}
+
+static void print_list_u32(const char *name, const uint32_t *values, unsigned count)
+{
+    printf(" %s=", name);
+    for (unsigned i = 0; i < count; i++) {
+        printf("%s%" PRIu32, i ? "," : "", values[i]);
+    }
+}
+
+static void print_list_u16(const char *name, const uint16_t *values, unsigned count)
+{
+    printf(" %s=", name);
+    for (unsigned i = 0; i < count; i++) {
+        printf("%s%u", i ? "," : "", values[i]);
     }
 }
 
@@ -106,9 +123,73 @@ static void print_message(rig_decode_status status, const rig_message *m)
         printf(" acked_seq=%u acked_type=%u reason=%u", m->body.nack.acked_seq, m->body.nack.acked_type,
                m->body.nack.reason);
         break;
+    case RIG_LOAD_GAIN:
+        printf(" rate_hz=%u", m->body.load_gain.rate_hz);
+        print_list_u32("gain", m->body.load_gain.gain_bits, RIG_GAINS);
+        break;
+    case RIG_LOAD_ESTIMATOR:
+        printf(" row=%u", m->body.load_estimator.row);
+        print_list_u32("transition", m->body.load_estimator.transition_bits, 4);
+        printf(" input_gain=%" PRIu32, m->body.load_estimator.input_gain_bits);
+        print_list_u32("correction", m->body.load_estimator.correction_bits, 3);
+        break;
+    case RIG_LOAD_LIMITS: {
+        const rig_load_limits *l = &m->body.load_limits;
+        printf(" setpoint_m=%" PRId32 " angle_limit_rad=%" PRId32 " travel_margin_m=%" PRId32
+               " velocity_clip_m_s=%" PRId32 " innovation_limit_rad=%" PRId32 " link_grace_s=%u encoder_sign=%d"
+               " tracking_gain=%" PRIu32,
+               l->setpoint_um, l->angle_limit_urad, l->travel_margin_um, l->velocity_clip_um_s,
+               l->innovation_limit_urad, l->link_grace_ms, l->encoder_sign, l->tracking_gain_bits);
+        break;
+    }
+    case RIG_CAPABILITIES: {
+        const rig_capabilities *c = &m->body.capabilities;
+        printf(" acked_seq=%u features=%u max_link_grace_s=%u", c->acked_seq, c->features, c->max_link_grace_ms);
+        print_list_u16("loop_rates_hz", c->rates_hz, c->rate_count);
+        break;
+    }
+    case RIG_DIAGNOSTICS: {
+        const rig_diagnostics *g = &m->body.diagnostics;
+        static const char *const names[RIG_DIAGNOSTIC_COUNTERS] = {
+            "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped",
+            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles",
+        };
+        printf(" acked_seq=%u reset_cause=%u reset_exception=%u", g->acked_seq, g->reset_cause, g->reset_exception);
+        for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
+            printf(" %s=%" PRIu32, names[i], g->counter[i]);
+        }
+        break;
+    }
+    case RIG_LOOP_REPORT: {
+        const rig_loop_report *r = &m->body.loop_report;
+        printf(" device_time_us=%" PRIu64 " tick=%" PRIu32 " applied_velocity_m_s=%" PRId32 " x_m=%" PRId32
+               " x_dot_m_s=%" PRId32 " alpha_rad=%" PRId32 " alpha_dot_rad_s=%" PRId32 " overruns=%u state=%u"
+               " stop_reason=%u",
+               r->device_time_us, r->tick, r->applied_velocity_um_s, r->x_um, r->x_dot_um_s, r->alpha_urad,
+               r->alpha_dot_urad_s, r->overruns, r->state, r->stop_reason);
+        break;
+    }
     default: break;
     }
     printf("\n");
+}
+
+/* Parse a comma list of unsigned numbers into `out` (at most `max`); returns the count,
+ * or max + 1 if there were more. */
+static unsigned parse_list(const char *value, uint32_t *out, unsigned max)
+{
+    unsigned n = 0;
+    const char *p = value;
+    while (*p) {
+        if (n >= max) {
+            return max + 1u;
+        }
+        out[n++] = (uint32_t)strtoul(p, (char **)&p, 10);
+        if (*p == ',') {
+            p++;
+        }
+    }
+    return n;
 }
 
 static void print_counters(const rig_counters *c)
@@ -152,13 +233,11 @@ static int set_field(rig_message *m, const char *name, const char *value)
         if (IS("max_velocity_m_s")) { r->max_velocity_um_s = (int32_t)v; return 0; }
         if (IS("watchdog_s")) { r->watchdog_ms = (uint16_t)u; return 0; }
         if (IS("telemetry_rates_hz")) {
-            r->rate_count = 0;
-            const char *p = value;
-            while (*p) {
-                if (r->rate_count >= RIG_MAX_TELEMETRY_RATES) { return 1; }
-                r->rates_hz[r->rate_count++] = (uint16_t)strtoul(p, (char **)&p, 10);
-                if (*p == ',') { p++; }
-            }
+            uint32_t rates[RIG_MAX_TELEMETRY_RATES];
+            unsigned n = parse_list(value, rates, RIG_MAX_TELEMETRY_RATES);
+            if (n > RIG_MAX_TELEMETRY_RATES) { return 1; }
+            r->rate_count = (uint8_t)n;
+            for (unsigned i = 0; i < n; i++) { r->rates_hz[i] = (uint16_t)rates[i]; }
             return 0;
         }
         break;
@@ -183,6 +262,71 @@ static int set_field(rig_message *m, const char *name, const char *value)
         if (IS("acked_type")) { m->body.nack.acked_type = (uint8_t)u; return 0; }
         if (IS("reason")) { m->body.nack.reason = (uint8_t)u; return 0; }
         break;
+    case RIG_LOAD_GAIN:
+        if (IS("rate_hz")) { m->body.load_gain.rate_hz = (uint16_t)u; return 0; }
+        if (IS("gain")) { return parse_list(value, m->body.load_gain.gain_bits, RIG_GAINS) == RIG_GAINS ? 0 : 1; }
+        break;
+    case RIG_LOAD_ESTIMATOR:
+        if (IS("row")) { m->body.load_estimator.row = (uint8_t)u; return 0; }
+        if (IS("transition")) { return parse_list(value, m->body.load_estimator.transition_bits, 4) == 4u ? 0 : 1; }
+        if (IS("input_gain")) { m->body.load_estimator.input_gain_bits = (uint32_t)u; return 0; }
+        if (IS("correction")) { return parse_list(value, m->body.load_estimator.correction_bits, 3) == 3u ? 0 : 1; }
+        break;
+    case RIG_LOAD_LIMITS: {
+        rig_load_limits *l = &m->body.load_limits;
+        if (IS("setpoint_m")) { l->setpoint_um = (int32_t)v; return 0; }
+        if (IS("angle_limit_rad")) { l->angle_limit_urad = (int32_t)v; return 0; }
+        if (IS("travel_margin_m")) { l->travel_margin_um = (int32_t)v; return 0; }
+        if (IS("velocity_clip_m_s")) { l->velocity_clip_um_s = (int32_t)v; return 0; }
+        if (IS("innovation_limit_rad")) { l->innovation_limit_urad = (int32_t)v; return 0; }
+        if (IS("link_grace_s")) { l->link_grace_ms = (uint16_t)u; return 0; }
+        if (IS("encoder_sign")) { l->encoder_sign = (int8_t)v; return 0; }
+        if (IS("tracking_gain")) { l->tracking_gain_bits = (uint32_t)u; return 0; }
+        break;
+    }
+    case RIG_CAPABILITIES: {
+        rig_capabilities *c = &m->body.capabilities;
+        if (IS("acked_seq")) { c->acked_seq = (uint16_t)u; return 0; }
+        if (IS("features")) { c->features = (uint16_t)u; return 0; }
+        if (IS("max_link_grace_s")) { c->max_link_grace_ms = (uint16_t)u; return 0; }
+        if (IS("loop_rates_hz")) {
+            uint32_t rates[RIG_MAX_LOOP_RATES];
+            unsigned n = parse_list(value, rates, RIG_MAX_LOOP_RATES);
+            if (n > RIG_MAX_LOOP_RATES) { return 1; }
+            c->rate_count = (uint8_t)n;
+            for (unsigned i = 0; i < n; i++) { c->rates_hz[i] = (uint16_t)rates[i]; }
+            return 0;
+        }
+        break;
+    }
+    case RIG_DIAGNOSTICS: {
+        rig_diagnostics *g = &m->body.diagnostics;
+        static const char *const names[RIG_DIAGNOSTIC_COUNTERS] = {
+            "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped",
+            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles",
+        };
+        if (IS("acked_seq")) { g->acked_seq = (uint16_t)u; return 0; }
+        if (IS("reset_cause")) { g->reset_cause = (uint8_t)u; return 0; }
+        if (IS("reset_exception")) { g->reset_exception = (uint8_t)u; return 0; }
+        for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
+            if (IS(names[i])) { g->counter[i] = (uint32_t)u; return 0; }
+        }
+        break;
+    }
+    case RIG_LOOP_REPORT: {
+        rig_loop_report *r = &m->body.loop_report;
+        if (IS("device_time_us")) { r->device_time_us = (uint64_t)u; return 0; }
+        if (IS("tick")) { r->tick = (uint32_t)u; return 0; }
+        if (IS("applied_velocity_m_s")) { r->applied_velocity_um_s = (int32_t)v; return 0; }
+        if (IS("x_m")) { r->x_um = (int32_t)v; return 0; }
+        if (IS("x_dot_m_s")) { r->x_dot_um_s = (int32_t)v; return 0; }
+        if (IS("alpha_rad")) { r->alpha_urad = (int32_t)v; return 0; }
+        if (IS("alpha_dot_rad_s")) { r->alpha_dot_urad_s = (int32_t)v; return 0; }
+        if (IS("overruns")) { r->overruns = (uint16_t)u; return 0; }
+        if (IS("state")) { r->state = (uint8_t)u; return 0; }
+        if (IS("stop_reason")) { r->stop_reason = (uint8_t)u; return 0; }
+        break;
+    }
     default: break;
     }
 #undef IS

@@ -1,18 +1,51 @@
 """`rig status`: handshake with the rig and print what it says about itself.
 
-Shows the device information from the handshake, one telemetry sample (angle, cart,
-status and latched faults) and the link counters. Exit code 0 when the rig answered,
-nonzero with a one-line reason when it did not.
+Shows the device information from the handshake, what the device has (its Capabilities:
+a stand-in plant, a drive-enable line, a hardware watchdog, the balance loop on the
+device, ...), why it last reset and its own counters (Diagnostics: UART errors, receive
+overruns, dropped frames, late samples, failed outputs, the worst main-loop time), one
+telemetry sample (angle, cart, status and latched faults) and the link counters. Exit
+code 0 when the rig answered, nonzero with a one-line reason when it did not.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
+from firmware_protocol.messages import Feature
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.errors import RigError
-from rig.interface import describe_faults
+from rig.interface import DeviceHealth, describe_faults
+
+FEATURE_WORDS = {
+    Feature.SIMULATED: "the simulator's commands",
+    Feature.STAND_IN: "a stand-in plant (not a cart)",
+    Feature.CONTROLLER: "the balance loop on the device",
+    Feature.CART_VELOCITY: "cart velocity measured",
+    Feature.DRIVE_ENABLE: "drive enable",
+    Feature.DRIVE_READY: "drive ready input",
+    Feature.MCU_WATCHDOG: "MCU watchdog",
+    Feature.END_SWITCHES: "end switches",
+    Feature.ESTOP_INPUT: "e-stop input",
+    Feature.ENCODER_ERROR_INPUT: "encoder error input",
+    Feature.CLAMP: "clamp",
+}
+
+
+def feature_names(features: int) -> list[str]:
+    """The `Feature` flags set in ``features``, lower-case."""
+    return [f.name.lower() for f in Feature if f and features & f]
+
+
+def describe_health(health: DeviceHealth) -> str:
+    """The device's own counters in one line."""
+    loop = (f"worst main loop {health.worst_loop_s * 1e6:.0f} us" + (f" ({health.worst_loop_cycles} cycles)" if health.worst_loop_cycles else "")
+            if health.worst_loop_s is not None else "main loop not timed")
+    return (f"{health.uart_errors} UART errors, {health.rx_overruns} receive overruns, {health.rx_frame_errors} bad frames in, "
+            f"{health.tx_frames_dropped} frames dropped out, {health.late_samples} late samples, "
+            f"{health.output_failures} failed outputs; {loop}")
 
 
 def add_parser(subparsers):
@@ -44,11 +77,20 @@ def run(args) -> int:
         except RigError:
             sample = None
         counters = rig.counters()
+        try:
+            health = rig.device_health()  # now, after the sample: the counters move
+        except RigError:
+            health = info.health
         report = {
             "port": info.port,
             "protocol_version": info.protocol_version,
             "firmware_id": info.firmware_id,
             "simulated": rig.is_simulated,
+            "stand_in": info.stand_in,
+            "features": feature_names(info.features),
+            "loop_rates_hz": list(info.loop_rates_hz),
+            "reset": health.describe_reset(),
+            "health": dataclasses.asdict(health),
             "counts_per_turn": info.counts_per_turn,
             "travel_m": [info.travel_min_m, info.travel_max_m],
             "max_velocity_m_s": info.max_velocity_m_s,
@@ -69,16 +111,27 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
-    print(f"rig on {info.port}: {info.firmware_id} (protocol {info.protocol_version}{', simulated' if report['simulated'] else ''})")
+    kind = ", simulated" if report["simulated"] else ", stand-in plant" if info.stand_in else ""
+    print(f"rig on {info.port}: {info.firmware_id} (protocol {info.protocol_version}{kind})")
     print(f"  encoder        {info.counts_per_turn} counts/turn ({math.degrees(info.radians_per_count) * 60:.2f} arcmin)")
     print(f"  cart travel    {info.travel_min_m:+.3f} .. {info.travel_max_m:+.3f} m, max {info.max_velocity_m_s:g} m/s")
     print(f"  telemetry      {', '.join(map(str, info.telemetry_rates_hz))} Hz; watchdog {info.watchdog_s * 1e3:g} ms")
+    has = [words for flag, words in FEATURE_WORDS.items() if info.features & flag and flag != Feature.STAND_IN]
+    loop = (f"; device loop at {', '.join(map(str, info.loop_rates_hz))} Hz" if info.has_controller
+            else "; no balance loop on the device (balance runs on the host)")
+    print(f"  has            {', '.join(has) or 'nothing it reports'}{loop}")
+    print(f"  last reset     {health.describe_reset()}; {health.watchdog_resets} watchdog resets since power-on")
+    if health.abnormal_reset:
+        print("                 (the device restarted by itself: its firmware hung or faulted; the drive stays off "
+              "until the faults are cleared)")
+    print(f"  device         {describe_health(health)}")
     if sample is not None:
         print(f"  now            angle {wrapped_angle(sample.angle_rad):+.4f} rad (0 hanging, pi upright), cart {sample.cart_position_m:+.4f} m, "
               f"status {', '.join(report['sample']['status']) or '-'}, faults {describe_faults(sample.faults)}")
         if sample.faults:
             print("                 (latched until cleared; a watchdog fault means the last session ended without "
-                  "closing: a crash or a pulled cable; `rig record` and `rig balance` clear it when they start)")
+                  "closing: a crash or a pulled cable; a device reset fault that the device restarted by itself; "
+                  "`rig record` and `rig balance` clear them when they start)")
     else:
         print("  now            no telemetry sample received")
     print(f"  link           {counters.frames_received} frames, {counters.crc_errors} CRC errors, "

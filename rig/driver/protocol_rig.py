@@ -1,6 +1,7 @@
 """The protocol driver: the `Rig` interface over any `Link` (serial port, pty, in-process).
 
-It does the handshake, keeps the newest telemetry sample (and, while collecting, every
+It does the handshake (Hello, then the queries GetCapabilities and GetDiagnostics: what
+the device has and why it last reset), keeps the newest telemetry sample (and, while collecting, every
 sample) as bytes arrive, so a control loop never blocks on I/O; sends commands with
 sequence numbers and waits for their Ack or Nack; clips every velocity command to the
 safe maximum right before it is sent; and zeroes the drive when closed. The link's
@@ -8,7 +9,9 @@ reader (a thread for serial ports, the virtual clock in-process) calls `_on_byte
 
 Failure modes, each a one-line error with the likely cause:
 - no answer to the handshake within the timeout: `RigConnectionError`;
-- a different protocol version: `ProtocolError`;
+- a different protocol version (a version-1 firmware included: it has no drive enable,
+  reset cause or counters, so this software refuses it rather than guess): `ProtocolError`;
+- a device that does not answer its queries: `ProtocolError`;
 - a refused command (Nack): `DeviceFault` for FAULTED / CAUSE_PRESENT, `UsageError` for
   simulator-only commands sent to hardware, `RigError` otherwise;
 - the link lost mid-run: `RigConnectionError` from the next command.
@@ -25,10 +28,15 @@ from firmware_protocol import codec
 from firmware_protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
+    Capabilities,
     Clamp,
     ClearFaults,
+    Diagnostics,
     EStop,
     Fault,
+    Feature,
+    GetCapabilities,
+    GetDiagnostics,
     Hello,
     HelloReply,
     Nack,
@@ -46,7 +54,7 @@ from firmware_protocol.messages import (
     ZeroEncoder,
 )
 from rig.errors import DeviceFault, ProtocolError, RigConnectionError, RigError, UsageError
-from rig.interface import DeviceInfo, LinkCounters, Rig, Sample, SimulatorControls, describe_faults
+from rig.interface import DeviceHealth, DeviceInfo, LinkCounters, Rig, Sample, SimulatorControls, describe_faults
 from rig.transport import Link
 
 MAX_COLLECTED_SAMPLES = 4_000_000
@@ -83,7 +91,7 @@ class ProtocolRig(Rig):
         self._samples = 0
         self._collecting = False
         self._collected: collections.deque[Sample] = collections.deque(maxlen=MAX_COLLECTED_SAMPLES)
-        self._replies: dict[int, Ack | Nack] = {}
+        self._replies: dict[int, Ack | Nack | Capabilities | Diagnostics] = {}
         self._hello: HelloReply | None = None
         self._nacks = 0
         self.last_nack: Nack | None = None
@@ -111,7 +119,7 @@ class ProtocolRig(Rig):
                     self._samples += 1
                     if self._collecting:
                         self._collected.append(sample)
-                elif isinstance(message, (Ack, Nack)):
+                elif isinstance(message, (Ack, Nack, Capabilities, Diagnostics)):
                     self._replies[message.acked_seq] = message
                     if isinstance(message, Nack):
                         self._nacks += 1
@@ -221,10 +229,15 @@ class ProtocolRig(Rig):
             )
         hello = self._hello
         if hello.protocol_version != PROTOCOL_VERSION:
+            older = hello.protocol_version < PROTOCOL_VERSION
             raise ProtocolError(
                 f"{self.link.name} speaks protocol version {hello.protocol_version}, this software "
-                f"speaks {PROTOCOL_VERSION}: update the firmware or this package so they match"
+                f"speaks {PROTOCOL_VERSION}: "
+                + ("flash the firmware of this release (firmware/README.md)" if older else "update this package")
+                + " so that they match"
             )
+        capabilities = self._query(GetCapabilities(), Capabilities)
+        diagnostics = self._query(GetDiagnostics(), Diagnostics)
         return DeviceInfo(
             port=self.link.name,
             protocol_version=hello.protocol_version,
@@ -235,7 +248,30 @@ class ProtocolRig(Rig):
             max_velocity_m_s=hello.max_velocity_m_s,
             telemetry_rates_hz=tuple(hello.telemetry_rates_hz),
             watchdog_s=hello.watchdog_s,
+            features=Feature(capabilities.features),
+            loop_rates_hz=tuple(capabilities.loop_rates_hz),
+            max_link_grace_s=capabilities.max_link_grace_s,
+            health=_health(diagnostics),
         )
+
+    def _query(self, message, answer_type: type):
+        """Send a query and wait for its answer (matched by acked_seq): the answer, or
+        ProtocolError for a Nack or a silent device."""
+        timeout_s = self.settings.answer_timeout_s
+        seq = self._send(message)
+        if not self._wait(lambda: seq in self._replies, timeout_s):
+            raise ProtocolError(
+                f"{self.link.name} answered Hello but not {type(message).__name__} within {timeout_s:g} s: "
+                "is its firmware of this protocol version?"
+            )
+        reply = self._replies.pop(seq)
+        if not isinstance(reply, answer_type):
+            reason = getattr(reply, "reason", None)
+            raise ProtocolError(
+                f"{self.link.name} answered {type(message).__name__} with {type(reply).__name__}"
+                f"{f'({reason.name})' if reason is not None else ''}: is its firmware of this protocol version?"
+            )
+        return reply
 
     # -- Rig interface: telemetry --------------------------------------------------
     def start_telemetry(self, rate_hz: int) -> None:
@@ -320,11 +356,12 @@ class ProtocolRig(Rig):
     # -- Rig interface: state ------------------------------------------------------
     @property
     def simulator(self) -> SimulatorControls | None:
-        """The simulator's controls when the device reports itself simulated (Status.SIMULATED
-        in telemetry, or before any telemetry a firmware id starting "rig-sim")."""
-        sample = self._latest
-        simulated = bool(sample.status & Status.SIMULATED) if sample is not None else self.info.firmware_id.startswith("rig-sim")
-        return self._simulator if simulated else None
+        """The simulator's controls when the device says it is the simulated rig
+        (Feature.SIMULATED in its Capabilities)."""
+        return self._simulator if self.info.features & Feature.SIMULATED else None
+
+    def device_health(self) -> DeviceHealth:
+        return _health(self._query(GetDiagnostics(), Diagnostics))
 
     def counters(self) -> LinkCounters:
         c = self._decoder.counters
@@ -359,6 +396,22 @@ class ProtocolRig(Rig):
             self._closed = True
             self.link.close()
 
+
+
+def _health(d: Diagnostics) -> DeviceHealth:
+    return DeviceHealth(
+        reset_cause=d.reset_cause.name.lower(),
+        reset_exception=d.reset_exception,
+        watchdog_resets=d.watchdog_resets,
+        uart_errors=d.uart_errors,
+        rx_overruns=d.rx_overruns,
+        rx_frame_errors=d.rx_frame_errors,
+        tx_frames_dropped=d.tx_frames_dropped,
+        late_samples=d.late_samples,
+        output_failures=d.output_failures,
+        worst_loop_s=d.worst_loop_us * 1e-6 if d.worst_loop_us else None,
+        worst_loop_cycles=d.worst_loop_cycles,
+    )
 
 
 class _ProtocolSimulatorControls(SimulatorControls):

@@ -6,7 +6,7 @@ integrator of `rig.plant.step`, the sensors (encoder quantisation and noise, car
 position noise), the drive's quick stop and the clamp, the rail's end stops, the
 operator's hand (SimHold / SimRelease), the link (latency, LINK_DOWN), and the inputs a
 real board has and a simulation must stand in for (the e-stop button, the encoder's
-error line). Its device logic is a `rig.sim.firmware.Firmware` (the Python one, or the C
+error line, the drive's ready line). Its device logic is a `rig.sim.firmware.Firmware` (the Python one, or the C
 core through ctypes: `rig.sim.device`), which sees the board only through the HAL of
 firmware/src/rig_hal.h in the wire's integers. Everything that is not firmware logic is
 here, once, for both.
@@ -42,7 +42,8 @@ from rig.configuration import SimConfig
 from rig.sim.firmware import Firmware, FirmwareConfig, wrap_int32
 
 DURATION_FAULTS = frozenset(
-    {SimFaultKind.LINK_DOWN, SimFaultKind.ENCODER_STUCK, SimFaultKind.ESTOP_BUTTON, SimFaultKind.ENCODER_ERROR}
+    {SimFaultKind.LINK_DOWN, SimFaultKind.ENCODER_STUCK, SimFaultKind.ESTOP_BUTTON, SimFaultKind.ENCODER_ERROR,
+     SimFaultKind.DRIVE_FAULT}
 )
 """SimFault kinds whose value is a duration in seconds (0 = until power-off, negative: refused)."""
 
@@ -90,6 +91,7 @@ class SimulatedBoard:
         self._drive_velocity_m_s = 0.0
         self.quick_stop = False
         self.clamp = False
+        self.drive_enabled = False  # a disabled drive holds the cart at rest, as the quick stop does
         # the operator
         self.held = False
         self.hold_angle_rad = config.hold_angle_rad
@@ -99,6 +101,7 @@ class SimulatedBoard:
         self._stuck_raw_counts = 0  # the frozen reading before the ZeroEncoder offset
         self.estop_button_until_s = -1.0
         self.encoder_error_until_s = -1.0
+        self.drive_fault_until_s = -1.0
         # the link
         self._inbound: list[tuple[float, int, bytes]] = []  # (arrival time, order, bytes)
         self._order = 0
@@ -124,6 +127,16 @@ class SimulatedBoard:
         """The simulated encoder signals an error now."""
         return self.time_s < self.encoder_error_until_s
 
+    @property
+    def drive_ready(self) -> bool:
+        """The simulated drive's ready input (false during SimFault DRIVE_FAULT)."""
+        return not self.time_s < self.drive_fault_until_s
+
+    @property
+    def sensor_time_us(self) -> int:
+        """When the sensors the firmware reads now were sampled: this physics step's time."""
+        return self.now_us
+
     # -- HAL outputs -------------------------------------------------------------------
     def set_drive_velocity(self, velocity_um_s: int) -> None:
         """The velocity the drive follows through eq. (1)'s lag, um/s."""
@@ -140,6 +153,12 @@ class SimulatedBoard:
         """The clamp holds the cart (at once) while engaged."""
         self.clamp = clamped
         if clamped:
+            self._stop_cart()
+
+    def set_drive_enable(self, enabled: bool) -> None:
+        """The drive-enable line; while off the cart is held at rest (at once)."""
+        self.drive_enabled = enabled
+        if not enabled:
             self._stop_cart()
 
     def transmit(self, frame: bytes) -> None:
@@ -178,16 +197,20 @@ class SimulatedBoard:
             self.estop_button_until_s = until
         elif kind == SimFaultKind.ENCODER_ERROR:
             self.encoder_error_until_s = until
+        elif kind == SimFaultKind.DRIVE_FAULT:
+            self.drive_fault_until_s = until
 
     def hal_inputs(self) -> tuple[int, int, int, int, int]:
         """The inputs as rig_sim.h passes them: now_us, encoder counts, position um,
-        velocity um/s, flags (encoder error 1, e-stop 2, end switches 4 and 8, held 16)."""
+        velocity um/s, flags (encoder error 1, e-stop 2, end switches 4 and 8, held 16,
+        drive not ready 32)."""
         flags = (
             (1 if self.encoder_in_error else 0)
             | (2 if self.estop_pressed else 0)
             | (4 if self.end_switch_min else 0)
             | (8 if self.end_switch_max else 0)
             | (16 if self.held else 0)
+            | (0 if self.drive_ready else 32)
         )
         return self.now_us, self.encoder_raw_counts, self.position_um, self.velocity_um_s, flags
 
@@ -270,9 +293,9 @@ class SimulatedBoard:
             state[1] = 0.0
             state[plant.STUCK] = 0.0
         else:
-            stopped = self.quick_stop or self.clamp
+            stopped = self.quick_stop or self.clamp or not self.drive_enabled
             if stopped:
-                state[3] = 0.0  # the quick stop or the clamp keeps the cart at rest
+                state[3] = 0.0  # the quick stop, the clamp or a disabled drive keeps the cart at rest
             plant.step(state, 0.0 if stopped else self._drive_velocity_m_s, self._dt, self.clamp, self._p)
         self._tick += 1
         self.now_us = self._tick * self._step_us

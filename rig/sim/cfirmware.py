@@ -22,11 +22,19 @@ import ctypes
 from rig.sim import cbuild
 from rig.sim.firmware import COUNTER_NAMES, Firmware, FirmwareConfig, Observation
 
-_OUTPUT_FN = ctypes.CFUNCTYPE(None, ctypes.c_int32, ctypes.c_int32)
-_WRITE_FN = ctypes.CFUNCTYPE(None, ctypes.POINTER(ctypes.c_uint8), ctypes.c_uint32)
+_OUTPUT_FN = ctypes.CFUNCTYPE(ctypes.c_bool, ctypes.c_int32, ctypes.c_int32)
+_WRITE_FN = ctypes.CFUNCTYPE(ctypes.c_bool, ctypes.POINTER(ctypes.c_uint8), ctypes.c_uint32)
 _COMMAND_FN = ctypes.CFUNCTYPE(None, ctypes.c_uint8, ctypes.c_int32, ctypes.c_int32, ctypes.c_int32)
 _INPUTS = (ctypes.c_uint64, ctypes.c_int32, ctypes.c_int32, ctypes.c_int32, ctypes.c_uint32)
-_OUT_VELOCITY, _OUT_QUICK_STOP, _OUT_CLAMP = 0, 1, 2
+_OUT_VELOCITY, _OUT_QUICK_STOP, _OUT_CLAMP, _OUT_ENABLE = 0, 1, 2, 3
+_OBSERVED = 11
+
+
+class _Settings(ctypes.Structure):
+    """rig_sim_settings (firmware/sim/rig_sim.h)."""
+
+    _fields_ = [("features", ctypes.c_uint16), ("stop_hold_ms", ctypes.c_uint16),
+                ("sample_window_us", ctypes.c_uint32), ("output_refresh_ms", ctypes.c_uint16)]
 
 _declared: set[int] = set()
 
@@ -41,12 +49,12 @@ def _library() -> ctypes.PyDLL:
         lib.rig_sim_init.restype = ctypes.c_bool
         lib.rig_sim_init.argtypes = [p, ctypes.c_char_p, ctypes.c_uint32, ctypes.c_int32, ctypes.c_int32, ctypes.c_int32,
                                      ctypes.c_uint16, ctypes.c_uint8, ctypes.POINTER(ctypes.c_uint16),
-                                     _OUTPUT_FN, _WRITE_FN, _COMMAND_FN]
+                                     ctypes.POINTER(_Settings), _OUTPUT_FN, _WRITE_FN, _COMMAND_FN]
         lib.rig_sim_inputs.restype = None
         lib.rig_sim_inputs.argtypes = [p, *_INPUTS]
         lib.rig_sim_receive.restype = None
         lib.rig_sim_receive.argtypes = [p, ctypes.c_char_p, ctypes.c_size_t]
-        lib.rig_sim_poll.restype = ctypes.c_bool
+        lib.rig_sim_poll.restype = ctypes.c_uint64
         lib.rig_sim_poll.argtypes = [p, *_INPUTS]
         lib.rig_sim_observe.restype = None
         lib.rig_sim_observe.argtypes = [p, ctypes.POINTER(ctypes.c_int64)]
@@ -69,15 +77,17 @@ class CFirmware(Firmware):
         self._memory = (ctypes.c_uint64 * ((lib.rig_sim_size() + 7) // 8))()  # 8-byte aligned
         self._address = ctypes.addressof(self._memory)
         self._errors: list[BaseException] = []
-        self._observed = (ctypes.c_int64 * 7)()
+        self._observed = (ctypes.c_int64 * _OBSERVED)()
         self._counted = (ctypes.c_uint32 * len(COUNTER_NAMES))()
         # the callbacks must live as long as the device
         self._callbacks = (_OUTPUT_FN(self._on_output), _WRITE_FN(self._on_write), _COMMAND_FN(self._on_command))
         rates = (ctypes.c_uint16 * max(1, len(config.rates_hz)))(*config.rates_hz)
         firmware_id = config.firmware_id.encode("ascii").ljust(16, b"\0")
+        settings = _Settings(config.features, config.stop_hold_ms, config.sample_window_us, config.output_refresh_ms)
         accepted = lib.rig_sim_init(
             self._address, firmware_id, config.counts_per_turn, config.travel_min_um, config.travel_max_um,
-            config.max_velocity_um_s, config.watchdog_ms, len(config.rates_hz), rates, *self._callbacks,
+            config.max_velocity_um_s, config.watchdog_ms, len(config.rates_hz), rates, ctypes.byref(settings),
+            *self._callbacks,
         )
         self._raise_kept()
         if not accepted:
@@ -101,7 +111,8 @@ class CFirmware(Firmware):
     def observe(self) -> Observation:
         out = self._observed
         self._lib.rig_sim_observe(self._address, out)
-        return Observation(int(out[0]), int(out[1]), int(out[2]), int(out[3]), int(out[4]), int(out[5]), bool(out[6]))
+        return Observation(int(out[0]), int(out[1]), int(out[2]), int(out[3]), int(out[4]), int(out[5]), bool(out[6]),
+                           bool(out[7]), int(out[8]), int(out[9]), int(out[10]))
 
     def counters(self) -> dict[str, int]:
         self._lib.rig_sim_counters(self._address, self._counted)
@@ -118,23 +129,30 @@ class CFirmware(Firmware):
         """The inputs again: the HAL call just made may have changed them."""
         self._lib.rig_sim_inputs(self._address, *self.hal.hal_inputs())
 
-    def _on_output(self, output: int, value: int) -> None:
+    def _on_output(self, output: int, value: int) -> bool:
+        """An output write; False (the hardware reported it failed) when the board's HAL
+        method returns False, as the Python firmware reads it."""
         try:
             if output == _OUT_VELOCITY:
-                self.hal.set_drive_velocity(value)
+                done = self.hal.set_drive_velocity(value)
             elif output == _OUT_QUICK_STOP:
-                self.hal.set_quick_stop(bool(value))
+                done = self.hal.set_quick_stop(bool(value))
             elif output == _OUT_CLAMP:
-                self.hal.set_clamp(bool(value))
+                done = self.hal.set_clamp(bool(value))
+            else:
+                done = self.hal.set_drive_enable(bool(value))
             self._resync()
+            return done is not False
         except BaseException as exc:  # raised again when the call into C returns
             self._errors.append(exc)
+            return True
 
-    def _on_write(self, frame, length: int) -> None:
+    def _on_write(self, frame, length: int) -> bool:
         try:
-            self.hal.transmit(ctypes.string_at(frame, length))
+            return self.hal.transmit(ctypes.string_at(frame, length)) is not False
         except BaseException as exc:
             self._errors.append(exc)
+            return True
 
     def _on_command(self, msg_type: int, a: int, b: int, encoder_zero: int) -> None:
         try:

@@ -2,17 +2,20 @@
 
 A firmware sits on a board (`rig.sim.board.SimulatedBoard`) and sees it only through the
 HAL of firmware/src/rig_hal.h, in the wire's integers: inputs it reads (``now_us``,
-``encoder_raw_counts``, ``position_um``, ``velocity_um_s``, ``encoder_in_error``,
-``estop_pressed``, ``end_switch_min``/``end_switch_max``, ``held``) and outputs it calls
-(``set_drive_velocity``, ``set_quick_stop``, ``set_clamp``, ``transmit``,
-``sim_command``). The board calls `Firmware.receive` with the bytes that arrive and
-`Firmware.poll` once per physics step.
+``sensor_time_us``, ``encoder_raw_counts``, ``position_um``, ``velocity_um_s``,
+``encoder_in_error``, ``estop_pressed``, ``end_switch_min``/``end_switch_max``,
+``drive_ready``, ``held``) and outputs it calls (``set_drive_velocity``,
+``set_quick_stop``, ``set_clamp``, ``set_drive_enable``, ``transmit``, ``sim_command``);
+an output that returns False failed (rig_hal.h's status), anything else succeeded. The
+board calls `Firmware.receive` with the bytes that arrive and `Firmware.poll` once per
+physics step.
 
 `PythonFirmware` is the C core's state machine (firmware/src/rig_device.c, simulator
 build) written in Python, check for check and in the same order, so that the two give
 the same frames from the same bytes and clock (tests/sim/test_conformance.py holds them
 to it); `rig.sim.cfirmware.CFirmware` runs the C core itself. Nothing here models the
-plant, the sensors, the operator or the link: those are the board's.
+plant, the sensors, the operator or the link: those are the board's. Neither device has
+the balance loop (Feature.CONTROLLER): they answer its commands Nack(UNSUPPORTED).
 
 Failure modes: `FirmwareConfig.from_sim` raises ValueError for a configuration the wire
 cannot announce (a watchdog that is not whole milliseconds, a rate whose period is not
@@ -29,11 +32,15 @@ from firmware_protocol import codec
 from firmware_protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
+    Capabilities,
+    Diagnostics,
     Fault,
+    Feature,
     HelloReply,
     MessageType,
     Nack,
     NackReason,
+    ResetCause,
     SimFaultKind,
     Status,
     Telemetry,
@@ -41,9 +48,20 @@ from firmware_protocol.messages import (
 from rig.configuration import SimConfig
 
 US_PER_S = 1_000_000
-TELEMETRY_MAX_LAG_US = 100_000
-"""rig_device.h's RIG_TELEMETRY_MAX_LAG_US: a poll this late after a sample fell due skips
-the samples missed (never reached on the simulated board, which polls every physics step)."""
+STOP_HOLD_MS = 200
+"""rig_device_config.stop_hold_ms of the simulated rig: how long the quick stop acts with
+the drive still enabled when the drive stops being engaged (PROTOCOL.md 5.8)."""
+SAMPLE_WINDOW_US = 50
+"""rig_device_config.sample_window_us: a sample read later than this after its grid point
+counts in Diagnostics' late_samples (never on the simulated board, which reads on the grid)."""
+SIM_FEATURES = (
+    Feature.CART_VELOCITY | Feature.DRIVE_ENABLE | Feature.DRIVE_READY | Feature.ESTOP_INPUT
+    | Feature.ENCODER_ERROR_INPUT | Feature.CLAMP
+)
+"""What the simulated board has (Capabilities; the core adds Feature.SIMULATED): a
+drive that measures its velocity, an enable output and a ready input, the e-stop button
+and the encoder's error line (SimFault), the clamp; no end switches (the rail's ends are
+the travel limits), no MCU watchdog, no balance loop."""
 
 COUNTER_NAMES = (
     "frames_ok", "crc_errors", "cobs_errors", "oversized", "too_short", "bytes_discarded", "resyncs",
@@ -55,6 +73,8 @@ _ANSWER_NONE = -1
 _TYPE_OF = {cls: int(code) for cls, code in codec.TYPE_OF.items()}
 _COMMANDS = frozenset(int(code) for code in codec.COMMAND_TYPES)
 _SIM_COMMANDS = frozenset(int(code) for code in codec.SIM_TYPES)
+_CONTROLLER_COMMANDS = frozenset(int(code) for code in codec.CONTROLLER_TYPES)
+_FAULTS_WITH_CAUSE = Fault.ESTOP | Fault.ENCODER | Fault.DRIVE_FAULT
 
 
 def wrap_int32(value: int) -> int:
@@ -64,8 +84,11 @@ def wrap_int32(value: int) -> int:
 
 @dataclass(frozen=True)
 class FirmwareConfig:
-    """What the device announces in HelloReply and enforces, in the wire's integers
-    (rig_device_config)."""
+    """What the device announces and enforces, in the wire's integers (rig_device_config).
+
+    features: the board's `Feature` flags (the simulator build adds SIMULATED).
+    stop_hold_ms, sample_window_us, output_refresh_ms: the board settings of rig_device.h.
+    """
 
     firmware_id: str
     counts_per_turn: int
@@ -74,6 +97,10 @@ class FirmwareConfig:
     max_velocity_um_s: int
     watchdog_ms: int
     rates_hz: tuple[int, ...]
+    features: int = int(SIM_FEATURES)
+    stop_hold_ms: int = STOP_HOLD_MS
+    sample_window_us: int = SAMPLE_WINDOW_US
+    output_refresh_ms: int = 0
 
     @classmethod
     def from_sim(cls, config: SimConfig) -> "FirmwareConfig":
@@ -106,7 +133,8 @@ class Observation:
     """A firmware's observable state (rig_device's observers): latched faults, the status
     bits a sample would carry now, the commanded velocity (um/s, 0 while faulted or
     clamped), the telemetry rate (0: off), the ZeroEncoder offset (counts), the seq of
-    the next frame sent, the clamp."""
+    the next frame sent, the clamp, the drive-enable output, and the core's own
+    Diagnostics counters (late samples, failed output writes, frames it could not send)."""
 
     faults: int
     status: int
@@ -115,6 +143,10 @@ class Observation:
     encoder_zero: int
     tx_seq: int
     clamped: bool
+    drive_enabled: bool = False
+    late_samples: int = 0
+    output_failures: int = 0
+    tx_frames_dropped: int = 0
 
 
 class Firmware(ABC):
@@ -151,7 +183,12 @@ class PythonFirmware(Firmware):
         self.protocol_version = PROTOCOL_VERSION  # tests set another to check the host refuses it
         self._decoder = codec.MessageDecoder()
         self._watchdog_us = config.watchdog_ms * 1000
+        self._stop_hold_us = config.stop_hold_ms * 1000
+        self._refresh_us = config.output_refresh_ms * 1000
         self._rates = frozenset(config.rates_hz)
+        self.features = int(config.features) | Feature.SIMULATED
+        # the board's part of Diagnostics (rig_sim.c reports the same)
+        self.reset_cause = ResetCause.POWER_ON
         # rig_device_state, power-up (PROTOCOL.md 5.9)
         self.tx_seq = 0
         self.faults = 0
@@ -165,15 +202,24 @@ class PythonFirmware(Firmware):
         self.telemetry_period_us = 0
         self.next_sample_us = 0
         self.last_command_us = 0
+        self.engaged = False
+        self.release_until_us = 0
+        self.output_pending = False
+        self.last_refresh_us = 0
+        self.late_samples = 0
+        self.output_failures = 0
+        self.tx_frames_dropped = 0
         self._out_velocity_um_s = 0
         self._out_quick_stop = False
         self._out_clamp = False
+        self._out_enable = False
         self._apply_outputs(force=True)
 
     # -- observers -------------------------------------------------------------------
     def observe(self) -> Observation:
         return Observation(self.faults, self.status(), self.effective_velocity_um_s(), self.telemetry_rate_hz,
-                           self.encoder_zero, self.tx_seq, self.clamped)
+                           self.encoder_zero, self.tx_seq, self.clamped, self._out_enable, self.late_samples,
+                           self.output_failures, self.tx_frames_dropped)
 
     def counters(self) -> dict[str, int]:
         return self._decoder.counters.as_dict()
@@ -183,36 +229,91 @@ class PythonFirmware(Firmware):
 
     def status(self) -> int:
         status = Status.SIMULATED
+        if self.features & Feature.STAND_IN:
+            status |= Status.STAND_IN
         if self.clamped:
             status |= Status.CLAMPED
         if self.telemetry_rate_hz:
             status |= Status.TELEMETRY_ON
-        if not self.faults:
+        if self._out_enable:
             status |= Status.DRIVE_ENABLED
+        if self.hal.drive_ready:
+            status |= Status.DRIVE_READY
         if self.hal.held:
             status |= Status.HELD
         return int(status)
 
-    # -- outputs ---------------------------------------------------------------------
-    def _apply_outputs(self, force: bool = False) -> None:
-        """Tell the HAL what changed: quick stop and clamp before a new velocity."""
+    # -- outputs (PROTOCOL.md 5.8) -------------------------------------------------------
+    def _write(self, setter, value) -> bool:
+        """One output write; a failure is counted (the caller latches DRIVE_FAULT)."""
+        if setter(value) is False:
+            self.output_failures += 1
+            return False
+        return True
+
+    def _output_pass(self, force: bool) -> bool:
+        """Write what changed, the safe side first; False if a write failed."""
         hal = self.hal
-        quick_stop = self.faults != 0
+        now = hal.now_us
+        engaged = self.watchdog_armed and self.faults == 0
+        if self.engaged and not engaged:
+            self.release_until_us = now + self._stop_hold_us
+        self.engaged = engaged
+        releasing = not engaged and now < self.release_until_us
+        enable = not (self.faults & Fault.DRIVE_FAULT) and (engaged or releasing)
+        quick_stop = self.faults != 0 or releasing
         velocity = self.effective_velocity_um_s()
-        if force or quick_stop != self._out_quick_stop:
-            self._out_quick_stop = quick_stop
-            hal.set_quick_stop(quick_stop)
+        if self._refresh_us and now - self.last_refresh_us >= self._refresh_us:
+            self.last_refresh_us = now
+            force = True
+        ok = True
+        if not enable and (force or self._out_enable):
+            if self._write(hal.set_drive_enable, False):
+                self._out_enable = False
+            else:
+                ok = False
+        if quick_stop and (force or not self._out_quick_stop):
+            if self._write(hal.set_quick_stop, True):
+                self._out_quick_stop = True
+            else:
+                ok = False
         if force or self.clamped != self._out_clamp:
-            self._out_clamp = self.clamped
-            hal.set_clamp(self.clamped)
+            if self._write(hal.set_clamp, self.clamped):
+                self._out_clamp = self.clamped
+            else:
+                ok = False
+        if not quick_stop and (force or self._out_quick_stop):
+            if self._write(hal.set_quick_stop, False):
+                self._out_quick_stop = False
+            else:
+                ok = False
         if force or velocity != self._out_velocity_um_s:
-            self._out_velocity_um_s = velocity
-            hal.set_drive_velocity(velocity)
+            if self._write(hal.set_drive_velocity, velocity):
+                self._out_velocity_um_s = velocity
+            else:
+                ok = False
+        if enable and (force or not self._out_enable):
+            if self._write(hal.set_drive_enable, True):
+                self._out_enable = True
+            else:
+                ok = False
+        return ok
+
+    def _apply_outputs(self, force: bool = False) -> None:
+        """Tell the HAL what changed. A failed write latches DRIVE_FAULT, and the outputs are
+        written once more at once (enable off, quick stop on); what still fails is retried
+        at the next poll."""
+        ok = self._output_pass(force)
+        if not ok:
+            self.latch(Fault.DRIVE_FAULT)
+            ok = self._output_pass(force)
+        self.output_pending = not ok
 
     def _send(self, message) -> None:
         frame = codec.encode(message, self.tx_seq)
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
-        self.hal.transmit(frame)
+        if self.hal.transmit(frame) is False:
+            self.tx_frames_dropped += 1
 
     def _answer(self, seq: int, msg_type: int, reason: int) -> None:
         if reason == 0:
@@ -232,6 +333,19 @@ class PythonFirmware(Firmware):
                 max_velocity_m_s=c.max_velocity_um_s / US_PER_S,
                 telemetry_rates_hz=c.rates_hz,
                 watchdog_s=c.watchdog_ms / 1000,
+            )
+        )
+
+    def _send_diagnostics(self, seq: int) -> None:
+        c = self._decoder.counters
+        self._send(
+            Diagnostics(
+                acked_seq=seq,
+                reset_cause=self.reset_cause,
+                rx_frame_errors=(c.oversized + c.cobs_errors + c.too_short + c.crc_errors) & 0xFFFFFFFF,
+                tx_frames_dropped=self.tx_frames_dropped & 0xFFFFFFFF,
+                late_samples=self.late_samples & 0xFFFFFFFF,
+                output_failures=self.output_failures & 0xFFFFFFFF,
             )
         )
 
@@ -279,11 +393,14 @@ class PythonFirmware(Firmware):
         return 0
 
     def _clear_faults(self) -> int:
+        hal = self.hal
         cause = 0
-        if self.hal.estop_pressed:
+        if hal.estop_pressed:
             cause |= Fault.ESTOP
-        if self.hal.encoder_in_error:
+        if hal.encoder_in_error:
             cause |= Fault.ENCODER
+        if not hal.drive_ready or self.output_pending:
+            cause |= Fault.DRIVE_FAULT
         self.faults &= int(cause)
         return NackReason.CAUSE_PRESENT if self.faults else 0
 
@@ -330,18 +447,32 @@ class PythonFirmware(Firmware):
         self._answer(seq, code, 0)
         self.hal.sim_command(code, a, b, self.encoder_zero)
 
+    def _arm_watchdog(self, now: int) -> None:
+        self.watchdog_armed = True
+        self.last_command_us = now
+
     def _handle(self, seq: int, message) -> None:
         code = _TYPE_OF[type(message)]
         if code not in _COMMANDS:  # a device-to-host message sent to the device
             self._answer(seq, code, NackReason.UNKNOWN_TYPE)
             return
         now = self.hal.now_us
+        if code in _CONTROLLER_COMMANDS:  # no balance loop here: known, not implemented
+            self._arm_watchdog(now)
+            self._answer(seq, code, NackReason.UNSUPPORTED)
+            return
         if code == MessageType.HELLO:
             self.watchdog_armed = False
+            self.requested_velocity_um_s = 0  # the session ends (PROTOCOL.md 5.3)
             self._send_hello_reply()
             return
-        self.watchdog_armed = True
-        self.last_command_us = now
+        if code == MessageType.GET_CAPABILITIES:  # a query: the watchdog is left as it is
+            self._send(Capabilities(acked_seq=seq, features=Feature(self.features)))
+            return
+        if code == MessageType.GET_DIAGNOSTICS:
+            self._send_diagnostics(seq)
+            return
+        self._arm_watchdog(now)
         if code in _SIM_COMMANDS:
             self._carry_out_sim(seq, code, message)
             return
@@ -358,6 +489,9 @@ class PythonFirmware(Firmware):
             self._answer(error.seq, error.msg_type, NackReason.UNKNOWN_TYPE)
         elif error.nack_reason == NackReason.BAD_LENGTH:
             self._answer(error.seq, error.msg_type, NackReason.BAD_LENGTH)
+        elif error.msg_type in _CONTROLLER_COMMANDS:  # step 4 before step 5: fields not looked at
+            self._arm_watchdog(self.hal.now_us)
+            self._answer(error.seq, error.msg_type, NackReason.UNSUPPORTED)
         else:
             self._answer(error.seq, error.msg_type, NackReason.OUT_OF_RANGE)
 
@@ -383,24 +517,29 @@ class PythonFirmware(Firmware):
         self.estop_was_pressed = pressed
         if hal.encoder_in_error:
             self.latch(Fault.ENCODER)
+        if not hal.drive_ready:
+            self.latch(Fault.DRIVE_FAULT)
         x = hal.position_um
         at_limit = self._at_min(x) or self._at_max(x)
         if at_limit and self.inside_travel:
             self.latch(Fault.TRAVEL_LIMIT)
         self.inside_travel = not at_limit
-        self._apply_outputs()
+        self._apply_outputs(force=self.output_pending)
         if self.telemetry_rate_hz and now >= self.next_sample_us:
-            if now - self.next_sample_us >= TELEMETRY_MAX_LAG_US:
-                self.next_sample_us = now - now % self.telemetry_period_us
-            self._send_telemetry(self.next_sample_us)
-            self.next_sample_us += self.telemetry_period_us
+            read_us = hal.sensor_time_us
+            if abs(read_us - self.next_sample_us) > self.config.sample_window_us:
+                self.late_samples += 1  # read off its grid point (PROTOCOL.md 5.7)
+            self._send_telemetry(read_us)
+            # the next grid point after now: missed ones are skipped, never caught up (5.7)
+            period = self.telemetry_period_us
+            self.next_sample_us = (now // period + 1) * period
 
-    def _send_telemetry(self, sample_us: int) -> None:
+    def _send_telemetry(self, read_us: int) -> None:
         hal = self.hal
         velocity = hal.velocity_um_s
         self._send(
             Telemetry(
-                device_time_us=sample_us,
+                device_time_us=read_us,
                 encoder_counts=wrap_int32(hal.encoder_raw_counts - self.encoder_zero),
                 cart_position_m=hal.position_um / US_PER_S,
                 cart_velocity_m_s=None if velocity == codec.VELOCITY_NONE else velocity / US_PER_S,

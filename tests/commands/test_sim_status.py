@@ -38,21 +38,28 @@ def test_status_over_pty_then_again_after_random_bytes(pty_sim):
     first = rig_command("status", "--port", pty_sim, "--json")
     assert first.returncode == 0, first.stderr
     report = json.loads(first.stdout)
-    assert report["protocol_version"] == 1
-    assert report["simulated"] is True
+    assert report["protocol_version"] == 2
+    assert report["simulated"] is True and report["stand_in"] is False
     assert report["sample"] is not None
+    assert report["health"]["reset_cause"] == "power_on" and report["reset"] == "power on"
+    assert "simulated" in report["features"] and "drive_enable" in report["features"]
     with open(pty_sim, "wb", buffering=0) as raw:
         raw.write(os.urandom(4096))
     second = rig_command("status", "--port", pty_sim, "--json")
     assert second.returncode == 0, second.stderr
-    assert json.loads(second.stdout)["protocol_version"] == 1
+    again = json.loads(second.stdout)
+    assert again["protocol_version"] == 2
+    assert again["health"]["rx_frame_errors"] > 0  # the device counted the random bytes it dropped
 
 
 def test_status_human_output_in_process():
     result = rig_command("status", "--sim")
     assert result.returncode == 0, result.stderr
-    assert "protocol 1, simulated" in result.stdout
+    assert "protocol 2, simulated" in result.stdout
     assert "16384 counts/turn" in result.stdout
+    assert "last reset     power on; 0 watchdog resets since power-on" in result.stdout
+    assert "0 UART errors, 0 receive overruns" in result.stdout
+    assert "no balance loop on the device" in result.stdout
 
 
 def test_status_errors_are_one_line_with_nonzero_exit():

@@ -16,7 +16,7 @@ def settle(rig, seconds):
 
 def test_handshake_reports_device_information(any_rig, sim_config):
     info = any_rig.info
-    assert info.protocol_version == 1
+    assert info.protocol_version == 2
     assert info.counts_per_turn == sim_config.counts_per_turn
     assert info.telemetry_rates_hz == tuple(sim_config.telemetry_rates_hz)
     assert info.watchdog_s == pytest.approx(sim_config.watchdog_s)

@@ -42,10 +42,27 @@ def test_silent_port_is_no_answer():
         os.close(slave)
 
 
-def test_protocol_version_mismatch():
+@pytest.mark.parametrize(("version", "advice"), [(1, "flash the firmware of this release"), (3, "update this package")])
+def test_protocol_version_mismatch(version, advice):
+    """A version-1 firmware (no drive enable, reset cause or counters) is refused, not half-used."""
     device = SimulatedDevice()
-    device.protocol_version = 2
-    with pytest.raises(ProtocolError, match="speaks protocol version 2, this software speaks 1"):
+    device.protocol_version = version
+    with pytest.raises(ProtocolError, match=f"speaks protocol version {version}, this software speaks 2: {advice}"):
+        ProtocolRig(InProcessLink(device), DriverSettings(answer_timeout_s=0.3))
+
+
+def test_a_device_that_does_not_answer_its_queries_is_refused():
+    device = SimulatedDevice()
+    firmware = device.firmware
+    handle = firmware._handle
+
+    def without_queries(seq, message):  # a version-2 HelloReply, then nothing for the queries
+        if type(message).__name__ in ("GetCapabilities", "GetDiagnostics"):
+            return
+        handle(seq, message)
+
+    firmware._handle = without_queries
+    with pytest.raises(ProtocolError, match="answered Hello but not GetCapabilities within 0.3 s"):
         ProtocolRig(InProcessLink(device), DriverSettings(answer_timeout_s=0.3))
 
 
@@ -77,7 +94,7 @@ def test_handshake_after_garbage_on_the_line(make_rig):
     try:
         again.start_telemetry(1000)
         again.wait_for_sample(1.0)
-        assert again.info.protocol_version == 1
+        assert again.info.protocol_version == 2
     finally:
         again.close()
 

@@ -10,6 +10,7 @@ the expected answers (the simulator build and the real-firmware build).
 from __future__ import annotations
 
 import json
+import struct
 import zlib
 from pathlib import Path
 
@@ -20,8 +21,18 @@ from firmware_protocol import codec
 VECTORS = json.loads((Path(codec.__file__).parent / "vectors.json").read_text())
 MICRO_FIELDS = {
     "velocity_m_s", "angle_rad", "value", "travel_min_m", "travel_max_m", "max_velocity_m_s",
-    "cart_position_m", "cart_velocity_m_s", "commanded_velocity_m_s",
+    "cart_position_m", "cart_velocity_m_s", "commanded_velocity_m_s", "setpoint_m", "angle_limit_rad",
+    "travel_margin_m", "velocity_clip_m_s", "innovation_limit_rad", "applied_velocity_m_s", "x_m", "x_dot_m_s",
+    "alpha_rad", "alpha_dot_rad_s",
 }
+MILLI_FIELDS = {"watchdog_s", "link_grace_s", "max_link_grace_s"}
+F32_FIELDS = {"gain", "transition", "correction", "input_gain", "tracking_gain"}
+LIST_FIELDS = {"telemetry_rates_hz", "loop_rates_hz"}
+
+
+def f32_bits(value: float) -> int:
+    """The IEEE 754 binary32 bit pattern of ``value`` (the tool prints f32 fields so)."""
+    return struct.unpack("<I", struct.pack("<f", value))[0]
 COUNTERS = (
     "frames_ok", "crc_errors", "cobs_errors", "oversized", "too_short", "bytes_discarded", "resyncs",
     "messages_ok", "unknown_type", "bad_length", "bad_value", "sequence_gaps", "sequence_restarts",
@@ -36,11 +47,13 @@ def raw(name: str, value) -> str:
         return "1" if value else "0"
     if name in MICRO_FIELDS:
         return str(round(value * 1_000_000))
-    if name == "watchdog_s":
+    if name in MILLI_FIELDS:
         return str(round(value * 1000))
+    if name in F32_FIELDS:
+        return ",".join(str(f32_bits(v)) for v in value) if isinstance(value, list) else str(f32_bits(value))
     if name == "firmware_id":
         return value.encode("ascii").hex()
-    if name == "telemetry_rates_hz":
+    if name in LIST_FIELDS:
         return ",".join(str(r) for r in value)
     return str(int(value))
 

@@ -146,7 +146,7 @@ def clear_until(rig, faults: Fault, timeout_s: float = 5.0) -> None:
 
 def test_handshake_and_device_information(rig):
     info = rig.info
-    assert (info.protocol_version, info.firmware_id) == (1, "rig-fw lm3s 0.1")
+    assert (info.protocol_version, info.firmware_id) == (2, "rig-fw lm3s 0.1")
     assert info.counts_per_turn == 4096 and info.watchdog_s == 0.1
     assert (info.travel_min_m, info.travel_max_m, info.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert info.telemetry_rates_hz == (100, 200, 500, 1000)
@@ -168,12 +168,12 @@ def test_ping_is_acked_with_its_seq(emulator):
                     return got
             return got
 
-        port.write(b"\x00" + codec.encode(Hello(1), 500))
+        port.write(b"\x00" + codec.encode(Hello(2), 500))
         assert [type(m) for m in answers(2.0)] == [HelloReply]
         for seq in (501, 65535, 0):
             port.write(codec.encode(Ping(), seq))
             assert answers(2.0) == [Ack(acked_seq=seq, acked_type=0x02)]
-        port.write(codec.encode(Hello(1), 1))  # disarm the watchdog again
+        port.write(codec.encode(Hello(2), 1))  # disarm the watchdog again
 
 
 def test_telemetry_at_the_highest_rate(rig):
@@ -288,7 +288,11 @@ def test_estop_latches_clamps_and_clear_faults_releases_the_fault_only(rig):
     rig.start_telemetry(1000)
     rig.estop()
     sample = wait_for(rig, lambda s: s.faults & Fault.ESTOP)
-    assert sample.status & Status.CLAMPED and not sample.status & Status.DRIVE_ENABLED
+    assert sample.status & Status.CLAMPED and sample.commanded_velocity_m_s == 0.0
+    # the quick stop brakes with the drive enabled for the stop-hold time (200 ms), then it is disabled
+    released = wait_for(rig, lambda s: not s.status & Status.DRIVE_ENABLED)
+    assert 0.15e6 <= released.device_time_us - sample.device_time_us <= 0.25e6 + 20e3
+    assert released.faults & Fault.ESTOP and released.status & Status.CLAMPED
     with pytest.raises(DeviceFault, match="estop"):
         rig._request(SetVelocity(0.1))  # a refused SetVelocity is answered: Nack(FAULTED)
     rig.clear_faults()
@@ -340,7 +344,7 @@ def test_rig_status_command(emulator):
     done = subprocess.run([sys.executable, "-m", "rig.cli", "status", "--port", emulator["port"]], capture_output=True,
                           text=True, timeout=60, env=env, cwd=REPO)
     assert done.returncode == 0, done.stderr
-    assert "rig-fw lm3s 0.1 (protocol 1)" in done.stdout and "faults none" in done.stdout
+    assert "rig-fw lm3s 0.1 (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
 
 
 def children_of(pid: int) -> list[int]:

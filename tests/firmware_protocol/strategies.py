@@ -5,15 +5,29 @@ from hypothesis import strategies as st
 from firmware_protocol.codec import INT32_MAX, INT32_MIN, MICRO, VELOCITY_NONE
 from firmware_protocol.messages import (
     Ack,
+    Arm,
+    Capabilities,
     Clamp,
     ClearFaults,
+    Diagnostics,
+    Disarm,
     EStop,
     Fault,
+    Feature,
+    GetCapabilities,
+    GetDiagnostics,
     Hello,
     HelloReply,
+    LoadEstimator,
+    LoadGain,
+    LoadLimits,
+    LoopReport,
+    LoopState,
+    LoopStop,
     Nack,
     NackReason,
     Ping,
+    ResetCause,
     SetVelocity,
     SimFault,
     SimFaultKind,
@@ -28,7 +42,10 @@ from firmware_protocol.messages import (
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)
+u32 = st.integers(0, 0xFFFFFFFF)
 seqs = u16
+f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+"""Floats exactly representable as finite binary32 (what a controller command carries)."""
 
 
 def micro(lo: int = INT32_MIN, hi: int = INT32_MAX) -> st.SearchStrategy[float]:
@@ -86,4 +103,15 @@ def messages(value: st.SearchStrategy[float] | None = None, velocity_none_safe=N
         ),
         st.builds(Ack, u16, u8),
         st.builds(Nack, u16, u8, st.sampled_from(NackReason)),
+        st.just(GetCapabilities()),
+        st.just(GetDiagnostics()),
+        st.builds(LoadGain, u16, st.tuples(f32, f32, f32, f32, f32)),
+        st.builds(LoadEstimator, st.integers(0, 3), st.tuples(f32, f32, f32, f32), f32, st.tuples(f32, f32, f32)),
+        st.builds(LoadLimits, fx, fx, fx, fx, fx, u16.map(lambda ms: ms / 1000), st.sampled_from([1, -1]), f32),
+        st.just(Arm()),
+        st.just(Disarm()),
+        st.builds(Capabilities, u16, u16.map(Feature), u16.map(lambda ms: ms / 1000), st.lists(u16, max_size=8).map(tuple)),
+        st.builds(Diagnostics, u16, st.sampled_from(ResetCause), u8, u32, u32, u32, u32, u32, u32, u32, u32, u32),
+        st.builds(LoopReport, st.integers(0, 2**64 - 1), u32, fx, fx, fx, fx, fx, u16, st.sampled_from(LoopState),
+                  st.sampled_from(LoopStop)),
     )

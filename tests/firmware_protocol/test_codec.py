@@ -17,14 +17,22 @@ from firmware_protocol.codec import (
 from firmware_protocol.framing import encode_frame
 from firmware_protocol.messages import (
     Ack,
+    Capabilities,
     Clamp,
+    Diagnostics,
     Fault,
+    Feature,
     Hello,
     HelloReply,
+    LoadEstimator,
+    LoadGain,
+    LoadLimits,
+    LoopReport,
     MessageType,
     Nack,
     NackReason,
     Ping,
+    ResetCause,
     SetVelocity,
     SimFault,
     SimFaultKind,
@@ -71,6 +79,31 @@ def test_hello_reply_layout():
     payload = encode_payload(REPLY, 3)
     head = struct.pack("<BHH16sIiiiHB", 0x81, 3, 1, b"rig-sim", 4096, -400000, 400000, 1500000, 100, 2)
     assert payload == head + struct.pack("<2H", 100, 1000)
+
+
+def test_controller_command_layouts():
+    gain = encode_payload(LoadGain(1000, (-9.875, 0.5, 13.75, 2.0, -1.0)), 0x0102)
+    assert gain == struct.pack("<BHH5f", 0x20, 0x0102, 1000, -9.875, 0.5, 13.75, 2.0, -1.0)
+    row = encode_payload(LoadEstimator(2, (0.0, 0.001, 1.0, 0.5), -0.25, (0.0, 3.0, 0.75)), 7)
+    assert row == struct.pack("<BHB8f", 0x21, 7, 2, 0.0, 0.001, 1.0, 0.5, -0.25, 0.0, 3.0, 0.75)
+    limits = encode_payload(LoadLimits(-0.1, 0.5, 0.05, 1.2, 0.25, 0.75, -1, 0.125), 0)
+    assert limits == struct.pack("<BHiiiiiHbf", 0x22, 0, -100000, 500000, 50000, 1200000, 250000, 750, -1, 0.125)
+
+
+def test_capabilities_diagnostics_and_loop_report_layouts():
+    caps = encode_payload(Capabilities(5, Feature.CONTROLLER | Feature.CLAMP, 1.5, (1000, 10000)), 1)
+    assert caps == struct.pack("<BHHHHB2H", 0x85, 1, 5, 0x0404, 1500, 2, 1000, 10000)
+    diag = encode_payload(Diagnostics(6, ResetCause.MCU_WATCHDOG, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9), 2)
+    assert diag == struct.pack("<BHHBB9I", 0x86, 2, 6, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9)
+    report = encode_payload(LoopReport(10, 11, 0.5, 0.001, -0.002, 0.003, -0.004, 12, 1, 0), 3)
+    assert report == struct.pack("<BHQIiiiiiHBB", 0x87, 3, 10, 11, 500000, 1000, -2000, 3000, -4000, 12, 1, 0)
+
+
+def test_f32_values_round_to_the_nearest_binary32():
+    assert quantize(LoadGain(1000, (0.1, 1 / 3, 1e-50, -1e-50, 3.4028235e38))).gain == (
+        struct.unpack("<f", struct.pack("<f", 0.1))[0], struct.unpack("<f", struct.pack("<f", 1 / 3))[0],
+        0.0, -0.0, 3.4028234663852886e38,
+    )
 
 
 def test_values_are_rounded_to_the_nearest_step():
@@ -124,6 +157,25 @@ def test_unknown_flag_bits_survive_decoding():
         (telemetry(commanded_velocity_m_s=-3000.0), "commanded_velocity_m_s"),
         (telemetry(status=0x10000), "status"),
         (telemetry(faults=-1), "faults"),
+        (LoadGain(1000, (0.0,) * 4), "gain must be 5 numbers"),
+        (LoadGain(1000, (0.0, 0.0, 0.0, 0.0, float("nan"))), r"gain\[4\] must be finite"),
+        (LoadGain(1000, (0.0, 0.0, 1e39, 0.0, 0.0)), r"gain\[2\] = 1e\+39 is beyond the binary32 range"),
+        (LoadGain(70000, (0.0,) * 5), "rate_hz"),
+        (LoadGain(1000, 5), "gain must be 5 numbers"),
+        (LoadEstimator(4, (0.0,) * 4, 0.0, (0.0,) * 3), "row = 4 outside"),
+        (LoadEstimator(0, (0.0,) * 4, float("inf"), (0.0,) * 3), "input_gain must be finite"),
+        (LoadEstimator(0, (0.0,) * 4, 0.0, (0.0,) * 2), "correction must be 3 numbers"),
+        (LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 0.5, 0, 0.2), "encoder_sign must be"),
+        (LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 0.5, True, 0.2), "encoder_sign must be"),
+        (LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 66.0, 1, 0.2), "link_grace_s"),
+        (LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 0.5, 1, "x"), "tracking_gain must be a number"),
+        (Capabilities(0, Feature.NONE, 0.0, tuple(range(1, 10))), "at most 8"),
+        (Capabilities(0, 0x10000), "features"),
+        (Diagnostics(0, 9), "reset_cause must be a ResetCause"),
+        (Diagnostics(0, ResetCause.POWER_ON, 0, -1), "watchdog_resets"),
+        (Diagnostics(0, ResetCause.POWER_ON, 256), "reset_exception"),
+        (LoopReport(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 3, 0), "LoopState"),
+        (LoopReport(0, 2**32, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0), "tick"),
     ],
 )
 def test_encode_refuses_values_the_wire_cannot_carry(message, match):
@@ -180,6 +232,16 @@ def test_wrong_length_raises_decode_error(payload):
         (struct.pack("<BHH16sIiiiHB", 0x81, 0, 1, b"x", 1, 0, 0, 0, 100, 9) + bytes(18), "9 telemetry rates"),
         (struct.pack("<BHH16sIiiiHB", 0x81, 0, 1, b"x\x00y", 1, 0, 0, 0, 100, 0), "not NUL-padded ASCII"),
         (struct.pack("<BHH16sIiiiHB", 0x81, 0, 1, b"\xff", 1, 0, 0, 0, 100, 0), "not NUL-padded ASCII"),
+        (struct.pack("<BHH5I", 0x20, 0, 1000, 0, 0, 0x7F800000, 0, 0), "offset 13 is not finite"),
+        (struct.pack("<BHH5I", 0x20, 0, 1000, 0, 0, 0, 0, 0xFFC00001), "offset 21 is not finite"),
+        (struct.pack("<BHB8I", 0x21, 0, 4, *([0] * 8)), "estimator row 4"),
+        (struct.pack("<BHB8I", 0x21, 0, 0, *([0] * 7), 0x7F800000), "offset 32 is not finite"),
+        (struct.pack("<BHiiiiiHbf", 0x22, 0, 0, 1, 1, 1, 1, 0, 2, 0.5), "encoder_sign 2"),
+        (struct.pack("<BHiiiiiHbI", 0x22, 0, 0, 1, 1, 1, 1, 0, 1, 0xFF800000), "offset 26 is not finite"),
+        (struct.pack("<BHHHHB", 0x85, 0, 0, 0, 0, 9) + bytes(18), "9 loop rates"),
+        (struct.pack("<BHHBB9I", 0x86, 0, 0, 7, 0, *([0] * 9)), "unknown ResetCause 7"),
+        (struct.pack("<BHQIiiiiiHBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 3, 0), "unknown LoopState 3"),
+        (struct.pack("<BHQIiiiiiHBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 9), "LoopStop 9"),
     ],
 )
 def test_out_of_set_values_raise_decode_error(payload, match):
@@ -262,5 +324,7 @@ def test_direction_sets_partition_the_type_codes():
     assert codec.COMMAND_TYPES | codec.DEVICE_TYPES == set(MessageType)
     assert not codec.COMMAND_TYPES & codec.DEVICE_TYPES
     assert codec.SIM_TYPES <= codec.COMMAND_TYPES
+    assert codec.CONTROLLER_TYPES <= codec.COMMAND_TYPES and not codec.CONTROLLER_TYPES & codec.SIM_TYPES
     assert all(0x70 <= t <= 0x7F for t in codec.SIM_TYPES)
+    assert all(0x20 <= t <= 0x2F for t in codec.CONTROLLER_TYPES)
     assert all(t >= 0x80 for t in codec.DEVICE_TYPES)

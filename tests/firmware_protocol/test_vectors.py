@@ -19,6 +19,14 @@ CONVERT = {
     "reason": messages.NackReason,
     "kind": messages.SimFaultKind,
     "telemetry_rates_hz": tuple,
+    "loop_rates_hz": tuple,
+    "gain": tuple,
+    "transition": tuple,
+    "correction": tuple,
+    "features": messages.Feature,
+    "reset_cause": messages.ResetCause,
+    "state": messages.LoopState,
+    "stop_reason": messages.LoopStop,
 }
 
 
@@ -40,6 +48,25 @@ def test_crc_check_value():
 
 def test_every_message_type_has_a_vector():
     assert {e["type"] for e in VECTORS["messages"]} == {cls.__name__ for cls in codec.TYPE_OF}
+
+
+def test_the_vectors_are_of_this_protocol_version():
+    assert VECTORS["protocol_version"] == messages.PROTOCOL_VERSION
+
+
+def test_every_nack_reason_flag_and_enum_value_has_a_vector():
+    fields = [e["fields"] for e in VECTORS["messages"]]
+    assert {f["reason"] for f in fields if "reason" in f and "acked_type" in f} == {int(r) for r in messages.NackReason}
+    seen_status = seen_faults = seen_features = 0
+    for f in fields:
+        seen_status |= f.get("status", 0)
+        seen_faults |= f.get("faults", 0)
+        seen_features |= f.get("features", 0)
+    assert seen_status == sum(messages.Status) and seen_faults == sum(messages.Fault)
+    assert seen_features == sum(messages.Feature)
+    assert {f["kind"] for f in fields if "kind" in f} == {int(k) for k in messages.SimFaultKind}
+    assert {f["reset_cause"] for f in fields if "reset_cause" in f} >= {1, 5, 6}
+    assert {f["state"] for f in fields if "state" in f} == {int(s) for s in messages.LoopState}
 
 
 @by_name(VECTORS["messages"])

@@ -4,8 +4,9 @@
 `InProcessLink` (and through it the driver, a recorder, a balance loop) runs on it as on
 one device. Each call goes to the Python device and to the C device; after every
 `advance_to` their observable state (faults, status, commanded velocity, telemetry rate,
-encoder offset, transmit seq, clamp, every receiver counter) and the board's state (the
-plant state bit for bit, the hold, the drive outputs) must be equal, and `take_output`'s
+encoder offset, transmit seq, clamp, drive enable, the core's own counters, every receiver
+counter) and the board's state (the plant state bit for bit, the hold, the drive outputs)
+must be equal, and `take_output`'s
 bytes must be equal byte for byte; the first difference raises `Divergence` with the
 step and both sides. Attributes it does not define are the Python device's.
 """
@@ -85,6 +86,10 @@ def snapshot(device) -> dict:
         "encoder_zero": observed.encoder_zero,
         "tx_seq": observed.tx_seq,
         "clamped": observed.clamped,
+        "drive_enabled": observed.drive_enabled,
+        "late_samples": observed.late_samples,
+        "output_failures": observed.output_failures,
+        "tx_frames_dropped": observed.tx_frames_dropped,
         "counters": device.counters,
         "now_us": device.now_us,
         "plant_state": np.asarray(device.state).tobytes(),
@@ -93,4 +98,5 @@ def snapshot(device) -> dict:
         "drive_velocity_um_s": device.drive_velocity_um_s,
         "quick_stop": device.quick_stop,
         "clamp_output": device.clamp,
+        "enable_output": device.drive_enabled,
     }

@@ -35,10 +35,17 @@ import pytest
 import rig.sim.device
 from firmware_protocol import codec, framing
 from firmware_protocol.messages import (
+    Arm,
     Clamp,
     ClearFaults,
+    Disarm,
     EStop,
+    GetCapabilities,
+    GetDiagnostics,
     Hello,
+    LoadEstimator,
+    LoadGain,
+    LoadLimits,
     Ping,
     SetVelocity,
     SimFault,
@@ -151,8 +158,11 @@ def test_balance_with_faults_gives_the_same_frames(lockstep, tmp_path, capsys):
 
 
 def sim_fault(kind: SimFaultKind, value: float) -> SimFault:
-    """A SimFault; a link down for good would end the stream, so that one lasts 50 ms."""
-    return SimFault(kind, 0.05 if kind == SimFaultKind.LINK_DOWN and value == 0 else value)
+    """A SimFault; a link down for good would end the stream, so that one lasts 50 ms (and a
+    drive fault for good 0.2 s, so that the cart still reaches its limits in most streams)."""
+    if value == 0 and kind in (SimFaultKind.LINK_DOWN, SimFaultKind.DRIVE_FAULT):
+        value = 0.05 if kind == SimFaultKind.LINK_DOWN else 0.2
+    return SimFault(kind, value)
 
 
 def random_stream(rng: random.Random, steps: int):
@@ -173,8 +183,16 @@ def random_stream(rng: random.Random, steps: int):
         lambda: SimHold(rng.uniform(-3.5, 3.5)),
         lambda: SimRelease(),
         lambda: sim_fault(rng.choice(list(SimFaultKind)), rng.choice([0.0, 0.01, 0.05, 0.3, -0.1, rng.uniform(-1, 1)])),
+        lambda: rng.choice([GetCapabilities(), GetDiagnostics()]),
+        lambda: rng.choice([
+            LoadGain(1000, tuple(rng.uniform(-20, 20) for _ in range(5))),
+            LoadEstimator(rng.randrange(4), (1.0, 0.001, 0.0, 0.0), 0.0, (0.5, 0.0, 0.0)),
+            LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 0.5, 1, 0.25),
+            Arm(),
+            Disarm(),
+        ]),
     ]
-    weights = [1, 3, 12, 2, 2, 1, 1, 3, 1, 1, 1, 2]
+    weights = [1, 3, 12, 2, 2, 1, 1, 3, 1, 1, 1, 2, 1, 1]
     for _ in range(steps):
         roll = rng.random()
         if roll < 0.85:
@@ -189,7 +207,7 @@ def random_stream(rng: random.Random, steps: int):
                     del data[rng.randrange(len(data) - 1)]
                 frame = bytes(data)
         elif roll < 0.93:  # a CRC-valid payload that is not a valid command
-            code = rng.choice([0x10, 0x11, 0x12, 0x72, 0x70, 0x81, 0x83, 0x05, 0x7F])
+            code = rng.choice([0x10, 0x11, 0x12, 0x72, 0x70, 0x81, 0x83, 0x05, 0x7F, 0x20, 0x21, 0x22, 0x03, 0x87])
             frame = framing.encode_frame(bytes([code, seq & 0xFF, seq >> 8]) + rng.randbytes(rng.randrange(0, 9)))
             seq = (seq + 1) & 0xFFFF
         else:
@@ -199,6 +217,23 @@ def random_stream(rng: random.Random, steps: int):
     return stream
 
 
+OUTPUTS = ("set_drive_velocity", "set_quick_stop", "set_clamp", "set_drive_enable")
+
+
+def fail_outputs(pair: LockstepDevice, output: str, windows: list[tuple[float, float]]) -> None:
+    """Make one of the board's outputs report failure (and not act) inside the time windows,
+    on both boards alike: the hardware said the write did not happen (PROTOCOL.md 5.8)."""
+    for board in pair.devices:
+        real = getattr(board, output)
+
+        def failing(value, real=real, board=board):
+            if any(a <= board.time_s < b for a, b in windows):
+                return False
+            return real(value)
+
+        setattr(board, output, failing)
+
+
 def run_random(seed: int, steps: int) -> LockstepDevice:
     rng = random.Random(seed)
     config = dataclasses.replace(
@@ -206,6 +241,9 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
         cart_position_noise_m=rng.choice([0.0, 2e-6]), start_angle_rad=rng.uniform(-3, 3),
     )
     pair = LockstepDevice(config)
+    if seed % 5 != 4:  # a drive, quick stop, clamp or enable that fails now and then
+        starts = sorted(rng.uniform(0, 1.0) for _ in range(6))
+        fail_outputs(pair, OUTPUTS[seed % 4], [(a, a + rng.choice([0.0003, 0.05, 0.2])) for a in starts])
     now = 0.0
     for t, frame in random_stream(rng, steps):
         while now < t:  # the in-process link's quantum
@@ -222,16 +260,19 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
 
 
 def test_random_command_streams_give_the_same_frames():
-    reasons, faults, status = set(), 0, 0
-    for seed in range(6):
-        pair = run_random(seed, 400)
+    reasons, faults, status, failures = set(), 0, 0, 0
+    for seed in range(7):
+        pair = run_random(seed, 500)
         assert pair.frames > 200, seed
         reasons |= set(pair.nack_reasons)
         faults |= pair.faults_seen
         status |= pair.status_seen
-    # the streams reached every refusal, every fault and every status bit
-    assert reasons == {1, 2, 3, 4, 6}  # and no UNSUPPORTED: the simulator build carries the sim commands out
-    assert faults == 0xF and status == 0x1F
+        failures += pair.devices[0].firmware.observe().output_failures
+    # the streams reached every refusal, every fault and every status bit the simulated rig has
+    # (UNSUPPORTED: the controller commands; the simulator's own commands are carried out)
+    assert reasons == {1, 2, 3, 4, 5, 6}
+    assert faults == 0x1F and status == 0x9F  # no DEVICE_RESET, LOOP_STOPPED, STAND_IN, LOOP_RUNNING here
+    assert failures > 0  # the failing outputs were written and counted alike
 
 
 @pytest.mark.slow

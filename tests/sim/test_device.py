@@ -33,10 +33,12 @@ def test_free_vibration_matches_the_plant_model(make_rig):
     moving = np.flatnonzero(angle != angle[0])[0] - 1  # the last sample still held
     p = SimConfig().plant.parameters().vector()
     resolution = 2 * math.pi / rig.info.counts_per_turn
-    # The release lands on a physics step (0.25 ms) after the last held sample: one of
-    # these shifts must reproduce the plant model to the encoder's resolution.
+    # The release lands on a physics step (0.25 ms) within a sample period of the last
+    # sample that still reads the held angle (just after a release the bar has not moved
+    # a count yet): one of these shifts must reproduce the plant model to the encoder's
+    # resolution.
     errors = []
-    for shift_s in (0.0, 2.5e-4, 5e-4, 7.5e-4):
+    for shift_s in (-7.5e-4, -5e-4, -2.5e-4, 0.0, 2.5e-4, 5e-4, 7.5e-4):
         t_free = t[moving:] - t[moving] - shift_s
         keep = t_free > 0
         expected = plant.simulate_clamped(np.concatenate([[0.0], t_free[keep]]), 1.0, 0.0, p, 4)[1:]

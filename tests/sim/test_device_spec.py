@@ -225,7 +225,7 @@ def test_power_up_state(make_rig, firmware):
     rig.start_telemetry(1000)
     sample = rig.wait_for_sample(0.1)
     assert sample.faults == Fault.NONE and sample.commanded_velocity_m_s == 0.0
-    assert sample.status == Status.SIMULATED | Status.TELEMETRY_ON | Status.DRIVE_ENABLED
+    assert sample.status == Status.SIMULATED | Status.TELEMETRY_ON | Status.DRIVE_ENABLED | Status.DRIVE_READY
     device = make_device(SimConfig(), firmware)
     assert device.telemetry_rate_hz == 0 and not device.clamped and not device.held and device.faults == Fault.NONE
     assert device.counters == dict.fromkeys(device.counters, 0) and device.firmware.observe().tx_seq == 0

@@ -32,7 +32,8 @@ def answers_to(stream: bytes) -> list[dict]:
     device.receive(stream, 0.0)
     device.advance_to(0.001)
     return [
-        {"seq": seq, "type": type(message).__name__, "fields": message_fields(message)}
+        {"seq": seq, "type": type(message).__name__,
+         "fields": {k: list(v) if isinstance(v, tuple) else v for k, v in message_fields(message).items()}}
         for seq, message in MessageDecoder().feed(device.take_output(0.001))
     ]
 
@@ -52,4 +53,6 @@ def test_device_answers_the_vector_streams(case):
 def test_every_nack_reason_but_cause_present_appears_in_the_device_vectors():
     reasons = {a["fields"]["reason"] for c in VECTORS["device"] for key in ("answers", "answers_real_firmware")
                for a in c.get(key, []) if a["type"] == "Nack"}
-    assert reasons == {1, 2, 3, 4, 5}  # CAUSE_PRESENT needs a held e-stop button: tests/sim/test_device.py
+    # CAUSE_PRESENT needs a held e-stop button (tests/sim/test_device.py); BUSY and INCOMPLETE a device with the
+    # balance loop, which neither simulated device has
+    assert reasons == {1, 2, 3, 4, 5}

@@ -165,7 +165,6 @@ static uint32_t uart_errors;
 #define TX_QUEUE 1024u /* whole frames wait here for the UART's 16-byte FIFO */
 static uint8_t tx_queue[TX_QUEUE];
 static uint32_t tx_head, tx_tail; /* main loop only */
-uint32_t board_tx_frames_dropped;
 
 static void uart_init(uint32_t uart)
 {
@@ -205,18 +204,18 @@ void board_uart_service(void)
     }
 }
 
-static void uart_write(void *ctx, const uint8_t *frame, size_t length)
+static bool uart_write(void *ctx, const uint8_t *frame, size_t length)
 {
     (void)ctx;
     if (length > TX_QUEUE - (tx_head - tx_tail)) {
-        board_tx_frames_dropped++; /* whole, never a part: the host sees a seq gap */
-        return;
+        return false; /* dropped whole, never a part: the host sees a seq gap */
     }
     for (size_t i = 0; i < length; i++) {
         tx_queue[tx_head % TX_QUEUE] = frame[i];
         tx_head++;
     }
     board_uart_service();
+    return true;
 }
 
 int board_panel_read(void)
@@ -261,28 +260,19 @@ static uint64_t hal_now_us(void *ctx)
     return board_now_us();
 }
 
-static int32_t hal_encoder_counts(void *ctx)
+static void hal_read_sensors(void *ctx, rig_sensors *out)
 {
     (void)ctx;
-    return STANDIN_ENCODER_COUNTS; /* a real port reads its quadrature counter here */
+    out->time_us = board_now_us();
+    out->encoder_counts = STANDIN_ENCODER_COUNTS; /* a real port reads its quadrature counter here */
+    out->cart_position_um = (int32_t)(standin.position_nm / 1000);
+    out->cart_velocity_um_s = (int32_t)(standin.velocity_nm_s / 1000);
 }
 
 static bool hal_encoder_error(void *ctx)
 {
     (void)ctx;
     return standin.encoder_error;
-}
-
-static int32_t hal_cart_position_um(void *ctx)
-{
-    (void)ctx;
-    return (int32_t)(standin.position_nm / 1000);
-}
-
-static int32_t hal_cart_velocity_um_s(void *ctx)
-{
-    (void)ctx;
-    return (int32_t)(standin.velocity_nm_s / 1000);
 }
 
 static bool hal_estop_pressed(void *ctx)
@@ -303,44 +293,69 @@ static bool hal_end_switch_max(void *ctx)
     return standin.position_nm >= (int64_t)STANDIN_SWITCH_UM * 1000;
 }
 
-static void hal_set_drive_velocity(void *ctx, int32_t velocity_um_s)
+static bool hal_drive_ready(void *ctx)
+{
+    (void)ctx;
+    return true;
+}
+
+static bool hal_set_drive_velocity(void *ctx, int32_t velocity_um_s)
 {
     (void)ctx;
     standin.command_um_s = velocity_um_s;
+    return true;
 }
 
-static void hal_set_quick_stop(void *ctx, bool stop)
+static bool hal_set_quick_stop(void *ctx, bool stop)
 {
     (void)ctx;
     standin.quick_stop = stop;
     if (stop) {
         standin.velocity_nm_s = 0; /* the drive's quick stop, at once */
     }
+    return true;
 }
 
-static void hal_set_clamp(void *ctx, bool clamped)
+static bool hal_set_clamp(void *ctx, bool clamped)
 {
     (void)ctx;
     standin.clamped = clamped;
     if (clamped) {
         standin.velocity_nm_s = 0;
     }
+    return true;
+}
+
+static bool hal_set_drive_enable(void *ctx, bool enabled)
+{
+    (void)ctx;
+    standin.enabled = enabled;
+    return true;
+}
+
+static void hal_board_diagnostics(void *ctx, rig_board_diagnostics *out)
+{
+    (void)ctx;
+    out->reset_cause = RIG_RESET_UNKNOWN;
+    out->uart_errors = uart_errors;
+    out->rx_overruns = board_rx.overruns;
 }
 
 const rig_hal board_hal = {
     .ctx = NULL,
     .now_us = hal_now_us,
-    .encoder_counts = hal_encoder_counts,
+    .read_sensors = hal_read_sensors,
     .encoder_error = hal_encoder_error,
-    .cart_position_um = hal_cart_position_um,
-    .cart_velocity_um_s = hal_cart_velocity_um_s,
     .estop_pressed = hal_estop_pressed,
     .end_switch_min = hal_end_switch_min,
     .end_switch_max = hal_end_switch_max,
+    .drive_ready = hal_drive_ready,
     .set_drive_velocity = hal_set_drive_velocity,
     .set_quick_stop = hal_set_quick_stop,
     .set_clamp = hal_set_clamp,
+    .set_drive_enable = hal_set_drive_enable,
     .uart_write = uart_write,
+    .board_diagnostics = hal_board_diagnostics,
     .sim_command = NULL,
     .sim_status = NULL,
 };
@@ -354,4 +369,8 @@ const rig_device_config board_config = {
     .watchdog_ms = 100,
     .rate_count = 4,
     .rates_hz = {100, 200, 500, 1000},
+    .features = RIG_FEATURE_STAND_IN | RIG_FEATURE_CART_VELOCITY | RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_END_SWITCHES
+                | RIG_FEATURE_ESTOP_INPUT | RIG_FEATURE_ENCODER_ERROR_INPUT | RIG_FEATURE_CLAMP,
+    .stop_hold_ms = RIG_DEFAULT_STOP_HOLD_MS,
+    .sample_window_us = 200,
 };

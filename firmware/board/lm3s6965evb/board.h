@@ -39,9 +39,6 @@ int board_panel_read(void);
 extern const rig_hal board_hal;
 extern const rig_device_config board_config;
 
-/* Bytes dropped whole because the transmit queue was full (never under QEMU). */
-extern uint32_t board_tx_frames_dropped;
-
 void board_systick_handler(void);
 void board_timer0a_handler(void);
 void board_uart0_handler(void);

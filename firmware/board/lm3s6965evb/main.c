@@ -30,9 +30,9 @@ int main(void)
             standin_panel(panel);
         }
         standin_advance(board_now_us());
-        bool behind = rig_device_poll(&device);
+        (void)rig_device_poll(&device);
         board_uart_service();
-        if (count == 0u && !behind) {
+        if (count == 0u) {
             board_wait_for_interrupt();
         }
     }

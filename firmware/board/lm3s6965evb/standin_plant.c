@@ -9,7 +9,7 @@ void standin_advance(uint64_t now_us)
 {
     while (standin.time_us + STEP_US <= now_us) {
         standin.time_us += STEP_US;
-        if (standin.quick_stop || standin.clamped) {
+        if (standin.quick_stop || standin.clamped || !standin.enabled) {
             standin.velocity_nm_s = 0;
             continue;
         }

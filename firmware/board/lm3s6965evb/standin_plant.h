@@ -28,6 +28,7 @@ typedef struct {
     int32_t command_um_s;
     bool quick_stop;
     bool clamped;
+    bool enabled;
     bool estop;
     bool encoder_error;
     uint64_t time_us; /* integrated up to here */
