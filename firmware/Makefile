@@ -6,7 +6,9 @@
 #   make sim-lib [CC=...]                          the simulator's shared library (rig/sim/cbuild.py
 #                                                  builds the same into the user cache on first use)
 #   make check [CC=...]                            build with sanitizers and run the C tests
-#   make target                                    the lm3s6965evb image, then its size
+#   make target [BOARD=lm3s6965evb|stm32f4] [TEST_HOOKS=1]
+#                                                  a board's image, then its size (TEST_HOOKS=1:
+#                                                  the test build, with the panel's hang and fault)
 #   make size                                      flash and RAM of the image and of the core
 #   make clean
 #
@@ -84,29 +86,44 @@ ARM_CC ?= arm-none-eabi-gcc
 ARM_SIZE ?= arm-none-eabi-size
 BOARD ?= lm3s6965evb
 BOARD_DIR := board/$(BOARD)
-TARGET_DIR := $(BUILD)/$(BOARD)
+TEST_HOOKS ?= 0
+ARM_CPU ?= cortex-m3
 -include $(BOARD_DIR)/board.mk
-TARGET_CFLAGS := $(WARNINGS) -mcpu=cortex-m3 -mthumb -Os -g -ffunction-sections -fdata-sections \
-                 -ffreestanding -fstack-usage -Isrc -I$(BOARD_DIR) -DRIG_FW_SIM=0 $(BOARD_CFLAGS)
-TARGET_LDFLAGS := -mcpu=cortex-m3 -mthumb -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
+TARGET_DIR := $(BUILD)/$(BOARD)$(if $(filter 1,$(TEST_HOOKS)),-test-hooks)
+TARGET_CFLAGS := $(WARNINGS) -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -Os -g -ffunction-sections -fdata-sections \
+                 -ffreestanding -fstack-usage -Isrc -Iport -Istandin -I$(BOARD_DIR) -DRIG_FW_SIM=0 \
+                 -DBOARD_TEST_HOOKS=$(TEST_HOOKS) $(BOARD_CFLAGS)
+TARGET_LDFLAGS := -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
                   -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
 BOARD_SRC := $(wildcard $(BOARD_DIR)/*.c)
+PORT_SRC := $(wildcard port/*.c) $(wildcard standin/*.c)
+PORT_HDR := $(wildcard port/*.h) $(wildcard standin/*.h)
 CORE_OBJ := $(patsubst src/%.c,$(TARGET_DIR)/core/%.o,$(CORE_SRC))
+PORT_OBJ := $(patsubst %.c,$(TARGET_DIR)/%.o,$(PORT_SRC))
 BOARD_OBJ := $(patsubst $(BOARD_DIR)/%.c,$(TARGET_DIR)/board/%.o,$(BOARD_SRC))
+BOARD_DEPS := $(CORE_HDR) $(PORT_HDR) $(wildcard $(BOARD_DIR)/*.h) $(wildcard $(BOARD_DIR)/board.mk) Makefile
 
 target: $(TARGET_DIR)/rig-fw.elf
 	@$(ARM_SIZE) $<
 
-$(TARGET_DIR)/core/%.o: src/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/board.mk)
+$(TARGET_DIR)/core/%.o: src/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 
-$(TARGET_DIR)/board/%.o: $(BOARD_DIR)/%.c $(CORE_HDR) $(wildcard $(BOARD_DIR)/*.h) $(wildcard $(BOARD_DIR)/board.mk)
+$(TARGET_DIR)/port/%.o $(TARGET_DIR)/standin/%.o: $(BOARD_DEPS)
+$(TARGET_DIR)/port/%.o: port/%.c
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
+$(TARGET_DIR)/standin/%.o: standin/%.c
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 
-$(TARGET_DIR)/rig-fw.elf: $(CORE_OBJ) $(BOARD_OBJ) $(BOARD_DIR)/link.ld
-	$(ARM_CC) $(TARGET_LDFLAGS) -o $@ $(CORE_OBJ) $(BOARD_OBJ) -lc -lgcc
+$(TARGET_DIR)/board/%.o: $(BOARD_DIR)/%.c $(BOARD_DEPS)
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
+
+$(TARGET_DIR)/rig-fw.elf: $(CORE_OBJ) $(PORT_OBJ) $(BOARD_OBJ) $(BOARD_DIR)/link.ld
+	$(ARM_CC) $(TARGET_LDFLAGS) -o $@ $(CORE_OBJ) $(PORT_OBJ) $(BOARD_OBJ) -lc -lgcc
 
 size: $(TARGET_DIR)/rig-fw.elf
 	@echo "whole image (startup, board, stand-in plant, core, libc's memcpy/memset):"

@@ -590,8 +590,10 @@ uint64_t rig_device_poll(rig_device *d)
             s->late_samples++;
         }
         send_telemetry(d, &reading);
-        /* the next grid point after now: missed ones are skipped, never caught up (5.7) */
-        s->next_sample_us = (now / s->telemetry_period_us + 1u) * s->telemetry_period_us;
+        /* the next grid point after the reading (or now, if the HAL latched it earlier):
+         * missed ones are skipped, never caught up (5.7) */
+        uint64_t read = reading.time_us > now ? reading.time_us : now;
+        s->next_sample_us = (read / s->telemetry_period_us + 1u) * s->telemetry_period_us;
     }
 
     uint64_t next = now + RIG_INPUT_PERIOD_US;

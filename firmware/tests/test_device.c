@@ -683,6 +683,23 @@ static void test_telemetry_is_stamped_when_read(void)
     rig_device_diagnostics(&t->device, &d);
     CHECK(d.counter[RIG_DIAG_LATE_SAMPLES] == 2, "60 us: outside, counted in Diagnostics");
     teardown();
+
+    setup();
+    start_telemetry(1000);
+    take();
+    t->board.reading_delay_us = 1010; /* read past the next grid point (an interrupt in between) */
+    t->board.now_us = 1000;
+    rig_device_poll(&t->device);
+    t->board.reading_delay_us = 0;
+    for (uint64_t now = 1250; now <= 3000; now += 250) {
+        t->board.now_us = now;
+        rig_device_poll(&t->device);
+    }
+    take();
+    CHECK(t->count == 2 && t->seen[0].body.telemetry.device_time_us == 2010
+              && t->seen[1].body.telemetry.device_time_us == 3000,
+          "a reading past the next grid point stands for it: the next sample is at the grid point after it");
+    teardown();
 }
 
 static void test_poll_says_when_it_next_wants_to_run(void)

@@ -530,9 +530,10 @@ class PythonFirmware(Firmware):
             if abs(read_us - self.next_sample_us) > self.config.sample_window_us:
                 self.late_samples += 1  # read off its grid point (PROTOCOL.md 5.7)
             self._send_telemetry(read_us)
-            # the next grid point after now: missed ones are skipped, never caught up (5.7)
+            # the next grid point after the reading (or now, if the HAL latched it earlier):
+            # missed ones are skipped, never caught up (5.7)
             period = self.telemetry_period_us
-            self.next_sample_us = (now // period + 1) * period
+            self.next_sample_us = (max(read_us, now) // period + 1) * period
 
     def _send_telemetry(self, read_us: int) -> None:
         hal = self.hal

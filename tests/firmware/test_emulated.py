@@ -146,7 +146,7 @@ def clear_until(rig, faults: Fault, timeout_s: float = 5.0) -> None:
 
 def test_handshake_and_device_information(rig):
     info = rig.info
-    assert (info.protocol_version, info.firmware_id) == (2, "rig-fw lm3s 0.1")
+    assert (info.protocol_version, info.firmware_id) == (2, "rig-fw lm3s 2")
     assert info.counts_per_turn == 4096 and info.watchdog_s == 0.1
     assert (info.travel_min_m, info.travel_max_m, info.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert info.telemetry_rates_hz == (100, 200, 500, 1000)
@@ -176,21 +176,39 @@ def test_ping_is_acked_with_its_seq(emulator):
         port.write(codec.encode(Hello(2), 1))  # disarm the watchdog again
 
 
-def test_telemetry_at_the_highest_rate(rig):
+def test_telemetry_at_the_highest_rate_is_read_on_the_grid(rig):
+    """PROTOCOL.md 5.7: each sample is stamped when its sensors were read, and a port reads
+    them at the grid points (it wakes when the device asks). A port whose main loop ran
+    off the grid (a free-running wake-up timer, a poll at the end of a long pass) reads
+    most samples far from their grid point: the median phase and the device's own count
+    of late samples show it. QEMU runs on the host's time, so a stalled emulator skips
+    grid points (the host sees gaps in device time, never samples read at one moment)."""
     rate = max(rig.info.telemetry_rates_hz)
+    period = 1_000_000 // rate
+    window = 200  # board_config.sample_window_us of this port
     rig.keepalive(True)
     rig.start_telemetry(rate)
     rig.wait_for_sample(2.0)
+    late_before = rig.device_health().late_samples
     before = rig.counters()
     rig.collect(True)
     time.sleep(3.0)
+    rig.collect(False)
     samples = rig.drain()
+    late_after = rig.device_health().late_samples
     after = rig.counters()
     assert len(samples) > 1000, "fewer than 1000 samples in 3 s"
-    steps = {b.device_time_us - a.device_time_us for a, b in zip(samples, samples[1:])}
-    assert steps == {1_000_000 // rate}
+    stamps = [s.device_time_us for s in samples]
+    slots = [t // period for t in stamps]
+    assert all(a < b for a, b in zip(slots, slots[1:])), "two samples in one period: a burst, not readings on a grid"
+    phases = sorted(t % period for t in stamps)
+    assert phases[len(phases) // 2] < window, f"the median reading is {phases[len(phases) // 2]} us off its grid point"
+    off = sum(1 for p in phases if p > window)
+    # the device counts at least the late readings the host sees (and those of grid points
+    # skipped by a stall, read more than a period late, which look on time to the host)
+    assert off <= late_after - late_before
     assert after.sequence_gaps == before.sequence_gaps and after.crc_errors == before.crc_errors
-    assert all(s.status & Status.TELEMETRY_ON for s in samples)
+    assert all(s.status & Status.TELEMETRY_ON and s.status & Status.STAND_IN for s in samples)
     assert len({s.sequence for s in samples}) == len(samples)
 
 
@@ -344,7 +362,7 @@ def test_rig_status_command(emulator):
     done = subprocess.run([sys.executable, "-m", "rig.cli", "status", "--port", emulator["port"]], capture_output=True,
                           text=True, timeout=60, env=env, cwd=REPO)
     assert done.returncode == 0, done.stderr
-    assert "rig-fw lm3s 0.1 (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
+    assert "rig-fw lm3s 2 (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
 
 
 def children_of(pid: int) -> list[int]:

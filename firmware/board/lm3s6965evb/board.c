@@ -1,21 +1,24 @@
 /*
  * The LM3S6965 evaluation board port: registers from the LM3S6965 data sheet and the
- * ARMv7-M architecture manual (no CMSIS). See board.h; the rig HAL at the end is the
- * part every port writes, here backed by the stand-in plant.
+ * ARMv7-M architecture manual (no CMSIS). See board.h. Every register access goes
+ * through rig_mmio.h, so firmware/tests/test_port_lm3s.c runs this file's logic against
+ * a fake register file.
  */
 #include "board.h"
 
 #include <string.h>
 
-#include "standin_plant.h"
-
-#define REG(address) (*(volatile uint32_t *)(address))
+#include "rig_cpu.h"
+#include "rig_looptime.h"
+#include "rig_mmio.h"
 
 /* system control */
-#define SYSCTL_RIS REG(0x400FE050u)
-#define SYSCTL_RCC REG(0x400FE060u)
-#define SYSCTL_RCGC1 REG(0x400FE104u)
-#define SYSCTL_RCGC2 REG(0x400FE108u)
+#define SYSCTL_RIS 0x400FE050u
+#define SYSCTL_RESC 0x400FE05Cu
+#define SYSCTL_RCC 0x400FE060u
+#define SYSCTL_RCGC0 0x400FE100u
+#define SYSCTL_RCGC1 0x400FE104u
+#define SYSCTL_RCGC2 0x400FE108u
 #define RCC_MOSCDIS (1u << 0)
 #define RCC_OSCSRC_MASK (3u << 4)
 #define RCC_XTAL_MASK (0xFu << 6)
@@ -24,28 +27,45 @@
 #define RCC_PWRDN (1u << 13)
 #define RCC_USESYSDIV (1u << 22)
 #define RCC_SYSDIV_MASK (0xFu << 23)
-#define RCC_SYSDIV_50MHZ (3u << 23) /* 200 MHz PLL / 4 */
 #define RIS_PLLLRIS (1u << 6)
+#define RESC_EXT (1u << 0)
+#define RESC_POR (1u << 1)
+#define RESC_BOR (1u << 2)
+#define RESC_WDT (1u << 3)
+#define RESC_SW (1u << 4)
+#define RCGC0_WDT (1u << 3)
+#define RCGC2_GPIOA (1u << 0)
+#define RCGC2_GPIOB (1u << 1)
+#define RCGC2_GPIOD (1u << 3)
 
-/* GPIO port A: PA0/PA1 are U0Rx/U0Tx, PD2/PD3 U1Rx/U1Tx */
-#define GPIOA_AFSEL REG(0x40004420u)
-#define GPIOA_DEN REG(0x4000451Cu)
-#define GPIOD_AFSEL REG(0x40007420u)
-#define GPIOD_DEN REG(0x4000751Cu)
+/* 200 MHz PLL / (SYSDIV + 1) = 50 MHz */
+#define PLL_HZ 200000000u
+#define SYSDIV (PLL_HZ / BOARD_CPU_HZ - 1u)
+_Static_assert(PLL_HZ % BOARD_CPU_HZ == 0u && SYSDIV >= 3u && SYSDIV <= 15u,
+               "BOARD_CPU_HZ must be 200 MHz / n, n = 4..16 (RCC SYSDIV)");
+_Static_assert(BOARD_CRYSTAL_HZ == 8000000u, "RCC_XTAL_8MHZ is the 8 MHz crystal's code");
+
+/* GPIO */
+#define GPIO_DATA(port, pins) ((port) + ((pins) << 2)) /* masked access: only `pins` change */
+#define GPIO_DIR(port) ((port) + 0x400u)
+#define GPIO_AFSEL(port) ((port) + 0x420u)
+#define GPIO_DEN(port) ((port) + 0x51Cu)
+#define GPIOA 0x40004000u
+#define GPIOD 0x40007000u
 
 /* UARTs */
 #define UART0 0x4000C000u
 #define UART1 0x4000D000u
-#define UART_DR(u) REG((u) + 0x000u)
-#define UART_FR(u) REG((u) + 0x018u)
-#define UART_IBRD(u) REG((u) + 0x024u)
-#define UART_FBRD(u) REG((u) + 0x028u)
-#define UART_LCRH(u) REG((u) + 0x02Cu)
-#define UART_CTL(u) REG((u) + 0x030u)
-#define UART_IFLS(u) REG((u) + 0x034u)
-#define UART_IM(u) REG((u) + 0x038u)
-#define UART_MIS(u) REG((u) + 0x040u)
-#define UART_ICR(u) REG((u) + 0x044u)
+#define UART_DR(u) ((u) + 0x000u)
+#define UART_FR(u) ((u) + 0x018u)
+#define UART_IBRD(u) ((u) + 0x024u)
+#define UART_FBRD(u) ((u) + 0x028u)
+#define UART_LCRH(u) ((u) + 0x02Cu)
+#define UART_CTL(u) ((u) + 0x030u)
+#define UART_IFLS(u) ((u) + 0x034u)
+#define UART_IM(u) ((u) + 0x038u)
+#define UART_MIS(u) ((u) + 0x040u)
+#define UART_ICR(u) ((u) + 0x044u)
 #define FR_RXFE (1u << 4)
 #define FR_TXFF (1u << 5)
 #define LCRH_FEN (1u << 4)
@@ -56,48 +76,146 @@
 #define IM_RXIM (1u << 4)
 #define IM_TXIM (1u << 5)
 #define IM_RTIM (1u << 6)
-#define DR_ERRORS 0xF00u
+#define DR_ERRORS 0xF00u /* overrun, break, parity, framing */
+
+/* baud divisor in 1/64ths: 64 * CPU / (16 * baud), rounded */
+#define UART_BRD_X64 ((4u * BOARD_CPU_HZ + BOARD_UART_BAUD / 2u) / BOARD_UART_BAUD)
+_Static_assert(UART_BRD_X64 / 64u >= 1u && UART_BRD_X64 / 64u <= 0xFFFFu, "UART divisor out of the IBRD range");
+_Static_assert((UART_BRD_X64 * BOARD_UART_BAUD) / 4u >= BOARD_CPU_HZ - BOARD_CPU_HZ / 100u
+                   && (UART_BRD_X64 * BOARD_UART_BAUD) / 4u <= BOARD_CPU_HZ + BOARD_CPU_HZ / 100u,
+               "the baud rate is more than 1 % off at this clock");
 
 /* core peripherals */
-#define SYST_CSR REG(0xE000E010u)
-#define SYST_RVR REG(0xE000E014u)
-#define SYST_CVR REG(0xE000E018u)
-#define NVIC_ISER0 REG(0xE000E100u)
-#define SCB_ICSR REG(0xE000ED04u)
+#define SYST_CSR 0xE000E010u
+#define SYST_RVR 0xE000E014u
+#define SYST_CVR 0xE000E018u
+#define NVIC_ISER0 0xE000E100u
+#define NVIC_ICER0 0xE000E180u
+#define SCB_ICSR 0xE000ED04u
+#define SCB_AIRCR 0xE000ED0Cu
 #define ICSR_PENDSTSET (1u << 26)
+#define AIRCR_SYSRESETREQ 0x05FA0004u
 #define UART0_IRQ 5u
+#define WATCHDOG_IRQ 18u
+#define TIMER0A_IRQ 19u
+
+/* watchdog 0 */
+#define WDT 0x40000000u
+#define WDT_LOAD (WDT + 0x000u)
+#define WDT_CTL (WDT + 0x008u)
+#define WDT_ICR (WDT + 0x00Cu)
+#define WDT_LOCK (WDT + 0xC00u)
+#define WDT_UNLOCK 0x1ACCE551u
+#define WDT_CTL_INTEN (1u << 0)
+#define WDT_CTL_RESEN (1u << 1)
+#define WDT_LOAD_CYCLES ((uint64_t)BOARD_CPU_HZ / 1000u * BOARD_WATCHDOG_WARN_MS)
+_Static_assert(WDT_LOAD_CYCLES >= 1u && WDT_LOAD_CYCLES <= 0xFFFFFFFFu, "the watchdog load must fit 32 bits");
 
 /*
  * The microsecond clock is SysTick, wrapping every 2^18 us (262 ms): the interrupt
  * counts wraps, the counter gives the time inside one. A clock that counted 1 ms
  * interrupts would lose time whenever two ticks fell due before one was taken (under
  * QEMU on a busy host that is most of them); one wrap in 262 ms is never missed. The
- * 1 kHz wake-up for the main loop is a separate timer (Timer0A), whose late or merged
- * interrupts cost nothing but a late poll.
+ * main loop's wake-up is a separate timer (Timer0A), one-shot, armed before each sleep
+ * for the moment the device next wants to run (rig_device_poll's answer), so that the
+ * main loop runs at the grid points where telemetry falls due (PROTOCOL.md 5.7); a
+ * periodic timer would drift from the clock's grid (QEMU's counts one cycle short per
+ * period: 20 ns per millisecond). Its late interrupts cost nothing but a late poll.
  */
 #define WRAP_US (1u << 18)
 #define CYCLES_PER_US (BOARD_CPU_HZ / 1000000u)
-#define SYSTICK_RELOAD (WRAP_US * CYCLES_PER_US - 1u) /* 13107199 < 2^24 */
+#define SYSTICK_RELOAD (WRAP_US * CYCLES_PER_US - 1u)
+_Static_assert(BOARD_CPU_HZ % 1000000u == 0u, "the microsecond clock needs a whole number of cycles per us");
+_Static_assert((uint64_t)WRAP_US * CYCLES_PER_US - 1u <= 0xFFFFFFu, "SysTick's reload is 24 bits: WRAP_US too long");
+_Static_assert((uint64_t)RIG_INPUT_PERIOD_US * CYCLES_PER_US <= 0xFFFFFFFFu, "the wake-up timer's load is 32 bits");
 
 #define TIMER0 0x40030000u
-#define TIMER_CFG REG(TIMER0 + 0x000u)
-#define TIMER_TAMR REG(TIMER0 + 0x004u)
-#define TIMER_CTL REG(TIMER0 + 0x00Cu)
-#define TIMER_IMR REG(TIMER0 + 0x018u)
-#define TIMER_ICR REG(TIMER0 + 0x024u)
-#define TIMER_TAILR REG(TIMER0 + 0x028u)
-#define TIMER0A_IRQ 19u
+#define TIMER_CFG (TIMER0 + 0x000u)
+#define TIMER_TAMR (TIMER0 + 0x004u)
+#define TIMER_CTL (TIMER0 + 0x00Cu)
+#define TIMER_IMR (TIMER0 + 0x018u)
+#define TIMER_ICR (TIMER0 + 0x024u)
+#define TIMER_TAILR (TIMER0 + 0x028u)
 
-static inline uint32_t irq_save(void)
+__attribute__((section(".noinit"))) volatile rig_reset_record board_reset_record;
+
+static rig_board_diagnostics diagnostics; /* reset cause and count, filled at boot */
+static rig_looptime looptime;
+
+/* -- the safe state ------------------------------------------------------------------ */
+
+void board_safe_outputs(void)
 {
-    uint32_t primask;
-    __asm volatile("mrs %0, primask\n\tcpsid i" : "=r"(primask)::"memory");
-    return primask;
+    /* the port's clock first (a gated port faults on access), then the data before the
+     * direction, so that the pins never drive the enable high */
+    rig_mmio_set(SYSCTL_RCGC2, RCGC2_GPIOB);
+    (void)rig_mmio_read(SYSCTL_RCGC2); /* the data sheet's delay after a clock is enabled */
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_SAFETY_PINS), BOARD_PIN_QUICK_STOP);
+    rig_mmio_set(GPIO_DEN(BOARD_GPIOB), BOARD_SAFETY_PINS);
+    rig_mmio_set(GPIO_DIR(BOARD_GPIOB), BOARD_SAFETY_PINS);
 }
 
-static inline void irq_restore(uint32_t primask)
+static void drive_off(void)
 {
-    __asm volatile("msr primask, %0" ::"r"(primask) : "memory");
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_PIN_ENABLE), 0u);
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_PIN_QUICK_STOP), BOARD_PIN_QUICK_STOP);
+    rig_cpu_barrier();
+}
+
+void board_fault_stop(uint32_t exception)
+{
+    drive_off(); /* before anything else: the pins are the only thing that must happen */
+    rig_reset_note_fault(&board_reset_record, exception);
+    if (!(rig_mmio_read(WDT_CTL) & WDT_CTL_RESEN)) {
+        rig_mmio_write(SCB_AIRCR, AIRCR_SYSRESETREQ); /* no watchdog yet (a fault during start-up) */
+    }
+    board_wait_for_reset();
+}
+
+/* The watchdog's first time-out: the main loop has not fed it for 50 ms. Stop the drive
+ * now and note why; the reset follows at the second time-out unless the loop feeds it. */
+void board_watchdog_handler(void)
+{
+    drive_off();
+    rig_reset_note_watchdog(&board_reset_record);
+    rig_mmio_write(NVIC_ICER0, 1u << WATCHDOG_IRQ); /* not again: it stays pending until the reset */
+}
+
+static void start_watchdog(void)
+{
+    rig_mmio_set(SYSCTL_RCGC0, RCGC0_WDT);
+    (void)rig_mmio_read(SYSCTL_RCGC0);
+    rig_mmio_write(WDT_LOCK, WDT_UNLOCK);
+    rig_mmio_write(WDT_LOAD, (uint32_t)WDT_LOAD_CYCLES);
+    rig_mmio_write(WDT_CTL, WDT_CTL_INTEN | WDT_CTL_RESEN); /* once INTEN is set the control is fixed */
+    rig_mmio_write(WDT_LOCK, 0u);
+    rig_mmio_write(NVIC_ISER0, 1u << WATCHDOG_IRQ);
+}
+
+static void feed_watchdog(void)
+{
+    rig_mmio_write(WDT_LOCK, WDT_UNLOCK);
+    rig_mmio_write(WDT_ICR, 1u); /* clears the first time-out and reloads */
+    rig_mmio_write(WDT_LOCK, 0u);
+}
+
+static uint8_t hardware_reset_cause(void)
+{
+    uint32_t resc = rig_mmio_read(SYSCTL_RESC);
+    rig_mmio_write(SYSCTL_RESC, 0u); /* the next reset shows only its own cause */
+    if (resc & RESC_POR) {
+        return RIG_RESET_POWER_ON;
+    }
+    if (resc & RESC_BOR) {
+        return RIG_RESET_BROWN_OUT;
+    }
+    if (resc & RESC_WDT) {
+        return RIG_RESET_MCU_WATCHDOG;
+    }
+    if (resc & RESC_SW) {
+        return RIG_RESET_SOFTWARE;
+    }
+    return (resc & RESC_EXT) ? (uint8_t)RIG_RESET_PIN : (uint8_t)RIG_RESET_UNKNOWN;
 }
 
 /* -- clock ------------------------------------------------------------------------- */
@@ -111,50 +229,74 @@ void board_systick_handler(void)
 
 void board_timer0a_handler(void)
 {
-    TIMER_ICR = 1u; /* a wake-up only: the main loop polls after any interrupt */
+    rig_mmio_write(TIMER_ICR, 1u); /* a wake-up only: the main loop polls after any interrupt */
+}
+
+/* Cycles since SysTick started (64 bits), from the wrap count and the counter. */
+uint64_t board_cycles(void)
+{
+    uint32_t primask = rig_cpu_irq_save();
+    uint64_t wrapped = wraps;
+    uint32_t count = rig_mmio_read(SYST_CVR);
+    if (rig_mmio_read(SCB_ICSR) & ICSR_PENDSTSET) { /* wrapped, its interrupt not yet taken */
+        wrapped++;
+        count = rig_mmio_read(SYST_CVR);
+    }
+    rig_cpu_irq_restore(primask);
+    return wrapped * (SYSTICK_RELOAD + 1u) + (SYSTICK_RELOAD - count);
 }
 
 uint64_t board_now_us(void)
 {
-    uint32_t primask = irq_save();
-    uint64_t wrapped = wraps;
-    uint32_t count = SYST_CVR;
-    if (SCB_ICSR & ICSR_PENDSTSET) { /* wrapped, its interrupt not yet taken */
-        wrapped++;
-        count = SYST_CVR;
-    }
-    irq_restore(primask);
-    return wrapped * WRAP_US + (SYSTICK_RELOAD - count) / CYCLES_PER_US;
+    return board_cycles() / CYCLES_PER_US;
 }
 
-static void clock_init(void)
+/* The data sheet's sequence: bypass the PLL, pick the crystal, power the PLL up, set the
+ * divider, wait for the lock (bounded), then switch over. Returns false if it never locked. */
+static bool start_pll(void)
 {
-    /* the data sheet's sequence: bypass the PLL, pick the crystal, power the PLL up,
-     * set the divider, wait for the lock, then switch over */
-    uint32_t rcc = SYSCTL_RCC;
+    uint32_t rcc = rig_mmio_read(SYSCTL_RCC);
     rcc |= RCC_BYPASS;
     rcc &= ~RCC_USESYSDIV;
-    SYSCTL_RCC = rcc;
+    rig_mmio_write(SYSCTL_RCC, rcc);
     rcc &= ~(RCC_XTAL_MASK | RCC_OSCSRC_MASK | RCC_MOSCDIS | RCC_PWRDN);
     rcc |= RCC_XTAL_8MHZ;
-    SYSCTL_RCC = rcc;
-    rcc = (rcc & ~RCC_SYSDIV_MASK) | RCC_SYSDIV_50MHZ | RCC_USESYSDIV;
-    SYSCTL_RCC = rcc;
-    while (!(SYSCTL_RIS & RIS_PLLLRIS)) {
+    rig_mmio_write(SYSCTL_RCC, rcc);
+    rcc = (rcc & ~RCC_SYSDIV_MASK) | (SYSDIV << 23) | RCC_USESYSDIV;
+    rig_mmio_write(SYSCTL_RCC, rcc);
+    if (!rig_mmio_wait(SYSCTL_RIS, RIS_PLLLRIS, RIS_PLLLRIS, BOARD_PLL_LOCK_TRIES)) {
+        return false;
     }
-    SYSCTL_RCC = rcc & ~RCC_BYPASS;
+    rig_mmio_write(SYSCTL_RCC, rcc & ~RCC_BYPASS);
+    return true;
+}
 
-    SYST_RVR = SYSTICK_RELOAD;
-    SYST_CVR = 0;
-    SYST_CSR = 7u; /* processor clock, interrupt, enable */
+static void start_clocks(void)
+{
+    rig_mmio_write(SYST_RVR, SYSTICK_RELOAD);
+    rig_mmio_write(SYST_CVR, 0u);
+    rig_mmio_write(SYST_CSR, 7u); /* processor clock, interrupt, enable */
 
-    SYSCTL_RCGC1 |= 1u << 16; /* Timer0 */
-    TIMER_CTL = 0;
-    TIMER_CFG = 0;            /* 32-bit */
-    TIMER_TAMR = 2u;          /* periodic */
-    TIMER_TAILR = BOARD_CPU_HZ / 1000u - 1u;
-    TIMER_IMR = 1u;           /* time-out interrupt */
-    TIMER_CTL = 1u;           /* enable */
+    rig_mmio_set(SYSCTL_RCGC1, 1u << 16); /* Timer0 */
+    (void)rig_mmio_read(SYSCTL_RCGC1);
+    rig_mmio_write(TIMER_CTL, 0u);
+    rig_mmio_write(TIMER_CFG, 0u);  /* 32-bit */
+    rig_mmio_write(TIMER_TAMR, 1u); /* one-shot */
+    rig_mmio_write(TIMER_IMR, 1u);  /* time-out interrupt */
+}
+
+void board_wake_at(uint64_t deadline_us)
+{
+    uint64_t now = board_now_us();
+    uint64_t wait_us = deadline_us > now ? deadline_us - now : 1u;
+    if (wait_us > RIG_INPUT_PERIOD_US) {
+        wait_us = RIG_INPUT_PERIOD_US;
+    }
+    rig_mmio_write(TIMER_CTL, 0u);
+    rig_mmio_write(TIMER_ICR, 1u);
+    /* a whole number of cycles, never early (the hardware counts the load plus one) */
+    rig_mmio_write(TIMER_TAILR, (uint32_t)(wait_us * CYCLES_PER_US));
+    rig_mmio_write(TIMER_CTL, 1u);
 }
 
 /* -- UART ------------------------------------------------------------------------ */
@@ -163,44 +305,45 @@ rig_ring board_rx;
 static uint32_t uart_errors;
 
 #define TX_QUEUE 1024u /* whole frames wait here for the UART's 16-byte FIFO */
+_Static_assert((TX_QUEUE & (TX_QUEUE - 1u)) == 0u && TX_QUEUE >= 4u * RIG_MAX_FRAME,
+               "the transmit queue: a power of two with room for a few whole frames");
 static uint8_t tx_queue[TX_QUEUE];
 static uint32_t tx_head, tx_tail; /* main loop only */
 
 static void uart_init(uint32_t uart)
 {
-    UART_CTL(uart) = 0;
-    /* 50 MHz / (16 * 1 Mbaud) = 3.125: IBRD 3, FBRD round(0.125 * 64) = 8 */
-    UART_IBRD(uart) = 3u;
-    UART_FBRD(uart) = 8u;
-    UART_LCRH(uart) = LCRH_WLEN_8 | LCRH_FEN;
-    UART_CTL(uart) = CTL_UARTEN | CTL_TXE | CTL_RXE;
+    rig_mmio_write(UART_CTL(uart), 0u);
+    rig_mmio_write(UART_IBRD(uart), UART_BRD_X64 / 64u);
+    rig_mmio_write(UART_FBRD(uart), UART_BRD_X64 % 64u);
+    rig_mmio_write(UART_LCRH(uart), LCRH_WLEN_8 | LCRH_FEN);
+    rig_mmio_write(UART_CTL(uart), CTL_UARTEN | CTL_TXE | CTL_RXE);
 }
 
 /* Receive: drain the FIFO into the queue (a frame with a line error fails its CRC). */
 void board_uart0_handler(void)
 {
-    uint32_t pending = UART_MIS(UART0);
-    while (!(UART_FR(UART0) & FR_RXFE)) {
-        uint32_t data = UART_DR(UART0);
+    uint32_t pending = rig_mmio_read(UART_MIS(UART0));
+    for (unsigned i = 0; i < 32u && !(rig_mmio_read(UART_FR(UART0)) & FR_RXFE); i++) {
+        uint32_t data = rig_mmio_read(UART_DR(UART0));
         if (data & DR_ERRORS) {
             uart_errors++;
         }
         rig_ring_push(&board_rx, (uint8_t)data);
     }
     if (pending & IM_TXIM) {
-        UART_IM(UART0) &= ~IM_TXIM; /* only a wake-up: the main loop refills the FIFO */
+        rig_mmio_clear(UART_IM(UART0), IM_TXIM); /* only a wake-up: the main loop refills the FIFO */
     }
-    UART_ICR(UART0) = IM_RXIM | IM_RTIM | IM_TXIM;
+    rig_mmio_write(UART_ICR(UART0), IM_RXIM | IM_RTIM | IM_TXIM);
 }
 
 void board_uart_service(void)
 {
-    while (tx_tail != tx_head && !(UART_FR(UART0) & FR_TXFF)) {
-        UART_DR(UART0) = tx_queue[tx_tail % TX_QUEUE];
+    while (tx_tail != tx_head && !(rig_mmio_read(UART_FR(UART0)) & FR_TXFF)) {
+        rig_mmio_write(UART_DR(UART0), tx_queue[tx_tail % TX_QUEUE]);
         tx_tail++;
     }
     if (tx_tail != tx_head) {
-        UART_IM(UART0) |= IM_TXIM; /* wake when the FIFO drains */
+        rig_mmio_set(UART_IM(UART0), IM_TXIM); /* wake when the FIFO drains */
     }
 }
 
@@ -220,39 +363,57 @@ static bool uart_write(void *ctx, const uint8_t *frame, size_t length)
 
 int board_panel_read(void)
 {
-    if (UART_FR(UART1) & FR_RXFE) {
+    if (rig_mmio_read(UART_FR(UART1)) & FR_RXFE) {
         return -1;
     }
-    return (int)(UART_DR(UART1) & 0xFFu);
+    return (int)(rig_mmio_read(UART_DR(UART1)) & 0xFFu);
 }
 
 void board_wait_for_interrupt(void)
 {
     /* interrupts off while deciding, so one arriving in between still wakes the WFI */
-    uint32_t primask = irq_save();
-    if (board_rx.head == board_rx.tail && (UART_FR(UART1) & FR_RXFE)) {
-        __asm volatile("wfi");
+    uint32_t primask = rig_cpu_irq_save();
+    if (rig_ring_empty(&board_rx) && (rig_mmio_read(UART_FR(UART1)) & FR_RXFE)) {
+        rig_cpu_wait_for_interrupt();
     }
-    irq_restore(primask);
+    rig_cpu_irq_restore(primask);
+}
+
+void board_pass_begin(void)
+{
+    rig_looptime_begin(&looptime, board_cycles());
+}
+
+void board_pass_end(void)
+{
+    rig_looptime_end(&looptime, board_cycles());
+    feed_watchdog();
 }
 
 void board_init(void)
 {
-    clock_init();
-    SYSCTL_RCGC1 |= 3u; /* UART0, UART1 */
-    SYSCTL_RCGC2 |= 1u | 8u; /* GPIO A, D */
-    GPIOA_AFSEL |= 3u;
-    GPIOA_DEN |= 3u;
-    GPIOD_AFSEL |= 0xCu;
-    GPIOD_DEN |= 0xCu;
+    rig_reset_boot(&board_reset_record, hardware_reset_cause(), &diagnostics);
+    if (!start_pll()) {
+        board_fault_stop(RIG_RESET_EXCEPTION_WAIT); /* the drive is off; reset and try again */
+    }
+    start_clocks();
+    start_watchdog();
+    rig_mmio_set(SYSCTL_RCGC1, 3u);                         /* UART0, UART1 */
+    rig_mmio_set(SYSCTL_RCGC2, RCGC2_GPIOA | RCGC2_GPIOD); /* their pins */
+    (void)rig_mmio_read(SYSCTL_RCGC2);
+    rig_mmio_set(GPIO_AFSEL(GPIOA), 3u); /* PA0/PA1: U0Rx/U0Tx */
+    rig_mmio_set(GPIO_DEN(GPIOA), 3u);
+    rig_mmio_set(GPIO_AFSEL(GPIOD), 0xCu); /* PD2/PD3: U1Rx/U1Tx */
+    rig_mmio_set(GPIO_DEN(GPIOD), 0xCu);
     uart_init(UART0);
     uart_init(UART1);
-    UART_IFLS(UART0) = 0; /* receive interrupt at 1/8 full, and on the receive timeout */
-    UART_IM(UART0) = IM_RXIM | IM_RTIM;
-    NVIC_ISER0 = (1u << UART0_IRQ) | (1u << TIMER0A_IRQ);
+    rig_mmio_write(UART_IFLS(UART0), 0u); /* receive interrupt at 1/8 full, and on the receive timeout */
+    rig_mmio_write(UART_IM(UART0), IM_RXIM | IM_RTIM);
+    rig_mmio_write(NVIC_ISER0, (1u << UART0_IRQ) | (1u << TIMER0A_IRQ));
 }
 
-/* -- the rig HAL: this is what a port writes (here on the stand-in plant) ------------ */
+/* -- the rig HAL: the outputs are the safety lines; no sensors are wired on this board
+ * (its image runs the stand-in plant, which replaces them: firmware/standin/) --------- */
 
 static uint64_t hal_now_us(void *ctx)
 {
@@ -264,36 +425,18 @@ static void hal_read_sensors(void *ctx, rig_sensors *out)
 {
     (void)ctx;
     out->time_us = board_now_us();
-    out->encoder_counts = STANDIN_ENCODER_COUNTS; /* a real port reads its quadrature counter here */
-    out->cart_position_um = (int32_t)(standin.position_nm / 1000);
-    out->cart_velocity_um_s = (int32_t)(standin.velocity_nm_s / 1000);
+    out->encoder_counts = 0;
+    out->cart_position_um = 0;
+    out->cart_velocity_um_s = RIG_VELOCITY_NONE;
 }
 
-static bool hal_encoder_error(void *ctx)
+static bool hal_false(void *ctx)
 {
     (void)ctx;
-    return standin.encoder_error;
+    return false;
 }
 
-static bool hal_estop_pressed(void *ctx)
-{
-    (void)ctx;
-    return standin.estop;
-}
-
-static bool hal_end_switch_min(void *ctx)
-{
-    (void)ctx;
-    return standin.position_nm <= -(int64_t)STANDIN_SWITCH_UM * 1000;
-}
-
-static bool hal_end_switch_max(void *ctx)
-{
-    (void)ctx;
-    return standin.position_nm >= (int64_t)STANDIN_SWITCH_UM * 1000;
-}
-
-static bool hal_drive_ready(void *ctx)
+static bool hal_true(void *ctx)
 {
     (void)ctx;
     return true;
@@ -302,54 +445,50 @@ static bool hal_drive_ready(void *ctx)
 static bool hal_set_drive_velocity(void *ctx, int32_t velocity_um_s)
 {
     (void)ctx;
-    standin.command_um_s = velocity_um_s;
+    (void)velocity_um_s; /* no drive wired: a port writes its DAC or step generator here */
     return true;
 }
 
 static bool hal_set_quick_stop(void *ctx, bool stop)
 {
     (void)ctx;
-    standin.quick_stop = stop;
-    if (stop) {
-        standin.velocity_nm_s = 0; /* the drive's quick stop, at once */
-    }
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_PIN_QUICK_STOP), stop ? BOARD_PIN_QUICK_STOP : 0u);
     return true;
 }
 
 static bool hal_set_clamp(void *ctx, bool clamped)
 {
     (void)ctx;
-    standin.clamped = clamped;
-    if (clamped) {
-        standin.velocity_nm_s = 0;
-    }
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_PIN_CLAMP), clamped ? BOARD_PIN_CLAMP : 0u);
     return true;
 }
 
 static bool hal_set_drive_enable(void *ctx, bool enabled)
 {
     (void)ctx;
-    standin.enabled = enabled;
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_PIN_ENABLE), enabled ? BOARD_PIN_ENABLE : 0u);
     return true;
 }
 
 static void hal_board_diagnostics(void *ctx, rig_board_diagnostics *out)
 {
     (void)ctx;
-    out->reset_cause = RIG_RESET_UNKNOWN;
+    *out = diagnostics;
     out->uart_errors = uart_errors;
-    out->rx_overruns = board_rx.overruns;
+    out->rx_overruns = rig_ring_overruns(&board_rx);
+    out->worst_loop_cycles = looptime.worst_cycles;
+    out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
 }
 
 const rig_hal board_hal = {
     .ctx = NULL,
     .now_us = hal_now_us,
     .read_sensors = hal_read_sensors,
-    .encoder_error = hal_encoder_error,
-    .estop_pressed = hal_estop_pressed,
-    .end_switch_min = hal_end_switch_min,
-    .end_switch_max = hal_end_switch_max,
-    .drive_ready = hal_drive_ready,
+    .encoder_error = hal_false,
+    .estop_pressed = hal_false,
+    .end_switch_min = hal_false,
+    .end_switch_max = hal_false,
+    .drive_ready = hal_true,
     .set_drive_velocity = hal_set_drive_velocity,
     .set_quick_stop = hal_set_quick_stop,
     .set_clamp = hal_set_clamp,
@@ -361,7 +500,7 @@ const rig_hal board_hal = {
 };
 
 const rig_device_config board_config = {
-    .firmware_id = "rig-fw lm3s 0.1",
+    .firmware_id = "rig-fw lm3s 2",
     .counts_per_turn = 4096,
     .travel_min_um = -400000,
     .travel_max_um = 400000,
@@ -369,8 +508,8 @@ const rig_device_config board_config = {
     .watchdog_ms = 100,
     .rate_count = 4,
     .rates_hz = {100, 200, 500, 1000},
-    .features = RIG_FEATURE_STAND_IN | RIG_FEATURE_CART_VELOCITY | RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_END_SWITCHES
-                | RIG_FEATURE_ESTOP_INPUT | RIG_FEATURE_ENCODER_ERROR_INPUT | RIG_FEATURE_CLAMP,
+    .features = RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_MCU_WATCHDOG | RIG_FEATURE_CLAMP,
     .stop_hold_ms = RIG_DEFAULT_STOP_HOLD_MS,
     .sample_window_us = 200,
+    .output_refresh_ms = 0,
 };

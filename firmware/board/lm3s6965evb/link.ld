@@ -2,8 +2,10 @@
  * Memory layout of the LM3S6965 (Stellaris LM3S6965 evaluation board, as QEMU's
  * lm3s6965evb emulates it): 256 KiB flash at 0, 64 KiB SRAM at 0x20000000. The vector
  * table comes first in flash; initialised data is copied from flash to RAM and .bss
- * zeroed by reset_handler (startup.c); the stack grows down from the top of RAM, with
- * STACK_SIZE bytes reserved below it so that data, bss and stack are checked to fit.
+ * zeroed by reset_handler (startup.c); .noinit (the reset record, rig_reset.h) is
+ * neither: it keeps what it held before a reset. The stack grows down from the top of
+ * RAM, with STACK_SIZE bytes reserved below it so that data, bss and stack are checked
+ * to fit.
  */
 MEMORY
 {
@@ -36,6 +38,13 @@ SECTIONS
         _data_end = .;
     } > SRAM AT > FLASH
     _data_load = LOADADDR(.data);
+
+    .noinit (NOLOAD) :
+    {
+        . = ALIGN(4);
+        *(.noinit .noinit.*)
+        . = ALIGN(4);
+    } > SRAM
 
     .bss (NOLOAD) :
     {

@@ -1,4 +1,4 @@
-/* STAND-IN PLANT for the emulated board (see standin_plant.h): not part of a real port. */
+/* STAND-IN PLANT for the emulated boards (see standin_plant.h): not part of a real port. */
 #include "standin_plant.h"
 
 standin_plant standin;
@@ -24,13 +24,15 @@ void standin_advance(uint64_t now_us)
     }
 }
 
-void standin_panel(int byte)
+bool standin_panel(int byte)
 {
     switch (byte) {
-    case 'E': standin.estop = true; break;
-    case 'e': standin.estop = false; break;
-    case 'X': standin.encoder_error = true; break;
-    case 'x': standin.encoder_error = false; break;
-    default: break;
+    case 'E': standin.estop = true; return true;
+    case 'e': standin.estop = false; return true;
+    case 'X': standin.encoder_error = true; return true;
+    case 'x': standin.encoder_error = false; return true;
+    case 'D': standin.drive_fault = true; return true;
+    case 'd': standin.drive_fault = false; return true;
+    default: return false;
     }
 }
