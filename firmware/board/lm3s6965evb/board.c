@@ -146,13 +146,15 @@ static rig_looptime looptime;
 
 void board_safe_outputs(void)
 {
-    /* the port's clock first (a gated port faults on access), then the data before the
-     * direction, so that the pins never drive the enable high */
+    /* the port's clock first (a gated port faults on access); the pins become outputs
+     * with the data latch at its reset value, 0: enable low (as the pull-down held it),
+     * quick stop and clamp low; then the quick stop is raised (the data register does
+     * not keep writes to pins that are still inputs) */
     rig_mmio_set(SYSCTL_RCGC2, RCGC2_GPIOB);
     (void)rig_mmio_read(SYSCTL_RCGC2); /* the data sheet's delay after a clock is enabled */
-    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_SAFETY_PINS), BOARD_PIN_QUICK_STOP);
     rig_mmio_set(GPIO_DEN(BOARD_GPIOB), BOARD_SAFETY_PINS);
     rig_mmio_set(GPIO_DIR(BOARD_GPIOB), BOARD_SAFETY_PINS);
+    rig_mmio_write(GPIO_DATA(BOARD_GPIOB, BOARD_SAFETY_PINS), BOARD_PIN_QUICK_STOP);
 }
 
 static void drive_off(void)
@@ -319,10 +321,9 @@ static void uart_init(uint32_t uart)
     rig_mmio_write(UART_CTL(uart), CTL_UARTEN | CTL_TXE | CTL_RXE);
 }
 
-/* Receive: drain the FIFO into the queue (a frame with a line error fails its CRC). */
-void board_uart0_handler(void)
+/* Drain the receive FIFO into the queue (a frame with a line error fails its CRC). */
+static void uart_drain(void)
 {
-    uint32_t pending = rig_mmio_read(UART_MIS(UART0));
     for (unsigned i = 0; i < 32u && !(rig_mmio_read(UART_FR(UART0)) & FR_RXFE); i++) {
         uint32_t data = rig_mmio_read(UART_DR(UART0));
         if (data & DR_ERRORS) {
@@ -330,6 +331,12 @@ void board_uart0_handler(void)
         }
         rig_ring_push(&board_rx, (uint8_t)data);
     }
+}
+
+void board_uart0_handler(void)
+{
+    uint32_t pending = rig_mmio_read(UART_MIS(UART0));
+    uart_drain();
     if (pending & IM_TXIM) {
         rig_mmio_clear(UART_IM(UART0), IM_TXIM); /* only a wake-up: the main loop refills the FIFO */
     }
@@ -338,6 +345,11 @@ void board_uart0_handler(void)
 
 void board_uart_service(void)
 {
+    /* what the receive interrupt has not taken yet: a FIFO that filled before its
+     * interrupt was enabled (bytes arriving during start-up) raises none on QEMU's UART */
+    uint32_t primask = rig_cpu_irq_save();
+    uart_drain();
+    rig_cpu_irq_restore(primask);
     while (tx_tail != tx_head && !(rig_mmio_read(UART_FR(UART0)) & FR_TXFF)) {
         rig_mmio_write(UART_DR(UART0), tx_queue[tx_tail % TX_QUEUE]);
         tx_tail++;
