@@ -31,12 +31,40 @@ HOST_CFLAGS += $(EXTRA_CFLAGS)
 
 TEST_PROGRAMS := vectors_tool_sim vectors_tool_real test_device_sim test_device_real \
                  fuzz_device_sim fuzz_device_real
-HOST_PROGRAMS := $(TEST_PROGRAMS) bench_device
+# the ports' register logic on the host, against a fake register file (tests/fake_mmio.c)
+PORT_TEST_PROGRAMS := test_reset test_port_lm3s test_port_stm32f4 test_port_stm32f4_analog
+HOST_PROGRAMS := $(TEST_PROGRAMS) $(PORT_TEST_PROGRAMS) bench_device
 
 .PHONY: host tests warnings sim-lib check target size clean
 .SECONDARY:
 host: $(addprefix $(BUILD)/,$(HOST_PROGRAMS))
-tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS))
+tests: $(addprefix $(BUILD)/,$(TEST_PROGRAMS) $(PORT_TEST_PROGRAMS))
+
+PORT_HOST_CFLAGS = $(HOST_CFLAGS) -Iport -Istandin -DRIG_MMIO_FAKE -DRIG_FW_SIM=0
+PORT_TEST_DEPS := $(CORE_HDR) $(wildcard port/*.h) tests/fake_mmio.h tests/test_util.h
+
+$(BUILD)/test_reset: tests/test_reset.c port/rig_reset.c $(PORT_TEST_DEPS)
+	@mkdir -p $(dir $@)
+	$(CC) $(PORT_HOST_CFLAGS) -o $@ tests/test_reset.c port/rig_reset.c
+
+$(BUILD)/test_port_lm3s: tests/test_port_lm3s.c board/lm3s6965evb/board.c port/rig_reset.c tests/fake_mmio.c \
+                         $(PORT_TEST_DEPS) $(wildcard board/lm3s6965evb/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(PORT_HOST_CFLAGS) -Iboard/lm3s6965evb -o $@ tests/test_port_lm3s.c board/lm3s6965evb/board.c \
+	    port/rig_reset.c tests/fake_mmio.c
+
+STM32F4_SRC := $(filter-out board/stm32f4/startup.c board/stm32f4/main.c,$(wildcard board/stm32f4/*.c))
+$(BUILD)/test_port_stm32f4: tests/test_port_stm32f4.c $(STM32F4_SRC) port/rig_reset.c tests/fake_mmio.c \
+                            $(PORT_TEST_DEPS) $(wildcard board/stm32f4/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(PORT_HOST_CFLAGS) -Iboard/stm32f4 -o $@ tests/test_port_stm32f4.c $(STM32F4_SRC) port/rig_reset.c \
+	    tests/fake_mmio.c
+
+$(BUILD)/test_port_stm32f4_analog: tests/test_port_stm32f4.c $(STM32F4_SRC) port/rig_reset.c tests/fake_mmio.c \
+                                   $(PORT_TEST_DEPS) $(wildcard board/stm32f4/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(PORT_HOST_CFLAGS) -DBOARD_DRIVE_ANALOG=1 -Iboard/stm32f4 -o $@ tests/test_port_stm32f4.c $(STM32F4_SRC) \
+	    port/rig_reset.c tests/fake_mmio.c
 
 # the core alone at -O2 (some warnings need the optimiser's data flow), both builds
 warnings:
@@ -79,6 +107,7 @@ check:
 	$(BUILD)/san-$(notdir $(CC))/test_device_real
 	$(BUILD)/san-$(notdir $(CC))/fuzz_device_sim --count 20000
 	$(BUILD)/san-$(notdir $(CC))/fuzz_device_real --count 20000
+	for p in $(PORT_TEST_PROGRAMS); do $(BUILD)/san-$(notdir $(CC))/$$p || exit 1; done
 
 # -- Cortex-M build ------------------------------------------------------------------
 
@@ -89,14 +118,14 @@ BOARD_DIR := board/$(BOARD)
 TEST_HOOKS ?= 0
 ARM_CPU ?= cortex-m3
 -include $(BOARD_DIR)/board.mk
-TARGET_DIR := $(BUILD)/$(BOARD)$(if $(filter 1,$(TEST_HOOKS)),-test-hooks)
+TARGET_DIR := $(BUILD)/$(BOARD)$(if $(filter 1,$(TEST_HOOKS)),-test-hooks)$(VARIANT)
 TARGET_CFLAGS := $(WARNINGS) -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -Os -g -ffunction-sections -fdata-sections \
                  -ffreestanding -fstack-usage -Isrc -Iport -Istandin -I$(BOARD_DIR) -DRIG_FW_SIM=0 \
                  -DBOARD_TEST_HOOKS=$(TEST_HOOKS) $(BOARD_CFLAGS)
 TARGET_LDFLAGS := -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
                   -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
 BOARD_SRC := $(wildcard $(BOARD_DIR)/*.c)
-PORT_SRC := $(wildcard port/*.c) $(wildcard standin/*.c)
+PORT_SRC := $(filter-out $(PORT_SRC_EXCLUDE),$(wildcard port/*.c) $(wildcard standin/*.c))
 PORT_HDR := $(wildcard port/*.h) $(wildcard standin/*.h)
 CORE_OBJ := $(patsubst src/%.c,$(TARGET_DIR)/core/%.o,$(CORE_SRC))
 PORT_OBJ := $(patsubst %.c,$(TARGET_DIR)/%.o,$(PORT_SRC))

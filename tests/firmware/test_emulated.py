@@ -1,8 +1,10 @@
-"""The Cortex-M firmware in QEMU, checked over its pty with the real driver.
+"""The Cortex-M firmware in QEMU, checked over its pty with the real driver, on both ports.
 
-`firmware/emulate --json --panel` builds the lm3s6965evb image if needed, boots it in
-qemu-system-arm and serves UART0 (the protocol) and UART1 (the stand-in plant's test
-panel: e-stop button, encoder error) on ptys. The checks are those of the host against a
+`firmware/emulate --json --panel --board B` builds the board's image if needed, boots it
+in qemu-system-arm (lm3s6965evb; netduinoplus2 for the STM32F4 port) and serves the
+protocol UART and the stand-in plant's test panel (e-stop button, encoder error) on
+ptys. Every check runs on both images, with the same exclusions: the stand-in has no
+pendulum (a fixed angle) and real firmware refuses SimFault. The checks are those of the host against a
 real rig: handshake and device information, Ping, telemetry at the highest offered rate
 (device timestamps 1/rate apart, no frame lost), SetVelocity and its refusals, travel
 limits, the watchdog trip, e-stop and ClearFaults with its cause check, ZeroEncoder,
@@ -58,12 +60,17 @@ def start_emulator(*args: str) -> tuple[subprocess.Popen, dict]:
     return process, json.loads(line)
 
 
-@pytest.fixture(scope="module")
-def emulator():
+FIRMWARE_IDS = {"lm3s6965evb": "rig-fw lm3s 2", "stm32f4": "rig-fw stm32f4 2"}
+"""The boards whose images these checks run on (QEMU's lm3s6965evb and netduinoplus2)."""
+
+
+@pytest.fixture(scope="module", params=sorted(FIRMWARE_IDS))
+def emulator(request):
     require_tool("make", "make")
     require_tool("arm-none-eabi-gcc", "gcc-arm-none-eabi and libnewlib-arm-none-eabi")
     require_tool("qemu-system-arm", "qemu-system-arm")
-    process, ports = start_emulator("--panel")
+    process, ports = start_emulator("--panel", "--board", request.param)
+    ports["board"] = request.param
     try:
         yield ports
     finally:
@@ -144,9 +151,10 @@ def clear_until(rig, faults: Fault, timeout_s: float = 5.0) -> None:
             return
 
 
-def test_handshake_and_device_information(rig):
+def test_handshake_and_device_information(rig, emulator):
     info = rig.info
-    assert (info.protocol_version, info.firmware_id) == (2, "rig-fw lm3s 2")
+    assert (info.protocol_version, info.firmware_id) == (2, FIRMWARE_IDS[emulator["board"]])
+    assert info.stand_in and not info.has_controller and info.health.reset_cause in ("power_on", "mcu_watchdog")
     assert info.counts_per_turn == 4096 and info.watchdog_s == 0.1
     assert (info.travel_min_m, info.travel_max_m, info.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert info.telemetry_rates_hz == (100, 200, 500, 1000)
@@ -168,8 +176,12 @@ def test_ping_is_acked_with_its_seq(emulator):
                     return got
             return got
 
-        port.write(b"\x00" + codec.encode(Hello(2), 500))
-        assert [type(m) for m in answers(2.0)] == [HelloReply]
+        for attempt in range(3):  # as a host does (PROTOCOL.md 5.2): bytes written at open may be lost
+            port.write(b"\x00" + codec.encode(Hello(2), 500))
+            got = answers(1.0)
+            if got:
+                break
+        assert [type(m) for m in got] == [HelloReply]
         for seq in (501, 65535, 0):
             port.write(codec.encode(Ping(), seq))
             assert answers(2.0) == [Ack(acked_seq=seq, acked_type=0x02)]
@@ -362,7 +374,7 @@ def test_rig_status_command(emulator):
     done = subprocess.run([sys.executable, "-m", "rig.cli", "status", "--port", emulator["port"]], capture_output=True,
                           text=True, timeout=60, env=env, cwd=REPO)
     assert done.returncode == 0, done.stderr
-    assert "rig-fw lm3s 2 (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
+    assert f"{FIRMWARE_IDS[emulator['board']]} (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
 
 
 def children_of(pid: int) -> list[int]:

@@ -204,3 +204,45 @@ def test_rig_status_says_why_the_device_reset(hooked):
     assert done.returncode == 0, done.stderr
     assert "last reset     fault handler (HardFault)" in done.stdout and "device reset" in done.stdout
     assert "the device restarted by itself" in done.stdout
+
+
+@pytest.fixture(scope="module")
+def hooked_stm32():
+    for tool in ("make", "arm-none-eabi-gcc", "arm-none-eabi-nm", "qemu-system-arm"):
+        require_tool(tool, "gcc-arm-none-eabi, libnewlib-arm-none-eabi, qemu-system-arm")
+    gdb = free_port()
+    process = subprocess.Popen([sys.executable, str(FIRMWARE / "emulate"), "--json", "--panel", "--test-hooks",
+                                "--board", "stm32f4", "--gdb", str(gdb)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    line = process.stdout.readline()
+    if not line:
+        process.wait(timeout=60)
+        pytest.fail(f"firmware/emulate failed ({process.returncode}): {process.stderr.read()}")
+    ports = json.loads(line)
+    ports["gdb"] = gdb
+    ports["symbols"] = symbols(FIRMWARE / "build" / "stm32f4-test-hooks" / "rig-fw.elf")
+    try:
+        yield ports
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+def test_a_hardfault_on_the_stm32f4_reaches_the_wait_with_its_note(hooked_stm32):
+    """QEMU's netduinoplus2 stubs GPIO and the IWDG: the pins cannot be read there and no
+    reset follows. What it can show: the fault enters the handler with exception 3, which
+    notes it and waits (the order of the pin writes is host-tested: test_port_stm32f4.c)."""
+    sy = hooked_stm32["symbols"]
+    rig = engaged_rig(hooked_stm32)
+    gdb = GdbRemote(hooked_stm32["gdb"])
+    try:
+        gdb.break_at(sy["board_fault_stop"])
+        gdb.break_at(sy["board_wait_for_reset"])
+        gdb.resume()
+        press(hooked_stm32, b"F")
+        assert gdb.wait_for_stop() == sy["board_fault_stop"] and gdb.register(0) == 3
+        assert gdb.run_until_stop() == sy["board_wait_for_reset"]
+        assert record(gdb, hooked_stm32)[:2] == (NOTE_FAULT, 3)
+    finally:
+        gdb.detach()
+        rig.close()

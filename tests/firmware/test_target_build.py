@@ -1,7 +1,9 @@
-"""The Cortex-M3 image (lm3s6965evb): it builds warning-free, fits, and uses no floating point.
+"""The Cortex-M images build warning-free, fit, and use no floating point: both ports.
 
-`make target` cross-compiles the core and the board port with arm-none-eabi-gcc -Os and
-the same warnings-as-errors flags as the host; the image must stay under 16 KiB of flash
+`make target BOARD=...` cross-compiles the core and the board port with
+arm-none-eabi-gcc -Os and the same warnings-as-errors flags as the host: the
+lm3s6965evb (Cortex-M3) and the STM32F4 (Cortex-M4, step/dir and analog drive, with the
+stand-in for QEMU and without it for a cart); each image must stay under 16 KiB of flash
 and, with the stack reserve taken out, 4 KiB of static RAM; the protocol and state
 machine alone (the core objects) likewise. No soft-float helper may be linked (the wire
 is fixed point), and the vector table must hold the stack top and a Thumb reset address.
@@ -19,14 +21,31 @@ from tests.firmware.conftest import make, require_tool
 STACK_RESERVE = 2048  # board/lm3s6965evb/link.ld
 
 
-@pytest.fixture(scope="module")
-def target(tmp_path_factory):
+# (board, make variables, the directory it lands in, RAM origin and size, flash origin and size)
+IMAGES = {
+    "lm3s6965evb": ("lm3s6965evb", {}, "lm3s6965evb", 0x20000000, 64 * 1024, 0, 256 * 1024),
+    "stm32f4": ("stm32f4", {}, "stm32f4", 0x20000000, 128 * 1024, 0x08000000, 1024 * 1024),
+    "stm32f4-analog": ("stm32f4", {"DRIVE": "analog", "VARIANT": "-analog"}, "stm32f4-analog", 0x20000000,
+                       128 * 1024, 0x08000000, 1024 * 1024),
+    "stm32f4-cart": ("stm32f4", {"STANDIN": "0", "VARIANT": "-cart"}, "stm32f4-cart", 0x20000000, 128 * 1024,
+                     0x08000000, 1024 * 1024),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(IMAGES))
+def image(request, tmp_path_factory):
     for tool in ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "arm-none-eabi-objcopy"):
         require_tool(tool, "gcc-arm-none-eabi and libnewlib-arm-none-eabi")
     require_tool("make", "make")
+    board, variables, directory, *memory = IMAGES[request.param]
     build = tmp_path_factory.mktemp("target")
-    make("target", BUILD=str(build))
-    return build / "lm3s6965evb"
+    make("target", BOARD=board, BUILD=str(build), **variables)
+    return request.param, build / directory, memory
+
+
+@pytest.fixture
+def target(image):
+    return image[1]
 
 
 def size(*paths) -> list[tuple[int, int, int]]:
@@ -54,14 +73,47 @@ def test_no_floating_point_is_linked(target):
     soft_float = re.findall(r"\b__aeabi_[fdi]2[fd]|\b__aeabi_[fd](add|sub|mul|div|cmp\w*)\b|\b__(add|sub|mul|div)[sd]f3\b",
                             symbols)
     assert soft_float == []
-    assert "rig_device_poll" in symbols and "board_uart0_handler" in symbols
+    assert "rig_device_poll" in symbols and "board_fault_stop" in symbols and "board_safe_outputs" in symbols
 
 
-def test_vector_table_holds_the_stack_top_and_a_thumb_reset(target, tmp_path):
+def test_every_fault_vector_stops_the_drive(target, tmp_path):
+    """Every exception and interrupt entry is fault_entry or a handler of the port's own."""
+    binary = tmp_path / "image.bin"
+    subprocess.run(["arm-none-eabi-objcopy", "-O", "binary", "-j", ".text", str(target / "rig-fw.elf"), str(binary)],
+                   check=True)
+    symbols = {}
+    for line in subprocess.run(["arm-none-eabi-nm", str(target / "rig-fw.elf")], capture_output=True, text=True,
+                               check=True).stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            symbols[int(parts[0], 16)] = parts[2]
+    data = binary.read_bytes()
+    entries = [int.from_bytes(data[4 * i : 4 * i + 4], "little") for i in range(2, 16 + 20)]
+    handlers = {symbols.get(e & ~1) for e in entries if e}  # 0: a reserved entry
+    assert "fault_entry" in handlers
+    assert handlers <= {"fault_entry", "reset_handler", "board_systick_handler", "board_uart0_handler",
+                        "board_watchdog_handler", "board_timer0a_handler", "board_usart1_handler", "board_exti_handler"}
+    hardfault = symbols[int.from_bytes(data[12:16], "little") & ~1]
+    assert hardfault == "fault_entry"
+
+
+def test_reset_handler_writes_the_safety_lines_first(target):
+    """The first call in reset_handler is board_safe_outputs, before .data and .bss."""
+    out = subprocess.run(["arm-none-eabi-objdump", "-d", "--disassemble=reset_handler", str(target / "rig-fw.elf")],
+                         capture_output=True, text=True, check=True).stdout
+    instructions = [line.split("\t")[2] for line in out.splitlines() if re.match(r"\s+[0-9a-f]+:\t", line)]
+    first_call = next(i for i, ins in enumerate(instructions) if ins.startswith(("bl", "b.", "b\t", "blx")))
+    assert "<board_safe_outputs>" in out.splitlines()[[j for j, line in enumerate(out.splitlines())
+                                                        if re.match(r"\s+[0-9a-f]+:\t", line)][first_call]]
+    assert not any(ins.startswith("str") for ins in instructions[:first_call]), "no store before it (a push only)"
+
+
+def test_vector_table_holds_the_stack_top_and_a_thumb_reset(image, tmp_path):
+    _name, target, (ram, ram_size, flash, flash_size) = image
     binary = tmp_path / "image.bin"
     subprocess.run(["arm-none-eabi-objcopy", "-O", "binary", str(target / "rig-fw.elf"), str(binary)], check=True)
     head = binary.read_bytes()[:8]
     stack_top = int.from_bytes(head[:4], "little")
     reset = int.from_bytes(head[4:8], "little")
-    assert stack_top == 0x20000000 + 64 * 1024
-    assert reset & 1 and reset < 256 * 1024
+    assert stack_top == ram + ram_size
+    assert reset & 1 and flash <= reset < flash + flash_size
