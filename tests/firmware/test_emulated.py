@@ -176,7 +176,7 @@ def test_ping_is_acked_with_its_seq(emulator):
                     return got
             return got
 
-        for attempt in range(3):  # as a host does (PROTOCOL.md 5.2): bytes written at open may be lost
+        for _attempt in range(3):  # as a host does (PROTOCOL.md 5.2): bytes written at open may be lost
             port.write(b"\x00" + codec.encode(Hello(2), 500))
             got = answers(1.0)
             if got:
