@@ -15,6 +15,8 @@ and `discard` never raise for a dead link or a failing log.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from rig.console import Console, StopSignals
@@ -224,6 +226,11 @@ class RecordingSession:
         if warning:
             summary["warning"] = warning
         self.log.add_metadata("summary", summary)
+        if not self.rig.link_lost:
+            try:  # the device's own counters at the end (metadata "device" has them at the start)
+                self.log.add_metadata("device_health_at_end", dataclasses.asdict(self.rig.device_health()))
+            except RigError:
+                pass
         self.log.close()
         self.console.done()
         return summary
