@@ -120,7 +120,7 @@ ARM_CPU ?= cortex-m3
 -include $(BOARD_DIR)/board.mk
 TARGET_DIR := $(BUILD)/$(BOARD)$(if $(filter 1,$(TEST_HOOKS)),-test-hooks)$(VARIANT)
 TARGET_CFLAGS := $(WARNINGS) -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -Os -g -ffunction-sections -fdata-sections \
-                 -ffreestanding -fstack-usage -Isrc -Iport -Istandin -I$(BOARD_DIR) -DRIG_FW_SIM=0 \
+                 -ffreestanding -fstack-usage -fcallgraph-info=su -Isrc -Iport -Istandin -I$(BOARD_DIR) -DRIG_FW_SIM=0 \
                  -DBOARD_TEST_HOOKS=$(TEST_HOOKS) $(BOARD_CFLAGS)
 TARGET_LDFLAGS := -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
                   -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
@@ -139,11 +139,10 @@ $(TARGET_DIR)/core/%.o: src/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 
-$(TARGET_DIR)/port/%.o $(TARGET_DIR)/standin/%.o: $(BOARD_DEPS)
-$(TARGET_DIR)/port/%.o: port/%.c
+$(TARGET_DIR)/port/%.o: port/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
-$(TARGET_DIR)/standin/%.o: standin/%.c
+$(TARGET_DIR)/standin/%.o: standin/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 

@@ -1,7 +1,9 @@
 /*
  * Cost of the device's work on the host build: per received frame (by kind of frame,
  * from the first byte to the answer handed to uart_write), per telemetry sample (a
- * poll that takes one, encodes and frames it) and per idle poll. Run by
+ * poll that takes one, encodes and frames it), per idle poll, per poll writing a
+ * failed output again, and the worst main-loop pass the boards' main() can make (a
+ * sample due and a full 64-byte receive chunk of queries, each answered). Run by
  * benchmarks/bench_firmware.py, which builds it per CRC method and prints the table.
  *
  *     bench_device [--rounds 15] [--iterations 20000]
@@ -143,9 +145,17 @@ int main(int argc, char **argv)
     bench_frame("start_telemetry", "StartTelemetry: Ack", frame, n, rounds, iterations, NULL);
     memset(&m, 0, sizeof m);
     m.type = RIG_HELLO;
-    m.body.hello.protocol_version = 1;
+    m.body.hello.protocol_version = RIG_PROTOCOL_VERSION;
     n = frame_of(m, frame);
-    bench_frame("hello", "Hello: HelloReply (the longest answer, 54 B)", frame, n, rounds, iterations, NULL);
+    bench_frame("hello", "Hello: HelloReply (54 B frame)", frame, n, rounds, iterations, NULL);
+    memset(&m, 0, sizeof m);
+    m.type = RIG_GET_CAPABILITIES;
+    n = frame_of(m, frame);
+    bench_frame("get_capabilities", "GetCapabilities: Capabilities", frame, n, rounds, iterations, NULL);
+    m.type = RIG_GET_DIAGNOSTICS;
+    n = frame_of(m, frame);
+    bench_frame("get_diagnostics", "GetDiagnostics: Diagnostics (43 B payload)", frame, n, rounds,
+                iterations, NULL);
     uint8_t payload[RIG_MAX_PAYLOAD];
     memset(payload, 0x5A, sizeof payload);
     n = rig_frame_encode(payload, sizeof payload, frame);
@@ -183,6 +193,61 @@ int main(int argc, char **argv)
         times[r] = (now_ns() - start) / (double)iterations;
     }
     report("poll_telemetry", "poll taking a telemetry sample (37 B frame)", times, rounds, rig->board.frames_written);
+
+    /* a poll writing a failed output again (DRIVE_FAULT latched, the enable output refused) */
+    fresh();
+    rig->board.fail_enable = true;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_PING; /* a session: the drive is to be engaged */
+    n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += 10;
+            rig_device_poll(&rig->device);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    report("poll_output_retry", "poll writing a refused output again", times, rounds, 0);
+
+    /* the worst pass of the boards' main loop: a sample due, then 64 received bytes of
+       GetDiagnostics frames (the costliest answer per byte received), each answered */
+    fresh();
+    memset(&m, 0, sizeof m);
+    m.type = RIG_START_TELEMETRY;
+    m.body.start_telemetry.rate_hz = 1000;
+    n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    uint8_t chunk[64];
+    size_t chunk_length = 0;
+    unsigned queries = 0;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_GET_DIAGNOSTICS;
+    for (;;) {
+        m.seq = (uint16_t)(queries + 1u);
+        n = frame_of(m, frame);
+        if (chunk_length + n > sizeof chunk) {
+            break;
+        }
+        memcpy(chunk + chunk_length, frame, n);
+        chunk_length += n;
+        queries++;
+    }
+    for (int r = 0; r < rounds; r++) {
+        double start = now_ns();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += 1000;
+            rig_device_poll(&rig->device);
+            rig_device_receive(&rig->device, chunk, chunk_length);
+        }
+        times[r] = (now_ns() - start) / (double)iterations;
+    }
+    char what[96];
+    snprintf(what, sizeof what, "main-loop pass: a sample and %u GetDiagnostics in 64 B, all answered", queries);
+    report("pass_worst", what, times, rounds, rig->board.frames_written);
 
     /* the CRC alone over a telemetry payload */
     uint8_t bytes[31];

@@ -106,6 +106,29 @@ class GdbRemote:
             raise GdbError(f"read of 0x{address:08x}: {reply!r}")
         return int.from_bytes(bytes.fromhex(reply), "little")
 
+    def read(self, address: int, length: int, chunk: int = 512) -> bytes:
+        """`length` bytes of memory from `address`, in packets of `chunk` bytes."""
+        data = b""
+        while len(data) < length:
+            n = min(chunk, length - len(data))
+            reply = self.command(f"m{address + len(data):x},{n:x}")
+            if len(reply) != 2 * n:
+                raise GdbError(f"read of {n} bytes at 0x{address + len(data):08x}: {reply!r}")
+            data += bytes.fromhex(reply)
+        return data
+
+    def write(self, address: int, data: bytes, chunk: int = 512) -> None:
+        """Write `data` to memory at `address` ('M' packets of `chunk` bytes)."""
+        for offset in range(0, len(data), chunk):
+            part = data[offset : offset + chunk]
+            if self.command(f"M{address + offset:x},{len(part):x}:{part.hex()}") != "OK":
+                raise GdbError(f"write of {len(part)} bytes at 0x{address + offset:08x} refused")
+
+    def interrupt(self, timeout_s: float = 10.0) -> int:
+        """Stop the running machine (the protocol's out-of-band ^C): the address it stopped at."""
+        self.sock.sendall(b"\x03")
+        return self.wait_for_stop(timeout_s)
+
     def register(self, number: int) -> int:
         """r0..r15 are 0..15 (from the 'g' packet: every core register, 32 bits each)."""
         reply = self.command("g")

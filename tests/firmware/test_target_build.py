@@ -11,12 +11,14 @@ is fixed point), and the vector table must hold the stack top and a Thumb reset 
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
+import sys
 
 import pytest
 
-from tests.firmware.conftest import make, require_tool
+from tests.firmware.conftest import FIRMWARE, make, require_tool
 
 STACK_RESERVE = 2048  # board/lm3s6965evb/link.ld
 
@@ -117,3 +119,18 @@ def test_vector_table_holds_the_stack_top_and_a_thumb_reset(image, tmp_path):
     reset = int.from_bytes(head[4:8], "little")
     assert stack_top == ram + ram_size
     assert reset & 1 and flash <= reset < flash + flash_size
+
+
+def test_the_static_stack_bound_fits_the_reserve(target):
+    """firmware/tools/stack_depth.py's bound (the main path, an interrupt and a fault on top)
+    is below STACK_SIZE; the main path is the protocol's answer path, every handler is seen."""
+    require_tool("arm-none-eabi-readelf", "binutils-arm-none-eabi")
+    done = subprocess.run([sys.executable, str(FIRMWARE / "tools" / "stack_depth.py"), str(target), "--json"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert 400 < result["bound_bytes"] < STACK_RESERVE
+    chain = [c.split(":")[-1] for c in result["main"]["chain"]]
+    assert chain[:2] == ["reset_handler", "main"] and "rig_device_receive" in chain
+    exceptions = {e for entry in result["handlers"].values() for e in entry["exceptions"]}
+    assert {"NMI", "HardFault", "MemManage", "BusFault", "UsageFault", "SysTick"} <= exceptions
