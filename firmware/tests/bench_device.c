@@ -29,6 +29,40 @@ static double now_ns(void)
     return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
 }
 
+/* The time-stamp counter on x86-64 (a constant-rate clock: cycles of the nominal
+   frequency, not the core's actual cycles under turbo or throttling); 0 elsewhere. */
+#if defined(__x86_64__) || defined(__i386__)
+#include <x86intrin.h>
+static double now_ticks(void)
+{
+    return (double)__rdtsc();
+}
+#else
+static double now_ticks(void)
+{
+    return 0.0;
+}
+#endif
+
+typedef struct {
+    double ns, ticks;
+} mark;
+
+static double ticks[64]; /* per round, beside the nanoseconds */
+
+static mark begin(void)
+{
+    mark m = {now_ns(), now_ticks()};
+    return m;
+}
+
+static void finish(mark start, long iterations, double *times, int round)
+{
+    double t = now_ticks();
+    times[round] = (now_ns() - start.ns) / (double)iterations;
+    ticks[round] = (t - start.ticks) / (double)iterations;
+}
+
 static int compare(const void *a, const void *b)
 {
     double x = *(const double *)a, y = *(const double *)b;
@@ -71,8 +105,10 @@ static volatile uint32_t sink;
 static void report(const char *name, const char *what, double *rounds, int count, unsigned long work)
 {
     qsort(rounds, (size_t)count, sizeof *rounds, compare);
-    printf("{\"case\": \"%s\", \"what\": \"%s\", \"best_ns\": %.1f, \"median_ns\": %.1f, \"crc_table\": %d, \"work\": %lu}\n",
-           name, what, rounds[0], rounds[count / 2], RIG_CRC32_TABLE, work);
+    qsort(ticks, (size_t)count, sizeof *ticks, compare);
+    printf("{\"case\": \"%s\", \"what\": \"%s\", \"best_ns\": %.1f, \"median_ns\": %.1f, \"best_tsc\": %.1f, "
+           "\"median_tsc\": %.1f, \"crc_table\": %d, \"work\": %lu}\n",
+           name, what, rounds[0], rounds[count / 2], ticks[0], ticks[count / 2], RIG_CRC32_TABLE, work);
 }
 
 /* A frame fed over and over to a device in a given state. */
@@ -85,12 +121,12 @@ static void bench_frame(const char *name, const char *what, const uint8_t *frame
         prepare();
     }
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig_device_receive(&rig->device, frame, length);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report(name, what, times, rounds, rig->board.frames_written);
 }
@@ -169,12 +205,12 @@ int main(int argc, char **argv)
     double times[64];
     fresh();
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.now_us += 10;
             rig_device_poll(&rig->device);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("poll_idle", "poll, nothing due (watchdog, inputs, travel)", times, rounds, 0);
     fresh();
@@ -184,13 +220,13 @@ int main(int argc, char **argv)
     n = frame_of(m, frame);
     rig_device_receive(&rig->device, frame, n);
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig->board.now_us += 1000;
             rig_device_poll(&rig->device);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("poll_telemetry", "poll taking a telemetry sample (37 B frame)", times, rounds, rig->board.frames_written);
 
@@ -202,13 +238,13 @@ int main(int argc, char **argv)
     n = frame_of(m, frame);
     rig_device_receive(&rig->device, frame, n);
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig->board.now_us += 10;
             rig_device_poll(&rig->device);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("poll_output_retry", "poll writing a refused output again", times, rounds, 0);
 
@@ -236,14 +272,14 @@ int main(int argc, char **argv)
         queries++;
     }
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig->board.now_us += 1000;
             rig_device_poll(&rig->device);
             rig_device_receive(&rig->device, chunk, chunk_length);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     char what[96];
     snprintf(what, sizeof what, "main-loop pass: a sample and %u GetDiagnostics in 64 B, all answered", queries);
@@ -253,12 +289,12 @@ int main(int argc, char **argv)
     uint8_t bytes[31];
     memset(bytes, 0xA5, sizeof bytes);
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             bytes[0] = (uint8_t)i;
             sink += rig_crc32(bytes, sizeof bytes);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("crc32_31", "CRC-32 of 31 bytes (a telemetry payload)", times, rounds, 0);
     fake_board_free(&rig->board);
