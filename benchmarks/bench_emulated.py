@@ -1,17 +1,33 @@
-"""The emulated firmware's link: how fast QEMU carries bytes to and from it; run by hand.
+"""The emulated firmware: how fast QEMU carries bytes to and from it, and its worst main-loop pass; run by hand.
 
-    python benchmarks/bench_emulated.py [--seconds 5] [--pings 2000]
+    python benchmarks/bench_emulated.py [--board lm3s6965evb|stm32f4|both] [--seconds 5]
+                                        [--pings 2000] [--shift 3] [--bursts 400]
 
-Starts `firmware/emulate` (lm3s6965evb under QEMU, UART0 on a pty) and measures, on the
-host's clock (these are figures of the emulated link, not of the firmware: QEMU is not
-cycle-accurate):
+Starts `firmware/emulate` for each board (lm3s6965evb, or netduinoplus2 for the STM32F4
+port; the protocol UART on a pty) and measures, on the host's clock (figures of the
+emulated link, not of the firmware: QEMU is not cycle-accurate and paces its UARTs its
+own way):
 
-- host -> device: a burst of Ping frames written at once, until the last Ack is back;
-  bytes per second the firmware received (Ping frames are 9 bytes);
+- host -> device: a burst of Ping frames written at once, until the last Ack is back
+  (or none came for 1 s); bytes per second the firmware took in (Ping frames are 9
+  bytes) and the bytes it dropped for want of room (QEMU's UARTs deliver as fast as the
+  guest reads, not at a baud rate: a long burst outruns the main loop there, which at
+  1 Mbaud on hardware it does not);
 - a 1 kHz SetVelocity stream (13 kB/s, the most a control loop sends) for --seconds
-  with 1 kHz telemetry coming back: commands lost (the device's commanded velocity in
-  telemetry against what was sent), watchdog trips, telemetry samples and gaps;
+  with 1 kHz telemetry coming back: commands seen in telemetry, watchdog trips, samples,
+  their device-time steps, late samples the device counted;
 - Ping -> Ack round trips, p50 and p99.
+
+Then the worst main-loop pass in instructions: the board boots again under
+`-icount shift=SHIFT,sleep=on` (each instruction 2^SHIFT ns of guest time, so the
+device's cycle counter counts instructions times a constant), runs telemetry at 1 kHz
+while --bursts bursts of GetDiagnostics frames (7 to a 64-byte receive chunk, the
+costliest answer per byte received) and SetVelocity arrive, and reads Diagnostics'
+worst_loop_cycles: instructions = cycles / CPU clock x 1e9 / 2^SHIFT. The lm3s counts
+CPU cycles (SysTick); QEMU's STM32F4 has no DWT cycle counter, so there the count
+comes from the microsecond clock (1 us = 1000 / 2^SHIFT instructions: the resolution).
+The worst pass is the one seen: bursts that line up with a telemetry sample and the
+largest receive chunk make it; more --bursts make that likelier.
 
 Prints the load average with the figures; QEMU on a busy host stalls now and then.
 """
@@ -23,6 +39,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -33,9 +50,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from firmware_protocol import codec  # noqa: E402
 from firmware_protocol.messages import (  # noqa: E402
+    PROTOCOL_VERSION,
     Ack,
     ClearFaults,
+    Diagnostics,
     Fault,
+    GetDiagnostics,
     Hello,
     HelloReply,
     Ping,
@@ -46,6 +66,7 @@ from firmware_protocol.messages import (  # noqa: E402
 )
 
 EMULATE = Path(__file__).resolve().parents[1] / "firmware" / "emulate"
+CPU_HZ = {"lm3s6965evb": 50_000_000, "stm32f4": 168_000_000}
 
 
 class Link:
@@ -63,34 +84,62 @@ class Link:
     def read(self):
         return self.decoder.feed(self.port.read(65536))
 
+    def hello(self) -> HelloReply:
+        self.port.write(b"\x00")
+        for _attempt in range(3):
+            self.send(Hello(PROTOCOL_VERSION))
+            deadline = time.monotonic() + 2
+            while time.monotonic() < deadline:
+                for _s, m in self.read():
+                    if isinstance(m, HelloReply):
+                        return m
+        sys.exit("bench_emulated: no HelloReply")
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--pings", type=int, default=2000)
-    args = parser.parse_args()
-    emulator = subprocess.Popen([sys.executable, str(EMULATE), "--json"], stdout=subprocess.PIPE, text=True)
+    def diagnostics(self) -> Diagnostics:
+        seq = self.send(GetDiagnostics())
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            for _s, m in self.read():
+                if isinstance(m, Diagnostics) and m.acked_seq == seq:
+                    return m
+        sys.exit("bench_emulated: no Diagnostics")
+
+
+def emulate(board: str, *extra: str) -> tuple[subprocess.Popen, str]:
+    process = subprocess.Popen([sys.executable, str(EMULATE), "--json", "--board", board, *extra],
+                               stdout=subprocess.PIPE, text=True)
+    line = process.stdout.readline()
+    if not line:
+        process.wait(timeout=60)
+        sys.exit(f"bench_emulated: firmware/emulate --board {board} failed")
+    return process, json.loads(line)["port"]
+
+
+def link_figures(board: str, args) -> None:
+    emulator, port = emulate(board)
     try:
-        port = json.loads(emulator.stdout.readline())["port"]
         link = Link(port)
-        link.port.write(b"\x00")
-        link.send(Hello(1))
-        deadline = time.monotonic() + 2
-        while not any(isinstance(m, HelloReply) for _s, m in link.read()):
-            if time.monotonic() > deadline:
-                sys.exit("bench_emulated: no HelloReply")
+        link.hello()
 
         # host -> device burst
         frames = b"".join(codec.encode(Ping(), (link.seq + i) & 0xFFFF) for i in range(args.pings))
         link.seq = (link.seq + args.pings) & 0xFFFF
         start = time.monotonic()
-        link.port.write(frames)
-        acks = 0
-        while acks < args.pings and time.monotonic() - start < 60:
-            acks += sum(isinstance(m, Ack) for _s, m in link.read())
-        burst_s = time.monotonic() - start
-        print(f"host -> device: {args.pings} Pings ({len(frames)} B) in {burst_s:.2f} s = {len(frames) / burst_s / 1e3:.1f} kB/s, "
-              f"{acks} Acks")
+        # written from a thread while this one reads: QEMU's UART models write to the pty
+        # with a blocking write, so a client that writes without reading stops the machine
+        writer = threading.Thread(target=link.port.write, args=(frames,), daemon=True)
+        writer.start()
+        acks, last_ack = 0, start
+        while acks < args.pings and time.monotonic() - last_ack < 1.0:
+            got = sum(isinstance(m, Ack) for _s, m in link.read())
+            if got:
+                acks, last_ack = acks + got, time.monotonic()
+        burst_s = last_ack - start
+        writer.join(timeout=5)
+        overruns = link.diagnostics().rx_overruns
+        print(f"  host -> device: {args.pings} Pings ({len(frames)} B) written at once, {acks} Acks back in "
+              f"{burst_s:.2f} s = {acks * len(frames) / args.pings / burst_s / 1e3:.1f} kB/s taken in; "
+              f"{overruns} bytes the device had no room for (receive overruns)")
 
         # 1 kHz SetVelocity with 1 kHz telemetry: is each command followed, and how late?
         link.send(StartTelemetry(1000))
@@ -111,7 +160,7 @@ def main() -> int:
                 if m.faults & Fault.WATCHDOG and not faulted:
                     trips += 1
                     link.send(ClearFaults())
-                faulted = bool(m.faults)
+                faulted = bool(m.faults & ~Fault.DEVICE_RESET)
 
         start = time.monotonic()
         i = 0
@@ -128,13 +177,23 @@ def main() -> int:
         take()
         link.send(SetVelocity(0.0))
         link.send(StopTelemetry())
+        time.sleep(0.05)
+        take()
         lateness_ms = np.array([(first_seen[v] - t) * 1e3 for v, t in sent.items() if v in first_seen])
         t = np.array([s.device_time_us for s in samples])
-        print(f"1 kHz SetVelocity for {args.seconds:g} s: {len(sent)} sent ({len(sent) * 13 / args.seconds / 1e3:.1f} kB/s); "
-              f"{len(lateness_ms)} seen as commanded_velocity in telemetry (a 1 kHz sample misses those replaced within "
-              f"its period), first seen after p50 {np.percentile(lateness_ms, 50):.1f} ms, p99 {np.percentile(lateness_ms, 99):.1f} ms, "
-              f"max {lateness_ms.max():.1f} ms; {len(samples)} samples, device-time steps {sorted(set(np.diff(t).tolist()))[:4]} us, "
-              f"{trips} watchdog trips, host sequence gaps {link.decoder.counters.sequence_gaps}")
+        steps = sorted(set(np.diff(t).tolist()))
+        faults = Fault(0)
+        for sample in samples:
+            faults |= sample.faults
+        late = link.diagnostics().late_samples
+        seen = (f"first seen after p50 {np.percentile(lateness_ms, 50):.1f} ms, p99 {np.percentile(lateness_ms, 99):.1f} ms, "
+                f"max {lateness_ms.max():.1f} ms" if len(lateness_ms) else "none seen")
+        print(f"  1 kHz SetVelocity for {args.seconds:g} s: {len(sent)} sent ({len(sent) * 13 / args.seconds / 1e3:.1f} kB/s); "
+              f"{len(lateness_ms)} seen as commanded_velocity in telemetry (a 1 kHz sample misses those replaced "
+              f"within its period), {seen}")
+        print(f"  telemetry: {len(samples)} samples ({len(samples) * 37 / args.seconds / 1e3:.1f} kB/s), device-time "
+              f"steps {steps[:4]}{' ...' if len(steps) > 4 else ''} us, {late} late samples counted by the device, "
+              f"{trips} watchdog trips, faults seen {faults!r}, host sequence gaps {link.decoder.counters.sequence_gaps}")
 
         # round trips
         times = []
@@ -146,13 +205,68 @@ def main() -> int:
                 got = any(isinstance(m, Ack) and m.acked_seq == seq for _s, m in link.read())
             times.append(time.perf_counter() - t0)
         times_us = np.array(times) * 1e6
-        link.send(Hello(1))
-        print(f"Ping -> Ack: p50 {np.percentile(times_us, 50):.0f} us, p99 {np.percentile(times_us, 99):.0f} us")
-        load = os.getloadavg()
-        print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
+        link.send(Hello(PROTOCOL_VERSION))
+        print(f"  Ping -> Ack: p50 {np.percentile(times_us, 50):.0f} us, p99 {np.percentile(times_us, 99):.0f} us")
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
+
+
+def instructions(board: str, cycles: int, shift: int) -> float:
+    return cycles / CPU_HZ[board] * 1e9 / 2**shift
+
+
+def worst_pass(board: str, args) -> None:
+    emulator, port = emulate(board, "--icount", str(args.shift))
+    try:
+        link = Link(port)
+        link.hello()
+        idle = link.diagnostics()
+        link.send(StartTelemetry(1000))
+        answers = 0
+        for i in range(args.bursts):
+            burst = b"".join(codec.encode(GetDiagnostics(), (link.seq + k) & 0xFFFF) for k in range(7))
+            link.seq = (link.seq + 7) & 0xFFFF
+            link.port.write(burst + codec.encode(SetVelocity(0.01 * (i % 3 - 1)), link.seq))
+            link.seq = (link.seq + 1) & 0xFFFF
+            # paced by the answers (QEMU's STM32 USART takes bytes in slowly), then a
+            # different phase of the 1 ms telemetry grid for each burst
+            got, deadline = 0, time.monotonic() + 0.5
+            while got < 7 and time.monotonic() < deadline:
+                got += sum(isinstance(m, Diagnostics) for _s, m in link.read())
+            answers += got
+            time.sleep(0.0003 * (i % 7))
+        link.send(SetVelocity(0.0))
+        link.send(StopTelemetry())
+        time.sleep(0.1)
+        link.read()
+        busy = link.diagnostics()
+        for label, d in (("after the handshake", idle), (f"after {args.bursts} bursts", busy)):
+            print(f"  worst main-loop pass {label}: {d.worst_loop_cycles} cycles = "
+                  f"{instructions(board, d.worst_loop_cycles, args.shift):.0f} instructions "
+                  f"(worst_loop_us {d.worst_loop_us} at 2^{args.shift} ns per instruction)")
+        print(f"  ({answers} Diagnostics answered during the bursts, {busy.late_samples} late samples, "
+              f"{busy.rx_overruns} receive overruns, {busy.tx_frames_dropped} frames dropped)")
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--board", choices=("lm3s6965evb", "stm32f4", "both"), default="both")
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--pings", type=int, default=2000)
+    parser.add_argument("--shift", type=int, default=3, help="-icount shift for the worst pass (default 3: 8 ns)")
+    parser.add_argument("--bursts", type=int, default=400)
+    args = parser.parse_args()
+    boards = ("lm3s6965evb", "stm32f4") if args.board == "both" else (args.board,)
+    for board in boards:
+        print(f"{board}:")
+        link_figures(board, args)
+        worst_pass(board, args)
+    load = os.getloadavg()
+    print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
     return 0
 
 

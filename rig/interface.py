@@ -50,8 +50,9 @@ class DeviceHealth:
 
     reset_cause: why it last started ("power_on", "mcu_watchdog", "fault_handler", ...);
     reset_exception: the exception number of the fault handler that reset it (0 if
-    none). Counters: watchdog_resets (since power-on), uart_errors, rx_overruns (bytes
-    its receive queue had no room for), rx_frame_errors (frames it dropped: CRC, COBS,
+    none). Counters: watchdog_resets (since power-on), uart_errors (framing, parity,
+    noise, break), rx_overruns (bytes lost for want of room: its receive queue, or the
+    UART's own overrun), rx_frame_errors (frames it dropped: CRC, COBS,
     length), tx_frames_dropped, late_samples (telemetry read off its grid),
     output_failures (drive/brake writes that failed). worst_loop_s: its longest
     main-loop pass (None: not measured), worst_loop_cycles (0: not measured).

@@ -40,8 +40,8 @@ typedef struct {
     uint8_t reset_cause;        /* RIG_RESET_* */
     uint8_t reset_exception;    /* the exception number of the fault handler that reset it, else 0 */
     uint32_t watchdog_resets;   /* MCU watchdog and fault-handler resets since power-on */
-    uint32_t uart_errors;       /* bytes received with a framing, parity or overrun error */
-    uint32_t rx_overruns;       /* received bytes the receive queue had no room for */
+    uint32_t uart_errors;       /* bytes received with a framing, parity, noise or break error */
+    uint32_t rx_overruns;       /* received bytes lost for want of room (the queue, or the UART overran) */
     uint32_t worst_loop_us;     /* the longest main-loop pass, 0 if not measured */
     uint32_t worst_loop_cycles; /* the same in the board's clock cycles, 0 if not measured */
 } rig_board_diagnostics;

@@ -12,7 +12,10 @@
  *
  * A push into a full queue drops the byte and counts it in `overruns` (reported in
  * Diagnostics' rx_overruns): the frame it belonged to then fails its CRC and is dropped
- * whole by the receiver.
+ * whole by the receiver. The ports do not push into a full queue: they check
+ * rig_ring_full first and leave the byte in the UART (its interrupt masked until the
+ * main loop has taken some), so that a byte is lost, if at all, in the hardware, where
+ * the UART flags it as an overrun.
  */
 #ifndef RIG_RING_H
 #define RIG_RING_H
@@ -59,6 +62,15 @@ static inline bool rig_ring_pop(rig_ring *ring, uint8_t *byte)
     *byte = ring->data[tail & (RIG_RING_SIZE - 1u)];
     atomic_store_explicit(&ring->tail, (uint8_t)(tail + 1u), memory_order_release);
     return true;
+}
+
+/* Interrupt side: true if a push now would overrun (a handler that leaves the byte in
+   the hardware instead, until the main loop has made room). */
+static inline bool rig_ring_full(rig_ring *ring)
+{
+    uint8_t head = atomic_load_explicit(&ring->head, memory_order_relaxed);
+    uint8_t tail = atomic_load_explicit(&ring->tail, memory_order_acquire);
+    return (uint8_t)(head - tail) >= (uint8_t)(RIG_RING_SIZE - 1u);
 }
 
 /* Either side: true if no byte is queued (a main loop deciding whether to sleep). */

@@ -2,8 +2,8 @@
  * The lm3s6965evb port's register logic against a fake register file (fake_mmio.h):
  * the order of the safety writes at reset and in the fault handler (the drive off before
  * anything else), the watchdog's early warning, a PLL that never locks (a bounded wait,
- * then the fault path), the reset cause from RESC, the UART's whole-frame drops, the
- * one-shot wake-up. Board code built for the host with -DRIG_MMIO_FAKE. Host only.
+ * then the fault path), the reset cause from RESC, the UART's whole-frame drops, a full
+ * receive queue leaving bytes in the FIFO, the one-shot wake-up. Board code built for the host with -DRIG_MMIO_FAKE. Host only.
  */
 #include <setjmp.h>
 #include <string.h>
@@ -192,6 +192,66 @@ static void test_uart_drops_whole_frames(void)
     CHECK(taken == 1024u / RIG_MAX_FRAME, "as many whole frames as the 1 KiB queue holds, then false");
 }
 
+#define UART0_DR 0x4000C000u
+#define UART0_FR 0x4000C018u
+#define UART0_IM 0x4000C038u
+#define UART_RX_INTERRUPTS ((1u << 4) | (1u << 6)) /* RXIM, RTIM */
+
+static unsigned fifo_left; /* bytes the fake FIFO still holds: the first flagged overrun, the second framing */
+
+static bool fifo(uint32_t address, uint32_t *value)
+{
+    if (address == UART0_FR) {
+        *value = fifo_left == 0u ? 1u << 4 : 0u; /* RXFE */
+        return true;
+    }
+    if (address == UART0_DR) {
+        *value = fifo_left == 0u ? 0u : 0x30u + fifo_left;
+        *value |= fifo_left == 3u ? 1u << 11 : fifo_left == 2u ? 1u << 8 : 0u; /* OE, FE */
+        if (fifo_left != 0u) {
+            fifo_left--;
+        }
+        return true;
+    }
+    return false;
+}
+
+static void test_a_full_receive_queue_leaves_bytes_in_the_fifo(void)
+{
+    booted_with(1u << 1);
+    uint8_t byte;
+    while (rig_ring_pop(&board_rx, &byte)) {
+    }
+    CHECK((fake_mmio_get(UART0_IM) & UART_RX_INTERRUPTS) == UART_RX_INTERRUPTS, "receive interrupts on at start");
+    while (!rig_ring_full(&board_rx)) {
+        rig_ring_push(&board_rx, 0xEE);
+    }
+    fake_mmio_hooks(fifo, NULL);
+    fifo_left = 3;
+    fake_mmio_clear_log();
+    board_uart0_handler();
+    CHECK(fake_mmio_reads(UART0_DR) == 0 && fifo_left == 3u, "the queue full: no byte taken out of the FIFO");
+    CHECK((fake_mmio_get(UART0_IM) & UART_RX_INTERRUPTS) == 0u, "and the receive interrupts masked");
+    rig_board_diagnostics d;
+    board_hal.board_diagnostics(NULL, &d);
+    CHECK(d.rx_overruns == 0u, "nothing lost yet");
+    for (int i = 0; i < 10; i++) {
+        rig_ring_pop(&board_rx, &byte);
+    }
+    board_uart_service();
+    CHECK(fifo_left == 0u && (fake_mmio_get(UART0_IM) & UART_RX_INTERRUPTS) == UART_RX_INTERRUPTS,
+          "the main loop made room: the FIFO drained, the interrupts back on");
+    unsigned queued = 0;
+    uint8_t last = 0;
+    while (rig_ring_pop(&board_rx, &byte)) {
+        queued++;
+        last = byte;
+    }
+    CHECK(queued == RIG_RING_SIZE - 1u - 10u + 3u && last == 0x31u, "the queue's bytes then the FIFO's, in order");
+    board_hal.board_diagnostics(NULL, &d);
+    CHECK(d.rx_overruns == 1u && d.uart_errors == 1u, "the hardware's overrun in rx_overruns, framing in uart_errors");
+}
+
 static void test_wake_up_at_the_deadline(void)
 {
     booted_with(1u << 1);
@@ -232,6 +292,7 @@ int main(void)
     test_reset_cause_from_resc();
     test_a_pass_feeds_the_watchdog();
     test_uart_drops_whole_frames();
+    test_a_full_receive_queue_leaves_bytes_in_the_fifo();
     test_wake_up_at_the_deadline();
     test_the_clock_counts_a_wrap_not_yet_taken();
     return test_summary("test_port_lm3s");

@@ -289,6 +289,48 @@ static void test_the_receive_interrupt_queues_bytes_and_counts_errors(void)
     CHECK(board_diagnostic_uart_errors() == 1, "the one with a framing error counted");
 }
 
+static unsigned held; /* bytes the fake USART still has: the first with an overrun flagged */
+
+static bool usart_holding(uint32_t address, uint32_t *value)
+{
+    if (address == USART_SR(USART1)) {
+        *value = held == 0u ? 0u : held == 2u ? USART_SR_RXNE | USART_SR_ORE : USART_SR_RXNE;
+        return true;
+    }
+    if (address == USART_DR(USART1)) {
+        *value = held != 0u ? 0x60u + held-- : 0u;
+        return true;
+    }
+    return false;
+}
+
+static void test_a_full_receive_queue_leaves_the_byte_in_the_usart(void)
+{
+    boot_chip(RCC_CSR_PORRSTF, 84000000u);
+    uint8_t byte;
+    while (rig_ring_pop(&board_rx, &byte)) {
+    }
+    while (!rig_ring_full(&board_rx)) {
+        rig_ring_push(&board_rx, 0xEE);
+    }
+    fake_mmio_hooks(usart_holding, NULL);
+    held = 2;
+    fake_mmio_clear_log();
+    board_usart1_handler();
+    CHECK(fake_mmio_reads(USART_DR(USART1)) == 0 && held == 2u, "the queue full: the byte left in the register");
+    CHECK(!(fake_mmio_get(USART_CR1(USART1)) & USART_CR1_RXNEIE), "and the receive interrupt masked");
+    for (int i = 0; i < 3; i++) {
+        rig_ring_pop(&board_rx, &byte);
+    }
+    board_uart_service();
+    CHECK(held == 0u && (fake_mmio_get(USART_CR1(USART1)) & USART_CR1_RXNEIE), "room made: both taken, the interrupt on again");
+    rig_board_diagnostics d;
+    board_diagnostics(&d);
+    CHECK(d.rx_overruns == 1u && d.uart_errors == 1u, "ORE counted as an overrun (and the earlier framing error kept)");
+    while (rig_ring_pop(&board_rx, &byte)) {
+    }
+}
+
 /* -- the cart's peripherals ----------------------------------------------------------------------- */
 
 static void test_the_encoder(void)
@@ -422,6 +464,7 @@ int main(void)
     test_the_clock_extends_to_64_bits();
     test_wake_up_at_the_deadline();
     test_the_receive_interrupt_queues_bytes_and_counts_errors();
+    test_a_full_receive_queue_leaves_the_byte_in_the_usart();
     test_the_encoder();
     test_inputs_and_latched_switches();
 #if !BOARD_DRIVE_ANALOG

@@ -20,6 +20,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -186,6 +187,40 @@ def test_ping_is_acked_with_its_seq(emulator):
             port.write(codec.encode(Ping(), seq))
             assert answers(2.0) == [Ack(acked_seq=seq, acked_type=0x02)]
         port.write(codec.encode(Hello(2), 1))  # disarm the watchdog again
+
+
+def test_a_burst_of_frames_is_taken_in_whole_and_the_pass_is_timed(emulator):
+    """2000 Pings written at once (18 kB, far more than the 255-byte receive queue): every
+    one is acked and the device lost no byte, because a port leaves bytes in the UART
+    while its queue is full (QEMU's UARTs then hold the rest back). The device's own
+    counters say so, and its worst main-loop pass is measured, in cycles and us alike."""
+    count = 2000
+    with serial.Serial(emulator["port"], timeout=0.05) as port:
+        decoder = codec.MessageDecoder()
+        port.write(b"\x00" + codec.encode(Hello(2), 1))
+        time.sleep(0.2)
+        decoder.feed(port.read(65536))
+        frames = b"".join(codec.encode(Ping(), (100 + i) & 0xFFFF) for i in range(count))
+        writer = threading.Thread(target=port.write, args=(frames,), daemon=True)  # read meanwhile:
+        writer.start()  # QEMU's UART blocks on a full pty
+        acked, last = [], time.monotonic()
+        while len(acked) < count and time.monotonic() - last < 3.0:
+            got = [m.acked_seq for _s, m in decoder.feed(port.read(4096)) if isinstance(m, Ack)]
+            if got:
+                acked += got
+                last = time.monotonic()
+        writer.join(timeout=10)
+        port.write(codec.encode(Hello(2), 2))  # disarm the watchdog the Pings armed
+    assert acked == [(100 + i) & 0xFFFF for i in range(count)]
+    rig = open_rig(port=emulator["port"])
+    try:
+        health = rig.device_health()
+    finally:
+        rig.close()
+    assert health.rx_overruns == 0 and health.rx_frame_errors == 0 and health.tx_frames_dropped == 0
+    cpu_hz = {"lm3s6965evb": 50_000_000, "stm32f4": 168_000_000}[emulator["board"]]
+    assert health.worst_loop_cycles > 0 and health.worst_loop_s is not None
+    assert health.worst_loop_s == pytest.approx(health.worst_loop_cycles / cpu_hz, abs=1e-6)
 
 
 def test_telemetry_at_the_highest_rate_is_read_on_the_grid(rig):

@@ -77,6 +77,7 @@ _Static_assert(BOARD_CRYSTAL_HZ == 8000000u, "RCC_XTAL_8MHZ is the 8 MHz crystal
 #define IM_TXIM (1u << 5)
 #define IM_RTIM (1u << 6)
 #define DR_ERRORS 0xF00u /* overrun, break, parity, framing */
+#define DR_OE (1u << 11)
 
 /* baud divisor in 1/64ths: 64 * CPU / (16 * baud), rounded */
 #define UART_BRD_X64 ((4u * BOARD_CPU_HZ + BOARD_UART_BAUD / 2u) / BOARD_UART_BAUD)
@@ -304,7 +305,8 @@ void board_wake_at(uint64_t deadline_us)
 /* -- UART ------------------------------------------------------------------------ */
 
 rig_ring board_rx;
-static uint32_t uart_errors;
+static uint32_t uart_errors;   /* framing, parity, break */
+static uint32_t uart_overruns; /* bytes the FIFO had no room for (flagged on the next one) */
 
 #define TX_QUEUE 1024u /* whole frames wait here for the UART's 16-byte FIFO */
 _Static_assert((TX_QUEUE & (TX_QUEUE - 1u)) == 0u && TX_QUEUE >= 4u * RIG_MAX_FRAME,
@@ -322,11 +324,23 @@ static void uart_init(uint32_t uart)
 }
 
 /* Drain the receive FIFO into the queue (a frame with a line error fails its CRC). */
+/* From the UART's FIFO into the receive queue while the queue has room. With the queue
+ * full the bytes stay in the FIFO and the receive interrupts are masked until the main
+ * loop has taken some (board_uart_service unmasks them): a byte is lost, if at all, in
+ * the FIFO, and the UART flags the next one with an overrun error (counted in
+ * rx_overruns; framing, parity and break errors in uart_errors). */
 static void uart_drain(void)
 {
     for (unsigned i = 0; i < 32u && !(rig_mmio_read(UART_FR(UART0)) & FR_RXFE); i++) {
+        if (rig_ring_full(&board_rx)) {
+            rig_mmio_clear(UART_IM(UART0), IM_RXIM | IM_RTIM);
+            return;
+        }
         uint32_t data = rig_mmio_read(UART_DR(UART0));
-        if (data & DR_ERRORS) {
+        if (data & DR_OE) {
+            uart_overruns++;
+        }
+        if (data & (DR_ERRORS & ~DR_OE)) {
             uart_errors++;
         }
         rig_ring_push(&board_rx, (uint8_t)data);
@@ -349,6 +363,9 @@ void board_uart_service(void)
      * interrupt was enabled (bytes arriving during start-up) raises none on QEMU's UART */
     uint32_t primask = rig_cpu_irq_save();
     uart_drain();
+    if (!rig_ring_full(&board_rx)) {
+        rig_mmio_set(UART_IM(UART0), IM_RXIM | IM_RTIM); /* room again: let the interrupt take bytes */
+    }
     rig_cpu_irq_restore(primask);
     while (tx_tail != tx_head && !(rig_mmio_read(UART_FR(UART0)) & FR_TXFF)) {
         rig_mmio_write(UART_DR(UART0), tx_queue[tx_tail % TX_QUEUE]);
@@ -487,7 +504,7 @@ static void hal_board_diagnostics(void *ctx, rig_board_diagnostics *out)
     (void)ctx;
     *out = diagnostics;
     out->uart_errors = uart_errors;
-    out->rx_overruns = rig_ring_overruns(&board_rx);
+    out->rx_overruns = rig_ring_overruns(&board_rx) + uart_overruns;
     out->worst_loop_cycles = looptime.worst_cycles;
     out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
 }

@@ -256,7 +256,8 @@ static void feed_watchdog(void)
 /* -- UARTs ------------------------------------------------------------------------------ */
 
 rig_ring board_rx;
-static uint32_t uart_errors;
+static uint32_t uart_errors;   /* noise, framing, parity */
+static uint32_t uart_overruns; /* ORE: a byte arrived before the last was read */
 
 #define TX_QUEUE 1024u
 _Static_assert((TX_QUEUE & (TX_QUEUE - 1u)) == 0u && TX_QUEUE >= 4u * RIG_MAX_FRAME,
@@ -271,6 +272,11 @@ static void pin_af7(uint32_t port, uint32_t pin)
     rig_mmio_field(afr, 0xFu << (4u * (pin % 8u)), 7u << (4u * (pin % 8u)));
 }
 
+/* From the data register into the receive queue while the queue has room. With the
+ * queue full the byte stays in the register and the receive interrupt is masked until
+ * the main loop has taken some (board_uart_service unmasks it): the next byte then
+ * overruns in the USART (ORE, counted in rx_overruns; noise, framing and parity errors
+ * in uart_errors) instead of being taken and thrown away. */
 static void uart_drain(void)
 {
     for (unsigned i = 0; i < 32u; i++) {
@@ -278,8 +284,15 @@ static void uart_drain(void)
         if (!(sr & (USART_SR_RXNE | USART_SR_ORE))) {
             return;
         }
+        if ((sr & USART_SR_RXNE) && rig_ring_full(&board_rx)) {
+            rig_mmio_clear(USART_CR1(USART1), USART_CR1_RXNEIE);
+            return;
+        }
         uint32_t data = rig_mmio_read(USART_DR(USART1)); /* reading SR then DR clears the errors */
-        if (sr & USART_SR_ERRORS) {
+        if (sr & USART_SR_ORE) {
+            uart_overruns++;
+        }
+        if (sr & (USART_SR_ERRORS & ~USART_SR_ORE)) {
             uart_errors++;
         }
         if (sr & USART_SR_RXNE) {
@@ -300,6 +313,9 @@ void board_uart_service(void)
 {
     uint32_t primask = rig_cpu_irq_save();
     uart_drain(); /* what the interrupt has not taken yet */
+    if (!rig_ring_full(&board_rx)) {
+        rig_mmio_set(USART_CR1(USART1), USART_CR1_RXNEIE); /* room again: let the interrupt take bytes */
+    }
     rig_cpu_irq_restore(primask);
     while (tx_tail != tx_head && (rig_mmio_read(USART_SR(USART1)) & USART_SR_TXE)) {
         rig_mmio_write(USART_DR(USART1), tx_queue[tx_tail % TX_QUEUE]);
@@ -397,7 +413,7 @@ void board_diagnostics(rig_board_diagnostics *out)
 {
     *out = diagnostics;
     out->uart_errors = uart_errors;
-    out->rx_overruns = rig_ring_overruns(&board_rx);
+    out->rx_overruns = rig_ring_overruns(&board_rx) + uart_overruns;
     out->worst_loop_cycles = looptime.worst_cycles;
     out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
 }
