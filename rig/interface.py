@@ -81,12 +81,23 @@ class DeviceHealth:
                  "pin": "reset pin", "brown_out": "brown-out", "software": "software reset",
                  "unknown": "unknown (the hardware does not say)"}
         if self.reset_cause == "fault_handler":
-            return f"fault handler ({EXCEPTION_NAMES.get(self.reset_exception, f'exception {self.reset_exception}')})"
+            return f"fault handler ({exception_name(self.reset_exception)})"
         return names.get(self.reset_cause, self.reset_cause.replace("_", " "))
 
 
-EXCEPTION_NAMES = {2: "NMI", 3: "HardFault", 4: "MemManage", 5: "BusFault", 6: "UsageFault"}
-"""Cortex-M exception numbers below 16; 16 + n is interrupt n."""
+EXCEPTION_NAMES = {2: "NMI", 3: "HardFault", 4: "MemManage", 5: "BusFault", 6: "UsageFault",
+                   255: "a hardware wait timed out at start-up"}
+"""Cortex-M exception numbers below 16 (16 + n is interrupt n), and 255: a board's
+start-up wait for a clock or its watchdog that gave up (PROTOCOL.md, Diagnostics)."""
+
+
+def exception_name(number: int) -> str:
+    """'HardFault', 'interrupt 5 without a handler', ... for Diagnostics' reset_exception."""
+    if number in EXCEPTION_NAMES:
+        return EXCEPTION_NAMES[number]
+    if 16 <= number < 255:
+        return f"interrupt {number - 16} without a handler"
+    return f"exception {number}"
 
 
 @dataclass(frozen=True)

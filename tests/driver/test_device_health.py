@@ -37,3 +37,15 @@ def test_a_recording_keeps_the_device_health_at_start_and_end(tmp_path):
     end = metadata["device_health_at_end"]
     assert end["reset_cause"] == "power_on"
     assert end["watchdog_resets"] == "0" and end["rx_frame_errors"] == "0"
+
+
+def test_the_reset_is_described_for_a_person():
+    def reset(cause, exception=0):
+        return DeviceHealth(reset_cause=cause, reset_exception=exception).describe_reset()
+
+    assert reset("fault_handler", 3) == "fault handler (HardFault)"
+    assert reset("fault_handler", 16 + 5) == "fault handler (interrupt 5 without a handler)"
+    assert reset("fault_handler", 255) == "fault handler (a hardware wait timed out at start-up)"
+    assert reset("mcu_watchdog") == "MCU watchdog (its main loop stopped)"
+    assert DeviceHealth(reset_cause="fault_handler").abnormal_reset
+    assert not DeviceHealth(reset_cause="pin").abnormal_reset
