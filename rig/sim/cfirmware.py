@@ -110,6 +110,7 @@ class CFirmware(Firmware):
 
     def observe(self) -> Observation:
         out = self._observed
+        self._resync()  # the inputs now, as the Python device reads them (a stalled poll left them old)
         self._lib.rig_sim_observe(self._address, out)
         return Observation(int(out[0]), int(out[1]), int(out[2]), int(out[3]), int(out[4]), int(out[5]), bool(out[6]),
                            bool(out[7]), int(out[8]), int(out[9]), int(out[10]))

@@ -234,6 +234,20 @@ def fail_outputs(pair: LockstepDevice, output: str, windows: list[tuple[float, f
         setattr(board, output, failing)
 
 
+def stall_polls(pair: LockstepDevice, windows: list[tuple[float, float]]) -> None:
+    """A main loop that stalls: no poll inside the time windows, on both boards alike. The
+    first poll after one reads a single sample and skips the grid points it missed
+    (PROTOCOL.md 5.7: never caught up)."""
+    for board in pair.devices:
+        real = board.firmware.poll
+
+        def stalled(real=real, board=board):
+            if not any(a <= board.time_s < b for a, b in windows):
+                real()
+
+        board.firmware.poll = stalled
+
+
 def run_random(seed: int, steps: int) -> LockstepDevice:
     rng = random.Random(seed)
     config = dataclasses.replace(
@@ -244,6 +258,9 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
     if seed % 5 != 4:  # a drive, quick stop, clamp or enable that fails now and then
         starts = sorted(rng.uniform(0, 1.0) for _ in range(6))
         fail_outputs(pair, OUTPUTS[seed % 4], [(a, a + rng.choice([0.0003, 0.05, 0.2])) for a in starts])
+    if seed % 3 != 2:  # main-loop stalls of 1.5-6 ms
+        starts = sorted(rng.uniform(0, 1.0) for _ in range(8))
+        stall_polls(pair, [(a, a + rng.uniform(0.0015, 0.006)) for a in starts])
     now = 0.0
     for t, frame in random_stream(rng, steps):
         while now < t:  # the in-process link's quantum
