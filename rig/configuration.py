@@ -25,6 +25,7 @@ from typing import Any, Callable, TypeVar
 import yaml
 
 from rig.errors import ConfigError, OutOfRange
+from rig.numbers import NotANumber, is_number_text, parse_number
 from rig.parameters import check_fields, with_parameter_fields
 
 T = TypeVar("T")
@@ -68,11 +69,15 @@ def load(path: str | Path | None, cls: type[T], *, default_name: str | None = No
 
 
 class NumberLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, which also reads ``1e3``, ``2.5E-4`` and ``-1e9`` as numbers
-    (YAML 1.1 wants a dot and a signed exponent, so PyYAML reads them as text; YAML 1.2
-    and every lab user read them as numbers). Integers stay integers, quoted text stays
-    text. A key given twice in one mapping is an error (PyYAML keeps the last silently:
-    the first of two ``max_velocity_m_s`` lines would be ignored)."""
+    """PyYAML's safe loader with numbers as a lab writes them (`parse_number`'s rule):
+    ``1e3``, ``2.5E-4`` and ``-1e9`` are numbers (YAML 1.1 wants a dot and a signed
+    exponent, so PyYAML reads them as text; YAML 1.2 and every lab user read them as
+    numbers), ``017`` is 17 (not YAML 1.1's octal 15), and what YAML 1.1 alone reads as a
+    number (``1_0`` as 10, ``0x10``, ``0b11``, ``1:30`` as 90) is a `SuspectNumber`: text
+    that a number field refuses, naming the key. Integers stay integers, quoted text
+    stays text, ``.inf``/``.nan`` are floats (the range checks refuse them). A key given
+    twice in one mapping is an error (PyYAML keeps the last silently: the first of two
+    ``max_velocity_m_s`` lines would be ignored)."""
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
@@ -92,12 +97,33 @@ class NumberLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-NumberLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+class SuspectNumber(str):
+    """A plain YAML scalar that YAML 1.1 reads as a number and a lab would not write as
+    one (``1_0``, ``0x10``, ``1:30``): text, which `from_mapping` refuses where a number
+    is wanted (`NotANumber`'s reason) and keeps as text where text is."""
+
+
+_INT_TAG, _FLOAT_TAG, _SUSPECT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float", "tag:rig:suspect-number"
+_YAML_11_NUMBERS = [
+    regexp for resolvers in yaml.SafeLoader.yaml_implicit_resolvers.values() for tag, regexp in resolvers
+    if tag in (_INT_TAG, _FLOAT_TAG)
+]
+NumberLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in (_INT_TAG, _FLOAT_TAG)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+NumberLoader.add_implicit_resolver(_INT_TAG, re.compile(r"^[-+]?[0-9]+$"), list("-+0123456789"))
 NumberLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    _FLOAT_TAG,
+    re.compile(r"^(?:[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
     list("-+0123456789."),
 )
+for _regexp in dict.fromkeys(_YAML_11_NUMBERS):  # after ours: what only YAML 1.1 calls a number
+    NumberLoader.add_implicit_resolver(_SUSPECT_TAG, _regexp, list("-+0123456789."))
+NumberLoader.add_constructor(_INT_TAG, lambda loader, node: int(loader.construct_scalar(node)))
+NumberLoader.add_constructor(_SUSPECT_TAG, lambda loader, node: SuspectNumber(loader.construct_scalar(node)))
+
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,9 +218,9 @@ def option(where: Range | tuple[type, str] | None = None, *, integer: bool = Fal
 
     def parse(text: str):
         try:
-            value = int(text) if integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if integer else 'a number'}") from None
+            value = parse_number(text, integer=integer)
+        except NotANumber as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
         try:
             check_number("", value, where)
         except OutOfRange as exc:
@@ -203,6 +229,67 @@ def option(where: Range | tuple[type, str] | None = None, *, integer: bool = Fal
 
     parse.__name__ = "int" if integer else "number"
     return parse
+
+
+def text_problem(text: str, *, name: bool = False) -> str | None:
+    """Why ``text`` cannot be stored as text in a file (None: it can): bytes that are not
+    UTF-8 (the shell passes them through, Python keeps them as lone surrogates that no
+    file encoding takes) and, for a ``name`` (a rig's name), an empty text or control
+    characters."""
+    bad = next((i for i, ch in enumerate(text) if "\ud800" <= ch <= "\udfff"), None)
+    if bad is not None:
+        code = ord(text[bad])
+        byte = f" (byte 0x{code - 0xDC00:02x})" if 0xDC80 <= code <= 0xDCFF else ""
+        return f"not UTF-8 text{byte} at character {bad + 1}: set the terminal to UTF-8 or use plain ASCII"
+    if name:
+        if not text.strip():
+            return "an empty name"
+        control = next((ch for ch in text if ord(ch) < 32 or ord(ch) == 127), None)
+        if control is not None:
+            return f"a control character ({control!r}) in a name"
+    return None
+
+
+def text_option(*, name: bool = False) -> Callable[[str], str]:
+    """An argparse ``type`` for text a command writes into files (``--note``, ``--rig``):
+    UTF-8 text (`text_problem`), refused in argparse's one line before anything runs;
+    ``name``: a rig's name, not empty, without control characters (spaces around it
+    are dropped)."""
+    import argparse
+
+    def parse(text: str) -> str:
+        problem = text_problem(text, name=name)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(f"{shown_text(text)}: {problem}")
+        return text.strip() if name else text
+
+    parse.__name__ = "name" if name else "text"
+    return parse
+
+
+def scheduler_option(text: str) -> str:
+    """An argparse ``type`` for ``--scheduler ADDRESS``: not empty (an empty address used
+    to be ignored, running the batch locally without a word)."""
+    import argparse
+
+    problem = text_problem(text, name=True)
+    if problem is not None:
+        problem = "an empty address" if not text.strip() else problem.replace("in a name", "in an address")
+        raise argparse.ArgumentTypeError(f"{shown_text(text)}: {problem}: give the Dask scheduler's address, e.g. tcp://host:8786")
+    return text.strip()
+
+
+def shown_text(text: str) -> str:
+    """``text`` quoted for a message; text with bytes that are not UTF-8 as those bytes."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return repr(text.encode("utf-8", "surrogateescape"))
+    return repr(text)
+
+
+JOBS = Range(1, 1024, unit="worker processes")
+"""What ``--jobs N`` may be, on every command that takes it."""
 
 
 def from_mapping(data: Any, cls: type[T], *, source: str = "config", key: str = "") -> T:
@@ -288,8 +375,10 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
             raise ConfigError(f"{source}: {key}: expected a mapping, got {_describe(value)}")
         return {str(k): _convert(v, args[1] if args else Any, source, f"{key}.{k}") for k, v in value.items()}
     if hint is Any:
-        return value
-    if hint in (float, int) and isinstance(value, str) and _looks_numeric(value):
+        return _plain_text(value)
+    if hint in (float, int) and isinstance(value, SuspectNumber):
+        raise ConfigError(f"{source}: {key}: {NotANumber(value, _suspect_reason(value)).args[0]}")
+    if hint in (float, int) and isinstance(value, str) and is_number_text(value):
         raise ConfigError(
             f"{source}: {key}: expected a number, got the text {_describe(value)}: write it without quotes"
         )
@@ -315,7 +404,7 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
     if hint is str:
         if not isinstance(value, str):
             raise ConfigError(f"{source}: {key}: expected a string, got {_describe(value)}")
-        return value
+        return str(value)
     if isinstance(hint, type) and issubclass(hint, __import__("enum").Enum):
         try:
             return hint(value)
@@ -325,12 +414,29 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
     raise ConfigError(f"{source}: {key}: unsupported type {hint!r}")  # pragma: no cover
 
 
-def _looks_numeric(text: str) -> bool:
+def _suspect_reason(text: str) -> str:
+    """Why a `SuspectNumber` is no number (YAML 1.1 would have read it as one)."""
+    bare = text.lstrip("+-")
+    if "_" not in text and ":" in text:
+        return f"YAML 1.1 reads {text} in base 60 (1:30 as 90): write the number itself, or quote it if it is text"
+    if bare[:2].lower() in ("0x", "0b", "0o"):
+        return f"YAML 1.1 reads {text} in base {dict(x=16, b=2, o=8)[bare[1].lower()]}: write the decimal number, or quote it if it is text"
     try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+        parse_number(text)
+    except NotANumber as exc:
+        return exc.reason
+    return "YAML 1.1 would read it as another number"  # pragma: no cover - every suspect fails the rule
+
+
+def _plain_text(value: Any) -> Any:
+    """``value`` with every `SuspectNumber` in it (free-form parts of a file) as plain text."""
+    if isinstance(value, SuspectNumber):
+        return str(value)
+    if isinstance(value, dict):
+        return {_plain_text(k): _plain_text(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain_text(v) for v in value]
+    return value
 
 
 TWO_TURNS = 4 * math.pi

@@ -229,7 +229,7 @@ def scheduler_endpoint(address: str) -> tuple[str, int] | None:
         return None
     host, colon, port = rest.rpartition(":")
     host = host.strip("[]")
-    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+    if not colon or not host or not port.isascii() or not port.isdigit() or not 0 < int(port) < 65536:
         raise UsageError(f"--scheduler {address}: expected tcp://HOST:PORT with a port from 1 to 65535 (dask scheduler prints its address)")
     return host, int(port)
 

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import DataError
+from rig.numbers import NotANumber, parse_number
 from rig.series import Record
 
 MIN_SAMPLES = 20
@@ -271,10 +272,10 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
         for c in wanted:
             i = index[c]
             try:
-                columns[c].append(float(row[i]))
+                columns[c].append(parse_number(row[i]))
             except IndexError:
                 raise DataError(f"{path}: line {line_number} has {len(row)} fields, column {c} is missing") from None
-            except ValueError:
-                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {row[i]!r}") from None
+            except NotANumber as exc:
+                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {row[i]!r} ({exc.reason})") from None
     get = lambda c: np.asarray(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
     return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))

@@ -217,8 +217,9 @@ def test_the_loader_leaves_pyyaml_alone():
     import yaml
 
     assert yaml.safe_load("a: 1e3") == {"a": "1e3"}  # other users of PyYAML see YAML 1.1
-    assert yaml.load("a: 1e3\nb: 12\nc: 1_000\nd: '1e3'\ne: 1e3x", Loader=config.NumberLoader) == {
-        "a": 1000.0, "b": 12, "c": 1000, "d": "1e3", "e": "1e3x"}
+    assert yaml.load("a: 1e3\nb: 12\nc: 1_000\nd: '1e3'\ne: 1e3x\nf: 017", Loader=config.NumberLoader) == {
+        "a": 1000.0, "b": 12, "c": "1_000", "d": "1e3", "e": "1e3x", "f": 17}
+    assert isinstance(yaml.load("c: 1_000", Loader=config.NumberLoader)["c"], config.SuspectNumber)
 
 
 def test_every_shipped_default_is_in_its_range():

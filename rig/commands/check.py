@@ -38,8 +38,9 @@ MAX_CHECK_DURATION_S = 60.0
 
 
 def add_parser(subparsers):
-    from rig.configuration import SimConfig, option
+    from rig.configuration import SimConfig, option, text_option
     from rig.connect import add_connection_arguments
+    from rig.record.config import RecordConfig
 
     parser = subparsers.add_parser(
         "check",
@@ -59,7 +60,7 @@ def add_parser(subparsers):
         help="the results file of the rig as it was (rig identify RECORDING --out RESULTS)",
     )
     parser.add_argument("--model", metavar="M", help="the baseline's model to compare (default: its best fit)")
-    parser.add_argument("--rig", metavar="NAME", help="the rig's name (default: the recording's rig_id, else the baseline's)")
+    parser.add_argument("--rig", metavar="NAME", type=text_option(name=True), help="the rig's name (default: the recording's rig_id, else the baseline's)")
     parser.add_argument(
         "--recorded", metavar="UTC",
         help="when FILE was recorded (ISO 8601), for a CSV that does not say; default: the recording's own time",
@@ -68,7 +69,7 @@ def add_parser(subparsers):
     where.add_argument("--history", metavar="DB", help="history database to append to (default logs/history.sqlite)")
     where.add_argument("--no-history", action="store_true", help="do not append the session to a history")
     parser.add_argument(
-        "--duration", type=float, metavar="S",
+        "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S",
         help="--sim/--port: seconds to record after the release (default: a little over the baseline's window, at most 60)",
     )
     parser.add_argument("--out", metavar="FILE", help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)")

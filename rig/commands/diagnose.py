@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 
-from rig.configuration import SimPlantConfig
+from rig.configuration import JOBS, SimPlantConfig, scheduler_option
 from rig.configuration import option as number_option
 from rig.jsonable import json_safe
 
@@ -73,10 +73,10 @@ def add_parser(subparsers):
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--jobs",
-        type=int,
+        type=number_option(JOBS, integer=True),
         metavar="N",
         help=(
-            "worker processes for the candidate fits (default: RIG_DIAGNOSE_JOBS, else one per "
+            "worker processes for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
             "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
             "several recordings, for the recordings (each diagnosed serially)"
         ),
@@ -84,6 +84,7 @@ def add_parser(subparsers):
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
+        type=scheduler_option,
         help=(
             "several recordings: diagnose them on the Dask cluster at ADDRESS (tcp://host:8786; needs the "
             "extra rig[dask], and the files and folders visible to its workers)"

@@ -37,7 +37,9 @@ def add_parser(subparsers):
         "--db", action="append", metavar="FILE",
         help="history database (default logs/history.sqlite); give --db again to merge several",
     )
-    parser.add_argument("--rig", metavar="ID", help="only this rig's sessions (the fleet comparison still uses all)")
+    from rig.configuration import text_option
+
+    parser.add_argument("--rig", metavar="ID", type=text_option(name=True), help="only this rig's sessions (the fleet comparison still uses all)")
     parser.add_argument("--plots", metavar="DIR", help="write a PNG per model and parameter into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser

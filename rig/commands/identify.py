@@ -26,7 +26,7 @@ import math
 import sys
 from pathlib import Path
 
-from rig.configuration import SimPlantConfig, option
+from rig.configuration import JOBS, SimPlantConfig, option, scheduler_option, text_option
 from rig.console import Console
 from rig.errors import UsageError
 from rig.jsonable import json_safe
@@ -91,7 +91,7 @@ def add_parser(subparsers):
 def add_history_arguments(parser) -> None:
     """--rig and --history: whose recordings these are, and the history they go to."""
     parser.add_argument(
-        "--rig", metavar="NAME",
+        "--rig", metavar="NAME", type=text_option(name=True),
         help="the rig's name, stored with --out and --history (default: the recording's rig_id; a CSV has none)",
     )
     parser.add_argument(
@@ -107,11 +107,13 @@ def add_history_arguments(parser) -> None:
 def add_batch_arguments(parser) -> None:
     """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
     parser.add_argument(
-        "--jobs", type=int, metavar="N", help="several recordings: local worker processes (default: one per core)"
+        "--jobs", type=option(JOBS, integer=True), metavar="N",
+        help="several recordings: local worker processes, 1 to 1024 (default: one per core)"
     )
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
+        type=scheduler_option,
         help=(
             "several recordings: run them on the Dask cluster at ADDRESS (tcp://host:8786; needs the extra "
             "rig[dask], and the files visible to its workers) instead of local worker processes"

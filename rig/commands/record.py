@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 from rig import configuration
-from rig.configuration import RigConfig, SimConfig, option
+from rig.configuration import RigConfig, SimConfig, option, text_option
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
 from rig.errors import UsageError
@@ -57,7 +57,7 @@ def add_parser(subparsers):
         "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S", help="seconds to record after the release (drive steps: in total)"
     )
     parser.add_argument("--out", metavar="FILE", help="output .mcap (default logs/free-vibration-UTCTIME.mcap)")
-    parser.add_argument("--note", default="", metavar="TEXT", help="operator's note, stored in the log's metadata")
+    parser.add_argument("--note", default="", type=text_option(), metavar="TEXT", help="operator's note, stored in the log's metadata")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--drive-step", action="store_true", help="record velocity steps of the free cart instead")
     parser.add_argument("--json", action="store_true", help="print only one JSON object (path, samples, rate_hz, duration_s, ...)")

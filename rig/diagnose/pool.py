@@ -40,6 +40,7 @@ from typing import Any, Callable, Iterator, Sequence
 from rig import executors
 from rig.errors import UsageError
 from rig.executors import can_fork, cores
+from rig.numbers import NotANumber, parse_number
 
 JOBS_ENV = "RIG_DIAGNOSE_JOBS"
 """Environment variable: how many processes `rig diagnose` fits on (a number, or auto)."""
@@ -59,8 +60,8 @@ def requested_jobs(jobs: int | None = None) -> int | None:
         if text.lower() in ("", "auto"):
             return None
         try:
-            jobs = int(text)
-        except ValueError:
+            jobs = parse_number(text, integer=True)
+        except NotANumber:
             raise UsageError(f"{JOBS_ENV} must be a positive whole number or 'auto', got {text!r}") from None
         source = JOBS_ENV
     else:

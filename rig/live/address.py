@@ -18,6 +18,7 @@ import socket
 from dataclasses import dataclass
 
 from rig.errors import UsageError
+from rig.numbers import NotANumber, parse_number
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -59,16 +60,25 @@ def parse_live_address(text: str | None) -> LiveAddress:
             raise UsageError(f"--live {text}: give PORT or HOST:PORT, with one colon (an IPv6 host in brackets: [::1]:{DEFAULT_PORT})")
     else:
         port_text = text
-        if not text.isdigit():
+        if _port_number(text) is None:
             looks_like_host = re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9.-]*", text) is not None and not re.fullmatch(r"[0-9.]+", text) \
                 or _is_ip(text)
             example = f" or --live {text}:{DEFAULT_PORT}" if looks_like_host else ""
             raise UsageError(f"--live {text}: give a PORT or HOST:PORT (PORT 0 to 65535, e.g. --live {DEFAULT_PORT}{example})")
     if explicit and not host:
         raise UsageError(f"--live {text}: the host is empty; give HOST:PORT, or only PORT for {DEFAULT_HOST}")
-    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+    port = _port_number(port_text)
+    if port is None or not 0 <= port <= 65535:
         raise UsageError(f"--live {text}: the port must be a number from 0 to 65535 (0: any free port), got {port_text!r}")
-    return LiveAddress(host, int(port_text), explicit)
+    return LiveAddress(host, port, explicit)
+
+
+def _port_number(text: str) -> int | None:
+    """``text`` as a port number (`rig.numbers`' rule: ASCII digits, no underscores), or None."""
+    try:
+        return parse_number(text, integer=True) if text.strip() == text and text.isdigit() else None
+    except NotANumber:
+        return None
 
 
 def is_loopback(host: str) -> bool:
