@@ -567,3 +567,110 @@ class SimConfig:
             raise ValueError("telemetry_rates_hz must list at least one rate")
         if self.firmware not in ("python", "c"):
             raise ValueError(f"firmware must be python or c, not {self.firmware!r}")
+        check_simulated_device(self)
+        check_simulated_plant(self)
+
+
+SIM_MIN_PHYSICS_RATE_HZ = 1000
+"""The slowest physics a simulated rig runs: the device polls its firmware once per physics
+step, and its watchdog and 1 kHz commands count milliseconds."""
+
+SIM_STEP_LIMIT = 1.0
+"""The largest (fastest rate of the plant) x (physics step) the simulator accepts. RK4 is
+stable on a decaying mode up to 2.79 and on an oscillation up to 2.83; past that the state
+grows without bound (NaN within a few steps). 1 keeps a margin and the motion accurate."""
+
+
+def check_simulated_device(config: "SimConfig") -> None:
+    """`OutOfRange` naming the key for what the simulated device cannot announce or run
+    (the wire's integers, PROTOCOL.md's HelloReply, the C core's own check): a firmware id
+    over 16 characters or not printable ASCII, a watchdog not a whole number of
+    milliseconds from 1 to 65535, more than 8 telemetry rates or one whose period is not
+    whole microseconds or that the physics rate is not a multiple of, a physics rate
+    below `SIM_MIN_PHYSICS_RATE_HZ` or not dividing 1,000,000, a drive maximum under
+    1 mm/s, a travel the cart's start (0 m) is not inside."""
+    fid = config.firmware_id
+    if not fid or len(fid) > 16 or not all(" " <= ch <= "~" for ch in fid):
+        raise OutOfRange("firmware_id", f"{shown_text(fid)}: 1 to 16 printable ASCII characters (the wire's HelloReply carries 16 bytes)")
+    watchdog_ms = config.watchdog_s * 1000
+    if abs(watchdog_ms - round(watchdog_ms)) > 1e-6 or not 1 <= round(watchdog_ms) <= 0xFFFF:
+        raise OutOfRange("watchdog_s", f"{config.watchdog_s:g} s is not a whole number of milliseconds from 1 to 65535 (the wire carries ms)")
+    rate = config.physics_rate_hz
+    if rate < SIM_MIN_PHYSICS_RATE_HZ:
+        raise OutOfRange(
+            "physics_rate_hz", f"{rate} Hz is too low: at least {SIM_MIN_PHYSICS_RATE_HZ} Hz (the device polls its firmware every "
+            "physics step, and its watchdog and commands count milliseconds)"
+        )
+    rates = config.telemetry_rates_hz
+    if len(rates) > 8:
+        raise OutOfRange("telemetry_rates_hz", f"{len(rates)} rates: a device announces at most 8")
+    for i, r in enumerate(rates):
+        if r in rates[:i]:
+            raise OutOfRange(f"telemetry_rates_hz[{i}]", f"{r} Hz is listed twice")
+        if r > rate or rate % r:
+            raise OutOfRange(
+                f"telemetry_rates_hz[{i}]", f"{r} Hz is not offered: physics_rate_hz {rate} is not a multiple of it "
+                "(a telemetry rate must divide the physics rate, which divides 1,000,000)"
+            )
+    if 1_000_000 % rate:
+        raise OutOfRange("physics_rate_hz", f"{rate} Hz does not divide 1,000,000: a physics step must be whole microseconds (e.g. 1000, 2000, 4000, 5000)")
+    if config.max_velocity_m_s < 0.001:
+        raise OutOfRange("max_velocity_m_s", f"{config.max_velocity_m_s:g} m/s is too small for a drive: at least 0.001 m/s (the wire carries um/s)")
+    if not config.travel_min_m < 0 < config.travel_max_m:
+        raise OutOfRange(
+            "travel_min_m" if config.travel_min_m >= 0 else "travel_max_m",
+            f"the travel {config.travel_min_m:g} to {config.travel_max_m:g} m must hold 0 m, where the simulated cart starts",
+        )
+
+
+def check_simulated_plant(config: "SimConfig") -> None:
+    """`OutOfRange` naming the plant key for a true plant the simulator cannot integrate or
+    that is not a passive bar: friction that feeds energy in (a negative cubic term: an
+    identified cubic fit is negative only over the speeds it saw), a constant torque
+    beyond gravity's largest (the bar could not hang still), or a rate of the plant
+    (the drive constant, the natural frequency, the friction's slope at the speeds the bar
+    can reach) that the physics step cannot follow (`SIM_STEP_LIMIT`)."""
+    plant = config.plant
+    if plant.cubic_s_rad2 < 0:
+        raise OutOfRange(
+            "plant.cubic_s_rad2", f"{plant.cubic_s_rad2:g} s/rad^2 is negative: the simulated bar's friction must dissipate at every "
+            "speed (a negative cubic term feeds energy in above sqrt(c1/|c3|) and the swing grows without bound); "
+            "simulate the friction itself (viscous_per_s, coulomb_rad_s2)"
+        )
+    step_s = 1.0 / config.physics_rate_hz
+    k = plant.parameters().stiffness_per_s2
+    if abs(plant.torque_bias_rad_s2) >= k:
+        raise OutOfRange(
+            "plant.torque_bias_rad_s2", f"{plant.torque_bias_rad_s2:g} rad/s^2 is not below k = {k:.4g} 1/s^2, gravity's largest "
+            "torque on the bar: it could not hang still, and would be driven round faster and faster"
+        )
+    speed = 2.0 * math.sqrt(k) + abs(config.push_rad_s) + 1.0  # from upright to hanging, a push, some margin
+    if plant.length_m is not None:
+        stiffness = ("plant.length_m", f"{plant.length_m:g} m (k = 3g/2l = {k:.3g} 1/s^2, a natural frequency of {math.sqrt(k):.3g} rad/s)")
+    else:
+        stiffness = ("plant.stiffness_per_s2", f"{k:g} 1/s^2 (a natural frequency of {math.sqrt(k):.3g} rad/s)")
+    rates = [
+        (math.sqrt(k), *stiffness),
+        (plant.drive_per_s, "plant.drive_per_s", f"{plant.drive_per_s:g} 1/s"),
+        (plant.viscous_per_s, "plant.viscous_per_s", f"{plant.viscous_per_s:g} 1/s"),
+        (3.0 * plant.cubic_s_rad2 * speed**2, "plant.cubic_s_rad2", f"{plant.cubic_s_rad2:g} s/rad^2 (at {speed:.3g} rad/s)"),
+        (2.0 * plant.quadratic_per_rad * speed, "plant.quadratic_per_rad", f"{plant.quadratic_per_rad:g} 1/rad (at {speed:.3g} rad/s)"),
+        (plant.stribeck_rad_s2 * 0.8578 / plant.stribeck_velocity_rad_s, "plant.stribeck_rad_s2",
+         f"{plant.stribeck_rad_s2:g} rad/s^2 over {plant.stribeck_velocity_rad_s:g} rad/s"),
+    ]
+    fastest, key, value = max(rates, key=lambda entry: entry[0])
+    if not fastest * step_s <= SIM_STEP_LIMIT:
+        needed = _physics_rate_for(fastest)
+        advice = f"raise physics_rate_hz to {needed} Hz, or check the value" if needed else "no physics rate up to 1 MHz follows it: check the value"
+        raise OutOfRange(
+            key, f"{value} is too fast for the simulator's physics at {config.physics_rate_hz} Hz (a rate of {fastest:.3g} 1/s; "
+            f"the integration diverges beyond {SIM_STEP_LIMIT:g} per {step_s * 1e6:g} us step): {advice}"
+        )
+
+
+def _physics_rate_for(rate_per_s: float) -> int | None:
+    """The lowest physics rate (a divisor of 1,000,000) whose step follows ``rate_per_s``."""
+    for candidate in (1000, 2000, 4000, 5000, 8000, 10_000, 20_000, 25_000, 40_000, 50_000, 100_000, 200_000, 250_000, 500_000, 1_000_000):
+        if rate_per_s / candidate <= SIM_STEP_LIMIT:
+            return candidate
+    return None

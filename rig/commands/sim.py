@@ -2,7 +2,8 @@
 
 Prints the port path (with --json, the first line is {"port": "/dev/pts/N"}) and serves
 in real time, with the Python device logic or (``--firmware c``) the C firmware core; any serial client, `rig status/record/balance --port PATH` included, talks
-to it as to hardware. SIGINT/SIGTERM stop it cleanly. ``--live [[HOST:]PORT]`` serves
+to it as to hardware. SIGINT/SIGTERM stop it cleanly (exit 0); a simulated plant that diverges ends it with one
+line and exit 1 (its clients see the link go silent). ``--live [[HOST:]PORT]`` serves
 its telemetry (the frames it sends, decoded) and its true state (``/sim/state``) to
 Foxglove (`rig.live`).
 """
@@ -71,6 +72,8 @@ def run(args) -> int:
                 server.serve_forever()
         finally:
             server.stop()
+        if server.failure is not None:
+            raise server.failure
     finally:
         if live is not None:
             live.close()

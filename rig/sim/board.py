@@ -24,8 +24,12 @@ drive's measured velocity follows a quick stop or clamp at once.
 
 Failure modes: ValueError for a configuration it cannot simulate (a physics step that is
 not whole microseconds, a telemetry rate that does not divide the physics rate, and what
-`rig.sim.firmware.FirmwareConfig.from_sim` refuses); none while running: bad frames are
-counted and dropped by the firmware, as real firmware does.
+`rig.sim.firmware.FirmwareConfig.from_sim` refuses; `rig.configuration.SimConfig` refuses
+them first, naming the key, with a plant the integrator cannot follow). While running,
+bad frames are counted and dropped by the firmware, as real firmware does; a plant whose
+state stops being finite all the same (`SimulationDiverged`, raised once by
+`advance_to`) halts the board: from then on it runs no physics and no firmware and sends
+nothing, like a device whose power was cut, so a host sees its link go silent.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ import numpy as np
 from firmware_protocol.messages import MessageType, SimFaultKind
 from rig import plant
 from rig.configuration import SimConfig
+from rig.errors import ModelError
 from rig.sim.firmware import Firmware, FirmwareConfig, wrap_int32
 
 DURATION_FAULTS = frozenset(
@@ -47,6 +52,10 @@ DURATION_FAULTS = frozenset(
 """SimFault kinds whose value is a duration in seconds (0 = until power-off, negative: refused)."""
 
 _NOISE_BLOCK = 4096
+
+
+class SimulationDiverged(ModelError):
+    """The simulated plant's state is no longer finite: the board has halted (module docstring)."""
 
 
 class SimulatedBoard:
@@ -80,6 +89,8 @@ class SimulatedBoard:
         self._counts_per_rad = config.counts_per_turn / (2.0 * math.pi)
         self._tick = 0
         self._polled = False
+        self.halted: SimulationDiverged | None = None
+        """Why the board stopped (a plant that diverged), None while it runs."""
         self.now_us = 0
         self.time_s = 0.0
         """The device clock in seconds since power-up (a whole number of physics steps)."""
@@ -203,7 +214,10 @@ class SimulatedBoard:
     def _sense(self) -> None:
         """Sample the sensors for this physics step: encoder (quantised, with noise; frozen
         while stuck), cart position (with noise) and the drive's measured velocity."""
-        theta, _omega, x, v, _stuck = self.state.tolist()
+        theta, omega, x, v, _stuck = self.state.tolist()
+        if not math.isfinite(theta + omega + x + v):
+            self._halt(theta, omega, x, v)
+            return
         config = self.config
         if self.time_s < self._encoder_stuck_until or self._encoder_stuck_until == math.inf:
             self.encoder_raw_counts = self._stuck_raw_counts
@@ -216,6 +230,15 @@ class SimulatedBoard:
             x += config.cart_position_noise_m * self._normal()
         self.position_um = round(x * 1e6)
         self.velocity_um_s = round(v * 1e6)
+
+    def _halt(self, theta: float, omega: float, x: float, v: float) -> None:
+        """Stop the board for good: the plant's state is no longer finite."""
+        c = self.config
+        self.halted = SimulationDiverged(
+            f"the simulated plant diverged at t = {self.time_s:.4f} s (angle {theta:.3g} rad, rate {omega:.3g} rad/s, "
+            f"cart {x:.3g} m, {v:.3g} m/s): its parameters are more than the physics at {c.physics_rate_hz} Hz can integrate "
+            "(check the sim config's plant section, or raise physics_rate_hz); the simulated device has stopped"
+        )
 
     def _stop_cart(self) -> None:
         self.state[3] = 0.0
@@ -248,6 +271,8 @@ class SimulatedBoard:
     def advance_to(self, t_s: float) -> None:
         """Run firmware and physics up to time ``t_s`` (seconds since power-up): at each
         physics step the bytes that have arrived, then one poll, then the step."""
+        if self.halted is not None:
+            return
         target_tick = int(math.floor(t_s * self._rate + 1e-9))
         firmware = self.firmware
         inbound = self._inbound
@@ -260,6 +285,10 @@ class SimulatedBoard:
             if self._tick >= target_tick:
                 break
             self._physics_step()
+            if self.halted is not None:
+                self._inbound.clear()
+                self._outbound.clear()
+                raise self.halted
         if inbound and inbound[0][0] <= t_s:
             self._deliver(t_s)
 

@@ -27,7 +27,9 @@ hook (`rig.live.feeds.SimFeed.observe`); it must only queue, never wait.
 
 Failure modes: `RigError` if no pty can be opened, `CFirmwareUnavailable` (a RigError)
 if the C device is asked for and cannot be built; the serve loop ends on `stop()`,
-SIGTERM/SIGINT (via the CLI) or an OS error on the master end.
+SIGTERM/SIGINT (via the CLI) or an OS error on the master end, and when the simulated
+plant diverges (`rig.sim.board.SimulationDiverged`, kept in ``failure``: the device has
+halted, its clients see the link go silent; `rig sim` prints it and exits 1).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ import tty
 
 from rig.configuration import SimConfig
 from rig.errors import RigError
+from rig.sim.board import SimulationDiverged
 from rig.sim.device import make_device
 
 MAX_PASS_S = 0.02
@@ -70,9 +73,17 @@ class PtyServer:
         self._thread: threading.Thread | None = None
         self.bytes_dropped = 0
         self._pending = bytearray()
+        self.failure: SimulationDiverged | None = None
+        """Why serving ended on its own (the plant diverged), None otherwise."""
 
     def serve_forever(self) -> None:
-        """Run in real time until `stop()` is called."""
+        """Run in real time until `stop()` is called (or the plant diverges: ``failure``)."""
+        try:
+            self._serve()
+        except SimulationDiverged as exc:
+            self.failure = exc
+
+    def _serve(self) -> None:
         start = time.monotonic()
         device = self.device
         tick = 1.0 / device.config.physics_rate_hz
