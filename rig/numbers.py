@@ -21,8 +21,8 @@ _WHOLE = re.compile(r"[-+]?[0-9]+")
 class NotANumber(ValueError):
     """Text that is not a number as a lab writes it; ``reason`` says why, in a few words."""
 
-    def __init__(self, text: str, reason: str):
-        super().__init__(f"{text!r} is not a number: {reason}")
+    def __init__(self, text: str, reason: str, what: str = "a number"):
+        super().__init__(f"{text!r} is not {what}: {reason}" if reason else f"{text!r} is not {what}")
         self.text = text
         self.reason = reason
 
@@ -53,7 +53,7 @@ def parse_number(text: str, *, integer: bool = False) -> int | float:
         raise NotANumber(text, hint) from None
     if integer:
         if not (math.isfinite(value) and value.is_integer()):
-            raise NotANumber(text, "expected a whole number")
+            raise NotANumber(text, "", "a whole number")
         return int(value)
     return value
 

@@ -20,24 +20,46 @@ An existing results file is updated rather than replaced by `rig identify --out`
 ``--force``): `keep_identified_drive` keeps a drive constant identified earlier when the
 new identification has none.
 
+``fits`` is free-form (a later version may add keys), but what rig reads of it is checked
+when the file is read (`check_fits`), so every reader (check, swing-up, diagnose, lqr)
+meets one rule: each model's params finite numbers, standard errors positive or null
+(unknown), sigma and k positive, amplitude_rad two amplitudes from low to high, window
+pairs from start to end, rig_id and firmware_id text. What a reader needs and a file
+lacks (a baseline without k) is that reader's own error, naming the key the same way.
+
 Failure modes: `ConfigError` (a UsageError, exit code 2) naming the file and key for a
-missing file, bad YAML, unknown keys or wrong types; `UsageError` when writing fails.
+missing file or one that is not a file (a folder, a FIFO, a device), bad YAML, unknown
+keys, wrong types and values no fit gives; `UsageError` when writing fails.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import stat
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import yaml
 
-from rig.configuration import PlantConfig, from_mapping, load, to_mapping
-from rig.errors import ModelError, UsageError
+from rig.configuration import PlantConfig, Range, from_mapping, load, number, number_text, to_mapping
+from rig.errors import ConfigError, ModelError, UsageError
+from rig.numbers import is_number_text
+from rig.parameters import FIT_TERMS
 from rig.plant import PlantParameters
 
 DEFAULT_DRIVE_PER_S = PlantConfig().drive_per_s
 """The drive constant a (1/s) assumed when it has not been identified."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ResultsPlantConfig(PlantConfig):
+    """The plant section as a results file holds it: the configs' keys and ranges, but no
+    default bar (a configs' plant defaults to 0.5 m): a results file names the stiffness
+    or the length it was identified with, or it is refused ("give exactly one of length_m
+    and stiffness_per_s2")."""
+
+    length_m: float | None = number(None, 0, 100, low_open=True, unit="m")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,11 +72,16 @@ class IdentifiedParameters:
     sources: the recordings used. fits: a free-form summary per model.
     """
 
-    plant: PlantConfig
+    plant: ResultsPlantConfig
     model: str = "cubic"
     drive_identified: bool = False
     sources: list[str] = dataclasses.field(default_factory=list)
     fits: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if type(self.plant) is not ResultsPlantConfig and isinstance(self.plant, PlantConfig):  # a config's plant given in code
+            values = {f.name: getattr(self.plant, f.name) for f in dataclasses.fields(ResultsPlantConfig)}
+            object.__setattr__(self, "plant", ResultsPlantConfig(**values))
 
     def parameters(self) -> PlantParameters:
         """The plant's `PlantParameters`."""
@@ -75,21 +102,41 @@ def plant_config(params: PlantParameters, *, length_m: float | None = None) -> P
 
 def load_results(path: str | Path) -> IdentifiedParameters:
     """Read a results file; ConfigError (naming file and key) if it is missing or malformed."""
-    from rig.errors import ConfigError
-
-    if not Path(path).is_file():
-        what = "a folder, not a results file" if Path(path).is_dir() else "no such results file"
+    what = _not_a_file(Path(path))
+    if what is not None:
+        what = "no such results file" if what == "no such file" else f"{what}, not a results file"
         raise ConfigError(f"{path}: {what} (`rig identify RECORDING --out FILE` writes one)")
     if Path(path).suffix.lower() in (".csv", ".mcap"):
         raise ConfigError(f"{path}: a recording, not a results file (`rig identify RECORDING --out FILE` writes one)")
-    return load(Path(path), IdentifiedParameters)
+    results = load(Path(path), IdentifiedParameters)
+    check_fits(results.fits, str(path))
+    return results
+
+
+def _not_a_file(path: Path) -> str | None:
+    """What ``path`` is when it is not a regular file ("no such file", "a folder", ...)."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return "no such file"
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "not a regular file"
 
 
 def not_results_file(path: str | Path) -> str | None:
     """None when ``path`` holds a results file of ours (one `load_results` accepts), else
     why not, in a few words (for `rig.outputs.OutputPlan.file`'s ``ours`` check)."""
-    from rig.errors import ConfigError
-
     try:
         load_results(path)
     except ConfigError as exc:
@@ -99,7 +146,179 @@ def not_results_file(path: str | Path) -> str | None:
 
 def results_from_mapping(data: Any, source: str = "results") -> IdentifiedParameters:
     """Build `IdentifiedParameters` from a plain mapping (as `load_results` would)."""
-    return from_mapping(data, IdentifiedParameters, source=source)
+    results = from_mapping(data, IdentifiedParameters, source=source)
+    check_fits(results.fits, source)
+    return results
+
+
+# -- what rig reads of ``fits``: checked when a file is read -----------------------------------
+
+MODEL_COEFFICIENTS = {"linear": ("c1",), "coulomb": ("c1", "c2"), "cubic": ("c1", "c2")}
+"""The friction models identify writes (`rig.identify.models.MODELS`) and their coefficients."""
+
+
+def check_fits(fits: Mapping, source: str) -> None:
+    """`ConfigError` ("FILE: fits.coulomb.params.c1: expected a number, got 'abc'") for
+    the first value rig reads of ``fits`` that has the wrong type or a value no fit gives
+    (see the module docstring); keys it does not know are left alone, missing keys are
+    the reader's to require (`fit_number`)."""
+    for name, entry in fits.items():
+        where = f"fits.{name}"
+        if name in MODEL_COEFFICIENTS:
+            _check_model_entry(entry, where, source, MODEL_COEFFICIENTS[name], ("k",))
+        elif name == "diagnose":
+            terms = _mapping(entry, where, source).get("terms")
+            if terms is not None:
+                if not isinstance(terms, list) or not all(isinstance(t, str) for t in terms):
+                    _refuse(source, f"{where}.terms", f"expected a list of term names, got {_describe(terms)}")
+                unknown = [t for t in terms if t not in FIT_TERMS]
+                if unknown:
+                    _refuse(source, f"{where}.terms", f"unknown term {unknown[0]!r} (known: {', '.join(FIT_TERMS)})")
+            _check_model_entry(entry, where, source, tuple(terms or ()), ())
+            for key in ("sigma_start", "noise_floor"):
+                _number(entry, key, where, source, low=0.0, null=True)
+            if entry.get("window") is not None:
+                _pair(entry["window"], f"{where}.window", source, "start", "end", positive=False)
+        elif name == "window":
+            if not isinstance(entry, list):
+                _refuse(source, where, f"expected a list of [start, end] pairs in s, got {_describe(entry)}")
+            for i, pair in enumerate(entry):
+                _pair(pair, f"{where}[{i}]", source, "start", "end", positive=False)
+        elif name == "amplitude_rad":
+            _pair(entry, where, source, "low", "high", positive=True)
+        elif name in ("rig_id", "firmware_id", "method", "drive_note"):
+            if not isinstance(entry, str) or not entry.strip():
+                _refuse(source, where, f"expected a name (text), got {_describe(entry)}")
+        elif name == "drive":
+            drive = _mapping(entry, where, source)
+            _number(drive, "a", where, source, low=0.0, low_open=True, null=True)
+            _stderrs(drive, where, source, ("a",))
+            if drive.get("source") is not None and not isinstance(drive["source"], str):
+                _refuse(source, f"{where}.source", f"expected a file name, got {_describe(drive['source'])}")
+
+
+def _check_model_entry(entry: Any, where: str, source: str, coefficients: tuple[str, ...], extra_errors: tuple[str, ...]) -> None:
+    entry = _mapping(entry, where, source)
+    if "params" in entry:
+        params = _mapping(entry["params"], f"{where}.params", source)
+        for key in params:
+            if key not in coefficients:
+                _refuse(source, f"{where}.params.{key}", f"unknown parameter (this model has {', '.join(coefficients) or 'none'})")
+            _number(params, key, f"{where}.params", source)
+    _stderrs(entry, where, source, (*coefficients, *extra_errors))
+    _number(entry, "sigma", where, source, low=0.0, low_open=True, why="sigma is the fit's rms residual, rad: above 0")
+    _number(entry, "k", where, source, low=0.0, low_open=True, why="k = m g d / J, 1/s^2: above 0")
+    _number(entry, "elapsed_s", where, source, low=0.0, null=True)
+    _number(entry, "ljung_box", where, source, low=0.0, null=True)
+    _number(entry, "ljung_box_p", where, source, low=0.0, high=1.0, null=True)
+    if entry.get("reliable") is not None:
+        for key, flag in _mapping(entry["reliable"], f"{where}.reliable", source).items():
+            if not isinstance(flag, bool):
+                _refuse(source, f"{where}.reliable.{key}", f"expected true or false, got {_describe(flag)}")
+
+
+def _stderrs(entry: Mapping, where: str, source: str, keys: tuple[str, ...]) -> None:
+    """Standard errors: positive, or null (or NaN) when unknown; 0 or negative are no error."""
+    if entry.get("stderr") is None:
+        return
+    errors = _mapping(entry["stderr"], f"{where}.stderr", source)
+    for key, value in errors.items():
+        if key not in keys:
+            _refuse(source, f"{where}.stderr.{key}", f"unknown parameter (standard errors of {', '.join(keys) or 'none'})")
+        if isinstance(value, float) and math.isnan(value):
+            continue  # NaN: not estimated, as null
+        _number(errors, key, f"{where}.stderr", source, low=0.0, low_open=True, null=True,
+                why="a standard error is above 0 (null when it is unknown)")
+
+
+def fit_number(entry: Mapping, key: str, where: str, source: str) -> float:
+    """``entry[key]`` as a float, for a reader that needs it: `ConfigError` naming
+    ``where.key`` when it is missing (the types are `check_fits`'s)."""
+    if key not in entry or entry[key] is None:
+        _refuse(source, f"{where}.{key}", "required key is missing" if key not in entry else "expected a number, got null")
+    return _number(entry, key, where, source)
+
+
+def coulomb_friction(results: IdentifiedParameters, source: str = "the results file") -> tuple[float, float] | None:
+    """(c1 viscous 1/s, c2 Coulomb rad/s^2) of the file's Coulomb fit, None when it has none.
+
+    A Coulomb fit that is there must be whole and physical: `ConfigError` naming the key
+    for a missing coefficient, and for a negative one (friction that feeds energy in: no
+    bearing does; such a fit was pushed there by a recording that does not pin it down)."""
+    entry = results.fits.get("coulomb")
+    if entry is None:
+        return None
+    where = "fits.coulomb"
+    params = entry.get("params")
+    if params is None:
+        fit_number(entry, "params", where, source)
+    values = []
+    for key, what, unit in (("c1", "viscous", "1/s"), ("c2", "Coulomb", "rad/s^2")):
+        value = fit_number(params, key, f"{where}.params", source)
+        if value < 0:
+            _refuse(
+                source, f"{where}.params.{key}", f"{value:.4g} {unit}: the Coulomb fit found a negative {what} friction, which no "
+                "bearing has (the recording does not pin it down: identify a longer free vibration, from a larger angle)"
+            )
+        values.append(value)
+    return values[0], values[1]
+
+
+def standard_errors_for_file(stderr: Mapping[str, float]) -> dict[str, float | None]:
+    """Standard errors as a results file holds them: None (null) where a fit has none to
+    give (0 from a column the residual does not depend on, NaN, infinite)."""
+    return {k: (float(v) if v is not None and math.isfinite(v) and v > 0 else None) for k, v in stderr.items()}
+
+
+def _mapping(value: Any, where: str, source: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        _refuse(source, where, f"expected a mapping, got {_describe(value)}")
+    return value
+
+
+def _number(entry: Mapping, key: str, where: str, source: str, **limits) -> float | None:
+    """``entry[key]`` checked as a finite number in range (absent: None; see `_value`)."""
+    if key not in entry:
+        return None
+    return _value(entry[key], f"{where}.{key}", source, **limits)
+
+
+def _value(value: Any, dotted: str, source: str, *, low: float | None = None, high: float | None = None,
+           low_open: bool = False, null: bool = False, why: str = "") -> float | None:
+    """``value`` as a float: a finite number within [low, high] (None where ``null``)."""
+    if value is None:
+        if null:
+            return None
+        _refuse(source, dotted, "expected a number, got null")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        quoted = " (write it without quotes)" if is_number_text(value) else ""
+        _refuse(source, dotted, f"expected a number, got {_describe(value)}{quoted}")
+    if not math.isfinite(value):
+        _refuse(source, dotted, f"{value} is not a finite number")
+    below = low is not None and (value <= low if low_open else value < low)
+    if below or (high is not None and value > high):
+        _refuse(source, dotted, f"{number_text(value)} is outside its range: {why or Range(low, high, low_open=low_open).text()}")
+    return float(value)
+
+
+def _pair(value: Any, where: str, source: str, first: str, second: str, *, positive: bool) -> tuple[float, float]:
+    """[first, second], two finite numbers in order (``positive``: both above 0)."""
+    if not isinstance(value, list) or len(value) != 2:
+        _refuse(source, where, f"expected [{first}, {second}], got {_describe(value)}")
+    low = 0.0 if positive else None
+    a, b = (_value(v, f"{where}[{i}]", source, low=low, low_open=positive) for i, v in enumerate(value))
+    if not (a <= b if positive else a < b):
+        _refuse(source, where, f"{first} {a:g} is {'above' if positive else 'not below'} {second} {b:g}")
+    return a, b
+
+
+def _refuse(source: str, key: str, problem: str):
+    raise ConfigError(f"{source}: {key}: {problem}")
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def write_results(path: str | Path, obj: IdentifiedParameters) -> None:

@@ -37,11 +37,10 @@ from rig import plant
 from rig.check.amplitude import AmplitudeRange, amplitude_range, common_range, covers, matched_window
 from rig.errors import RigError, UsageError
 from rig.identify.fit import UNITS, FitResult, fit_output_error
-from rig.identify.models import LONG_RECORD_S, MODELS, SEGMENT_S
+from rig.identify.models import COEFFICIENT_NAMES, LONG_RECORD_S, MODELS, SEGMENT_S
 from rig.identify.window import find_window
-from rig.jsonable import finite_or_none
 from rig.records import Record
-from rig.results import IdentifiedParameters, load_results
+from rig.results import IdentifiedParameters, fit_number, load_results
 
 DRIFT_Z = 4.0
 """A parameter more than this many combined standard errors from the baseline has drifted.
@@ -114,48 +113,58 @@ class Baseline:
     firmware_id: str | None = None
 
 
-def _model_fits(results: IdentifiedParameters) -> dict[str, dict]:
-    """The results file's model fits: name -> {terms, values, stderr, sigma}."""
+def _model_fits(results: IdentifiedParameters, source: str) -> dict[str, dict]:
+    """The results file's model fits: name -> {terms, values, stderr, sigma, fixed}.
+
+    Their types were checked when the file was read (`rig.results.check_fits`); what a
+    baseline needs and the file lacks (params, sigma, k) is a `ConfigError` naming the key."""
     out = {}
     for name, entry in results.fits.items():
-        if not isinstance(entry, Mapping):
-            continue
-        if name in MODELS and "params" in entry and "sigma" in entry:
+        where = f"fits.{name}"
+        if name in MODELS:
             terms = MODELS[name]
-            values = {t: float(entry["params"][c]) for c, t in zip(("c1", "c2"), terms)}
-            stderr = {t: _number(entry.get("stderr", {}).get(c)) for c, t in zip(("c1", "c2"), terms)}
-            if "k" in entry.get("stderr", {}):
-                values = {"stiffness": float(entry["k"]), **values}
-                stderr = {"stiffness": _number(entry["stderr"]["k"]), **stderr}
+            coefficients = COEFFICIENT_NAMES[: len(terms)]
+            params = entry.get("params")
+            if params is None:
+                fit_number(entry, "params", where, source)
+            values = {t: fit_number(params, c, f"{where}.params", source) for c, t in zip(coefficients, terms)}
+            errors = entry.get("stderr") or {}
+            stderr = {t: _number(errors.get(c)) for c, t in zip(coefficients, terms)}
+            k = fit_number(entry, "k", where, source)
+            if "k" in errors:
+                values = {"stiffness": k, **values}
+                stderr = {"stiffness": _number(errors["k"]), **stderr}
             # The plant section holds one model (cubic, for the LQR): this model's fit had
             # every other term at zero and the stiffness fitted or given.
-            fixed = plant.PlantParameters(stiffness_per_s2=float(entry["k"]))
             out[name] = {
-                "terms": tuple(values), "values": values, "stderr": stderr, "sigma": float(entry["sigma"]), "fixed": fixed,
+                "terms": tuple(values), "values": values, "stderr": stderr, "sigma": fit_number(entry, "sigma", where, source),
+                "fixed": plant.PlantParameters(stiffness_per_s2=k),
             }
-        elif name == "diagnose" and "terms" in entry and "params" in entry:
-            terms = tuple(entry["terms"])
-            values = {t: float(entry["params"][t]) for t in terms}
-            stderr = {t: _number(entry.get("stderr", {}).get(t)) for t in terms}
+        elif name == "diagnose" and ("terms" in entry or "params" in entry):
+            terms = entry.get("terms")
+            if not terms:
+                fit_number(entry, "terms", where, source)
+            params = entry.get("params") or {}
+            values = {t: fit_number(params, t, f"{where}.params", source) for t in terms}
+            errors = entry.get("stderr") or {}
+            stderr = {t: _number(errors.get(t)) for t in terms}
             out[results.model] = {
-                "terms": terms, "values": values, "stderr": stderr, "sigma": float(entry["sigma"]),
+                "terms": tuple(terms), "values": values, "stderr": stderr, "sigma": fit_number(entry, "sigma", where, source),
                 "fixed": results.parameters(),
             }
     return out
 
 
 def _number(value) -> float | None:
-    """A standard error from the results file: None when missing, not a number or not finite."""
-    try:
-        return finite_or_none(float(value))
-    except (TypeError, ValueError):
-        return None
+    """A standard error from the results file (checked positive when read): None when it is
+    missing or NaN (not estimated)."""
+    return None if value is None or math.isnan(value) else float(value)
 
 
 def load_baseline(path: str | Path, model: str | None = None) -> Baseline:
     """The baseline in the results file at ``path`` (see the module docstring)."""
     results = load_results(path)
-    fits = _model_fits(results)
+    fits = _model_fits(results, str(path))
     if not fits:
         raise UsageError(
             f"{path}: the baseline holds no model fits with standard errors (fits: {', '.join(results.fits) or 'none'}): "
@@ -393,9 +402,10 @@ def check_record(record: Record, baseline: Baseline) -> Check:
         else:
             verdict = "ok"
             largest = max((abs(d.z) for d in differences if d.z is not None), default=None)
-            text = "ok: every parameter within " + (
-                f"{DRIFT_Z:g} standard errors of the baseline (largest {largest:.2g})" if largest is not None
-                else "its errors of the baseline"
+            text = (
+                f"ok: every parameter within {DRIFT_Z:g} standard errors of the baseline (largest {largest:.2g})" if largest is not None
+                else f"ok: the model still fits (sigma {fit.sigma:.3g} rad, the baseline's {baseline.sigma_rad:.3g}); no parameter "
+                "could be compared in standard errors (see the note)"
             )
     unreliable = [t for t in baseline.terms if not fit.reliable.get(t, False) or baseline.stderr.get(t) is None]
     if unreliable:

@@ -6,12 +6,14 @@ an MCAP recording's metadata (``config.rig``'s ``rig_id``, ``device``'s ``firmwa
 session is filed under: the one given (``--rig``), else the recording's, else the
 baseline's, else it refuses (`UsageError`: "give --rig NAME").
 
-`check_session` and `identification_session` turn a `rig.check.compare.Check` and a
+`same_rig` refuses a check of one rig against another's baseline unless --rig asks for it
+(a check compares a rig with its own past), `firmware_note` notes
+a firmware that changed since the baseline. `check_session` and `identification_session` turn a `rig.check.compare.Check` and a
 `rig identify --json` object into `rig.history.Session` records, every parameter under
 the fit core's term names.
 
-Failure modes: `UsageError` when no name is to be had; a damaged MCAP file is the
-reader's `DataError`.
+Failure modes: `UsageError` when no name is to be had or the baseline is another rig's; a
+damaged MCAP file is the reader's `DataError`.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Mapping
 
-from rig.check.compare import Check
+from rig.check.compare import Baseline, Check
 from rig.errors import UsageError
 from rig.history.store import Comparison, Estimate, ModelFit, Session
 from rig.identify.models import MODELS
@@ -48,6 +50,36 @@ def rig_name(given: str | None, recording: str | None, baseline: str | None, sou
     raise UsageError(
         f"{source}: the recording does not say which rig made it (a CSV, or a log from before rig_id): "
         "give --rig NAME"
+    )
+
+
+def same_rig(name: str, baseline: Baseline, recording: str, how: str, *, given: bool) -> str | None:
+    """Whether the baseline is of the rig ``name`` the recording is of (``how`` says how
+    that is known; ``given``: named by --rig). A check compares a rig with its own past:
+    another rig's baseline, unasked, is a mix-up of files and a `UsageError`; asked for with
+    --rig (a fleet checked against one reference rig), it is checked with a note saying so
+    (returned; None when the rigs are the same or unknown)."""
+    if baseline.rig_id is None or baseline.rig_id == name:
+        return None
+    if given:
+        return (
+            f"rig {name} checked against the baseline of rig {baseline.rig_id} (--rig): the verdict compares the two rigs, "
+            f"not {name} with its own past"
+        )
+    raise UsageError(
+        f"{recording}: the recording is of rig {name!r} ({how}), the baseline {baseline.path} of rig {baseline.rig_id!r}: "
+        f"a check compares a rig with its own baseline; identify {name}'s own (`rig identify RECORDING --out FILE`), "
+        f"or give --rig {name} to check it against {baseline.rig_id}'s all the same"
+    )
+
+
+def firmware_note(firmware_id: str | None, baseline: Baseline) -> str | None:
+    """A note when the device's firmware is not the baseline's (None: the same, or unknown)."""
+    if firmware_id is None or baseline.firmware_id is None or firmware_id == baseline.firmware_id:
+        return None
+    return (
+        f"the firmware changed since the baseline ({baseline.firmware_id} -> {firmware_id}): a change of the device's "
+        "sampling or filtering can move the estimates too"
     )
 
 
@@ -110,4 +142,4 @@ def identification_session(
     )
 
 
-__all__ = ["check_session", "identification_session", "recording_identity", "rig_name"]
+__all__ = ["check_session", "firmware_note", "identification_session", "recording_identity", "rig_name", "same_rig"]

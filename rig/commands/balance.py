@@ -214,7 +214,7 @@ def _swing_up_plant(args, config):
         return swing_up_plant(nominal=config.nominal_plant.parameters())
     from rig.results import load_results
 
-    return swing_up_plant(load_results(args.params))
+    return swing_up_plant(load_results(args.params), source=args.params)
 
 
 def _safe_span(rig, config) -> tuple[float, float]:

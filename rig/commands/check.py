@@ -12,8 +12,9 @@ rig's name: --rig, else the recording's (``rig_id`` of configs/rig.yaml when it 
 recorded), else the baseline's.
 
 Exit status: 0 ok, 3 drifted, 4 unexplained (run `rig diagnose`); 1 a rig failure, 2 bad
-input (a baseline without model fits, a recording that does not reach the baseline's
-amplitudes, no rig name for a CSV, a history database that is not ours), 130/143 after
+input (a baseline without model fits or with a field of the wrong type, a recording that
+does not reach the baseline's amplitudes, no rig name for a CSV, a recording of another
+rig than the baseline's, a history database that is not ours), 130/143 after
 Ctrl-C/SIGTERM.
 """
 
@@ -84,7 +85,7 @@ def add_parser(subparsers):
 
 def run(args) -> int:
     from rig.check.compare import check_record, load_baseline
-    from rig.check.session import check_session, recording_identity, rig_name
+    from rig.check.session import check_session, firmware_note, recording_identity, same_rig
     from rig.history.store import DEFAULT_PATH, open_history
     from rig.records import load_record
 
@@ -99,16 +100,27 @@ def run(args) -> int:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     baseline = load_baseline(args.baseline, args.model)
+    if live:  # the rig is known before anything is recorded: --rig, else rig_id of the rig config
+        from rig import configuration
+        from rig.configuration import RigConfig
+
+        rig_id = args.rig or configuration.load(args.config, RigConfig, default_name="rig").rig_id
+        where = "--sim" if args.sim else f"--port {args.port}"
+        same_rig(rig_id, baseline, where, "--rig" if args.rig else "rig_id of the rig config", given=bool(args.rig))
+    if not live:
+        identity = recording_identity(args.file)
+        name = _rig_of(args, identity, baseline, args.file)
     history = None if args.no_history else open_history(args.history or DEFAULT_PATH)
     try:
         path = _record_now(args, baseline) if live else args.file
         record = load_record(path)
-        identity = recording_identity(path)
-        if history is not None:
-            name = rig_name(args.rig, identity["rig_id"], baseline.rig_id, str(path))
-        else:
-            name = args.rig or identity["rig_id"] or baseline.rig_id or "unnamed"
+        if live:
+            identity = recording_identity(path)
+            name = _rig_of(args, identity, baseline, path)
         check = check_record(record, baseline)
+        for note in (_rig_note(args, identity, baseline, name, path), firmware_note(identity["firmware_id"], baseline)):
+            if note:
+                check.notes.append(note)
         session_id = None
         if history is not None:
             session = check_session(
@@ -129,6 +141,31 @@ def run(args) -> int:
         if history is not None:
             print(f"  history: {history.path} (session {session_id})")
     return check.exit_code
+
+
+def _rig_of(args, identity: dict, baseline, path) -> str:
+    """The rig the session is filed under (`rig.check.session.rig_name`), refused when it
+    is not the baseline's (`same_rig`)."""
+    from rig.check.session import rig_name, same_rig
+
+    if args.no_history:
+        name = args.rig or identity["rig_id"] or baseline.rig_id or "unnamed"
+    else:
+        name = rig_name(args.rig, identity["rig_id"], baseline.rig_id, str(path))
+    how = "--rig" if args.rig else "its rig_id" if identity["rig_id"] else "the baseline's"
+    same_rig(name, baseline, str(path), how, given=bool(args.rig))
+    return name
+
+
+def _rig_note(args, identity: dict, baseline, name: str, path) -> str | None:
+    """The note of a check --rig asked for against another rig's baseline, or of a
+    --rig that renames the rig the recording says it is."""
+    from rig.check.session import same_rig
+
+    note = same_rig(name, baseline, str(path), "--rig", given=True)
+    if note is None and args.rig and identity["rig_id"] and identity["rig_id"] != args.rig:
+        note = f"the recording says it is of rig {identity['rig_id']}; filed under --rig {args.rig}"
+    return note
 
 
 def iso_utc(text: str, option: str) -> str:

@@ -335,7 +335,7 @@ def _write_out(args, out, ident, drive) -> None:
     preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
     chosen = ident.models[preference[0]]
     params = replace(chosen.plant_parameters(), drive_per_s=drive.a if drive else DEFAULT_DRIVE_PER_S)
-    fits = {name: json_safe(m.to_json()) for name, m in ident.models.items()}
+    fits = {name: _fit_for_file(m) for name, m in ident.models.items()}
     fits["window"] = [list(w) for w in ident.windows]
     fits["method"] = ident.method
     fits.update(_session_facts(args, ident))
@@ -358,6 +358,16 @@ def _write_out(args, out, ident, drive) -> None:
                 "identified earlier; --drive FILE re-identifies it, --force drops it\n"
             )
     write_results(args.out, result)
+
+
+def _fit_for_file(model) -> dict:
+    """A model's fit as the results file holds it: standard errors a fit could not give
+    (0, NaN) as null, which `rig.results.check_fits` reads as unknown."""
+    from rig.results import standard_errors_for_file
+
+    entry = json_safe(model.to_json())
+    entry["stderr"] = standard_errors_for_file(model.stderr)
+    return entry
 
 
 def _session_facts(args, ident) -> dict:

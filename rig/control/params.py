@@ -8,8 +8,9 @@ results file (``rig identify`` writes it; read by `rig.results.load_results`, wh
 ``parameters()`` carries the cubic fit, c1 in viscous_per_s) when ``path`` is given,
 else the balance config's ``nominal_plant`` (the paper's cubic values by default).
 
-Failure modes: `UsageError` naming ``--params`` when the file does not exist or is a
-directory (likely cause: `rig identify` not run yet, or a typo); `UsageError` naming the
+Failure modes: `UsageError` naming ``--params`` when the file does not exist (likely cause:
+`rig identify` not run yet, or a typo), and `load_results`' one line for a path that is
+not a file (a folder, a FIFO, a device: said, never opened); `UsageError` naming the
 file when its plant has Coulomb or Stribeck friction, which has no linearisation (a
 ``rig diagnose --out`` file, or an identify run without the cubic model); `UsageError`
 when this installation has no results reader; whatever `load_results` raises for a
@@ -57,8 +58,6 @@ def design_parameters(path: str | Path | None, config: BalanceConfig):
     path = Path(path)
     if not path.exists():
         raise UsageError(f"--params {path}: no such file (run `rig identify` first, or check the path)")
-    if not path.is_file():
-        raise UsageError(f"--params {path}: is a directory, not a results file")
     try:
         from rig.results import load_results
     except ImportError:

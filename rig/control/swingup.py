@@ -79,27 +79,30 @@ class SwingUpPlant:
         return self.params.vector()
 
 
-def swing_up_plant(results=None, nominal=None) -> SwingUpPlant:
+def swing_up_plant(results=None, nominal=None, source: str = "the results file") -> SwingUpPlant:
     """The swing-up's plant from a results file's contents (`rig.results.IdentifiedParameters`).
 
     k and a from the plant section; friction from ``fits["coulomb"]["params"]`` (c1, c2)
     when the file has the Coulomb fit, else the plant section's viscous c1 alone (its
     cubic c2 left out: anti-damping at swing-up speeds). ``nominal`` (PlantParameters,
-    used without a results file): its k, a and c1, cubic term left out.
+    used without a results file): its k, a and c1, cubic term left out. A Coulomb fit
+    that is incomplete or negative is refused (`rig.results.coulomb_friction`, naming
+    ``source`` and the key).
     """
     if results is None:
         p = nominal
         params = plant.PlantParameters(stiffness_per_s2=p.stiffness_per_s2, drive_per_s=p.drive_per_s, viscous_per_s=p.viscous_per_s)
         return SwingUpPlant(params, "the nominal plant's k, a and viscous c1 (no --params given; its cubic term left out: anti-damping at swing-up speeds)")
+    from rig.results import coulomb_friction
+
     base = results.parameters()
-    fit = results.fits.get("coulomb") if isinstance(results.fits, dict) else None
-    values = fit.get("params") if isinstance(fit, dict) else None
-    if isinstance(values, dict) and "c1" in values and "c2" in values:
+    friction = coulomb_friction(results, source)
+    if friction is not None:
         params = plant.PlantParameters(
             stiffness_per_s2=base.stiffness_per_s2,
             drive_per_s=base.drive_per_s,
-            viscous_per_s=max(float(values["c1"]), 0.0),
-            coulomb_rad_s2=max(float(values["c2"]), 0.0),
+            viscous_per_s=friction[0],
+            coulomb_rad_s2=friction[1],
         )
         return SwingUpPlant(params, "k and a of the plant section, friction of the Coulomb fit (fits.coulomb: c1 viscous, c2 Coulomb)")
     params = plant.PlantParameters(

@@ -28,7 +28,7 @@ from rig.diagnose.where import envelope
 from rig.diagnose.workflow import Diagnosis
 from rig.errors import UsageError
 from rig.identify.fit import UNITS, FitResult
-from rig.results import IdentifiedParameters, plant_config
+from rig.results import IdentifiedParameters, plant_config, standard_errors_for_file
 
 
 def _pyplot():
@@ -55,7 +55,7 @@ def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
         "effects": diagnosis.effects,
         "terms": list(fit.terms),
         "params": dict(fit.values),
-        "stderr": dict(fit.stderr),
+        "stderr": standard_errors_for_file(fit.stderr),
         "sigma": fit.sigma,
         "sigma_start": diagnosis.start_fit.sigma,
         "noise_floor": diagnosis.noise_floor,

@@ -121,7 +121,9 @@ def test_jobs_option_gives_the_same_answer(coulomb_csv, capsys):
 
 @pytest.mark.parametrize("jobs", ["0", "-2"])
 def test_bad_jobs_is_a_usage_error(coulomb_csv, capsys, jobs):
-    assert main(["diagnose", str(coulomb_csv), "--jobs", jobs]) == 2
+    with pytest.raises(SystemExit) as refused:  # argparse's one line, before anything is read
+        main(["diagnose", str(coulomb_csv), "--jobs", jobs])
+    assert refused.value.code == 2
     err = capsys.readouterr().err
     assert "jobs" in err and err.count("\n") == 1
 
