@@ -255,6 +255,7 @@ def _plot(args, result, design, config, swing_plant, span) -> None:
 
 
 def run(args) -> int:
+    from rig.commands.lqr import numerics_checked
     from rig.control.design import loop_verdict
     from rig.control.faults import check_within, parse_fault
     from rig.control.loop import check_run, run_balance, run_limit_s
@@ -267,8 +268,10 @@ def run(args) -> int:
         raise UsageError("--start-angle needs --sim (it sets the simulated rig's initial angle)")
     if args.swing_up and args.lift:
         raise UsageError("--swing-up starts from hanging: leave out --lift")
-    design, config, _source = design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=args.estimator)
-    if not loop_verdict(design, config)[0]:
+    with numerics_checked(args.params):
+        design, config, _source = design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=args.estimator)
+        stable = loop_verdict(design, config)[0]
+    if not stable:
         raise UsageError(
             f"the loop at {design.rate_hz:g} Hz is unstable (see `rig lqr`): change design.q/r, velocity_filter_hz or the rate"
         )

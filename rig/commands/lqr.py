@@ -18,12 +18,14 @@ stable, 1 when it is not.
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 import numpy as np
 
 from rig.configuration import option
 from rig.control.config import BalanceConfig
+from rig.errors import ModelError, RigError
 from rig.jsonable import finite_or_none
 
 
@@ -65,7 +67,50 @@ def design_from_args(args):
     """(Design, config, params source) for the shared --params/--rate/--balance-config/--estimator."""
     from rig.control.params import design_from_files
 
-    return design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=getattr(args, "estimator", None))
+    with numerics_checked(args.params):
+        return design_from_files(args.params, args.balance_config, rate_hz=args.rate, estimator=getattr(args, "estimator", None))
+
+
+@contextlib.contextmanager
+def numerics_checked(params_path):
+    """NumPy's and SciPy's numerical warnings (overflow, invalid values, a QZ iteration that
+    failed: a plant at the edge of its range, k or a of 1e300 or 1e-300) as one
+    `ModelError` naming the file, instead of lines of warnings before an error or a result."""
+    import warnings
+
+    with warnings.catch_warnings(), np.errstate(all="raise"):
+        warnings.simplefilter("error", RuntimeWarning)
+        warnings.filterwarnings("error", category=UserWarning, module="scipy")
+        try:
+            from scipy.linalg import LinAlgWarning
+
+            warnings.simplefilter("error", LinAlgWarning)
+        except ImportError:  # pragma: no cover - SciPy has had it since 1.1
+            pass
+        try:
+            yield
+        except (ArithmeticError, RuntimeWarning, UserWarning) as exc:
+            if isinstance(exc, RigError):
+                raise
+            where = f"--params {params_path}" if params_path else "the balance config's nominal_plant"
+            raise ModelError(
+                f"{where}: the plant ({_plant_text(params_path)}) is beyond what the LQR design can compute "
+                f"({str(exc).strip().splitlines()[0]}): are these the values identified?"
+            ) from None
+
+
+def _plant_text(params_path) -> str:
+    """k, a and c1 of the plant the design was asked for, for a message."""
+    try:
+        if params_path:
+            from rig.results import load_results
+
+            p = load_results(params_path).parameters()
+        else:
+            return "nominal_plant"
+    except RigError:
+        return "the file's plant"
+    return f"k = {p.stiffness_per_s2:.3g} 1/s^2, a = {p.drive_per_s:.3g} 1/s, c1 = {p.viscous_per_s:.3g} 1/s"
 
 
 def _estimator_text(config) -> str:
@@ -131,9 +176,11 @@ def run(args) -> int:
     from rig.control.design import loop_verdict, z_to_s
 
     design, config, source = design_from_args(args)
-    stable, loop_eig = loop_verdict(design, config)
+    with numerics_checked(args.params):
+        stable, loop_eig = loop_verdict(design, config)
+        summary = design_summary(design, source, config) if args.json else None
     if args.json:
-        print(json.dumps(design_summary(design, source, config)))
+        print(json.dumps(summary))
         return 0 if stable else 1
     p = design.params
     s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
