@@ -11,12 +11,14 @@ parameter with error bars; ``--json`` prints one object instead.
 
 Failure modes (one line, exit 2): a database that is missing, not ours or newer
 (`rig.history.HistoryError`), a --rig with no sessions, a plot folder that cannot be
-written.
+written. A session whose fields have the wrong type (text or a blob in a number column)
+is left out with a note on stderr (`rig.history.view.usable_sessions`).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict
 
 from rig.errors import UsageError
@@ -47,13 +49,17 @@ def add_parser(subparsers):
 
 def run(args) -> int:
     from rig.history.store import DEFAULT_PATH, open_history
-    from rig.history.view import fleet_outliers, format_table, plot_series
+    from rig.history.view import fleet_outliers, format_table, plot_series, usable_sessions
 
     paths = args.db or [str(DEFAULT_PATH)]
-    sessions = []
+    sessions, notes = [], []
     for path in dict.fromkeys(paths):
         with open_history(path, create=False) as history:
-            sessions.extend(history.sessions())
+            kept, left_out = usable_sessions(history.sessions(), str(path))
+        sessions.extend(kept)
+        notes.extend(left_out)
+    for note in notes:
+        print(f"rig history: note: {note}", file=sys.stderr)
     shown = [s for s in sessions if args.rig is None or s.rig_id == args.rig]
     if args.rig is not None and not shown:
         known = ", ".join(sorted({s.rig_id for s in sessions})) or "none"
@@ -66,6 +72,7 @@ def run(args) -> int:
             "sessions": [_session_json(s) for s in shown],
             "fleet": {"outliers": [asdict(o) | {"sentence": o.sentence()} for o in outliers], "note": note},
             "plots": plots,
+            "notes": notes,
         }
         print(json.dumps(json_safe(payload), indent=2))
         return 0

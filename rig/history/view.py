@@ -1,6 +1,9 @@
 """The history shown: each parameter over time, per rig, and the rig of a fleet that
 stands out.
 
+- `usable_sessions(sessions, source)`: the sessions whose every field has the type the
+  others read (a REAL column holding text or a blob, a name that is a number: a database
+  edited by hand or by another tool), and a note for each one left out.
 - `series(sessions)`: every (rig, model, term)'s estimates in time order.
 - `format_table(sessions)`: a table per rig, one row per session and model, each
   parameter as value +- standard error, with the check's verdict.
@@ -15,7 +18,8 @@ stands out.
   median. Rigs of one build differ by their tolerances, so a fleet needs `FLEET_MIN_RIGS`
   rigs before one can be said to stand out.
 
-Failure modes: `UsageError` when the plot folder cannot be created or written.
+Failure modes: `UsageError` when the plot folder cannot be created or written; a session
+`usable_sessions` leaves out is a note, never an error.
 """
 
 from __future__ import annotations
@@ -48,6 +52,78 @@ FLEET_MIN_RELATIVE = 0.25
 FLEET_MIN_RIGS = 3
 """Fewer rigs than this cannot say which one stands out."""
 
+
+
+NOTED_SESSIONS = 5
+"""Sessions left out that are named one by one; the rest are counted."""
+
+
+def usable_sessions(sessions: Iterable[Session], source: str) -> tuple[list[Session], list[str]]:
+    """(the sessions of the database ``source`` fit to show, a note per one left out);
+    see the module docstring."""
+    kept, bad = [], []
+    for s in sessions:
+        problem = _session_problem(s)
+        if problem is None:
+            kept.append(s)
+        else:
+            bad.append((s, problem))
+    notes = []
+    for s, problem in bad[:NOTED_SESSIONS]:
+        rig = s.rig_id if isinstance(s.rig_id, str) else "?"
+        notes.append(f"{source}: session {s.id} (rig {rig}) left out: {problem}")
+    if len(bad) > NOTED_SESSIONS:
+        notes.append(f"{source}: {len(bad) - NOTED_SESSIONS} more sessions left out for the same kind of reason")
+    return kept, notes
+
+
+def _session_problem(s: Session) -> str | None:
+    """What in ``s`` has a type the table, the plots and the fleet cannot read (None: nothing)."""
+    for name in ("rig_id", "source", "kind"):
+        value = getattr(s, name)
+        if not isinstance(value, str) or not value:
+            return f"its {name} is empty" if value == "" else f"its {name} is {_shown(value)}, not text"
+    for name in ("firmware_id", "recorded_utc", "analysed_utc", "verdict", "summary", "baseline"):
+        value = getattr(s, name)
+        if value is not None and not isinstance(value, str):
+            return f"its {name} is {_shown(value)}, not text"
+    for name, pair in (("window", s.window_s), ("amplitude", s.amplitude_rad)):
+        if pair is not None and not all(_finite(v) for v in pair):
+            return f"its {name} holds {_shown(next(v for v in pair if not _finite(v)))}, not a number"
+    for model, fit in s.models.items():
+        if not isinstance(model, str):
+            return f"a model named {_shown(model)}"
+        if not _finite(fit.sigma_rad):
+            return f"the {model} model's sigma is {_shown(fit.sigma_rad)}, not a number"
+        if fit.ljung_box_p is not None and not _finite(fit.ljung_box_p):
+            return f"the {model} model's Ljung-Box p is {_shown(fit.ljung_box_p)}, not a number"
+        for term, e in fit.parameters.items():
+            if not _finite(e.value):
+                return f"the {model} model's {term} is {_shown(e.value)}, not a number"
+            if e.stderr is not None and not (_finite(e.stderr) and e.stderr >= 0):
+                return f"the {model} model's {term} has a standard error of {_shown(e.stderr)}"
+    for term, c in s.comparisons.items():
+        for name in ("baseline_value", "value"):
+            if not _finite(getattr(c, name)):
+                return f"the comparison of {term} has a {name} of {_shown(getattr(c, name))}, not a number"
+        for name in ("baseline_stderr", "stderr", "z"):
+            value = getattr(c, name)
+            if value is not None and not _finite(value):
+                return f"the comparison of {term} has a {name} of {_shown(value)}, not a number"
+    return None
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _shown(value) -> str:
+    if value is None:
+        return "NULL"
+    if isinstance(value, bytes):
+        return f"a blob of {len(value)} bytes"
+    text = repr(value)
+    return text if len(text) <= 30 else text[:27] + "..."
 
 
 @dataclass(frozen=True)
@@ -255,4 +331,7 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
-__all__ = ["FLEET_MIN_RELATIVE", "FLEET_MODELS", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series"]
+__all__ = [
+    "FLEET_MIN_RELATIVE", "FLEET_MODELS", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series",
+    "usable_sessions",
+]
