@@ -119,7 +119,20 @@ def _main(argv: list[str] | None) -> int:
         print("rig: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
-        return 1
+        return _pipe_closed()
+
+
+def _pipe_closed() -> int:
+    """The reader of standard output stopped reading (``rig export --csv - | head``): leave
+    quietly with 141, what a shell shows for a program SIGPIPE ended. Standard output is
+    pointed at /dev/null first, so that the interpreter's last flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+    return 141
 
 
 def _raise_terminated(_signum, _frame):

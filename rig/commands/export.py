@@ -6,7 +6,9 @@ m/s, m, m/s); `rig identify` and every other command read that CSV back like the
 file. ``--all`` writes every sample of the log instead. A balance log (`rig balance`,
 /balance/tick) is written tick by tick, one column per tick field.
 
-``--csv -`` writes the CSV to standard output and the summary to stderr.
+``--csv -`` writes the CSV to standard output and the summary to stderr; a closed standard
+output is refused (exit 2), one that cannot be written (a full disk) is one line (exit 1),
+and a reader that stops reading (``| head``) ends it quietly (exit 141, as SIGPIPE would).
 
 Failure modes (exit 2): the input missing, not a complete MCAP recording (the message
 says to run `rig recover` on a file cut short) or without telemetry; OUT is the input,
@@ -18,7 +20,7 @@ from __future__ import annotations
 import json
 import sys
 
-from rig.errors import UsageError
+from rig.errors import LogWriteError, UsageError
 from rig.logio.export import write_csv
 
 
@@ -51,7 +53,14 @@ def run(args) -> int:
     if to_stdout:
         if args.force:
             raise UsageError("--force replaces an existing --csv file; standard output (-) needs none")
-        rows, columns = write_csv(args.input, sys.stdout.buffer, whole=args.all)
+        if sys.stdout is None:
+            raise UsageError("--csv -: standard output is closed: give --csv FILE, or run it with its output to a file or a pipe")
+        try:
+            rows, columns = write_csv(args.input, sys.stdout.buffer, whole=args.all)
+        except BrokenPipeError:
+            raise  # the reader stopped reading (`| head`): the CLI leaves quietly
+        except OSError as exc:
+            raise LogWriteError(f"--csv -: cannot write to standard output: {exc.strerror or exc}") from None
         summary = sys.stderr
     else:
         OutputPlan("export", [args.input]).file(args.csv, "--csv", force=args.force)
