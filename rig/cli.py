@@ -2,7 +2,18 @@
 
 Each module in `rig.commands` provides ``add_parser(subparsers)`` and ``run(args) -> int``.
 This module turns every `RigError` into one line on stderr (``rig: error: ...``) and its
-exit code, Ctrl-C into exit 130; anything else is a bug and keeps its traceback.
+exit code, Ctrl-C into exit 130 and SIGTERM into 143; anything else is a bug and keeps its
+traceback.
+
+SIGTERM stops the program with 143 from the first line of this module on, before the heavy
+imports: while this module imports, at once (nothing is open yet); from `main` on, as an
+exception (`Terminated`, so that every ``finally`` runs: logs finished, drive zeroed,
+workers ended, a compile of the plant model cleaned up). An exception raised while Python
+runs a callback of its own (the import machinery's module-lock callback, a ``__del__``) is
+only printed ("Exception ignored in ..."), and the program used to run on to exit 0;
+`sys.unraisablehook` sees such a swallowed Ctrl-C or SIGTERM and sends the signal again a
+few milliseconds later, when the interpreter is back in ordinary code, so it is never
+lost. Once the command is over, SIGTERM has its default action again.
 
 It also limits OpenBLAS to one thread (unless OPENBLAS_NUM_THREADS is set): rig's matrices
 are small, and OpenBLAS's idle workers spin, which doubled the CPU time of `rig diagnose`
@@ -13,16 +24,69 @@ would take a core from the balance loop on a two-core machine.
 from __future__ import annotations
 
 import os
+import signal
+import sys
+import threading
+
+from rig.errors import RigError, Terminated
+
+REDELIVER_S = 0.005
+"""How long after a swallowed stop signal it is sent again (see the module docstring)."""
+
+_swallowed: list[int] = []
+_previous_unraisablehook = sys.unraisablehook
+
+
+def _leave_terminated(_signum, _frame):
+    """SIGTERM before a command runs (this module still importing): nothing is open or
+    written yet, so leave at once, with the line and the status a stopped command gives."""
+    os.write(2, b"rig: terminated (SIGTERM)\n")
+    os._exit(143)
+
+
+def _raise_terminated(_signum, _frame):
+    raise Terminated()
+
+
+def _on_unraisable(unraisable) -> None:
+    """A Ctrl-C or SIGTERM raised inside one of Python's own callbacks was swallowed: send
+    it again from a timer, once the interpreter is back in ordinary code."""
+    exc = unraisable.exc_value
+    if isinstance(exc, KeyboardInterrupt) and threading.current_thread() is threading.main_thread():
+        _swallowed.append(signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+        signal.signal(signal.SIGALRM, _redeliver)
+        signal.setitimer(signal.ITIMER_REAL, REDELIVER_S)
+        return
+    _previous_unraisablehook(unraisable)
+
+
+def _redeliver(_signum, _frame) -> None:
+    """Send the swallowed signals again: whatever handler is active now takes them."""
+    while _swallowed:
+        os.kill(os.getpid(), _swallowed.pop(0))
+
+
+def install_stop_handlers() -> None:
+    """SIGTERM as `Terminated` and swallowed stop signals sent again (module docstring);
+    on the main thread only."""
+    global _previous_unraisablehook
+    if threading.current_thread() is not threading.main_thread():
+        return
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    if sys.unraisablehook is not _on_unraisable:
+        _previous_unraisablehook = sys.unraisablehook
+        sys.unraisablehook = _on_unraisable
+
+
+if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+    signal.signal(signal.SIGTERM, _leave_terminated)  # first of all: a SIGTERM from here on stops the program (143)
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy is imported (see above)
 
-import argparse
-import importlib
-import signal
-import sys
+import argparse  # noqa: E402
+import importlib  # noqa: E402
 
-from rig._version import __version__
-from rig.errors import RigError, Terminated
+from rig._version import __version__  # noqa: E402
 
 COMMANDS = (
     "sim",
@@ -83,8 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     loaded takes most of a second (README, "What rig refuses, and why"), which a stop must not wait for.
     """
     code = _main(argv)
-    if argv is None and code in (130, 143):
-        _leave_now(code)
+    if argv is None:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the command is over: a late SIGTERM ends it silently
+        if code in (130, 141, 143):
+            _leave_now(code)
     return code
 
 
@@ -101,8 +168,8 @@ def _leave_now(code: int) -> None:
 def _main(argv: list[str] | None) -> int:
     arguments = sys.argv[1:] if argv is None else list(argv)
     chosen = arguments[0] if arguments and arguments[0] in COMMANDS else None
-    signal.signal(signal.SIGTERM, _raise_terminated)
     try:  # start-up too: a Ctrl-C while the plant model compiles is one line, not a traceback
+        install_stop_handlers()
         parser = build_parser(chosen)
         args = parser.parse_args(argv)
         if not getattr(args, "_run", None):
@@ -134,9 +201,6 @@ def _pipe_closed() -> int:
         pass
     return 141
 
-
-def _raise_terminated(_signum, _frame):
-    raise Terminated()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -28,7 +28,7 @@ import secrets
 import sys
 from pathlib import Path
 
-from rig.errors import UsageError
+from rig.errors import Terminated, UsageError
 from rig.jsonable import json_safe
 
 CHECK_DURATION_S = 20.0
@@ -240,8 +240,8 @@ def _record_now(args, baseline) -> Path:
         finally:
             rig.close()
     console.done()
-    if summary.get("ended") == "interrupted":
-        raise KeyboardInterrupt
+    if stop.requested:  # stopped while recording (or as it ended): no check
+        raise Terminated() if stop.exit_code == 143 else KeyboardInterrupt()
     return out
 
 

@@ -121,7 +121,10 @@ def run(args) -> int:
         print(json.dumps(summary))
     else:
         _print_summary(summary)
-    if summary["ended"] == RecordingEnd.INTERRUPTED:
+    if stop.requested:  # a stop that came as the recording ended still ends the program as a stop
+        if summary["ended"] != RecordingEnd.INTERRUPTED:
+            name = "SIGTERM" if stop.exit_code == 143 else "Ctrl-C"
+            print(f"rig record: stopped by {name} as the recording ended; {summary['path']} is complete", file=sys.stderr)
         return stop.exit_code
     return 0
 

@@ -2,7 +2,9 @@
 
 Shows the device information from the handshake, one telemetry sample (angle, cart,
 status and latched faults) and the link counters. Exit code 0 when the rig answered,
-nonzero with a one-line reason when it did not.
+nonzero with a one-line reason when it did not; 1 also when it answered the handshake and
+then sent no telemetry (what it said is printed first): a rig that goes silent is a rig
+failure.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import json
 import math
 
 from rig.connect import add_connection_arguments, rig_from_args
-from rig.errors import RigError
+from rig.errors import RigConnectionError, RigError
 from rig.interface import describe_faults
 
 
@@ -66,8 +68,13 @@ def run(args) -> int:
             },
             "counters": counters.__dict__,
         }
+    silent = RigConnectionError(
+        f"{info.port} answered the handshake but sent no telemetry sample within 1 s: is its firmware stuck, or the link half-broken?"
+    )
     if args.json:
         print(json.dumps(report))
+        if sample is None:
+            raise silent
         return 0
     print(f"rig on {info.port}: {info.firmware_id} (protocol {info.protocol_version}{', simulated' if report['simulated'] else ''})")
     print(f"  encoder        {info.counts_per_turn} counts/turn ({math.degrees(info.radians_per_count) * 60:.2f} arcmin)")
@@ -83,4 +90,6 @@ def run(args) -> int:
         print("  now            no telemetry sample received")
     print(f"  link           {counters.frames_received} frames, {counters.crc_errors} CRC errors, "
           f"{counters.sequence_gaps} sequence gaps, {counters.resyncs} resyncs")
+    if sample is None:
+        raise silent
     return 0

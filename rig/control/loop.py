@@ -384,6 +384,9 @@ def run_balance(
                             engaged = False
                             estimator.release()
                             change_phase(Phase.LETTING_DOWN, wake, because=stop.message)
+                            if console is not None:  # the let-down takes a second or two: say so, and how to cut it short
+                                again = "SIGTERM" if stop.reason == StopReason.TERMINATED else "Ctrl-C"
+                                console.say(f"{stop.message}: letting down; {again} again to stop now")
                             stop = None
                     except LogWriteError as exc:
                         stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")

@@ -77,7 +77,9 @@ def _await_release(session: RecordingSession, sim_hold_angle_rad: float | None) 
     released_by_sim = False
     while True:
         if session.stop.requested:
-            raise RecordingCancelled(f"stopped before the pendulum was released; nothing recorded, no {session.log.path} written")
+            raise RecordingCancelled(
+                f"stopped before the pendulum was released; nothing recorded, no {session.log.path} written", session.stop.exit_code
+            )
         if session.clock.now() > deadline:
             raise ReleaseTimeout(
                 f"no release detected within {config.release_timeout_s:g} s on {rig.info.port}: lift the "

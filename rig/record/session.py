@@ -31,9 +31,14 @@ class ReleaseTimeout(RigError):
 
 
 class RecordingCancelled(RigError):
-    """Ctrl-C or SIGTERM before the release: the cart was unclamped, nothing was recorded."""
+    """Ctrl-C or SIGTERM before the release: the cart was unclamped, nothing was recorded;
+    ``exit_code`` is the signal's (130 Ctrl-C, 143 SIGTERM)."""
 
     exit_code = 130
+
+    def __init__(self, message: str, exit_code: int = 130):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 class RecordingSession:
