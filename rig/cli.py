@@ -44,8 +44,19 @@ def _leave_terminated(_signum, _frame):
     os._exit(143)
 
 
+_stopped_by: list[int] = []
+"""The stop signals this run raised as exceptions (`_main` reports them even when a library
+turned one into an error of its own: NumPy's import makes it an ImportError)."""
+
+
 def _raise_terminated(_signum, _frame):
+    _stopped_by.append(signal.SIGTERM)
     raise Terminated()
+
+
+def _raise_interrupt(_signum, _frame):
+    _stopped_by.append(signal.SIGINT)
+    raise KeyboardInterrupt()
 
 
 def _on_unraisable(unraisable) -> None:
@@ -73,6 +84,8 @@ def install_stop_handlers() -> None:
     if threading.current_thread() is not threading.main_thread():
         return
     signal.signal(signal.SIGTERM, _raise_terminated)
+    if signal.getsignal(signal.SIGINT) in (signal.default_int_handler, _raise_interrupt):
+        signal.signal(signal.SIGINT, _raise_interrupt)
     if sys.unraisablehook is not _on_unraisable:
         _previous_unraisablehook = sys.unraisablehook
         sys.unraisablehook = _on_unraisable
@@ -168,6 +181,7 @@ def _leave_now(code: int) -> None:
 def _main(argv: list[str] | None) -> int:
     arguments = sys.argv[1:] if argv is None else list(argv)
     chosen = arguments[0] if arguments and arguments[0] in COMMANDS else None
+    _stopped_by.clear()
     try:  # start-up too: a Ctrl-C while the plant model compiles is one line, not a traceback
         install_stop_handlers()
         parser = build_parser(chosen)
@@ -180,13 +194,24 @@ def _main(argv: list[str] | None) -> int:
         print(f"rig: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except Terminated:
-        print("rig: terminated (SIGTERM)", file=sys.stderr)
-        return 143
+        return _stopped(signal.SIGTERM)
     except KeyboardInterrupt:
-        print("rig: interrupted", file=sys.stderr)
-        return 130
+        return _stopped(signal.SIGINT)
     except BrokenPipeError:
         return _pipe_closed()
+    except BaseException:
+        if _stopped_by:  # the stop, turned into another error on its way up (an ImportError from NumPy's import)
+            return _stopped(_stopped_by[-1])
+        raise
+
+
+def _stopped(signum: int) -> int:
+    """The line and the exit status of a run a stop signal ended."""
+    if signum == signal.SIGTERM:
+        print("rig: terminated (SIGTERM)", file=sys.stderr)
+        return 143
+    print("rig: interrupted", file=sys.stderr)
+    return 130
 
 
 def _pipe_closed() -> int:

@@ -50,6 +50,34 @@ def test_a_stop_signal_swallowed_in_a_callback_is_sent_again(exception):
     assert "Exception ignored" not in done.stderr
 
 
+@pytest.mark.parametrize("signum, code, line", [(signal.SIGTERM, 143, "rig: terminated (SIGTERM)\n"), (signal.SIGINT, 130, "rig: interrupted\n")])
+def test_a_stop_that_a_library_turns_into_its_own_error_is_still_the_stop(monkeypatch, capsys, signum, code, line):
+    """NumPy's import turns an exception raised inside its C initialisation into
+    "ImportError: numpy._core.umath failed to import" (seen in 1 of 300 start-up trials)."""
+    from rig import cli
+
+    def build(_only=None):
+        try:
+            signal.raise_signal(signum)
+        except KeyboardInterrupt:
+            raise ImportError("numpy._core.umath failed to import") from None
+
+    monkeypatch.setattr(cli, "build_parser", build)
+    assert main(["identify", "x.csv"]) == code
+    assert capsys.readouterr().err == line
+
+
+def test_an_error_without_a_stop_keeps_its_traceback(monkeypatch):
+    from rig import cli
+
+    def build(_only=None):
+        raise ImportError("a bug")
+
+    monkeypatch.setattr(cli, "build_parser", build)
+    with pytest.raises(ImportError, match="a bug"):
+        main(["identify", "x.csv"])
+
+
 # -- SIGTERM at random moments of start-up ----------------------------------------------------
 
 
