@@ -1,6 +1,11 @@
 """Ctrl-C and SIGTERM end `rig identify` promptly, with one line and no worker left behind,
 for one recording and for several (worker processes). The bound is a liveness check
-only (figures: benchmarks/bench_interrupt.py, in the README)."""
+only (figures: benchmarks/bench_interrupt.py, in the README).
+
+The fits run on the plant as plain Python (RIG_NO_JIT=1, the same functions uncompiled):
+about a hundred times slower, they take minutes on these recordings, so the signal always
+lands inside them. Compiled, a 60 s recording fits in about 1.5 s on an idle machine,
+within the wait before the signal: the test used to find the process already done."""
 
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_
 ROOT = Path(__file__).resolve().parents[2]
 LIVENESS_S = 8.0
 """Far above the figure measured (a few tenths of a second): only says it stopped at all
-before the fits would have ended (they take tens of seconds here)."""
+before the fits would have ended (they take minutes here, uncompiled)."""
 
 
 @pytest.fixture(scope="module")
@@ -66,13 +71,13 @@ def _alive(pids: set[int]) -> set[int]:
 )
 def test_a_signal_ends_identify_at_once_with_one_line(long_csvs, files, how, code, message):
     argv = [sys.executable, "-m", "rig.cli", "identify", *map(str, long_csvs[:files])]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RIG_NO_JIT": "1"}  # fits of minutes: see the module docstring
     process = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while files > 1 and len(_family(process.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.02)  # the workers are up
-        time.sleep(1.5)  # well inside the fits (they take tens of seconds)
+        time.sleep(1.5)  # well inside the fits (they take minutes)
         assert process.poll() is None, process.communicate()
         family = _family(process.pid)
         sent = time.monotonic()
