@@ -96,6 +96,22 @@ def test_a_wrong_field_is_one_line_naming_the_file_and_the_key(made, tmp_path, k
         assert str(refused.value).startswith(f"{path}: ") and words in str(refused.value) and "\n" not in str(refused.value)
 
 
+@pytest.mark.parametrize("key, value, words", [WRONG[0], WRONG[10], WRONG[13], WRONG[22], WRONG[30]])
+@pytest.mark.parametrize(
+    "argv",
+    [["lqr", "--params", "{path}"], ["balance", "--sim", "--params", "{path}", "--duration", "1"], ["identify", "{recording}", "--out", "{path}"]],
+    ids=["lqr", "balance", "identify --out (merging)"],
+)
+def test_every_command_that_reads_a_results_file_says_it_in_one_line(made, tmp_path, capsys, key, value, words, argv):
+    recording, data = made
+    path = _mutated(data, tmp_path, key, value)
+    before = path.read_bytes()
+    code = cli.main([a.format(path=path, recording=recording) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err and str(path) in err, err
+    assert path.read_bytes() == before
+
+
 @pytest.mark.parametrize(
     "key, words",
     [
