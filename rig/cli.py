@@ -182,6 +182,17 @@ def _main(argv: list[str] | None) -> int:
     arguments = sys.argv[1:] if argv is None else list(argv)
     chosen = arguments[0] if arguments and arguments[0] in COMMANDS else None
     _stopped_by.clear()
+    main_thread = threading.current_thread() is threading.main_thread()
+    interrupt, hook = (signal.getsignal(signal.SIGINT) if main_thread else None), sys.unraisablehook
+    try:
+        return _run(argv, chosen)
+    finally:  # Ctrl-C and the hook as they were for the caller (a notebook, a test)
+        if main_thread and interrupt is not None:
+            signal.signal(signal.SIGINT, interrupt)
+        sys.unraisablehook = hook
+
+
+def _run(argv: list[str] | None, chosen: str | None) -> int:
     try:  # start-up too: a Ctrl-C while the plant model compiles is one line, not a traceback
         install_stop_handlers()
         parser = build_parser(chosen)

@@ -174,6 +174,15 @@ def test_a_scheduler_port_follows_the_rule(address):
         scheduler_endpoint(address)
 
 
+@pytest.mark.parametrize("spec", ["push@1_0", "push@start+1_0", "link_down@\u0662", "push@0x1"])
+def test_a_fault_time_follows_the_rule(spec):
+    from rig.control.faults import parse_fault
+
+    with pytest.raises(UsageError, match=r"--fault .* is not a number of seconds"):
+        parse_fault(spec)
+    assert parse_fault("push@1.5").at_s == 1.5
+
+
 # -- CSV cells ------------------------------------------------------------------------------
 
 

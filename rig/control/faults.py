@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from firmware_protocol.messages import SimFaultKind
 from rig.errors import UsageError
 from rig.interface import SimulatorControls
+from rig.numbers import NotANumber, parse_number
 
 FAULT_KINDS = {
     "push": SimFaultKind.PUSH,
@@ -67,9 +68,9 @@ def parse_fault(text: str) -> ScheduledFault:
     if name not in FAULT_KINDS:
         raise UsageError(f"--fault {text!r}: unknown fault {name!r}; known: {known}")
     try:
-        at_s = float(when)
-    except ValueError:
-        raise UsageError(f"--fault {text!r}: time {when!r} is not a number of seconds") from None
+        at_s = parse_number(when)
+    except NotANumber as exc:
+        raise UsageError(f"--fault {text!r}: time {when!r} is not a number of seconds ({exc.reason})") from None
     if not (math.isfinite(at_s) and at_s >= 0):
         raise UsageError(f"--fault {text!r}: time must be a finite number of seconds >= 0")
     return ScheduledFault(name, FAULT_KINDS[name], at_s, from_start)
