@@ -12,7 +12,9 @@ from rig.cli import build_parser, main
 from rig.errors import ConfigError, DataError, UsageError
 from rig.numbers import NotANumber, is_number_text, parse_number
 
-NOT_LAB_NUMBERS = ["1_0", "1__0", "1_0.5", "1e1_0", "\u0661\u0660", "\uff11\uff10", "\u00b2", "1,5", "0x10", "0b11", "1:30", "", " ", "ten", "1e", "--1", "1.2.3"]
+NOT_LAB_NUMBERS = [
+    "1_0", "1__0", "1_0.5", "1e1_0", "\u0661\u0660", "\uff11\uff10", "\u00b2", "1,5", "0x10", "0b11", "1:30", "", " ", "ten", "1e", "--1", "1.2.3",
+]
 """Text Python's float()/int() or YAML 1.1 read as a number (or nothing at all), that a
 lab does not write as one: underscores, Arabic-Indic and full-width digits, a
 superscript, a decimal comma, hexadecimal, binary, base 60."""
@@ -88,7 +90,7 @@ def test_every_number_option_of_every_command_refuses_an_underscore(capsys):
         if action.option_strings and getattr(action.type, "__name__", "") in ("number", "int")
     ]
     assert len(numeric) >= 15  # --rate, --duration, --start-angle, --jobs, --length, --sim-seed, ...
-    for name, action in numeric:
+    for _name, action in numeric:
         with pytest.raises(argparse.ArgumentTypeError, match="underscore"):
             action.type("1_0")
         with pytest.raises(argparse.ArgumentTypeError, match="ASCII digits"):
@@ -125,7 +127,7 @@ def test_jobs_must_be_a_positive_whole_number_on_every_command(command, jobs, ca
 def test_every_command_with_jobs_or_a_scheduler_checks_them_in_its_parser():
     checked = {(name, action.dest) for name, action in _every_action() if action.dest in ("jobs", "scheduler")}
     assert {name for name, _dest in checked} >= {"identify", "diagnose"}
-    for name, action in _every_action():
+    for _name, action in _every_action():
         if action.dest == "jobs":
             for bad in ("0", "-1"):
                 with pytest.raises(argparse.ArgumentTypeError):

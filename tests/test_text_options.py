@@ -26,7 +26,7 @@ def _text_actions():
 def test_every_note_and_rig_option_checks_its_text():
     found = list(_text_actions())
     assert {name for name, _a in found} >= {"record", "identify", "check", "history"}
-    for name, action in found:
+    for _name, action in found:
         with pytest.raises(argparse.ArgumentTypeError, match=r"not UTF-8 text \(byte 0xe9\) at character 4"):
             action.type(NOT_UTF8)
         assert action.type("caf\u00e9 rig 2") == "caf\u00e9 rig 2"  # UTF-8 is text, accents and all
@@ -34,7 +34,7 @@ def test_every_note_and_rig_option_checks_its_text():
 
 @pytest.mark.parametrize("name", ["", "   ", "rig\n2", "rig\t2", "a\x00b", "\x7f"])
 def test_a_rig_name_is_not_empty_and_has_no_control_characters(name):
-    for command, action in _text_actions():
+    for _command, action in _text_actions():
         if action.dest == "rig":
             with pytest.raises(argparse.ArgumentTypeError):
                 action.type(name)

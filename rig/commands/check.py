@@ -223,7 +223,7 @@ def _record_now(args, baseline) -> Path:
         try:
             if rig.is_simulated and sim_config is None:
                 sim_config = configuration.load(args.sim_config, SimConfig, default_name="sim")
-            summary = record(
+            record(
                 rig,
                 out,
                 kind=FREE_VIBRATION,
