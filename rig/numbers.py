@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
+from typing import Any, Callable
 
 _WHOLE = re.compile(r"[-+]?[0-9]+")
 
@@ -58,6 +58,22 @@ def parse_number(text: str, *, integer: bool = False) -> int | float:
     return value
 
 
+def number_parser(text: str) -> Callable[[str], int | float]:
+    """The fastest parser that follows the rule on the cells of ``text`` (a whole CSV file):
+    Python's ``float`` where ``text`` is ASCII without an underscore (the rule and ``float``
+    then agree on every cell), else `parse_number`. Both raise ValueError."""
+    return float if text.isascii() and "_" not in text else parse_number
+
+
+def why_not_a_number(text: str) -> str:
+    """The reason `parse_number` gives for ``text`` ("" when it is a number)."""
+    try:
+        parse_number(text)
+    except NotANumber as exc:
+        return exc.reason or "not a number"
+    return ""
+
+
 def is_number_text(text: Any) -> bool:
     """Whether ``text`` is a string `parse_number` reads (e.g. a quoted number in YAML)."""
     try:
@@ -67,4 +83,4 @@ def is_number_text(text: Any) -> bool:
     return True
 
 
-__all__ = ["NotANumber", "is_number_text", "parse_number"]
+__all__ = ["NotANumber", "is_number_text", "number_parser", "parse_number", "why_not_a_number"]

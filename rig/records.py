@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.errors import DataError
-from rig.numbers import NotANumber, parse_number
+from rig.numbers import number_parser, why_not_a_number
 from rig.series import Record
 
 MIN_SAMPLES = 20
@@ -266,16 +266,17 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
     wanted = [c for c in ["t", "alpha", *OPTIONAL_COLUMNS] if c in names]
     index = {c: names.index(c) for c in wanted}
     columns: dict[str, list[float]] = {c: [] for c in wanted}
+    parse = number_parser(text)
     for line_number, row in enumerate(reader, start=2):
         if not row or all(not cell.strip() for cell in row):
             continue
         for c in wanted:
             i = index[c]
             try:
-                columns[c].append(parse_number(row[i]))
+                columns[c].append(parse(row[i]))
             except IndexError:
                 raise DataError(f"{path}: line {line_number} has {len(row)} fields, column {c} is missing") from None
-            except NotANumber as exc:
-                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {row[i]!r} ({exc.reason})") from None
+            except ValueError:
+                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {row[i]!r} ({why_not_a_number(row[i])})") from None
     get = lambda c: np.asarray(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
     return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))

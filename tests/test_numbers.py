@@ -244,3 +244,32 @@ def test_a_results_file_with_a_suspect_number_in_its_fits_is_written_back_as_pla
     loaded = results_from_mapping(data)
     assert type(loaded.fits["note"]) is str
     yaml.safe_dump(loaded.fits)
+
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ASCII_NO_UNDERSCORE = st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126, blacklist_characters="_"), max_size=12)
+
+
+@given(st.one_of(_ASCII_NO_UNDERSCORE, st.from_regex(r"\A[-+]?[0-9]{1,4}(\.[0-9]{0,4})?([eE][-+]?[0-9]{1,3})?\Z")))
+def test_on_ascii_text_without_underscores_float_is_the_rule(text):
+    """Why `number_parser` may hand a whole CSV file's cells to float (1.06 times the time)."""
+    from rig.numbers import number_parser
+
+    assert number_parser(f"t\n{text}\n") is float
+    try:
+        expected = float(text)
+    except ValueError:
+        with pytest.raises(NotANumber):
+            parse_number(text)
+        return
+    got = parse_number(text)
+    assert got == expected or (got != got and expected != expected)
+
+
+def test_a_file_with_an_underscore_or_other_script_anywhere_is_read_by_the_rule():
+    from rig.numbers import number_parser
+
+    assert number_parser("t,alpha\n1_0,2\n") is parse_number
+    assert number_parser("t,alpha # caf\u00e9\n1,2\n") is parse_number
