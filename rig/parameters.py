@@ -8,10 +8,13 @@ bounds, finite-difference scales), the diagnosis catalogue, and the plant sectio
 configs/sim.yaml, configs/balance.yaml and the results file (keys are ``field``,
 checked against the bounds when read).
 
-A parameter has two spellings, both here and nowhere else: ``name``, the short name the
-fits and `rig diagnose --json` use ("viscous"), and ``field``, the SI-suffixed one of
-`PlantParameters`, the configs and the results file ("viscous_per_s"). ``symbol`` is its
-letter in rig.plant's equations; the paper's c1/c2 are per model (`rig.identify.models`).
+A parameter has two spellings, both here and nowhere else: ``name``, the key every fit
+result, report, ``--json`` object and results file's ``fits:`` section uses ("viscous"),
+and ``field``, the SI-suffixed one of `PlantParameters` and the plant sections of the
+configs and the results file ("viscous_per_s"). ``symbol`` is its letter in rig.plant's
+equations. The paper's c1/c2 are symbols of a model (`PAPER_MODELS`: c1 is the viscous
+term of each, c2 Coulomb's or the cubic's), shown beside the names in reports, never keys;
+`model_entry` still reads the fits that results files wrote under c1/c2 (and k) before.
 
 `rig._jit` hashes this file with rig/plant.py, so reordering it rebuilds the compiled plant.
 
@@ -71,6 +74,23 @@ class Parameter:
             return f"at most {self.upper:g}"
         return f"in [{self.lower:g}, {self.upper:g}]"
 
+    def impossible(self, value: float) -> str | None:
+        """Why ``value`` cannot be physical (outside the range), in words; None when it can.
+
+        A fit that is not held to the bounds (the paper's procedure) can end there, e.g. a
+        negative Coulomb friction: 'coulomb = -0.273 rad/s^2 is impossible: Coulomb (dry)
+        friction must be at least 0'."""
+        if not math.isfinite(value):
+            return f"{self.name} = {value} is not a finite number"
+        low_ok = value > 0 if self.positive else value >= self.lower
+        if low_ok and value <= self.upper:
+            return None
+        return f"{self.name} = {value:.4g} {self.unit} is impossible: {self.meaning} must be {self.allowed()}"
+
+    def label(self) -> str:
+        """The axis and column label: 'symbol, name (unit)', e.g. 'c_v, viscous (1/s)'."""
+        return f"{self.symbol}, {self.name.replace('_', ' ')} ({self.unit})"
+
     def check_value(self, value: float, key: str | None = None) -> float:
         """``value`` if it is finite and in range, else `ValueError` naming ``key``."""
         where = key or self.field
@@ -110,6 +130,67 @@ BY_NAME = {p.name: p for p in PARAMETERS}
 BY_FIELD = {p.field: p for p in PARAMETERS}
 FIT_TERMS = tuple(p.name for p in PARAMETERS if p.name != "drive")
 """The terms a free-vibration fit can adjust (the drive constant has its own fit)."""
+
+
+PAPER_MODELS: dict[str, tuple[str, ...]] = {
+    "linear": ("viscous",),
+    "coulomb": ("viscous", "coulomb"),
+    "cubic": ("viscous", "cubic"),
+}
+"""The paper's friction models, eqs. (5)-(7): model -> its terms, in the order of its
+symbols c1 (and c2)."""
+
+PAPER_SYMBOLS = ("c1", "c2")
+"""The paper's symbols of a model's coefficients, in the order of `PAPER_MODELS`."""
+
+
+def paper_symbol(model: str, name: str) -> str | None:
+    """The paper's symbol (c1, c2) of parameter ``name`` in ``model``; None if it has none."""
+    terms = PAPER_MODELS.get(model, ())
+    return PAPER_SYMBOLS[terms.index(name)] if name in terms else None
+
+
+def model_entry(model: str, entry) -> tuple[dict[str, float], dict[str, float | None], dict[str, bool | None]]:
+    """(values, standard errors, reliable) of a paper model's fit, keyed by parameter name.
+
+    ``entry`` is a model object of ``rig identify --json`` or of a results file's ``fits:``
+    section, in either spelling: the names (``params: {stiffness, viscous, coulomb}``,
+    written now) or the paper's symbols of earlier files (``params: {c1, c2}``, ``k``,
+    ``stderr: {c1, c2, k}``). The stiffness is among the values whenever the entry has
+    it, and among the standard errors only when it was fitted. `ValueError` (naming the
+    key) when a coefficient of the model is missing or not a number."""
+    terms = PAPER_MODELS[model]
+    params = entry.get("params") or {}
+    stderr_in = entry.get("stderr") or {}
+    reliable_in = entry.get("reliable") or {}
+
+    def key_of(name: str, mapping) -> str | None:
+        if name in mapping:
+            return name
+        old = "k" if name == "stiffness" else paper_symbol(model, name)
+        return old if old in mapping else None
+
+    values: dict[str, float] = {}
+    stderr: dict[str, float | None] = {}
+    reliable: dict[str, bool | None] = {}
+    stiffness = params.get("stiffness", entry.get("k"))
+    for name in ("stiffness", *terms):
+        key = key_of(name, params)
+        value = stiffness if name == "stiffness" else (params.get(key) if key else None)
+        if value is None:
+            if name == "stiffness":
+                continue
+            raise ValueError(f"fits.{model}.params: no {name} (nor {paper_symbol(model, name)}) in {sorted(params)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"fits.{model}.params.{key or name}: {value!r} is not a number")
+        values[name] = float(value)
+        err_key = key_of(name, stderr_in)
+        if err_key is not None:
+            err = stderr_in[err_key]
+            stderr[name] = None if err is None else float(err)
+            rel_key = key_of(name, reliable_in)
+            reliable[name] = None if rel_key is None else bool(reliable_in[rel_key])
+    return values, stderr, reliable
 
 
 def parameter(name: str) -> Parameter:

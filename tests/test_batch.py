@@ -152,7 +152,7 @@ def test_identify_over_a_folder_reports_the_bad_recording_and_identifies_the_res
     assert [o["source"] for o in out] == [str(files[0]), str(files[1]), str(bad)]
     assert out[2] == {"source": str(bad), "error": f"{bad}: only 2 samples, at least 20 are needed: too short to fit"}
     for o in out[:2]:
-        assert o["models"]["coulomb"]["params"]["c2"] == pytest.approx(0.04, rel=0.1)
+        assert o["models"]["coulomb"]["params"]["coulomb"] == pytest.approx(0.04, rel=0.1)
     serial = _identify_json(capsys, str(folder), "--models", "coulomb", "--jobs", "1")
     assert serial == (code, out, err)
 

@@ -40,6 +40,7 @@ from rig.identify.fit import UNITS, FitResult, fit_output_error
 from rig.identify.models import LONG_RECORD_S, MODELS, SEGMENT_S
 from rig.identify.window import find_window
 from rig.jsonable import finite_or_none
+from rig.parameters import model_entry
 from rig.records import Record
 from rig.results import IdentifiedParameters, load_results
 
@@ -121,15 +122,14 @@ def _model_fits(results: IdentifiedParameters) -> dict[str, dict]:
         if not isinstance(entry, Mapping):
             continue
         if name in MODELS and "params" in entry and "sigma" in entry:
-            terms = MODELS[name]
-            values = {t: float(entry["params"][c]) for c, t in zip(("c1", "c2"), terms)}
-            stderr = {t: _number(entry.get("stderr", {}).get(c)) for c, t in zip(("c1", "c2"), terms)}
-            if "k" in entry.get("stderr", {}):
-                values = {"stiffness": float(entry["k"]), **values}
-                stderr = {"stiffness": _number(entry["stderr"]["k"]), **stderr}
+            # by name, or the c1/c2/k of earlier files (rig.parameters.model_entry)
+            found, found_err, _reliable = model_entry(name, entry)
+            free = [t for t in found if t != "stiffness" or t in found_err]
+            values = {t: found[t] for t in free}
+            stderr = {t: _number(found_err.get(t)) for t in free}
             # The plant section holds one model (cubic, for the LQR): this model's fit had
             # every other term at zero and the stiffness fitted or given.
-            fixed = plant.PlantParameters(stiffness_per_s2=float(entry["k"]))
+            fixed = plant.PlantParameters(stiffness_per_s2=found["stiffness"])
             out[name] = {
                 "terms": tuple(values), "values": values, "stderr": stderr, "sigma": float(entry["sigma"]), "fixed": fixed,
             }

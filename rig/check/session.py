@@ -23,6 +23,7 @@ from rig.check.compare import Check
 from rig.errors import UsageError
 from rig.history.store import Comparison, Estimate, ModelFit, Session
 from rig.identify.models import MODELS
+from rig.parameters import model_entry
 
 
 def recording_identity(path: str | Path) -> dict[str, str | None]:
@@ -90,12 +91,12 @@ def identification_session(
     """The history session of one `rig identify --json` object (one recording)."""
     models = {}
     for name, entry in result["models"].items():
-        terms = MODELS[name]
-        parameters = {}
-        if "k" in entry.get("stderr", {}):
-            parameters["stiffness"] = Estimate(entry["k"], entry["stderr"]["k"], entry.get("reliable", {}).get("k"))
-        for c, term in zip(("c1", "c2"), terms):
-            parameters[term] = Estimate(entry["params"][c], entry["stderr"].get(c), entry.get("reliable", {}).get(c))
+        values, stderr, reliable = model_entry(name, entry)  # by name, or the c1/c2/k of earlier files
+        parameters = {
+            term: Estimate(value, stderr.get(term), reliable.get(term))
+            for term, value in values.items()
+            if term in MODELS[name] or term in stderr
+        }
         models[name] = ModelFit(entry["sigma"], parameters, entry.get("ljung_box_p"))
     window = result.get("window")
     return Session(

@@ -155,10 +155,11 @@ def _summarise(step: Step) -> str:
         for name in ("linear", "coulomb", "cubic"):
             m = models.get(name)
             if m:
-                params = ", ".join(f"{k} {v:.4g}" for k, v in m.get("params", {}).items())
+                units = m.get("units", {})
+                params = ", ".join(f"{k} {v:.4g} {units.get(k, '')}".rstrip() for k, v in m.get("params", {}).items() if k != "stiffness")
                 parts.append(f"{name}: {params}, sigma {m.get('sigma', float('nan')):.3g} rad")
-        length = d.get("equivalent_length")
-        head = f"k {d.get('k', float('nan')):.3f} 1/s^2 (l = {length:.3f} m); " if length else ""
+        length = d.get("equivalent_length_m")
+        head = f"k {d.get('stiffness', float('nan')):.3f} 1/s^2 (l = {length:.3f} m); " if length else ""
         drive = d.get("drive")
         if isinstance(drive, dict) and "a" in drive:
             head += f"drive a {drive['a']:.3g} 1/s; "
@@ -196,7 +197,7 @@ def run(args) -> int:
         truth = configuration.load(None, SimConfig, default_name="sim").plant
         print(
             f"rig demo: the pipeline on the simulated rig (true plant: l {truth.length_m} m, a {truth.drive_per_s:g} 1/s, "
-            f"c1 {truth.viscous_per_s:g}, Coulomb c2 {truth.coulomb_rad_s2:g}), into {out}/",
+            f"viscous {truth.viscous_per_s:g} 1/s, coulomb {truth.coulomb_rad_s2:g} rad/s^2), into {out}/",
             flush=True,
         )
     # The first run on a machine compiles the plant model (about 12 s, said on stderr):

@@ -23,6 +23,7 @@ import json
 from rig.configuration import SimPlantConfig
 from rig.configuration import option as number_option
 from rig.jsonable import json_safe
+from rig.parameters import BY_NAME
 
 
 def add_parser(subparsers):
@@ -217,8 +218,14 @@ def _summary(diagnosis, report, out_path) -> str:
         lines.append("  nothing is missing: no candidate effect earns its place")
     lines.append(f"  final terms: {', '.join(diagnosis.final_terms)}; sigma {diagnosis.final_fit.sigma:.4g} rad")
     lines.append(f"  noise floor {diagnosis.noise_floor:.3g} rad; stopped: {diagnosis.stop_reason}")
-    for name, value in diagnosis.final_fit.values.items():
-        lines.append(f"    {name} = {value:.6g} +- {diagnosis.final_fit.stderr[name]:.3g}")
+    fit = diagnosis.final_fit
+    for name, value in fit.values.items():
+        record = BY_NAME[name]
+        mark = "" if fit.reliable.get(name, True) else "  (standard error unreliable: at or near a bound, or not separable)"
+        flag = record.impossible(value)
+        lines.append(f"    {record.symbol + ', ' + name:24} {value:.6g} +- {fit.stderr[name]:.3g} {record.unit}{mark}")
+        if flag:
+            lines.append(f"      note: {flag}")
     if report:
         lines.append(f"  report: {report}")
     if out_path:

@@ -408,14 +408,30 @@ def _append_history(args, objects, identities) -> None:
 
 
 LEGEND = (
+    "c1 is the viscous term of every model, c2 the coulomb term (Coulomb model) or the cubic one (cubic model)",
     "LB p = Ljung-Box p-value of the residual: small = residual not white, the model misses something",
     "?    = standard error unreliable: the value is at or near its bound, or not separable from the others",
+    "!    = physically impossible (outside the parameter's range): see the note under the model",
 )
-"""The lines under the table that explain its LB p column and its ? marks."""
+"""The lines under the table that explain its symbols, its LB p column and its marks."""
+
+
+def _cell(model, name: str) -> str:
+    """``value +- stderr`` of one parameter of one model, with its mark ('' if the model lacks it)."""
+    from rig.parameters import BY_NAME
+
+    if name not in model.params:
+        return ""
+    value = model.params[name]
+    mark = " !" if BY_NAME[name].impossible(value) else ("" if model.reliable.get(name, True) else " ?")
+    err = model.stderr.get(name)
+    return f"{value:.5g}{f' +- {err:.2g}' if err is not None else ' (fixed)'}{mark}"
 
 
 def format_identification(ident) -> str:
-    """A short human-readable table of one identification."""
+    """The table of one identification: a column per parameter, named with its unit."""
+    from rig.parameters import BY_NAME
+
     lines = []
     for i, source in enumerate(ident.sources):
         t0, t1 = ident.windows[i]
@@ -423,23 +439,21 @@ def format_identification(ident) -> str:
         how = f"; start: {info.start_reason}; end: {info.end_reason}" if info is not None else " (given)"
         lines.append(f"{source}: window {t0:.3f} to {t1:.3f} s{how}")
     lines.extend(f"  note: {note}" for note in ident.notes)
-    fixed = "from --length" if ident.length_m is not None else "fitted"
-    lines.append(f"  k = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
-    alpha0, omega0 = ident.initial_conditions
-    lines.append(f"  initial state: alpha0 = {alpha0:.5g} rad, omega0 = {omega0:.5g} rad/s  (method: {ident.method})")
-    lines.append(f"  {'model':8} {'c1':>22} {'c2':>22} {'sigma rad':>11} {'LB p':>8}")
-    for name, m in ident.models.items():
-        cells = []
-        for c in ("c1", "c2"):
-            if c in m.params:
-                flag = "" if m.reliable.get(c, True) else " ?"
-                cells.append(f"{m.params[c]:.5g} +- {m.stderr[c]:.2g}{flag}")
-            else:
-                cells.append("")
+    fixed = "fixed by --length" if ident.length_m is not None else "fitted, per model below"
+    lines.append(f"  k, stiffness = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
+    theta0, omega0 = ident.initial_conditions
+    lines.append(f"  initial state: theta0 = {theta0:.5g} rad (from hanging), omega0 = {omega0:.5g} rad/s  (method: {ident.method})")
+    names = [n for n in BY_NAME if any(n in m.params for m in ident.models.values())]
+    cells = {name: {m.name: _cell(m, name) for m in ident.models.values()} for name in names}
+    heads = {name: f"{name} ({BY_NAME[name].unit})" for name in names}
+    widths = {name: max(len(heads[name]), *(len(c) for c in cells[name].values())) for name in names}
+    lines.append(f"  {'model':8}" + "".join(f"  {heads[n]:>{widths[n]}}" for n in names) + f"  {'sigma (rad)':>11}  {'LB p':>8}")
+    for m in ident.models.values():
         p = "" if m.ljung_box_p is None else f"{m.ljung_box_p:.2g}"
-        lines.append(f"  {name:8} {cells[0]:>22} {cells[1]:>22} {m.sigma:11.4g} {p:>8}")
+        row = "".join(f"  {cells[n][m.name]:>{widths[n]}}" for n in names)
+        lines.append(f"  {m.name:8}{row}  {m.sigma:11.4g}  {p:>8}")
         for note in m.notes:
-            lines.append(f"    note: {note}")
+            lines.append(f"    note ({m.name}): {note}")
     lines.extend(f"  {line}" for line in LEGEND)
     return "\n".join(lines)
 

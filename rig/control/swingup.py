@@ -46,6 +46,7 @@ import numpy as np
 
 from rig import plant
 from rig.errors import UsageError
+from rig.parameters import model_entry
 
 
 class Phase(StrEnum):
@@ -93,13 +94,16 @@ def swing_up_plant(results=None, nominal=None) -> SwingUpPlant:
         return SwingUpPlant(params, "the nominal plant's k, a and viscous c1 (no --params given; its cubic term left out: anti-damping at swing-up speeds)")
     base = results.parameters()
     fit = results.fits.get("coulomb") if isinstance(results.fits, dict) else None
-    values = fit.get("params") if isinstance(fit, dict) else None
-    if isinstance(values, dict) and "c1" in values and "c2" in values:
+    try:  # by name, or the c1/c2 of earlier files
+        values = model_entry("coulomb", fit)[0] if isinstance(fit, dict) else None
+    except ValueError:
+        values = None
+    if values is not None:
         params = plant.PlantParameters(
             stiffness_per_s2=base.stiffness_per_s2,
             drive_per_s=base.drive_per_s,
-            viscous_per_s=max(float(values["c1"]), 0.0),
-            coulomb_rad_s2=max(float(values["c2"]), 0.0),
+            viscous_per_s=max(values["viscous"], 0.0),
+            coulomb_rad_s2=max(values["coulomb"], 0.0),
         )
         return SwingUpPlant(params, "k and a of the plant section, friction of the Coulomb fit (fits.coulomb: c1 viscous, c2 Coulomb)")
     params = plant.PlantParameters(

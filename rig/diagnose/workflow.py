@@ -213,7 +213,7 @@ class Step:
         }
 
 
-@dataclass
+@dataclass(repr=False)
 class Diagnosis:
     """The outcome of `diagnose`: the start fit, the steps, the final fit and where it
     still disagrees, why the workflow stopped, and the window and noise floor used."""
@@ -236,6 +236,13 @@ class Diagnosis:
     @property
     def final_terms(self) -> list[str]:
         return list(self.final_fit.terms)
+
+    def __repr__(self) -> str:
+        effects = ", ".join(self.effects) or "nothing"
+        return (
+            f"<Diagnosis of {self.source}: from {self.start_model}, named {effects}; "
+            f"sigma {self.start_fit.sigma:.3g} -> {self.final_fit.sigma:.3g} rad>"
+        )
 
     @property
     def effects(self) -> list[str]:

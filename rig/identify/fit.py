@@ -92,7 +92,7 @@ million). When they are spent the fit stops where it is
 and says so in its notes (`FitResult.success` False)."""
 
 
-@dataclass
+@dataclass(repr=False)
 class FitResult:
     """The outcome of `fit_output_error`.
 
@@ -142,6 +142,16 @@ class FitResult:
     notes: list[str] = field(default_factory=list)
     integration_steps: int = 0
     """Integration steps the fit spent, all starts together (bounded by its ``max_steps``)."""
+
+    def summary(self, title: str = "fit") -> str:
+        """The fit report (`rig.identify.summary.fit_report`)."""
+        from rig.identify.summary import fit_report
+
+        return fit_report(self, title)
+
+    def __repr__(self) -> str:
+        values = ", ".join(f"{n}={v:.4g}" for n, v in self.values.items())
+        return f"<FitResult {values}; sigma={self.sigma:.3g} rad, {self.n} samples, {len(self.segment_slices)} segments>"
 
 
 def _check_terms(free_terms: Sequence[str]) -> tuple[str, ...]:

@@ -34,17 +34,13 @@ from rig import plant
 from rig.errors import DataError, UsageError
 from rig.identify.fit import BOUNDS, FitResult, fit_output_error
 from rig.identify.window import Window, find_window
-from rig.parameters import BY_NAME
+from rig.parameters import BY_NAME, PAPER_MODELS, PAPER_SYMBOLS, model_entry
 from rig.records import MIN_SAMPLES, Record, describe_gaps
 
-MODELS: dict[str, tuple[str, ...]] = {
-    "linear": ("viscous",),
-    "coulomb": ("viscous", "coulomb"),
-    "cubic": ("viscous", "cubic"),
-}
-"""The paper's friction models: name -> fit terms for c1 (and c2)."""
+MODELS: dict[str, tuple[str, ...]] = PAPER_MODELS
+"""The paper's friction models: name -> fit terms for c1 (and c2) (`rig.parameters.PAPER_MODELS`)."""
 
-COEFFICIENT_NAMES = ("c1", "c2")
+COEFFICIENT_NAMES = PAPER_SYMBOLS
 METHODS = ("default", "paper")
 LONG_RECORD_S = 40.0
 """Windows longer than this (s) are fitted by multiple shooting."""
@@ -54,14 +50,21 @@ SIGMA_LIMIT_RAD = 0.5
 """A best fit whose rms error is this large (rad) explains nothing: the identification fails."""
 
 
-@dataclass
+@dataclass(repr=False)
 class ModelResult:
-    """One friction model's fit: c1 (and c2) with standard errors, reliability, sigma.
+    """One friction model's fit, keyed by the parameter names of `rig.parameters`.
 
-    params/stderr/reliable are keyed c1, c2 (and k in stderr/reliable when k was fitted).
-    k in 1/s^2. initial_state: (alpha0 rad, omega0 rad/s) at the window start.
-    ljung_box, ljung_box_p: residual whiteness (None for the paper's method).
-    fit: the `FitResult` (default method) or `PaperFit` (paper method).
+    params: every parameter of the model, the stiffness included (``{"stiffness": k,
+    "viscous": c1, "coulomb": c2}``), SI units of `units`. stderr / reliable: the fitted
+    ones only (the stiffness is missing when a length fixed it). The paper's symbols:
+    ``symbols`` maps c1 (and c2) to the names. initial_state: (theta0 rad from hanging,
+    omega0 rad/s) at the window start. ljung_box, ljung_box_p: residual whiteness (None
+    for the paper's method). fit: the `FitResult` (default method) or `PaperFit` (paper
+    method). notes: what the reader must know, among them every physically impossible
+    estimate (`impossible`).
+
+    ``summary()`` is the fit report (lmfit's ``fit_report`` as the model), ``repr`` one
+    line, and notebooks show ``_repr_html_``'s table.
     """
 
     name: str
@@ -69,7 +72,6 @@ class ModelResult:
     stderr: dict[str, float]
     reliable: dict[str, bool]
     sigma: float
-    k: float
     initial_state: tuple[float, float]
     ljung_box: float | None
     ljung_box_p: float | None
@@ -77,17 +79,39 @@ class ModelResult:
     fit: object
     notes: list[str] = field(default_factory=list)
 
+    def __post_init__(self) -> None:
+        for text in self.impossible():
+            if text not in self.notes:
+                self.notes.append(text)
+
+    @property
+    def k(self) -> float:
+        """The stiffness k = params["stiffness"], 1/s^2."""
+        return self.params["stiffness"]
+
+    @property
+    def units(self) -> dict[str, str]:
+        """Each parameter's unit (`rig.parameters`)."""
+        return {name: BY_NAME[name].unit for name in self.params}
+
+    @property
+    def symbols(self) -> dict[str, str]:
+        """The paper's symbols of this model: {"c1": "viscous", "c2": "coulomb"}."""
+        return dict(zip(PAPER_SYMBOLS, MODELS[self.name]))
+
+    def impossible(self) -> list[str]:
+        """Every estimate outside its physical range, in words (a fit held to the bounds
+        never has one; the paper's procedure can: negative friction)."""
+        return [text for name, value in self.params.items() if (text := BY_NAME[name].impossible(value))]
+
     def plant_parameters(self) -> plant.PlantParameters:
         """The fitted model as `PlantParameters` (drive constant at its default)."""
-        values = {BY_NAME["stiffness"].field: self.k}
-        for coefficient, term in zip(COEFFICIENT_NAMES, MODELS[self.name]):
-            values[BY_NAME[term].field] = self.params[coefficient]
-        return plant.PlantParameters(**values)
+        return plant.PlantParameters(**{BY_NAME[name].field: value for name, value in self.params.items()})
 
     def to_json(self) -> dict:
         out = {"params": dict(self.params), "stderr": dict(self.stderr), "sigma": self.sigma}
         out["reliable"] = dict(self.reliable)
-        out["k"] = self.k
+        out["units"] = self.units
         out["elapsed_s"] = self.elapsed_s
         if self.ljung_box is not None:
             out["ljung_box"] = self.ljung_box
@@ -96,17 +120,43 @@ class ModelResult:
             out["notes"] = list(self.notes)
         return out
 
+    @classmethod
+    def values_from_json(cls, name: str, entry) -> tuple[dict, dict, dict]:
+        """(params, stderr, reliable) by name from a ``to_json`` object or a results file's
+        fit, including the c1/c2/k spelling of earlier files (`rig.parameters.model_entry`)."""
+        return model_entry(name, entry)
 
-@dataclass
+    def summary(self) -> str:
+        """The fit report: values +- standard errors with units, sigma, Ljung-Box, the
+        correlations above 0.8, AIC/BIC (`rig.identify.summary`)."""
+        from rig.identify.summary import model_report
+
+        return model_report(self)
+
+    def __repr__(self) -> str:
+        values = ", ".join(f"{n}={v:.4g}" for n, v in self.params.items())
+        return f"<ModelResult {self.name}: {values}, sigma={self.sigma:.3g} rad>"
+
+    def _repr_html_(self) -> str:
+        from rig.identify.summary import model_html
+
+        return model_html(self)
+
+
+@dataclass(repr=False)
 class Identification:
     """Everything identified from one recording (or several, jointly).
 
     sources: the files. window: (t0, t1) s (per recording in ``windows`` for a joint fit).
     method: "default" or "paper". length_m: the length given, or None (k fitted).
-    k: 1/s^2 (the given length's, else the best model's); equivalent_length: 3g/(2k), m.
-    initial_conditions: (alpha0 rad, omega0 rad/s) of the best model (per recording in
-    ``initial_conditions_per_source`` for a joint fit). models: name -> ModelResult.
-    data: the windowed records (for plots); window_info: how the windows were found.
+    k: the stiffness, 1/s^2 (the given length's, else the best model's);
+    equivalent_length: 3g/(2k), m. initial_conditions: (theta0 rad from hanging, omega0
+    rad/s) of the best model (per recording in ``initial_conditions_per_source`` for a
+    joint fit). models: name -> ModelResult. data: the windowed records (for plots);
+    window_info: how the windows were found.
+
+    ``summary()`` is every model's fit report, ``repr`` one line, ``_repr_html_`` the
+    table a notebook shows; `rig.design_lqr` takes it (its cubic model).
     """
 
     sources: list[str]
@@ -139,15 +189,31 @@ class Identification:
         """The model with the smallest sigma."""
         return min(self.models.values(), key=lambda m: m.sigma)
 
+    def summary(self) -> str:
+        """Every model's fit report under the window and the stiffness (`rig.identify.summary`)."""
+        from rig.identify.summary import identification_report
+
+        return identification_report(self)
+
+    def __repr__(self) -> str:
+        sources = self.sources[0] if len(self.sources) == 1 else f"{len(self.sources)} recordings"
+        models = ", ".join(f"{n} sigma={m.sigma:.3g}" for n, m in self.models.items())
+        return f"<Identification of {sources}: k={self.k:.5g} 1/s^2; {models} rad>"
+
+    def _repr_html_(self) -> str:
+        from rig.identify.summary import identification_html
+
+        return identification_html(self)
+
     def to_json(self) -> dict:
-        """The `rig identify --json` object (the format README.md documents)."""
+        """The `rig identify --json` object (docs/guide/identify.md documents it)."""
         alpha0, omega0 = self.initial_conditions
         out = {
             "source": self.sources[0] if len(self.sources) == 1 else list(self.sources),
             "method": self.method,
             "window": list(self.window),
-            "k": self.k,
-            "equivalent_length": self.equivalent_length,
+            "stiffness": self.k,
+            "equivalent_length_m": self.equivalent_length,
             "initial_conditions": {"alpha0": alpha0, "omega0": omega0},
             "models": {name: m.to_json() for name, m in self.models.items()},
         }
@@ -195,10 +261,10 @@ def cut_window(record: Record, start_s: float | None, end_s: float | None) -> tu
 
 def _k_at_bound(model: ModelResult) -> bool:
     """Whether the fitted k ended at (or within one standard error of) its lower bound."""
-    if "k" not in model.stderr:
+    if "stiffness" not in model.stderr:
         return False
     lower = BOUNDS["stiffness"][0]
-    err = model.stderr["k"]
+    err = model.stderr["stiffness"]
     return model.k <= 2 * lower or (math.isfinite(err) and model.k - lower <= err)
 
 
@@ -209,7 +275,7 @@ def check_fit(ident: "Identification") -> None:
     if not best.sigma < SIGMA_LIMIT_RAD:
         problems.append(f"an rms error of {best.sigma:.3g} rad (limit {SIGMA_LIMIT_RAD:g} rad)")
     if _k_at_bound(best):
-        problems.append(f"k = {best.k:.3g} +- {best.stderr['k']:.2g} 1/s^2, at its bound 0")
+        problems.append(f"k = {best.k:.3g} +- {best.stderr['stiffness']:.2g} 1/s^2, at its bound 0")
     if problems:
         source = ", ".join(ident.sources)
         raise DataError(
@@ -227,20 +293,13 @@ def _stiffness(length_m: float | None) -> float | None:
 
 
 def _model_from_fit(name: str, fit: FitResult, stiffness_fixed: bool, elapsed: float, piece: int = 0) -> ModelResult:
-    terms = MODELS[name]
-    params = {c: fit.values[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
-    stderr = {c: fit.stderr[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
-    reliable = {c: fit.reliable[t] for c, t in zip(COEFFICIENT_NAMES, terms)}
-    if not stiffness_fixed:
-        stderr["k"] = fit.stderr["stiffness"]
-        reliable["k"] = fit.reliable["stiffness"]
+    free = MODELS[name] if stiffness_fixed else ("stiffness", *MODELS[name])
     return ModelResult(
         name=name,
-        params=params,
-        stderr=stderr,
-        reliable=reliable,
+        params={"stiffness": fit.params.stiffness_per_s2, **{t: fit.values[t] for t in MODELS[name]}},
+        stderr={t: fit.stderr[t] for t in free},
+        reliable={t: fit.reliable[t] for t in free},
         sigma=fit.sigma,
-        k=fit.params.stiffness_per_s2,
         initial_state=fit.initial_states[piece],
         ljung_box=fit.ljung_box,
         ljung_box_p=fit.ljung_box_p,
@@ -310,13 +369,12 @@ def identify_record(
                 progress(f"fitting the {name} model (paper's procedure)")
             pf = fit_paper(cut.t, cut.alpha, MODELS[name], stiffness)
             k = stiffness if stiffness is not None else pf.values["stiffness"]
-            params = {c: pf.values[t] for c, t in zip(COEFFICIENT_NAMES, MODELS[name])}
-            stderr = {c: pf.stderr[t] for c, t in zip(COEFFICIENT_NAMES, MODELS[name])}
-            if stiffness is None:
-                stderr["k"] = pf.stderr["stiffness"]
-            reliable = {c: bool(np.isfinite(e) and e < abs(params.get(c, k))) for c, e in stderr.items()}
+            params = {"stiffness": k, **{t: pf.values[t] for t in MODELS[name]}}
+            stderr = {t: pf.stderr[t] for t in pf.terms}
+            reliable = {t: bool(np.isfinite(e) and e < abs(params[t])) for t, e in stderr.items()}
             results[name] = ModelResult(
-                name, params, stderr, reliable, pf.sigma, k, pf.initial_state, None, None, pf.elapsed_s, pf
+                name=name, params=params, stderr=stderr, reliable=reliable, sigma=pf.sigma,
+                initial_state=pf.initial_state, ljung_box=None, ljung_box_p=None, elapsed_s=pf.elapsed_s, fit=pf,
             )
     else:
         if segment_s is None and window[1] - window[0] > LONG_RECORD_S:

@@ -19,8 +19,8 @@ def test_demo_runs_every_step_and_recovers_the_simulated_truth(tmp_path):
     steps = {s["name"]: s for s in report["steps"]}
     assert [s["outcome"] for s in report["steps"]] == ["ok"] * 6, report
     coulomb = steps["identify"]["result"]["models"]["coulomb"]["params"]
-    assert coulomb["c1"] == pytest.approx(0.06151, rel=0.03)
-    assert coulomb["c2"] == pytest.approx(0.04273, rel=0.03)
+    assert coulomb["viscous"] == pytest.approx(0.06151, rel=0.03)
+    assert coulomb["coulomb"] == pytest.approx(0.04273, rel=0.03)
     assert steps["lqr"]["result"]["stable"] is True
     assert steps["balance"]["result"]["outcome"] == "balanced"
     assert steps["balance"]["result"]["swing_up"]["caught"] is True  # from hanging, no hands

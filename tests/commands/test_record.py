@@ -210,8 +210,8 @@ def test_rig_identify_recovers_the_simulated_friction_and_drive_constant(tmp_pat
     assert main(["identify", str(free), "--models", "coulomb", "--drive", str(drive), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     params = result["models"]["coulomb"]["params"]
-    assert params["c1"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values
-    assert params["c2"] == pytest.approx(0.04273, rel=0.05)
+    assert params["viscous"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values
+    assert params["coulomb"] == pytest.approx(0.04273, rel=0.05)
     assert result["drive"]["a"] == pytest.approx(20.0, rel=0.05)  # configs/sim.yaml drive_per_s
 
 

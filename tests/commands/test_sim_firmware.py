@@ -31,7 +31,7 @@ def test_record_identify_balance_on_the_c_device(tmp_path, capsys):
     assert np.array_equal(python.t, c.t) and np.array_equal(python.alpha, c.alpha) and np.array_equal(python.x, c.x)
     assert main(["identify", str(tmp_path / "free-c.mcap"), "--models", "coulomb", "--length", "0.5", "--json"]) == 0
     coulomb = json.loads(capsys.readouterr().out)["models"]["coulomb"]["params"]
-    assert coulomb["c2"] == pytest.approx(0.04273, rel=0.1)
+    assert coulomb["coulomb"] == pytest.approx(0.04273, rel=0.1)
     code = main(["balance", "--sim", "--sim-firmware", "c", "--lift", "--duration", "2", "--fault", "push@1",
                  "--log", str(tmp_path / "b.mcap"), "--json"])
     result = json.loads(capsys.readouterr().out)

@@ -32,35 +32,40 @@ def run_json(capsys, *argv):
     return json.loads(capsys.readouterr().out)
 
 
-def test_json_has_the_issue_format(coulomb_csv, capsys):
+def test_json_names_every_parameter_as_rig_parameters_does(coulomb_csv, capsys):
     out = run_json(capsys, coulomb_csv)
-    assert set(out) >= {"window", "k", "equivalent_length", "initial_conditions", "models"}
+    assert set(out) >= {"window", "stiffness", "equivalent_length_m", "initial_conditions", "models"}
     assert out["window"][0] == pytest.approx(0.5, abs=0.03)
-    assert out["k"] == pytest.approx(TRUTH.stiffness_per_s2, rel=2e-3)
-    assert out["equivalent_length"] == pytest.approx(0.5, rel=2e-3)
+    assert out["stiffness"] == pytest.approx(TRUTH.stiffness_per_s2, rel=2e-3)
+    assert out["equivalent_length_m"] == pytest.approx(0.5, rel=2e-3)
     assert set(out["initial_conditions"]) == {"alpha0", "omega0"}
     assert set(out["models"]) == {"linear", "coulomb", "cubic"}
-    assert set(out["models"]["linear"]["params"]) == {"c1"}
-    for name in ("coulomb", "cubic"):
-        assert set(out["models"][name]["params"]) == {"c1", "c2"}
-        assert {"c1", "c2"} <= set(out["models"][name]["stderr"])
+    assert set(out["models"]["linear"]["params"]) == {"stiffness", "viscous"}
+    for name, second in (("coulomb", "coulomb"), ("cubic", "cubic")):
+        model = out["models"][name]
+        assert set(model["params"]) == {"stiffness", "viscous", second}
+        # k was fitted: it has a standard error like the friction terms, under the same name
+        assert set(model["stderr"]) == set(model["reliable"]) == {"stiffness", "viscous", second}
+        assert model["units"] == {"stiffness": "1/s^2", "viscous": "1/s", second: {"coulomb": "rad/s^2", "cubic": "s/rad^2"}[second]}
+        assert model["params"]["stiffness"] == pytest.approx(TRUTH.stiffness_per_s2, rel=2e-3)
     coulomb = out["models"]["coulomb"]
     # A short, coarse record: the truth within three standard errors (test_fit checks 3%).
-    assert abs(coulomb["params"]["c2"] - TRUTH.coulomb_rad_s2) < 3 * coulomb["stderr"]["c2"]
-    assert abs(coulomb["params"]["c1"] - TRUTH.viscous_per_s) < 3 * coulomb["stderr"]["c1"]
+    assert abs(coulomb["params"]["coulomb"] - TRUTH.coulomb_rad_s2) < 3 * coulomb["stderr"]["coulomb"]
+    assert abs(coulomb["params"]["viscous"] - TRUTH.viscous_per_s) < 3 * coulomb["stderr"]["viscous"]
     assert coulomb["sigma"] < out["models"]["linear"]["sigma"]
 
 
 def test_length_fixes_k_and_out_writes_the_cubic_model(coulomb_csv, tmp_path, capsys):
     results = tmp_path / "results.yaml"
     out = run_json(capsys, coulomb_csv, "--length", "0.5", "--models", "coulomb,cubic", "--out", str(results))
-    assert out["k"] == pytest.approx(plant.stiffness_from_length(0.5))
-    assert "k" not in out["models"]["cubic"]["stderr"]
+    assert out["stiffness"] == pytest.approx(plant.stiffness_from_length(0.5))
+    assert "stiffness" not in out["models"]["cubic"]["stderr"]
+    assert out["models"]["cubic"]["params"]["stiffness"] == pytest.approx(plant.stiffness_from_length(0.5))
     written = load_results(results)
     assert written.model == "cubic" and written.drive_identified is False
     assert written.plant.length_m == 0.5 and written.plant.stiffness_per_s2 is None
-    assert written.plant.viscous_per_s == pytest.approx(out["models"]["cubic"]["params"]["c1"])
-    assert written.plant.cubic_s_rad2 == pytest.approx(out["models"]["cubic"]["params"]["c2"])
+    assert written.plant.viscous_per_s == pytest.approx(out["models"]["cubic"]["params"]["viscous"])
+    assert written.plant.cubic_s_rad2 == pytest.approx(out["models"]["cubic"]["params"]["cubic"])
     assert written.plant.coulomb_rad_s2 == 0.0 and written.plant.drive_per_s == 20.0
     assert "default" in written.fits["drive_note"]
 
@@ -91,7 +96,7 @@ def test_paper_method_runs_on_a_short_record(tmp_path, capsys):
     slope, intercept = np.polyfit(record.t[record.t <= 0.1], record.alpha[record.t <= 0.1], 1)
     assert paper["initial_conditions"]["omega0"] == pytest.approx(slope)
     assert paper["initial_conditions"]["alpha0"] == pytest.approx(intercept)
-    assert 0.0 < paper["models"]["linear"]["params"]["c1"] < 1.0
+    assert 0.0 < paper["models"]["linear"]["params"]["viscous"] < 1.0
     assert ours["models"]["linear"]["sigma"] <= paper["models"]["linear"]["sigma"] * (1 + 1e-9)
 
 
@@ -103,7 +108,7 @@ def test_several_files_in_a_pool_and_joint(tmp_path, capsys):
     joint = run_json(capsys, a, b, "--models", "coulomb", "--joint")
     assert joint["source"] == [a, b] and len(joint["initial_conditions_per_source"]) == 2
     assert joint["initial_conditions_per_source"][1]["alpha0"] == pytest.approx(-0.7, abs=0.01)
-    assert joint["models"]["coulomb"]["params"]["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
+    assert joint["models"]["coulomb"]["params"]["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
 
 
 def test_drive_constant(tmp_path, capsys):
@@ -282,8 +287,9 @@ def test_table_explains_its_marks_and_its_reasons_are_flat(tmp_path, capsys):
     assert lines[0].startswith(f"{moving}: window ") and "start: start of the file, already in motion" in lines[0]
     assert "(" not in lines[0] and ")" not in lines[0]
     assert "LB p" in lines[3] and any(" ?" in line for line in lines[4:])
-    assert lines[-2].strip().startswith("LB p = Ljung-Box p-value of the residual: small = residual not white")
-    assert lines[-1].strip().startswith("?    = standard error unreliable: the value is at or near its bound")
+    assert lines[-3].strip().startswith("LB p = Ljung-Box p-value of the residual: small = residual not white")
+    assert lines[-2].strip().startswith("?    = standard error unreliable: the value is at or near its bound")
+    assert lines[-1].strip().startswith("!    = physically impossible")
 
 
 def test_help_states_the_models_default_and_the_out_rule(capsys):
@@ -314,7 +320,7 @@ def test_a_gap_is_said_and_the_fit_is_as_good(spans, tmp_path, capsys):
     out = run_json(capsys, path, "--length", "0.5", "--models", "coulomb")
     assert out["notes"][0].startswith(f"samples are missing (a gap of {spans[0][1]:.3f} s at t = {spans[0][0]:.3f} s")
     coulomb = out["models"]["coulomb"]
-    assert coulomb["params"]["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
+    assert coulomb["params"]["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
     assert main(["identify", path, "--length", "0.5", "--models", "coulomb"]) == 0
     table = capsys.readouterr().out.splitlines()
     assert table[1].startswith("  note: samples are missing (a gap of")

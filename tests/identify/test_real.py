@@ -101,7 +101,7 @@ def check_identification(name, models):
     assert best.sigma < 0.03 * amplitude, (name, best.name, best.sigma)
     for model in ident.models.values():
         assert 0 < model.sigma < 0.1 * amplitude, (name, model.name, model.sigma)
-        assert model.params["c1"] >= 0.0
+        assert model.params["viscous"] >= 0.0
         assert model.k > 0
     if "linear" in ident.models:
         for other in ("coulomb", "cubic"):

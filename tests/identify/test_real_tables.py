@@ -106,11 +106,12 @@ def test_the_identify_table_holds(short):
         ("window end", ident.window[1], end),
         ("k", ident.k, k_length.split("/")[0]),
         ("length", ident.equivalent_length, k_length.split("/")[1]),
-        ("linear c1", ident.models["linear"].params["c1"], linear),
+        ("linear viscous", ident.models["linear"].params["viscous"], linear),
     ]
     for name, cell in (("coulomb", coulomb), ("cubic", cubic)):
-        c1, c2 = cell.split(" / ")
-        checks += [(f"{name} c1", ident.models[name].params["c1"], c1), (f"{name} c2", ident.models[name].params["c2"], c2)]
+        viscous, second = cell.split(" / ")
+        model = ident.models[name]
+        checks += [(f"{name} viscous", model.params["viscous"], viscous), (f"{name} {name}", model.params[name], second)]
     for name, printed in zip(("linear", "coulomb", "cubic"), sigmas.split(" / ")):
         checks.append((f"{name} sigma", ident.models[name].sigma, printed))
     off = [(name, actual, printed) for name, actual, printed in checks if not _close(actual, printed, IDENTIFY_RELATIVE)]

@@ -114,10 +114,10 @@ def test_leaving_the_hand_out_is_what_lets_coulomb_friction_be_found():
 
     record = hand_braked_record(0.2)
     found = identify_record(record, ("coulomb",), length_m=0.5).models["coulomb"]
-    assert found.params["c2"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.06)
+    assert found.params["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.06)
     assert found.sigma < 1.1e-3
     with_hand = identify_record(record, ("coulomb",), length_m=0.5, start_s=0.3).models["coulomb"]
-    assert with_hand.params["c2"] < 0.5 * TRUTH.coulomb_rad_s2 and with_hand.sigma > 10 * found.sigma
+    assert with_hand.params["coulomb"] < 0.5 * TRUTH.coulomb_rad_s2 and with_hand.sigma > 10 * found.sigma
 
 
 def test_a_window_end_given_is_said_to_be_given_and_the_other_end_still_found():
