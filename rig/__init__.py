@@ -4,11 +4,13 @@ The Python API (numpydoc docstrings in `rig.api`)::
 
     import rig
     with rig.open_rig(sim=True) as r:            # or rig.open_rig(port="/dev/ttyUSB0")
-        rig.record_free_vibration(r, "free.mcap")
-    record = rig.load_record("free.mcap")        # CSV or MCAP
+        rig.record_free_vibration(r, "logs/free.mcap", overwrite=True)
+    record = rig.load_record("logs/free.mcap")   # CSV or MCAP
     ident = rig.identify_record(record)          # linear, Coulomb, cubic
+    print(ident.models["coulomb"].summary())     # values +- errors, sigma, Ljung-Box, AIC/BIC
     diagnosis = rig.diagnose_record(record)      # what the model misses
-    design = rig.design_lqr(rig.load_results("results.yaml").parameters())
+    design = rig.design_lqr(ident)               # or rig.load_results("logs/results.yaml")
+    design.closed_loop_discrete                  # a python-control StateSpace
 
 Names are loaded on first use, so ``import rig`` stays cheap (the command line imports
 only what the chosen command needs). The errors (`RigError`, `UsageError`, `DataError`,
@@ -25,6 +27,14 @@ _API = {
     "diagnose_record": "rig.api",
     "design_lqr": "rig.api",
     "load_results": "rig.api",
+    "plant_of": "rig.api",
+    "Identification": "rig.identify.models",
+    "ModelResult": "rig.identify.models",
+    "FitResult": "rig.identify.fit",
+    "Diagnosis": "rig.diagnose.workflow",
+    "IdentifiedParameters": "rig.results",
+    "Design": "rig.control.design",
+    "PARAMETERS": "rig.parameters",
     "Rig": "rig.interface",
     "Sample": "rig.interface",
     "Record": "rig.series",

@@ -272,19 +272,56 @@ def load_results(path: str | Path):
     return load(path)
 
 
-def design_lqr(params: PlantParameters, *, rate_hz: float | None = None, q: Sequence[float] | None = None, r: float | None = None) -> Design:
+def plant_of(source) -> PlantParameters:
+    """The `PlantParameters` a design starts from, out of what the API returns.
+
+    ``source`` may be `PlantParameters`; a results file's contents (`load_results`: its
+    plant section, the cubic model); an `Identification` (`identify_record`: its cubic
+    model, else its linear one; Coulomb friction cannot be linearised); or one
+    `ModelResult` of it. `UsageError` names what was given otherwise, `ModelError` when
+    the identification holds only a Coulomb model.
+    """
+    from rig.errors import ModelError, UsageError
+    from rig.identify.models import Identification, ModelResult
+    from rig.plant import PlantParameters
+    from rig.results import IdentifiedParameters
+
+    if isinstance(source, PlantParameters):
+        return source
+    if isinstance(source, IdentifiedParameters):
+        return source.parameters()
+    if isinstance(source, ModelResult):
+        return source.plant_parameters()
+    if isinstance(source, Identification):
+        for name in ("cubic", "linear"):
+            if name in source.models:
+                return source.models[name].plant_parameters()
+        raise ModelError(
+            f"the identification holds only the {', '.join(source.models)} model: Coulomb friction cannot be "
+            "linearised at upright; identify the cubic (or linear) model too: models=('coulomb', 'cubic')"
+        )
+    raise UsageError(
+        f"design_lqr: cannot design from a {type(source).__name__}: give PlantParameters, load_results(path), "
+        "identify_record(record) or one of its models"
+    )
+
+
+def design_lqr(params, *, rate_hz: float | None = None, q: Sequence[float] | None = None, r: float | None = None) -> Design:
     """Design the balance controller: LQR on the linearisation of eqs. (1)-(2) at upright.
 
     Parameters
     ----------
-    params : PlantParameters
+    params : PlantParameters, IdentifiedParameters, Identification or ModelResult
         The plant, with smooth friction (linear or cubic: its slope at zero velocity is
-        what the linearisation sees), e.g. ``load_results(path).parameters()``.
+        what the linearisation sees): ``load_results(path)``, ``identify_record(record)``
+        (its cubic model) or one of its ``.models[name]``, or `PlantParameters` (see
+        `plant_of`).
     rate_hz : float, optional
         The loop rate the discrete design is for, Hz (default: rate_hz of
         configs/balance.yaml, 1000).
     q : sequence of 4 floats, optional
-        State weights on [x - x_ref, x', alpha, alpha'] (default: the balance config's).
+        State weights on [x - x_ref, x', alpha, alpha'] (alpha from upright; default:
+        the balance config's).
     r : float, optional
         Weight on the command u (default: the balance config's).
 
@@ -292,7 +329,9 @@ def design_lqr(params: PlantParameters, *, rate_hz: float | None = None, q: Sequ
     -------
     Design
         ``K_continuous`` (1x4), ``K_discrete`` (1x5, with the previous command as the
-        fifth state: the one-sample delay), eigenvalues, ``stable`` and the delay margin.
+        fifth state: the one-sample delay), eigenvalues, ``stable`` and the delay margin;
+        python-control `StateSpace` views: ``plant_continuous``, ``plant_discrete``,
+        ``closed_loop_continuous``, ``closed_loop_discrete``.
 
     Raises
     ------
@@ -300,14 +339,14 @@ def design_lqr(params: PlantParameters, *, rate_hz: float | None = None, q: Sequ
         The friction has a Coulomb or Stribeck term (not differentiable at zero speed),
         or the LQR has no solution.
     UsageError
-        A bad rate, Q or R.
+        A bad rate, Q or R, or a `params` of another type.
     """
     from rig.control.config import BalanceConfig
     from rig.control.design import design_lqr as design
 
     defaults = BalanceConfig()
     return design(
-        params,
+        plant_of(params),
         defaults.rate_hz if rate_hz is None else rate_hz,
         defaults.design.q if q is None else q,
         defaults.design.r if r is None else r,

@@ -109,6 +109,40 @@ class Design:
         """The decay rate of the slowest discrete closed-loop mode, -ln|z|max / T, 1/s."""
         return -math.log(float(np.max(np.abs(self.eig_discrete)))) / self.period_s
 
+    # python-control views of the same matrices (built on use: control is slow to import).
+    # States are named [x, x_dot, alpha, alpha_dot(, u_prev)], alpha from upright; the
+    # outputs are the whole state (C = I, D = 0), the input the commanded velocity u.
+
+    @property
+    def plant_continuous(self):
+        """The linearised plant as a continuous `control.StateSpace` (A, B, I, 0)."""
+        return _state_space(self.A, self.B, 0, STATE_NAMES, "plant")
+
+    @property
+    def plant_discrete(self):
+        """The plant the discrete gain was designed on: the ZOH model at ``period_s`` with
+        the one-sample delay as a fifth state (Aa, Ba), a `control.StateSpace` with dt."""
+        return _state_space(self.Aa, self.Ba, self.period_s, AUGMENTED_NAMES, "plant (ZOH, delayed)")
+
+    @property
+    def closed_loop_continuous(self):
+        """The continuous loop u = -K_continuous x: (A - B K, B, I, 0); its poles are
+        ``eig_continuous``."""
+        return _state_space(self.A - self.B @ self.K_continuous, self.B, 0, STATE_NAMES, "closed loop")
+
+    @property
+    def closed_loop_discrete(self):
+        """The loop as it runs, u_k = -K_discrete z_k on the delayed ZOH plant:
+        (Aa - Ba K_d, Ba, I, 0) with dt = ``period_s``; its poles are ``eig_discrete``."""
+        return _state_space(self.Aa - self.Ba @ self.K_discrete, self.Ba, self.period_s, AUGMENTED_NAMES, "closed loop (discrete)")
+
+
+def _state_space(A: np.ndarray, B: np.ndarray, dt: float, states: tuple[str, ...], name: str):
+    import control
+
+    n = A.shape[0]
+    return control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1])), dt, states=list(states), inputs=["u"], outputs=list(states), name=name)
+
 
 def zoh(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation: Ad = e^{AT}, Bd = int_0^T e^{As} ds B."""

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.parameters import BY_NAME, paper_symbol
+from rig.parameters import BY_NAME, PAPER_MODELS, paper_symbol
 
 CORRELATION_SHOWN = 0.8
 """Correlations of fitted values with an absolute value above this are listed."""
@@ -172,9 +172,7 @@ def _initial_lines(fit) -> list[str]:
 
 def model_report(model) -> str:
     """The fit report of a `rig.identify.models.ModelResult`."""
-    from rig.identify.models import MODELS
-
-    terms = MODELS[model.name]
+    terms = PAPER_MODELS[model.name]
     law = {"linear": "c1 w", "coulomb": "c1 w + c2 sgn(w)", "cubic": "c1 w + c2 w^3"}[model.name]
     method = "the paper's procedure" if getattr(model.fit, "columns", None) is None else "output error, initial state fitted"
     rows = _rows(model.name, model.params, model.stderr, model.reliable)
