@@ -227,6 +227,36 @@ class Identification:
         return out
 
 
+PAPER_TYPICAL_SIMULATIONS = 15
+"""Simulations the paper's curve_fit typically needs per fitted value and one (16-76 for
+one to three values on a 3 s record here); the estimate of the time left uses it."""
+
+
+def paper_progress(name: str, position: int, sizes: Sequence[int], count: int, elapsed_s: float) -> str:
+    """The paper's procedure's progress line, with an estimate of the time left.
+
+    Model ``name`` is number ``position`` of the models to fit, whose fitted values are
+    ``sizes``; ``count`` of its simulations took ``elapsed_s``. The estimate counts the
+    typical simulations still to come (`PAPER_TYPICAL_SIMULATIONS` per value and one,
+    at least one more round for this model) at this model's pace; the bound counts
+    curve_fit's whole budget (`rig.identify.paper.MAX_SIMULATIONS_PER_TERM`)."""
+    from rig.identify.paper import MAX_SIMULATIONS_PER_TERM
+
+    per = elapsed_s / max(count, 1)
+    now, later = sizes[position] + 1, [n + 1 for n in sizes[position + 1 :]]
+    typical = max(PAPER_TYPICAL_SIMULATIONS * now - count, now) + PAPER_TYPICAL_SIMULATIONS * sum(later)
+    most = max(MAX_SIMULATIONS_PER_TERM * now - count, 0) + MAX_SIMULATIONS_PER_TERM * sum(later)
+    # the estimate first: a progress line is cut to the terminal's width
+    return (
+        f"about {_duration(typical * per)} left (at most {_duration(most * per)}): paper's {name} fit "
+        f"{position + 1}/{len(sizes)}, {count} simulations of {per:.2g} s"
+    )
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"
+
+
 def parse_models(text: str | Sequence[str]) -> tuple[str, ...]:
     """Model names from "linear,coulomb" (or a sequence); UsageError names unknown ones."""
     names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
@@ -364,10 +394,15 @@ def identify_record(
         from rig.identify.paper import fit_paper
 
         results = {}
-        for name in models:
+        sizes = [len(MODELS[m]) + (stiffness is None) for m in models]  # fitted values per model
+        for position, name in enumerate(models):
             if progress:
                 progress(f"fitting the {name} model (paper's procedure)")
-            pf = fit_paper(cut.t, cut.alpha, MODELS[name], stiffness)
+            report = None
+            if progress:
+                def report(count, elapsed_s, _budget, name=name, position=position):
+                    progress(paper_progress(name, position, sizes, count, elapsed_s))
+            pf = fit_paper(cut.t, cut.alpha, MODELS[name], stiffness, on_simulation=report)
             k = stiffness if stiffness is not None else pf.values["stiffness"]
             params = {"stiffness": k, **{t: pf.values[t] for t in MODELS[name]}}
             stderr = {t: pf.stderr[t] for t in pf.terms}

@@ -93,10 +93,13 @@ def fit_paper(
     alpha: np.ndarray,
     terms: tuple[str, ...],
     stiffness: float | None,
+    on_simulation=None,
 ) -> PaperFit:
     """Fit friction ``terms`` (fit-term names) by the paper's procedure.
 
     ``stiffness`` fixes k (1/s^2); None fits it as well (see the module docstring).
+    ``on_simulation(count, elapsed_s, budget)``, if given, is called after every
+    simulation (for progress: each takes about a second on a 10 s record).
     """
     from scipy.optimize import curve_fit
 
@@ -118,13 +121,20 @@ def fit_paper(
         p0[0] = (2 * math.pi / dominant_period(t, alpha)) ** 2
     index = [TERMS[n] for n in names]
 
+    budget = MAX_SIMULATIONS_PER_TERM * (len(names) + 1)
+    count = 0
+
     def model(times, *values):
+        nonlocal count
         p = base.copy()
         p[index] = values
-        return simulate_rk45(times, state, p)
+        simulated = simulate_rk45(times, state, p)
+        count += 1
+        if on_simulation is not None:
+            on_simulation(count, time.perf_counter() - started, budget)
+        return simulated
 
     try:
-        budget = MAX_SIMULATIONS_PER_TERM * (len(names) + 1)
         values, covariance = curve_fit(model, t, alpha, p0=p0, nan_policy="raise", maxfev=budget)
         message = "curve_fit converged"
     except RuntimeError:
