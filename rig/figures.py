@@ -30,7 +30,7 @@ LABEL = {
     "u": "u, commanded cart velocity (m/s)",
     "v": "x', cart velocity (m/s)",
     "residual": "θ - θ_sim, residual (rad)",
-    "sigma": "σ, rms error of eq. (4) (rad)",
+    "sigma": "σ, rms error, eq. 4 (rad)",
     "amplitude": "A, half-cycle amplitude (rad)",
     "unexplained": "θ'' unexplained, angular acceleration (rad/s^2)",
     "energy": "E / E_up, energy (upright = 1)",
@@ -56,7 +56,8 @@ def pyplot():
 def mark_data(*artists):
     """Mark ``artists`` as the data the axes are for (see the module docstring)."""
     for artist in artists:
-        artist.set_gid(DATA_GID)
+        for part in getattr(artist, "patches", None) or [artist]:  # a bar chart's container: its bars
+            part.set_gid(DATA_GID)
     return artists[0] if len(artists) == 1 else artists
 
 

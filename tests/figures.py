@@ -9,7 +9,9 @@ import re
 
 import numpy as np
 from matplotlib.collections import Collection, PolyCollection
+from matplotlib.container import ErrorbarContainer
 from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 from matplotlib.text import Text
 
 from rig.figures import DATA_GID
@@ -69,6 +71,8 @@ def data_fill(ax) -> float | None:
                 x = np.arange(y.shape[0], dtype=float)
             keep = np.isfinite(y)
             y = y[keep]
+        elif isinstance(artist, Rectangle):
+            y = np.array([artist.get_y(), artist.get_y() + artist.get_height()])
         elif isinstance(artist, Collection):
             offsets = np.asarray(artist.get_offsets(), dtype=float)
             if isinstance(artist, PolyCollection):
@@ -95,13 +99,16 @@ def check_figure(fig, *, fill: float = 0.5, single_line_ok: bool = True) -> None
         for text in (ax.get_xlabel(), ax.get_ylabel()):
             if text:
                 assert LABEL_STYLE.match(text.replace("\n", " ")), f"label {text!r} is not 'symbol, name (unit)'"
-        lines = [a for a in ax.get_lines() if a.get_visible() and len(np.atleast_1d(a.get_xdata())) > 0]
+        caps = {id(c) for container in ax.containers if isinstance(container, ErrorbarContainer) for c in container.lines[1]}
+        lines = [a for a in ax.get_lines() if a.get_visible() and len(np.atleast_1d(a.get_xdata())) > 0 and id(a) not in caps]
         kinds = {_kind(line) for line in lines}
         legend = ax.get_legend()
         if legend is None:
             assert single_line_ok and len(kinds) <= 1, f"{ax.get_title() or ax.get_ylabel()!r}: {len(kinds)} kinds of line and no legend"
         else:
-            missing = [line.get_label() for line in lines if _kind(line) not in _legend_kinds(legend)]
+            shown = {t.get_text() for t in legend.get_texts()}
+            covered = {id(c.lines[0]) for c in ax.containers if isinstance(c, ErrorbarContainer) and c.get_label() in shown}
+            missing = [line.get_label() for line in lines if _kind(line) not in _legend_kinds(legend) and id(line) not in covered]
             assert missing == [], f"{ax.get_title() or ax.get_ylabel()!r}: lines not in the legend: {missing}"
         share = data_fill(ax)
         if share is not None:

@@ -27,17 +27,9 @@ import numpy as np
 from rig.diagnose.where import envelope
 from rig.diagnose.workflow import Diagnosis
 from rig.errors import UsageError
+from rig.figures import LABEL, fit_to_data, legend_outside, mark_data, pyplot, save
 from rig.identify.fit import UNITS, FitResult
 from rig.results import IdentifiedParameters, plant_config
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
@@ -65,25 +57,33 @@ def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
     return IdentifiedParameters(plant=plant, model=name, sources=[diagnosis.source], fits={"diagnose": summary})
 
 
-def _fit_figure(plt, path: Path, before: FitResult, after: FitResult | None, title: str) -> None:
-    rows = 2
-    fig, axes = plt.subplots(rows, 1, figsize=(10, 6), sharex=True)
-    axes[0].plot(before.t, before.measured, color="0.6", lw=1.5, label="recorded")
+LAW_NAMES = {
+    "linear": "straight-line (Coulomb-like)",
+    "exponential": "exponential (viscous-like)",
+    "inverse": "1/A-linear (drag-like)",
+}
+"""The decrement laws as a reader meets them: the shape, and which friction makes it."""
+
+
+def figure_fit(before: FitResult, after: FitResult | None, title: str):
+    """Recorded against simulated angle and the residuals, before (and after) a step."""
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.4), sharex=True)
+    mark_data(axes[0].plot(before.t, before.measured, color="0.6", lw=1.5, label="recorded θ")[0])
     axes[0].plot(before.t, before.simulated, color="C0", lw=0.8, label=f"before ({_terms(before)})")
-    axes[1].plot(before.t, before.residuals, color="C0", lw=0.6, label=f"before: sigma {before.sigma:.3g} rad")
+    mark_data(axes[1].plot(before.t, before.residuals, color="C0", lw=0.6, label=f"before: σ {before.sigma:.3g} rad")[0])
     if after is not None:
         axes[0].plot(after.t, after.simulated, color="C3", lw=0.8, ls="--", label=f"after ({_terms(after)})")
-        axes[1].plot(after.t, after.residuals, color="C3", lw=0.6, label=f"after: sigma {after.sigma:.3g} rad")
-    axes[0].set_ylabel("angle, rad")
-    axes[1].set_ylabel("residual, rad")
-    axes[1].set_xlabel("time, s")
+        mark_data(axes[1].plot(after.t, after.residuals, color="C3", lw=0.6, label=f"after: σ {after.sigma:.3g} rad")[0])
+    axes[0].set_ylabel(LABEL["theta"])
+    axes[1].set_ylabel(LABEL["residual"])
+    axes[1].set_xlabel(LABEL["t"])
     for ax in axes:
-        ax.legend(loc="upper right", fontsize=8)
+        legend_outside(ax)
         ax.grid(alpha=0.3)
-    axes[0].set_title(title)
+    axes[0].set_title(title, pad=24)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _terms(fit: FitResult) -> str:
@@ -97,52 +97,86 @@ def law_label(law: str, r2: float) -> str:
     return f"{law} law fitted to the record ({fit})"
 
 
-def _envelope_figure(plt, path: Path, d: Diagnosis) -> None:
+def figure_envelope(d: Diagnosis):
+    """The record's half-cycle amplitudes, the decrement laws fitted to them, and the
+    start and final models' envelopes; the y axis is the record's (a law that leaves the
+    data is cut, not followed)."""
+    plt = pyplot()
     noise = d.noise_floor
     start, final = d.start_fit, d.final_fit
     rec = envelope(start.t, start.measured, noise)
-    fig, ax = plt.subplots(figsize=(9, 5))
+    fig, ax = plt.subplots(figsize=(9, 5.4))
     if rec.times.size:
-        ax.plot(rec.times, rec.amplitudes, "o", color="0.3", ms=4, label="record (half-cycle amplitude)")
-        for law, curve in rec.law_curves.items():
-            ax.plot(rec.times, np.where(np.isfinite(curve), curve, np.nan), lw=0.8, ls=":", label=law_label(law, rec.laws[law]))
-    for fit, colour, label in ((start, "C0", f"start model ({d.start_model})"), (final, "C3", "final model")):
+        mark_data(ax.plot(rec.times, rec.amplitudes, "o", color="0.3", ms=4, label="record: half-cycle amplitude")[0])
+        for (law, curve), style in zip(rec.law_curves.items(), (":", "-.", (0, (1, 3)))):
+            ax.plot(rec.times, np.where(np.isfinite(curve), curve, np.nan), lw=1.0, ls=style, color="0.45",
+                    label=law_label(LAW_NAMES.get(law, law), rec.laws[law]))
+    effects = ", ".join(d.effects) or "nothing added"
+    for fit, colour, text in ((start, "C0", f"{d.start_model} friction, the start"), (final, "C3", f"final: + {effects}")):
         env = envelope(fit.t, fit.simulated, noise)
         if env.times.size:
-            ax.plot(env.times, env.amplitudes, "-", color=colour, lw=1.2, label=label)
-    ax.set_xlabel("time, s")
-    ax.set_ylabel("amplitude, rad")
+            ax.plot(env.times, env.amplitudes, "-", color=colour, lw=1.2, label=f"model ({text})")
+    if rec.times.size:
+        fit_to_data(ax, rec.amplitudes)
+    ax.set_xlabel(LABEL["t"])
+    ax.set_ylabel(LABEL["amplitude"])
     slope = f", log-log decrement slope {rec.log_slope:.2f}" if rec.log_slope is not None else ""
-    best = f"record best fitted by the {rec.best_law} law{slope}" if rec.best_law else "too few cycles to fit a decrement law"
-    ax.set_title(f"Decay envelope: {best}")
+    best = f"a {LAW_NAMES.get(rec.best_law, rec.best_law)} decay{slope}" if rec.best_law else "too few cycles to fit a decrement law"
+    ax.set_title(f"Decay envelope: {best}", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-def _sigma_figure(plt, path: Path, d: Diagnosis) -> None:
+def figure_sigma(d: Diagnosis):
+    """sigma after each step, on a linear axis from zero, with the noise floor."""
+    plt = pyplot()
     labels = [f"start\n({d.start_model})"] + [f"+ {s.effect}" for s in d.steps]
     sigmas = [d.start_fit.sigma] + [s.fit_after.sigma for s in d.steps]
-    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(labels)), 4))
-    ax.bar(range(len(sigmas)), sigmas, color="C0")
+    fig, ax = plt.subplots(figsize=(max(4.5, 1.7 * len(labels)), 4.2))
+    bars = mark_data(ax.bar(range(len(sigmas)), sigmas, color="C0", label="σ after the step"))
+    for rect, value in zip(bars, sigmas):
+        ax.annotate(f"{value:.3g}", (rect.get_x() + rect.get_width() / 2, value), ha="center", va="bottom", fontsize=8,
+                    xytext=(0, 2), textcoords="offset points")
     ax.axhline(d.noise_floor, color="C3", ls="--", label=f"noise floor {d.noise_floor:.3g} rad")
     ax.set_xticks(range(len(sigmas)), labels)
-    ax.set_yscale("log")
-    ax.set_ylabel("sigma (eq. 4), rad")
-    ax.legend(fontsize=8)
-    ax.set_title("The gap shrinking, step by step")
+    ax.set_ylim(0, 1.15 * max(max(sigmas), d.noise_floor))
+    ax.set_ylabel(LABEL["sigma"])
+    legend_outside(ax, ncol=2)
+    ax.set_title("The gap shrinking, step by step", pad=22)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-def _torque_figure(plt, path: Path, d: Diagnosis) -> None:
-    where = d.steps[0].where if d.steps else d.final_where
-    fig, ax = plt.subplots(figsize=(8, 5))
+TORQUE_BINS = 40
+"""Speed bins of the unexplained torque's binned mean."""
+
+
+def binned_mean(x: np.ndarray, y: np.ndarray, bins: int = TORQUE_BINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bin centres, mean of y, standard error of that mean) over equal-width bins of x;
+    bins with fewer than 5 points are left out."""
+    if x.size == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    edges = np.linspace(float(x.min()), float(x.max()), bins + 1)
+    index = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+    count = np.bincount(index, minlength=bins)
+    total = np.bincount(index, weights=y, minlength=bins)
+    squares = np.bincount(index, weights=y * y, minlength=bins)
+    keep = count >= 5
+    mean = total[keep] / count[keep]
+    spread = np.sqrt(np.maximum(squares[keep] / count[keep] - mean**2, 0.0))
+    centres = 0.5 * (edges[:-1] + edges[1:])[keep]
+    return centres, mean, spread / np.sqrt(count[keep])
+
+
+def figure_torque(d: Diagnosis):
+    """The start model's unexplained torque against w: the cloud faint, its binned mean
+    (what a Coulomb step or a drag curve shows in) setting the axes."""
     from rig.identify.fit import smoothed_derivatives
 
+    plt = pyplot()
+    where = d.steps[0].where if d.steps else d.final_where
     fit = d.start_fit
     speeds = []
     for s in fit.segment_slices:
@@ -151,22 +185,37 @@ def _torque_figure(plt, path: Path, d: Diagnosis) -> None:
         speeds.append(omega[edge : omega.shape[0] - edge])
     omega = np.concatenate(speeds) if speeds else np.zeros(0)
     n = min(omega.shape[0], where.torque.shape[0])
+    omega, torque = omega[:n], where.torque[:n]
+    fig, ax = plt.subplots(figsize=(8, 5.2))
     step = max(1, n // 5000)
-    ax.plot(omega[:n:step], where.torque[:n:step], ".", ms=2, alpha=0.5)
-    ax.set_xlabel("angular velocity w, rad/s")
-    ax.set_ylabel("unexplained angular acceleration, rad/s^2")
-    ax.set_title(f"Start model ({d.start_model}): what it leaves unexplained, against w")
+    ax.plot(omega[::step], torque[::step], ".", ms=1.5, alpha=0.15, color="0.5", label="each sample")
+    centres, mean, err = binned_mean(omega, torque)
+    if centres.size:
+        mark_data(ax.errorbar(centres, mean, yerr=err, fmt="o-", color="C3", ms=3, lw=1, capsize=2,
+                              label=f"mean over {TORQUE_BINS} speed bins (± its standard error)").lines[0])
+        fit_to_data(ax, np.concatenate([mean - err, mean + err]), margin=0.15, include=[0.0])
+    ax.axhline(0.0, color="0.3", lw=0.6, label="nothing unexplained")
+    ax.set_xlabel(LABEL["omega"])
+    ax.set_ylabel(LABEL["unexplained"])
+    ax.set_title(f"What the start model ({d.start_model}) leaves unexplained, against ω", pad=36)
     ax.grid(alpha=0.3)
+    legend_outside(ax, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _value_table(fit: FitResult) -> list[str]:
-    lines = ["| term | value | std. error | unit |", "|---|---|---|---|"]
+    """The fitted terms as a Markdown table: symbol, name, value, standard error, unit, and
+    a flag for an unreliable error or a physically impossible value."""
+    from rig.parameters import BY_NAME
+
+    lines = ["| symbol | parameter | value | std. error | unit | flag |", "|---|---|---|---|---|---|"]
     for term in fit.terms:
-        flag = "" if fit.reliable.get(term, True) else " (unreliable)"
-        lines.append(f"| {term} | {fit.values[term]:.6g} | {fit.stderr[term]:.3g}{flag} | {UNITS[term]} |")
+        record = BY_NAME[term]
+        flag = record.impossible(fit.values[term]) or ("" if fit.reliable.get(term, True) else "standard error unreliable")
+        lines.append(
+            f"| {record.symbol} | {term} | {fit.values[term]:.6g} | {fit.stderr[term]:.3g} | {UNITS[term]} | {flag} |"
+        )
     return lines
 
 
@@ -177,16 +226,15 @@ def write_report(d: Diagnosis, directory: str | Path) -> Path:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--report {directory}: cannot create the directory: {exc.strerror or exc}") from None
-    plt = _pyplot()
     try:
-        _sigma_figure(plt, directory / "sigma.png", d)
-        _envelope_figure(plt, directory / "envelope.png", d)
-        _torque_figure(plt, directory / "torque.png", d)
+        save(figure_sigma(d), directory / "sigma.png", "--report")
+        save(figure_envelope(d), directory / "envelope.png", "--report")
+        save(figure_torque(d), directory / "torque.png", "--report")
         if d.steps:
             for i, s in enumerate(d.steps, start=1):
-                _fit_figure(plt, directory / f"fit_step_{i}.png", s.fit_before, s.fit_after, f"Step {i}: + {s.effect}")
+                save(figure_fit(s.fit_before, s.fit_after, f"Step {i}: + {s.effect}"), directory / f"fit_step_{i}.png", "--report")
         else:
-            _fit_figure(plt, directory / "fit_start.png", d.start_fit, None, f"Start model ({d.start_model})")
+            save(figure_fit(d.start_fit, None, f"Start model ({d.start_model})"), directory / "fit_start.png", "--report")
     except OSError as exc:
         raise UsageError(f"--report {directory}: cannot write the figures: {exc.strerror or exc}") from None
     lines = [
@@ -238,6 +286,12 @@ def write_report(d: Diagnosis, directory: str | Path) -> Path:
             lines.append(f"| {c.candidate.name} | {sigma} | {c.delta_bic:.4g} | {c.reason} |")
         lines += ["", *_value_table(s.fit_after), "", f"![step {i}](fit_step_{i}.png)", ""]
     lines += [
+        "## The final model's fit report",
+        "",
+        "```",
+        d.final_fit.summary("final model: " + " + ".join([d.start_model, *d.effects])),
+        "```",
+        "",
         "## Where the final model still disagrees",
         "",
         d.final_where.text(),

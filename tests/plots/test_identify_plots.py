@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from rig import plant
-from rig.identify import identify_record
-from rig.identify import plots
+from rig.identify import identify_record, plots
 from rig.identify.drive import fit_drive
 from rig.series import Record
 from tests.figures import check_figure, has_marked_data
