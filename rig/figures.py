@@ -33,7 +33,7 @@ LABEL = {
     "sigma": "σ, rms error, eq. 4 (rad)",
     "amplitude": "A, half-cycle amplitude (rad)",
     "unexplained": "θ'' unexplained, angular acceleration (rad/s^2)",
-    "energy": "E / E_up, energy (upright = 1)",
+    "energy": "E, energy (of upright)",
 }
 """The labels of the quantities the figures share."""
 

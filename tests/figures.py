@@ -93,6 +93,9 @@ def check_figure(fig, *, fill: float = 0.5, single_line_ok: bool = True) -> None
     """AssertionError saying what a reader would miss; see the module docstring."""
     clipped = texts_inside(fig)
     assert clipped == [], f"texts cut off by the figure's edge: {clipped}"
+    # a kind of line named in one panel's legend (an event drawn across shared-x panels) is
+    # named everywhere
+    named = set().union(*(_legend_kinds(ax.get_legend()) for ax in fig.axes)) if fig.axes else set()
     for ax in fig.axes:
         if not ax.get_visible() or not ax.has_data():
             continue
@@ -101,15 +104,20 @@ def check_figure(fig, *, fill: float = 0.5, single_line_ok: bool = True) -> None
                 assert LABEL_STYLE.match(text.replace("\n", " ")), f"label {text!r} is not 'symbol, name (unit)'"
         caps = {id(c) for container in ax.containers if isinstance(container, ErrorbarContainer) for c in container.lines[1]}
         lines = [a for a in ax.get_lines() if a.get_visible() and len(np.atleast_1d(a.get_xdata())) > 0 and id(a) not in caps]
-        kinds = {_kind(line) for line in lines}
         legend = ax.get_legend()
-        if legend is None:
-            assert single_line_ok and len(kinds) <= 1, f"{ax.get_title() or ax.get_ylabel()!r}: {len(kinds)} kinds of line and no legend"
-        else:
+        own = _legend_kinds(legend)
+        if legend is not None:
             shown = {t.get_text() for t in legend.get_texts()}
             covered = {id(c.lines[0]) for c in ax.containers if isinstance(c, ErrorbarContainer) and c.get_label() in shown}
-            missing = [line.get_label() for line in lines if _kind(line) not in _legend_kinds(legend) and id(line) not in covered]
-            assert missing == [], f"{ax.get_title() or ax.get_ylabel()!r}: lines not in the legend: {missing}"
+        else:
+            covered = set()
+        unnamed = [line for line in lines if id(line) not in covered and _kind(line) not in own
+                   and not (line.get_label().startswith("_") and _kind(line) in named)]
+        if legend is None:
+            kinds = {_kind(line) for line in unnamed}
+            assert single_line_ok and len(kinds) <= 1, f"{ax.get_title() or ax.get_ylabel()!r}: {len(kinds)} kinds of line and no legend"
+        else:
+            assert unnamed == [], f"{ax.get_title() or ax.get_ylabel()!r}: lines not in the legend: {[x.get_label() for x in unnamed]}"
         share = data_fill(ax)
         if share is not None:
             assert share >= fill, f"{ax.get_title() or ax.get_ylabel()!r}: the data fills {share:.0%} of the height (want {fill:.0%})"

@@ -250,6 +250,7 @@ def _plot(args, result, design, config, swing_plant, span) -> None:
     for path in plot_run(
         result.log, args.plots, upright_energy_rad2_s2=float(upright_energy(params)), span_m=span,
         energy_cap_fraction=config.swing_up.energy_limit_fraction if swing_plant is not None else None, title=title,
+        angle_limit_rad=config.supervisor.angle_limit_rad,
     ):
         print(f"rig balance: plot {path}", file=sys.stderr)
 
