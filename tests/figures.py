@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
-from matplotlib.collections import Collection, PolyCollection
+from matplotlib.collections import Collection, LineCollection, PolyCollection
 from matplotlib.container import ErrorbarContainer
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
@@ -73,6 +73,10 @@ def data_fill(ax) -> float | None:
             y = y[keep]
         elif isinstance(artist, Rectangle):
             y = np.array([artist.get_y(), artist.get_y() + artist.get_height()])
+        elif isinstance(artist, LineCollection):
+            segments = artist.get_segments()
+            y = np.concatenate([np.asarray(seg)[:, 1] for seg in segments]) if segments else np.zeros(0)
+            y = y[np.isfinite(y)]
         elif isinstance(artist, Collection):
             offsets = np.asarray(artist.get_offsets(), dtype=float)
             if isinstance(artist, PolyCollection):
@@ -86,7 +90,7 @@ def data_fill(ax) -> float | None:
     if not lows:
         return None
     y0, y1 = sorted(ax.get_ylim())
-    return (min(highs, default=y1) - max(min(lows), y0)) / (y1 - y0) if y1 > y0 else 0.0
+    return (min(max(highs), y1) - max(min(lows), y0)) / (y1 - y0) if y1 > y0 else 0.0
 
 
 def check_figure(fig, *, fill: float = 0.5, single_line_ok: bool = True) -> None:

@@ -191,63 +191,108 @@ def fleet_outliers(sessions: Sequence[Session], models: Sequence[str] = FLEET_MO
     return found, None
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _moment(when: str):
     import datetime
 
     try:
-        return datetime.datetime.fromisoformat(when)
+        moment = datetime.datetime.fromisoformat(when)
     except ValueError:
         return None
+    return moment if moment.tzinfo else moment.replace(tzinfo=datetime.timezone.utc)
+
+
+DATE_AXIS_MIN_DAYS = 2.0
+"""Sessions spread over at least this many days are drawn on a date axis; closer ones
+(a day's checks) in time order, evenly spaced, so that none hides another."""
+
+
+def _positions(points_by_rig: dict[str, list[Point]]):
+    """x of every point per rig, the axis's label, and tick positions/labels (None: dates).
+
+    Rigs checked at the same moments are spread a little apart (dodged) so that their
+    points and error bars stay visible."""
+    import matplotlib.dates as mdates
+
+    moments = {p.when: _moment(p.when) for points in points_by_rig.values() for p in points}
+    known = sorted({m for m in moments.values() if m is not None})
+    rigs = sorted(points_by_rig)
+    dodge = [(i - (len(rigs) - 1) / 2) for i in range(len(rigs))]
+    if len(known) == len(moments) and len(known) > 1 and (known[-1] - known[0]).total_seconds() >= DATE_AXIS_MIN_DAYS * 86400:
+        numbers = mdates.date2num(known)
+        width = 0.12 * float(np.min(np.diff(numbers))) if len(numbers) > 1 else 0.1
+        xs = {rig: [float(mdates.date2num(moments[p.when])) + dodge[i] * width / max(len(rigs), 1) for p in points_by_rig[rig]]
+              for i, rig in enumerate(rigs)}
+        return xs, "t, recorded (UTC)", None
+    order = {when: i + 1 for i, when in enumerate(sorted(moments, key=lambda w: (moments[w] is None, moments[w] or w, w)))}
+    xs = {rig: [order[p.when] + dodge[i] * 0.25 / max(len(rigs), 1) for p in points_by_rig[rig]] for i, rig in enumerate(rigs)}
+    ticks = sorted(order.values())
+    names = {v: k for k, v in order.items()}
+    labels = [(names[i][:16].replace("T", "\n") if names[i] else "?") for i in ticks]
+    step = max(1, len(ticks) // 10)
+    return xs, "n, session in time order (recorded, UTC)", (ticks[::step], labels[::step])
+
+
+def figure_series(sessions: Sequence[Session], model: str, term: str):
+    """One model's estimates of ``term`` over time, every rig, with error bars."""
+    from rig.figures import fit_to_data, label, mark_data, pyplot
+    from rig.parameters import BY_NAME
+
+    plt = pyplot()
+    data = series(sessions)
+    by_rig = {r: data[(r, m, t)] for r, m, t in data if (m, t) == (model, term)}
+    xs, xlabel, ticks = _positions(by_rig)
+    fig, ax = plt.subplots(figsize=(8.5, 4.6))
+    everything = []
+    for rig in sorted(by_rig):
+        points, x = by_rig[rig], xs[rig]
+        y = np.array([p.value for p in points])
+        err = np.array([p.stderr if p.stderr is not None else 0.0 for p in points])
+        line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=3, lw=1, label=rig)
+        mark_data(line.lines[0], *line.lines[2])  # the estimates and their error bars
+        everything += [y - err, y + err]
+        drifted = [i for i, p in enumerate(points) if p.verdict in ("drifted", "unexplained")]
+        if drifted:
+            ax.plot([x[i] for i in drifted], y[drifted], "o", ms=10, mfc="none",
+                    mec=line.lines[0].get_color(), label=f"{rig}: drifted / unexplained")
+    if everything:
+        fit_to_data(ax, np.concatenate(everything), margin=0.1)
+    record = BY_NAME.get(term)
+    if term == "sigma":
+        ylabel, what = label("σ", "rms error", "rad"), "σ, rms error"
+    elif record is not None:
+        ylabel, what = record.label(), f"{record.symbol}, {term.replace('_', ' ')}"
+    else:
+        ylabel, what = label(term, term, UNITS.get(term, "")), term
+    ax.set_ylabel(ylabel)
+    ax.set_xlabel(xlabel)
+    if ticks is None:
+        import matplotlib.dates as mdates
+
+        locator = mdates.AutoDateLocator()
+        ax.xaxis.set_major_locator(locator)
+        ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
+    else:
+        ax.set_xticks(ticks[0], ticks[1], fontsize=7)
+    ax.set_title(f"{what}: the {model} model's estimates, ± one standard error", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False)
+    fig.tight_layout()
+    return fig
 
 
 def plot_series(sessions: Sequence[Session], folder: str | Path) -> list[Path]:
     """A PNG per model and parameter in ``folder`` (see the module docstring); the paths."""
+    from rig.figures import save
+
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--plots {folder}: cannot create the folder: {exc.strerror or exc}") from None
-    plt = _pyplot()
-    data = series(sessions)
     written = []
-    for model, term in sorted({(m, t) for _r, m, t in data}):
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for rig in sorted({r for r, m, t in data if (m, t) == (model, term)}):
-            points = data[(rig, model, term)]
-            when = [_moment(p.when) for p in points]
-            x = when if all(w is not None for w in when) else list(range(1, len(points) + 1))
-            y = np.array([p.value for p in points])
-            err = np.array([p.stderr if p.stderr is not None else 0.0 for p in points])
-            line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=3, lw=1, label=rig)
-            drifted = [i for i, p in enumerate(points) if p.verdict in ("drifted", "unexplained")]
-            if drifted:
-                ax.plot(
-                    [x[i] for i in drifted], y[drifted], "o", ms=10, mfc="none",
-                    mec=line.lines[0].get_color(), label=f"{rig}: drifted / unexplained",
-                )
-        unit = "rad" if term == "sigma" else UNITS.get(term, "")
-        ax.set_ylabel(f"{term} ({unit})")
-        ax.set_title(f"{term}, {model} model: estimates +- one standard error")
-        ax.legend(fontsize=8)
-        fig.autofmt_xdate()
-        fig.tight_layout()
+    for model, term in sorted({(m, t) for _r, m, t in series(sessions)}):
         path = folder / f"{_safe(model)}-{_safe(term)}.png"
-        try:
-            fig.savefig(path, dpi=100)
-        except OSError as exc:
-            raise UsageError(f"--plots {folder}: cannot write {path.name}: {exc.strerror or exc}") from None
-        finally:
-            plt.close(fig)
-        written.append(path)
+        written.append(save(figure_series(sessions, model, term), path, f"--plots {folder}", dpi=100))
     return written
 
 
@@ -255,4 +300,4 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
 
 
-__all__ = ["FLEET_MIN_RELATIVE", "FLEET_MODELS", "FLEET_Z", "Outlier", "Point", "fleet_outliers", "format_table", "plot_series", "series"]
+__all__ = ["FLEET_MIN_RELATIVE", "FLEET_MODELS", "FLEET_Z", "Outlier", "Point", "figure_series", "fleet_outliers", "format_table", "plot_series", "series"]
