@@ -44,10 +44,16 @@ def label(symbol: str, name: str, unit: str) -> str:
 
 
 def pyplot():
-    """matplotlib.pyplot on the Agg backend."""
-    import matplotlib
+    """matplotlib.pyplot, on the Agg backend unless a backend was chosen before: pyplot
+    already imported, or MPLBACKEND set (a notebook's kernel sets it to its inline
+    backend), so that figures still show there."""
+    import os
+    import sys
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        import matplotlib
+
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

@@ -61,16 +61,27 @@ def test_a_missing_recording_is_a_value_error_naming_the_file(tmp_path):
         rig.load_record(tmp_path / "nope.csv")
 
 
+def test_the_documented_example_runs_twice(tmp_path):
+    page = (ROOT / "docs" / "guide" / "python.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    for _ in range(2):  # re-runnable: overwrite=True
+        done = subprocess.run(
+            [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300, env={"PYTHONPATH": str(ROOT), **_env()}
+        )
+        assert done.returncode == 0, done.stderr
+    assert "stable True" in done.stdout and "[[Model]] coulomb" in done.stdout and "StateSpace" in done.stdout
+    assert (tmp_path / "logs" / "api-free.mcap").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]
+
+
 def test_the_readme_example_runs(tmp_path):
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Python API", 1)[1]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = re.search(r"```python\n(.*?)```", readme.split("## From Python", 1)[1], re.S).group(1)
     done = subprocess.run(
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300, env={"PYTHONPATH": str(ROOT), **_env()}
     )
     assert done.returncode == 0, done.stderr
-    assert "stable True" in done.stdout
-    assert (tmp_path / "logs" / "api-free.mcap").is_file()
+    assert "[[Model]] coulomb" in done.stdout
 
 
 def _env() -> dict:

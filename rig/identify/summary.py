@@ -67,8 +67,8 @@ def _estimate(row: Row) -> str:
 
 
 def correlations(covariance, columns, shown: float = CORRELATION_SHOWN) -> list[tuple[str, str, float]]:
-    """(a, b, r) for every pair of ``columns`` whose correlation |r| exceeds ``shown``,
-    largest first."""
+    """(a, b, r) for every pair of ``columns`` whose correlation r exceeds ``shown`` in
+    absolute value, largest first."""
     if covariance is None:
         return []
     cov = np.asarray(covariance, dtype=float)

@@ -1,8 +1,9 @@
-"""The README's real-recordings tables, read from the README itself and checked against
+"""The docs' real-recordings tables (docs/guide/identify.md and diagnose.md), read from the
+pages themselves and checked against
 what `rig identify` and `rig diagnose` compute now, within a stated tolerance: every
 printed number to its printed precision plus 1% (identify) and the effects named in
 order with sigma to its printed precision plus 3% (diagnose). A change that moves a
-figure beyond that turns this red: rerun, and update the README with the new figures.
+figure beyond that turns this red: rerun, and update the page with the new figures.
 
 The rotary recordings (5 s each) run in the default suite; the long ones (two to three
 minutes of decay, tens of seconds to diagnose) are marked slow. The data is found as in
@@ -22,7 +23,7 @@ from rig.identify import identify_record
 from rig.records import load_record
 from tests.identify.test_real import DATA, FILES
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+GUIDE = Path(__file__).resolve().parents[2] / "docs" / "guide"
 FAST = {"rotary_1", "rotary_2", "rotary_3"}
 IDENTIFY_RELATIVE = 0.01
 DIAGNOSE_RELATIVE = 0.03
@@ -38,9 +39,9 @@ def file_name(short: str) -> str:
     return f"{short}_cart_pendulum.csv"
 
 
-def _table(after: str) -> list[list[str]]:
+def _table(page: str, after: str) -> list[list[str]]:
     """The rows (cells) of the first Markdown table after the line containing ``after``."""
-    lines = README.read_text(encoding="utf-8").splitlines()
+    lines = (GUIDE / page).read_text(encoding="utf-8").splitlines()
     start = next(i for i, line in enumerate(lines) if after in line)
     rows, inside = [], False
     for line in lines[start:]:
@@ -55,7 +56,7 @@ def _table(after: str) -> list[list[str]]:
 
 
 def _printed(text: str) -> tuple[float, float]:
-    """(value, half a unit of its last printed digit) of a number as the README prints it."""
+    """(value, half a unit of its last printed digit) of a number as the page prints it."""
     text = text.strip()
     if text.startswith("0 (at bound)"):
         return 0.0, 1e-6
@@ -70,8 +71,8 @@ def _close(actual: float, printed: str, relative: float) -> bool:
     return abs(actual - value) <= half_step + relative * abs(value)
 
 
-IDENTIFY_ROWS = {row[0]: row for row in _table("**Real recordings** (`../shared/data/real/`, release found automatically")}
-DIAGNOSE_ROWS = {row[0].split(" (")[0]: row for row in _table("**Real recordings** (`rig diagnose FILE --report DIR`")}
+IDENTIFY_ROWS = {row[0]: row for row in _table("identify.md", "## Real recordings")}
+DIAGNOSE_ROWS = {row[0].split(" (")[0]: row for row in _table("diagnose.md", "## Real recordings")}
 
 
 def _cases(rows):
@@ -115,7 +116,7 @@ def test_the_identify_table_holds(short):
     for name, printed in zip(("linear", "coulomb", "cubic"), sigmas.split(" / ")):
         checks.append((f"{name} sigma", ident.models[name].sigma, printed))
     off = [(name, actual, printed) for name, actual, printed in checks if not _close(actual, printed, IDENTIFY_RELATIVE)]
-    assert off == [], f"{short}: README figures no longer hold (name, now, printed): {off}"
+    assert off == [], f"{short}: the docs' figures no longer hold (name, now, printed): {off}"
 
 
 def _effects(cell: str) -> list[str]:

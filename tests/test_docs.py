@@ -1,0 +1,68 @@
+"""The documentation site builds with warnings as errors (a broken reference, a missing
+page, a docstring that does not parse, a notebook cell that fails: all fail the build),
+and what it renders is there: the executed tutorial, the API reference, the included
+protocol and firmware pages."""
+
+from __future__ import annotations
+
+import html
+import importlib.util
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NEEDED = ("sphinx", "numpydoc", "myst_nb", "furo", "ipykernel", "nbclient")
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    missing = [name for name in NEEDED if importlib.util.find_spec(name) is None]
+    if missing:
+        message = f"the docs extra is not installed ({', '.join(missing)}): pip install -e '.[test]'"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    out = tmp_path_factory.mktemp("docs")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(ROOT)
+    done = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-E", "-W", "--keep-going", "-q", "-b", "html", "-d", str(out / "doctrees"),
+         str(ROOT / "docs"), str(out / "html")],
+        capture_output=True, text=True, timeout=900, env=env, cwd=ROOT,
+    )
+    # Sphinx's own (the kernel logs "[IPKernelApp] WARNING | ..." about its local TCP transport)
+    problems = [line for line in done.stderr.splitlines() if ": WARNING:" in line or ": ERROR:" in line]
+    assert done.returncode == 0 and not problems, "\n".join(problems) or done.stderr[-4000:]
+    return out / "html"
+
+
+def test_every_page_is_built(site):
+    for page in ("index", "quickstart", "your-rig", "protocol", "firmware", "api", "benchmarks", "tutorial",
+                 "guide/identify", "guide/diagnose", "guide/balance", "guide/swing-up", "guide/check", "guide/record",
+                 "guide/python", "firmware/generated/index"):
+        assert (site / f"{page}.html").is_file(), page
+
+
+def test_the_tutorial_ran_and_its_outputs_are_shown(site):
+    page = (site / "tutorial.html").read_text(encoding="utf-8")
+    assert page.count("<img") >= 3  # the residuals of two models and the balance run
+    assert "stable: True" in page and "[[Model]] coulomb" in page
+    assert "<td>viscous</td>" in page  # the identification's HTML table
+
+
+def test_the_reference_and_the_included_files_are_there(site):
+    api = (site / "api.html").read_text(encoding="utf-8")
+    for name in ("rig.api.design_lqr", "rig.identify.models.ModelResult", "closed_loop_discrete", "rig.parameters.model_entry"):
+        assert f'id="{name}"' in api or name in api, name
+    protocol = (site / "protocol.html").read_text(encoding="utf-8")
+    assert "Physical layer" in protocol and "Conventions: angle and position" in protocol
+    firmware = (site / "firmware.html").read_text(encoding="utf-8")
+    assert "Porting it" in firmware
+    quick = re.sub(r"<[^>]+>", "", (site / "quickstart.html").read_text(encoding="utf-8"))
+    assert "rig identify logs/free.mcap --drive logs/drive.mcap" in html.unescape(quick)  # the README's block, included
+    assert not (ROOT / "docs" / "logs").exists()  # the notebook ran in a temporary folder
