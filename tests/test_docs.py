@@ -66,3 +66,10 @@ def test_the_reference_and_the_included_files_are_there(site):
     quick = re.sub(r"<[^>]+>", "", (site / "quickstart.html").read_text(encoding="utf-8"))
     assert "rig identify logs/free.mcap --drive logs/drive.mcap" in html.unescape(quick)  # the README's block, included
     assert not (ROOT / "docs" / "logs").exists()  # the notebook ran in a temporary folder
+
+
+def test_the_test_extra_installs_everything_the_docs_build_needs():
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["optional-dependencies"]
+    assert set(extras["docs"]) <= set(extras["test"])  # .ci/run installs only the test extra
