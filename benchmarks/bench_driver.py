@@ -2,7 +2,7 @@
 
 Run by hand: `python benchmarks/bench_driver.py [--seconds S] [--reader both|fd|pyserial]`. Prints the Ping -> Ack
 round-trip percentiles, the age of the newest sample as a 1 kHz loop would see it, and
-the link counters (CRC errors, sequence gaps) over the run. Figures go in the README.
+the link counters (CRC errors, sequence gaps) over the run. Figures go in docs/benchmarks.md.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Run by hand: `python benchmarks/bench_sim_device.py [--rounds N] [--parts device,balance,suite,pty]`.
 Every part alternates the two in one run, so the machine's load hits both alike; it
 prints the load (`os.getloadavg`) before and after each part. The figures go in the
-README ("The simulated rig") and firmware/README.md; they decide which is the default.
+docs/benchmarks.md ("The simulated rig") and firmware/README.md; they decide which is the default.
 
 - device: CPU seconds per simulated second of the device alone (board, physics at
   4 kHz, firmware), telemetry at 1 kHz and a SetVelocity every millisecond (a balance

@@ -1,4 +1,4 @@
-"""The README's history figure: a simulated fleet of three rigs checked weekly.
+"""The docs' history figure (docs/guide/check.md): a simulated fleet of three rigs checked weekly.
 
 Each rig (configs/sim.yaml's plant; rig-2's bar 2 cm longer) is identified once as its
 baseline (`rig identify FILE --rig NAME --history DB --out NAME.yaml`), then checked every
