@@ -9,6 +9,7 @@ import html
 import importlib.util
 import os
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -73,3 +74,46 @@ def test_the_test_extra_installs_everything_the_docs_build_needs():
 
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["optional-dependencies"]
     assert set(extras["docs"]) <= set(extras["test"])  # .ci/run installs only the test extra
+
+
+OUTPUT_OPTIONS = ("--out", "--log", "--plots", "--report", "--csv", "--history")
+ELSEWHERE = ("/dev/", "tcp://", "../other-lab/", "../shared/", "logs/recordings/")
+"""Paths an example may name that no example writes: ports, a cluster, another lab's files,
+the real recordings, a folder of the reader's own."""
+
+
+def _examples():
+    """(page, command words) of every `rig` command in the docs' and README's sh blocks."""
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    for page in pages:
+        if "_build" in page.parts or "generated" in page.parts:
+            continue
+        for block in re.findall(r"```sh\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
+            for line in block.splitlines():
+                words = shlex.split(line, comments=True)
+                if words[:1] == ["rig"]:
+                    yield page.relative_to(ROOT), words
+
+
+def test_every_example_writes_under_logs_and_reads_what_an_example_wrote():
+    import fnmatch
+
+    examples = list(_examples())
+    assert len(examples) > 30
+    written = set()
+    for _page, words in examples:
+        for i, word in enumerate(words[:-1]):
+            if word in OUTPUT_OPTIONS:
+                written.add(words[i + 1].rstrip("/"))
+    problems = []
+    for page, words in examples:
+        for i, word in enumerate(words[1:], start=1):
+            before = words[i - 1]
+            if before in OUTPUT_OPTIONS and not word.startswith("logs/") and word != "-":
+                problems.append(f"{page}: {' '.join(words)}: writes {word} outside logs/")
+            is_input = ("/" in word or word.endswith((".mcap", ".csv", ".yaml"))) and not word.startswith("-")
+            if not is_input or before in OUTPUT_OPTIONS or before == ">" or word.startswith(ELSEWHERE):
+                continue
+            if word.rstrip("/") not in written and not any(fnmatch.fnmatch(w, word) for w in written):
+                problems.append(f"{page}: {' '.join(words)}: reads {word}, which no example writes")
+    assert problems == []
