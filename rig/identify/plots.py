@@ -25,6 +25,16 @@ def _stem(source: str) -> str:
     return Path(source).stem or "record"
 
 
+def _finish_angle_axes(fig, ax, title: str, *, pad: float, ncol: int, fontsize: float | None = None):
+    """Time and theta labels, the title, the legend above the trace; the laid-out figure."""
+    ax.set_xlabel(LABEL["t"])
+    ax.set_ylabel(LABEL["theta"])
+    ax.set_title(title, pad=pad, fontsize=fontsize)
+    legend_outside(ax, ncol=ncol)
+    fig.tight_layout()
+    return fig
+
+
 def _values_text(model) -> str:
     return ", ".join(f"{n} {v:.4g} {model.units[n]}" for n, v in model.params.items() if n != "stiffness")
 
@@ -62,12 +72,7 @@ def figure_initial(ident):
     if simulated is not None:
         ax.plot(cut.t[first], simulated[: int(first.sum())], color="tab:blue",
                 label=f"fitted ({best.name}): ω0 = {best.initial_state[1]:.4g} rad/s")
-    ax.set_xlabel(LABEL["t"])
-    ax.set_ylabel(LABEL["theta"])
-    ax.set_title("Initial state", pad=36)
-    legend_outside(ax, ncol=2)
-    fig.tight_layout()
-    return fig
+    return _finish_angle_axes(fig, ax, "Initial state", pad=36, ncol=2)
 
 
 def figure_model(name: str, model, cut):
@@ -80,12 +85,8 @@ def figure_model(name: str, model, cut):
     # Two colours and widths that stay apart where the curves lie on each other.
     mark_data(ax.plot(t, measured, lw=2.2, color="0.7", label="recorded θ")[0])
     ax.plot(t, fit.simulated, lw=0.7, color="tab:blue", label=f"simulated, {name} model")
-    ax.set_xlabel(LABEL["t"])
-    ax.set_ylabel(LABEL["theta"])
-    ax.set_title(f"{name} model: {_values_text(model)}; k {model.k:.4g} 1/s^2; σ {model.sigma:.3g} rad", pad=22, fontsize=10)
-    legend_outside(ax, ncol=2)
-    fig.tight_layout()
-    return fig
+    title = f"{name} model: {_values_text(model)}; k {model.k:.4g} 1/s^2; σ {model.sigma:.3g} rad"
+    return _finish_angle_axes(fig, ax, title, pad=22, ncol=2, fontsize=10)
 
 
 def figure_residuals(name: str, model, cut):

@@ -358,21 +358,22 @@ def test_in_every_figure_the_recorded_and_simulated_curves_look_different(coulom
 
     seen = {}
 
-    def capture(fig, path):
+    def capture(fig, path, *args, **kwargs):
         seen[path.name] = [(line.get_label(), to_rgba(line.get_color()), line.get_linewidth()) for ax in fig.axes for line in ax.get_lines()]
         import matplotlib.pyplot as plt
 
         plt.close(fig)
         return path
 
-    monkeypatch.setattr(plots, "_save", capture)
+    monkeypatch.setattr(plots, "save", capture)
     assert main(["identify", coulomb_csv, "--plots", str(tmp_path / "figs")]) == 0
     compared = 0
     for name, lines in seen.items():
         styles = {label: (colour, width) for label, colour, width in lines}
-        if "recorded" in styles and "simulated" in styles:
+        simulated = [label for label in styles if label.startswith("simulated")]
+        if "recorded θ" in styles and simulated:
             compared += 1
-            (c1, w1), (c2, w2) = styles["recorded"], styles["simulated"]
+            (c1, w1), (c2, w2) = styles["recorded θ"], styles[simulated[0]]
             assert max(abs(a - b) for a, b in zip(c1[:3], c2[:3])) > 0.3, name  # clearly other colours
             assert abs(w1 - w2) >= 1.0, name  # and widths, where the curves lie on each other
     assert compared == 3  # linear, coulomb, cubic
