@@ -45,7 +45,7 @@ import yaml
 from rig.configuration import PlantConfig, Range, from_mapping, load, number, number_text, to_mapping
 from rig.errors import ConfigError, ModelError, UsageError
 from rig.numbers import is_number_text
-from rig.parameters import FIT_TERMS
+from rig.parameters import FIT_TERMS, PAPER_MODELS, PAPER_SYMBOLS, model_entry, paper_symbol
 from rig.plant import PlantParameters
 
 DEFAULT_DRIVE_PER_S = PlantConfig().drive_per_s
@@ -153,8 +153,11 @@ def results_from_mapping(data: Any, source: str = "results") -> IdentifiedParame
 
 # -- what rig reads of ``fits``: checked when a file is read -----------------------------------
 
-MODEL_COEFFICIENTS = {"linear": ("c1",), "coulomb": ("c1", "c2"), "cubic": ("c1", "c2")}
-"""The friction models identify writes (`rig.identify.models.MODELS`) and their coefficients."""
+def _model_keys(model: str) -> tuple[str, ...]:
+    """The keys a paper model's params, stderr and reliable may hold: the stiffness and its
+    terms by name (written now), the paper's symbols c1, c2 and k (earlier files)."""
+    terms = PAPER_MODELS[model]
+    return ("stiffness", *terms, *PAPER_SYMBOLS[: len(terms)], "k")
 
 
 def check_fits(fits: Mapping, source: str) -> None:
@@ -164,8 +167,11 @@ def check_fits(fits: Mapping, source: str) -> None:
     the reader's to require (`fit_number`)."""
     for name, entry in fits.items():
         where = f"fits.{name}"
-        if name in MODEL_COEFFICIENTS:
-            _check_model_entry(entry, where, source, MODEL_COEFFICIENTS[name], ("k",))
+        if name in PAPER_MODELS:
+            _check_model_entry(entry, where, source, _model_keys(name))
+            units = entry.get("units")
+            if units is not None and not (isinstance(units, Mapping) and all(isinstance(u, str) for u in units.values())):
+                _refuse(source, f"{where}.units", f"expected a mapping of parameter names to units, got {_describe(units)}")
         elif name == "diagnose":
             terms = _mapping(entry, where, source).get("terms")
             if terms is not None:
@@ -174,7 +180,7 @@ def check_fits(fits: Mapping, source: str) -> None:
                 unknown = [t for t in terms if t not in FIT_TERMS]
                 if unknown:
                     _refuse(source, f"{where}.terms", f"unknown term {unknown[0]!r} (known: {', '.join(FIT_TERMS)})")
-            _check_model_entry(entry, where, source, tuple(terms or ()), ())
+            _check_model_entry(entry, where, source, tuple(terms or ()))
             for key in ("sigma_start", "noise_floor"):
                 _number(entry, key, where, source, low=0.0, null=True)
             if entry.get("window") is not None:
@@ -197,15 +203,15 @@ def check_fits(fits: Mapping, source: str) -> None:
                 _refuse(source, f"{where}.source", f"expected a file name, got {_describe(drive['source'])}")
 
 
-def _check_model_entry(entry: Any, where: str, source: str, coefficients: tuple[str, ...], extra_errors: tuple[str, ...]) -> None:
+def _check_model_entry(entry: Any, where: str, source: str, keys: tuple[str, ...]) -> None:
     entry = _mapping(entry, where, source)
     if "params" in entry:
         params = _mapping(entry["params"], f"{where}.params", source)
         for key in params:
-            if key not in coefficients:
-                _refuse(source, f"{where}.params.{key}", f"unknown parameter (this model has {', '.join(coefficients) or 'none'})")
+            if key not in keys:
+                _refuse(source, f"{where}.params.{key}", f"unknown parameter (this model has {', '.join(keys) or 'none'})")
             _number(params, key, f"{where}.params", source)
-    _stderrs(entry, where, source, (*coefficients, *extra_errors))
+    _stderrs(entry, where, source, keys)
     _number(entry, "sigma", where, source, low=0.0, low_open=True, why="sigma is the fit's rms residual, rad: above 0")
     _number(entry, "k", where, source, low=0.0, low_open=True, why="k = m g d / J, 1/s^2: above 0")
     _number(entry, "elapsed_s", where, source, low=0.0, null=True)
@@ -239,29 +245,42 @@ def fit_number(entry: Mapping, key: str, where: str, source: str) -> float:
     return _number(entry, key, where, source)
 
 
+def model_fit(entry: Mapping, model: str, source: str, *, stiffness: bool = False) -> tuple[dict, dict, dict]:
+    """(values, standard errors, reliable) by parameter name of a paper model's fit in a
+    results file (`rig.parameters.model_entry`: the names, or c1/c2/k of earlier files);
+    `ConfigError` naming the file and key for a missing coefficient (and, with
+    ``stiffness``, a missing stiffness)."""
+    if entry.get("params") is None:
+        fit_number(entry, "params", f"fits.{model}", source)
+    try:
+        values, stderr, reliable = model_entry(model, entry)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    if stiffness and "stiffness" not in values:
+        _refuse(source, f"fits.{model}.params.stiffness", "required key is missing (k in files written before the names)")
+    return values, stderr, reliable
+
+
 def coulomb_friction(results: IdentifiedParameters, source: str = "the results file") -> tuple[float, float] | None:
-    """(c1 viscous 1/s, c2 Coulomb rad/s^2) of the file's Coulomb fit, None when it has none.
+    """(viscous c1 1/s, Coulomb c2 rad/s^2) of the file's Coulomb fit, None when it has none.
 
     A Coulomb fit that is there must be whole and physical: `ConfigError` naming the key
-    for a missing coefficient, and for a negative one (friction that feeds energy in: no
-    bearing does; such a fit was pushed there by a recording that does not pin it down)."""
+    for a missing coefficient (`model_fit`), and for a negative one (friction that feeds
+    energy in: no bearing does; such a fit was pushed there by a recording that does not
+    pin it down)."""
     entry = results.fits.get("coulomb")
     if entry is None:
         return None
-    where = "fits.coulomb"
-    params = entry.get("params")
-    if params is None:
-        fit_number(entry, "params", where, source)
-    values = []
-    for key, what, unit in (("c1", "viscous", "1/s"), ("c2", "Coulomb", "rad/s^2")):
-        value = fit_number(params, key, f"{where}.params", source)
-        if value < 0:
+    values, _stderr, _reliable = model_fit(entry, "coulomb", source)
+    params = entry["params"]
+    for name, what, unit in (("viscous", "viscous", "1/s"), ("coulomb", "Coulomb", "rad/s^2")):
+        if values[name] < 0:
+            key = name if name in params else paper_symbol("coulomb", name)
             _refuse(
-                source, f"{where}.params.{key}", f"{value:.4g} {unit}: the Coulomb fit found a negative {what} friction, which no "
-                "bearing has (the recording does not pin it down: identify a longer free vibration, from a larger angle)"
+                source, f"fits.coulomb.params.{key}", f"{values[name]:.4g} {unit}: the Coulomb fit found a negative {what} friction, "
+                "which no bearing has (the recording does not pin it down: identify a longer free vibration, from a larger angle)"
             )
-        values.append(value)
-    return values[0], values[1]
+    return values["viscous"], values["coulomb"]
 
 
 def standard_errors_for_file(stderr: Mapping[str, float]) -> dict[str, float | None]:

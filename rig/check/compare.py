@@ -37,10 +37,10 @@ from rig import plant
 from rig.check.amplitude import AmplitudeRange, amplitude_range, common_range, covers, matched_window
 from rig.errors import RigError, UsageError
 from rig.identify.fit import UNITS, FitResult, fit_output_error
-from rig.identify.models import COEFFICIENT_NAMES, LONG_RECORD_S, MODELS, SEGMENT_S
+from rig.identify.models import LONG_RECORD_S, MODELS, SEGMENT_S
 from rig.identify.window import find_window
 from rig.records import Record
-from rig.results import IdentifiedParameters, fit_number, load_results
+from rig.results import IdentifiedParameters, fit_number, load_results, model_fit
 
 DRIFT_Z = 4.0
 """A parameter more than this many combined standard errors from the baseline has drifted.
@@ -122,20 +122,14 @@ def _model_fits(results: IdentifiedParameters, source: str) -> dict[str, dict]:
     for name, entry in results.fits.items():
         where = f"fits.{name}"
         if name in MODELS:
-            terms = MODELS[name]
-            coefficients = COEFFICIENT_NAMES[: len(terms)]
-            params = entry.get("params")
-            if params is None:
-                fit_number(entry, "params", where, source)
-            values = {t: fit_number(params, c, f"{where}.params", source) for c, t in zip(coefficients, terms)}
-            errors = entry.get("stderr") or {}
-            stderr = {t: _number(errors.get(c)) for c, t in zip(coefficients, terms)}
-            k = fit_number(entry, "k", where, source)
-            if "k" in errors:
-                values = {"stiffness": k, **values}
-                stderr = {"stiffness": _number(errors["k"]), **stderr}
+            # by name, or the c1/c2/k of earlier files (rig.parameters.model_entry)
+            found, found_err, _reliable = model_fit(entry, name, source, stiffness=True)
+            free = [t for t in found if t != "stiffness" or t in found_err]
+            values = {t: found[t] for t in free}
+            stderr = {t: _number(found_err.get(t)) for t in free}
             # The plant section holds one model (cubic, for the LQR): this model's fit had
             # every other term at zero and the stiffness fitted or given.
+            k = found["stiffness"]
             out[name] = {
                 "terms": tuple(values), "values": values, "stderr": stderr, "sigma": fit_number(entry, "sigma", where, source),
                 "fixed": plant.PlantParameters(stiffness_per_s2=k),

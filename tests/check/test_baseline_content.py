@@ -15,7 +15,7 @@ import yaml
 from rig import cli, plant
 from rig.check.compare import load_baseline
 from rig.errors import ConfigError
-from rig.results import MODEL_COEFFICIENTS, IdentifiedParameters, coulomb_friction, load_results, plant_config
+from rig.results import IdentifiedParameters, coulomb_friction, load_results, plant_config
 from rig.synthetic import hidden_effect_record, record_to_csv
 
 TRUE = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.06151, coulomb_rad_s2=0.04273)
@@ -50,28 +50,28 @@ def _mutated(data, tmp_path, key: str, value, name="m.yaml"):
 
 
 WRONG = [
-    ("fits.coulomb.params.c1", "abc", "fits.coulomb.params.c1: expected a number, got 'abc'"),
-    ("fits.coulomb.params.c1", None, "fits.coulomb.params.c1: expected a number, got null"),
-    ("fits.coulomb.params.c1", [1, 2], "fits.coulomb.params.c1: expected a number, got [1, 2]"),
-    ("fits.coulomb.params.c1", math.nan, "fits.coulomb.params.c1: nan is not a finite number"),
-    ("fits.coulomb.params.c1", math.inf, "fits.coulomb.params.c1: inf is not a finite number"),
-    ("fits.coulomb.params.c2", "0.04", "fits.coulomb.params.c2: expected a number, got '0.04' (write it without quotes)"),
+    ("fits.coulomb.params.viscous", "abc", "fits.coulomb.params.viscous: expected a number, got 'abc'"),
+    ("fits.coulomb.params.viscous", None, "fits.coulomb.params.viscous: expected a number, got null"),
+    ("fits.coulomb.params.viscous", [1, 2], "fits.coulomb.params.viscous: expected a number, got [1, 2]"),
+    ("fits.coulomb.params.viscous", math.nan, "fits.coulomb.params.viscous: nan is not a finite number"),
+    ("fits.coulomb.params.stiffness", math.inf, "fits.coulomb.params.stiffness: inf is not a finite number"),
+    ("fits.coulomb.params.coulomb", "0.04", "fits.coulomb.params.coulomb: expected a number, got '0.04' (write it without quotes)"),
     ("fits.coulomb.params.c9", 1.0, "fits.coulomb.params.c9: unknown parameter"),
-    ("fits.coulomb.params", "c1", "fits.coulomb.params: expected a mapping"),
+    ("fits.coulomb.params", "viscous", "fits.coulomb.params: expected a mapping"),
     ("fits.coulomb", None, "fits.coulomb: expected a mapping, got None"),
     ("fits.coulomb.sigma", "small", "fits.coulomb.sigma: expected a number, got 'small'"),
     ("fits.coulomb.sigma", 0, "fits.coulomb.sigma: 0 is outside its range"),
     ("fits.coulomb.sigma", -1, "fits.coulomb.sigma: -1 is outside its range"),
     ("fits.coulomb.sigma", math.nan, "fits.coulomb.sigma: nan is not a finite number"),
-    ("fits.coulomb.stderr.c1", 0, "fits.coulomb.stderr.c1: 0 is outside its range: a standard error is above 0"),
-    ("fits.coulomb.stderr.c1", -1, "fits.coulomb.stderr.c1: -1 is outside its range"),
-    ("fits.coulomb.stderr.c2", "big", "fits.coulomb.stderr.c2: expected a number"),
+    ("fits.coulomb.stderr.viscous", 0, "fits.coulomb.stderr.viscous: 0 is outside its range: a standard error is above 0"),
+    ("fits.coulomb.stderr.stiffness", -1, "fits.coulomb.stderr.stiffness: -1 is outside its range"),
+    ("fits.coulomb.stderr.coulomb", "big", "fits.coulomb.stderr.coulomb: expected a number"),
     ("fits.coulomb.stderr", [1], "fits.coulomb.stderr: expected a mapping"),
-    ("fits.coulomb.k", -29.4, "fits.coulomb.k: -29.4 is outside its range"),
-    ("fits.coulomb.k", None, "fits.coulomb.k: expected a number, got null"),
-    ("fits.coulomb.reliable.c1", "yes", "fits.coulomb.reliable.c1: expected true or false"),
+    ("fits.coulomb.k", -29.4, "fits.coulomb.k: -29.4 is outside its range"),  # an earlier file's spelling
+    ("fits.coulomb.units", ["1/s"], "fits.coulomb.units: expected a mapping of parameter names to units"),
+    ("fits.coulomb.reliable.viscous", "yes", "fits.coulomb.reliable.viscous: expected true or false"),
     ("fits.coulomb.ljung_box_p", 2.0, "fits.coulomb.ljung_box_p: 2 is outside its range"),
-    ("fits.linear.params.c2", 0.1, "fits.linear.params.c2: unknown parameter (this model has c1)"),
+    ("fits.linear.params.coulomb", 0.1, "fits.linear.params.coulomb: unknown parameter (this model has stiffness, viscous, c1, k)"),
     ("fits.amplitude_rad", ["a", "b"], "fits.amplitude_rad[0]: expected a number, got 'a'"),
     ("fits.amplitude_rad", [0.9, 0.2], "fits.amplitude_rad: low 0.9 is above high 0.2"),
     ("fits.amplitude_rad", [-0.1, 0.9], "fits.amplitude_rad[0]: -0.1 is outside its range"),
@@ -84,6 +84,7 @@ WRONG = [
     ("plant.viscous_per_s", "abc", "plant.viscous_per_s: expected a number, got 'abc'"),
     ("plant.stiffness_per_s2", None, "plant: give exactly one of length_m and stiffness_per_s2"),
 ]
+SOME_WRONG = [WRONG[0], WRONG[10], WRONG[13], WRONG[22], WRONG[30]]
 
 
 @pytest.mark.parametrize("key, value, words", WRONG)
@@ -96,7 +97,7 @@ def test_a_wrong_field_is_one_line_naming_the_file_and_the_key(made, tmp_path, k
         assert str(refused.value).startswith(f"{path}: ") and words in str(refused.value) and "\n" not in str(refused.value)
 
 
-@pytest.mark.parametrize("key, value, words", [WRONG[0], WRONG[10], WRONG[13], WRONG[22], WRONG[30]])
+@pytest.mark.parametrize("key, value, words", SOME_WRONG)
 @pytest.mark.parametrize(
     "argv",
     [["lqr", "--params", "{path}"], ["balance", "--sim", "--params", "{path}", "--duration", "1"], ["identify", "{recording}", "--out", "{path}"]],
@@ -115,33 +116,68 @@ def test_every_command_that_reads_a_results_file_says_it_in_one_line(made, tmp_p
 @pytest.mark.parametrize(
     "key, words",
     [
-        ("fits.coulomb.params.c1", "fits.coulomb.params.c1: required key is missing"),
-        ("fits.coulomb.params.c2", "fits.coulomb.params.c2: required key is missing"),
+        ("fits.coulomb.params.viscous", "fits.coulomb.params: no viscous (nor c1) in ['coulomb', 'stiffness']"),
+        ("fits.coulomb.params.coulomb", "fits.coulomb.params: no coulomb (nor c2) in ['stiffness', 'viscous']"),
         ("fits.coulomb.params", "fits.coulomb.params: required key is missing"),
         ("fits.coulomb.sigma", "fits.coulomb.sigma: required key is missing"),
-        ("fits.coulomb.k", "fits.coulomb.k: required key is missing"),
-        ("fits.linear.params.c1", "fits.linear.params.c1: required key is missing"),
+        ("fits.coulomb.params.stiffness", "fits.coulomb.params.stiffness: required key is missing (k in files written before the names)"),
+        ("fits.linear.params.viscous", "fits.linear.params: no viscous (nor c1) in ['stiffness']"),
     ],
 )
 def test_what_a_baseline_needs_and_lacks_is_named(made, tmp_path, key, words):
     _recording, data = made
     path = _mutated(data, tmp_path, key, "<del>")
-    with pytest.raises(ConfigError, match=rf"^{path}: {words}$"):
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: {re.escape(words)}$"):
         load_baseline(path)
 
 
 def test_an_empty_params_mapping_is_named_too(made, tmp_path):
     _recording, data = made
     path = _mutated(data, tmp_path, "fits.coulomb.params", {})
-    with pytest.raises(ConfigError, match=rf"^{path}: fits.coulomb.params.c1: required key is missing$"):
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: fits.coulomb.params: no viscous \(nor c1\) in \[\]$"):
         load_baseline(path)
+
+
+def _earlier(data):
+    """``data`` as results files wrote it before the names: params c1/c2 and k, stderr c1/c2/k."""
+    from rig.parameters import PAPER_MODELS, PAPER_SYMBOLS
+
+    data = copy.deepcopy(data)
+    for model, terms in PAPER_MODELS.items():
+        entry = data["fits"][model]
+        symbol = dict(zip(terms, PAPER_SYMBOLS)) | {"stiffness": "k"}
+        entry["k"] = entry["params"].pop("stiffness")
+        entry["params"] = {symbol[n]: v for n, v in entry["params"].items()}
+        entry["stderr"] = {symbol[n]: v for n, v in entry["stderr"].items()}
+        entry["reliable"] = {symbol[n]: v for n, v in entry["reliable"].items()}
+        entry.pop("units", None)
+    return data
+
+
+@pytest.mark.parametrize(
+    "key, value, words",
+    [
+        ("fits.coulomb.params.c1", "abc", "fits.coulomb.params.c1: expected a number, got 'abc'"),
+        ("fits.coulomb.stderr.c2", 0, "fits.coulomb.stderr.c2: 0 is outside its range"),
+        ("fits.coulomb.k", None, "fits.coulomb.k: expected a number, got null"),
+        ("fits.coulomb.params.c1", "<del>", "fits.coulomb.params: no viscous (nor c1) in ['c2']"),
+        ("fits.coulomb.k", "<del>", "fits.coulomb.params.stiffness: required key is missing"),
+    ],
+)
+def test_an_earlier_files_spelling_is_held_to_the_same_rule(made, tmp_path, key, value, words):
+    _recording, data = made
+    load_baseline(_mutated(_earlier(data), tmp_path, "fits.method", "default", name="ok.yaml"))
+    path = _mutated(_earlier(data), tmp_path, key, value)
+    with pytest.raises(ConfigError) as refused:
+        load_baseline(path)
+    assert str(refused.value).startswith(f"{path}: {words}"), refused.value
 
 
 def test_an_unknown_standard_error_is_null_and_not_compared(made, tmp_path, capsys):
     """null (or NaN, what a fit that cannot tell gives) is 'unknown': compared without z, said in a note."""
     recording, data = made
     for value in (None, math.nan):
-        path = _mutated(data, tmp_path, "fits.coulomb.stderr.c2", value)
+        path = _mutated(data, tmp_path, "fits.coulomb.stderr.coulomb", value)
         assert load_baseline(path, "coulomb").stderr["coulomb"] is None
         code = cli.main(["check", str(recording), "--baseline", str(path), "--model", "coulomb", "--no-history"])
         out = capsys.readouterr().out
@@ -151,7 +187,7 @@ def test_an_unknown_standard_error_is_null_and_not_compared(made, tmp_path, caps
 def test_a_baseline_without_any_standard_error_never_says_within_its_errors(made, tmp_path, capsys):
     recording, data = made
     data = copy.deepcopy(data)
-    data["fits"]["coulomb"]["stderr"] = {"c1": None, "c2": None, "k": None}
+    data["fits"]["coulomb"]["stderr"] = {"viscous": None, "coulomb": None, "stiffness": None}
     path = tmp_path / "no-errors.yaml"
     path.write_text(yaml.safe_dump(data))
     code = cli.main(["check", str(recording), "--baseline", str(path), "--model", "coulomb", "--no-history"])
@@ -161,8 +197,8 @@ def test_a_baseline_without_any_standard_error_never_says_within_its_errors(made
 
 @pytest.mark.parametrize(
     "key, value",
-    [("fits.coulomb.sigma", 0.0), ("fits.coulomb.sigma", -1.0), ("fits.coulomb.stderr.c1", 0.0), ("fits.coulomb.stderr.c1", -1.0),
-     ("fits.coulomb.params.c1", math.nan), ("fits.coulomb.params.c2", math.nan)],
+    [("fits.coulomb.sigma", 0.0), ("fits.coulomb.sigma", -1.0), ("fits.coulomb.stderr.viscous", 0.0), ("fits.coulomb.stderr.viscous", -1.0),
+     ("fits.coulomb.params.viscous", math.nan), ("fits.coulomb.params.coulomb", math.nan)],
 )
 def test_rig_check_refuses_nonsense_instead_of_a_verdict(made, tmp_path, capsys, key, value):
     recording, data = made
@@ -179,12 +215,6 @@ def test_files_identify_and_diagnose_write_read_back(made, tmp_path):
     assert cli.main(["diagnose", str(recording), "--out", str(out), "--jobs", "1"]) == 0
     assert load_results(out).fits["diagnose"]["terms"]
     load_baseline(out)
-
-
-def test_the_model_coefficients_are_the_identifiers():
-    from rig.identify.models import COEFFICIENT_NAMES, MODELS
-
-    assert {name: COEFFICIENT_NAMES[: len(terms)] for name, terms in MODELS.items()} == MODEL_COEFFICIENTS
 
 
 @pytest.mark.parametrize("what", ["folder", "fifo"])
@@ -214,10 +244,11 @@ def _swing_results(**coulomb) -> IdentifiedParameters:
 @pytest.mark.parametrize(
     "coulomb, words",
     [
-        ({"c1": -0.01, "c2": 0.04}, "fits.coulomb.params.c1: -0.01 1/s: the Coulomb fit found a negative viscous friction"),
-        ({"c1": 0.06, "c2": -1e-6}, "fits.coulomb.params.c2: -1e-06 rad/s^2: the Coulomb fit found a negative Coulomb friction"),
-        ({"c1": 0.06}, "fits.coulomb.params.c2: required key is missing"),
-        ({}, "fits.coulomb.params.c1: required key is missing"),
+        ({"viscous": -0.01, "coulomb": 0.04}, "fits.coulomb.params.viscous: -0.01 1/s: the Coulomb fit found a negative viscous friction"),
+        ({"viscous": 0.06, "coulomb": -1e-6}, "fits.coulomb.params.coulomb: -1e-06 rad/s^2: the Coulomb fit found a negative Coulomb friction"),
+        ({"c1": -0.01, "c2": 0.04}, "fits.coulomb.params.c1: -0.01 1/s: the Coulomb fit found a negative viscous friction"),  # earlier spelling
+        ({"c1": 0.06}, "fits.coulomb.params: no coulomb (nor c2) in ['c1']"),
+        ({}, "fits.coulomb.params: no viscous (nor c1) in []"),
     ],
 )
 def test_the_swing_up_refuses_an_impossible_or_incomplete_coulomb_fit(coulomb, words):
@@ -228,17 +259,18 @@ def test_the_swing_up_refuses_an_impossible_or_incomplete_coulomb_fit(coulomb, w
 
 
 def test_the_swing_up_takes_a_physical_coulomb_fit_as_it_is():
-    assert coulomb_friction(_swing_results(c1=0.0, c2=0.04273)) == (0.0, 0.04273)
+    assert coulomb_friction(_swing_results(viscous=0.0, coulomb=0.04273)) == (0.0, 0.04273)
+    assert coulomb_friction(_swing_results(c1=0.0615, c2=0.04273)) == (0.0615, 0.04273)
     assert coulomb_friction(IdentifiedParameters(plant=plant_config(TRUE, length_m=0.5))) is None
 
 
 @pytest.mark.parametrize(
     "key, value, words",
     [
-        ("fits.coulomb.params.c1", -0.05, "fits.coulomb.params.c1: -0.05 1/s: the Coulomb fit found a negative viscous friction"),
-        ("fits.coulomb.params.c1", "abc", "fits.coulomb.params.c1: expected a number, got 'abc'"),
-        ("fits.coulomb.params", {}, "fits.coulomb.params.c1: required key is missing"),
-        ("fits.coulomb.params.c2", None, "fits.coulomb.params.c2: expected a number, got null"),
+        ("fits.coulomb.params.viscous", -0.05, "fits.coulomb.params.viscous: -0.05 1/s: the Coulomb fit found a negative viscous friction"),
+        ("fits.coulomb.params.viscous", "abc", "fits.coulomb.params.viscous: expected a number, got 'abc'"),
+        ("fits.coulomb.params", {}, "fits.coulomb.params: no viscous (nor c1) in []"),
+        ("fits.coulomb.params.coulomb", None, "fits.coulomb.params.coulomb: expected a number, got null"),
     ],
 )
 def test_rig_balance_swing_up_says_it_in_one_line_before_anything_moves(made, tmp_path, capsys, key, value, words):
