@@ -12,8 +12,12 @@ workers ended, a compile of the plant model cleaned up). An exception raised whi
 runs a callback of its own (the import machinery's module-lock callback, a ``__del__``) is
 only printed ("Exception ignored in ..."), and the program used to run on to exit 0;
 `sys.unraisablehook` sees such a swallowed Ctrl-C or SIGTERM and sends the signal again a
-few milliseconds later, when the interpreter is back in ordinary code, so it is never
-lost. Once the command is over, SIGTERM has its default action again.
+few milliseconds later, when the interpreter is back in ordinary code. A library may also
+swallow it (PyYAML's import catches what its C part raises) or turn it into its own error
+(NumPy's: ImportError): the handlers note every stop they raise (`rig.console.STOPS_RAISED`),
+so the run ends as that stop once the command's modules are imported, a job's
+`StopSignals` starts as requested, and the exit status is the stop's. Once the command is
+over, SIGTERM has its default action again.
 
 It also limits OpenBLAS to one thread (unless OPENBLAS_NUM_THREADS is set): rig's matrices
 are small, and OpenBLAS's idle workers spin, which doubled the CPU time of `rig diagnose`
@@ -42,11 +46,6 @@ def _leave_terminated(_signum, _frame):
     written yet, so leave at once, with the line and the status a stopped command gives."""
     os.write(2, b"rig: terminated (SIGTERM)\n")
     os._exit(143)
-
-
-_stopped_by: list[int] = []
-"""The stop signals this run raised as exceptions (`_main` reports them even when a library
-turned one into an error of its own: NumPy's import makes it an ImportError)."""
 
 
 def _raise_terminated(_signum, _frame):
@@ -93,6 +92,14 @@ def install_stop_handlers() -> None:
 
 if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
     signal.signal(signal.SIGTERM, _leave_terminated)  # first of all: a SIGTERM from here on stops the program (143)
+
+from rig.console import STOPS_RAISED  # noqa: E402 - after the handler (a few ms of imports)
+
+_stopped_by = STOPS_RAISED
+"""The stop signals this run raised as exceptions (`rig.console.STOPS_RAISED`): `_run`
+reports them even when a library turned one into an error of its own (NumPy's import makes
+it an ImportError) or swallowed it (PyYAML's import), and a job started after that stops
+at once."""
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy is imported (see above)
 
@@ -187,6 +194,7 @@ def _main(argv: list[str] | None) -> int:
     try:
         return _run(argv, chosen)
     finally:  # Ctrl-C and the hook as they were for the caller (a notebook, a test)
+        _stopped_by.clear()
         if main_thread and interrupt is not None:
             signal.signal(signal.SIGINT, interrupt)
         sys.unraisablehook = hook
@@ -196,11 +204,16 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
     try:  # start-up too: a Ctrl-C while the plant model compiles is one line, not a traceback
         install_stop_handlers()
         parser = build_parser(chosen)
+        if _stopped_by:  # raised while the command's modules were imported, and swallowed there
+            return _stopped(_stopped_by[-1])
         args = parser.parse_args(argv)
         if not getattr(args, "_run", None):
             parser.print_help()
             return 2
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
+        if _stopped_by and code not in (130, 143):  # raised, and swallowed on its way up
+            return _stopped(_stopped_by[-1])
+        return code
     except RigError as exc:
         print(f"rig: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -8,6 +8,11 @@
   job stops at a point of its choosing with its files finished and the drive zeroed. A
   second SIGINT raises `KeyboardInterrupt` at once where ``second_interrupt_raises``.
 
+`STOPS_RAISED` lists the stop signals the command line raised as exceptions in this run
+(`rig.cli`); a `StopSignals` block entered while one is listed starts as requested: the
+exception was swallowed on its way (PyYAML's import catches what its C part raises, and
+the program used to run on to the end), and the job stops at its first check instead.
+
 Failure modes: none; writing to a closed stream is the caller's `OSError`. Outside the
 main thread `StopSignals` installs nothing (Python delivers signals there only).
 """
@@ -69,6 +74,10 @@ class Console:
             self._shown = 0
 
 
+STOPS_RAISED: list[int] = []
+"""Stop signals raised as exceptions in this run (see the module docstring)."""
+
+
 class StopSignals:
     """SIGINT/SIGTERM as a stop request while the ``with`` block runs (see the module docstring).
 
@@ -103,6 +112,11 @@ class StopSignals:
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
                 self._previous[signum] = signal.signal(signum, self._handle)
+            if STOPS_RAISED:  # a stop before the job, whose exception was swallowed on its way
+                self.requested = True
+                self.signal = STOPS_RAISED[-1]
+                if self.on_request is not None:
+                    self.on_request(self.signal)
         return self
 
     def __exit__(self, *exc_info) -> None:

@@ -67,6 +67,46 @@ def test_a_stop_that_a_library_turns_into_its_own_error_is_still_the_stop(monkey
     assert capsys.readouterr().err == line
 
 
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_stop_a_library_swallows_while_the_command_imports_ends_the_run(monkeypatch, tmp_path, capsys, signum, code):
+    """PyYAML's import catches what its C part raises (seen: a SIGTERM lost, the recording
+    run to its end and exit 0)."""
+    from rig import cli
+
+    real = cli.build_parser
+
+    def build(only=None):
+        try:
+            signal.raise_signal(signum)
+        except KeyboardInterrupt:
+            pass  # swallowed
+        return real(only)
+
+    monkeypatch.setattr(cli, "build_parser", build)
+    out = tmp_path / "never.mcap"
+    assert main(["record", "--sim", "--duration", "5", "--out", str(out)]) == code
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_stop_swallowed_before_a_job_starts_it_as_stopped(monkeypatch, tmp_path, capsys, signum, code):
+    from rig.commands import record as command
+
+    real = command.open_live
+
+    def swallowing(spec, **kwargs):  # called before the job's StopSignals
+        try:
+            signal.raise_signal(signum)
+        except KeyboardInterrupt:
+            pass
+        return real(spec, **kwargs)
+
+    monkeypatch.setattr(command, "open_live", swallowing)
+    out = tmp_path / "free.mcap"
+    assert main(["record", "--sim", "--duration", "5", "--out", str(out)]) == code
+    assert "stopped before the pendulum was released" in capsys.readouterr().err and not out.exists()
+
+
 def test_an_error_without_a_stop_keeps_its_traceback(monkeypatch):
     from rig import cli
 
