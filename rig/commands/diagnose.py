@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import json
 
-from rig.configuration import SimPlantConfig
+from rig.configuration import JOBS, SimPlantConfig, scheduler_option
 from rig.configuration import option as number_option
 from rig.jsonable import json_safe
+from rig.parameters import BY_NAME
 
 
 def add_parser(subparsers):
@@ -73,10 +74,10 @@ def add_parser(subparsers):
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--jobs",
-        type=int,
+        type=number_option(JOBS, integer=True),
         metavar="N",
         help=(
-            "worker processes for the candidate fits (default: RIG_DIAGNOSE_JOBS, else one per "
+            "worker processes for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
             "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
             "several recordings, for the recordings (each diagnosed serially)"
         ),
@@ -84,6 +85,7 @@ def add_parser(subparsers):
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
+        type=scheduler_option,
         help=(
             "several recordings: diagnose them on the Dask cluster at ADDRESS (tcp://host:8786; needs the "
             "extra rig[dask], and the files and folders visible to its workers)"
@@ -217,8 +219,14 @@ def _summary(diagnosis, report, out_path) -> str:
         lines.append("  nothing is missing: no candidate effect earns its place")
     lines.append(f"  final terms: {', '.join(diagnosis.final_terms)}; sigma {diagnosis.final_fit.sigma:.4g} rad")
     lines.append(f"  noise floor {diagnosis.noise_floor:.3g} rad; stopped: {diagnosis.stop_reason}")
-    for name, value in diagnosis.final_fit.values.items():
-        lines.append(f"    {name} = {value:.6g} +- {diagnosis.final_fit.stderr[name]:.3g}")
+    fit = diagnosis.final_fit
+    for name, value in fit.values.items():
+        record = BY_NAME[name]
+        mark = "" if fit.reliable.get(name, True) else "  (standard error unreliable: at or near a bound, or not separable)"
+        flag = record.impossible(value)
+        lines.append(f"    {record.symbol + ', ' + name:24} {value:.6g} +- {fit.stderr[name]:.3g} {record.unit}{mark}")
+        if flag:
+            lines.append(f"      note: {flag}")
     if report:
         lines.append(f"  report: {report}")
     if out_path:

@@ -26,7 +26,7 @@ import math
 import sys
 from pathlib import Path
 
-from rig.configuration import SimPlantConfig, option
+from rig.configuration import JOBS, SimPlantConfig, option, scheduler_option, text_option
 from rig.console import Console
 from rig.errors import UsageError
 from rig.jsonable import json_safe
@@ -91,7 +91,7 @@ def add_parser(subparsers):
 def add_history_arguments(parser) -> None:
     """--rig and --history: whose recordings these are, and the history they go to."""
     parser.add_argument(
-        "--rig", metavar="NAME",
+        "--rig", metavar="NAME", type=text_option(name=True),
         help="the rig's name, stored with --out and --history (default: the recording's rig_id; a CSV has none)",
     )
     parser.add_argument(
@@ -107,11 +107,13 @@ def add_history_arguments(parser) -> None:
 def add_batch_arguments(parser) -> None:
     """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
     parser.add_argument(
-        "--jobs", type=int, metavar="N", help="several recordings: local worker processes (default: one per core)"
+        "--jobs", type=option(JOBS, integer=True), metavar="N",
+        help="several recordings: local worker processes, 1 to 1024 (default: one per core)"
     )
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
+        type=scheduler_option,
         help=(
             "several recordings: run them on the Dask cluster at ADDRESS (tcp://host:8786; needs the extra "
             "rig[dask], and the files visible to its workers) instead of local worker processes"
@@ -333,7 +335,7 @@ def _write_out(args, out, ident, drive) -> None:
     preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
     chosen = ident.models[preference[0]]
     params = replace(chosen.plant_parameters(), drive_per_s=drive.a if drive else DEFAULT_DRIVE_PER_S)
-    fits = {name: json_safe(m.to_json()) for name, m in ident.models.items()}
+    fits = {name: _fit_for_file(m) for name, m in ident.models.items()}
     fits["window"] = [list(w) for w in ident.windows]
     fits["method"] = ident.method
     fits.update(_session_facts(args, ident))
@@ -356,6 +358,16 @@ def _write_out(args, out, ident, drive) -> None:
                 "identified earlier; --drive FILE re-identifies it, --force drops it\n"
             )
     write_results(args.out, result)
+
+
+def _fit_for_file(model) -> dict:
+    """A model's fit as the results file holds it: standard errors a fit could not give
+    (0, NaN) as null, which `rig.results.check_fits` reads as unknown."""
+    from rig.results import standard_errors_for_file
+
+    entry = json_safe(model.to_json())
+    entry["stderr"] = standard_errors_for_file(model.stderr)
+    return entry
 
 
 def _session_facts(args, ident) -> dict:
@@ -408,14 +420,30 @@ def _append_history(args, objects, identities) -> None:
 
 
 LEGEND = (
+    "c1 is the viscous term of every model, c2 the coulomb term (Coulomb model) or the cubic one (cubic model)",
     "LB p = Ljung-Box p-value of the residual: small = residual not white, the model misses something",
     "?    = standard error unreliable: the value is at or near its bound, or not separable from the others",
+    "!    = physically impossible (outside the parameter's range): see the note under the model",
 )
-"""The lines under the table that explain its LB p column and its ? marks."""
+"""The lines under the table that explain its symbols, its LB p column and its marks."""
+
+
+def _cell(model, name: str) -> str:
+    """``value +- stderr`` of one parameter of one model, with its mark ('' if the model lacks it)."""
+    from rig.parameters import BY_NAME
+
+    if name not in model.params:
+        return ""
+    value = model.params[name]
+    mark = " !" if BY_NAME[name].impossible(value) else ("" if model.reliable.get(name, True) else " ?")
+    err = model.stderr.get(name)
+    return f"{value:.5g}{f' +- {err:.2g}' if err is not None else ' (fixed)'}{mark}"
 
 
 def format_identification(ident) -> str:
-    """A short human-readable table of one identification."""
+    """The table of one identification: a column per parameter, named with its unit."""
+    from rig.parameters import BY_NAME
+
     lines = []
     for i, source in enumerate(ident.sources):
         t0, t1 = ident.windows[i]
@@ -423,23 +451,21 @@ def format_identification(ident) -> str:
         how = f"; start: {info.start_reason}; end: {info.end_reason}" if info is not None else " (given)"
         lines.append(f"{source}: window {t0:.3f} to {t1:.3f} s{how}")
     lines.extend(f"  note: {note}" for note in ident.notes)
-    fixed = "from --length" if ident.length_m is not None else "fitted"
-    lines.append(f"  k = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
-    alpha0, omega0 = ident.initial_conditions
-    lines.append(f"  initial state: alpha0 = {alpha0:.5g} rad, omega0 = {omega0:.5g} rad/s  (method: {ident.method})")
-    lines.append(f"  {'model':8} {'c1':>22} {'c2':>22} {'sigma rad':>11} {'LB p':>8}")
-    for name, m in ident.models.items():
-        cells = []
-        for c in ("c1", "c2"):
-            if c in m.params:
-                flag = "" if m.reliable.get(c, True) else " ?"
-                cells.append(f"{m.params[c]:.5g} +- {m.stderr[c]:.2g}{flag}")
-            else:
-                cells.append("")
+    fixed = "fixed by --length" if ident.length_m is not None else "fitted, per model below"
+    lines.append(f"  k, stiffness = {ident.k:.5g} 1/s^2 ({fixed}), equivalent length {ident.equivalent_length:.4g} m")
+    theta0, omega0 = ident.initial_conditions
+    lines.append(f"  initial state: theta0 = {theta0:.5g} rad (from hanging), omega0 = {omega0:.5g} rad/s  (method: {ident.method})")
+    names = [n for n in BY_NAME if any(n in m.params for m in ident.models.values())]
+    cells = {name: {m.name: _cell(m, name) for m in ident.models.values()} for name in names}
+    heads = {name: f"{name} ({BY_NAME[name].unit})" for name in names}
+    widths = {name: max(len(heads[name]), *(len(c) for c in cells[name].values())) for name in names}
+    lines.append(f"  {'model':8}" + "".join(f"  {heads[n]:>{widths[n]}}" for n in names) + f"  {'sigma (rad)':>11}  {'LB p':>8}")
+    for m in ident.models.values():
         p = "" if m.ljung_box_p is None else f"{m.ljung_box_p:.2g}"
-        lines.append(f"  {name:8} {cells[0]:>22} {cells[1]:>22} {m.sigma:11.4g} {p:>8}")
+        row = "".join(f"  {cells[n][m.name]:>{widths[n]}}" for n in names)
+        lines.append(f"  {m.name:8}{row}  {m.sigma:11.4g}  {p:>8}")
         for note in m.notes:
-            lines.append(f"    note: {note}")
+            lines.append(f"    note ({m.name}): {note}")
     lines.extend(f"  {line}" for line in LEGEND)
     return "\n".join(lines)
 

@@ -5,7 +5,9 @@ a stand-in plant, a drive-enable line, a hardware watchdog, the balance loop on 
 device, ...), why it last reset and its own counters (Diagnostics: UART errors, receive
 overruns, dropped frames, late samples, failed outputs, the worst main-loop time), one
 telemetry sample (angle, cart, status and latched faults) and the link counters. Exit
-code 0 when the rig answered, nonzero with a one-line reason when it did not.
+code 0 when the rig answered, nonzero with a one-line reason when it did not; 1 also when
+it answered the handshake and then sent no telemetry (what it said is printed first): a
+rig that goes silent is a rig failure.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import math
 
 from firmware_protocol.messages import Feature
 from rig.connect import add_connection_arguments, rig_from_args
-from rig.errors import RigError
+from rig.errors import RigConnectionError, RigError
 from rig.interface import DeviceHealth, describe_faults
 
 FEATURE_WORDS = {
@@ -108,8 +110,13 @@ def run(args) -> int:
             },
             "counters": counters.__dict__,
         }
+    silent = RigConnectionError(
+        f"{info.port} answered the handshake but sent no telemetry sample within 1 s: is its firmware stuck, or the link half-broken?"
+    )
     if args.json:
         print(json.dumps(report))
+        if sample is None:
+            raise silent
         return 0
     kind = ", simulated" if report["simulated"] else ", stand-in plant" if info.stand_in else ""
     print(f"rig on {info.port}: {info.firmware_id} (protocol {info.protocol_version}{kind})")
@@ -136,4 +143,6 @@ def run(args) -> int:
         print("  now            no telemetry sample received")
     print(f"  link           {counters.frames_received} frames, {counters.crc_errors} CRC errors, "
           f"{counters.sequence_gaps} sequence gaps, {counters.resyncs} resyncs")
+    if sample is None:
+        raise silent
     return 0
