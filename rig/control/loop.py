@@ -8,19 +8,20 @@ and skipped, never made up in a burst (ros2_control's rule). SCHED_FIFO, mlockal
 slack and a frozen, disabled garbage collector are asked for by `RealtimeSession`; what
 the OS refuses is reported in ``notes``.
 
-Each tick: take the newest telemetry sample (never blocking), update the estimator
-(`make_estimator`: the filtered difference, or the Kalman observer, which predicts
-every tick with the command in flight), let the `Supervisor` judge the measured angle,
-then either wait for the catch (|alpha| within `catch_angle_rad`; the command is 0,
-which also feeds the device watchdog) or compute u = -K_d [x - x_ref, x', alpha, alpha', u_prev], send it (the driver
-clips it to the safe maximum; what was sent is the next u_prev) and log the tick. The
-tick itself allocates nothing beyond Python floats and the log write, and no memory grows
-with the duration (a long run under mlockall would lock it all): the statistics are
-running sums and maxima, and the timing percentiles come from two fixed-size histograms
-(`DurationHistogram`: 1 us bins up to 20 ms, 160 kB each; nearest-rank percentiles, read
-as the bin's upper edge and never above the exact maximum, which is kept apart). Gains
-are plain floats. A terminal status line is redrawn every `status_interval_s`, after the
-command is out.
+Each tick: take the newest telemetry sample (never blocking), hand it to the
+`rig.control.machine.BalanceMachine`, which updates the estimator (`make_estimator`:
+the filtered difference, or the Kalman observer, which predicts every tick with the
+command in flight), lets the `Supervisor` judge it and runs the phase's law (waiting
+for the catch: command 0, which also feeds the device watchdog; the LQR
+u = -K_d [x - x_ref, x', alpha, alpha', u_prev]; the swing-up and the let-down); then
+send its command (the driver clips it to the safe maximum; what was sent is the next
+u_prev), count the statistics and log the tick. The tick itself allocates nothing
+beyond Python floats and the log write, and no memory grows with the duration (a long
+run under mlockall would lock it all): the statistics are running sums and maxima, and
+the timing percentiles come from two fixed-size histograms (`DurationHistogram`: 1 us
+bins up to 20 ms, 160 kB each; nearest-rank percentiles, read as the bin's upper edge
+and never above the exact maximum, which is kept apart). Gains are plain floats. A
+terminal status line is redrawn every `status_interval_s`, after the command is out.
 
 The run ends with a named reason: ``duration`` (outcome ``balanced``: the pendulum was
 held for the whole duration after the catch), ``angle_limit`` (``fell``), or any other
@@ -53,18 +54,13 @@ from rig.control.config import BalanceConfig
 from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
+from rig.control.machine import BalanceMachine
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
-from rig.control.swingup import PHASE_CODE, Phase, SwingUpController, SwingUpPlant, in_catch_region
+from rig.control.swingup import SwingUpController, SwingUpPlant
 from rig.control.ticklog import TickLog
 from rig.errors import DeviceFault, LogWriteError, RigConnectionError, RigError, UsageError
 from rig.interface import RealClock
-from rig.plant import energy as plant_energy
-from rig.plant import upright_energy
-
-LET_DOWN_SETTLE_S = 0.5
-"""The let-down ends when the energy stayed below swing_up.hanging_energy_fraction of the
-upright's, with the cart still (|x'| < 1 cm/s), for this long."""
 
 
 class RemoteStop:
@@ -275,18 +271,24 @@ def run_balance(
         faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s,
         estop_button_s=config.estop_button_s, encoder_error_s=config.encoder_error_s,
     )
-    estimator = make_estimator(design, config, info.counts_per_turn)
-
     su = config.swing_up
-    energy_p = (swing_up.vector if swing else design.params.vector())
-    upright = float(upright_energy(energy_p))
     controller = None
     if swing:
         controller = SwingUpController(
             swing_up, su, x_ref_m=x_ref, velocity_limit_m_s=min(su.max_velocity_m_s, rig.safe_max_velocity_m_s)
         )
-    energy_cap = su.energy_limit_fraction * upright
-    hanging = su.hanging_energy_fraction * upright
+    epoch = [0, 0.0]  # the log's epoch (ns) and the loop time it stands for, set at the start
+
+    def event(wake: float, kind: str, **fields) -> None:
+        log.event(epoch[0] + int((wake - epoch[1]) * 1e9), kind, **fields)
+
+    machine = BalanceMachine(
+        config, supervisor=supervisor, estimator=make_estimator(design, config, info.counts_per_turn),
+        gains=np.asarray(design.K_discrete).ravel(), x_ref_m=x_ref, duration_s=duration,
+        energy_params=swing_up.vector if swing else design.params.vector(), swing=controller,
+        faults=schedule if schedule else None, simulator=rig.simulator, events=event,
+    )
+    estimator = machine.estimator
 
     clock = rig.clock
     if isinstance(clock, RealClock):
@@ -300,30 +302,13 @@ def run_balance(
     held_sum_sq = 0.0
     held_max_alpha = 0.0
     held_max_x = 0.0
-    swing_max_x = 0.0
-    k0, k1, k2, k3, k4 = (float(v) for v in np.asarray(design.K_discrete).ravel())
-    catch = config.catch_angle_rad
-    catch_timeout = config.catch_timeout_s
     status_every = max(1, int(round(config.status_interval_s * rate)))
     nan = math.nan
-    pi = math.pi
-    isfinite = math.isfinite
-    energy_of = plant_energy
 
     stop: Stop | None = None
-    ending: Stop | None = None  # with --swing-up: the stop that waits for the let-down
-    engaged = False
-    phase = Phase.SWINGING if swing else Phase.WAITING
-    phase_code = PHASE_CODE[phase]
-    phase_t = 0.0
-    attempts = 1 if swing else 0
-    catch_t = math.inf
-    first_catch_t = math.inf
-    held_before_s = 0.0
-    settled_since = math.inf
-    u_prev = 0.0
     misses = 0
     i = 0
+
     def on_signal(signum: int) -> None:
         if signum == signal.SIGTERM:
             supervisor.request_stop(StopReason.TERMINATED, "stopped by SIGTERM")
@@ -339,150 +324,30 @@ def run_balance(
             rig.start_telemetry(telemetry_rate)
             rig.set_velocity(0.0)
             rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
-            epoch_ns = time.time_ns()
+            epoch[0] = time.time_ns()
             t0 = clock.now()
-            phase_t = t0
+            epoch[1] = t0
+            machine.start(t0)
             next_t = t0 + period
             now = clock.now
             sleep_until = clock.sleep_until
             latest = rig.latest
             send = rig.set_velocity
-
-            def change_phase(new_phase: str, wake: float, **fields) -> None:
-                nonlocal phase, phase_code, phase_t, settled_since
-                settled_since = wake
-                log.event(epoch_ns + int((wake - t0) * 1e9), "phase", phase=new_phase, previous=phase, t_s=wake - t0, **fields)
-                phase, phase_code, phase_t = new_phase, PHASE_CODE[new_phase], wake
+            tick = machine.tick
 
             while i < max_ticks:
                 sleep_until(next_t)
                 wake = now()
                 sample, age = latest()
-                if sample is not None:
-                    estimator.update(sample.device_time_us, sample.angle_rad, sample.cart_position_m, sample.cart_velocity_m_s)
-                alpha = estimator.alpha_measured
-                energy = energy_of(alpha + pi, estimator.alpha_dot, energy_p)
                 if remote_stop is not None and remote_stop.requested is not None:
                     supervisor.requested = Stop(StopReason.REMOTE_ESTOP, remote_stop.requested)  # over any signal's request
-                stop = supervisor.check(sample, rig.link_lost, alpha, engaged)
-                if swing and stop is None and (phase == Phase.SWINGING or phase == Phase.LETTING_DOWN):
-                    stop = supervisor.check_energy(energy, energy_cap, upright)
-                if stop is not None and swing:
-                    try:
-                        if stop.reason == StopReason.ANGLE_LIMIT and attempts < su.max_attempts:
-                            # a failed catch or a fall: swing up again
-                            held_before_s += wake - catch_t
-                            engaged = False
-                            attempts += 1
-                            estimator.release()
-                            change_phase(Phase.SWINGING, wake, attempt=attempts, because=stop.message)
-                            stop = None
-                        elif (stop.reason == StopReason.INTERRUPTED or stop.reason == StopReason.TERMINATED) and phase != Phase.LETTING_DOWN:
-                            ending = supervisor.take_request() or stop
-                            if engaged:
-                                held_before_s += wake - catch_t
-                            engaged = False
-                            estimator.release()
-                            change_phase(Phase.LETTING_DOWN, wake, because=stop.message)
-                            stop = None
-                    except LogWriteError as exc:
-                        stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
+                try:
+                    stop = tick(wake, sample, rig.link_lost)
+                except LogWriteError as exc:
+                    stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
                 if stop is not None:
                     break
-                u = 0.0
-                if not engaged:
-                    if not swing:
-                        if estimator.updates and abs(alpha) < catch:
-                            engaged = True
-                    elif phase == Phase.SWINGING:
-                        if estimator.updates and in_catch_region(alpha, estimator.alpha_dot, energy / upright, su):
-                            engaged = True
-                        elif wake - phase_t > su.timeout_s:
-                            stop = Stop(
-                                StopReason.NOT_CAUGHT,
-                                f"the swing-up did not reach the catch region in {su.timeout_s:g} s (attempt {attempts} of {su.max_attempts})",
-                            )
-                            break
-                    if engaged:
-                        catch_t = wake
-                        if first_catch_t == math.inf:
-                            first_catch_t = wake
-                        estimator.start()
-                        try:
-                            log.event(epoch_ns + int((wake - t0) * 1e9), "catch", alpha_rad=alpha, t_s=wake - t0)
-                            if swing:
-                                change_phase(Phase.CATCHING, wake, attempt=attempts)
-                        except LogWriteError as exc:
-                            stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
-                            break
-                    elif not swing and wake - t0 > catch_timeout:
-                        stop = Stop(StopReason.NOT_CAUGHT, f"the pendulum did not come within {catch:.3f} rad of upright in {catch_timeout:g} s")
-                        break
-                since = wake - first_catch_t
-                if since >= schedule.next_s or wake - t0 >= schedule.next_start_s:
-                    try:
-                        sent_faults = schedule.inject_due(rig.simulator, since, wake - t0)
-                    except RigConnectionError as exc:
-                        stop = Stop(StopReason.LINK_LOST, f"fault injection failed: {exc}")
-                        break
-                    except RigError as exc:
-                        stop = Stop(StopReason.FAULT_FAILED, f"fault injection failed: {exc}")
-                        break
-                    try:
-                        for fault in sent_faults:
-                            at = wake - t0 if fault.from_start else since
-                            log.event(epoch_ns + int((wake - t0) * 1e9), "fault", fault=fault.name, t_s=at, phase=phase,
-                                      counted_from="start" if fault.from_start else "catch", run_t_s=wake - t0)
-                    except LogWriteError as exc:
-                        stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
-                        break
-                if engaged:
-                    if since >= duration:
-                        if not swing:
-                            stop = Stop(StopReason.DURATION, f"held for {duration:g} s")
-                            break
-                        ending = Stop(StopReason.DURATION, f"held for {duration:g} s, then let down")
-                        held_before_s += wake - catch_t
-                        engaged = False
-                        estimator.release()
-                        try:
-                            change_phase(Phase.LETTING_DOWN, wake)
-                        except LogWriteError as exc:
-                            stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
-                            break
-                    else:
-                        if phase == Phase.CATCHING and wake - phase_t >= su.catching_s:
-                            try:
-                                change_phase(Phase.BALANCING, wake)
-                            except LogWriteError as exc:
-                                stop = Stop(StopReason.LOG_FAILED, f"{exc}; the rig was stopped")
-                                break
-                        elif phase == Phase.WAITING:
-                            phase, phase_code = Phase.BALANCING, PHASE_CODE[Phase.BALANCING]
-                        u = -(k0 * (estimator.x - x_ref) + k1 * estimator.x_dot + k2 * estimator.alpha + k3 * estimator.alpha_dot + k4 * u_prev)
-                if not engaged and swing:
-                    if phase == Phase.LETTING_DOWN:
-                        if energy >= hanging or abs(estimator.x_dot) >= 0.01:
-                            settled_since = wake
-                        if wake - settled_since >= LET_DOWN_SETTLE_S or wake - phase_t > su.let_down_timeout_s:
-                            stop = ending
-                            if wake - settled_since < LET_DOWN_SETTLE_S:
-                                stop = Stop(ending.reason, f"{ending.message}; the let-down did not settle in {su.let_down_timeout_s:g} s")
-                            break
-                        u = controller.let_down(alpha + pi, estimator.alpha_dot, estimator.x, estimator.x_dot)
-                    else:
-                        u = controller.command(alpha + pi, estimator.alpha_dot, estimator.x, estimator.x_dot, controller.target)
-                        if sample is not None:
-                            x_abs = abs(sample.cart_position_m)
-                            if x_abs > swing_max_x:
-                                swing_max_x = x_abs
-                if not isfinite(u):
-                    stop = Stop(
-                        StopReason.BAD_COMMAND,
-                        f"the controller computed a non-finite command ({u!r}) from x {estimator.x!r} m, x' {estimator.x_dot!r} m/s, "
-                        f"alpha {alpha!r} rad, alpha' {estimator.alpha_dot!r} rad/s: is the design or the telemetry broken?",
-                    )
-                    break
+                u = machine.command
                 try:
                     sent = send(u)
                 except RigConnectionError as exc:
@@ -494,8 +359,7 @@ def run_balance(
                 except RigError as exc:
                     stop = Stop(StopReason.BAD_COMMAND, f"the command was refused: {exc}")
                     break
-                u_prev = sent
-                estimator.command(sent)
+                machine.sent(sent)
                 done = now()
                 if i:
                     jitter.add(abs(wake - last_wake - period))
@@ -503,6 +367,8 @@ def run_balance(
                     first_wake = wake
                 last_wake = wake
                 lateness.add(wake - next_t if wake > next_t else 0.0)
+                engaged = machine.engaged
+                alpha = machine.alpha
                 if engaged:
                     held_ticks += 1
                     held_sum_sq += alpha * alpha
@@ -513,12 +379,12 @@ def run_balance(
                 if sample is not None:
                     try:
                         log.tick(
-                            epoch_ns + int((wake - t0) * 1e9),
+                            epoch[0] + int((wake - t0) * 1e9),
                             (
                                 i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
                                 sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
                                 estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
-                                misses, phase_code, energy,
+                                misses, machine.phase_code, machine.energy,
                             ),
                         )
                     except LogWriteError as exc:
@@ -527,10 +393,9 @@ def run_balance(
                 i += 1
                 if console is not None and i % status_every == 0:
                     elapsed = wake - t0
-                    doing = phase.replace("_", " ") if swing else ("holding" if engaged else "waiting for catch")
                     console.progress(
                         f"alpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:7.1f} Hz  "
-                        f"misses {misses}  {doing}{f'  energy {energy / upright:4.0%}' if swing else ''}"
+                        f"misses {misses}  {machine.doing}{f'  energy {machine.energy / machine.upright:4.0%}' if swing else ''}"
                     )
                 next_t += period
                 after = now()
@@ -539,17 +404,15 @@ def run_balance(
                     next_t += missed * period
                     misses += missed
             else:
-                if ending is not None:
-                    stop = Stop(ending.reason, f"{ending.message}; ran out of ticks while letting down")
-                else:
-                    stop = Stop(StopReason.DURATION if engaged else StopReason.NOT_CAUGHT, "ran out of ticks")
+                stop = machine.out_of_ticks()
             notes = list(session.notes)
+        machine.stopped()
         stop = supervisor.confirm_link(rig, stop)
         notes += supervisor.stop(rig, stop.reason)
         end_t = clock.now()
         if stop.reason != StopReason.LOG_FAILED:
             try:
-                log.event(epoch_ns + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
+                log.event(epoch[0] + int((end_t - t0) * 1e9), "stop", reason=stop.reason, message=stop.message)
             except LogWriteError as exc:
                 notes.append(f"the stop was not logged: {exc}")
         dropped = getattr(log, "dropped_ticks", 0)
@@ -559,7 +422,7 @@ def run_balance(
         console.done()
 
     outcome = Outcome.BALANCED if stop.reason == StopReason.DURATION else (Outcome.FELL if stop.reason == StopReason.ANGLE_LIMIT else Outcome.ABORTED)
-    caught_once = first_catch_t < math.inf
+    caught_once = machine.caught
     result = BalanceResult(
         outcome=outcome,
         reason=stop.reason,
@@ -574,16 +437,16 @@ def run_balance(
         max_abs_x=float(held_max_x),
         rms_alpha=float(math.sqrt(held_sum_sq / held_ticks)) if held_ticks else 0.0,
         log=log.path,
-        engaged_s=float(held_before_s + (end_t - catch_t if engaged else 0.0)),
+        engaged_s=float(machine.held_s(end_t)),
         caught=caught_once,
         notes=notes,
         faults_injected=list(schedule.injected),
         faults_not_injected=schedule.not_injected(),
         swing_up=None if not swing else {
             "caught": caught_once,
-            "time_s": float(first_catch_t - t0) if caught_once else None,
-            "max_abs_x_m": float(swing_max_x),
-            "attempts": attempts,
+            "time_s": float(machine.first_catch_t - t0) if caught_once else None,
+            "max_abs_x_m": float(machine.swing_max_x),
+            "attempts": machine.attempts,
         },
     )
     return result

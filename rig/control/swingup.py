@@ -49,17 +49,20 @@ from rig.errors import UsageError
 
 
 class Phase(StrEnum):
-    """What the balance loop is doing (in this order, the tick log's phase codes 0-4)."""
+    """What the balance loop is doing (in this order, the tick log's phase codes 0-5;
+    `rig.control.machine` moves between them)."""
 
     WAITING = "waiting"
     SWINGING = "swinging"
     CATCHING = "catching"
     BALANCING = "balancing"
     LETTING_DOWN = "letting_down"
+    STOPPED = "stopped"
 
 
 PHASES = tuple(Phase)
-"""The loop's phases; the tick log stores the index (waiting 0 ... letting_down 4)."""
+"""The loop's phases; the tick log stores the index (waiting 0 ... letting_down 4; stopped,
+5, comes after the last tick)."""
 PHASE_CODE = {name: float(i) for i, name in enumerate(PHASES)}
 
 
