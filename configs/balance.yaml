@@ -63,3 +63,14 @@ swing_up:                   # rig balance --swing-up (rig.control.swingup); gain
   let_down_velocity_gain_per_s: 1.0     # let-down: damper on the cart
   hanging_energy_fraction: 0.002 # the let-down ends below this energy with the cart still ...
   let_down_timeout_s: 15.0  # ... or after this long
+online:                     # estimated while the loop runs (rig.control.online), re-designed at hand-over points
+  drive: true               # the drive constant a of eq. (1), from the run's own motion
+  friction: true            # viscous and Coulomb friction, while the bar swings
+  redesign: true            # load the gains designed for the estimate before the catch and at it
+  window_s: 0.02            # the drive estimate's window (one equation of eq. (1) integrated)
+  min_windows: 20           # converged after this many windows ...
+  converged_rel: 0.01       # ... with a relative standard error at most this
+  redesign_threshold: 0.02  # re-design when the estimate is this far (relative) from the gains' a
+  schedule_low: 0.5         # the gains are designed before the run for a from this ...
+  schedule_high: 2.0        # ... to this times the design's ...
+  schedule_step: 0.03       # ... this far apart (relative)

@@ -25,7 +25,9 @@ line shows angle, cart position, rate and deadline misses. ``--json`` prints one
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 {p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log, with ``--swing-up``
 swing_up {caught, time_s (start to the first catch), max_abs_x_m (the largest |x| while
-swinging up), attempts}. ``--live [[HOST:]PORT]``
+swinging up), attempts}, and estimates (what the loop estimated while it ran, each value
+with its standard error: the drive constant, with --swing-up the friction, and every
+re-design it made: `rig.control.loop.BalanceResult.estimates`). ``--live [[HOST:]PORT]``
 serves the run to Foxglove while it runs (`rig.live`): the telemetry stream, the ticks and
 the events, with the log's schemas; with ``--sim`` the simulated rig then runs at real
 speed. What the live view dropped is a note and a ``live`` metadata record in the log.

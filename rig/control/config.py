@@ -172,6 +172,38 @@ instead of creeping towards it), position_gain_per_s2
 
 
 @dataclasses.dataclass(frozen=True)
+class OnlineConfig:
+    """What the loop estimates while it runs, and when it re-designs (`rig.control.online`,
+    `rig.control.schedule`).
+
+    drive: estimate the drive constant a of eq. (1) from the run's own motion (windows of
+    window_s; converged after min_windows windows with a relative standard error at most
+    converged_rel). friction: estimate viscous and Coulomb friction while the bar swings.
+    redesign: at the hand-over points (the swing-up's drive constant as soon as the
+    estimate converged, before the catch; the LQR gains at the catch, and once while
+    balancing when it converged only then), load the gains designed for the estimate
+    when it differs from the ones in use by more than redesign_threshold (relative).
+    The gains come from a schedule designed before the run over schedule_low to
+    schedule_high times the design's a, schedule_step apart (relative); an estimate
+    outside it is not used (the run goes on with the gains it has, and says so).
+    """
+
+    drive: bool = True
+    friction: bool = True
+    redesign: bool = True
+    window_s: float = number(0.02, 0, 1, low_open=True, unit="s")
+    min_windows: int = number(20, 2, 100_000)
+    converged_rel: float = number(0.01, 0, 1, low_open=True)
+    redesign_threshold: float = number(0.02, 0, 1)
+    schedule_low: float = number(0.5, 0, 1, low_open=True)
+    schedule_high: float = number(2.0, 1, 100)
+    schedule_step: float = number(0.03, 0, 1, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_numbers(self)
+
+
+@dataclasses.dataclass(frozen=True)
 class BalanceConfig:
     """The balance loop (configs/balance.yaml).
 
@@ -186,7 +218,8 @@ class BalanceConfig:
     push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
     rest of the run). estop_button_s, encoder_error_s: how long the simulated e-stop button
     is held, or the encoder signals an error (0 s: until the simulator is powered off). status_interval_s: how often the terminal status line is redrawn.
-    swing_up: `rig balance --swing-up` (`SwingUpConfig`).
+    swing_up: `rig balance --swing-up` (`SwingUpConfig`). online: the estimates made while
+    running and the re-design (`OnlineConfig`).
     """
 
     rate_hz: float = number(1000.0, 200, MAX_RATE_HZ, unit="Hz", why="at least 200 to hold the bar; the loop runs in Python")
@@ -211,6 +244,7 @@ class BalanceConfig:
     supervisor: SupervisorConfig = dataclasses.field(default_factory=SupervisorConfig)
     realtime: RealtimeConfig = dataclasses.field(default_factory=RealtimeConfig)
     swing_up: SwingUpConfig = dataclasses.field(default_factory=SwingUpConfig)
+    online: OnlineConfig = dataclasses.field(default_factory=OnlineConfig)
 
     def __post_init__(self) -> None:
         check_numbers(self)

@@ -55,6 +55,8 @@ from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
 from rig.control.machine import BalanceMachine
+from rig.control.online import DriveEstimator, FrictionEstimator
+from rig.control.schedule import GainSchedule
 from rig.control.realtime import RealtimeSession
 from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
 from rig.control.swingup import SwingUpController, SwingUpPlant
@@ -104,9 +106,17 @@ class BalanceResult:
     swing_up: dict | None = None
     """With --swing-up: {caught, time_s (start to first catch, None if none), max_abs_x_m
     (largest |x| while swinging up), attempts}."""
+    estimates: dict | None = None
+    """The online estimates at the end (`rig.control.machine.BalanceMachine.estimates`):
+    drive_per_s {value, stderr, windows, motion_s, lag_fraction, converged, status},
+    friction {viscous_per_s, coulomb_rad_s2: {value, stderr}, windows, status} (swing-up
+    only), gains_drive_per_s (the a the final gains were designed for),
+    design_drive_per_s, redesigns (each hand-over)."""
 
     def to_json(self) -> dict:
         extra = {} if self.swing_up is None else {"swing_up": self.swing_up}
+        if self.estimates is not None:
+            extra["estimates"] = self.estimates
         if self.faults_injected or self.faults_not_injected:
             extra["faults"] = {"injected": self.faults_injected, "not_injected": self.faults_not_injected}
         return {
@@ -282,13 +292,27 @@ def run_balance(
     def event(wake: float, kind: str, **fields) -> None:
         log.event(epoch[0] + int((wake - epoch[1]) * 1e9), kind, **fields)
 
+    online = config.online
+    drive = friction = gain_schedule = None
+    if online.drive:
+        drive = DriveEstimator(window_s=online.window_s, min_windows=online.min_windows, converged_rel=online.converged_rel)
+    if online.friction and swing:
+        friction = FrictionEstimator(float(swing_up.params.stiffness_per_s2))
+    if online.redesign and online.drive:
+        gain_schedule = GainSchedule.around(
+            design, low=online.schedule_low, high=online.schedule_high, step=online.schedule_step,
+            velocity_filter_hz=config.velocity_filter_hz,
+        )
     machine = BalanceMachine(
         config, supervisor=supervisor, estimator=make_estimator(design, config, info.counts_per_turn),
         gains=np.asarray(design.K_discrete).ravel(), x_ref_m=x_ref, duration_s=duration,
         energy_params=swing_up.vector if swing else design.params.vector(), swing=controller,
         faults=schedule if schedule else None, simulator=rig.simulator, events=event,
+        drive=drive, friction=friction, schedule=gain_schedule, gains_drive_per_s=design.params.drive_per_s,
     )
     estimator = machine.estimator
+    drive = drive or _NO_DRIVE
+    friction = friction or _NO_FRICTION
 
     clock = rig.clock
     if isinstance(clock, RealClock):
@@ -384,7 +408,8 @@ def run_balance(
                                 i, next_t - t0, wake - t0, done - wake, age, sample.device_time_us * 1e-6, sample.angle_rad, alpha,
                                 sample.cart_position_m, nan if sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
                                 estimator.x, estimator.x_dot, estimator.alpha, estimator.alpha_dot, u, sent, 1.0 if engaged else 0.0,
-                                misses, machine.phase_code, machine.energy,
+                                misses, machine.phase_code, machine.energy, drive.value, drive.stderr, friction.viscous,
+                                friction.viscous_stderr, friction.coulomb, friction.coulomb_stderr, machine.control_drive_per_s,
                             ),
                         )
                     except LogWriteError as exc:
@@ -448,5 +473,22 @@ def run_balance(
             "max_abs_x_m": float(machine.swing_max_x),
             "attempts": machine.attempts,
         },
+        estimates=_estimates(machine, design),
     )
     return result
+
+
+class _NoEstimate:
+    """What the tick log records for an estimator that is off: NaN everywhere."""
+
+    value = stderr = viscous = viscous_stderr = coulomb = coulomb_stderr = math.nan
+
+
+_NO_DRIVE = _NO_FRICTION = _NoEstimate()
+
+
+def _estimates(machine: BalanceMachine, design: Design) -> dict:
+    """The result's ``estimates``: the machine's, with the design's drive constant and where it came from."""
+    out = machine.estimates()
+    out["design_drive_per_s"] = float(design.params.drive_per_s)
+    return out

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 
+from rig.control.online import NOT_FOLLOWING
 from rig.control.supervisor import Stop, StopReason
 from rig.control.swingup import PHASE_CODE, Phase, in_catch_region
 from rig.errors import RigConnectionError, RigError
@@ -85,6 +86,10 @@ class BalanceMachine:
         faults=None,
         simulator=None,
         events=None,
+        drive=None,
+        friction=None,
+        schedule=None,
+        gains_drive_per_s: float = math.nan,
     ):
         from rig.plant import energy, upright_energy
 
@@ -96,6 +101,19 @@ class BalanceMachine:
         self.simulator = simulator
         self._events = events if events is not None else (lambda wake, kind, **fields: None)
         self.set_gains(gains)
+        self.gains_drive_per_s = float(gains_drive_per_s)
+        self.drive = drive
+        self.friction = friction
+        self.schedule = schedule
+        online = config.online
+        self._redesign = online.redesign and drive is not None and schedule is not None
+        self._threshold = online.redesign_threshold
+        self._swing_loaded = False  # the swing-up's drive constant loaded in this attempt
+        self._balance_loaded = False  # gains loaded at the catch or since
+        self._out_of_range_said = False
+        self.redesigns: list[dict] = []
+        self._last_us = -1
+        self._last_v = None
         self.x_ref = float(x_ref_m)
         self.duration = float(duration_s)
         self._energy_of = energy
@@ -185,6 +203,8 @@ class BalanceMachine:
         alpha = estimator.alpha_measured
         self.alpha = alpha
         self.energy = self._energy_of(alpha + math.pi, estimator.alpha_dot, self._p)
+        if sample is not None and sample.device_time_us != self._last_us and (self.drive is not None or self.friction is not None):
+            self._estimate(sample)
         stop = self._supervise(wake, sample, link_lost)
         if stop is None and (self.phase == Phase.WAITING or self.phase == Phase.SWINGING):
             stop = self._catch(wake)
@@ -202,12 +222,100 @@ class BalanceMachine:
             )
         return stop
 
+    # -- the online estimates and the hand-overs ----------------------------------------
+    @property
+    def control_drive_per_s(self) -> float:
+        """The drive constant the law in use assumes (the swing-up's or the LQR gains'), 1/s."""
+        if self.swing is not None and (self.phase == Phase.SWINGING or self.phase == Phase.LETTING_DOWN):
+            return self.swing.drive
+        return self.gains_drive_per_s
+
+    def _estimate(self, sample) -> None:
+        """Feed a new sample to the drive and friction estimators."""
+        t_us = sample.device_time_us
+        last_us, self._last_us = self._last_us, t_us
+        v = sample.cart_velocity_m_s
+        if v is not None and v != v:
+            v = None
+        drive = self.drive
+        if drive is not None:
+            following = not sample.faults and not (sample.status & NOT_FOLLOWING)
+            drive.update(t_us, sample.cart_position_m, v, sample.commanded_velocity_m_s, following)
+        last_v, self._last_v = self._last_v, v
+        friction = self.friction
+        if friction is not None and (self.phase == Phase.SWINGING or self.phase == Phase.LETTING_DOWN):
+            if v is not None and last_v is not None and last_us >= 0 and t_us > last_us:
+                accel = (v - last_v) / ((t_us - last_us) * 1e-6)
+            else:
+                a = drive.value if drive is not None and drive.converged else self.control_drive_per_s
+                accel = a * (sample.commanded_velocity_m_s - self.estimator.x_dot) if a == a else 0.0
+            friction.update(t_us, self.alpha + math.pi, self.estimator.alpha_dot, accel)
+
+    def _usable_estimate(self, wake: float, at: str) -> float | None:
+        """The drive estimate when it may be used at a hand-over point (converged and within the schedule)."""
+        drive = self.drive
+        if not self._redesign or not drive.converged:
+            return None
+        if not self.schedule.covers(drive.value):
+            if not self._out_of_range_said:
+                self._out_of_range_said = True
+                values = self.schedule.drive_values
+                self._events(wake, "estimate_out_of_range", at=at, drive_per_s=drive.value, stderr=drive.stderr,
+                             schedule_low=float(values[0]), schedule_high=float(values[-1]))
+            return None
+        return drive.value
+
+    def _redesign_event(self, wake: float, at: str, previous: float, now: float) -> None:
+        drive = self.drive
+        record = {"at": at, "t_s": wake - self.t0, "drive_per_s": drive.value, "stderr": drive.stderr,
+                  "previous_drive_per_s": previous, "drive_per_s_loaded": now}
+        self.redesigns.append(record)
+        self._events(wake, "redesign", **record)
+
+    def _hand_over_swing(self, wake: float) -> None:
+        """Before the catch: the swing-up's drive constant (u = x' + x''/a) from the estimate."""
+        value = self._usable_estimate(wake, "swinging")
+        if value is None:
+            return
+        self._swing_loaded = True
+        swing = self.swing
+        if abs(value / swing.drive - 1.0) > self._threshold:
+            previous = swing.drive
+            swing.drive = value
+            self._redesign_event(wake, "swinging", previous, value)
+
+    def _hand_over_gains(self, wake: float, at: str) -> None:
+        """At the catch (or once while balancing): the LQR gains designed for the estimate."""
+        value = self._usable_estimate(wake, at)
+        if value is None:
+            return
+        self._balance_loaded = True
+        point = self.schedule.nearest(value)
+        if abs(point.drive_per_s / self.gains_drive_per_s - 1.0) > self._threshold or not self.gains_drive_per_s == self.gains_drive_per_s:
+            previous = self.gains_drive_per_s
+            self.set_gains(point.gains)
+            self.gains_drive_per_s = point.drive_per_s
+            self._redesign_event(wake, at, previous, point.drive_per_s)
+
+    def estimates(self) -> dict:
+        """The final estimates with their uncertainty, the hand-overs (the run's summary)."""
+        out = {"gains_drive_per_s": self.gains_drive_per_s, "redesigns": list(self.redesigns)}
+        if self.drive is not None:
+            out["drive_per_s"] = self.drive.summary()
+        if self.friction is not None:
+            out["friction"] = self.friction.summary()
+        return out
+
     # -- the steps -------------------------------------------------------------------
     def _enter(self, phase: Phase, wake: float, **fields) -> None:
         """Change the phase; a `phase` event says from what, to what and why."""
         self.settled_since = wake
         self._events(wake, "phase", phase=phase, previous=self.phase, t_s=wake - self.t0, **fields)
         self.phase, self.phase_code, self.phase_t = phase, PHASE_CODE[phase], wake
+        if phase == Phase.SWINGING:
+            self._swing_loaded = False
+        if self.friction is not None:
+            self.friction.reset()
 
     def _let_go(self, wake: float) -> None:
         """The LQR lets go (a fall, the let-down): its time held is kept."""
@@ -267,6 +375,8 @@ class BalanceMachine:
             self.first_catch_t = wake
         self.estimator.start()
         self._events(wake, "catch", alpha_rad=self.alpha, t_s=wake - self.t0)
+        if self._redesign:
+            self._hand_over_gains(wake, "catch")
         if self.swing is not None:
             self._enter(phase, wake, attempt=self.attempts)
         else:
@@ -296,6 +406,8 @@ class BalanceMachine:
         return None
 
     def _swing_up(self, wake: float, sample) -> Stop | None:
+        if self._redesign and not self._swing_loaded:
+            self._hand_over_swing(wake)
         e = self.estimator
         swing = self.swing
         self.command = swing.command(self.alpha + math.pi, e.alpha_dot, e.x, e.x_dot, swing.target)
@@ -316,6 +428,8 @@ class BalanceMachine:
             return self._let_down(wake, sample)
         if self.phase == Phase.CATCHING and wake - self.phase_t >= self._su.catching_s:
             self._enter(Phase.BALANCING, wake)
+        if self._redesign and not self._balance_loaded and self.phase == Phase.BALANCING:
+            self._hand_over_gains(wake, "balancing")
         e = self.estimator
         self.command = -(
             self.k0 * (e.x - self.x_ref) + self.k1 * e.x_dot + self.k2 * e.alpha + self.k3 * e.alpha_dot + self.k4 * self.u_prev

@@ -10,7 +10,7 @@ times are Unix-epoch nanoseconds of the wall clock at the run's start plus the l
 clock's elapsed time (virtual time with --sim).
 
 Off the loop thread. The loop's `tick` only packs the tick into a preallocated ring
-(``capacity_ticks`` slots of 152 bytes, 8192 by default: 8 s at 1 kHz, 1.2 MB) and
+(``capacity_ticks`` slots of 216 bytes, 8192 by default: 8 s at 1 kHz, 1.8 MB) and
 wakes a writer thread every 8 ticks; that thread serialises to CDR, writes through
 McapLog, closes the lz4 chunks and writes the file. Events keep their place among the
 ticks (a small side queue, each tagged with the tick it precedes), so the file holds
@@ -81,19 +81,31 @@ TICK_FIELDS = (
     "deadline_misses",
     "phase",
     "energy_rad2_s2",
+    "drive_est_per_s",
+    "drive_est_stderr_per_s",
+    "viscous_est_per_s",
+    "viscous_est_stderr_per_s",
+    "coulomb_est_rad_s2",
+    "coulomb_est_stderr_rad_s2",
+    "control_drive_per_s",
 )
 """The float64 fields of one tick message, in order (times on the loop clock, s).
 
 phase: the loop's phase as `rig.control.swingup.PHASES` numbers it (0 waiting for the
 catch, 1 swinging up, 2 catching, 3 balancing, 4 letting down). energy_rad2_s2: the
 bar's energy per unit inertia from the estimate (`rig.plant.energy`; 2k upright at rest).
+drive_est_*, viscous_est_*, coulomb_est_*: the online estimates of the drive constant a
+and of the friction while the bar swings, each with its standard error
+(`rig.control.online`; NaN until there is one, or with the estimate off).
+control_drive_per_s: the drive constant the law in use assumes (the swing-up's, or the
+one the LQR gains were designed for; it changes at a hand-over, a `redesign` event).
 """
 
 TICK_TOPIC = "/balance/tick"
 TICK_SCHEMA = "rig_msgs/msg/BalanceTick"
 
 DEFAULT_CAPACITY_TICKS = 8192
-"""Ring slots: 8.2 s at 1 kHz (1.2 MB preallocated)."""
+"""Ring slots: 8.2 s at 1 kHz (1.8 MB preallocated)."""
 
 WAKE_EVERY_TICKS = 8
 """The loop wakes the writer thread every this many ticks (a power of two)."""

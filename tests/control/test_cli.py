@@ -14,6 +14,7 @@ from rig.plant import PlantParameters
 from rig.results import IdentifiedParameters, plant_config, write_results
 
 BALANCE_KEYS = {
+    "estimates",
     "outcome",
     "reason",
     "rate_hz",
