@@ -55,6 +55,9 @@ swing_up:                   # rig balance --swing-up (rig.control.swingup); gain
   catch_rate_rad_s: 2.0     # ... with |alpha'| below this ...
   catch_energy_fraction: 0.2  # ... and the energy within this fraction of the upright's
   catching_s: 0.5           # the catching phase's length; then balancing
+  catch_predict: true       # catch only when the LQR's predicted transient (with the clip) stays within ...
+  catch_track_fraction: 0.85  # ... this fraction of the safe half-span ...
+  catch_angle_fraction: 0.9   # ... and this fraction of the angle limit; else wait for a better moment
   timeout_s: 15.0           # cap on one swing-up (from the start or a fall to the catch)
   max_attempts: 3           # swing-ups in all (a failed catch or a fall starts the next)
   energy_limit_fraction: 1.4  # stop if the energy passes this fraction of the upright's while swinging or letting down

@@ -227,13 +227,50 @@ def _safe_span(rig, config) -> tuple[float, float]:
     return rig.info.travel_min_m + margin, rig.info.travel_max_m - margin
 
 
+def _half_span(rig, config) -> float:
+    """The safe span's half width around the cart's set point (m)."""
+    low, high = _safe_span(rig, config)
+    centre = config.x_ref_m if config.x_ref_m is not None else 0.5 * (rig.info.travel_min_m + rig.info.travel_max_m)
+    return min(high - centre, centre - low)
+
+
+def _preflight(args, rig, design, config, swing_plant) -> None:
+    """Say what is identified and what a plausible error would do (stderr); refuse (UsageError)
+    a design whose default parameter puts the margin at risk (`rig.control.preflight`)."""
+    from rig.control.preflight import run_preflight
+
+    results = None
+    if args.params is not None:
+        from rig.results import load_results
+
+        results = load_results(args.params)
+    preflight = run_preflight(
+        design, config, half_span_m=_half_span(rig, config), velocity_limit_m_s=rig.safe_max_velocity_m_s, results=results,
+        source=args.params, swing_up=args.swing_up, swing_plant=swing_plant, schedule=_schedule(design, config) if args.swing_up else None,
+    )
+    for line in preflight.lines():
+        print(f"rig balance: {line}", file=sys.stderr, flush=True)
+    reason = preflight.refusal()
+    if reason is not None:
+        raise UsageError(reason)
+
+
+def _schedule(design, config):
+    """The gain schedule the loop's re-design loads from, when it is on (else None)."""
+    online = config.online
+    if not (online.redesign and online.drive):
+        return None
+    from rig.control.schedule import GainSchedule
+
+    return GainSchedule.around(design, low=online.schedule_low, high=online.schedule_high, step=online.schedule_step,
+                               velocity_filter_hz=config.velocity_filter_hz)
+
+
 def _check_swing_up(rig, design, config, swing_plant) -> None:
     """Refuse (UsageError) a plant that cannot be swung up here, or whose catch the LQR cannot hold."""
     from rig.control.swingup import check_catch, check_swing_up, predict
 
-    low, high = _safe_span(rig, config)
-    centre = config.x_ref_m if config.x_ref_m is not None else 0.5 * (rig.info.travel_min_m + rig.info.travel_max_m)
-    half_span = min(high - centre, centre - low)
+    half_span = _half_span(rig, config)
     limit = min(config.swing_up.max_velocity_m_s, rig.safe_max_velocity_m_s)
     prediction = predict(swing_plant, config.swing_up, rate_hz=config.rate_hz, half_span_m=half_span, velocity_limit_m_s=limit)
     check_swing_up(prediction, swing_plant, config.swing_up, half_span_m=half_span, velocity_limit_m_s=limit)
@@ -303,6 +340,7 @@ def run(args) -> int:
             check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
             if swing_plant is not None:
                 _check_swing_up(rig, design, config, swing_plant)
+            _preflight(args, rig, design, config, swing_plant)
             simulated = rig.simulator is not None
             feed = None
             if live is not None:

@@ -130,7 +130,10 @@ instead of creeping towards it), position_gain_per_s2
     upright's) and rate the bar counts as at rest and the law pushes to start it.
     The catch: the LQR takes over when |alpha| < catch_angle_rad, |alpha'| <
     catch_rate_rad_s and the energy is within catch_energy_fraction of the upright's;
-    catching_s later the phase is balancing. The limits: timeout_s is the cap on one
+    catching_s later the phase is balancing. catch_predict: inside the window, catch only
+    when the LQR's transient, predicted with the velocity clip (`rig.control.catch`), stays
+    within catch_track_fraction of the safe half-span and catch_angle_fraction of the
+    angle limit; else wait for a better moment or the next pass. The limits: timeout_s is the cap on one
     swing-up (start or fall to catch), max_attempts the number of swing-ups (a failed
     catch or a fall starts the next), energy_limit_fraction the cap on the energy while
     swinging or letting down (above it the run stops: the bar must never go over the top
@@ -153,6 +156,9 @@ instead of creeping towards it), position_gain_per_s2
     catch_rate_rad_s: float = number(2.0, 0, 100, low_open=True, unit="rad/s")
     catch_energy_fraction: float = number(0.2, 0, 1, low_open=True)
     catching_s: float = number(0.5, 0, 60, low_open=True, unit="s")
+    catch_predict: bool = True
+    catch_track_fraction: float = number(0.85, 0, 1, low_open=True)
+    catch_angle_fraction: float = number(0.9, 0, 1, low_open=True)
     timeout_s: float = number(15.0, 0, 3600, low_open=True, unit="s")
     max_attempts: int = number(3, 1, 1000)
     energy_limit_fraction: float = number(1.4, 1, 10, low_open=True, why="above the upright's energy, which the catch needs")

@@ -90,6 +90,8 @@ class BalanceMachine:
         friction=None,
         schedule=None,
         gains_drive_per_s: float = math.nan,
+        catch_gate=None,
+        catch_predictor=None,
     ):
         from rig.plant import energy, upright_energy
 
@@ -112,6 +114,9 @@ class BalanceMachine:
         self._balance_loaded = False  # gains loaded at the catch or since
         self._out_of_range_said = False
         self.redesigns: list[dict] = []
+        self.catch_gate = catch_gate
+        self.catch_predictor = catch_predictor
+        self._put_off_said = False  # the catch put off in this pass through the window, said once
         self._last_us = -1
         self._last_v = None
         self.x_ref = float(x_ref_m)
@@ -300,6 +305,8 @@ class BalanceMachine:
     def estimates(self) -> dict:
         """The final estimates with their uncertainty, the hand-overs (the run's summary)."""
         out = {"gains_drive_per_s": self.gains_drive_per_s, "redesigns": list(self.redesigns)}
+        if self.catch_gate is not None:
+            out["catches_put_off"] = dict(self.catch_gate.refused)
         if self.drive is not None:
             out["drive_per_s"] = self.drive.summary()
         if self.friction is not None:
@@ -360,14 +367,52 @@ class BalanceMachine:
                 )
             return None
         su = self._su
-        if estimator.updates and in_catch_region(self.alpha, estimator.alpha_dot, self.energy / self.upright, su):
+        in_window = bool(estimator.updates) and in_catch_region(self.alpha, estimator.alpha_dot, self.energy / self.upright, su)
+        if in_window and self._catch_holds(wake):
             self._engage(wake, Phase.CATCHING)
-        elif wake - self.phase_t > su.timeout_s:
+        elif not in_window:
+            self._put_off_said = False
+        if self.phase == Phase.SWINGING and wake - self.phase_t > su.timeout_s:
+            put_off = sum(self.catch_gate.refused.values()) if self.catch_gate is not None else 0
+            why = (
+                f"; catches were put off on {put_off} ticks in the window (their transient would not have held)" if put_off else ""
+            )
             return Stop(
                 StopReason.NOT_CAUGHT,
-                f"the swing-up did not reach the catch region in {su.timeout_s:g} s (attempt {self.attempts} of {su.max_attempts})",
+                f"the swing-up did not reach the catch region in {su.timeout_s:g} s (attempt {self.attempts} of {su.max_attempts}){why}",
             )
         return None
+
+    def _catch_drive(self) -> float:
+        """The drive constant of the gains a catch now would load."""
+        if self._redesign:
+            drive = self.drive
+            if drive.converged and self.schedule.covers(drive.value):
+                return self.schedule.nearest(drive.value).drive_per_s
+        return self.gains_drive_per_s
+
+    def _catch_holds(self, wake: float) -> bool:
+        """Whether a catch now would hold: the `CatchGate`'s verdict on the predicted transient
+        (always yes without a gate); a catch put off is said once per pass."""
+        gate = self.catch_gate
+        if gate is None:
+            return True
+        predictor = self.catch_predictor(self._catch_drive())
+        if predictor is None:
+            return True
+        e = self.estimator
+        if gate.allows(predictor, (e.x - self.x_ref, e.x_dot, e.alpha, e.alpha_dot, self.u_prev)):
+            return True
+        if not self._put_off_said:
+            self._put_off_said = True
+            predicted = gate.last
+            self._events(
+                wake, "catch_put_off", t_s=wake - self.t0, alpha_rad=self.alpha, alpha_dot_rad_s=e.alpha_dot, x_m=e.x, x_dot_m_s=e.x_dot,
+                predicted_max_abs_x_m=None if predicted is None else predicted[0],
+                predicted_max_abs_alpha_rad=None if predicted is None else predicted[1],
+                track_budget_m=gate.track_m, angle_budget_rad=gate.angle_rad,
+            )
+        return False
 
     def _engage(self, wake: float, phase: Phase) -> None:
         self.catch_t = wake
