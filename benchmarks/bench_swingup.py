@@ -269,6 +269,21 @@ def report(rows: list[dict], modes) -> None:
             print(f"  online drive estimate, |error| after {MOTION_S:g} s of motion: {_percentiles(abs_errors)}; "
                   f"above 3%: {sum(1 for e in abs_errors if e > 0.03)}; none: {sum(1 for e in errors if e is None)}")
             print(f"    at the end: {_percentiles([abs(r['drive_error_end']) for r in mine if r.get('drive_error_end') is not None])}")
+        viscous, coulomb, viscous_z, coulomb_z = [], [], [], []
+        plant = SimConfig().plant
+        for r in mine:
+            friction = (r.get("estimates") or {}).get("friction") or {}
+            for term, base, errors, zs in (("viscous_per_s", plant.viscous_per_s, viscous, viscous_z),
+                                           ("coulomb_rad_s2", plant.coulomb_rad_s2, coulomb, coulomb_z)):
+                estimate = friction.get(term) or {}
+                if estimate.get("value") is not None:
+                    truth = base * r["factors"][term]
+                    errors.append(abs(estimate["value"] - truth))
+                    if estimate.get("stderr"):
+                        zs.append(abs(estimate["value"] - truth) / estimate["stderr"])
+        if viscous:
+            print(f"  online friction, |error| against the truth: viscous (1/s) {_percentiles(viscous)}; Coulomb (rad/s^2) {_percentiles(coulomb)}")
+            print(f"    in its own standard errors: viscous {_percentiles(viscous_z)}; Coulomb {_percentiles(coulomb_z)}")
         print(f"  CPU per run (s): {_percentiles([r.get('cpu_s') for r in mine])}")
         for r in mine:
             if not held(r):

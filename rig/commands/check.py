@@ -96,6 +96,10 @@ def run(args) -> int:
         raise UsageError("--duration and --out are for a recording made now (--sim or --port)")
     if args.sim_seed is not None and not args.sim:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
+    from rig.commands import check_balance
+
+    if not live and check_balance.is_balance_run(args.file):  # a balance log: its online estimates
+        return check_balance.run(args)
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     baseline = load_baseline(args.baseline, args.model)
     history = None if args.no_history else open_history(args.history or DEFAULT_PATH)

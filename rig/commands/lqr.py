@@ -6,24 +6,32 @@ continuous LQR and the discrete one (zero-order hold at the loop rate, one-sampl
 delay as an extra state), and prints A, B, the gains, the closed-loop eigenvalues with a
 plain verdict, and the delay margin; then the eigenvalues of the loop as it runs, with
 its estimator in it (``--estimator`` or the config's: the filtered difference of alpha',
-or the Kalman observer of `rig.control.design.design_observer`). The verdict is STABLE only when both
-the state-feedback design and that loop are. ``--json`` prints one object instead.
+or the Kalman observer of `rig.control.design.design_observer`); then the pre-flight
+(`rig.control.preflight`): which parameters were identified and which are defaults, and
+the design run on plants off by +-20% in a and l from a catch (``--swing-up``: the
+swing-up's catch) with a push, the worst track and angle. The verdict is STABLE only when both
+the state-feedback design and that loop are, and REFUSED when a results file leaves a
+parameter at its default whose plausible error puts the margin at risk (the line says
+which and the commands that identify it). ``--json`` prints one object instead (with
+``preflight``).
 
 Failure modes: `UsageError` (exit 2) for a missing params file, a bad rate, or a params
 file whose plant has Coulomb or Stribeck friction (e.g. from `rig diagnose --out`: it
 cannot be linearised, and the message says to use `rig identify --out`'s file);
 `ModelError` when the LQR has no solution; `ConfigError` for a bad balance config. Exit 0 when the design is
-stable, 1 when it is not.
+stable, 1 when it is not or the pre-flight refuses it.
 """
 
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
 from rig.configuration import option
 from rig.control.config import BalanceConfig
+from rig.errors import UsageError
 from rig.jsonable import finite_or_none
 
 
@@ -44,6 +52,15 @@ def add_parser(subparsers):
     )
     parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
     add_estimator_argument(parser)
+    parser.add_argument(
+        "--swing-up", action="store_true",
+        help="pre-flight the swing-up's catch (at its catch angle and rate, with the online re-design) instead of a catch by hand",
+    )
+    parser.add_argument(
+        "--half-span", type=option(), metavar="M",
+        help="the pre-flight's safe half-span, m (default: half the simulator's travel less the rig config's travel margin; "
+        "rig balance uses the device's own)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
@@ -127,14 +144,55 @@ def _eig(values) -> str:
     return ", ".join(f"{v.real:+.3f}{v.imag:+.3f}j" if abs(v.imag) > 1e-12 else f"{v.real:+.3f}" for v in values)
 
 
+def preflight(args, design, config):
+    """The pre-flight (`rig.control.preflight`) with the rig config's velocity clip and the
+    half-span given or the simulator's travel less the rig config's margin; (Preflight, half-span source)."""
+    from rig import configuration
+    from rig.configuration import RigConfig, SimConfig
+    from rig.control.preflight import run_preflight
+
+    rig_config = configuration.load(getattr(args, "config", None), RigConfig, default_name="rig")
+    half_span = args.half_span
+    where = "given by --half-span"
+    if half_span is None:
+        sim = configuration.load(None, SimConfig, default_name="sim")
+        half_span = 0.5 * (sim.travel_max_m - sim.travel_min_m) - rig_config.travel_margin_m
+        where = "half the simulator's travel less the rig config's travel margin: give --half-span for another rig"
+    if not (math.isfinite(half_span) and half_span > 0):
+        raise UsageError(f"--half-span {half_span:g}: must be a positive number of metres")
+    results = None
+    if args.params is not None:
+        from rig.results import load_results
+
+        results = load_results(args.params)
+    schedule = None
+    if args.swing_up:
+        from rig.control.swingup import swing_up_plant
+        from rig.commands.balance import _schedule
+
+        swing_plant = swing_up_plant(results) if results is not None else swing_up_plant(nominal=config.nominal_plant.parameters())
+        schedule = _schedule(design, config)
+    else:
+        swing_plant = None
+    found = run_preflight(
+        design, config, half_span_m=half_span, velocity_limit_m_s=rig_config.max_velocity_m_s, results=results, source=args.params,
+        swing_up=args.swing_up, swing_plant=swing_plant, schedule=schedule,
+    )
+    return found, where
+
+
 def run(args) -> int:
     from rig.control.design import loop_verdict, z_to_s
 
     design, config, source = design_from_args(args)
     stable, loop_eig = loop_verdict(design, config)
+    found, span_source = preflight(args, design, config)
+    refusal = found.refusal()
     if args.json:
-        print(json.dumps(design_summary(design, source, config)))
-        return 0 if stable else 1
+        summary = design_summary(design, source, config)
+        summary["preflight"] = {**found.to_json(), "half_span_source": span_source}
+        print(json.dumps(summary))
+        return 0 if stable and refusal is None else 1
     p = design.params
     s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
     print(f"plant from {source}")
@@ -158,5 +216,11 @@ def run(args) -> int:
     print(f"with the estimator ({_estimator_text(config)}), the loop as it runs:")
     print(f"  eigenvalues as ln(z)/T (1/s): {_eig(sorted(z_to_s(loop_eig, design.period_s), key=lambda v: -v.real)[:4])} (slowest four)")
     print(f"  largest |z| {float(np.max(np.abs(loop_eig))):.5f}")
+    for line in found.lines():
+        print(line)
+    print(f"  (safe half-span {found.half_span_m:.3f} m: {span_source})")
+    if refusal is not None:
+        print(f"verdict: REFUSED ({'stable' if stable else 'unstable'}, but {refusal})")
+        return 1
     print(f"verdict: {'STABLE' if stable else 'UNSTABLE'}")
     return 0 if stable else 1

@@ -54,7 +54,7 @@ from rig.control.config import BalanceConfig
 from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
-from rig.control.catch import CatchGate, CatchPredictor
+from rig.control.catch import CatchGate, catch_predictors
 from rig.control.machine import BalanceMachine
 from rig.control.online import DriveEstimator, FrictionEstimator
 from rig.control.schedule import GainSchedule
@@ -484,43 +484,6 @@ def run_balance(
         estimates=_estimates(machine, design),
     )
     return result
-
-
-PREDICTED_RANGE = 0.3
-"""Catch predictors are made before the run for the schedule's gains within this fraction of the design's a."""
-
-
-def catch_predictors(design: Design, schedule, velocity_limit_m_s: float):
-    """drive constant -> `CatchPredictor` for the gains a catch may load: the design's, and
-    the schedule's within `PREDICTED_RANGE` of its a (an estimate beyond gets the nearest)."""
-    a0 = float(design.params.drive_per_s)
-    made = {a0: _predictor(tuple(np.asarray(design.K_discrete).ravel()), design.Ad, design.Bd, design.period_s, velocity_limit_m_s)}
-    if schedule is not None:
-        for point in schedule.points:
-            if abs(point.drive_per_s / a0 - 1.0) <= PREDICTED_RANGE and point.drive_per_s not in made:
-                made[point.drive_per_s] = _predictor(point.gains, point.Ad, point.Bd, point.period_s, velocity_limit_m_s)
-    keys = sorted(made)
-
-    def predictor_for(drive_per_s: float):
-        found = made.get(drive_per_s)
-        if found is None:
-            found = made[min(keys, key=lambda a: abs(math.log(a / drive_per_s)) if drive_per_s > 0 else a)]
-        return found
-
-    return predictor_for
-
-
-def _predictor(gains, Ad, Bd, period_s, velocity_limit_m_s):
-    key = (tuple(float(v) for v in gains), Ad.tobytes(), Bd.tobytes(), float(period_s), float(velocity_limit_m_s))
-    found = _PREDICTORS.get(key)
-    if found is None:
-        found = _PREDICTORS[key] = CatchPredictor(gains, Ad, Bd, period_s, velocity_limit_m_s)
-        while len(_PREDICTORS) > 256:
-            _PREDICTORS.pop(next(iter(_PREDICTORS)))
-    return found
-
-
-_PREDICTORS: dict = {}
 
 
 class _NoEstimate:

@@ -6,10 +6,12 @@ the drive constant a; the viscous friction c1) whether it was identified (and ho
 a default. `run_preflight(...)` then runs the design's LQR on the plant it was designed
 on and on plants off by a plausible error, +-20% in a and in l, one at a time and at the
 four corners, on the nonlinear model (`rig.plant.step`, the loop's rate, the one-sample
-delay, the velocity clip) from the catch: the bar entering the catch window (plain
-balance: at catch_angle_rad, at rest, as a hand lets go; swing-up: at the swing-up's
-catch angle moving in at its catch rate, both sides), then a push of push_rad_s after
-`PUSH_AT_S`, for `HOLD_S`. Each row has the track used (max |x - x_ref|), the largest
+delay, the velocity clip) from the catch, then a push of push_rad_s after `PUSH_AT_S`,
+for `HOLD_S`. The catch: plain balance, the bar at catch_angle_rad at rest, as a hand
+lets go; swing-up, the bar entering the window at the swing-up's catch angle (both
+sides) and, as the loop predicts every catch (`rig.control.catch`, swing_up.catch_predict),
+the fastest entry up to the catch rate that its prediction accepts, on each side (with
+the prediction off: at the catch rate). Each row has the track used (max |x - x_ref|), the largest
 angle and whether the bar was held within the safe span and the angle limit.
 
 With the online re-design (`rig.control.online`, `rig.control.schedule`) a swing-up is
@@ -41,8 +43,9 @@ from rig import plant
 PLAUSIBLE_ERROR = 0.2
 """The relative error in a and l the pre-flight tries (the randomized rigs of the benchmark span it)."""
 
-AT_RISK_FRACTION = 0.8
-"""A row using more than this fraction of the safe half-span or of the angle limit puts the margin at risk."""
+AT_RISK_FRACTION = 0.9
+"""A row using more than this fraction of the safe half-span or of the angle limit puts the margin at risk (above the
+swing-up's catch budget, swing_up.catch_track_fraction: a catch the loop makes on purpose is not a risk)."""
 
 PUSH_AT_S = 1.0
 HOLD_S = 4.0
@@ -115,6 +118,7 @@ class Preflight:
                 continue
             row = max(risky, key=lambda r: r.max_abs_x_m / self.half_span_m if r.held else math.inf)
             what = (
+                "makes no catch that would hold (the loop would swing up until not_caught)" if math.isnan(row.max_abs_x_m) else
                 f"loses the bar ({self._row_text(row)})" if not row.held else
                 f"uses {row.max_abs_x_m:.3f} m of the +-{self.half_span_m:.3f} m safe span and {row.max_abs_alpha_rad:.3f} of "
                 f"{self.angle_limit_rad:.3f} rad (at risk above {AT_RISK_FRACTION:.0%})"
@@ -135,7 +139,10 @@ class Preflight:
         out = [f"pre-flight: {known}"]
         cells = []
         for r in self.rows:
-            cells.append(f"{r.label}: {self._row_text(r) if r.held else 'LOST (' + self._row_text(r) + ')'}")
+            if math.isnan(r.max_abs_x_m):
+                cells.append(f"{r.label}: no catch it would make")
+            else:
+                cells.append(f"{r.label}: {self._row_text(r) if r.held else 'LOST (' + self._row_text(r) + ')'}")
         out.append(f"  the design on plants off by +-{PLAUSIBLE_ERROR:.0%} ({self.scenario}):")
         for i in range(0, len(cells), 3):
             out.append("    " + "; ".join(cells[i:i + 3]))
@@ -234,15 +241,29 @@ def run_preflight(design, config, *, half_span_m: float, velocity_limit_m_s: flo
     base = swing_plant.params if swing_plant is not None else design.params
     su = config.swing_up
     angle_limit = config.supervisor.angle_limit_rad
+    gated = swing_up and su.catch_predict
     if swing_up:
         angle = su.catch_angle_rad
-        starts = ((angle, -su.catch_rate_rad_s), (-angle, su.catch_rate_rad_s))
-        scenario = (f"caught at +-{angle:g} rad moving in at {su.catch_rate_rad_s:g} rad/s, a {config.push_rad_s:g} rad/s push "
-                    f"at {PUSH_AT_S:g} s, {HOLD_S:g} s")
+        rates = np.linspace(0.0, su.catch_rate_rad_s, GATED_RATES) if gated else (su.catch_rate_rad_s,)
+        starts = [(side * angle, -side * rate) for side in (1.0, -1.0) for rate in rates]
+        if gated:
+            scenario = (f"the catches the loop would make (it predicts each one: entering the window at +-{angle:g} rad "
+                        f"at 0-{su.catch_rate_rad_s:g} rad/s, the hardest it accepts on each side), a {config.push_rad_s:g} rad/s "
+                        f"push at {PUSH_AT_S:g} s, {HOLD_S:g} s")
+        else:
+            scenario = (f"caught at +-{angle:g} rad moving in at {su.catch_rate_rad_s:g} rad/s, a {config.push_rad_s:g} rad/s push "
+                        f"at {PUSH_AT_S:g} s, {HOLD_S:g} s")
     else:
-        starts = ((config.catch_angle_rad, 0.0),)
+        starts = [(config.catch_angle_rad, 0.0)]
         scenario = (f"caught at {config.catch_angle_rad:g} rad at rest, a {config.push_rad_s:g} rad/s push at {PUSH_AT_S:g} s, "
                     f"{HOLD_S:g} s")
+    predictors = gate = None
+    if gated:
+        from rig.control.catch import CatchGate, catch_predictors
+
+        predictors = catch_predictors(design, schedule, velocity_limit_m_s)
+        gate = CatchGate(half_span_m=half_span_m, angle_limit_rad=angle_limit, track_fraction=su.catch_track_fraction,
+                         angle_fraction=su.catch_angle_fraction)
     e = PLAUSIBLE_ERROR
     grid = [(1.0, 1.0, "as designed")]
     grid += [(1.0 - e, 1.0, f"a x{1 - e:g}"), (1.0 + e, 1.0, f"a x{1 + e:g}")]
@@ -256,21 +277,45 @@ def run_preflight(design, config, *, half_span_m: float, velocity_limit_m_s: flo
         if swing_up and schedule is not None and fa != 1.0 and schedule.covers(p.drive_per_s):
             point = schedule.nearest(p.drive_per_s)
             gains, gains_a = point.gains, point.drive_per_s
+        chosen = starts
+        if gated:
+            chosen = _hardest_accepted(starts, gate, predictors(gains_a))
         worst_x = worst_alpha = 0.0
-        held = True
-        for alpha0, rate0 in starts:
+        held = bool(chosen)
+        for alpha0, rate0 in chosen:
             x, alpha, ok = hold_run(
                 gains, p.vector(), period_s=design.period_s, alpha0_rad=alpha0, rate0_rad_s=rate0,
                 velocity_limit_m_s=velocity_limit_m_s, push_rad_s=config.push_rad_s,
                 angle_limit_rad=angle_limit, half_span_m=half_span_m,
             )
             worst_x, worst_alpha, held = max(worst_x, x), max(worst_alpha, alpha), held and ok
+        if not chosen:
+            worst_x = worst_alpha = math.nan  # no catch the loop would make: it would swing on until not_caught
         rows.append(Row(label, fa, fl, worst_x, worst_alpha, held, float(gains_a)))
     return Preflight(
         origins=parameter_origins(design.params, results, source), rows=tuple(rows), scenario=scenario,
         half_span_m=float(half_span_m), angle_limit_rad=float(angle_limit), results_given=results is not None,
         fix=fix_command(results),
     )
+
+
+GATED_RATES = 5
+"""Entry rates tried on each side of the window (0 to the catch rate) for a predicted catch."""
+
+
+def _hardest_accepted(starts, gate, predictor):
+    """Per side of the window, the entry the catch gate accepts with the most predicted track."""
+    chosen = []
+    for side in (1.0, -1.0):
+        best, best_x = None, -1.0
+        for alpha0, rate0 in starts:
+            if (alpha0 > 0) != (side > 0):
+                continue
+            if gate.allows(predictor, (0.0, 0.0, alpha0, rate0, 0.0)) and gate.last[0] > best_x:
+                best, best_x = (alpha0, rate0), gate.last[0]
+        if best is not None:
+            chosen.append(best)
+    return chosen
 
 
 def _varied(row: Row) -> set[str]:

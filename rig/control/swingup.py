@@ -333,35 +333,30 @@ def check_catch(
     velocity clip, the cart at rest at its centre, for ``hold_s``: the bar entering the
     region where the catch happens, at alpha = +-catch_angle moving towards upright at
     the catch rate (or the fastest the energy window allows). Anywhere else inside the
-    region the bar has entered it already, and was caught there.
+    region the bar has entered it already, and was caught there. With
+    ``config.catch_predict`` the loop itself catches only where the transient is
+    predicted to hold (`rig.control.catch`), so only a catch that cannot be held even
+    from the window's edge at rest is refused here: then no catch would ever be made.
     """
+    from rig.control.preflight import hold_run
+
     p = swing_plant.vector
     k = float(p[plant.K])
     angle = config.catch_angle_rad
     top = plant.upright_energy(p) * (1.0 + config.catch_energy_fraction)
     fastest = math.sqrt(max(2.0 * (top - plant.energy(math.pi - angle, 0.0, p)), 0.0))
-    rate = min(config.catch_rate_rad_s, fastest)
+    rate = 0.0 if config.catch_predict else min(config.catch_rate_rad_s, fastest)
     gains = [float(v) for v in np.asarray(design.K_discrete).ravel()]
-    period = design.period_s
-    substeps = 4
-    h = period / substeps
-    step = plant.step
     for alpha0, rate0 in ((angle, -rate), (-angle, rate)):
-        state = np.array([math.pi + alpha0, rate0, 0.0, 0.0, 0.0])
-        u_prev = 0.0
-        for _ in range(int(round(hold_s / period))):
-            alpha = math.remainder(float(state[0]) - math.pi, 2.0 * math.pi)
-            x = float(state[2])
-            if abs(alpha) > angle_limit_rad or abs(x) > half_span_m:
-                raise UsageError(
-                    f"swing-up refused: the catch is unstable: from alpha {alpha0:+.3f} rad, alpha' {rate0:+.2f} rad/s (where a "
-                    f"catch happens) the LQR on the identified plant (k = {k:.3g} 1/s^2) with commands within "
-                    f"{velocity_limit_m_s:g} m/s lets |alpha| reach {abs(alpha):.3f} rad or the cart {abs(x):.3f} m "
-                    f"(limits {angle_limit_rad:g} rad, +-{half_span_m:.3f} m): narrow swing_up.catch_angle_rad / catch_rate_rad_s "
-                    "or change design.q/r"
-                )
-            u = -(gains[0] * x + gains[1] * float(state[3]) + gains[2] * alpha + gains[3] * float(state[1]) + gains[4] * u_prev)
-            u = min(max(u, -velocity_limit_m_s), velocity_limit_m_s)
-            for _ in range(substeps):
-                step(state, u_prev, h, False, p)
-            u_prev = u
+        x, alpha, held = hold_run(
+            gains, p, period_s=design.period_s, alpha0_rad=alpha0, rate0_rad_s=rate0, velocity_limit_m_s=velocity_limit_m_s,
+            hold_s=hold_s, push_at_s=None, angle_limit_rad=angle_limit_rad, half_span_m=half_span_m,
+        )
+        if not held:
+            raise UsageError(
+                f"swing-up refused: the catch is unstable: from alpha {alpha0:+.3f} rad, alpha' {rate0:+.2f} rad/s (where a "
+                f"catch happens) the LQR on the identified plant (k = {k:.3g} 1/s^2) with commands within "
+                f"{velocity_limit_m_s:g} m/s lets |alpha| reach {alpha:.3f} rad or the cart {x:.3f} m "
+                f"(limits {angle_limit_rad:g} rad, +-{half_span_m:.3f} m): narrow swing_up.catch_angle_rad / catch_rate_rad_s "
+                "or change design.q/r"
+            )
