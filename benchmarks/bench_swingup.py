@@ -138,11 +138,12 @@ def prepare(trial: dict, work: Path) -> dict:
     return {}
 
 
-def _reference_config(work: Path) -> Path:
-    """The balance config of the reference runs: the shipped one with the online re-design off."""
+def _reference_config(work: Path, balance_config: str | None) -> Path:
+    """The balance config of the reference runs: the one the others use (``--balance-config``,
+    else the shipped one) with the online re-design off."""
     from rig import configuration
 
-    data = yaml.safe_load(Path(configuration.find_config("balance")).read_text())
+    data = yaml.safe_load(Path(balance_config or configuration.find_config("balance")).read_text())
     if "online" in data:
         data["online"]["redesign"] = False
     path = work / "balance-reference.yaml"
@@ -158,7 +159,7 @@ def run_mode(trial: dict, work: Path, mode: str, balance_config: str | None) -> 
         "--force",
     ]
     if mode == "true":
-        argv += ["--balance-config", str(_reference_config(work))]
+        argv += ["--balance-config", str(_reference_config(work, balance_config))]
     elif balance_config:
         argv += ["--balance-config", balance_config]
     started = time.process_time()

@@ -122,8 +122,8 @@ class SwingUpConfig:
 
     The law: acceleration_m_s2 is the limit A of the wanted cart acceleration, energy_gain
     the gain on the energy error (as a fraction of the upright's), energy_target_fraction the energy
-the swing-up aims at (a fraction of the upright's: above 1 the bar passes the top slowly
-instead of creeping towards it), position_gain_per_s2
+the swing-up aims at (a fraction of the upright's: above 1 the bar arrives at the top
+instead of turning back short of it, swing after swing), position_gain_per_s2
     and velocity_gain_per_s the spring and damper that keep the cart near its centre,
     max_velocity_m_s the clip of the swing-up's commands (the rig's safe maximum clips
     too). kick_energy_fraction, rest_rate_rad_s: below this energy (fraction of the
@@ -146,14 +146,14 @@ instead of creeping towards it), position_gain_per_s2
 
     acceleration_m_s2: float = number(4.0, 0, 100, low_open=True, unit="m/s^2")
     energy_gain: float = number(20.0, 0, 1e4, low_open=True)
-    energy_target_fraction: float = number(1.01, 1, 2, why="a fraction of the upright's energy: below 1 the bar never gets there")
+    energy_target_fraction: float = number(1.04, 1, 2, why="a fraction of the upright's energy: below 1 the bar never gets there")
     position_gain_per_s2: float = number(20.0, 0, 1e4, unit="1/s^2")
     velocity_gain_per_s: float = number(3.0, 0, 1e3, unit="1/s")
     max_velocity_m_s: float = number(1.0, 0, 10, low_open=True, unit="m/s")
     kick_energy_fraction: float = number(0.01, 0, 1, low_open=True)
     rest_rate_rad_s: float = number(0.2, 0, 100, low_open=True, unit="rad/s")
-    catch_angle_rad: float = number(0.2, 0, 1, low_open=True, unit="rad")
-    catch_rate_rad_s: float = number(2.0, 0, 100, low_open=True, unit="rad/s")
+    catch_angle_rad: float = number(0.25, 0, 1, low_open=True, unit="rad")
+    catch_rate_rad_s: float = number(3.0, 0, 100, low_open=True, unit="rad/s")
     catch_energy_fraction: float = number(0.2, 0, 1, low_open=True)
     catching_s: float = number(0.5, 0, 60, low_open=True, unit="s")
     catch_predict: bool = True

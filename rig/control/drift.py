@@ -34,9 +34,11 @@ DRIVE_FLOOR = 0.01
 the largest error against the truth over the benchmark's 200 virtual-time runs was
 0.84% (README, swing-up section)."""
 
-FRICTION_FLOOR = (0.01, 0.01)
-"""The online friction estimates' error floors (viscous 1/s, Coulomb rad/s^2): measured
-on the benchmark's rigs (their errors against the truth, 90th percentile)."""
+FRICTION_FLOOR = (0.004, 0.025)
+"""The online friction estimates' error floors (viscous 1/s, Coulomb rad/s^2): the largest
+errors against the truth over the benchmark's 300 virtual-time swing-ups (0.0037 and
+0.023; their own standard errors were 2-8 times too small): Coulomb friction from a
+swing-up is a rough figure, so only a large change in it shows as drift."""
 
 EXIT_OK, EXIT_DRIFTED = 0, 3
 """The exit codes of `rig check` (ok, drifted)."""

@@ -15,12 +15,16 @@ log and the statistics, and asks the machine once a tick. The phases
 Every tick runs the same five steps, in this order (the order is behaviour: a fault due
 at the tick of a catch is counted from that catch):
 
-1. observe: the estimator takes the sample, the bar's energy is computed;
+1. observe: the estimator takes the sample, the bar's energy is computed, and the online
+   estimators (`rig.control.online`: the drive constant always, the friction while the
+   bar swings) take a new sample;
 2. supervise: the `Supervisor`'s verdict (and its energy cap while swinging or letting
    down); with the swing-up a fall with attempts left swings up again, and Ctrl-C or
    SIGTERM lets the bar down first instead of stopping;
 3. catch (waiting and swinging only): the LQR takes over when the bar is in the catch
-   window, or the wait times out (``not_caught``);
+   window (with the swing-up, and a `rig.control.catch.CatchGate`, only when the
+   transient it predicts for a catch now would hold: else it waits for a better moment
+   in this pass or the next one), or the wait times out (``not_caught``);
 4. faults (simulated rig): the scheduled faults that are due;
 5. law: the phase's control law gives the command (energy control, LQR, let-down), and
    the phase's own ends are checked (the duration, the catching time, a settled
@@ -29,9 +33,17 @@ at the tick of a catch is counted from that catch):
 Collaborators, each replaceable on its own: the supervisor (`rig.control.supervisor`),
 the state estimator (`rig.control.estimator`), the swing-up law
 (`rig.control.swingup.SwingUpController`), the fault schedule
-(`rig.control.faults.FaultSchedule`) and an event sink (``events(wake, kind, **fields)``:
-the tick log's events, on the loop clock). The LQR gains are five plain floats
-(`gains`), so a hand-over may load new ones between two ticks.
+(`rig.control.faults.FaultSchedule`), the online estimators, the gain schedule
+(`rig.control.schedule.GainSchedule`), the catch gate and an event sink
+(``events(wake, kind, **fields)``: the tick log's events, on the loop clock).
+
+Hand-overs (``online.redesign``): the machine never designs; it loads what was designed
+before the run. Before the catch, once the drive estimate has converged in a swing-up
+attempt, the swing-up law's drive constant becomes the estimate (u = x' + x''/a); at the
+catch the LQR gains become the schedule's for the estimate; in plain balance (caught
+before the cart has moved) once while balancing, when the estimate first converges. Each
+load is a `redesign` event; the gains are five plain floats (`set_gains`), loaded
+between two ticks.
 
 The device-side loop (issue 20) mirrors the balancing phase of this machine: observe,
 supervise (angle limit, travel margin), law; the host keeps the other phases (swing-up,
@@ -40,7 +52,8 @@ catch, let-down) and the supervision around it, and hands over at the catch.
 Failure modes: `tick` raises only what the event sink raises (`LogWriteError` from the
 tick log; the loop turns it into ``log_failed``) and nothing else: a non-finite command
 is a ``bad_command`` stop, a fault that cannot be injected a ``link_lost`` or
-``fault_failed`` stop. It allocates nothing per tick beyond Python floats.
+``fault_failed`` stop. It allocates nothing per tick beyond Python floats, except the
+catch prediction's few small arrays on the ticks inside the catch window.
 """
 
 from __future__ import annotations

@@ -53,8 +53,10 @@ def test_a_default_drive_in_the_baseline_is_not_compared_but_the_measurement_is_
 
 
 def test_friction_drift_is_named():
-    drift = compare_estimates(estimates(coulomb=(0.09, 0.009)), baseline(), source="r", baseline_path="b")
+    drift = compare_estimates(estimates(coulomb=(0.2, 0.009)), baseline(), source="r", baseline_path="b")
     assert drift.verdict == "drifted" and "Coulomb friction" in drift.text
+    # twice the baseline's is within the online estimate's floor: Coulomb friction from a swing-up is rough
+    assert compare_estimates(estimates(coulomb=(0.085, 0.009)), baseline(), source="r", baseline_path="b").verdict == "ok"
 
 
 def test_a_plain_balance_run_has_no_friction_and_says_so():

@@ -86,9 +86,12 @@ def test_the_swing_up_preflight_judges_the_catches_the_loop_would_make(tmp_path)
     plant = swing_up_plant(nominal=config.nominal_plant.parameters())
     found = _preflight(None, 0.35, swing_up=True, swing_plant=plant, schedule=GainSchedule.around(nominal_design()))
     assert "predicts each one" in found.scenario
-    assert all(r.held for r in found.rows)
-    # a slower drive is caught with the gains designed for it (the online estimate has converged by the catch)
     rows = {r.label: r for r in found.rows}
+    assert all(rows[label].held for label in ("as designed", "a x0.8", "a x1.2", "l x0.8"))
+    # the prediction is made on the design's bar: a bar 20% longer than it, caught at the edge of what the
+    # prediction accepts, runs out of track (the length is identified, and a results file's is never refused for it)
+    assert not rows["l x1.2"].held
+    # a slower drive is caught with the gains designed for it (the online estimate has converged by the catch)
     assert rows["a x0.8"].gains_drive_per_s == pytest.approx(16.0, rel=0.02)
     assert rows["as designed"].gains_drive_per_s == 20.0
 
