@@ -182,16 +182,20 @@ def compare_estimates(estimates: dict, baseline, *, source: str, baseline_path: 
         then_se = _drive_stderr(baseline)
         now_se = max(drive[1], DRIVE_FLOOR * abs(drive[0]))
         differences.append(_difference("drive_per_s", "1/s", baseline.plant.drive_per_s, then_se, drive[0], now_se, DRIFT_Z))
+    from rig.parameters import model_entry
+
     fit = baseline.fits.get("coulomb") if isinstance(baseline.fits, dict) else None
-    values = fit.get("params") if isinstance(fit, dict) else None
-    errors = fit.get("stderr") if isinstance(fit, dict) else None
+    try:  # by name, or the c1/c2 of earlier files
+        values, errors, _reliable = model_entry("coulomb", fit) if isinstance(fit, dict) else (None, None, None)
+    except ValueError:
+        values = errors = None
     friction = [(k, estimates.get(k)) for k in ("viscous_per_s", "coulomb_rad_s2")]
     if all(v is None for _, v in friction):
         notes.append("the run has no friction estimate (friction is estimated while the bar swings: run with --swing-up)")
-    elif not isinstance(values, dict):
+    elif values is None:
         notes.append("the baseline has no Coulomb fit (fits.coulomb) to compare the friction with (`rig identify --models coulomb,cubic`)")
     else:
-        for (term, now), key, floor, unit in zip(friction, ("c1", "c2"), FRICTION_FLOOR, ("1/s", "rad/s^2")):
+        for (term, now), key, floor, unit in zip(friction, ("viscous", "coulomb"), FRICTION_FLOOR, ("1/s", "rad/s^2")):
             if now is None or key not in values:
                 continue
             then_se = float((errors or {}).get(key) or 0.0)

@@ -88,3 +88,47 @@ def test_predictors_cover_the_schedule_near_the_design_and_the_nearest_beyond():
     near = schedule.nearest(17.0)
     assert predictor_for(near.drive_per_s) is not predictor_for(20.0)
     assert predictor_for(200.0) is predictor_for(max(a for a in schedule.drive_values if a <= 20.0 * 1.3))
+
+
+# -- the loop -------------------------------------------------------------------------------
+
+# a randomized rig of the swing-up benchmark (trial 61: drive x0.959, length x1.014, friction
+# x1.031 and x0.828, let go from 0.241 rad) whose first catch, taken as it came, ran into the
+# travel margin
+RIG_61 = dict(plant_drive_per_s=19.18974676115387, plant_length_m=0.507077410181275, plant_viscous_per_s=0.06343054851,
+              plant_coulomb_rad_s2=0.03538618813672051, seed=61, start_angle_rad=0.2414347605077234)
+
+
+def _swing_up_on_rig_61(config):
+    import dataclasses
+
+    from rig.connect import open_rig
+    from rig.control.loop import run_balance
+    from rig.control.swingup import SwingUpPlant
+    from rig.control.faults import parse_fault
+
+    from .helpers import sim_config
+
+    sim = sim_config(**RIG_61)
+    truth = PlantParameters.for_uniform_bar(RIG_61["plant_length_m"], drive_per_s=RIG_61["plant_drive_per_s"],
+                                            viscous_per_s=RIG_61["plant_viscous_per_s"])
+    swing = SwingUpPlant(dataclasses.replace(truth, coulomb_rad_s2=RIG_61["plant_coulomb_rad_s2"]), "the simulator's truth")
+    rig = open_rig(sim=True, sim_config=sim)
+    try:
+        return run_balance(rig, design_for(truth), config, duration_s=6.0, faults=[parse_fault("push@3")], swing_up=swing)
+    finally:
+        rig.close()
+
+
+def test_a_catch_taken_as_it_comes_runs_out_of_track_where_the_predicted_one_holds():
+    import dataclasses
+
+    from rig.control.config import BalanceConfig
+
+    config = BalanceConfig()
+    held = _swing_up_on_rig_61(config)
+    assert held.outcome == "balanced", held.message
+    assert held.max_abs_x < 0.35 * config.swing_up.catch_track_fraction + 0.03
+    unguarded = dataclasses.replace(config, swing_up=dataclasses.replace(config.swing_up, catch_predict=False))
+    lost = _swing_up_on_rig_61(unguarded)
+    assert lost.reason == "travel_limit", lost.message

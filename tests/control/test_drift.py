@@ -113,3 +113,13 @@ def test_a_balance_log_without_estimates_is_refused_in_one_line(tmp_path):
     log.close()
     with pytest.raises(DataError, match="without online estimates"):
         balance_estimates(path)
+
+
+def test_a_baseline_written_with_the_parameters_names_compares_the_same():
+    named = baseline()
+    fits = dict(named.fits)
+    fits["coulomb"] = {"params": {"viscous": 0.06151, "coulomb": 0.04273}, "stderr": {"viscous": 1e-5, "coulomb": 3e-5}}
+    named = dataclasses.replace(named, fits=fits)
+    by_symbol = compare_estimates(estimates(coulomb=(0.2, 0.009)), baseline(), source="r", baseline_path="b")
+    by_name = compare_estimates(estimates(coulomb=(0.2, 0.009)), named, source="r", baseline_path="b")
+    assert [d.to_json() for d in by_name.differences] == [d.to_json() for d in by_symbol.differences]
