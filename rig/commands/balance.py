@@ -238,6 +238,7 @@ def _preflight(args, rig, design, config, swing_plant) -> None:
     """Say what is identified and what a plausible error would do (stderr); refuse (UsageError)
     a design whose default parameter puts the margin at risk (`rig.control.preflight`)."""
     from rig.control.preflight import run_preflight
+    from rig.control.schedule import schedule_for
 
     results = None
     if args.params is not None:
@@ -246,24 +247,13 @@ def _preflight(args, rig, design, config, swing_plant) -> None:
         results = load_results(args.params)
     preflight = run_preflight(
         design, config, half_span_m=_half_span(rig, config), velocity_limit_m_s=rig.safe_max_velocity_m_s, results=results,
-        source=args.params, swing_up=args.swing_up, swing_plant=swing_plant, schedule=_schedule(design, config) if args.swing_up else None,
+        source=args.params, swing_up=args.swing_up, swing_plant=swing_plant, schedule=schedule_for(design, config) if args.swing_up else None,
     )
     for line in preflight.lines():
         print(f"rig balance: {line}", file=sys.stderr, flush=True)
     reason = preflight.refusal()
     if reason is not None:
         raise UsageError(reason)
-
-
-def _schedule(design, config):
-    """The gain schedule the loop's re-design loads from, when it is on (else None)."""
-    online = config.online
-    if not (online.redesign and online.drive):
-        return None
-    from rig.control.schedule import GainSchedule
-
-    return GainSchedule.around(design, low=online.schedule_low, high=online.schedule_high, step=online.schedule_step,
-                               velocity_filter_hz=config.velocity_filter_hz)
 
 
 def _check_swing_up(rig, design, config, swing_plant) -> None:
@@ -292,6 +282,31 @@ def _plot(args, result, design, config, swing_plant, span) -> None:
         angle_limit_rad=config.supervisor.angle_limit_rad,
     ):
         print(f"rig balance: plot {path}", file=sys.stderr)
+
+
+def _estimates_text(estimates: dict) -> str:
+    """One line on what the loop estimated while it ran and what it loaded."""
+    parts = []
+    drive = estimates.get("drive_per_s") or {}
+    if drive.get("value") is not None:
+        parts.append(f"a = {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
+    else:
+        parts.append(f"a: no estimate ({drive.get('status', 'off')})")
+    when = {"swinging": "while swinging", "catch": "at the catch", "balancing": "while balancing"}
+    loaded = [f"{r['drive_per_s_loaded']:.4g} 1/s {when.get(r['at'], r['at'])}" for r in estimates.get("redesigns", [])]
+    if loaded:
+        parts.append("re-designed for " + ", ".join(loaded))
+    friction = estimates.get("friction") or {}
+    viscous, coulomb = friction.get("viscous_per_s") or {}, friction.get("coulomb_rad_s2") or {}
+    if viscous.get("value") is not None and coulomb.get("value") is not None:
+        parts.append(
+            f"friction c1 {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, c2 {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
+            f"rad/s^2 ({friction['windows']} half swings)"
+        )
+    put_off = sum((estimates.get("catches_put_off") or {}).values())
+    if put_off:
+        parts.append(f"catch put off on {put_off} ticks (its transient would not have held)")
+    return "online: " + "; ".join(parts)
 
 
 def run(args) -> int:
@@ -424,5 +439,7 @@ def run(args) -> int:
             su = result.swing_up
             when = f"caught {su['time_s']:.2f} s after the start" if su["caught"] else "never caught"
             print(f"  swing-up: {when}, {su['attempts']} attempt(s), max |x| {su['max_abs_x_m']:.3f} m while swinging")
+        if result.estimates:
+            print(f"  {_estimates_text(result.estimates)}")
         print(f"  log {result.log}")
     return EXIT_STATUS.get(result.outcome, EXIT_STATUS.get(result.reason, 1))

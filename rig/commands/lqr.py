@@ -167,11 +167,11 @@ def preflight(args, design, config):
         results = load_results(args.params)
     schedule = None
     if args.swing_up:
+        from rig.control.schedule import schedule_for
         from rig.control.swingup import swing_up_plant
-        from rig.commands.balance import _schedule
 
         swing_plant = swing_up_plant(results) if results is not None else swing_up_plant(nominal=config.nominal_plant.parameters())
-        schedule = _schedule(design, config)
+        schedule = schedule_for(design, config)
     else:
         swing_plant = None
     found = run_preflight(

@@ -50,15 +50,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rig.console import Console, StopSignals
+from rig.control.catch import CatchGate, catch_predictors
 from rig.control.config import BalanceConfig
 from rig.control.design import Design
 from rig.control.estimator import DifferenceEstimator, KalmanEstimator
 from rig.control.faults import FaultSchedule, check_within
-from rig.control.catch import CatchGate, catch_predictors
 from rig.control.machine import BalanceMachine
 from rig.control.online import DriveEstimator, FrictionEstimator
-from rig.control.schedule import GainSchedule
 from rig.control.realtime import RealtimeSession
+from rig.control.schedule import schedule_for
 from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
 from rig.control.swingup import SwingUpController, SwingUpPlant
 from rig.control.ticklog import TickLog
@@ -299,11 +299,7 @@ def run_balance(
         drive = DriveEstimator(window_s=online.window_s, min_windows=online.min_windows, converged_rel=online.converged_rel)
     if online.friction and swing:
         friction = FrictionEstimator(float(swing_up.params.stiffness_per_s2))
-    if online.redesign and online.drive:
-        gain_schedule = GainSchedule.around(
-            design, low=online.schedule_low, high=online.schedule_high, step=online.schedule_step,
-            velocity_filter_hz=config.velocity_filter_hz,
-        )
+    gain_schedule = schedule_for(design, config)
     gate = predictor = None
     if swing and su.catch_predict:
         half_span = min(supervisor.high_m - x_ref, x_ref - supervisor.low_m)

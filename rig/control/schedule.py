@@ -97,6 +97,16 @@ class GainSchedule:
         return bool(values[0] <= drive_per_s <= values[-1])
 
 
+def schedule_for(design, config) -> GainSchedule | None:
+    """The schedule a balance loop with ``config`` (its ``online`` section) re-designs from,
+    None when its re-design is off."""
+    online = config.online
+    if not (online.redesign and online.drive):
+        return None
+    return GainSchedule.around(design, low=online.schedule_low, high=online.schedule_high, step=online.schedule_step,
+                               velocity_filter_hz=config.velocity_filter_hz)
+
+
 @functools.lru_cache(maxsize=32)
 def _around(params, rate_hz, q, r, low, high, step, velocity_filter_hz) -> GainSchedule:
     a0 = params.drive_per_s

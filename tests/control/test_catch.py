@@ -103,9 +103,9 @@ def _swing_up_on_rig_61(config):
     import dataclasses
 
     from rig.connect import open_rig
+    from rig.control.faults import parse_fault
     from rig.control.loop import run_balance
     from rig.control.swingup import SwingUpPlant
-    from rig.control.faults import parse_fault
 
     from .helpers import sim_config
 

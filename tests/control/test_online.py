@@ -159,7 +159,7 @@ def test_friction_comes_back_from_the_energy_of_each_half_swing(c1, c2):
 
 def test_friction_without_the_cart_term_is_wrong_so_the_term_matters():
     f = FrictionEstimator(29.43)
-    for t, theta, omega, accel in swing_samples(0.06151, 0.04273):
+    for t, theta, omega, _accel in swing_samples(0.06151, 0.04273):
         f.update(t, theta, omega, 0.0)
     assert abs(f.viscous - 0.06151) > 0.02 or abs(f.coulomb - 0.04273) > 0.02
 
