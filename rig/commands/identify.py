@@ -26,7 +26,7 @@ import math
 import sys
 from pathlib import Path
 
-from rig.configuration import SimPlantConfig, option
+from rig.configuration import JOBS, SimPlantConfig, option, scheduler_option, text_option
 from rig.console import Console
 from rig.errors import UsageError
 from rig.jsonable import json_safe
@@ -91,7 +91,7 @@ def add_parser(subparsers):
 def add_history_arguments(parser) -> None:
     """--rig and --history: whose recordings these are, and the history they go to."""
     parser.add_argument(
-        "--rig", metavar="NAME",
+        "--rig", metavar="NAME", type=text_option(name=True),
         help="the rig's name, stored with --out and --history (default: the recording's rig_id; a CSV has none)",
     )
     parser.add_argument(
@@ -107,11 +107,13 @@ def add_history_arguments(parser) -> None:
 def add_batch_arguments(parser) -> None:
     """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
     parser.add_argument(
-        "--jobs", type=int, metavar="N", help="several recordings: local worker processes (default: one per core)"
+        "--jobs", type=option(JOBS, integer=True), metavar="N",
+        help="several recordings: local worker processes, 1 to 1024 (default: one per core)"
     )
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
+        type=scheduler_option,
         help=(
             "several recordings: run them on the Dask cluster at ADDRESS (tcp://host:8786; needs the extra "
             "rig[dask], and the files visible to its workers) instead of local worker processes"
@@ -333,7 +335,7 @@ def _write_out(args, out, ident, drive) -> None:
     preference = [m for m in ("cubic", "linear", "coulomb") if m in ident.models]
     chosen = ident.models[preference[0]]
     params = replace(chosen.plant_parameters(), drive_per_s=drive.a if drive else DEFAULT_DRIVE_PER_S)
-    fits = {name: json_safe(m.to_json()) for name, m in ident.models.items()}
+    fits = {name: _fit_for_file(m) for name, m in ident.models.items()}
     fits["window"] = [list(w) for w in ident.windows]
     fits["method"] = ident.method
     fits.update(_session_facts(args, ident))
@@ -356,6 +358,16 @@ def _write_out(args, out, ident, drive) -> None:
                 "identified earlier; --drive FILE re-identifies it, --force drops it\n"
             )
     write_results(args.out, result)
+
+
+def _fit_for_file(model) -> dict:
+    """A model's fit as the results file holds it: standard errors a fit could not give
+    (0, NaN) as null, which `rig.results.check_fits` reads as unknown."""
+    from rig.results import standard_errors_for_file
+
+    entry = json_safe(model.to_json())
+    entry["stderr"] = standard_errors_for_file(model.stderr)
+    return entry
 
 
 def _session_facts(args, ident) -> dict:

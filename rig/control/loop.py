@@ -312,7 +312,7 @@ def run_balance(
         energy_params=swing_up.vector if swing else design.params.vector(), swing=controller,
         faults=schedule if schedule else None, simulator=rig.simulator, events=event,
         drive=drive, friction=friction, schedule=gain_schedule, gains_drive_per_s=design.params.drive_per_s,
-        catch_gate=gate, catch_predictor=predictor,
+        catch_gate=gate, catch_predictor=predictor, say=console.say if console is not None else None,
     )
     estimator = machine.estimator
     drive = drive or _NO_DRIVE

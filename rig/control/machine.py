@@ -82,7 +82,11 @@ class BalanceMachine:
     bar's energy is computed on. ``faults``: a `FaultSchedule` and ``simulator`` its
     target (the rig's simulator controls). ``events(wake_s, kind, **fields)``: where
     catches, phase changes and faults go. ``duration_s``: how long to hold after the first
-    catch.
+    catch. ``say(text)``: a line for the operator (the console's), or None. ``drive``,
+    ``friction``, ``schedule``, ``gains_drive_per_s``: the online estimators, the gain
+    schedule and the drive constant ``gains`` were designed for (`rig.control.online`,
+    `rig.control.schedule`); ``catch_gate``, ``catch_predictor``: the swing-up's catch
+    decision (`rig.control.catch`).
     """
 
     def __init__(
@@ -105,6 +109,7 @@ class BalanceMachine:
         gains_drive_per_s: float = math.nan,
         catch_gate=None,
         catch_predictor=None,
+        say=None,
     ):
         from rig.plant import energy, upright_energy
 
@@ -129,6 +134,7 @@ class BalanceMachine:
         self.redesigns: list[dict] = []
         self.catch_gate = catch_gate
         self.catch_predictor = catch_predictor
+        self._say = say
         self._put_off_said = False  # the catch put off in this pass through the window, said once
         self._last_us = -1
         self._last_v = None
@@ -363,6 +369,9 @@ class BalanceMachine:
             self.ending = supervisor.take_request() or stop
             self._let_go(wake)
             self._enter(Phase.LETTING_DOWN, wake, because=stop.message)
+            if self._say is not None:  # the let-down takes a second or two: say so, and how to cut it short
+                again = "SIGTERM" if stop.reason == StopReason.TERMINATED else "Ctrl-C"
+                self._say(f"{stop.message}: letting down; {again} again to stop now")
             return None
         return stop
 

@@ -29,7 +29,7 @@ from rig.diagnose.workflow import Diagnosis
 from rig.errors import UsageError
 from rig.figures import LABEL, fit_to_data, legend_outside, mark_data, pyplot, save
 from rig.identify.fit import UNITS, FitResult
-from rig.results import IdentifiedParameters, plant_config
+from rig.results import IdentifiedParameters, plant_config, standard_errors_for_file
 
 
 def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
@@ -47,7 +47,7 @@ def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
         "effects": diagnosis.effects,
         "terms": list(fit.terms),
         "params": dict(fit.values),
-        "stderr": dict(fit.stderr),
+        "stderr": standard_errors_for_file(fit.stderr),
         "sigma": fit.sigma,
         "sigma_start": diagnosis.start_fit.sigma,
         "noise_floor": diagnosis.noise_floor,
