@@ -249,6 +249,56 @@ def make_estimator(design: Design, config: BalanceConfig, counts_per_turn: int):
     return DifferenceEstimator(config.velocity_filter_hz, config.encoder_sign)
 
 
+def build_machine(rig, design: Design, config: BalanceConfig, *, duration_s: float, faults=(), swing_up: SwingUpPlant | None = None,
+                  events=None, say=None) -> BalanceMachine:
+    """The `BalanceMachine` of a run on ``rig`` and its collaborators: the supervisor on the
+    device's travel less the margin, the fault schedule, the state estimator, the swing-up
+    law (with ``swing_up``), the online estimators, the gain schedule and the catch gate
+    (as ``config`` asks), all made before the run (the schedule and the catch predictors
+    take a few tenths of a second)."""
+    rate = float(config.rate_hz)
+    info = rig.info
+    margin = config.supervisor.travel_margin_m
+    if margin is None:
+        margin = rig.travel_margin_m
+    x_ref = config.x_ref_m if config.x_ref_m is not None else 0.5 * (info.travel_min_m + info.travel_max_m)
+    supervisor = Supervisor(
+        config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
+    )
+    schedule = FaultSchedule(
+        list(faults), push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s,
+        estop_button_s=config.estop_button_s, encoder_error_s=config.encoder_error_s,
+    )
+    swing = swing_up is not None
+    su = config.swing_up
+    controller = None
+    if swing:
+        controller = SwingUpController(
+            swing_up, su, x_ref_m=x_ref, velocity_limit_m_s=min(su.max_velocity_m_s, rig.safe_max_velocity_m_s)
+        )
+    online = config.online
+    drive = friction = None
+    if online.drive:
+        drive = DriveEstimator(window_s=online.window_s, min_windows=online.min_windows, converged_rel=online.converged_rel)
+    if online.friction and swing:
+        friction = FrictionEstimator(float(swing_up.params.stiffness_per_s2))
+    gain_schedule = schedule_for(design, config)
+    gate = predictor = None
+    if swing and su.catch_predict:
+        half_span = min(supervisor.high_m - x_ref, x_ref - supervisor.low_m)
+        gate = CatchGate(half_span_m=half_span, angle_limit_rad=config.supervisor.angle_limit_rad,
+                         track_fraction=su.catch_track_fraction, angle_fraction=su.catch_angle_fraction)
+        predictor = catch_predictors(design, gain_schedule, rig.safe_max_velocity_m_s)
+    return BalanceMachine(
+        config, supervisor=supervisor, estimator=make_estimator(design, config, info.counts_per_turn),
+        gains=np.asarray(design.K_discrete).ravel(), x_ref_m=x_ref, duration_s=duration_s,
+        energy_params=swing_up.vector if swing else design.params.vector(), swing=controller,
+        faults=schedule, simulator=rig.simulator, events=events,
+        drive=drive, friction=friction, schedule=gain_schedule, gains_drive_per_s=design.params.drive_per_s,
+        catch_gate=gate, catch_predictor=predictor, say=say,
+    )
+
+
 def run_balance(
     rig,
     design: Design,
@@ -270,50 +320,15 @@ def run_balance(
     swing = swing_up is not None
     telemetry_rate = check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=swing)
     log = log or TickLog()
-    info = rig.info
-    margin = config.supervisor.travel_margin_m
-    if margin is None:
-        margin = rig.travel_margin_m
-    x_ref = config.x_ref_m if config.x_ref_m is not None else 0.5 * (info.travel_min_m + info.travel_max_m)
-    supervisor = Supervisor(
-        config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m, travel_margin_m=margin
-    )
-    schedule = FaultSchedule(
-        faults, push_rad_s=config.push_rad_s, link_down_s=config.link_down_s, encoder_stuck_s=config.encoder_stuck_s,
-        estop_button_s=config.estop_button_s, encoder_error_s=config.encoder_error_s,
-    )
-    su = config.swing_up
-    controller = None
-    if swing:
-        controller = SwingUpController(
-            swing_up, su, x_ref_m=x_ref, velocity_limit_m_s=min(su.max_velocity_m_s, rig.safe_max_velocity_m_s)
-        )
     epoch = [0, 0.0]  # the log's epoch (ns) and the loop time it stands for, set at the start
 
     def event(wake: float, kind: str, **fields) -> None:
         log.event(epoch[0] + int((wake - epoch[1]) * 1e9), kind, **fields)
 
-    online = config.online
-    drive = friction = gain_schedule = None
-    if online.drive:
-        drive = DriveEstimator(window_s=online.window_s, min_windows=online.min_windows, converged_rel=online.converged_rel)
-    if online.friction and swing:
-        friction = FrictionEstimator(float(swing_up.params.stiffness_per_s2))
-    gain_schedule = schedule_for(design, config)
-    gate = predictor = None
-    if swing and su.catch_predict:
-        half_span = min(supervisor.high_m - x_ref, x_ref - supervisor.low_m)
-        gate = CatchGate(half_span_m=half_span, angle_limit_rad=config.supervisor.angle_limit_rad,
-                         track_fraction=su.catch_track_fraction, angle_fraction=su.catch_angle_fraction)
-        predictor = catch_predictors(design, gain_schedule, rig.safe_max_velocity_m_s)
-    machine = BalanceMachine(
-        config, supervisor=supervisor, estimator=make_estimator(design, config, info.counts_per_turn),
-        gains=np.asarray(design.K_discrete).ravel(), x_ref_m=x_ref, duration_s=duration,
-        energy_params=swing_up.vector if swing else design.params.vector(), swing=controller,
-        faults=schedule if schedule else None, simulator=rig.simulator, events=event,
-        drive=drive, friction=friction, schedule=gain_schedule, gains_drive_per_s=design.params.drive_per_s,
-        catch_gate=gate, catch_predictor=predictor, say=console.say if console is not None else None,
-    )
+    machine = build_machine(rig, design, config, duration_s=duration, faults=faults, swing_up=swing_up, events=event,
+                            say=console.say if console is not None else None)
+    supervisor, schedule = machine.supervisor, machine.faults
+    drive, friction = machine.drive, machine.friction
     estimator = machine.estimator
     drive = drive or _NO_DRIVE
     friction = friction or _NO_FRICTION

@@ -232,7 +232,7 @@ class BalanceMachine:
         stop = self._supervise(wake, sample, link_lost)
         if stop is None and (self.phase == Phase.WAITING or self.phase == Phase.SWINGING):
             stop = self._catch(wake)
-        if stop is None and self.faults is not None:
+        if stop is None and self.faults:  # a FaultSchedule is false once nothing is pending
             stop = self._inject_faults(wake)
         if stop is None:
             self.command = 0.0
