@@ -45,16 +45,19 @@ realtime:
 swing_up:                   # rig balance --swing-up (rig.control.swingup); gains chosen by measurement (benchmarks/bench_swingup.py)
   acceleration_m_s2: 4.0    # limit of the wanted cart acceleration
   energy_gain: 20.0         # gain on the energy error (fraction of the upright's energy)
-  energy_target_fraction: 1.01  # the energy aimed at: a little above the upright's, so the bar passes the top slowly
+  energy_target_fraction: 1.04  # the energy aimed at: above the upright's, so the bar arrives at the top, not short of it
   position_gain_per_s2: 20.0  # spring on the cart position (keeps the swing-up inside the track)
   velocity_gain_per_s: 3.0  # damper on the cart velocity
   max_velocity_m_s: 1.0     # clip of the swing-up's commands (the rig's safe maximum clips too)
   kick_energy_fraction: 0.01  # below this energy (fraction of the upright's) and rest_rate_rad_s ...
   rest_rate_rad_s: 0.2      # ... the bar is at rest: the law pushes to start it
-  catch_angle_rad: 0.2      # the LQR takes over within this of upright ...
-  catch_rate_rad_s: 2.0     # ... with |alpha'| below this ...
+  catch_angle_rad: 0.25     # the LQR takes over within this of upright ...
+  catch_rate_rad_s: 3.0     # ... with |alpha'| below this ...
   catch_energy_fraction: 0.2  # ... and the energy within this fraction of the upright's
   catching_s: 0.5           # the catching phase's length; then balancing
+  catch_predict: true       # catch only when the LQR's predicted transient (with the clip) stays within ...
+  catch_track_fraction: 0.85  # ... this fraction of the safe half-span ...
+  catch_angle_fraction: 0.9   # ... and this fraction of the angle limit; else wait for a better moment
   timeout_s: 15.0           # cap on one swing-up (from the start or a fall to the catch)
   max_attempts: 3           # swing-ups in all (a failed catch or a fall starts the next)
   energy_limit_fraction: 1.4  # stop if the energy passes this fraction of the upright's while swinging or letting down
@@ -63,3 +66,14 @@ swing_up:                   # rig balance --swing-up (rig.control.swingup); gain
   let_down_velocity_gain_per_s: 1.0     # let-down: damper on the cart
   hanging_energy_fraction: 0.002 # the let-down ends below this energy with the cart still ...
   let_down_timeout_s: 15.0  # ... or after this long
+online:                     # estimated while the loop runs (rig.control.online), re-designed at hand-over points
+  drive: true               # the drive constant a of eq. (1), from the run's own motion
+  friction: true            # viscous and Coulomb friction, while the bar swings
+  redesign: true            # load the gains designed for the estimate before the catch and at it
+  window_s: 0.02            # the drive estimate's window (one equation of eq. (1) integrated)
+  min_windows: 20           # converged after this many windows ...
+  converged_rel: 0.01       # ... with a relative standard error at most this
+  redesign_threshold: 0.02  # re-design when the estimate is this far (relative) from the gains' a
+  schedule_low: 0.5         # the gains are designed before the run for a from this ...
+  schedule_high: 2.0        # ... to this times the design's ...
+  schedule_step: 0.03       # ... this far apart (relative)
