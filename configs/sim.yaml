@@ -22,7 +22,9 @@ max_velocity_m_s: 1.5       # the drive's own maximum
 watchdog_s: 0.1             # device watchdog
 latency_s: 0.0              # one-way link latency
 telemetry_rates_hz: [100, 200, 500, 1000]
-physics_rate_hz: 4000       # must be a multiple of every telemetry rate
+physics_rate_hz: 4000       # must be a multiple of every telemetry and loop rate
+loop_rates_hz: [500, 1000, 2000, 4000]  # the balance loop on the device (rig balance --on-device); [] for none
+max_link_grace_s: 1.0       # the longest the device loop balances on after the link is lost
 hold_angle_rad: 1.0         # where the simulated operator holds the bar before release
 start_angle_rad: 0.0        # power-up angle (pi - 0.05 starts near upright)
 push_rad_s: 0.5             # a `push` fault's velocity jump

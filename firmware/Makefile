@@ -17,7 +17,7 @@
 BUILD ?= build
 SAN ?= 0
 
-CORE_SRC := src/rig_crc32.c src/rig_frame.c src/rig_codec.c src/rig_device.c
+CORE_SRC := src/rig_crc32.c src/rig_frame.c src/rig_codec.c src/rig_loop.c src/rig_device.c
 CORE_HDR := $(wildcard src/*.h)
 WARNINGS := -std=c11 -Wall -Wextra -Wconversion -Wshadow -pedantic -Werror -Wstrict-prototypes -Wmissing-prototypes
 
@@ -30,7 +30,7 @@ endif
 HOST_CFLAGS += $(EXTRA_CFLAGS)
 
 TEST_PROGRAMS := vectors_tool_sim vectors_tool_real test_device_sim test_device_real \
-                 fuzz_device_sim fuzz_device_real
+                 test_loop_sim test_loop_real fuzz_device_sim fuzz_device_real
 # the ports' register logic on the host, against a fake register file (tests/fake_mmio.c)
 PORT_TEST_PROGRAMS := test_reset test_port_lm3s test_port_stm32f4 test_port_stm32f4_analog
 HOST_PROGRAMS := $(TEST_PROGRAMS) $(PORT_TEST_PROGRAMS) bench_device
@@ -90,10 +90,10 @@ $(BUILD)/obj-real/%.o: %.c $(CORE_HDR) tests/fake_board.h tests/test_util.h
 LIB_OBJ = $(patsubst %.c,$(BUILD)/obj-$(1)/%.o,$(CORE_SRC) tests/fake_board.c)
 
 $(BUILD)/%_sim: $(BUILD)/obj-sim/tests/%.o $(call LIB_OBJ,sim)
-	$(CC) $(HOST_CFLAGS) -o $@ $^
+	$(CC) $(HOST_CFLAGS) -o $@ $^ -lm
 
 $(BUILD)/%_real: $(BUILD)/obj-real/tests/%.o $(call LIB_OBJ,real)
-	$(CC) $(HOST_CFLAGS) -o $@ $^
+	$(CC) $(HOST_CFLAGS) -o $@ $^ -lm
 
 $(BUILD)/bench_device: $(BUILD)/obj-real/tests/bench_device.o $(call LIB_OBJ,real)
 	$(CC) $(HOST_CFLAGS) -o $@ $^
@@ -105,6 +105,8 @@ check:
 	$(MAKE) host SAN=1 BUILD=$(BUILD)/san-$(notdir $(CC))
 	$(BUILD)/san-$(notdir $(CC))/test_device_sim
 	$(BUILD)/san-$(notdir $(CC))/test_device_real
+	$(BUILD)/san-$(notdir $(CC))/test_loop_sim
+	$(BUILD)/san-$(notdir $(CC))/test_loop_real
 	$(BUILD)/san-$(notdir $(CC))/fuzz_device_sim --count 20000
 	$(BUILD)/san-$(notdir $(CC))/fuzz_device_real --count 20000
 	for p in $(PORT_TEST_PROGRAMS); do $(BUILD)/san-$(notdir $(CC))/$$p || exit 1; done

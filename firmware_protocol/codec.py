@@ -29,11 +29,13 @@ from firmware_protocol.framing import FrameCounters, FrameDecoder, encode_frame
 from firmware_protocol.messages import (
     Ack,
     Arm,
+    ArmMode,
     Capabilities,
     Clamp,
     ClearFaults,
     Diagnostics,
     Disarm,
+    DisarmMode,
     EStop,
     Fault,
     Feature,
@@ -43,9 +45,12 @@ from firmware_protocol.messages import (
     HelloReply,
     LoadEstimator,
     LoadGain,
+    LoadLetDown,
     LoadLimits,
+    LoadSwingUp,
+    LoopFlag,
+    LoopPhase,
     LoopReport,
-    LoopState,
     LoopStop,
     Message,
     MessageType,
@@ -98,8 +103,10 @@ _LOAD_GAIN = struct.Struct("<BHH5f")
 _LOAD_ESTIMATOR = struct.Struct("<BHB4ff3f")
 _LOAD_LIMITS = struct.Struct("<BHiiiiiHbf")
 _CAPABILITIES_FIXED = struct.Struct("<BHHHHB")
-_DIAGNOSTICS = struct.Struct("<BHHBB9I")
-_LOOP_REPORT = struct.Struct("<BHQIiiiiiHBB")
+_LOAD_SWING_UP = struct.Struct("<BH14fHB")
+_LOAD_LET_DOWN = struct.Struct("<BH5fHH")
+_DIAGNOSTICS = struct.Struct("<BHHBB11I")
+_LOOP_REPORT = struct.Struct("<BHQIiiiiiHBBBB")
 _F32 = struct.Struct("<f")
 _F32_EXPONENT = 0x7F800000
 
@@ -121,6 +128,8 @@ COMMAND_TYPES = frozenset(
         MessageType.LOAD_LIMITS,
         MessageType.ARM,
         MessageType.DISARM,
+        MessageType.LOAD_SWING_UP,
+        MessageType.LOAD_LET_DOWN,
         MessageType.SIM_HOLD,
         MessageType.SIM_RELEASE,
         MessageType.SIM_FAULT,
@@ -132,7 +141,8 @@ SIM_TYPES = frozenset({MessageType.SIM_HOLD, MessageType.SIM_RELEASE, MessageTyp
 """Commands only the simulated rig carries out (real firmware: Nack(UNSUPPORTED))."""
 
 CONTROLLER_TYPES = frozenset(
-    {MessageType.LOAD_GAIN, MessageType.LOAD_ESTIMATOR, MessageType.LOAD_LIMITS, MessageType.ARM, MessageType.DISARM}
+    {MessageType.LOAD_GAIN, MessageType.LOAD_ESTIMATOR, MessageType.LOAD_LIMITS, MessageType.ARM, MessageType.DISARM,
+     MessageType.LOAD_SWING_UP, MessageType.LOAD_LET_DOWN}
 )
 """The device loop's commands (a device without Feature.CONTROLLER: Nack(UNSUPPORTED))."""
 
@@ -164,6 +174,8 @@ TYPE_OF: dict[type, MessageType] = {
     LoadGain: MessageType.LOAD_GAIN,
     LoadEstimator: MessageType.LOAD_ESTIMATOR,
     LoadLimits: MessageType.LOAD_LIMITS,
+    LoadSwingUp: MessageType.LOAD_SWING_UP,
+    LoadLetDown: MessageType.LOAD_LET_DOWN,
     Arm: MessageType.ARM,
     Disarm: MessageType.DISARM,
     SimHold: MessageType.SIM_HOLD,
@@ -327,6 +339,50 @@ def _enc_load_limits(m: LoadLimits, seq: int) -> bytes:
     )
 
 
+SWING_UP_F32 = (
+    "stiffness_per_s2", "inverse_drive_s", "acceleration_m_s2", "energy_gain_per_rad2_s2", "energy_target_rad2_s2",
+    "position_gain_per_s2", "velocity_gain_per_s", "velocity_limit_m_s", "kick_energy_rad2_s2", "rest_rate_rad_s",
+    "energy_limit_rad2_s2", "catch_angle_rad", "catch_rate_rad_s", "catch_energy_band_rad2_s2",
+)
+"""LoadSwingUp's f32 fields, in wire order (then timeout_s as u16 ms, max_attempts u8)."""
+LET_DOWN_F32 = (
+    "damping_m_s2_per_rad_s", "position_gain_per_s2", "velocity_gain_per_s", "hanging_energy_rad2_s2",
+    "still_velocity_m_s",
+)
+"""LoadLetDown's f32 fields, in wire order (then timeout_s and settle_s as u16 ms)."""
+
+
+def _enc_load_swing_up(m: LoadSwingUp, seq: int) -> bytes:
+    return _LOAD_SWING_UP.pack(
+        MessageType.LOAD_SWING_UP,
+        seq,
+        *(_f32(getattr(m, name), name) for name in SWING_UP_F32),
+        _fixed(m.timeout_s, "timeout_s", 1000, 0, 0xFFFF),
+        _int(m.max_attempts, "max_attempts", 0, 0xFF),
+    )
+
+
+def _enc_load_let_down(m: LoadLetDown, seq: int) -> bytes:
+    return _LOAD_LET_DOWN.pack(
+        MessageType.LOAD_LET_DOWN,
+        seq,
+        *(_f32(getattr(m, name), name) for name in LET_DOWN_F32),
+        _fixed(m.timeout_s, "timeout_s", 1000, 0, 0xFFFF),
+        _fixed(m.settle_s, "settle_s", 1000, 0, 0xFFFF),
+    )
+
+
+def _enc_mode(code: int, enum_type: type, name: str) -> Callable[[object, int], bytes]:
+    def enc(message: object, seq: int) -> bytes:
+        try:
+            mode = enum_type(message.mode)
+        except ValueError:
+            raise ValueError(f"mode must be a {enum_type.__name__}, got {message.mode!r}") from None
+        return _U8.pack(code, seq, mode)
+
+    return enc
+
+
 def _enc_capabilities(m: Capabilities, seq: int) -> bytes:
     rates = tuple(m.loop_rates_hz)
     if len(rates) > MAX_LOOP_RATES:
@@ -345,7 +401,7 @@ def _enc_capabilities(m: Capabilities, seq: int) -> bytes:
 
 _DIAGNOSTIC_COUNTERS = (
     "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped", "late_samples",
-    "output_failures", "worst_loop_us", "worst_loop_cycles",
+    "output_failures", "worst_loop_us", "worst_loop_cycles", "worst_tick_us", "worst_tick_cycles",
 )
 
 
@@ -366,9 +422,12 @@ def _enc_diagnostics(m: Diagnostics, seq: int) -> bytes:
 
 def _enc_loop_report(m: LoopReport, seq: int) -> bytes:
     try:
-        state, stop = LoopState(m.state), LoopStop(m.stop_reason)
+        phase, stop = LoopPhase(m.phase), LoopStop(m.stop_reason)
     except ValueError:
-        raise ValueError(f"state / stop_reason must be a LoopState / LoopStop, got {m.state!r}, {m.stop_reason!r}") from None
+        raise ValueError(f"phase / stop_reason must be a LoopPhase / LoopStop, got {m.phase!r}, {m.stop_reason!r}") from None
+    flags = _int(m.flags, "flags", 0, 0xFF)
+    if flags & ~int(LoopFlag.GRACE | LoopFlag.LINK_LOST):
+        raise ValueError(f"flags 0x{flags:02x} has bits LoopFlag does not define")
     return _LOOP_REPORT.pack(
         MessageType.LOOP_REPORT,
         seq,
@@ -380,7 +439,9 @@ def _enc_loop_report(m: LoopReport, seq: int) -> bytes:
         _fixed(m.alpha_rad, "alpha_rad", MICRO),
         _fixed(m.alpha_dot_rad_s, "alpha_dot_rad_s", MICRO),
         _int(m.overruns, "overruns", 0, 0xFFFF),
-        state,
+        phase,
+        flags,
+        _int(m.attempt, "attempt", 0, 0xFF),
         stop,
     )
 
@@ -485,8 +546,10 @@ _ENCODERS: dict[type, Callable[[object, int], bytes]] = {
     LoadGain: _enc_load_gain,
     LoadEstimator: _enc_load_estimator,
     LoadLimits: _enc_load_limits,
-    Arm: _enc_empty(MessageType.ARM),
-    Disarm: _enc_empty(MessageType.DISARM),
+    LoadSwingUp: _enc_load_swing_up,
+    LoadLetDown: _enc_load_let_down,
+    Arm: _enc_mode(MessageType.ARM, ArmMode, "Arm"),
+    Disarm: _enc_mode(MessageType.DISARM, DisarmMode, "Disarm"),
     SimHold: _enc_sim_hold,
     SimRelease: _enc_empty(MessageType.SIM_RELEASE),
     SimFault: _enc_sim_fault,
@@ -678,6 +741,41 @@ def _dec_load_limits_checked(payload: bytes, code: int, seq: int) -> Message:
     return _dec_load_limits(payload, code, seq)
 
 
+@_fixed_size(_LOAD_SWING_UP)
+def _dec_load_swing_up(v: tuple, code: int, seq: int) -> Message:
+    values = dict(zip(SWING_UP_F32, v[:14]))
+    return LoadSwingUp(**values, timeout_s=v[14] / 1000, max_attempts=v[15])
+
+
+def _dec_load_swing_up_checked(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) == _LOAD_SWING_UP.size:
+        _finite_f32(payload, range(3, 59, 4), code, seq)
+    return _dec_load_swing_up(payload, code, seq)
+
+
+@_fixed_size(_LOAD_LET_DOWN)
+def _dec_load_let_down(v: tuple, code: int, seq: int) -> Message:
+    values = dict(zip(LET_DOWN_F32, v[:5]))
+    return LoadLetDown(**values, timeout_s=v[5] / 1000, settle_s=v[6] / 1000)
+
+
+def _dec_load_let_down_checked(payload: bytes, code: int, seq: int) -> Message:
+    if len(payload) == _LOAD_LET_DOWN.size:
+        _finite_f32(payload, range(3, 23, 4), code, seq)
+    return _dec_load_let_down(payload, code, seq)
+
+
+def _dec_mode(cls: type, enum_type: type) -> Callable:
+    @_fixed_size(_U8)
+    def dec(v: tuple, code: int, seq: int) -> Message:
+        try:
+            return cls(mode=enum_type(v[0]))
+        except ValueError:
+            raise _value_error(code, seq, f"unknown {enum_type.__name__} {v[0]}") from None
+
+    return dec
+
+
 def _dec_capabilities(payload: bytes, code: int, seq: int) -> Message:
     size = len(payload)
     fixed = _CAPABILITIES_FIXED.size
@@ -705,9 +803,11 @@ def _dec_diagnostics(v: tuple, code: int, seq: int) -> Message:
 @_fixed_size(_LOOP_REPORT)
 def _dec_loop_report(v: tuple, code: int, seq: int) -> Message:
     try:
-        state, stop = LoopState(v[8]), LoopStop(v[9])
+        phase, stop = LoopPhase(v[8]), LoopStop(v[11])
     except ValueError:
-        raise _value_error(code, seq, f"unknown LoopState {v[8]} or LoopStop {v[9]}") from None
+        raise _value_error(code, seq, f"unknown LoopPhase {v[8]} or LoopStop {v[11]}") from None
+    if v[9] & ~int(LoopFlag.GRACE | LoopFlag.LINK_LOST):
+        raise _value_error(code, seq, f"LoopFlag bits 0x{v[9]:02x} not defined")
     return LoopReport(
         device_time_us=v[0],
         tick=v[1],
@@ -717,7 +817,9 @@ def _dec_loop_report(v: tuple, code: int, seq: int) -> Message:
         alpha_rad=v[5] / MICRO,
         alpha_dot_rad_s=v[6] / MICRO,
         overruns=v[7],
-        state=state,
+        phase=phase,
+        flags=LoopFlag(v[9]),
+        attempt=v[10],
         stop_reason=stop,
     )
 
@@ -772,8 +874,10 @@ _DECODERS: dict[int, Callable[[bytes, int, int], Message]] = {
     MessageType.LOAD_GAIN: _dec_load_gain_checked,
     MessageType.LOAD_ESTIMATOR: _dec_load_estimator_checked,
     MessageType.LOAD_LIMITS: _dec_load_limits_checked,
-    MessageType.ARM: _dec_empty(Arm),
-    MessageType.DISARM: _dec_empty(Disarm),
+    MessageType.LOAD_SWING_UP: _dec_load_swing_up_checked,
+    MessageType.LOAD_LET_DOWN: _dec_load_let_down_checked,
+    MessageType.ARM: _dec_mode(Arm, ArmMode),
+    MessageType.DISARM: _dec_mode(Disarm, DisarmMode),
     MessageType.SIM_HOLD: _dec_sim_hold,
     MessageType.SIM_RELEASE: _dec_empty(SimRelease),
     MessageType.SIM_FAULT: _dec_sim_fault,

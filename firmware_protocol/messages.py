@@ -43,6 +43,8 @@ class MessageType(enum.IntEnum):
     LOAD_LIMITS = 0x22
     ARM = 0x23
     DISARM = 0x24
+    LOAD_SWING_UP = 0x25
+    LOAD_LET_DOWN = 0x26
     # host -> simulated device only
     SIM_HOLD = 0x70
     SIM_RELEASE = 0x71
@@ -98,7 +100,7 @@ class NackReason(enum.IntEnum):
     UNSUPPORTED = 5  # known, but not on this device (e.g. SIM_* on real firmware)
     CAUSE_PRESENT = 6  # ClearFaults kept a fault: its cause (e-stop pressed, encoder error) is still there
     BUSY = 7  # the device's balance loop runs: Disarm first
-    INCOMPLETE = 8  # Arm before the gain, the four estimator rows and the limits were loaded
+    INCOMPLETE = 8  # Arm (or Disarm to let down) before what it needs was loaded (PROTOCOL.md 5.10)
 
 
 class Feature(enum.IntFlag):
@@ -130,26 +132,52 @@ class ResetCause(enum.IntEnum):
     FAULT_HANDLER = 6  # a fault handler stopped the drive and waited for the watchdog
 
 
-class LoopState(enum.IntEnum):
-    """The device balance loop's state (`LoopReport.state`)."""
+class LoopPhase(enum.IntEnum):
+    """What the device balance loop is doing (`LoopReport.phase`, PROTOCOL.md 5.10)."""
 
-    IDLE = 0
-    RUNNING = 1
-    GRACE = 2  # the link is lost and the loop balances on for link_grace_s (PROTOCOL.md 5.3)
+    IDLE = 0  # not running (loaded or not: the tracking estimate runs once loaded)
+    BALANCING = 1  # the LQR holds the bar
+    SWINGING = 2  # the swing-up law pumps energy in, towards the catch
+    LETTING_DOWN = 3  # the let-down law takes the energy out
+
+
+class LoopFlag(enum.IntFlag):
+    """`LoopReport.flags`: the link as the running loop sees it (PROTOCOL.md 5.3)."""
+
+    NONE = 0
+    GRACE = 0x01  # the watchdog expired: the loop runs on within link_grace_s
+    LINK_LOST = 0x02  # the grace ran out: the loop lets the bar down on its own, then stops
 
 
 class LoopStop(enum.IntEnum):
     """Why the device balance loop last stopped (`LoopReport.stop_reason`)."""
 
     NONE = 0
-    DISARM = 1
-    ANGLE = 2
-    TRAVEL = 3
-    ESTIMATOR = 4
-    FAULT = 5
-    LINK_LOST = 6
-    OVERRUN = 7
-    CLAMP = 8
+    DISARM = 1  # Disarm (or Hello: the session ended)
+    ANGLE = 2  # |alpha| beyond the angle limit while balancing, no swing-up attempt left
+    TRAVEL = 3  # the cart outside the travel less the margin
+    ESTIMATOR = 4  # the innovation beyond its limit, or the estimate out of its range
+    FAULT = 5  # a fault latched
+    LINK_LOST = 6  # the link grace ran out (5.3)
+    OVERRUN = 7  # 16 ticks in a row missed
+    CLAMP = 8  # Clamp(true)
+    NOT_CAUGHT = 9  # the swing-up did not reach the catch window within its timeout
+    ENERGY = 10  # the bar's energy above the limit while swinging or letting down
+    LET_DOWN = 11  # the let-down ended (settled, or its timeout)
+
+
+class ArmMode(enum.IntEnum):
+    """`Arm.mode`: how the loop starts."""
+
+    BALANCE = 0  # balance from the next tick (the bar is near upright now)
+    SWING_UP = 1  # swing the bar up, catch it, balance (a fall swings it up again)
+
+
+class DisarmMode(enum.IntEnum):
+    """`Disarm.mode`: how the loop stops."""
+
+    STOP = 0  # now, with velocity zero
+    LET_DOWN = 1  # let the bar down first (LoadLetDown), then stop (LoopStop.LET_DOWN)
 
 
 class SimFaultKind(enum.IntEnum):
@@ -276,13 +304,69 @@ class LoadLimits:
 
 
 @dataclass(frozen=True)
+class LoadSwingUp:
+    """The device loop's swing-up law and catch window (PROTOCOL.md 5.10), SI units, all f32
+    but the last two.
+
+    Energy per unit inertia E = alpha'^2 / 2 + stiffness (1 + cos alpha) (rad^2/s^2, 0
+    hanging at rest, 2 stiffness upright). The law: x''_E = -A sat(energy_gain (target -
+    E)) sgn(alpha' cos theta) (or +A from rest: |alpha'| < rest_rate and E < kick_energy),
+    x'' = sat_A(x''_E - position_gain (x - x_ref) - velocity_gain x'), u = x' + x''
+    inverse_drive, clipped to velocity_limit. The catch: |alpha| < catch_angle, |alpha'| <
+    catch_rate, |E - 2 stiffness| < catch_energy_band. energy_limit: the cap while swinging
+    or letting down. timeout_s: one swing-up's cap; max_attempts: swing-ups in all.
+    """
+
+    stiffness_per_s2: float
+    inverse_drive_s: float
+    acceleration_m_s2: float
+    energy_gain_per_rad2_s2: float
+    energy_target_rad2_s2: float
+    position_gain_per_s2: float
+    velocity_gain_per_s: float
+    velocity_limit_m_s: float
+    kick_energy_rad2_s2: float
+    rest_rate_rad_s: float
+    energy_limit_rad2_s2: float
+    catch_angle_rad: float
+    catch_rate_rad_s: float
+    catch_energy_band_rad2_s2: float
+    timeout_s: float
+    max_attempts: int
+
+
+@dataclass(frozen=True)
+class LoadLetDown:
+    """The device loop's let-down law (PROTOCOL.md 5.10), SI units, f32 but the times.
+
+    x'' = damping alpha' cos theta - position_gain (x - x_ref) - velocity_gain x' (the
+    swing-up's A, rest rate, inverse drive and velocity limit apply); it ends when E stayed
+    below hanging_energy with |x'| below still_velocity for settle_s, or after timeout_s.
+    """
+
+    damping_m_s2_per_rad_s: float
+    position_gain_per_s2: float
+    velocity_gain_per_s: float
+    hanging_energy_rad2_s2: float
+    still_velocity_m_s: float
+    timeout_s: float
+    settle_s: float
+
+
+@dataclass(frozen=True)
 class Arm:
-    """Start the loaded device loop at its next tick; acked (or Nack, PROTOCOL.md 5.10)."""
+    """Start the loaded device loop at its next tick, balancing or swinging up first
+    (`ArmMode`); acked (or Nack, PROTOCOL.md 5.10)."""
+
+    mode: ArmMode = ArmMode.BALANCE
 
 
 @dataclass(frozen=True)
 class Disarm:
-    """Stop the device loop (velocity zero, no fault); acked."""
+    """Stop the device loop: now with velocity zero, or after letting the bar down
+    (`DisarmMode`); acked (or Nack(INCOMPLETE) to let down without LoadLetDown)."""
+
+    mode: DisarmMode = DisarmMode.STOP
 
 
 @dataclass(frozen=True)
@@ -387,7 +471,8 @@ class Diagnostics:
     fault handler that reset it (0 otherwise); watchdog_resets: MCU watchdog and
     fault-handler resets since power-on. Counters (PROTOCOL.md section 4): uart_errors,
     rx_overruns, rx_frame_errors, tx_frames_dropped, late_samples, output_failures.
-    worst_loop_us / worst_loop_cycles: the longest main-loop pass (0: not measured).
+    worst_loop_us / worst_loop_cycles: the longest main-loop pass (0: not measured);
+    worst_tick_us / worst_tick_cycles: the longest pass that ran a balance-loop tick.
     """
 
     acked_seq: int
@@ -402,6 +487,8 @@ class Diagnostics:
     output_failures: int = 0
     worst_loop_us: int = 0
     worst_loop_cycles: int = 0
+    worst_tick_us: int = 0
+    worst_tick_cycles: int = 0
 
 
 @dataclass(frozen=True)
@@ -410,8 +497,9 @@ class LoopReport:
 
     device_time_us: when the tick's sensors were read. tick: ticks since Arm.
     applied_velocity_m_s: the command applied at this tick. x_m, x_dot_m_s, alpha_rad,
-    alpha_dot_rad_s: the state estimate. overruns: late ticks since Arm. state,
-    stop_reason: `LoopState`, `LoopStop`.
+    alpha_dot_rad_s: the state estimate in use. overruns: ticks missed since Arm. phase:
+    `LoopPhase`; flags: `LoopFlag`; attempt: the swing-up attempt (0 when armed to
+    balance); stop_reason: `LoopStop`, why the loop last stopped.
     """
 
     device_time_us: int
@@ -422,7 +510,9 @@ class LoopReport:
     alpha_rad: float
     alpha_dot_rad_s: float
     overruns: int
-    state: LoopState
+    phase: LoopPhase
+    flags: LoopFlag
+    attempt: int
     stop_reason: LoopStop
 
 
@@ -441,6 +531,8 @@ Message = (
     | LoadGain
     | LoadEstimator
     | LoadLimits
+    | LoadSwingUp
+    | LoadLetDown
     | Arm
     | Disarm
     | SimHold

@@ -539,6 +539,9 @@ class SimConfig:
     push_rad_s: size of a `push` fault. seed: noise seed.
     firmware: the device logic behind the simulated plant, "python" (rig/sim/firmware.py)
     or "c" (the C firmware core of firmware/src, built on first use; needs a C compiler).
+    loop_rates_hz: the tick rates of the balance loop on the device (PROTOCOL.md 5.10;
+    each a divisor of the physics rate: the tick's source is the plant's steps), empty
+    for a device without it; max_link_grace_s: the longest link grace it allows.
     """
 
     plant: SimPlantConfig = dataclasses.field(default_factory=SimPlantConfig)
@@ -558,6 +561,8 @@ class SimConfig:
     start_angle_rad: float = number(0.0, -TWO_TURNS, TWO_TURNS, unit="rad")
     push_rad_s: float = number(0.5, -100, 100, unit="rad/s")
     seed: int = number(0, 0, 2**63 - 1)
+    loop_rates_hz: tuple[int, ...] = number((500, 1000, 2000, 4000), 1, 65535, unit="Hz")
+    max_link_grace_s: float = number(1.0, 0, 65.535, unit="s")
 
     def __post_init__(self) -> None:
         check_numbers(self)
@@ -620,6 +625,26 @@ def check_simulated_device(config: "SimConfig") -> None:
         raise OutOfRange(
             "travel_min_m" if config.travel_min_m >= 0 else "travel_max_m",
             f"the travel {config.travel_min_m:g} to {config.travel_max_m:g} m must hold 0 m, where the simulated cart starts",
+        )
+    loop_rates = config.loop_rates_hz
+    if len(loop_rates) > 8:
+        raise OutOfRange("loop_rates_hz", f"{len(loop_rates)} rates: a device announces at most 8")
+    for i, r in enumerate(loop_rates):
+        if r in loop_rates[:i]:
+            raise OutOfRange(f"loop_rates_hz[{i}]", f"{r} Hz is listed twice")
+        if r > rate or rate % r:
+            raise OutOfRange(
+                f"loop_rates_hz[{i}]", f"{r} Hz is not offered: physics_rate_hz {rate} is not a multiple of it (the device "
+                "loop ticks on the plant's steps)"
+            )
+    grace_ms = config.max_link_grace_s * 1000
+    if abs(grace_ms - round(grace_ms)) > 1e-6:
+        raise OutOfRange("max_link_grace_s", f"{config.max_link_grace_s:g} s is not a whole number of milliseconds (the wire carries ms)")
+    if loop_rates and not -2.0 < config.travel_min_m < config.travel_max_m < 2.0:
+        raise OutOfRange(
+            "travel_min_m" if config.travel_min_m <= -2.0 else "travel_max_m",
+            f"the device loop runs on a travel inside +-2 m (its fixed point), not {config.travel_min_m:g} to "
+            f"{config.travel_max_m:g} m: set loop_rates_hz: [] for a longer rail",
         )
 
 

@@ -103,6 +103,12 @@ bool rig_sim_init(void *memory, const char *firmware_id, uint32_t counts_per_tur
     config.stop_hold_ms = settings->stop_hold_ms;
     config.sample_window_us = settings->sample_window_us;
     config.output_refresh_ms = settings->output_refresh_ms;
+    if (settings->loop_rate_count > RIG_MAX_LOOP_RATES) {
+        return false;
+    }
+    config.loop_rate_count = settings->loop_rate_count;
+    memcpy(config.loop_rates_hz, settings->loop_rates_hz, sizeof config.loop_rates_hz);
+    config.max_link_grace_ms = settings->max_link_grace_ms;
     rig_hal hal = {
         .ctx = sim,
         .now_us = now_us,
@@ -159,6 +165,26 @@ void rig_sim_observe(const void *memory, int64_t out[RIG_SIM_OBSERVED])
     out[8] = d->state.late_samples;
     out[9] = d->state.output_failures;
     out[10] = d->state.tx_frames_dropped;
+}
+
+void rig_sim_observe_loop(const void *memory, int64_t out[RIG_SIM_LOOP_OBSERVED])
+{
+    const rig_device *d = &((const rig_sim *)memory)->device;
+    const rig_loop *l = &d->state.loop;
+    const int64_t values[RIG_SIM_LOOP_OBSERVED] = {
+        l->loaded, l->rate_hz, l->phase, l->flags, l->mode, l->attempt, l->stop_reason, l->starting ? 1 : 0, l->tick,
+        l->overruns, l->missed_in_a_row, l->phase_ticks, l->settled_ticks, l->tracked, l->u1, l->u2, l->applied_um_s,
+        l->last_x, l->last_alpha, 0, 0, l->setpoint_q, l->link_grace_ms, l->encoder_sign,
+        (int64_t)d->state.next_tick_us, d->state.report_due ? 1 : 0,
+    };
+    memcpy(out, values, sizeof values);
+}
+
+void rig_sim_estimates(const void *memory, int32_t out[8])
+{
+    const rig_loop *l = &((const rig_sim *)memory)->device.state.loop;
+    memcpy(out, l->estimate, sizeof l->estimate);
+    memcpy(out + 4, l->tracking, sizeof l->tracking);
 }
 
 void rig_sim_counters(const void *memory, uint32_t out[13])

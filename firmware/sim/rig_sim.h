@@ -53,6 +53,9 @@ typedef struct {
     uint16_t stop_hold_ms;
     uint32_t sample_window_us;
     uint16_t output_refresh_ms;
+    uint8_t loop_rate_count;      /* the balance loop's rates (none: 0) */
+    uint16_t loop_rates_hz[8];
+    uint16_t max_link_grace_ms;
 } rig_sim_settings;
 
 /* Power-up with this configuration (firmware_id: 16 bytes, NUL-padded) and these
@@ -80,6 +83,14 @@ uint64_t rig_sim_poll(void *memory, uint64_t now_us, int32_t encoder_counts, int
  * [10] frames dropped. */
 #define RIG_SIM_OBSERVED 11
 void rig_sim_observe(const void *memory, int64_t out[RIG_SIM_OBSERVED]);
+
+/* The balance loop's state as rig_device_state_equal compares it (rig/sim/loop.py's
+ * equal_state order), then the next tick's time and whether a report is owed. */
+#define RIG_SIM_LOOP_OBSERVED 26
+void rig_sim_observe_loop(const void *memory, int64_t out[RIG_SIM_LOOP_OBSERVED]);
+/* The estimator's and the tracking estimate's [x, x', alpha, alpha'] in the loop's formats
+ * (positions 19 and 20 of rig_sim_observe_loop are left 0 for these). */
+void rig_sim_estimates(const void *memory, int32_t out[8]);
 
 /* The receiver counters in rig_counters' order (13 values). */
 void rig_sim_counters(const void *memory, uint32_t out[13]);

@@ -69,7 +69,7 @@ bool rig_is_command(uint8_t type)
 
 bool rig_is_controller_command(uint8_t type)
 {
-    return type >= RIG_LOAD_GAIN && type <= RIG_DISARM;
+    return type >= RIG_LOAD_GAIN && type <= RIG_LOAD_LET_DOWN;
 }
 
 bool rig_f32_finite(uint32_t bits)
@@ -92,14 +92,15 @@ static size_t fixed_length(uint8_t type)
     switch (type) {
     case RIG_PING: case RIG_STOP_TELEMETRY: case RIG_ZERO_ENCODER: case RIG_CLEAR_FAULTS:
     case RIG_ESTOP: case RIG_SIM_RELEASE: case RIG_GET_CAPABILITIES: case RIG_GET_DIAGNOSTICS:
-    case RIG_ARM: case RIG_DISARM:
         return 3;
     case RIG_LOAD_GAIN: return 25;
     case RIG_LOAD_ESTIMATOR: return 36;
     case RIG_LOAD_LIMITS: return 30;
-    case RIG_DIAGNOSTICS: return 43;
-    case RIG_LOOP_REPORT: return 39;
-    case RIG_CLAMP: return 4;
+    case RIG_LOAD_SWING_UP: return 62;
+    case RIG_LOAD_LET_DOWN: return 27;
+    case RIG_DIAGNOSTICS: return 51;
+    case RIG_LOOP_REPORT: return 41;
+    case RIG_CLAMP: case RIG_ARM: case RIG_DISARM: return 4;
     case RIG_HELLO: case RIG_START_TELEMETRY: return 5;
     case RIG_SET_VELOCITY: case RIG_SIM_HOLD: return 7;
     case RIG_SIM_FAULT: return 8;
@@ -125,9 +126,10 @@ static bool valid_sim_fault_kind(uint8_t kind)
     return kind >= RIG_SIM_LINK_DOWN && kind <= RIG_SIM_DRIVE_FAULT;
 }
 
-static bool valid_loop_report(uint8_t state, uint8_t stop_reason)
+static bool valid_loop_report(uint8_t phase, uint8_t flags, uint8_t stop_reason)
 {
-    return state <= RIG_LOOP_GRACE && stop_reason <= RIG_STOP_CLAMP;
+    return phase <= RIG_PHASE_LETTING_DOWN && (flags & ~(RIG_LOOP_FLAG_GRACE | RIG_LOOP_FLAG_LINK_LOST)) == 0u
+           && stop_reason <= RIG_STOP_LET_DOWN;
 }
 
 static bool finite_all(const uint32_t *bits, unsigned count)
@@ -248,7 +250,41 @@ static bool encode_controller(const rig_message *m, uint8_t *p)
         put_u32(p + 26, l->tracking_gain_bits);
         return true;
     }
-    default: /* Arm, Disarm: no body */
+    case RIG_LOAD_SWING_UP: {
+        const rig_load_swing_up *w = &m->body.load_swing_up;
+        if (!finite_all(w->f32_bits, RIG_SWING_UP_F32)) {
+            return false;
+        }
+        for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+            put_u32(p + 3u + 4u * i, w->f32_bits[i]);
+        }
+        put_u16(p + 59, w->timeout_ms);
+        p[61] = w->max_attempts;
+        return true;
+    }
+    case RIG_LOAD_LET_DOWN: {
+        const rig_load_let_down *w = &m->body.load_let_down;
+        if (!finite_all(w->f32_bits, RIG_LET_DOWN_F32)) {
+            return false;
+        }
+        for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+            put_u32(p + 3u + 4u * i, w->f32_bits[i]);
+        }
+        put_u16(p + 23, w->timeout_ms);
+        put_u16(p + 25, w->settle_ms);
+        return true;
+    }
+    case RIG_ARM:
+        if (m->body.arm.mode > RIG_ARM_SWING_UP) {
+            return false;
+        }
+        p[3] = m->body.arm.mode;
+        return true;
+    default: /* Disarm */
+        if (m->body.disarm.mode > RIG_DISARM_LET_DOWN) {
+            return false;
+        }
+        p[3] = m->body.disarm.mode;
         return true;
     }
 }
@@ -277,7 +313,8 @@ size_t rig_encode_payload(const rig_message *m, uint8_t payload[RIG_MAX_PAYLOAD]
         break;
     case RIG_GET_CAPABILITIES: case RIG_GET_DIAGNOSTICS:
         break;
-    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS: case RIG_ARM: case RIG_DISARM:
+    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS: case RIG_LOAD_SWING_UP:
+    case RIG_LOAD_LET_DOWN: case RIG_ARM: case RIG_DISARM:
         if (!encode_controller(m, p)) {
             return 0;
         }
@@ -299,7 +336,7 @@ size_t rig_encode_payload(const rig_message *m, uint8_t payload[RIG_MAX_PAYLOAD]
     }
     case RIG_LOOP_REPORT: {
         const rig_loop_report *r = &m->body.loop_report;
-        if (!valid_loop_report(r->state, r->stop_reason)) {
+        if (!valid_loop_report(r->phase, r->flags, r->stop_reason)) {
             return 0;
         }
         put_u64(p + 3, r->device_time_us);
@@ -310,8 +347,10 @@ size_t rig_encode_payload(const rig_message *m, uint8_t payload[RIG_MAX_PAYLOAD]
         put_i32(p + 27, r->alpha_urad);
         put_i32(p + 31, r->alpha_dot_urad_s);
         put_u16(p + 35, r->overruns);
-        p[37] = r->state;
-        p[38] = r->stop_reason;
+        p[37] = r->phase;
+        p[38] = r->flags;
+        p[39] = r->attempt;
+        p[40] = r->stop_reason;
         break;
     }
     case RIG_TELEMETRY: {
@@ -436,7 +475,37 @@ static rig_decode_status decode_controller(const uint8_t *p, rig_message *m)
         l->tracking_gain_bits = get_u32(p + 26);
         break;
     }
-    default: /* Arm, Disarm */
+    case RIG_LOAD_SWING_UP:
+        if (!finite_at(p, 3, RIG_SWING_UP_F32)) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+            m->body.load_swing_up.f32_bits[i] = get_u32(p + 3u + 4u * i);
+        }
+        m->body.load_swing_up.timeout_ms = get_u16(p + 59);
+        m->body.load_swing_up.max_attempts = p[61];
+        break;
+    case RIG_LOAD_LET_DOWN:
+        if (!finite_at(p, 3, RIG_LET_DOWN_F32)) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+            m->body.load_let_down.f32_bits[i] = get_u32(p + 3u + 4u * i);
+        }
+        m->body.load_let_down.timeout_ms = get_u16(p + 23);
+        m->body.load_let_down.settle_ms = get_u16(p + 25);
+        break;
+    case RIG_ARM:
+        if (p[3] > RIG_ARM_SWING_UP) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        m->body.arm.mode = p[3];
+        break;
+    default: /* Disarm */
+        if (p[3] > RIG_DISARM_LET_DOWN) {
+            return RIG_DECODE_BAD_VALUE;
+        }
+        m->body.disarm.mode = p[3];
         break;
     }
     return RIG_DECODE_OK;
@@ -502,7 +571,8 @@ rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_messag
         m->body.nack.acked_type = p[5];
         m->body.nack.reason = p[6];
         break;
-    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS:
+    case RIG_LOAD_GAIN: case RIG_LOAD_ESTIMATOR: case RIG_LOAD_LIMITS: case RIG_LOAD_SWING_UP:
+    case RIG_LOAD_LET_DOWN: case RIG_ARM: case RIG_DISARM:
         return decode_controller(p, m);
     case RIG_DIAGNOSTICS: {
         rig_diagnostics *g = &m->body.diagnostics;
@@ -519,7 +589,7 @@ rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_messag
     }
     case RIG_LOOP_REPORT: {
         rig_loop_report *r = &m->body.loop_report;
-        if (!valid_loop_report(p[37], p[38])) {
+        if (!valid_loop_report(p[37], p[38], p[40])) {
             return RIG_DECODE_BAD_VALUE;
         }
         r->device_time_us = get_u64(p + 3);
@@ -530,8 +600,10 @@ rig_decode_status rig_decode_payload(const uint8_t *p, size_t length, rig_messag
         r->alpha_urad = get_i32(p + 27);
         r->alpha_dot_urad_s = get_i32(p + 31);
         r->overruns = get_u16(p + 35);
-        r->state = p[37];
-        r->stop_reason = p[38];
+        r->phase = p[37];
+        r->flags = p[38];
+        r->attempt = p[39];
+        r->stop_reason = p[40];
         break;
     }
     default: /* the empty-bodied commands */

@@ -14,6 +14,12 @@
  * simulator commands 0x70-0x72 carried out through rig_hal.sim_command); the default,
  * RIG_FW_SIM=0, is real firmware, which answers them Nack(UNSUPPORTED).
  *
+ * The balance loop (rig_loop.h, PROTOCOL.md 5.10) runs inside rig_device_poll: a board
+ * that offers loop rates (rig_device_config.loop_rates_hz) runs its ticks at the grid
+ * points of the loaded rate on its clock, so the tick's source is the board's clock:
+ * a timer that wakes the main loop at the deadline poll returns, the simulated plant's
+ * steps, or a hardware-in-the-loop plant's frames that set the clock (firmware/docs/loop.md).
+ *
  * Failure modes: rig_device_init refuses a configuration the protocol cannot announce
  * or the device cannot honour (returns false; the device must not be used: the board
  * keeps the drive disabled). Nothing else fails: bad input is counted and answered as
@@ -28,6 +34,7 @@
 
 #include "rig_frame.h"
 #include "rig_hal.h"
+#include "rig_loop.h"
 #include "rig_protocol.h"
 
 #ifndef RIG_FW_SIM
@@ -54,6 +61,10 @@ typedef struct {
     uint16_t stop_hold_ms;                  /* quick stop with the drive still enabled, <= 10000 */
     uint32_t sample_window_us;              /* below the shortest telemetry period */
     uint16_t output_refresh_ms;             /* write every output again this often; 0: on change only */
+    /* the balance loop on the device (PROTOCOL.md 5.10): none when loop_rate_count is 0 */
+    uint8_t loop_rate_count;                /* 0..RIG_MAX_LOOP_RATES */
+    uint16_t loop_rates_hz[RIG_MAX_LOOP_RATES]; /* each divides 1 000 000 */
+    uint16_t max_link_grace_ms;             /* the longest link grace LoadLimits may ask for */
 } rig_device_config;
 
 /* The state machine's state: everything but the receiver. */
@@ -78,6 +89,13 @@ typedef struct {
     uint32_t late_samples;
     uint32_t output_failures;
     uint32_t tx_frames_dropped;
+    /* the balance loop (rig_loop.h): its loads, its run, its tick grid */
+    rig_loop loop;
+    uint64_t next_tick_us;         /* device time of the next loop tick (while loaded) */
+    bool ticked;                   /* the last poll ran a tick ... */
+    bool tick_reported;            /* ... whose LoopReport is due with the telemetry sample */
+    bool report_due;               /* a LoopReport is owed (a stop, a phase change) */
+    rig_sensors tick_reading;      /* the last tick's reading (telemetry at the tick carries it) */
     /* what the HAL was last told (successfully), so outputs are written only when they change */
     int32_t out_velocity_um_s;
     bool out_quick_stop;
@@ -106,7 +124,8 @@ void rig_device_receive(rig_device *device, const uint8_t *data, size_t length);
  * most one telemetry sample per call, read now and stamped with the reading's time; a
  * late poll skips the grid points it missed (PROTOCOL.md 5.7). Returns the device time
  * (now_us's clock) at which it next wants to run: the next telemetry grid point, the
- * watchdog's or the drive release's deadline, at most RIG_INPUT_PERIOD_US from now. A
+ * watchdog's or the drive release's deadline, the balance loop's next tick, at most
+ * RIG_INPUT_PERIOD_US from now. A
  * board wakes its main loop then, so that readings fall on the grid. */
 uint64_t rig_device_poll(rig_device *device);
 
@@ -125,6 +144,11 @@ int32_t rig_device_encoder_zero(const rig_device *device);
 const rig_counters *rig_device_counters(const rig_device *device);
 /* The drive-enable output as last written (Status.DRIVE_ENABLED). */
 bool rig_device_drive_enabled(const rig_device *device);
+/* Whether the last rig_device_poll ran a balance-loop tick (a board times those polls:
+ * Diagnostics' worst_tick_us/cycles). */
+bool rig_device_ticked(const rig_device *device);
+/* The balance loop's phase now (RIG_PHASE_*). */
+uint8_t rig_device_loop_phase(const rig_device *device);
 /* Diagnostics as the device would answer GetDiagnostics now (acked_seq 0). */
 void rig_device_diagnostics(const rig_device *device, rig_diagnostics *out);
 

@@ -44,6 +44,8 @@ typedef struct {
     uint32_t rx_overruns;       /* received bytes lost for want of room (the queue, or the UART overran) */
     uint32_t worst_loop_us;     /* the longest main-loop pass, 0 if not measured */
     uint32_t worst_loop_cycles; /* the same in the board's clock cycles, 0 if not measured */
+    uint32_t worst_tick_us;     /* the longest pass that ran a balance-loop tick (rig_device_ticked), 0: not measured */
+    uint32_t worst_tick_cycles; /* the same in cycles */
 } rig_board_diagnostics;
 
 typedef struct rig_hal {

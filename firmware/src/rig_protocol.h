@@ -11,7 +11,7 @@
  * How it fails: rig_encode_payload returns 0 for a message the wire cannot carry (an
  * unknown type, more than 8 telemetry rates, a firmware_id that is not NUL-padded
  * ASCII, an unknown Nack reason, SimFault kind, reset cause, loop state or stop reason,
- * a non-finite f32, more than 8 loop rates); rig_decode_payload returns the
+ * a non-finite f32, more than 8 loop rates, an unknown Arm or Disarm mode); rig_decode_payload returns the
  * reason a payload is not a valid message (the RIG_DECODE_* codes map one to one onto
  * the host's counters unknown_type, bad_length and bad_value).
  */
@@ -34,7 +34,9 @@
 #define RIG_MAX_LOOP_RATES 8u
 #define RIG_GAINS 5u          /* LoadGain: [x - x_ref, x', alpha, alpha', u_prev] */
 #define RIG_ESTIMATOR_ROWS 4u /* LoadEstimator rows: x, x', alpha, alpha' */
-#define RIG_DIAGNOSTIC_COUNTERS 9u
+#define RIG_DIAGNOSTIC_COUNTERS 11u
+#define RIG_SWING_UP_F32 14u  /* LoadSwingUp's f32 fields */
+#define RIG_LET_DOWN_F32 5u   /* LoadLetDown's f32 fields */
 #define RIG_VELOCITY_NONE INT32_MAX /* Telemetry cart_velocity: not measured */
 
 /* Type codes (PROTOCOL.md section 4). */
@@ -55,6 +57,8 @@ enum {
     RIG_LOAD_LIMITS = 0x22,
     RIG_ARM = 0x23,
     RIG_DISARM = 0x24,
+    RIG_LOAD_SWING_UP = 0x25,
+    RIG_LOAD_LET_DOWN = 0x26,
     RIG_SIM_HOLD = 0x70,
     RIG_SIM_RELEASE = 0x71,
     RIG_SIM_FAULT = 0x72,
@@ -128,8 +132,9 @@ enum {
     RIG_RESET_FAULT_HANDLER = 6
 };
 
-/* The device loop's state and why it last stopped (LoopReport, PROTOCOL.md 5.10). */
-enum { RIG_LOOP_IDLE = 0, RIG_LOOP_RUNNING = 1, RIG_LOOP_GRACE = 2 };
+/* The device loop's phase, flags and why it last stopped (LoopReport, PROTOCOL.md 5.10). */
+enum { RIG_PHASE_IDLE = 0, RIG_PHASE_BALANCING = 1, RIG_PHASE_SWINGING = 2, RIG_PHASE_LETTING_DOWN = 3 };
+enum { RIG_LOOP_FLAG_GRACE = 0x01, RIG_LOOP_FLAG_LINK_LOST = 0x02 };
 enum {
     RIG_STOP_NONE = 0,
     RIG_STOP_DISARM = 1,
@@ -139,8 +144,14 @@ enum {
     RIG_STOP_FAULT = 5,
     RIG_STOP_LINK_LOST = 6,
     RIG_STOP_OVERRUN = 7,
-    RIG_STOP_CLAMP = 8
+    RIG_STOP_CLAMP = 8,
+    RIG_STOP_NOT_CAUGHT = 9,
+    RIG_STOP_ENERGY = 10,
+    RIG_STOP_LET_DOWN = 11
 };
+/* Arm's and Disarm's mode byte. */
+enum { RIG_ARM_BALANCE = 0, RIG_ARM_SWING_UP = 1 };
+enum { RIG_DISARM_STOP = 0, RIG_DISARM_LET_DOWN = 1 };
 
 /* SimFault kinds (simulated rig only). */
 enum {
@@ -192,7 +203,9 @@ enum {
     RIG_DIAG_LATE_SAMPLES,
     RIG_DIAG_OUTPUT_FAILURES,
     RIG_DIAG_WORST_LOOP_US,
-    RIG_DIAG_WORST_LOOP_CYCLES
+    RIG_DIAG_WORST_LOOP_CYCLES,
+    RIG_DIAG_WORST_TICK_US,
+    RIG_DIAG_WORST_TICK_CYCLES
 };
 
 typedef struct {
@@ -211,7 +224,9 @@ typedef struct {
     int32_t alpha_urad;
     int32_t alpha_dot_urad_s;
     uint16_t overruns;
-    uint8_t state;       /* RIG_LOOP_* */
+    uint8_t phase;       /* RIG_PHASE_* */
+    uint8_t flags;       /* RIG_LOOP_FLAG_* */
+    uint8_t attempt;     /* the swing-up attempt, 0 when armed to balance */
     uint8_t stop_reason; /* RIG_STOP_* */
 } rig_loop_report;
 
@@ -225,6 +240,20 @@ typedef struct {
     int8_t encoder_sign;          /* +1 or -1 */
     uint32_t tracking_gain_bits;  /* f32 */
 } rig_load_limits;
+
+/* LoadSwingUp: RIG_SWING_UP_F32 f32 (PROTOCOL.md 5.10's order), the timeout, the attempts. */
+typedef struct {
+    uint32_t f32_bits[RIG_SWING_UP_F32];
+    uint16_t timeout_ms;
+    uint8_t max_attempts;
+} rig_load_swing_up;
+
+/* LoadLetDown: RIG_LET_DOWN_F32 f32, the timeout and the settling time. */
+typedef struct {
+    uint32_t f32_bits[RIG_LET_DOWN_F32];
+    uint16_t timeout_ms;
+    uint16_t settle_ms;
+} rig_load_let_down;
 
 /* One message of either direction; `type` says which member of the union is used. */
 typedef struct {
@@ -245,6 +274,10 @@ typedef struct {
             uint32_t correction_bits[3];
         } load_estimator;
         rig_load_limits load_limits;
+        rig_load_swing_up load_swing_up;
+        rig_load_let_down load_let_down;
+        struct { uint8_t mode; } arm;    /* RIG_ARM_* */
+        struct { uint8_t mode; } disarm; /* RIG_DISARM_* */
         rig_hello_reply hello_reply;
         rig_telemetry telemetry;
         struct { uint16_t acked_seq; uint8_t acked_type; } ack;
@@ -266,7 +299,7 @@ typedef enum {
 /* True for the host-to-device codes (simulator codes 0x70-0x72 included). */
 bool rig_is_command(uint8_t type);
 
-/* True for the balance loop's commands 0x20-0x24. */
+/* True for the balance loop's commands 0x20-0x26. */
 bool rig_is_controller_command(uint8_t type);
 
 /* True for an f32 bit pattern that is finite (not infinity, not NaN). */

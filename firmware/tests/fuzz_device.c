@@ -82,7 +82,8 @@ static rig_message random_message(void)
                                     RIG_SIM_HOLD, RIG_SIM_RELEASE, RIG_SIM_FAULT, RIG_HELLO_REPLY,
                                     RIG_TELEMETRY, RIG_ACK, RIG_NACK, RIG_GET_CAPABILITIES,
                                     RIG_GET_DIAGNOSTICS, RIG_LOAD_GAIN, RIG_LOAD_ESTIMATOR, RIG_LOAD_LIMITS,
-                                    RIG_ARM, RIG_DISARM, RIG_CAPABILITIES, RIG_DIAGNOSTICS, RIG_LOOP_REPORT};
+                                    RIG_ARM, RIG_DISARM, RIG_CAPABILITIES, RIG_DIAGNOSTICS, RIG_LOOP_REPORT,
+                                    RIG_LOAD_SWING_UP, RIG_LOAD_LET_DOWN};
     static const uint16_t rates[] = {100, 200, 500, 1000, 0, 333, 65535};
     rig_message m;
     memset(&m, 0, sizeof m);
@@ -138,12 +139,14 @@ static rig_message random_message(void)
         m.body.nack.acked_type = (uint8_t)below(256);
         m.body.nack.reason = (uint8_t)(1u + below(8));
         break;
-    case RIG_LOAD_GAIN:
-        m.body.load_gain.rate_hz = any_u16();
+    case RIG_LOAD_GAIN: {
+        static const uint16_t loop_rates[] = {100, 1000, 2000, 10000};
+        m.body.load_gain.rate_hz = below(2) ? loop_rates[below(4)] : any_u16();
         for (unsigned i = 0; i < RIG_GAINS; i++) {
-            m.body.load_gain.gain_bits[i] = any_f32();
+            m.body.load_gain.gain_bits[i] = below(2) ? any_f32() : (below(100) << 23) ^ (below(2) << 31);
         }
         break;
+    }
     case RIG_LOAD_ESTIMATOR:
         m.body.load_estimator.row = (uint8_t)below(RIG_ESTIMATOR_ROWS);
         for (unsigned i = 0; i < 4u; i++) {
@@ -195,10 +198,28 @@ static rig_message random_message(void)
         r->x_um = any_i32();
         r->alpha_urad = any_i32();
         r->overruns = any_u16();
-        r->state = (uint8_t)below(RIG_LOOP_GRACE + 1u);
-        r->stop_reason = (uint8_t)below(RIG_STOP_CLAMP + 1u);
+        r->phase = (uint8_t)below(RIG_PHASE_LETTING_DOWN + 1u);
+        r->flags = (uint8_t)below(4);
+        r->attempt = (uint8_t)below(256);
+        r->stop_reason = (uint8_t)below(RIG_STOP_LET_DOWN + 1u);
         break;
     }
+    case RIG_LOAD_SWING_UP:
+        for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+            m.body.load_swing_up.f32_bits[i] = any_f32();
+        }
+        m.body.load_swing_up.timeout_ms = any_u16();
+        m.body.load_swing_up.max_attempts = (uint8_t)below(256);
+        break;
+    case RIG_LOAD_LET_DOWN:
+        for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+            m.body.load_let_down.f32_bits[i] = any_f32();
+        }
+        m.body.load_let_down.timeout_ms = any_u16();
+        m.body.load_let_down.settle_ms = any_u16();
+        break;
+    case RIG_ARM: m.body.arm.mode = (uint8_t)below(2); break;
+    case RIG_DISARM: m.body.disarm.mode = (uint8_t)below(2); break;
     default: break;
     }
     return m;
@@ -296,9 +317,83 @@ typedef struct {
     unsigned long cases[KINDS], rejected[KINDS], intact[KINDS], next_lost[KINDS];
     unsigned long false_acceptances, state_mismatches, invalid_changes, out_of_step;
     unsigned long invalid_commands;
+    unsigned long loop_running; /* cases after which the device's balance loop was running */
 } tally;
 
 #define MAX_ACCEPTED 4
+
+static uint32_t f32_bits(float f)
+{
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return b;
+}
+
+/* A host's session with the balance loop (--loop, every so often, outside the cases):
+ * clear, load a sane controller at 1 kHz, arm it to balance or to swing up. */
+static void feed_session(rig_device *device, fake_board *board, uint16_t *seq)
+{
+    static const float gain[RIG_GAINS] = {-5.25f, -7.5f, -31.0f, -5.0f, -0.3125f};
+    static const float rows[4][8] = {
+        {1, 0.001f, 0, 0, 0, 1, 0, 0}, {0, 1, 0, 0, 0, 0, 1, 0}, {0, 0, 1, 0.001f, 0, 0, 0, 1}, {0, 0, 0, 1, 0, 0, 0, 200},
+    };
+    static const float swing[RIG_SWING_UP_F32] = {58.86f, 0.05f, 4.0f, 0.17f, 122.0f, 20.0f, 3.0f, 1.0f, 1.18f, 0.2f,
+                                                  165.0f, 0.25f, 3.0f, 23.5f};
+    static const float down[RIG_LET_DOWN_F32] = {0.6f, 5.0f, 1.0f, 0.24f, 0.01f};
+    rig_message m[12];
+    memset(m, 0, sizeof m);
+    m[0].type = RIG_CLEAR_FAULTS;
+    m[1].type = RIG_CLAMP;
+    m[2].type = RIG_LOAD_GAIN;
+    m[2].body.load_gain.rate_hz = 1000;
+    for (unsigned i = 0; i < RIG_GAINS; i++) {
+        m[2].body.load_gain.gain_bits[i] = f32_bits(gain[i]);
+    }
+    for (unsigned r = 0; r < 4u; r++) {
+        m[3 + r].type = RIG_LOAD_ESTIMATOR;
+        m[3 + r].body.load_estimator.row = (uint8_t)r;
+        for (unsigned j = 0; j < 4u; j++) {
+            m[3 + r].body.load_estimator.transition_bits[j] = f32_bits(rows[r][j]);
+        }
+        for (unsigned j = 0; j < 3u; j++) {
+            m[3 + r].body.load_estimator.correction_bits[j] = f32_bits(rows[r][5 + j]);
+        }
+    }
+    m[7].type = RIG_LOAD_LIMITS;
+    m[7].body.load_limits = (rig_load_limits){.setpoint_um = 0, .angle_limit_urad = (int32_t)(below(2) ? 3141593 : 500000),
+                                              .travel_margin_um = 10000, .velocity_clip_um_s = 1000000,
+                                              .innovation_limit_urad = 1000000, .link_grace_ms = 500,
+                                              .encoder_sign = 1, .tracking_gain_bits = f32_bits(0.2f)};
+    m[8].type = RIG_LOAD_SWING_UP;
+    for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+        m[8].body.load_swing_up.f32_bits[i] = f32_bits(swing[i]);
+    }
+    m[8].body.load_swing_up.timeout_ms = 15000;
+    m[8].body.load_swing_up.max_attempts = 3;
+    m[9].type = RIG_LOAD_LET_DOWN;
+    for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+        m[9].body.load_let_down.f32_bits[i] = f32_bits(down[i]);
+    }
+    m[9].body.load_let_down.timeout_ms = 15000;
+    m[9].body.load_let_down.settle_ms = 500;
+    m[10].type = RIG_PING;
+    m[11].type = RIG_ARM;
+    m[11].body.arm.mode = (uint8_t)below(2);
+    board->estop = false;
+    board->encoder_error = false;
+    board->position_um = 0;
+    for (unsigned i = 0; i < 12u; i++) {
+        uint8_t payload[RIG_MAX_PAYLOAD], frame[RIG_MAX_FRAME];
+        m[i].seq = (*seq)++;
+        size_t n = rig_frame_encode(payload, rig_encode_payload(&m[i], payload), frame);
+        if (i == 11u) {
+            board->now_us += 3000; /* two tracking ticks before Arm */
+            rig_device_poll(device);
+        }
+        board->tx_length = 0;
+        rig_device_receive(device, frame, n);
+    }
+}
 
 /* Feed `data` to `device`; returns the bytes it sent (copied into `sent`). */
 static size_t feed(rig_device *device, fake_board *board, const uint8_t *data, size_t length, uint8_t *sent)
@@ -309,15 +404,15 @@ static size_t feed(rig_device *device, fake_board *board, const uint8_t *data, s
     return board->tx_length;
 }
 
-/* Whether `payload` is a valid command for this build (it may change state). */
-static bool valid_command(const uint8_t *payload, size_t length)
+/* Whether `payload` is a valid command for this build and device (it may change state). */
+static bool valid_command(const uint8_t *payload, size_t length, bool has_loop)
 {
     rig_message m;
     rig_decode_status status = rig_decode_payload(payload, length, &m);
     if (length < RIG_HEADER_SIZE || !rig_is_command(m.type) || status == RIG_DECODE_BAD_LENGTH) {
         return false;
     }
-    if ((!RIG_FW_SIM && rig_is_sim_command(m.type)) || rig_is_controller_command(m.type)) {
+    if ((!RIG_FW_SIM && rig_is_sim_command(m.type)) || (rig_is_controller_command(m.type) && !has_loop)) {
         return true; /* right length, UNSUPPORTED here, but valid (feeds the watchdog) */
     }
     return status == RIG_DECODE_OK;
@@ -327,13 +422,20 @@ int main(int argc, char **argv)
 {
     unsigned long count = 1000000;
     uint64_t seed = 1;
-    for (int i = 1; i + 1 < argc; i += 2) {
-        if (strcmp(argv[i], "--count") == 0) {
+    bool has_loop = false;
+    for (int i = 1; i < argc; i += 2) {
+        if (strcmp(argv[i], "--loop") == 0) {
+            has_loop = true; /* a device with the balance loop: its commands are carried out */
+            i--;
+        } else if (i + 1 >= argc) {
+            fprintf(stderr, "usage: %s [--count N] [--seed S] [--loop]\n", argv[0]);
+            return 2;
+        } else if (strcmp(argv[i], "--count") == 0) {
             count = strtoul(argv[i + 1], NULL, 10);
         } else if (strcmp(argv[i], "--seed") == 0) {
             seed = strtoull(argv[i + 1], NULL, 10);
         } else {
-            fprintf(stderr, "usage: %s [--count N] [--seed S]\n", argv[0]);
+            fprintf(stderr, "usage: %s [--count N] [--seed S] [--loop]\n", argv[0]);
             return 2;
         }
     }
@@ -352,6 +454,14 @@ int main(int argc, char **argv)
     static rig_device device, reference;
     fake_board_init(&board, &hal);
     rig_device_config config = fake_board_vector_config();
+    if (has_loop) {
+        config.loop_rate_count = 4;
+        config.loop_rates_hz[0] = 100;
+        config.loop_rates_hz[1] = 1000;
+        config.loop_rates_hz[2] = 10000;
+        config.loop_rates_hz[3] = 2000;
+        config.max_link_grace_ms = 1000;
+    }
     if (!rig_device_init(&device, &config, &hal)) {
         return 2;
     }
@@ -364,8 +474,12 @@ int main(int argc, char **argv)
     size_t accepted_length[MAX_ACCEPTED];
     char example[256] = "";
 
+    uint16_t session_seq = 0;
     for (unsigned long c = 0; c < count; c++) {
         int kind = (int)(c % KINDS);
+        if (has_loop && c % 500u == 0u) {
+            feed_session(&device, &board, &session_seq);
+        }
         t.cases[kind]++;
         /* the world moves on: time, now and then the cart, the buttons, the encoder */
         board.now_us += 100;
@@ -463,8 +577,14 @@ int main(int argc, char **argv)
             size_t frame_length = rig_frame_encode(accepted[a], accepted_length[a], frame);
             reference_sent += feed(&reference, &board, frame, frame_length, sent_reference + reference_sent);
         }
+        /* Diagnostics counts the frames the device's receiver dropped, which the reference
+         * never saw: its answer may differ in rx_frame_errors alone */
+        bool diagnostics_asked = false;
+        for (size_t a = 0; a < accepted_count && a < MAX_ACCEPTED; a++) {
+            diagnostics_asked |= accepted_length[a] >= 1u && accepted[a][0] == RIG_GET_DIAGNOSTICS;
+        }
         if (!rig_device_state_equal(&device.state, &reference.state) || device_sent != reference_sent
-            || memcmp(sent_device, sent_reference, device_sent) != 0
+            || (!diagnostics_asked && memcmp(sent_device, sent_reference, device_sent) != 0)
             || device.rx.counters.frames_ok - frames_before != accepted_count + (follower_came ? 1u : 0u)) {
             t.state_mismatches++;
             if (!example[0]) {
@@ -475,10 +595,11 @@ int main(int argc, char **argv)
         if (device.rx.length != 0 || device.rx.skipping) {
             t.out_of_step++;
         }
+        t.loop_running += rig_device_loop_phase(&device) != RIG_PHASE_IDLE;
 
         /* 5.1: a CRC-valid payload that is not a valid command changes nothing but the
          * seq of its one answer */
-        if (kind == INVALID && accepted_count == 1 && !valid_command(s->payload, s->payload_length)) {
+        if (kind == INVALID && accepted_count == 1 && !valid_command(s->payload, s->payload_length, has_loop)) {
             t.invalid_commands++;
             uint16_t answers = (uint16_t)(after_frame.tx_seq - before.tx_seq);
             after_frame.tx_seq = before.tx_seq;
@@ -493,8 +614,8 @@ int main(int argc, char **argv)
     }
 
     unsigned long failures = t.false_acceptances + t.state_mismatches + t.invalid_changes + t.out_of_step;
-    printf("{\"build\": \"%s\", \"cases\": %lu, \"seed\": %" PRIu64 ", \"kinds\": {",
-           RIG_FW_SIM ? "sim" : "real", count, seed);
+    printf("{\"build\": \"%s\", \"loop\": %s, \"cases\": %lu, \"seed\": %" PRIu64 ", \"kinds\": {",
+           RIG_FW_SIM ? "sim" : "real", has_loop ? "true" : "false", count, seed);
     for (int k = 0; k < KINDS; k++) {
         printf("%s\"%s\": {\"cases\": %lu, \"rejected\": %lu, \"intact\": %lu, \"next_lost\": %lu}", k ? ", " : "",
                kind_names[k], t.cases[k], t.rejected[k], t.intact[k], t.next_lost[k]);
@@ -504,10 +625,10 @@ int main(int argc, char **argv)
            "\"out_of_step\": %lu, \"invalid_commands_checked\": %lu, \"device_counters\": {\"frames_ok\": %" PRIu32
            ", \"crc_errors\": %" PRIu32 ", \"cobs_errors\": %" PRIu32 ", \"too_short\": %" PRIu32
            ", \"oversized\": %" PRIu32 ", \"unknown_type\": %" PRIu32 ", \"bad_length\": %" PRIu32
-           ", \"bad_value\": %" PRIu32 "}, \"faults_at_end\": %u, \"example\": \"%s\"}\n",
+           ", \"bad_value\": %" PRIu32 "}, \"faults_at_end\": %u, \"loop_running\": %lu, \"example\": \"%s\"}\n",
            t.false_acceptances, t.state_mismatches, t.invalid_changes, t.out_of_step, t.invalid_commands,
            rc->frames_ok, rc->crc_errors, rc->cobs_errors, rc->too_short, rc->oversized, rc->unknown_type,
-           rc->bad_length, rc->bad_value, device.state.faults, example);
+           rc->bad_length, rc->bad_value, device.state.faults, t.loop_running, example);
     fake_board_free(&board);
     return failures ? 1 : 0;
 }

@@ -80,6 +80,31 @@ static const char *status_name(rig_decode_status s)
     return "?";
 }
 
+/* LoadSwingUp's and LoadLetDown's f32 fields by name, in wire order (firmware_protocol/codec.py). */
+static const char *const swing_up_names[RIG_SWING_UP_F32] = {
+    "stiffness_per_s2",
+    "inverse_drive_s",
+    "acceleration_m_s2",
+    "energy_gain_per_rad2_s2",
+    "energy_target_rad2_s2",
+    "position_gain_per_s2",
+    "velocity_gain_per_s",
+    "velocity_limit_m_s",
+    "kick_energy_rad2_s2",
+    "rest_rate_rad_s",
+    "energy_limit_rad2_s2",
+    "catch_angle_rad",
+    "catch_rate_rad_s",
+    "catch_energy_band_rad2_s2",
+};
+static const char *const let_down_names[RIG_LET_DOWN_F32] = {
+    "damping_m_s2_per_rad_s",
+    "position_gain_per_s2",
+    "velocity_gain_per_s",
+    "hanging_energy_rad2_s2",
+    "still_velocity_m_s",
+};
+
 static void print_message(rig_decode_status status, const rig_message *m)
 {
     printf("msg %s %u %u", status_name(status), m->type, m->seq);
@@ -142,6 +167,24 @@ static void print_message(rig_decode_status status, const rig_message *m)
                l->innovation_limit_urad, l->link_grace_ms, l->encoder_sign, l->tracking_gain_bits);
         break;
     }
+    case RIG_LOAD_SWING_UP: {
+        const rig_load_swing_up *w = &m->body.load_swing_up;
+        for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+            printf(" %s=%" PRIu32, swing_up_names[i], w->f32_bits[i]);
+        }
+        printf(" timeout_s=%u max_attempts=%u", w->timeout_ms, w->max_attempts);
+        break;
+    }
+    case RIG_LOAD_LET_DOWN: {
+        const rig_load_let_down *w = &m->body.load_let_down;
+        for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+            printf(" %s=%" PRIu32, let_down_names[i], w->f32_bits[i]);
+        }
+        printf(" timeout_s=%u settle_s=%u", w->timeout_ms, w->settle_ms);
+        break;
+    }
+    case RIG_ARM: printf(" mode=%u", m->body.arm.mode); break;
+    case RIG_DISARM: printf(" mode=%u", m->body.disarm.mode); break;
     case RIG_CAPABILITIES: {
         const rig_capabilities *c = &m->body.capabilities;
         printf(" acked_seq=%u features=%u max_link_grace_s=%u", c->acked_seq, c->features, c->max_link_grace_ms);
@@ -152,7 +195,8 @@ static void print_message(rig_decode_status status, const rig_message *m)
         const rig_diagnostics *g = &m->body.diagnostics;
         static const char *const names[RIG_DIAGNOSTIC_COUNTERS] = {
             "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped",
-            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles",
+            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles", "worst_tick_us",
+            "worst_tick_cycles",
         };
         printf(" acked_seq=%u reset_cause=%u reset_exception=%u", g->acked_seq, g->reset_cause, g->reset_exception);
         for (unsigned i = 0; i < RIG_DIAGNOSTIC_COUNTERS; i++) {
@@ -163,10 +207,10 @@ static void print_message(rig_decode_status status, const rig_message *m)
     case RIG_LOOP_REPORT: {
         const rig_loop_report *r = &m->body.loop_report;
         printf(" device_time_us=%" PRIu64 " tick=%" PRIu32 " applied_velocity_m_s=%" PRId32 " x_m=%" PRId32
-               " x_dot_m_s=%" PRId32 " alpha_rad=%" PRId32 " alpha_dot_rad_s=%" PRId32 " overruns=%u state=%u"
-               " stop_reason=%u",
+               " x_dot_m_s=%" PRId32 " alpha_rad=%" PRId32 " alpha_dot_rad_s=%" PRId32 " overruns=%u phase=%u"
+               " flags=%u attempt=%u stop_reason=%u",
                r->device_time_us, r->tick, r->applied_velocity_um_s, r->x_um, r->x_dot_um_s, r->alpha_urad,
-               r->alpha_dot_urad_s, r->overruns, r->state, r->stop_reason);
+               r->alpha_dot_urad_s, r->overruns, r->phase, r->flags, r->attempt, r->stop_reason);
         break;
     }
     default: break;
@@ -284,6 +328,30 @@ static int set_field(rig_message *m, const char *name, const char *value)
         if (IS("tracking_gain")) { l->tracking_gain_bits = (uint32_t)u; return 0; }
         break;
     }
+    case RIG_LOAD_SWING_UP: {
+        rig_load_swing_up *w = &m->body.load_swing_up;
+        for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+            if (IS(swing_up_names[i])) { w->f32_bits[i] = (uint32_t)u; return 0; }
+        }
+        if (IS("timeout_s")) { w->timeout_ms = (uint16_t)u; return 0; }
+        if (IS("max_attempts")) { w->max_attempts = (uint8_t)u; return 0; }
+        break;
+    }
+    case RIG_LOAD_LET_DOWN: {
+        rig_load_let_down *w = &m->body.load_let_down;
+        for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
+            if (IS(let_down_names[i])) { w->f32_bits[i] = (uint32_t)u; return 0; }
+        }
+        if (IS("timeout_s")) { w->timeout_ms = (uint16_t)u; return 0; }
+        if (IS("settle_s")) { w->settle_ms = (uint16_t)u; return 0; }
+        break;
+    }
+    case RIG_ARM:
+        if (IS("mode")) { m->body.arm.mode = (uint8_t)u; return 0; }
+        break;
+    case RIG_DISARM:
+        if (IS("mode")) { m->body.disarm.mode = (uint8_t)u; return 0; }
+        break;
     case RIG_CAPABILITIES: {
         rig_capabilities *c = &m->body.capabilities;
         if (IS("acked_seq")) { c->acked_seq = (uint16_t)u; return 0; }
@@ -303,7 +371,8 @@ static int set_field(rig_message *m, const char *name, const char *value)
         rig_diagnostics *g = &m->body.diagnostics;
         static const char *const names[RIG_DIAGNOSTIC_COUNTERS] = {
             "watchdog_resets", "uart_errors", "rx_overruns", "rx_frame_errors", "tx_frames_dropped",
-            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles",
+            "late_samples", "output_failures", "worst_loop_us", "worst_loop_cycles", "worst_tick_us",
+            "worst_tick_cycles",
         };
         if (IS("acked_seq")) { g->acked_seq = (uint16_t)u; return 0; }
         if (IS("reset_cause")) { g->reset_cause = (uint8_t)u; return 0; }
@@ -323,7 +392,9 @@ static int set_field(rig_message *m, const char *name, const char *value)
         if (IS("alpha_rad")) { r->alpha_urad = (int32_t)v; return 0; }
         if (IS("alpha_dot_rad_s")) { r->alpha_dot_urad_s = (int32_t)v; return 0; }
         if (IS("overruns")) { r->overruns = (uint16_t)u; return 0; }
-        if (IS("state")) { r->state = (uint8_t)u; return 0; }
+        if (IS("phase")) { r->phase = (uint8_t)u; return 0; }
+        if (IS("flags")) { r->flags = (uint8_t)u; return 0; }
+        if (IS("attempt")) { r->attempt = (uint8_t)u; return 0; }
         if (IS("stop_reason")) { r->stop_reason = (uint8_t)u; return 0; }
         break;
     }

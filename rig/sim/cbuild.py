@@ -42,7 +42,7 @@ _LOG = logging.getLogger(__name__)
 FIRMWARE_DIRECTORY = Path(__file__).resolve().parents[2] / "firmware"
 """The repository's firmware/ (the package is used from its checkout: pip install -e .)."""
 
-SOURCES = ("src/rig_crc32.c", "src/rig_frame.c", "src/rig_codec.c", "src/rig_device.c", "sim/rig_sim.c")
+SOURCES = ("src/rig_crc32.c", "src/rig_frame.c", "src/rig_codec.c", "src/rig_loop.c", "src/rig_device.c", "sim/rig_sim.c")
 HEADER_DIRECTORIES = ("src", "sim")
 FLAGS = ("-std=c11", "-O2", "-fPIC", "-shared", "-DRIG_FW_SIM=1")
 COMPILERS = ("cc", "gcc", "clang")

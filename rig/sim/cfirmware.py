@@ -34,7 +34,9 @@ class _Settings(ctypes.Structure):
     """rig_sim_settings (firmware/sim/rig_sim.h)."""
 
     _fields_ = [("features", ctypes.c_uint16), ("stop_hold_ms", ctypes.c_uint16),
-                ("sample_window_us", ctypes.c_uint32), ("output_refresh_ms", ctypes.c_uint16)]
+                ("sample_window_us", ctypes.c_uint32), ("output_refresh_ms", ctypes.c_uint16),
+                ("loop_rate_count", ctypes.c_uint8), ("loop_rates_hz", ctypes.c_uint16 * 8),
+                ("max_link_grace_ms", ctypes.c_uint16)]
 
 _declared: set[int] = set()
 
@@ -58,6 +60,10 @@ def _library() -> ctypes.PyDLL:
         lib.rig_sim_poll.argtypes = [p, *_INPUTS]
         lib.rig_sim_observe.restype = None
         lib.rig_sim_observe.argtypes = [p, ctypes.POINTER(ctypes.c_int64)]
+        lib.rig_sim_observe_loop.restype = None
+        lib.rig_sim_observe_loop.argtypes = [p, ctypes.POINTER(ctypes.c_int64)]
+        lib.rig_sim_estimates.restype = None
+        lib.rig_sim_estimates.argtypes = [p, ctypes.POINTER(ctypes.c_int32)]
         lib.rig_sim_counters.restype = None
         lib.rig_sim_counters.argtypes = [p, ctypes.POINTER(ctypes.c_uint32)]
         _declared.add(id(lib))
@@ -83,7 +89,12 @@ class CFirmware(Firmware):
         self._callbacks = (_OUTPUT_FN(self._on_output), _WRITE_FN(self._on_write), _COMMAND_FN(self._on_command))
         rates = (ctypes.c_uint16 * max(1, len(config.rates_hz)))(*config.rates_hz)
         firmware_id = config.firmware_id.encode("ascii").ljust(16, b"\0")
-        settings = _Settings(config.features, config.stop_hold_ms, config.sample_window_us, config.output_refresh_ms)
+        loop_rates = (ctypes.c_uint16 * 8)(*config.loop_rates_hz)
+        settings = _Settings(config.features, config.stop_hold_ms, config.sample_window_us, config.output_refresh_ms,
+                             len(config.loop_rates_hz), loop_rates, config.max_link_grace_ms)
+        self._has_loop = bool(config.loop_rates_hz)
+        self._loop_observed = (ctypes.c_int64 * 26)()
+        self._estimates = (ctypes.c_int32 * 8)()
         accepted = lib.rig_sim_init(
             self._address, firmware_id, config.counts_per_turn, config.travel_min_um, config.travel_max_um,
             config.max_velocity_um_s, config.watchdog_ms, len(config.rates_hz), rates, ctypes.byref(settings),
@@ -113,7 +124,20 @@ class CFirmware(Firmware):
         self._resync()  # the inputs now, as the Python device reads them (a stalled poll left them old)
         self._lib.rig_sim_observe(self._address, out)
         return Observation(int(out[0]), int(out[1]), int(out[2]), int(out[3]), int(out[4]), int(out[5]), bool(out[6]),
-                           bool(out[7]), int(out[8]), int(out[9]), int(out[10]))
+                           bool(out[7]), int(out[8]), int(out[9]), int(out[10]), self._loop_state())
+
+    def _loop_state(self) -> tuple:
+        """`rig.sim.loop.DeviceLoop.equal_state`, the next tick's time and the owed report, from C."""
+        if not self._has_loop:
+            return ()
+        out = self._loop_observed
+        self._lib.rig_sim_observe_loop(self._address, out)
+        self._lib.rig_sim_estimates(self._address, self._estimates)
+        v = [int(x) for x in out]
+        e = [int(x) for x in self._estimates]
+        v[7] = bool(v[7])
+        v[25] = bool(v[25])
+        return (*v[:19], tuple(e[:4]), tuple(e[4:]), *v[21:])
 
     def counters(self) -> dict[str, int]:
         self._lib.rig_sim_counters(self._address, self._counted)

@@ -14,8 +14,12 @@ physics step.
 build) written in Python, check for check and in the same order, so that the two give
 the same frames from the same bytes and clock (tests/sim/test_conformance.py holds them
 to it); `rig.sim.cfirmware.CFirmware` runs the C core itself. Nothing here models the
-plant, the sensors, the operator or the link: those are the board's. Neither device has
-the balance loop (Feature.CONTROLLER): they answer its commands Nack(UNSUPPORTED).
+plant, the sensors, the operator or the link: those are the board's. The balance loop on
+the device (PROTOCOL.md 5.10, Feature.CONTROLLER when the configuration offers loop
+rates) is `rig.sim.loop.DeviceLoop`, rig_loop.c in Python; it ticks at the grid points
+of the loaded rate on the board's clock, so on the simulated board the plant's steps are
+the tick's source. A configuration without loop rates answers its commands
+Nack(UNSUPPORTED).
 
 Failure modes: `FirmwareConfig.from_sim` raises ValueError for a configuration the wire
 cannot announce (a watchdog that is not whole milliseconds, a rate whose period is not
@@ -32,11 +36,17 @@ from firmware_protocol import codec
 from firmware_protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
+    ArmMode,
     Capabilities,
     Diagnostics,
+    DisarmMode,
     Fault,
     Feature,
     HelloReply,
+    LoopFlag,
+    LoopPhase,
+    LoopReport,
+    LoopStop,
     MessageType,
     Nack,
     NackReason,
@@ -46,6 +56,8 @@ from firmware_protocol.messages import (
     Telemetry,
 )
 from rig.configuration import SimConfig
+from rig.sim import loop as fixed
+from rig.sim.loop import DeviceLoop, f32_bits
 
 US_PER_S = 1_000_000
 STOP_HOLD_MS = 200
@@ -86,8 +98,10 @@ def wrap_int32(value: int) -> int:
 class FirmwareConfig:
     """What the device announces and enforces, in the wire's integers (rig_device_config).
 
-    features: the board's `Feature` flags (the simulator build adds SIMULATED).
-    stop_hold_ms, sample_window_us, output_refresh_ms: the board settings of rig_device.h.
+    features: the board's `Feature` flags (the simulator build adds SIMULATED, and
+    CONTROLLER with loop rates). stop_hold_ms, sample_window_us, output_refresh_ms: the
+    board settings of rig_device.h. loop_rates_hz, max_link_grace_ms: the balance loop's
+    (none without rates).
     """
 
     firmware_id: str
@@ -101,6 +115,8 @@ class FirmwareConfig:
     stop_hold_ms: int = STOP_HOLD_MS
     sample_window_us: int = SAMPLE_WINDOW_US
     output_refresh_ms: int = 0
+    loop_rates_hz: tuple[int, ...] = ()
+    max_link_grace_ms: int = 0
 
     @classmethod
     def from_sim(cls, config: SimConfig) -> "FirmwareConfig":
@@ -125,6 +141,8 @@ class FirmwareConfig:
             max_velocity_um_s=round(config.max_velocity_m_s * US_PER_S),
             watchdog_ms=watchdog_ms,
             rates_hz=rates,
+            loop_rates_hz=tuple(int(r) for r in config.loop_rates_hz),
+            max_link_grace_ms=round(config.max_link_grace_s * 1000),
         )
 
 
@@ -147,6 +165,9 @@ class Observation:
     late_samples: int = 0
     output_failures: int = 0
     tx_frames_dropped: int = 0
+    loop: tuple = ()
+    """The balance loop's state (`rig.sim.loop.DeviceLoop.equal_state`, the fields
+    rig_device_state_equal compares) and the next tick's time; empty without a loop."""
 
 
 class Firmware(ABC):
@@ -186,7 +207,21 @@ class PythonFirmware(Firmware):
         self._stop_hold_us = config.stop_hold_ms * 1000
         self._refresh_us = config.output_refresh_ms * 1000
         self._rates = frozenset(config.rates_hz)
-        self.features = int(config.features) | Feature.SIMULATED
+        self._loop_rates = frozenset(config.loop_rates_hz)
+        self.features = int(config.features) | Feature.SIMULATED | (Feature.CONTROLLER if config.loop_rates_hz else 0)
+        self.loop = None
+        if config.loop_rates_hz:
+            if not DeviceLoop.possible(config.counts_per_turn, config.travel_min_um, config.travel_max_um,
+                                       config.max_velocity_um_s):
+                raise ValueError(f"the device loop cannot run on a travel of {config.travel_min_um} to "
+                                 f"{config.travel_max_um} um (it holds +-2 m)")
+            self.loop = DeviceLoop(config.counts_per_turn, config.travel_min_um, config.travel_max_um,
+                                   config.max_velocity_um_s, config.max_link_grace_ms)
+        self.next_tick_us = 0
+        self.ticked = False
+        self.tick_reported = False
+        self.report_due = False
+        self.tick_reading = (0, 0, 0, 0)  # time_us, raw counts, position um, velocity um/s
         # the board's part of Diagnostics (rig_sim.c reports the same)
         self.reset_cause = ResetCause.POWER_ON
         # rig_device_state, power-up (PROTOCOL.md 5.9)
@@ -217,15 +252,21 @@ class PythonFirmware(Firmware):
 
     # -- observers -------------------------------------------------------------------
     def observe(self) -> Observation:
+        loop = () if self.loop is None else (*self.loop.equal_state(), self.next_tick_us, self.report_due)
         return Observation(self.faults, self.status(), self.effective_velocity_um_s(), self.telemetry_rate_hz,
                            self.encoder_zero, self.tx_seq, self.clamped, self._out_enable, self.late_samples,
-                           self.output_failures, self.tx_frames_dropped)
+                           self.output_failures, self.tx_frames_dropped, loop)
+
+    def loop_running(self) -> bool:
+        return self.loop is not None and self.loop.phase != LoopPhase.IDLE
 
     def counters(self) -> dict[str, int]:
         return self._decoder.counters.as_dict()
 
     def effective_velocity_um_s(self) -> int:
-        return 0 if self.faults or self.clamped else self.requested_velocity_um_s
+        if self.faults or self.clamped:
+            return 0
+        return self.loop.applied_um_s if self.loop_running() else self.requested_velocity_um_s
 
     def status(self) -> int:
         status = Status.SIMULATED
@@ -239,6 +280,8 @@ class PythonFirmware(Firmware):
             status |= Status.DRIVE_ENABLED
         if self.hal.drive_ready:
             status |= Status.DRIVE_READY
+        if self.loop_running():
+            status |= Status.LOOP_RUNNING
         if self.hal.held:
             status |= Status.HELD
         return int(status)
@@ -351,9 +394,24 @@ class PythonFirmware(Firmware):
 
     # -- state -----------------------------------------------------------------------
     def latch(self, fault: int) -> None:
-        """Latch ``fault``: the quick stop follows in the outputs; no motion after it is cleared."""
+        """Latch ``fault``: the quick stop follows in the outputs; no motion after it is
+        cleared. A running balance loop stops with it (LoopStop.FAULT)."""
         self.faults |= int(fault)
         self.requested_velocity_um_s = 0
+        if self.loop_running():
+            self._stop_loop(LoopStop.FAULT)
+
+    def _stop_loop(self, reason: int) -> None:
+        """The loop stops: velocity zero; its own stops latch LOOP_STOPPED, a lost link
+        WATCHDOG; one LoopReport is owed."""
+        self.loop.stop(reason)
+        self.report_due = True
+        self.requested_velocity_um_s = 0
+        if reason in _LOOP_STOPPED_BY_ITSELF:
+            self.latch(Fault.LOOP_STOPPED)
+        elif reason == LoopStop.LINK_LOST:
+            self.latch(Fault.WATCHDOG)
+            self.watchdog_armed = False
 
     def _estop(self) -> None:
         """EStop, by command or by the button's press: quick stop, clamp, ESTOP latched."""
@@ -371,6 +429,8 @@ class PythonFirmware(Firmware):
         if self.faults:
             self.requested_velocity_um_s = 0
             return NackReason.FAULTED
+        if self.loop_running():
+            return NackReason.BUSY
         vmax = self.config.max_velocity_um_s
         if v > vmax or v < -vmax:
             self.requested_velocity_um_s = 0
@@ -411,6 +471,10 @@ class PythonFirmware(Firmware):
             reason = self._set_velocity(round(message.velocity_m_s * US_PER_S))
             return reason if reason else _ANSWER_NONE  # an accepted SetVelocity is not answered
         if code == MessageType.CLAMP:
+            if self.loop_running():
+                if not message.clamped:
+                    return NackReason.BUSY
+                self._stop_loop(LoopStop.CLAMP)
             self.clamped = bool(message.clamped)
             self.requested_velocity_um_s = 0
             if not self.clamped:
@@ -423,7 +487,11 @@ class PythonFirmware(Firmware):
             self.telemetry_rate_hz = 0
             return 0
         if code == MessageType.ZERO_ENCODER:
+            if self.loop_running():
+                return NackReason.BUSY
             self.encoder_zero = self.hal.encoder_raw_counts
+            if self.loop is not None:
+                self.loop.tracked = 0
             return 0
         if code == MessageType.CLEAR_FAULTS:
             return self._clear_faults()
@@ -447,6 +515,166 @@ class PythonFirmware(Firmware):
         self._answer(seq, code, 0)
         self.hal.sim_command(code, a, b, self.encoder_zero)
 
+    # -- the balance loop (PROTOCOL.md 5.10) ------------------------------------------------
+    def _loop_loaded(self) -> bool:
+        loop = self.loop
+        both = fixed.LOADED_GAIN | fixed.LOADED_LIMITS
+        return loop is not None and loop.loaded & both == both
+
+    def _load_gain(self, message, now: int) -> int:
+        loop = self.loop
+        rate = int(message.rate_hz)
+        if rate not in self._loop_rates:
+            return NackReason.OUT_OF_RANGE
+        if self.loop_running() and rate != loop.rate_hz:
+            return NackReason.BUSY  # new gains while running, yes (from the next tick); a new rate, no
+        reason = loop.load_gain([f32_bits(g) for g in message.gain])
+        if reason == 0 and rate != loop.rate_hz:
+            loop.rate_hz = rate
+            loop.period_us = US_PER_S // rate
+            loop.tracked = 0
+            self.next_tick_us = (now // loop.period_us + 1) * loop.period_us
+        return reason
+
+    def _arm(self, mode: int) -> int:
+        loop = self.loop
+        if self.loop_running():
+            return 0  # nothing changes
+        needed = fixed.LOADED_GAIN | fixed.LOADED_ROWS | fixed.LOADED_LIMITS | (
+            fixed.LOADED_SWING_UP if mode == ArmMode.SWING_UP else 0)
+        if loop.loaded & needed != needed or loop.tracked < 2:
+            return NackReason.INCOMPLETE
+        if self.faults:
+            return NackReason.FAULTED
+        hal = self.hal
+        x = hal.position_um
+        inp = loop.measure(wrap_int32(hal.encoder_raw_counts - self.encoder_zero), x, hal.velocity_um_s)
+        if (self.clamped or x < loop.low_um or x > loop.high_um
+                or (mode == ArmMode.BALANCE and abs(inp.alpha) > loop.angle_limit_q)):
+            return NackReason.OUT_OF_RANGE
+        loop.start(mode, self.effective_velocity_um_s())
+        return 0
+
+    def _disarm(self, mode: int) -> int:
+        loop = self.loop
+        if mode == DisarmMode.LET_DOWN:
+            needed = fixed.LOADED_SWING_UP | fixed.LOADED_LET_DOWN
+            if loop.loaded & needed != needed:
+                return NackReason.INCOMPLETE
+            if loop.phase in (LoopPhase.BALANCING, LoopPhase.SWINGING):
+                loop.let_down()
+                self.report_due = True
+            return 0
+        if self.loop_running():
+            self._stop_loop(LoopStop.DISARM)
+        return 0
+
+    def _carry_out_loop(self, code: int, m, now: int) -> int:
+        """A valid controller command on a device with the loop: the answer (0 or a NackReason)."""
+        loop = self.loop
+        running = self.loop_running()
+        if code == MessageType.LOAD_GAIN:
+            return self._load_gain(m, now)
+        if code == MessageType.LOAD_ESTIMATOR:
+            if running:
+                return NackReason.BUSY
+            return loop.load_estimator(m.row, [f32_bits(v) for v in m.transition], f32_bits(m.input_gain),
+                                       [f32_bits(v) for v in m.correction])
+        if code == MessageType.LOAD_LIMITS:
+            if running:
+                return NackReason.BUSY
+            return loop.load_limits(round(m.setpoint_m * US_PER_S), round(m.angle_limit_rad * US_PER_S),
+                                    round(m.travel_margin_m * US_PER_S), round(m.velocity_clip_m_s * US_PER_S),
+                                    round(m.innovation_limit_rad * US_PER_S), round(m.link_grace_s * 1000),
+                                    int(m.encoder_sign), f32_bits(m.tracking_gain))
+        if code == MessageType.LOAD_SWING_UP:
+            return loop.load_swing_up([f32_bits(getattr(m, name)) for name in codec.SWING_UP_F32],
+                                      round(m.timeout_s * 1000), int(m.max_attempts))
+        if code == MessageType.LOAD_LET_DOWN:
+            return loop.load_let_down([f32_bits(getattr(m, name)) for name in codec.LET_DOWN_F32],
+                                      round(m.timeout_s * 1000), round(m.settle_s * 1000))
+        if code == MessageType.ARM:
+            return self._arm(int(m.mode))
+        return self._disarm(int(m.mode))
+
+    def _send_loop_report(self) -> None:
+        tick, applied, x, xd, a, ad, overruns, phase, flags, attempt, stop = self.loop.report_fields()
+        self._send(LoopReport(
+            device_time_us=self.tick_reading[0], tick=tick, applied_velocity_m_s=applied / US_PER_S, x_m=x / US_PER_S,
+            x_dot_m_s=xd / US_PER_S, alpha_rad=a / US_PER_S, alpha_dot_rad_s=ad / US_PER_S, overruns=overruns,
+            phase=LoopPhase(phase), flags=LoopFlag(flags), attempt=attempt, stop_reason=LoopStop(stop),
+        ))
+        self.report_due = False
+
+    def _check_watchdog(self, now: int) -> None:
+        """The watchdog (PROTOCOL.md 5.3): a trip, or while the loop runs its link grace."""
+        loop = self.loop
+        expired = self.watchdog_armed and now - self.last_command_us > self._watchdog_us
+        if not self.loop_running():
+            if expired:
+                self.latch(Fault.WATCHDOG)
+                self.watchdog_armed = False
+            return
+        if not expired:
+            loop.flags &= ~LoopFlag.GRACE  # a command came: the link is back
+            return
+        if loop.flags & LoopFlag.LINK_LOST:
+            return  # letting down on its own: the let-down ends the session
+        loop.flags |= LoopFlag.GRACE
+        if now - self.last_command_us <= self._watchdog_us + loop.link_grace_ms * 1000:
+            return
+        needed = fixed.LOADED_SWING_UP | fixed.LOADED_LET_DOWN
+        if loop.loaded & needed == needed and loop.phase != LoopPhase.LETTING_DOWN:
+            loop.flags |= LoopFlag.LINK_LOST  # the grace is over: a controlled stop
+            loop.let_down()
+            self.report_due = True
+        elif loop.phase == LoopPhase.LETTING_DOWN and loop.loaded & needed == needed:
+            loop.flags |= LoopFlag.LINK_LOST
+        else:
+            self._stop_loop(LoopStop.LINK_LOST)
+
+    def _tick(self, now: int) -> None:
+        """One tick at the grid point due: apply, read, track, supervise, estimate, compute."""
+        loop = self.loop
+        period = loop.period_us
+        late = now - self.next_tick_us
+        spans = 1
+        if late >= period:
+            missed = late // period
+            spans = fixed.MAX_MISSED + 1 if missed >= fixed.MAX_MISSED else missed + 1
+            self.next_tick_us += missed * period
+        self.next_tick_us += period
+        running = self.loop_running()
+        hal = self.hal
+        if running:
+            loop.applied_um_s = fixed.um_s(loop.u1)
+            self._apply_outputs()
+        raw, x, v = hal.encoder_raw_counts, hal.position_um, hal.velocity_um_s
+        self.tick_reading = (hal.sensor_time_us, raw, x, v)
+        self.ticked = True
+        inp = loop.measure(wrap_int32(raw - self.encoder_zero), x, v)
+        loop.track(inp, spans)
+        if not running:
+            return
+        self.tick_reported = True
+        missed = spans - 1
+        loop.tick += spans
+        loop.overruns = min(loop.overruns + missed, 0xFFFF)
+        loop.missed_in_a_row = 0 if missed == 0 else loop.missed_in_a_row + missed
+        changed = False
+        if self.faults:
+            stop = LoopStop.FAULT
+        elif loop.missed_in_a_row >= fixed.MAX_MISSED:
+            stop = LoopStop.OVERRUN
+        elif x < loop.low_um or x > loop.high_um:
+            stop = LoopStop.TRAVEL
+        else:
+            stop, changed = loop.step(inp, spans, self._at_min(x), self._at_max(x))
+        if stop != LoopStop.NONE:
+            self._stop_loop(stop)
+        elif changed:
+            self.report_due = True
+
     def _arm_watchdog(self, now: int) -> None:
         self.watchdog_armed = True
         self.last_command_us = now
@@ -457,17 +685,23 @@ class PythonFirmware(Firmware):
             self._answer(seq, code, NackReason.UNKNOWN_TYPE)
             return
         now = self.hal.now_us
-        if code in _CONTROLLER_COMMANDS:  # no balance loop here: known, not implemented
+        if code in _CONTROLLER_COMMANDS and self.loop is None:  # no balance loop here: known, not implemented
             self._arm_watchdog(now)
             self._answer(seq, code, NackReason.UNSUPPORTED)
             return
         if code == MessageType.HELLO:
+            if self.loop_running():
+                self._stop_loop(LoopStop.DISARM)
+                self._send_loop_report()
             self.watchdog_armed = False
             self.requested_velocity_um_s = 0  # the session ends (PROTOCOL.md 5.3)
             self._send_hello_reply()
             return
         if code == MessageType.GET_CAPABILITIES:  # a query: the watchdog is left as it is
-            self._send(Capabilities(acked_seq=seq, features=Feature(self.features)))
+            loop_rates = self.config.loop_rates_hz
+            self._send(Capabilities(acked_seq=seq, features=Feature(self.features),
+                                    max_link_grace_s=self.config.max_link_grace_ms / 1000 if loop_rates else 0.0,
+                                    loop_rates_hz=loop_rates))
             return
         if code == MessageType.GET_DIAGNOSTICS:
             self._send_diagnostics(seq)
@@ -476,8 +710,13 @@ class PythonFirmware(Firmware):
         if code in _SIM_COMMANDS:
             self._carry_out_sim(seq, code, message)
             return
-        reason = self._carry_out(code, message, now)
+        if code in _CONTROLLER_COMMANDS:
+            reason = self._carry_out_loop(code, message, now)
+        else:
+            reason = self._carry_out(code, message, now)
         self._apply_outputs()  # the cart is stopped or clamped before the answer goes out
+        if self.report_due:
+            self._send_loop_report()  # the loop stopped, or began letting down: said before the answer
         if reason != _ANSWER_NONE:
             self._answer(seq, code, reason)
 
@@ -489,7 +728,7 @@ class PythonFirmware(Firmware):
             self._answer(error.seq, error.msg_type, NackReason.UNKNOWN_TYPE)
         elif error.nack_reason == NackReason.BAD_LENGTH:
             self._answer(error.seq, error.msg_type, NackReason.BAD_LENGTH)
-        elif error.msg_type in _CONTROLLER_COMMANDS:  # step 4 before step 5: fields not looked at
+        elif error.msg_type in _CONTROLLER_COMMANDS and self.loop is None:  # step 4 before step 5: fields not looked at
             self._arm_watchdog(self.hal.now_us)
             self._answer(error.seq, error.msg_type, NackReason.UNSUPPORTED)
         else:
@@ -507,9 +746,8 @@ class PythonFirmware(Firmware):
     def poll(self) -> None:
         hal = self.hal
         now = hal.now_us
-        if self.watchdog_armed and now - self.last_command_us > self._watchdog_us:
-            self.latch(Fault.WATCHDOG)
-            self.watchdog_armed = False
+        self.ticked = self.tick_reported = False
+        self._check_watchdog(now)
         # the press acts like EStop; while held, ClearFaults keeps ESTOP (the cause check)
         pressed = hal.estop_pressed
         if pressed and not self.estop_was_pressed:
@@ -524,28 +762,40 @@ class PythonFirmware(Firmware):
         if at_limit and self.inside_travel:
             self.latch(Fault.TRAVEL_LIMIT)
         self.inside_travel = not at_limit
+        if self._loop_loaded() and now >= self.next_tick_us:
+            self._tick(now)
         self._apply_outputs(force=self.output_pending)
         if self.telemetry_rate_hz and now >= self.next_sample_us:
-            read_us = hal.sensor_time_us
+            if self.ticked:
+                read_us, raw, position, velocity = self.tick_reading
+            else:
+                read_us, raw, position, velocity = hal.sensor_time_us, hal.encoder_raw_counts, hal.position_um, hal.velocity_um_s
             if abs(read_us - self.next_sample_us) > self.config.sample_window_us:
                 self.late_samples += 1  # read off its grid point (PROTOCOL.md 5.7)
-            self._send_telemetry(read_us)
+            self._send_telemetry(read_us, raw, position, velocity)
+            if self.tick_reported:
+                self._send_loop_report()  # the tick whose sensors the sample carries
             # the next grid point after the reading (or now, if the HAL latched it earlier):
             # missed ones are skipped, never caught up (5.7)
             period = self.telemetry_period_us
             self.next_sample_us = (max(read_us, now) // period + 1) * period
+        if self.report_due:
+            self._send_loop_report()
 
-    def _send_telemetry(self, read_us: int) -> None:
-        hal = self.hal
-        velocity = hal.velocity_um_s
+    def _send_telemetry(self, read_us: int, raw: int, position_um: int, velocity_um_s: int) -> None:
         self._send(
             Telemetry(
                 device_time_us=read_us,
-                encoder_counts=wrap_int32(hal.encoder_raw_counts - self.encoder_zero),
-                cart_position_m=hal.position_um / US_PER_S,
-                cart_velocity_m_s=None if velocity == codec.VELOCITY_NONE else velocity / US_PER_S,
+                encoder_counts=wrap_int32(raw - self.encoder_zero),
+                cart_position_m=position_um / US_PER_S,
+                cart_velocity_m_s=None if velocity_um_s == codec.VELOCITY_NONE else velocity_um_s / US_PER_S,
                 commanded_velocity_m_s=self.effective_velocity_um_s() / US_PER_S,
                 status=self.status(),
                 faults=self.faults,
             )
         )
+
+
+_LOOP_STOPPED_BY_ITSELF = frozenset({LoopStop.ANGLE, LoopStop.TRAVEL, LoopStop.ESTIMATOR, LoopStop.OVERRUN,
+                                     LoopStop.NOT_CAUGHT, LoopStop.ENERGY})
+"""The loop's own stops, which latch Fault.LOOP_STOPPED (a quick stop)."""

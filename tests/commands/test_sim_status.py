@@ -59,7 +59,14 @@ def test_status_human_output_in_process():
     assert "16384 counts/turn" in result.stdout
     assert "last reset     power on; 0 watchdog resets since power-on" in result.stdout
     assert "0 UART errors, 0 receive overruns" in result.stdout
-    assert "no balance loop on the device" in result.stdout
+    assert "the balance loop on the device" in result.stdout and "device loop at 500, 1000, 2000, 4000 Hz" in result.stdout
+
+
+def test_status_says_when_a_device_has_no_balance_loop(tmp_path):
+    (tmp_path / "sim.yaml").write_text("loop_rates_hz: []\n")
+    result = rig_command("status", "--sim", "--sim-config", str(tmp_path / "sim.yaml"))
+    assert result.returncode == 0, result.stderr
+    assert "no balance loop on the device (balance runs on the host)" in result.stdout
 
 
 def test_status_errors_are_one_line_with_nonzero_exit():

@@ -20,6 +20,16 @@ def test_state_machine(host_build, variant):
     assert checks > 100
 
 
+@pytest.mark.parametrize("variant", ["sim", "real"])
+def test_balance_loop(host_build, variant):
+    """firmware/tests/test_loop.c: the fixed point against libm, the loads, Arm, the LQR
+    against double precision, the loop's own stops, the link grace, the refusals."""
+    done = host_build.run(f"test_loop_{variant}")
+    assert done.returncode == 0, f"{host_build.cc} {variant}:\n{done.stdout}{done.stderr}"
+    checks = int(re.search(r"(\d+) checks, 0 failed", done.stdout).group(1))
+    assert checks > 60
+
+
 def test_core_is_warning_free_when_optimised(host_build):
     from tests.firmware.conftest import make
 

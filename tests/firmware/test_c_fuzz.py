@@ -16,8 +16,9 @@ import pytest
 KINDS = ("flip", "change", "code", "truncate", "insert", "delete", "splice", "invalid", "valid")
 
 
-def fuzz(host_build, variant: str, count: int, seed: int) -> dict:
-    done = host_build.run(f"fuzz_device_{variant}", "--count", str(count), "--seed", str(seed), timeout=1800)
+def fuzz(host_build, variant: str, count: int, seed: int, loop: bool = False) -> dict:
+    extra = ("--loop",) if loop else ()
+    done = host_build.run(f"fuzz_device_{variant}", "--count", str(count), "--seed", str(seed), *extra, timeout=1800)
     assert done.returncode == 0, f"{host_build.cc} {variant}: {done.stdout}{done.stderr}"
     report = json.loads(done.stdout)
     assert report["cases"] == count
@@ -29,6 +30,7 @@ def fuzz(host_build, variant: str, count: int, seed: int) -> dict:
     counters = report["device_counters"]
     assert counters["crc_errors"] and counters["cobs_errors"] and counters["too_short"] and counters["unknown_type"]
     assert report["invalid_commands_checked"] > count // len(KINDS) // 2
+    assert report["loop"] == loop and (report["loop_running"] > count // 100 if loop else report["loop_running"] == 0)
     return report
 
 
@@ -37,8 +39,16 @@ def test_fuzz_short(host_build, variant):
     fuzz(host_build, variant, 100_000, seed=1)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["sim", "real"])
-def test_fuzz_two_million(host_build, variant):
-    report = fuzz(host_build, variant, 2_000_000, seed=2)
+def test_fuzz_short_with_the_balance_loop(host_build, variant):
+    """A device with the loop: its commands carried out (a sane session now and then, so
+    that the loop runs, balances, swings and stops among the corrupted frames)."""
+    fuzz(host_build, variant, 100_000, seed=3, loop=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loop", [False, True])
+@pytest.mark.parametrize("variant", ["sim", "real"])
+def test_fuzz_two_million(host_build, variant, loop):
+    report = fuzz(host_build, variant, 2_000_000, seed=2, loop=loop)
     assert sum(k["rejected"] for k in report["kinds"].values()) > 1_000_000

@@ -25,8 +25,8 @@ MICRO_FIELDS = {
     "travel_margin_m", "velocity_clip_m_s", "innovation_limit_rad", "applied_velocity_m_s", "x_m", "x_dot_m_s",
     "alpha_rad", "alpha_dot_rad_s",
 }
-MILLI_FIELDS = {"watchdog_s", "link_grace_s", "max_link_grace_s"}
-F32_FIELDS = {"gain", "transition", "correction", "input_gain", "tracking_gain"}
+MILLI_FIELDS = {"watchdog_s", "link_grace_s", "max_link_grace_s", "timeout_s", "settle_s"}
+F32_FIELDS = {"gain", "transition", "correction", "input_gain", "tracking_gain", *codec.SWING_UP_F32, *codec.LET_DOWN_F32}
 LIST_FIELDS = {"telemetry_rates_hz", "loop_rates_hz"}
 
 

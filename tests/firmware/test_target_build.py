@@ -3,10 +3,14 @@
 `make target BOARD=...` cross-compiles the core and the board port with
 arm-none-eabi-gcc -Os and the same warnings-as-errors flags as the host: the
 lm3s6965evb (Cortex-M3) and the STM32F4 (Cortex-M4, step/dir and analog drive, with the
-stand-in for QEMU and without it for a cart); each image must stay under 16 KiB of flash
-and, with the stack reserve taken out, 4 KiB of static RAM; the protocol and state
-machine alone (the core objects) likewise. No soft-float helper may be linked (the wire
-is fixed point), and the vector table must hold the stack top and a Thumb reset address.
+stand-in for QEMU and without it for a cart); each image must stay under 32 KiB of flash
+(16 KiB before the balance loop on the device: its fixed-point estimator, LQR, swing-up
+and let-down took about 6 KiB; the smallest parts a lab would use, an STM32F103C8 or an
+F401, have 64 KiB) and, with the stack reserve taken out, 4 KiB of static RAM; the
+protocol, the state machine and the loop alone (the core objects) 24 KiB. No
+soft-float helper may be linked (the wire is fixed point, and so is the loop: the same
+code on the Cortex-M3 without an FPU), and the vector table must hold the stack top and
+a Thumb reset address.
 """
 
 from __future__ import annotations
@@ -57,15 +61,15 @@ def size(*paths) -> list[tuple[int, int, int]]:
 
 def test_image_fits_the_budget(target):
     (text, data, bss), = size(target / "rig-fw.elf")
-    assert text + data < 16 * 1024
+    assert text + data < 32 * 1024
     assert data + bss - STACK_RESERVE < 4 * 1024
 
 
 def test_protocol_and_state_machine_fit_the_budget(target):
     objects = sorted((target / "core").glob("*.o"))
-    assert [o.stem for o in objects] == ["rig_codec", "rig_crc32", "rig_device", "rig_frame"]
+    assert [o.stem for o in objects] == ["rig_codec", "rig_crc32", "rig_device", "rig_frame", "rig_loop"]
     sizes = size(*objects)
-    assert sum(t + d for t, d, _b in sizes) < 16 * 1024
+    assert sum(t + d for t, d, _b in sizes) < 24 * 1024
     assert sum(d + b for _t, d, b in sizes) == 0  # no static state: the board owns the rig_device
 
 

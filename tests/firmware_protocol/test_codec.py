@@ -17,16 +17,20 @@ from firmware_protocol.codec import (
 from firmware_protocol.framing import encode_frame
 from firmware_protocol.messages import (
     Ack,
+    Arm,
     Capabilities,
     Clamp,
     Diagnostics,
+    Disarm,
     Fault,
     Feature,
     Hello,
     HelloReply,
     LoadEstimator,
     LoadGain,
+    LoadLetDown,
     LoadLimits,
+    LoadSwingUp,
     LoopReport,
     MessageType,
     Nack,
@@ -93,10 +97,15 @@ def test_controller_command_layouts():
 def test_capabilities_diagnostics_and_loop_report_layouts():
     caps = encode_payload(Capabilities(5, Feature.CONTROLLER | Feature.CLAMP, 1.5, (1000, 10000)), 1)
     assert caps == struct.pack("<BHHHHB2H", 0x85, 1, 5, 0x0404, 1500, 2, 1000, 10000)
-    diag = encode_payload(Diagnostics(6, ResetCause.MCU_WATCHDOG, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9), 2)
-    assert diag == struct.pack("<BHHBB9I", 0x86, 2, 6, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9)
-    report = encode_payload(LoopReport(10, 11, 0.5, 0.001, -0.002, 0.003, -0.004, 12, 1, 0), 3)
-    assert report == struct.pack("<BHQIiiiiiHBB", 0x87, 3, 10, 11, 500000, 1000, -2000, 3000, -4000, 12, 1, 0)
+    diag = encode_payload(Diagnostics(6, ResetCause.MCU_WATCHDOG, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11), 2)
+    assert diag == struct.pack("<BHHBB11I", 0x86, 2, 6, 5, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
+    report = encode_payload(LoopReport(10, 11, 0.5, 0.001, -0.002, 0.003, -0.004, 12, 2, 1, 3, 9), 3)
+    assert report == struct.pack("<BHQIiiiiiHBBBB", 0x87, 3, 10, 11, 500000, 1000, -2000, 3000, -4000, 12, 2, 1, 3, 9)
+    swing = encode_payload(LoadSwingUp(*[float(i) for i in range(14)], 15.0, 3), 4)
+    assert swing == struct.pack("<BH14fHB", 0x25, 4, *range(14), 15000, 3) and len(swing) == 62
+    down = encode_payload(LoadLetDown(*[float(i) for i in range(5)], 15.0, 0.5), 5)
+    assert down == struct.pack("<BH5fHH", 0x26, 5, *range(5), 15000, 500)
+    assert encode_payload(Arm(1), 6) == bytes([0x23, 6, 0, 1]) and encode_payload(Disarm(1), 7) == bytes([0x24, 7, 0, 1])
 
 
 def test_f32_values_round_to_the_nearest_binary32():
@@ -174,8 +183,16 @@ def test_unknown_flag_bits_survive_decoding():
         (Diagnostics(0, 9), "reset_cause must be a ResetCause"),
         (Diagnostics(0, ResetCause.POWER_ON, 0, -1), "watchdog_resets"),
         (Diagnostics(0, ResetCause.POWER_ON, 256), "reset_exception"),
-        (LoopReport(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 3, 0), "LoopState"),
-        (LoopReport(0, 2**32, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0), "tick"),
+        (LoopReport(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 4, 0, 0, 0), "LoopPhase"),
+        (LoopReport(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 4, 0, 0), "flags 0x04"),
+        (LoopReport(0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 256, 0), "attempt"),
+        (LoopReport(0, 2**32, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0), "tick"),
+        (Arm(2), "ArmMode"),
+        (Disarm(-1), "DisarmMode"),
+        (LoadSwingUp(*([0.0] * 13), float("nan"), 1.0, 3), "catch_energy_band_rad2_s2 must be finite"),
+        (LoadSwingUp(*([0.0] * 14), 65.536, 3), "timeout_s"),
+        (LoadSwingUp(*([0.0] * 14), 1.0, 256), "max_attempts"),
+        (LoadLetDown(*([0.0] * 5), 1.0, -0.001), "settle_s"),
     ],
 )
 def test_encode_refuses_values_the_wire_cannot_carry(message, match):
@@ -239,9 +256,14 @@ def test_wrong_length_raises_decode_error(payload):
         (struct.pack("<BHiiiiiHbf", 0x22, 0, 0, 1, 1, 1, 1, 0, 2, 0.5), "encoder_sign 2"),
         (struct.pack("<BHiiiiiHbI", 0x22, 0, 0, 1, 1, 1, 1, 0, 1, 0xFF800000), "offset 26 is not finite"),
         (struct.pack("<BHHHHB", 0x85, 0, 0, 0, 0, 9) + bytes(18), "9 loop rates"),
-        (struct.pack("<BHHBB9I", 0x86, 0, 0, 7, 0, *([0] * 9)), "unknown ResetCause 7"),
-        (struct.pack("<BHQIiiiiiHBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 3, 0), "unknown LoopState 3"),
-        (struct.pack("<BHQIiiiiiHBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 9), "LoopStop 9"),
+        (struct.pack("<BHHBB11I", 0x86, 0, 0, 7, 0, *([0] * 11)), "unknown ResetCause 7"),
+        (struct.pack("<BHQIiiiiiHBBBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 4, 0, 0, 0), "unknown LoopPhase 4"),
+        (struct.pack("<BHQIiiiiiHBBBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 12), "LoopStop 12"),
+        (struct.pack("<BHQIiiiiiHBBBB", 0x87, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 4, 0, 0), "LoopFlag bits 0x04"),
+        (struct.pack("<BHB", 0x23, 0, 2), "unknown ArmMode 2"),
+        (struct.pack("<BHB", 0x24, 0, 2), "unknown DisarmMode 2"),
+        (struct.pack("<BH14IHB", 0x25, 0, *([0] * 13), 0x7F800001, 0, 0), "offset 55 is not finite"),
+        (struct.pack("<BH5IHH", 0x26, 0, 0x7F800000, 0, 0, 0, 0, 0, 0), "offset 3 is not finite"),
     ],
 )
 def test_out_of_set_values_raise_decode_error(payload, match):

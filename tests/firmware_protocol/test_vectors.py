@@ -25,8 +25,10 @@ CONVERT = {
     "correction": tuple,
     "features": messages.Feature,
     "reset_cause": messages.ResetCause,
-    "state": messages.LoopState,
+    "phase": messages.LoopPhase,
+    "flags": messages.LoopFlag,
     "stop_reason": messages.LoopStop,
+    "mode": int,
 }
 
 
@@ -66,7 +68,12 @@ def test_every_nack_reason_flag_and_enum_value_has_a_vector():
     assert seen_features == sum(messages.Feature)
     assert {f["kind"] for f in fields if "kind" in f} == {int(k) for k in messages.SimFaultKind}
     assert {f["reset_cause"] for f in fields if "reset_cause" in f} >= {1, 5, 6}
-    assert {f["state"] for f in fields if "state" in f} == {int(s) for s in messages.LoopState}
+    assert {f["phase"] for f in fields if "phase" in f} == {int(s) for s in messages.LoopPhase}
+    assert {f["stop_reason"] for f in fields if "stop_reason" in f} >= {0, 2, 11}
+    flags = 0
+    for f in fields:
+        flags |= f.get("flags", 0) if "phase" in f else 0
+    assert flags == sum(messages.LoopFlag)
 
 
 @by_name(VECTORS["messages"])

@@ -18,7 +18,7 @@ import collections
 import numpy as np
 
 from firmware_protocol import codec
-from firmware_protocol.messages import Nack, Telemetry
+from firmware_protocol.messages import LoopReport, Nack, Telemetry
 from rig.sim.device import make_device
 
 
@@ -36,6 +36,8 @@ class LockstepDevice:
         self.nack_reasons: collections.Counter = collections.Counter()
         self.faults_seen = 0
         self.status_seen = 0
+        self.phases_seen: set[int] = set()
+        self.stops_seen: set[int] = set()
         self._compare("power-up")
 
     def __getattr__(self, name):
@@ -63,6 +65,9 @@ class LockstepDevice:
             elif type(message) is Telemetry:
                 self.faults_seen |= int(message.faults)
                 self.status_seen |= int(message.status)
+            elif type(message) is LoopReport:
+                self.phases_seen.add(int(message.phase))
+                self.stops_seen.add(int(message.stop_reason))
         return outputs[0]
 
     def _compare(self, where: str) -> None:
@@ -90,6 +95,7 @@ def snapshot(device) -> dict:
         "late_samples": observed.late_samples,
         "output_failures": observed.output_failures,
         "tx_frames_dropped": observed.tx_frames_dropped,
+        "loop": observed.loop,
         "counters": device.counters,
         "now_us": device.now_us,
         "plant_state": np.asarray(device.state).tobytes(),

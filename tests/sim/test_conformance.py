@@ -36,16 +36,20 @@ import rig.sim.device
 from firmware_protocol import codec, framing
 from firmware_protocol.messages import (
     Arm,
+    ArmMode,
     Clamp,
     ClearFaults,
     Disarm,
+    DisarmMode,
     EStop,
     GetCapabilities,
     GetDiagnostics,
     Hello,
     LoadEstimator,
     LoadGain,
+    LoadLetDown,
     LoadLimits,
+    LoadSwingUp,
     Ping,
     SetVelocity,
     SimFault,
@@ -165,6 +169,55 @@ def sim_fault(kind: SimFaultKind, value: float) -> SimFault:
     return SimFault(kind, value)
 
 
+GAINS_1KHZ = (-5.2, -7.6, -31.0, -5.0, -0.3)
+"""About the nominal design's discrete LQR at 1 kHz (its sign pattern and size)."""
+
+
+def loop_message(rng: random.Random):
+    """A controller command: mostly one a host would send (so that the loop runs, balances,
+    swings, lets down and stops for every reason), sometimes values at and past the limits."""
+    period = 1 / rng.choice([500, 1000, 2000, 4000])
+    gamma = rng.choice([0.2, 0.05, 1.0])
+    f32 = lambda: rng.choice([0.0, -0.0, 1e-30, 1e30, 3e38, -3e38, rng.uniform(-50, 50), rng.uniform(-1, 1)])  # noqa: E731
+    rows = [
+        (1.0, period, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, period), (0.0, 0.0, 0.0, 1.0),
+    ]
+    corrections = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, gamma / period)]
+    row = rng.randrange(4)
+    sane = rng.random() < 0.8
+    choices = [
+        lambda: LoadGain(rng.choice([1000, 1000, 500, 2000, 4000, 333, 0]),
+                         tuple(g * rng.uniform(0.5, 1.5) for g in GAINS_1KHZ) if sane else tuple(f32() for _ in range(5))),
+        lambda: LoadEstimator(row, rows[row], 0.0, corrections[row]) if sane else
+        LoadEstimator(row, tuple(f32() for _ in range(4)), f32(), tuple(f32() for _ in range(3))),
+        lambda: LoadLimits(rng.choice([0.0, 0.01, 0.3]), rng.choice([0.5, 3.141593, 0.05, 0.0, -0.1, 4.0]),
+                           rng.choice([0.0, 0.005, 0.02, 0.06, -0.01]), rng.choice([1.0, 1.5, 1.6, 0.0, 0.2]),
+                           rng.choice([0.1, 0.002, 7.0, 0.0]), rng.choice([0.0, 0.05, 0.5, 1.0, 1.001]),
+                           rng.choice([1, -1]), rng.choice([gamma, 1.0, 1.5, -0.2, 0.0])),
+        lambda: LoadSwingUp(58.86, 0.05, 4.0, 20 / 117.72, 1.04 * 117.72, 20.0, 3.0, rng.choice([1.0, 1.6]), 1.18, 0.2,
+                            1.4 * 117.72, 0.25, 3.0, 23.5, rng.choice([15.0, 0.05, 0.0]), rng.choice([3, 1, 0]))
+        if sane else LoadSwingUp(*(f32() for _ in range(14)), 1.0, 2),
+        lambda: LoadLetDown(0.6, 5.0, 1.0, rng.choice([0.24, 5.0, 50.0]), 0.01, rng.choice([15.0, 0.1]),
+                            rng.choice([0.5, 0.0, 0.05])) if sane else LoadLetDown(*(f32() for _ in range(5)), 1.0, 0.5),
+        lambda: Arm(rng.choice(list(ArmMode))),
+        lambda: Disarm(rng.choice(list(DisarmMode))),
+    ]
+    if rng.random() < 0.25:  # a whole session, as a host starts one: clear, load everything, arm
+        gain = LoadGain(rng.choice([1000, 2000]), tuple(g * rng.uniform(0.8, 1.2) for g in GAINS_1KHZ))
+        limits = LoadLimits(0.0, rng.choice([0.5, 3.141593]), rng.choice([0.0, 0.01]), 1.0, rng.choice([0.1, 0.005]),
+                            rng.choice([0.0, 0.05, 0.5]), rng.choice([1, -1]), gamma)
+        swing = LoadSwingUp(58.86, 0.05, 4.0, 20 / 117.72, 1.04 * 117.72, 20.0, 3.0, 1.0, 1.18, 0.2, 1.4 * 117.72,
+                            rng.choice([0.25, 3.0]), rng.choice([3.0, 30.0]), rng.choice([23.5, 200.0]),
+                            rng.choice([15.0, 0.05]), rng.choice([3, 1]))
+        down = LoadLetDown(0.6, 5.0, 1.0, rng.choice([0.24, 50.0]), rng.choice([0.01, 2.0]), rng.choice([15.0, 0.1]),
+                           rng.choice([0.5, 0.02]))
+        estimator = [LoadEstimator(i, rows[i], 0.0, corrections[i]) for i in range(4)]
+        session = [ClearFaults(), Clamp(False), gain, *estimator, limits, swing, down, Ping(),
+                   Arm(rng.choice(list(ArmMode))), SetVelocity(0.1)]
+        return session + ([Disarm(DisarmMode.LET_DOWN)] if rng.random() < 0.3 else [])
+    return rng.choices(choices, [2, 3, 2, 1, 1, 3, 1])[0]()
+
+
 def random_stream(rng: random.Random, steps: int):
     """(time, bytes) pairs: commands valid and not, simulator faults, garbage and gaps."""
     t = 0.0
@@ -184,19 +237,21 @@ def random_stream(rng: random.Random, steps: int):
         lambda: SimRelease(),
         lambda: sim_fault(rng.choice(list(SimFaultKind)), rng.choice([0.0, 0.01, 0.05, 0.3, -0.1, rng.uniform(-1, 1)])),
         lambda: rng.choice([GetCapabilities(), GetDiagnostics()]),
-        lambda: rng.choice([
-            LoadGain(1000, tuple(rng.uniform(-20, 20) for _ in range(5))),
-            LoadEstimator(rng.randrange(4), (1.0, 0.001, 0.0, 0.0), 0.0, (0.5, 0.0, 0.0)),
-            LoadLimits(0.0, 0.5, 0.05, 1.0, 0.2, 0.5, 1, 0.25),
-            Arm(),
-            Disarm(),
-        ]),
+        lambda: loop_message(rng),
     ]
-    weights = [1, 3, 12, 2, 2, 1, 1, 3, 1, 1, 1, 2, 1, 1]
+    weights = [1, 3, 12, 2, 2, 1, 1, 3, 1, 1, 1, 2, 1, 6]
     for _ in range(steps):
         roll = rng.random()
         if roll < 0.85:
             message = rng.choices(messages, weights)[0]()
+            if isinstance(message, list):  # a burst of commands at once
+                frame = b""
+                for m in message:
+                    frame += codec.encode(m, seq)
+                    seq = (seq + 1) & 0xFFFF
+                stream.append((t, frame))
+                t += rng.choice([0.002, 0.01, 0.05])
+                continue
             frame = codec.encode(message, seq)
             seq = (seq + 1) & 0xFFFF if rng.random() > 0.02 else rng.randrange(0x10000)
             if rng.random() < 0.05:  # a corrupted frame: a flipped bit, a lost byte
@@ -207,7 +262,8 @@ def random_stream(rng: random.Random, steps: int):
                     del data[rng.randrange(len(data) - 1)]
                 frame = bytes(data)
         elif roll < 0.93:  # a CRC-valid payload that is not a valid command
-            code = rng.choice([0x10, 0x11, 0x12, 0x72, 0x70, 0x81, 0x83, 0x05, 0x7F, 0x20, 0x21, 0x22, 0x03, 0x87])
+            code = rng.choice([0x10, 0x11, 0x12, 0x72, 0x70, 0x81, 0x83, 0x05, 0x7F, 0x20, 0x21, 0x22, 0x23, 0x24, 0x25,
+                               0x26, 0x03, 0x87])
             frame = framing.encode_frame(bytes([code, seq & 0xFF, seq >> 8]) + rng.randbytes(rng.randrange(0, 9)))
             seq = (seq + 1) & 0xFFFF
         else:
@@ -253,6 +309,7 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
     config = dataclasses.replace(
         SimConfig(), seed=seed, travel_min_m=-0.05, travel_max_m=0.05, latency_s=rng.choice([0.0, 0.0003]),
         cart_position_noise_m=rng.choice([0.0, 2e-6]), start_angle_rad=rng.uniform(-3, 3),
+        loop_rates_hz=() if seed % 4 == 3 else (500, 1000, 2000, 4000),  # a device without the loop now and then
     )
     pair = LockstepDevice(config)
     if seed % 5 != 4:  # a drive, quick stop, clamp or enable that fails now and then
@@ -277,19 +334,22 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
 
 
 def test_random_command_streams_give_the_same_frames():
-    reasons, faults, status, failures = set(), 0, 0, 0
-    for seed in range(7):
+    reasons, faults, status, failures, stops, phases = set(), 0, 0, 0, set(), set()
+    for seed in range(8):
         pair = run_random(seed, 500)
         assert pair.frames > 200, seed
         reasons |= set(pair.nack_reasons)
         faults |= pair.faults_seen
         status |= pair.status_seen
+        stops |= pair.stops_seen
+        phases |= pair.phases_seen
         failures += pair.devices[0].firmware.observe().output_failures
     # the streams reached every refusal, every fault and every status bit the simulated rig has
-    # (UNSUPPORTED: the controller commands; the simulator's own commands are carried out)
-    assert reasons == {1, 2, 3, 4, 5, 6}
-    assert faults == 0x1F and status == 0x9F  # no DEVICE_RESET, LOOP_STOPPED, STAND_IN, LOOP_RUNNING here
+    # (UNSUPPORTED: the controller commands on a device without the loop)
+    assert reasons == {1, 2, 3, 4, 5, 6, 7, 8}
+    assert faults == 0x5F and status == 0xDF  # no DEVICE_RESET, STAND_IN here
     assert failures > 0  # the failing outputs were written and counted alike
+    assert phases == {0, 1, 2, 3} and {1, 2, 3, 5} <= stops, (phases, stops)
 
 
 @pytest.mark.slow

@@ -21,7 +21,7 @@ VECTORS = json.loads((Path(codec.__file__).parent / "vectors.json").read_text())
 
 
 def config_of_the_vectors() -> SimConfig:
-    config = dataclasses.replace(SimConfig(), angle_noise_rad=0.0)
+    config = dataclasses.replace(SimConfig(), angle_noise_rad=0.0, loop_rates_hz=())  # the streams' device has no loop
     assert (config.travel_min_m, config.travel_max_m, config.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert config.telemetry_rates_hz == (100, 200, 500, 1000)
     return config

@@ -66,7 +66,7 @@ def test_a_value_the_simulator_would_choke_on_is_refused_where_read(tmp_path, te
     "changes",
     [
         {},
-        {"physics_rate_hz": 1000, "telemetry_rates_hz": (100, 200, 500, 1000)},
+        {"physics_rate_hz": 1000, "telemetry_rates_hz": (100, 200, 500, 1000), "loop_rates_hz": (500, 1000)},
         {"physics_rate_hz": 1_000_000},
         {"watchdog_s": 0.001},
         {"watchdog_s": 10.0},
