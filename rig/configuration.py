@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import reprlib
 import types
 import typing
 from pathlib import Path
@@ -41,6 +42,17 @@ def find_config(name: str) -> Path | None:
     return None
 
 
+MAX_CONFIG_BYTES = 1 << 20
+"""The largest config or results file read (the shipped ones are under 2 KiB)."""
+
+MAX_YAML_NODES = 100_000
+"""The most values a YAML document may stand for, aliases counted as what they repeat
+(a 395-byte alias bomb stands for 387 million); the shipped configs hold under 200."""
+
+MAX_YAML_DEPTH = 64
+"""The deepest nesting of lists and mappings read (configs nest three levels)."""
+
+
 def load(path: str | Path | None, cls: type[T], *, default_name: str | None = None) -> T:
     """Load ``path`` (or the named default config, or the defaults) into ``cls``."""
     if path is None and default_name is not None:
@@ -48,23 +60,69 @@ def load(path: str | Path | None, cls: type[T], *, default_name: str | None = No
     if path is None:
         return from_mapping({}, cls, source="defaults")
     path = Path(path)
+    return from_mapping(load_yaml(path), cls, source=str(path))
+
+
+def load_yaml(path: str | Path, what: str = "config") -> Any:
+    """The YAML document in the regular file ``path`` (`rig.files.read_input`: a FIFO or a
+    device is refused), read within `MAX_CONFIG_BYTES`, `MAX_YAML_NODES` (aliases counted
+    as what they stand for) and `MAX_YAML_DEPTH`, all checked before anything is built;
+    {} for an empty document. `ConfigError` naming the file for every problem."""
+    from rig.files import read_input
+
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = read_input(path, what, ConfigError, max_bytes=MAX_CONFIG_BYTES)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a YAML text file (is it a recording or another binary file?)") from None
+        raise ConfigError(f"{path}: no such {what} file") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a YAML text file (is it a recording or another binary file?)") from None
+    try:
+        _check_size(text, path)
         data = yaml.load(text, Loader=NumberLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
         raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        data = {}
-    return from_mapping(data, cls, source=str(path))
+    return {} if data is None else data
+
+
+def _check_size(text: str, path: str | Path) -> None:
+    """`ConfigError` when the YAML ``text`` stands for more than `MAX_YAML_NODES` values or
+    nests deeper than `MAX_YAML_DEPTH`: counted on the parser's events, before the document
+    is composed (composing recurses, and aliases are expanded only later, when the values
+    are used)."""
+    count = 0
+    sizes: dict[str, int] = {}
+    open_collections: list[tuple[str | None, int]] = []
+    for event in yaml.parse(text, Loader=NumberLoader):
+        if isinstance(event, yaml.ScalarEvent):
+            count += 1
+            if event.anchor:
+                sizes[event.anchor] = 1
+        elif isinstance(event, yaml.AliasEvent):
+            count += sizes.get(event.anchor, 1)
+        elif isinstance(event, yaml.CollectionStartEvent):
+            count += 1
+            open_collections.append((event.anchor, count))
+            if len(open_collections) > MAX_YAML_DEPTH:
+                line = event.start_mark.line + 1
+                raise ConfigError(
+                    f"{path}: lists and mappings nest more than {MAX_YAML_DEPTH} levels deep (line {line}): not a config"
+                )
+        elif isinstance(event, yaml.CollectionEndEvent):
+            anchor, start = open_collections.pop()
+            if anchor:
+                sizes[anchor] = count - start + 1
+        if count > MAX_YAML_NODES:
+            line = event.start_mark.line + 1
+            raise ConfigError(
+                f"{path}: the YAML stands for more than {MAX_YAML_NODES:,} values (by line {line}"
+                f"{', aliases counted as what they repeat' if sizes else ''}): not a config (an alias bomb?)"
+            )
 
 
 class NumberLoader(yaml.SafeLoader):
@@ -245,8 +303,14 @@ def to_mapping(obj: Any) -> Any:
 
 
 def _describe(value: Any) -> str:
-    text = repr(value)
+    """``value`` as messages show it: a bounded repr (a few items of a list, a few levels),
+    so a huge or alias-expanded value is never written out whole."""
+    text = _SHORT.repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxtuple, _SHORT.maxlist, _SHORT.maxdict, _SHORT.maxstring, _SHORT.maxother = 2, 4, 4, 4, 40, 40
 
 
 def _allowed(f: dataclasses.Field) -> str | None:

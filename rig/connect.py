@@ -27,6 +27,7 @@ from rig.driver.protocol_rig import DriverSettings, ProtocolRig
 from rig.driver.serial_link import SerialLink
 from rig.errors import ProtocolError, UsageError
 from rig.interface import Rig
+from rig.outputs import INPUT, FileOption
 
 
 def open_rig(
@@ -120,8 +121,11 @@ def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
     where = group.add_mutually_exclusive_group()
     where.add_argument("--port", metavar="P", help="serial device or pyserial URL of the rig (e.g. /dev/ttyUSB0, a pty from `rig sim --pty`)")
     where.add_argument("--sim", action="store_true", help="use the simulated rig in this process (virtual time)")
-    group.add_argument("--config", metavar="FILE", help="rig config YAML (default configs/rig.yaml)")
-    group.add_argument("--sim-config", metavar="FILE", help="simulated rig config YAML (default configs/sim.yaml)")
+    group.add_argument("--config", type=FileOption(INPUT, "config", "config:rig"), metavar="FILE", help="rig config YAML (default configs/rig.yaml)")
+    group.add_argument(
+        "--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE",
+        help="simulated rig config YAML (default configs/sim.yaml)",
+    )
     group.add_argument(
         "--sim-firmware", choices=("python", "c"), metavar="{python,c}",
         help="with --sim: the simulated rig's device logic, python or c (the C firmware core of firmware/, "

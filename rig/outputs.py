@@ -16,6 +16,12 @@ plans its outputs with one `OutputPlan`, given every file it reads:
   input leaves nothing behind; the reader's error says what is missing).
 - A folder that a command writes named files into (``--plots``, ``--report``) may hold
   earlier files of those names, which are replaced; never an input.
+- An output that exists and is a character device or a FIFO (``/dev/null``) is written
+  through, never replaced (with ``--force``, as anything that exists); a block device or
+  a socket is refused. Every output's folder must take writes (a read-only folder or
+  mount is refused here, before any work).
+- The writing itself is `rig.files.writing`: a unique temporary name in the target's
+  folder, renamed into place when whole (nothing is left on a failure or a full disk).
 
 Failure modes: `OutputRefused` (a UsageError, exit code 2), one line naming the option,
 the path and what to do, the same words in every command.
@@ -38,6 +44,71 @@ STDOUT = "-"
 
 class OutputRefused(UsageError):
     """An output path the command may not write (an input, taken, a folder in the way)."""
+
+
+INPUT = "input"
+"""A file the command reads (a config, a results file, a recording)."""
+OUTPUT = "output"
+"""A file the command writes (never an input; written by `rig.files`)."""
+FOLDER = "folder"
+"""A folder the command writes named files into (``--plots``, ``--report``)."""
+DATABASE = "database"
+"""A history database: read, and updated in place."""
+
+
+@dataclass(frozen=True)
+class FileOption:
+    """The argparse ``type`` of every option that names a file: it says the file's role,
+    so every command's file options can be found from its parser (tests/test_file_options.py
+    tries each of them, hidden aliases too, with FIFOs, devices and its own inputs).
+
+    role: `INPUT`, `OUTPUT`, `FOLDER` or `DATABASE`. what: the file in messages
+    ("config", "recording", "results", ...). content: what a valid such file holds
+    ("config:sim", "recording", "mcap", "drive", "results", "history"), for the tests.
+    suffix: the name's required ending (an output, e.g. ".mcap"). folders: an input that
+    may also be a folder of recordings (or a glob pattern).
+
+    The value is the text given, unchanged. A special file is refused here, at the door,
+    as argparse's one line naming the option: an input or a database that is not a
+    regular file (a FIFO, a device, a socket), an output that is a block device or a
+    socket. The readers (`rig.files`) and `OutputPlan` hold the same rule again, for the
+    Python API and for a file that changes in between.
+    """
+
+    role: str
+    what: str
+    content: str | None = None
+    suffix: str | None = None
+    folders: bool = False
+
+    @property
+    def __name__(self) -> str:  # argparse names the type in some of its messages
+        return self.what
+
+    def __call__(self, text: str) -> str:
+        import argparse
+
+        from rig.errors import LogPathError
+        from rig.files import check_input, output_kind
+
+        if text == STDOUT:
+            return text
+        if self.role in (INPUT, DATABASE):
+            if not (self.folders and os.path.isdir(text)):
+                check_input(text, self.what, argparse.ArgumentTypeError)
+        elif self.role == OUTPUT:
+            try:
+                output_kind(text)
+            except LogPathError as exc:
+                if not os.path.isdir(text):  # a folder is refused by the command, in its own words
+                    raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+
+def file_options(parser) -> list[tuple[str, FileOption, object]]:
+    """(dest, FileOption, action) of every option of ``parser`` that names a file."""
+    return [(a.dest, a.type, a) for a in parser._actions if isinstance(a.type, FileOption)]
+
 
 
 @dataclass(frozen=True)
@@ -154,10 +225,19 @@ class OutputPlan:
         existed = os.path.lexists(path)
         if existed and path.is_dir():
             raise OutputRefused(f"{option} {path}: is a folder; give a file name")
+        through = self._special(path, option)
         update = False
         if must_exist and not existed:
             raise OutputRefused(f"{option} {path}: no such {kind}: it must exist already to be updated ({must_exist})")
-        if existed:
+        if through:
+            if must_exist:
+                raise OutputRefused(f"{option} {path}: a device or FIFO, not a {kind}: give a {kind}")
+            if not force:
+                raise OutputRefused(
+                    f"{option} {path}: already exists (a device or FIFO: it is written through, never replaced); "
+                    "give another name, or --force to write to it"
+                )
+        elif existed:
             if ours is not None:
                 why_not = ours(path)
                 if why_not is None and not force:
@@ -171,8 +251,46 @@ class OutputPlan:
                 raise OutputRefused(f"{option} {path}: already exists; give another name, or --force to replace it")
         else:
             self._parent(path, option)
+        if not self._inputs_missing():
+            _writable(path if through else (path.parent if str(path.parent) else Path(".")), path, option)
         self._planned.append((option, me))
         return Output(path, existed, update)
+
+    @staticmethod
+    def _special(path: Path, option: str) -> bool:
+        """True for an existing character device or FIFO (written through); `OutputRefused`
+        for one that cannot be an output (a block device, a socket)."""
+        from rig.errors import LogPathError
+        from rig.files import WRITE_THROUGH, output_kind
+
+        try:
+            return output_kind(path) == WRITE_THROUGH
+        except LogPathError as exc:
+            raise OutputRefused(f"{option} {exc}") from None
+
+    def database(self, path: str | Path, option: str) -> Path:
+        """Check the database ``path`` that ``option`` updates in place (a history): never
+        an input or another output, a regular file or missing (a device or FIFO is refused:
+        SQLite keeps a journal next to it), in a folder that takes writes. Its content is
+        the database's own check (`rig.history.store.open_history`)."""
+        from rig.files import special_kind
+
+        path = Path(path)
+        me = self._check_against_inputs_and_outputs(path, option)
+        try:
+            kind = special_kind(os.stat(path).st_mode)
+        except OSError:
+            kind = None
+        if kind is not None:
+            raise OutputRefused(f"{option} {path}: {kind}, not a database file: give a file (a new name makes a new history)")
+        parent = path.parent if str(path.parent) else Path(".")
+        probe = parent
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if probe.is_dir() and not self._inputs_missing():
+            _writable(probe, path, option)
+        self._planned.append((option, me))
+        return path
 
     def folder(self, path: str | Path, option: str, *, writes: Iterable[str] = ("*",)) -> Path:
         """Check (and create) the folder ``path`` that ``option`` writes files into, named
@@ -202,8 +320,26 @@ class OutputPlan:
             except OSError as exc:
                 raise OutputRefused(f"{option} {path}: cannot create the folder: {exc.strerror or exc}") from None
             self._say(f"created the folder {missing}")
+        if path.is_dir():
+            _writable(path, path, option)
         self._planned.append((option, me))
         return path
 
 
-__all__ = ["STDOUT", "Output", "OutputPlan", "OutputRefused"]
+def _writable(where: Path, path: Path, option: str) -> None:
+    """`OutputRefused` unless the folder (or write-through file) ``where`` takes writes:
+    checked when the run is planned, so a read-only folder is refused before anything
+    moves (root passes permission bits, not a read-only mount)."""
+    if os.access(where, os.W_OK | (os.X_OK if where.is_dir() else 0)):
+        return
+    try:
+        read_only = bool(os.statvfs(where).f_flag & os.ST_RDONLY)
+    except OSError:
+        read_only = False
+    folder = where if where.is_dir() else where.parent
+    why = "read-only file system" if read_only else "permission denied (is it writable by you?)"
+    subject = f"cannot write in {folder}" if where.is_dir() else f"cannot write to {where}"
+    raise OutputRefused(f"{option} {path}: {subject}: {why}")
+
+
+__all__ = ["DATABASE", "FOLDER", "INPUT", "OUTPUT", "STDOUT", "FileOption", "Output", "OutputPlan", "OutputRefused", "file_options"]

@@ -17,7 +17,10 @@ Formats:
   metadata record has kind ``drive_step`` (`rig record --drive-step`) is refused: it is
   drive data for ``rig identify --drive``, not a free vibration.
 
-Failure modes, each a `DataError` naming the file: unreadable or empty file, missing
+Failure modes, each a `DataError` naming the file: unreadable or empty file, a file that
+is not a regular one (a FIFO, a device such as /dev/zero, a socket: refused before it is
+read, `rig.files`), a CSV line over `MAX_LINE_CHARS` or a field over the csv module's
+field limit (a binary or sparse file, a quote left open), missing
 columns (the message lists the columns found), values that are not numbers, NaN or
 infinite values (first row and column), time not strictly increasing (first place), too
 few samples, time that is not seconds ("time looks like milliseconds": a median step
@@ -38,12 +41,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rig.errors import DataError
+from rig.files import open_input
 from rig.series import Record
 
 MIN_SAMPLES = 20
@@ -241,14 +246,55 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
     )
 
 
+MAX_LINE_CHARS = 1 << 20
+"""The longest CSV line read (a recording's lines are tens of characters)."""
+
+
+def _lines(stream, path: Path):
+    """The lines of ``stream``, each read within `MAX_LINE_CHARS` (a file without line
+    breaks, such as a sparse or binary one, is refused before it fills the memory)."""
+    number = 0
+    while True:
+        line = stream.readline(MAX_LINE_CHARS + 1)
+        if not line:
+            return
+        number += 1
+        if len(line) > MAX_LINE_CHARS:
+            raise DataError(
+                f"{path}: line {number} is longer than {MAX_LINE_CHARS:,} characters: not a CSV recording (a binary file?)"
+            )
+        yield line
+
+
+def _csv_problem(path: Path, line: int, exc: csv.Error) -> DataError:
+    text = str(exc)
+    if "field larger than field limit" in text:
+        why = f"a field of more than {csv.field_size_limit():,} characters (a quote left open?)"
+    elif "NUL" in text:
+        why = "a NUL byte (a binary file?)"
+    else:
+        why = "not a line of CSV (a quote in the wrong place?)"
+    return DataError(f"{path}: line {line}: {why}: expected a CSV recording with columns t,alpha")
+
+
 def _load_csv(path: Path, require_angle: bool) -> Record:
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        raw = open_input(path, "recording")
     except FileNotFoundError:
         raise DataError(f"{path}: no such recording") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-    reader = csv.reader(io.StringIO(text))
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with io.TextIOWrapper(raw, encoding="utf-8-sig", newline="") as stream:
+        reader = csv.reader(_lines(stream, path))
+        try:
+            return _read_rows(path, reader, require_angle)
+        except UnicodeDecodeError as exc:
+            raise DataError(f"{path}: cannot read: {exc}") from None
+        except csv.Error as exc:
+            raise _csv_problem(path, reader.line_num, exc) from None
+
+
+def _read_rows(path: Path, reader, require_angle: bool) -> Record:
     try:
         header = next(reader)
     except StopIteration:
@@ -258,13 +304,15 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
     missing = [c for c in needed if c not in names]
     if missing:
         found = ", ".join(names) if any(names) else "none"
+        if len(found) > 200:
+            found = found[:197] + "..."
         raise DataError(
             f"{path}: missing column(s) {', '.join(missing)} (columns found: {found}); "
             "expected a CSV with header t,alpha[,u,x,v]"
         )
     wanted = [c for c in ["t", "alpha", *OPTIONAL_COLUMNS] if c in names]
     index = {c: names.index(c) for c in wanted}
-    columns: dict[str, list[float]] = {c: [] for c in wanted}
+    columns: dict[str, array] = {c: array("d") for c in wanted}
     for line_number, row in enumerate(reader, start=2):
         if not row or all(not cell.strip() for cell in row):
             continue
@@ -275,6 +323,7 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
             except IndexError:
                 raise DataError(f"{path}: line {line_number} has {len(row)} fields, column {c} is missing") from None
             except ValueError:
-                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {row[i]!r}") from None
-    get = lambda c: np.asarray(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
+                shown = row[i] if len(row[i]) <= 40 else row[i][:37] + "..."
+                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {shown!r}") from None
+    get = lambda c: np.frombuffer(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
     return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))

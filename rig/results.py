@@ -33,7 +33,7 @@ from typing import Any
 import yaml
 
 from rig.configuration import PlantConfig, from_mapping, load, to_mapping
-from rig.errors import ModelError, UsageError
+from rig.errors import ModelError
 from rig.plant import PlantParameters
 
 DEFAULT_DRIVE_PER_S = PlantConfig().drive_per_s
@@ -76,7 +76,9 @@ def plant_config(params: PlantParameters, *, length_m: float | None = None) -> P
 def load_results(path: str | Path) -> IdentifiedParameters:
     """Read a results file; ConfigError (naming file and key) if it is missing or malformed."""
     from rig.errors import ConfigError
+    from rig.files import check_input
 
+    check_input(path, "results", ConfigError)  # a FIFO or a device is refused before anything reads it
     if not Path(path).is_file():
         what = "a folder, not a results file" if Path(path).is_dir() else "no such results file"
         raise ConfigError(f"{path}: {what} (`rig identify RECORDING --out FILE` writes one)")
@@ -103,15 +105,14 @@ def results_from_mapping(data: Any, source: str = "results") -> IdentifiedParame
 
 
 def write_results(path: str | Path, obj: IdentifiedParameters) -> None:
-    """Write ``obj`` as YAML to ``path`` (atomically: a temporary file, then rename)."""
-    path = Path(path)
+    """Write ``obj`` as YAML to ``path`` by `rig.files.writing` (a temporary file with a
+    unique name, renamed into place when whole; a device such as /dev/null written
+    through); `LogPathError` naming ``path`` when it cannot be written, leaving nothing."""
+    from rig.files import writing
+
     text = yaml.safe_dump(_plain(to_mapping(obj)), sort_keys=False, default_flow_style=False)
-    temporary = path.with_name(path.name + ".tmp")
-    try:
-        temporary.write_text(text, encoding="utf-8")
-        temporary.replace(path)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot write the results: {exc.strerror or exc}") from None
+    with writing(path, durable=True) as stream:
+        stream.write(text.encode("utf-8"))
 
 
 def keep_identified_drive(

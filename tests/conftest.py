@@ -14,6 +14,7 @@ import pytest
 
 from rig.configuration import SimConfig
 from rig.connect import open_rig
+from tests.special import small_disk  # noqa: F401 - a fixture: a folder on a small tmpfs that fills up
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -62,6 +62,7 @@ from rig.control.config import BalanceConfig
 from rig.control.supervisor import Outcome, StopReason
 from rig.errors import UsageError
 from rig.live.options import open_live
+from rig.outputs import FOLDER, INPUT, OUTPUT, FileOption
 
 EXIT_STATUS = {Outcome.BALANCED: 0, StopReason.INTERRUPTED: 130, StopReason.TERMINATED: 143}
 """Exit status by outcome or reason (the shell's 128 + SIGINT / SIGTERM); 1 otherwise."""
@@ -85,7 +86,10 @@ def add_parser(subparsers):
         ),
     )
     add_connection_arguments(parser)
-    parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
+    parser.add_argument(
+        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+        help="identified results file from `rig identify` (default: the config's nominal plant)",
+    )
     parser.add_argument(
         "--duration", type=option((BalanceConfig, "duration_s")), metavar="S", help="seconds to hold after the catch (default: duration_s of the config)"
     )
@@ -108,8 +112,14 @@ def add_parser(subparsers):
         action="store_true",
         help="start from hanging: swing the pendulum up by energy control, catch and hold it, let it down at the end",
     )
-    parser.add_argument("--plots", metavar="DIR", help="write balance.png (angle, cart position, energy, phase over time) into DIR")
-    parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    parser.add_argument(
+        "--plots", type=FileOption(FOLDER, "folder"), metavar="DIR",
+        help="write balance.png (angle, cart position, energy, phase over time) into DIR",
+    )
+    parser.add_argument(
+        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+        help="balance config YAML (default configs/balance.yaml)",
+    )
     add_estimator_argument(parser)
     parser.add_argument(
         "--start-angle",
@@ -125,7 +135,10 @@ def add_parser(subparsers):
             "and lets go as the loop starts"
         ),
     )
-    parser.add_argument("--log", metavar="PATH", help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force")
+    parser.add_argument(
+        "--log", type=FileOption(OUTPUT, "log", suffix=".mcap"), metavar="PATH",
+        help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists (never an input file)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
     add_live_argument(parser)
@@ -146,6 +159,8 @@ def _log_path(args, config) -> tuple[Path, str | None]:
     from rig.outputs import OutputPlan
 
     plan = OutputPlan("balance", _inputs(args))
+    if args.plots:  # checked with the log, before anything moves
+        plan.folder(args.plots, "--plots", writes=("balance.png",))
     if args.log:
         if Path(args.log).suffix.lower() != ".mcap" and args.log != os.devnull:
             plan.refuse_inputs(args.log, "--log")  # an input by another name is refused as such first

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from rig.errors import UsageError
 from rig.jsonable import json_safe
+from rig.outputs import DATABASE, INPUT, OUTPUT, FileOption
 
 CHECK_DURATION_S = 20.0
 """A live check records this long after the release when the baseline's window is unknown."""
@@ -52,10 +53,13 @@ def add_parser(subparsers):
             "append the session to the rig's history. Exit 0 ok, 3 drifted, 4 unexplained."
         ),
     )
-    parser.add_argument("file", nargs="?", metavar="FILE", help="a recording made earlier (CSV t,alpha or MCAP)")
+    parser.add_argument(
+        "file", nargs="?", type=FileOption(INPUT, "recording", "recording"), metavar="FILE",
+        help="a recording made earlier (CSV t,alpha or MCAP)",
+    )
     add_connection_arguments(parser)
     parser.add_argument(
-        "--baseline", required=True, metavar="RESULTS",
+        "--baseline", required=True, type=FileOption(INPUT, "results", "results"), metavar="RESULTS",
         help="the results file of the rig as it was (rig identify RECORDING --out RESULTS)",
     )
     parser.add_argument("--model", metavar="M", help="the baseline's model to compare (default: its best fit)")
@@ -65,13 +69,19 @@ def add_parser(subparsers):
         help="when FILE was recorded (ISO 8601), for a CSV that does not say; default: the recording's own time",
     )
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--history", metavar="DB", help="history database to append to (default logs/history.sqlite)")
+    where.add_argument(
+        "--history", type=FileOption(DATABASE, "history database", "history"), metavar="DB",
+        help="history database to append to (default logs/history.sqlite)",
+    )
     where.add_argument("--no-history", action="store_true", help="do not append the session to a history")
     parser.add_argument(
         "--duration", type=float, metavar="S",
         help="--sim/--port: seconds to record after the release (default: a little over the baseline's window, at most 60)",
     )
-    parser.add_argument("--out", metavar="FILE", help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)")
+    parser.add_argument(
+        "--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="FILE",
+        help="--sim/--port: the recording (default logs/check-UTCTIME.mcap)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing --out recording")
     parser.add_argument(
         "--sim-seed", type=option((SimConfig, "seed"), integer=True), metavar="N",
@@ -96,11 +106,18 @@ def run(args) -> int:
         raise UsageError("--duration and --out are for a recording made now (--sim or --port)")
     if args.sim_seed is not None and not args.sim:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
+    from rig import configuration
+    from rig.outputs import OutputPlan
+
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
+    named = [(args.config, "rig"), (args.sim_config, "sim"), (None, "record")]
+    plan = OutputPlan("check", [args.file, args.baseline, *(given or configuration.find_config(name) for given, name in named)])
+    if not args.no_history:
+        plan.database(args.history or DEFAULT_PATH, "--history" if args.history else "the history")
     baseline = load_baseline(args.baseline, args.model)
     history = None if args.no_history else open_history(args.history or DEFAULT_PATH)
     try:
-        path = _record_now(args, baseline) if live else args.file
+        path = _record_now(args, baseline, plan) if live else args.file
         record = load_record(path)
         identity = recording_identity(path)
         if history is not None:
@@ -141,13 +158,12 @@ def iso_utc(text: str, option: str) -> str:
     return moment.astimezone(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
-def _record_now(args, baseline) -> Path:
+def _record_now(args, baseline, plan) -> Path:
     """A short clamped free vibration on the rig (`rig.record`), as `rig record` makes it."""
     from rig import configuration
     from rig.configuration import RigConfig, SimConfig
     from rig.connect import open_rig, rig_from_args
     from rig.console import Console, StopSignals
-    from rig.outputs import OutputPlan
     from rig.record import FREE_VIBRATION, record
     from rig.record.config import RecordConfig
 
@@ -166,9 +182,7 @@ def _record_now(args, baseline) -> Path:
         out = Path(record_config.out_dir) / f"check-{stamp}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UsageError(f"--out {out}: the recording must be an .mcap file")
-    rig_config_path = args.config or configuration.find_config("rig")
-    plan = OutputPlan("check", [args.baseline, rig_config_path])
-    plan.file(out, "--out", force=args.force)
+    plan.file(out, "--out", force=args.force)  # the plan holds every input and the history
     rig_config = configuration.load(args.config, RigConfig, default_name="rig")
     interactive = sys.stderr.isatty()
     console = Console(prefix="rig check: ", show_progress=interactive and not args.json, speak=True)

@@ -27,6 +27,7 @@ from rig.configuration import Range, option
 from rig.console import Console
 from rig.errors import Terminated, UsageError
 from rig.live.options import shared as shared_live
+from rig.outputs import FOLDER, FileOption
 
 
 @dataclass
@@ -61,7 +62,7 @@ def add_parser(subparsers):
             "every file lands in --out-dir."
         ),
     )
-    parser.add_argument("--out-dir", metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
+    parser.add_argument("--out-dir", type=FileOption(FOLDER, "folder"), metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
     parser.add_argument(
         "--balance-seconds",
         type=option(Range(0, MAX_BALANCE_S, low_open=True, unit="s", why="longer runs: rig balance --sim --duration S")),
@@ -184,28 +185,29 @@ def _summarise(step: Step) -> str:
 def run(args) -> int:
     out = Path(args.out_dir) if args.out_dir else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
     _check_options(args, out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc.strerror}") from None
     steps = _steps(out, args.balance_seconds)
-    if not args.json:
-        from rig import configuration
-        from rig.configuration import SimConfig
-
-        truth = configuration.load(None, SimConfig, default_name="sim").plant
-        print(
-            f"rig demo: the pipeline on the simulated rig (true plant: l {truth.length_m} m, a {truth.drive_per_s:g} 1/s, "
-            f"c1 {truth.viscous_per_s:g}, Coulomb c2 {truth.coulomb_rad_s2:g}), into {out}/",
-            flush=True,
-        )
-    # The first run on a machine compiles the plant model (about 12 s, said on stderr):
-    # do it here, where that note can be seen, not inside a step whose output is captured.
-    from rig import plant  # noqa: F401
-
     by_name = {s.name: s for s in steps}
     console = Console()
+    # The live server first: a port in use is refused before the folder is made.
     with shared_live(args.live, command="demo") as live:  # one server for every step (--live)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot create {out}: {exc.strerror}") from None
+        if not args.json:
+            from rig import configuration
+            from rig.configuration import SimConfig
+
+            truth = configuration.load(None, SimConfig, default_name="sim").plant
+            print(
+                f"rig demo: the pipeline on the simulated rig (true plant: l {truth.length_m} m, a {truth.drive_per_s:g} 1/s, "
+                f"c1 {truth.viscous_per_s:g}, Coulomb c2 {truth.coulomb_rad_s2:g}), into {out}/",
+                flush=True,
+            )
+        # The first run on a machine compiles the plant model (about 12 s, said on stderr):
+        # do it here, where that note can be seen, not inside a step whose output is captured.
+        from rig import plant  # noqa: F401
+
         if live is not None:
             for step in steps:
                 if step.argv[0] in ("record", "balance"):

@@ -23,6 +23,7 @@ import json
 from rig.configuration import SimPlantConfig
 from rig.configuration import option as number_option
 from rig.jsonable import json_safe
+from rig.outputs import FOLDER, INPUT, OUTPUT, FileOption
 
 
 def add_parser(subparsers):
@@ -40,6 +41,7 @@ def add_parser(subparsers):
     parser.add_argument(
         "files",
         nargs="+",
+        type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
         help=(
             "recording: CSV with columns t,alpha (s, rad) or MCAP; several, folders of them (searched "
@@ -59,9 +61,10 @@ def add_parser(subparsers):
         metavar="L",
         help="pendulum length in m: fixes the stiffness 3g/(2L) (default: stiffness fitted)",
     )
-    parser.add_argument("--report", metavar="DIR", help="write report.md and PNG figures into DIR")
+    parser.add_argument("--report", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write report.md and PNG figures into DIR")
     parser.add_argument(
         "--out",
+        type=FileOption(OUTPUT, "results file", "results"),
         metavar="FILE",
         help=(
             "write the augmented model as a results file (YAML); an existing FILE needs --force and "

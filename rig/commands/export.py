@@ -20,6 +20,7 @@ import sys
 
 from rig.errors import UsageError
 from rig.logio.export import write_csv
+from rig.outputs import INPUT, OUTPUT, FileOption
 
 
 def add_parser(subparsers):
@@ -34,9 +35,10 @@ def add_parser(subparsers):
             "summary line names the columns written."
         ),
     )
-    parser.add_argument("input", metavar="FILE.mcap", help="the recording")
+    parser.add_argument("input", type=FileOption(INPUT, "recording", "mcap"), metavar="FILE.mcap", help="the recording")
     parser.add_argument(
-        "--csv", metavar="OUT", required=True, help="the CSV file to write, or - for standard output (the summary then goes to stderr)"
+        "--csv", type=FileOption(OUTPUT, "CSV"), metavar="OUT", required=True,
+        help="the CSV file to write, or - for standard output (the summary then goes to stderr)",
     )
     parser.add_argument("--all", action="store_true", help="every sample of the log, not only the recorded window")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")

@@ -21,6 +21,7 @@ from dataclasses import asdict
 
 from rig.errors import UsageError
 from rig.jsonable import json_safe
+from rig.outputs import DATABASE, FOLDER, FileOption
 
 
 def add_parser(subparsers):
@@ -34,11 +35,11 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument(
-        "--db", action="append", metavar="FILE",
+        "--db", action="append", type=FileOption(DATABASE, "history database", "history"), metavar="FILE",
         help="history database (default logs/history.sqlite); give --db again to merge several",
     )
     parser.add_argument("--rig", metavar="ID", help="only this rig's sessions (the fleet comparison still uses all)")
-    parser.add_argument("--plots", metavar="DIR", help="write a PNG per model and parameter into DIR")
+    parser.add_argument("--plots", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write a PNG per model and parameter into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
@@ -46,8 +47,14 @@ def add_parser(subparsers):
 def run(args) -> int:
     from rig.history.store import DEFAULT_PATH, open_history
     from rig.history.view import fleet_outliers, format_table, plot_series
+    from rig.outputs import OutputPlan
 
     paths = args.db or [str(DEFAULT_PATH)]
+    plan = OutputPlan("history")
+    for path in dict.fromkeys(paths):
+        plan.add_input(path)  # read (a database of an older schema is migrated in place)
+    if args.plots:
+        plan.folder(args.plots, "--plots", writes=("*.png",))
     sessions = []
     for path in dict.fromkeys(paths):
         with open_history(path, create=False) as history:

@@ -30,6 +30,7 @@ from rig.configuration import SimPlantConfig, option
 from rig.console import Console
 from rig.errors import UsageError
 from rig.jsonable import json_safe
+from rig.outputs import DATABASE, FOLDER, INPUT, OUTPUT, FileOption
 
 OUT_RULE = (
     "If RESULTS exists it is updated: the friction fit is replaced, and a drive constant "
@@ -51,6 +52,7 @@ def add_parser(subparsers):
     parser.add_argument(
         "files",
         nargs="*",
+        type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
         help="free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns",
     )
@@ -64,18 +66,19 @@ def add_parser(subparsers):
     parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
     parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
     parser.add_argument(
-        "--out", metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
+        "--out", type=FileOption(OUTPUT, "results file", "results"), metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
     )
     parser.add_argument(
         "--force",
         action="store_true",
         help="with --out: replace an existing results file outright (an identified drive constant is dropped)",
     )
-    parser.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
+    parser.add_argument("--plots", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write PNG figures into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
     parser.add_argument(
         "--drive",
+        type=FileOption(INPUT, "recording", "drive"),
         metavar="FILE",
         help=(
             "drive-step data (`rig record --drive-step`, or CSV t,u,x: s, commanded m/s, m): fit the "
@@ -95,7 +98,7 @@ def add_history_arguments(parser) -> None:
         help="the rig's name, stored with --out and --history (default: the recording's rig_id; a CSV has none)",
     )
     parser.add_argument(
-        "--history", metavar="DB",
+        "--history", type=FileOption(DATABASE, "history database", "history"), metavar="DB",
         help="append each recording's identification to this history database (rig history shows it)",
     )
     parser.add_argument(
@@ -303,6 +306,8 @@ def _plan_outputs(args):
         )
     if args.plots:
         plan.folder(args.plots, "--plots", writes=("*.png",))
+    if args.history:
+        plan.database(args.history, "--history")
     return out
 
 

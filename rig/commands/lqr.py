@@ -25,6 +25,7 @@ import numpy as np
 from rig.configuration import option
 from rig.control.config import BalanceConfig
 from rig.jsonable import finite_or_none
+from rig.outputs import INPUT, FileOption
 
 
 def add_parser(subparsers):
@@ -38,11 +39,17 @@ def add_parser(subparsers):
             "stable/unstable verdict and the delay margin. Exit status 1 if unstable."
         ),
     )
-    parser.add_argument("--params", metavar="FILE", help="identified results file from `rig identify` (default: the config's nominal plant)")
+    parser.add_argument(
+        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+        help="identified results file from `rig identify` (default: the config's nominal plant)",
+    )
     parser.add_argument(
         "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ", help="loop rate to design for, 200 to 10000 (default: rate_hz of the balance config)"
     )
-    parser.add_argument("--balance-config", metavar="FILE", help="balance config YAML (default configs/balance.yaml)")
+    parser.add_argument(
+        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+        help="balance config YAML (default configs/balance.yaml)",
+    )
     add_estimator_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser

@@ -32,6 +32,7 @@ from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console, StopSignals
 from rig.errors import UsageError
 from rig.live.options import open_live
+from rig.outputs import INPUT, OUTPUT, FileOption
 from rig.record.config import RecordConfig
 from rig.record.detect import RecordingEnd
 
@@ -52,11 +53,17 @@ def add_parser(subparsers):
         ),
     )
     add_connection_arguments(parser)
-    parser.add_argument("--record-config", metavar="FILE", help="recorder config YAML (default configs/record.yaml)")
+    parser.add_argument(
+        "--record-config", type=FileOption(INPUT, "config", "config:record"), metavar="FILE",
+        help="recorder config YAML (default configs/record.yaml)",
+    )
     parser.add_argument(
         "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S", help="seconds to record after the release (drive steps: in total)"
     )
-    parser.add_argument("--out", metavar="FILE", help="output .mcap (default logs/free-vibration-UTCTIME.mcap)")
+    parser.add_argument(
+        "--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="FILE",
+        help="output .mcap (default logs/free-vibration-UTCTIME.mcap)",
+    )
     parser.add_argument("--note", default="", metavar="TEXT", help="operator's note, stored in the log's metadata")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--drive-step", action="store_true", help="record velocity steps of the free cart instead")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from rig.errors import UsageError
 from rig.logio import recover
-from rig.outputs import OutputPlan
+from rig.outputs import INPUT, OUTPUT, FileOption, OutputPlan
 
 
 def add_parser(subparsers):
@@ -31,8 +31,8 @@ def add_parser(subparsers):
             "complete and indexed file. The input is not changed."
         ),
     )
-    parser.add_argument("input", metavar="IN", help="the damaged .mcap file")
-    parser.add_argument("--out", metavar="OUT", required=True, help="the new .mcap file")
+    parser.add_argument("input", type=FileOption(INPUT, "recording", "mcap"), metavar="IN", help="the damaged .mcap file")
+    parser.add_argument("--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="OUT", required=True, help="the new .mcap file")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser

@@ -17,6 +17,7 @@ from rig import configuration
 from rig.configuration import SimConfig, option
 from rig.console import StopSignals
 from rig.live.options import open_live
+from rig.outputs import INPUT, FileOption
 
 
 def add_parser(subparsers):
@@ -34,7 +35,7 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the default and only mode; accepted for clarity)")
-    parser.add_argument("--sim-config", metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
+    parser.add_argument("--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
     parser.add_argument("--start-angle", type=option((SimConfig, "start_angle_rad")), metavar="RAD", help="initial pendulum angle, rad (pi = upright)")
     parser.add_argument(
         "--firmware", choices=("python", "c"), metavar="{python,c}",

@@ -358,6 +358,9 @@ def _steps(current, bounds, noise, speed, stop_at_floor, fitter, say):
         say(f"step {len(steps) + 1}: sigma {current.sigma:.3g} rad; trying the candidates")
         ranking = _try_candidates(fitter, current, bounds, noise, say)
         earning = [c for c in ranking if c.earns_place]
+        for c in ranking:
+            if not earning or c is not earning[0]:
+                c.fit = _slim(c.fit)
         if not earning:
             best = ranking[0] if ranking else None
             stop_reason = (
@@ -455,7 +458,16 @@ class _Fitter:
                 return here
         # Longest first (a two-term law fitted from all its starts), so none starts last.
         order = sorted(range(len(units)), key=lambda i: -weights[i])
-        return _grouped(self.workers.map(_fit_task, units, order), parts)
+        return _grouped(self._attached(self.workers.map(_fit_task, units, order)), parts)
+
+    def _attached(self, results):
+        """Each (fit, failure) from a worker with this process's own recording arrays put
+        back where the worker left them out (`_fit_task`): fits of one record share them."""
+        t, alpha = _shared_view(self.run.t), _shared_view(self.run.alpha)
+        for fit, failure in results:
+            if fit is not None and fit.t is None:
+                fit.t, fit.measured = t, alpha
+            yield fit, failure
 
     def close(self) -> None:
         if self.workers is not None:
@@ -499,11 +511,33 @@ def _fit_task(
 ):
     """`_fit_candidate` of the candidate called ``name`` (from its ``piece``-th start
     alone if given), here or in a worker (whose `_Run` came with the fork)."""
+    in_worker = run is None
     run = pool.shared() if run is None else run
-    return _fit_candidate(
+    fit, failure = _fit_candidate(
         run.t, run.alpha, base, catalogue.candidate(name), bounds, run.fixed_values, run.speed, run.segment_s,
         max_nfev, start, piece,
     )
+    if in_worker and fit is not None and np.shares_memory(fit.t, run.t):
+        fit.t = fit.measured = None  # the recording itself: not sent back (`_Fitter._attached`)
+    return fit, failure
+
+
+def _shared_view(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array``, as the fit core keeps a recording it fits whole."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+def _slim(fit: FitResult | None) -> FitResult | None:
+    """``fit`` without its curves (t, measured, simulated and residuals empty): what a
+    ranking keeps of a candidate once the step is decided. The numbers stay; the curves
+    stay for the fits the steps keep (each step's fit before and after), so memory does
+    not grow with the candidates tried (7 a step, each two arrays as long as the record)."""
+    if fit is None:
+        return None
+    empty = np.empty(0)
+    return dataclasses.replace(fit, t=empty, measured=empty, simulated=empty, residuals=empty)
 
 
 def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None):

@@ -26,6 +26,7 @@ another writer for longer than `BUSY_TIMEOUT_S`.
 from __future__ import annotations
 
 import datetime
+import errno
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -322,15 +323,21 @@ def _error(path: Path, exc: sqlite3.Error) -> HistoryError:
             f"{path}: the history database is locked by another process for over {BUSY_TIMEOUT_S:g} s: "
             "is another rig check or batch writing to it?"
         )
+    if "full" in text:
+        return HistoryError(f"{path}: no space left on the device: nothing was added (the history is as it was)")
     return HistoryError(f"{path}: the history database cannot be used: {text}")
 
 
 def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> History:
     """Open (creating it if ``create`` and it is missing) and migrate the history at
-    ``path``; `HistoryError` for one that is not ours or is newer (module docstring)."""
+    ``path``; `HistoryError` for one that is not ours or is newer (module docstring), or
+    that is not a regular file (a device such as /dev/null, a FIFO: SQLite would put its
+    journal next to it). A new database is built under a temporary name and put in place
+    whole, so a failure (a full disk) leaves no file behind."""
+    from rig.files import check_input
+
     path = Path(path)
-    if path.is_dir():
-        raise HistoryError(f"{path}: a folder, not a history database file")
+    check_input(path, "history database", HistoryError)
     if path.exists():
         if not create and path.stat().st_size == 0:
             raise HistoryError(f"{path}: an empty file, not a history database (`rig check` or `rig identify --history` write one)")
@@ -338,10 +345,7 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
     elif not create:
         raise HistoryError(f"{path}: no such history database")
     else:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise HistoryError(f"{path}: cannot create the folder for the history: {exc.strerror or exc}") from None
+        _create(path)
     try:
         connection = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None)
     except sqlite3.Error as exc:
@@ -358,6 +362,45 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
         connection.close()
         raise
     return History(connection, path)
+
+
+def _create(path: Path) -> None:
+    """A new, empty history at ``path``: made under a unique temporary name next to it
+    and linked into place (a database another process made meanwhile is kept)."""
+    import os
+    import secrets
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise HistoryError(f"{path}: cannot create the folder for the history: {exc.strerror or exc}") from None
+    temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        connection = sqlite3.connect(str(temporary), timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            _prepare(connection, path)
+        finally:
+            connection.close()
+        try:
+            os.link(temporary, path)
+        except FileExistsError:
+            pass  # another process made it first: theirs is opened
+        except OSError as exc:
+            if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP) or path.exists():
+                raise
+            os.replace(temporary, path)  # a file system without hard links (FAT)
+    except sqlite3.Error as exc:
+        raise _error(path, exc) from None
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise HistoryError(f"{path}: no space left on the device: the history database was not created") from None
+        raise HistoryError(f"{path}: cannot create the history database: {exc.strerror or exc}") from None
+    finally:
+        for leftover in (temporary, Path(f"{temporary}-journal")):
+            try:
+                leftover.unlink()
+            except FileNotFoundError:
+                pass
 
 
 def _check_header(path: Path) -> None:

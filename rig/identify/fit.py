@@ -101,8 +101,9 @@ class FitResult:
     error and whether that error can be trusted. initial_states: (theta0 rad, omega0 rad/s)
     per segment, with initial_stderr. sigma: eq. (4), sqrt(sum r^2 / n) in rad.
     t, measured, simulated, residuals (measured - simulated): concatenated over segments,
-    with segment_slices locating each. jacobian: d(simulated)/d(columns) at the solution,
-    columns named in ``columns`` (free terms, then theta0_i, omega0_i). n: samples;
+    with segment_slices locating each (t and measured are the caller's own arrays, read
+    only, when one recording is fitted whole: fits of one record share them). columns:
+    the unknowns, in the order of ``covariance`` (free terms, then theta0_i, omega0_i). n: samples;
     n_effective: samples after discounting residual correlation; n_fitted: number of
     fitted values. ljung_box / ljung_box_lags / ljung_box_p: whiteness of the residuals
     (Q statistic, lags used, p-value; small p = correlated residuals = model misses
@@ -124,7 +125,6 @@ class FitResult:
     simulated: np.ndarray
     residuals: np.ndarray
     segment_slices: list[slice]
-    jacobian: np.ndarray
     columns: tuple[str, ...]
     covariance: np.ndarray
     n: int
@@ -364,7 +364,7 @@ def ljung_box(residuals: np.ndarray, lags: int | None = None) -> tuple[float, in
 class _Problem:
     """Residuals and Jacobian over the unknowns [free terms..., theta0_i, omega0_i...]."""
 
-    def __init__(self, segments, terms, base, substeps):
+    def __init__(self, segments, terms, base, substeps, whole=None):
         self.segments = segments  # list of (t, alpha)
         self.terms = terms
         self.index = np.array([TERMS[n] for n in terms], dtype=np.int64)
@@ -373,9 +373,15 @@ class _Problem:
         self.n_terms = len(terms)
         self.sizes = [s[0].shape[0] for s in segments]
         self.offsets = np.concatenate([[0], np.cumsum(self.sizes)])
-        self.measured = np.concatenate([s[1] for s in segments])
+        if whole is not None:  # the segments cut one recording whole: no copy of it
+            self.t, self.measured = (_read_only(a) for a in whole)
+        else:
+            self.t = np.concatenate([s[0] for s in segments])
+            self.measured = np.concatenate([s[1] for s in segments])
         self.steps_per_simulation = int(sum(n * k for n, k in zip(self.sizes, substeps)))
         self.steps_spent = 0
+        n_columns = self.n_terms + 2 * len(segments)
+        self.dense = self.offsets[-1] * n_columns * 8 <= DENSE_JACOBIAN_BYTES
 
     def vector(self, x):
         p = self.base.copy()
@@ -403,9 +409,13 @@ class _Problem:
         return h
 
     def jacobian(self, x, upper):
+        """d(simulated)/d(x) by forward differences: a dense array, or for a problem whose
+        dense Jacobian would exceed `DENSE_JACOBIAN_BYTES` a `_SegmentJacobian`."""
         self.steps_spent += (3 + self.n_terms) * self.steps_per_simulation
         h = self.steps(x, upper)
         n_cols = x.shape[0]
+        if not self.dense:
+            return self._segment_jacobian(x, h)
         J = np.zeros((self.offsets[-1], n_cols))
         p0 = self.vector(x)
         for i, (t, _a) in enumerate(self.segments):
@@ -425,6 +435,87 @@ class _Problem:
             for j in range(self.n_terms):
                 J[block, j] = (sims[3 + j] - sims[0]) / h[j]
         return J
+
+    def _segment_jacobian(self, x, h) -> "_SegmentJacobian":
+        """The Jacobian of `jacobian`, one block per segment (the same differences)."""
+        p0 = self.vector(x)
+        blocks = []
+        for i, (t, _a) in enumerate(self.segments):
+            ic_col = self.n_terms + 2 * i
+            rows = 3 + self.n_terms
+            params = np.tile(p0, (rows, 1))
+            initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
+            initial[1, 0] += h[ic_col]
+            initial[2, 1] += h[ic_col + 1]
+            for j in range(self.n_terms):
+                params[3 + j, self.index[j]] += h[j]
+            sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
+            sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
+            block = np.empty((t.shape[0], self.n_terms + 2))
+            for j in range(self.n_terms):
+                block[:, j] = (sims[3 + j] - sims[0]) / h[j]
+            block[:, self.n_terms] = (sims[1] - sims[0]) / h[ic_col]
+            block[:, self.n_terms + 1] = (sims[2] - sims[0]) / h[ic_col + 1]
+            blocks.append(block)
+        return _SegmentJacobian(self.n_terms, blocks, self.offsets)
+
+
+DENSE_JACOBIAN_BYTES = 64 * 1024 * 1024
+"""The largest Jacobian kept as one dense array (all real recordings here: at most 37
+MB); a larger one (10 minutes at 1 kHz in 20 s segments: 300 MB) is kept per segment,
+about 20 MB, with the same normal equations summed block by block (equal to about
+1e-13 relative, not to the last bit: the sums run in another order)."""
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+class _SegmentJacobian:
+    """d(simulated)/d(unknowns) of a multiple-shooting problem, one block per segment.
+
+    The rows of segment i depend only on the shared terms and that segment's own initial
+    state, so the dense matrix is zero elsewhere: block i holds its rows' columns [terms...,
+    theta0_i, omega0_i], n x (terms + 2) numbers in all instead of n x (terms + 2 x
+    segments). `normal_equations` and `column_norms` give what the solver and the
+    standard errors need of J without forming it.
+    """
+
+    def __init__(self, n_terms: int, blocks: list[np.ndarray], offsets: np.ndarray):
+        self.n_terms = n_terms
+        self.blocks = blocks
+        self.offsets = offsets
+        self.shape = (int(offsets[-1]), n_terms + 2 * len(blocks))
+
+    def normal_equations(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J^T J, J^T r)."""
+        k = self.n_terms
+        A = np.zeros((self.shape[1], self.shape[1]))
+        g = np.zeros(self.shape[1])
+        for i, block in enumerate(self.blocks):
+            cols = np.r_[0:k, k + 2 * i, k + 2 * i + 1]
+            A[np.ix_(cols, cols)] += block.T @ block
+            g[cols] += block.T @ r[self.offsets[i] : self.offsets[i + 1]]
+        return A, g
+
+    def column_norms(self) -> np.ndarray:
+        k = self.n_terms
+        squares = np.zeros(self.shape[1])
+        for i, block in enumerate(self.blocks):
+            sums = np.einsum("ij,ij->j", block, block)
+            squares[:k] += sums[:k]
+            squares[k + 2 * i : k + 2 * i + 2] = sums[k:]
+        return np.sqrt(squares)
+
+
+def _normal_equations(J, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J^T J, J^T r) of a dense Jacobian (the products as they always were) or a
+    `_SegmentJacobian`."""
+    if isinstance(J, _SegmentJacobian):
+        return J.normal_equations(r)
+    return J.T @ J, J.T @ r
 
 
 class FitStatus(StrEnum):
@@ -491,8 +582,7 @@ def levenberg_marquardt(
         if spent is not None and spent():
             message = spent()
             break
-        g = J.T @ r
-        A = J.T @ J
+        A, g = _normal_equations(J, r)
         d = np.maximum(np.diag(A), 1e-30 * max(1.0, float(np.max(np.diag(A)))))
         at_lower = (x <= lower) & (g > 0)
         at_upper = (x >= upper) & (g < 0)
@@ -567,11 +657,16 @@ def fit_output_error(
         all_bounds.update(bounds)
     pieces = _pieces(t, alpha)
     segments = []
+    whole = None
     for ti, ai in pieces:
-        for s in split_segments(ti, segment_s):
+        slices = split_segments(ti, segment_s)
+        for s in slices:
             if s.stop - s.start < max(10, len(terms) + 3):
                 raise UsageError(f"a segment of {s.stop - s.start} samples is too short to fit {len(terms)} terms")
             segments.append((ti[s], ai[s]))
+        edges = [0, *[e for s in slices for e in (s.start, s.stop)], ti.shape[0]]
+        if len(pieces) == 1 and all(a == b for a, b in zip(edges[::2], edges[1::2])):
+            whole = (ti, ai)  # consecutive segments covering the piece: it is its own concatenation
     substeps = [substeps_for(ts) for ts, _ in segments]
 
     starts: list[np.ndarray] = []
@@ -602,7 +697,7 @@ def fit_output_error(
             states.append((float(a[0]), float(om[0])))
     lower = np.array([all_bounds[n][0] for n in terms] + [-np.inf] * (2 * len(segments)))
     upper = np.array([all_bounds[n][1] for n in terms] + [np.inf] * (2 * len(segments)))
-    problem = _Problem(segments, terms, base, substeps)
+    problem = _Problem(segments, terms, base, substeps, whole)
     if problem.steps_per_simulation > MAX_SIMULATION_STEPS:
         raise DataError(
             f"{sum(problem.sizes)} samples at {max(substeps)} integration steps each take "
@@ -639,13 +734,20 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
     n = residuals.shape[0]
     sigma = float(math.sqrt(residuals @ residuals / n))
     J = solution.jacobian
+    solution.jacobian = None  # the Jacobian is not kept: it is the largest array of a fit
     n_fitted = x.shape[0]
     n_eff = effective_sample_size(residuals)
     notes = []
-    scale = np.linalg.norm(J, axis=0)
-    scale[scale == 0] = 1.0
-    Js = J / scale
-    jtj = Js.T @ Js
+    if isinstance(J, _SegmentJacobian):
+        scale = J.column_norms()
+        scale[scale == 0] = 1.0
+        jtj = J.normal_equations(residuals)[0] / np.outer(scale, scale)
+    else:
+        scale = np.linalg.norm(J, axis=0)
+        scale[scale == 0] = 1.0
+        J /= scale  # in place: the same quotients as J / scale, without a second copy
+        jtj = J.T @ J
+    del J
     try:
         condition = np.linalg.cond(jtj)
         cov = np.linalg.pinv(jtj) / np.outer(scale, scale)
@@ -691,12 +793,11 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
         initial_states=states,
         initial_stderr=state_err,
         sigma=sigma,
-        t=np.concatenate([s[0] for s in problem.segments]),
+        t=problem.t,
         measured=problem.measured,
         simulated=simulated,
         residuals=residuals,
         segment_slices=[slice(int(a), int(b)) for a, b in zip(problem.offsets[:-1], problem.offsets[1:])],
-        jacobian=J,
         columns=columns,
         covariance=cov,
         n=n,

@@ -26,9 +26,9 @@ from typing import BinaryIO
 import numpy as np
 
 from rig.errors import LogPathError
+from rig.files import writing
 from rig.logio.reader import BALANCE_TOPIC, list_topics, load_mcap_record, read_channel
 from rig.logio.session import TELEMETRY_TOPIC
-from rig.logio.writer import replacing
 
 
 def export_csv(mcap_path: str | Path, csv_path: str | Path, *, overwrite: bool = False, whole: bool = False) -> int:
@@ -70,6 +70,6 @@ def _write_table(csv_path: Path | BinaryIO, names: list[str], table: np.ndarray,
         np.savetxt(csv_path, table, fmt=fmt, delimiter=",")
         csv_path.flush()
         return
-    with replacing(csv_path) as stream:
+    with writing(csv_path) as stream:
         stream.write((",".join(names) + "\n").encode())
         np.savetxt(stream, table, fmt=fmt, delimiter=",")

@@ -13,49 +13,69 @@ A balance log (from `rig balance`: channel ``/balance/tick``, no /telemetry) is 
 a record: `load_mcap_record` refuses it with a DataError that says so; `read_channel(path,
 BALANCE_TOPIC)` reads its ticks and `rig.logio.export_csv` writes them as CSV.
 
-``whole=True`` returns every sample instead. Messages are read with CRC validation.
+``whole=True`` returns every sample instead. The file is read record by record by
+`rig.logio.mcapfile` (every length checked against the file's size before anything is
+allocated, chunk, attachment and data-section CRCs checked), and a wanted channel's
+messages are gathered into one buffer, so memory grows with the messages read as about
+their size on disk uncompressed (a 10-minute, 1 kHz recording: 34 MB of telemetry).
 
-Failure modes, each a `DataError` naming the file: missing or unreadable file, not an
-MCAP file, a file cut off (it does not end with the closing magic bytes: crash, kill,
-full disk; the message says so and to run `rig recover`), damaged data (a finished file
-with a CRC mismatch, a chunk that does not decompress: the message says what, in our
-words, and that `rig recover` keeps every message outside the damaged chunk), no /telemetry
-channel (the message says when it is a balance log), a schema this reader does not
-understand.
+Failure modes, each a `DataError` naming the file: missing or unreadable file, not a
+regular file (a FIFO, a device: `rig.files`), not an MCAP file, a file cut off (it does
+not end with the closing magic bytes: crash, kill, full disk; the message says so and to
+run `rig recover`), damaged data (a finished file with a CRC mismatch, a chunk that does
+not decompress, a length field that cannot be: the message says what, in our words, and
+that `rig recover` keeps every message outside the damaged chunk), no /telemetry channel
+(the message says when it is a balance log), and a channel whose schema is not the one
+rig writes: not ros2msg/CDR, a schema text that cannot be read, a field rig needs that is
+missing or of the wrong type (the message names the channel and the field), an event
+whose device time is not a whole number of microseconds.
 """
 
 from __future__ import annotations
 
 import json
-import struct
-from dataclasses import dataclass
+import os
+from array import array
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import McapError, RecordLengthLimitExceeded
-from mcap.reader import make_reader
-from mcap.stream_reader import CRCValidationError
 
 from rig.errors import DataError
+from rig.files import open_input
+from rig.logio import mcapfile
+from rig.logio.mcapfile import MAGIC, Malformed
 from rig.logio.schema import SCHEMA_ENCODING, Layout, layout_from_ros2msg
 from rig.logio.session import TELEMETRY_TOPIC
 from rig.logio.writer import EVENTS_TOPIC
 from rig.series import Record
 
-try:  # the decompressors raise their own errors on damaged chunk data
-    from zstandard import ZstdError
-except ImportError:  # pragma: no cover - zstandard comes with mcap
-    ZstdError = McapError
-
-_DAMAGE_ERRORS = (CRCValidationError, ZstdError, RuntimeError, UnicodeDecodeError, RecordLengthLimitExceeded)
-"""Errors that mean the bytes are wrong, not missing: CRC mismatch, undecodable chunk data
-(zstandard raises ZstdError, lz4 RuntimeError), garbage where a record should be."""
-
 BALANCE_TOPIC = "/balance/tick"
 """The balance loop's per-tick channel (written by `rig.control.ticklog`)."""
 
-_READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError, *_DAMAGE_ERRORS)
+INTEGER = "a whole number"
+NUMBER = "a number"
+TEXT = "text"
+_INTEGER_TYPES = {"int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
+_NUMBER_TYPES = _INTEGER_TYPES | {"float32", "float64"}
+
+REQUIRED_FIELDS: dict[str, dict[str, str]] = {
+    TELEMETRY_TOPIC: {
+        "device_time_us": INTEGER,
+        "angle_rad": NUMBER,
+        "cart_position_m": NUMBER,
+        "cart_velocity_m_s": NUMBER,
+        "commanded_velocity_m_s": NUMBER,
+    },
+    EVENTS_TOPIC: {"name": TEXT, "detail": TEXT},
+}
+"""The fields rig reads from each channel, and what each must be."""
+
+NUMBERS_ONLY = frozenset({BALANCE_TOPIC})
+"""Channels read as a table of numbers: every field must be one."""
+
+_MAX_TIME_NS = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -79,35 +99,21 @@ class Event:
     detail: dict[str, Any]
 
 
-MAGIC = b"\x89MCAP0\r\n"
-"""What an MCAP file starts and, when it was finished, ends with."""
-
-
 def ends_complete(path: Path) -> bool:
     """Whether the file ends as a finished MCAP file does (its closing magic bytes): one
     that does not was cut off (crash, kill, power loss, full disk)."""
     try:
-        with open(path, "rb") as stream:
-            size = stream.seek(0, 2)
-            if size < 2 * len(MAGIC):
-                return False
-            stream.seek(size - len(MAGIC))
-            return stream.read(len(MAGIC)) == MAGIC
-    except OSError:
+        with open_input(path) as stream:
+            return _ends_complete(stream, os.fstat(stream.fileno()).st_size)
+    except (OSError, DataError):
         return False
 
 
-def damage_in_words(exc: BaseException) -> str:
-    """What is wrong with the bytes, in our words (never the library's exception text)."""
-    if isinstance(exc, CRCValidationError):
-        return "a chunk fails its CRC check"
-    if isinstance(exc, (ZstdError, RuntimeError)):
-        return "a chunk does not decompress"
-    if isinstance(exc, RecordLengthLimitExceeded):
-        return "a record's length field is impossible"
-    if isinstance(exc, UnicodeDecodeError):
-        return "a record's text is not UTF-8"
-    return "a record cannot be decoded"
+def _ends_complete(stream, size: int) -> bool:
+    if size < 2 * len(MAGIC):
+        return False
+    stream.seek(size - len(MAGIC))
+    return stream.read(len(MAGIC)) == MAGIC
 
 
 def _cut_off(path: Path) -> DataError:
@@ -118,83 +124,185 @@ def _cut_off(path: Path) -> DataError:
     )
 
 
-def _damaged(path: Path, exc: Exception) -> DataError:
+def _damaged(path: Path, words: str) -> DataError:
     return DataError(
-        f"{path}: damaged data: {damage_in_words(exc)}, so a byte of the file changed on the disk or in "
+        f"{path}: damaged data: {words}, so a byte of the file changed on the disk or in "
         f"a copy; `rig recover {path} --out FIXED.mcap` keeps every message outside the damaged chunk"
     )
 
 
-def _read_error(path: Path, exc: Exception, finished: bool = False) -> DataError:
-    """The DataError for ``exc``: cut off when the file does not end as a finished one does
-    (whatever the reader tripped over first), else damaged."""
-    return _damaged(path, exc) if ends_complete(path) else _cut_off(path)
-
-
 def _open(path: Path):
+    """(stream, size) of the MCAP file at ``path``, its magic checked."""
     try:
-        stream = open(path, "rb")
+        stream = open_input(path, "recording")
     except FileNotFoundError:
         raise DataError(f"{path}: no such recording") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot read: {exc.strerror}") from None
-    head = stream.read(8)
-    stream.seek(0)
-    if head != b"\x89MCAP0\r\n":
+    head = stream.read(len(MAGIC))
+    if head != MAGIC:
         stream.close()
         what = "an empty file" if not head else "not an MCAP file (wrong magic bytes)"
         raise DataError(f"{path}: {what}; expected an MCAP recording from `rig record`")
-    return stream
+    return stream, os.fstat(stream.fileno()).st_size
+
+
+class _Sink:
+    """The messages of one wanted topic as they are read: times, sequences, data."""
+
+    def __init__(self, topic: str, layout: Layout):
+        self.topic = topic
+        self.layout = layout
+        self.times = array("Q")
+        self.sequences = array("Q")
+        self.data: bytearray | list[bytes] = bytearray() if layout.fixed else []
+        self.sizes: set[int] = set()
+
+    def add(self, log_time: int, sequence: int, payload) -> None:
+        self.times.append(log_time)
+        self.sequences.append(sequence)
+        if self.layout.fixed:
+            if len(payload) == self.layout.size:
+                self.data += payload
+            else:
+                self.sizes.add(len(payload))
+        else:
+            self.data.append(bytes(payload))
+
+
+@dataclass
+class _Contents:
+    sinks: dict[str, _Sink] = field(default_factory=dict)
+    topics: set[str] = field(default_factory=set)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+
+
+def _layout(path: Path, channel: mcapfile.Channel, schema: mcapfile.Schema | None) -> Layout:
+    """The layout of a wanted channel, checked against what rig reads of it."""
+    topic = channel.topic
+    if schema is None or schema.encoding != SCHEMA_ENCODING or channel.message_encoding != "cdr":
+        raise DataError(
+            f"{path}: channel {topic} is not ros2msg/cdr "
+            f"({getattr(schema, 'encoding', 'no schema')}/{channel.message_encoding}): not a rig log?"
+        )
+    try:
+        layout = layout_from_ros2msg(schema.name, schema.data.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: channel {topic}: its schema {schema.name!r} cannot be read ({exc}): not a rig log?") from None
+    types = {f.name: f.type for f in layout.fields}
+    wanted = dict(REQUIRED_FIELDS.get(topic, {}))
+    if topic in NUMBERS_ONLY:
+        wanted.update({name: NUMBER for name in types})
+    for name, kind in wanted.items():
+        allowed = {INTEGER: _INTEGER_TYPES, NUMBER: _NUMBER_TYPES, TEXT: {"string"}}[kind]
+        if name not in types:
+            raise DataError(
+                f"{path}: channel {topic}: its schema {schema.name} has no field {name} "
+                f"(fields: {', '.join(types)}): not a rig log, or one from an incompatible version"
+            )
+        if types[name] not in allowed:
+            raise DataError(
+                f"{path}: channel {topic}: its schema {schema.name} gives {name} as {types[name]}, "
+                f"where rig reads {kind}: not a rig log, or one from an incompatible version"
+            )
+    return layout
+
+
+def _scan(path: Path, topics=(), *, channels: bool = False, metadata: bool = False, attachments: bool = False) -> _Contents:
+    """One pass over the finished file at ``path``: the messages of ``topics``, and the
+    topics, metadata and attachments when asked (module docstring for the errors)."""
+    wanted = set(topics)
+    contents = _Contents()
+    stream, size = _open(path)
+    with stream:
+        if not _ends_complete(stream, size):
+            raise _cut_off(path)
+        read_chunks = bool(wanted) or channels
+        scanner = mcapfile.Scanner(stream, size, skip=frozenset() if read_chunks else frozenset({mcapfile.CHUNK}))
+        schemas: dict[int, mcapfile.Schema] = {}
+        by_channel: dict[int, _Sink | None] = {}
+
+        def on_record(opcode: int, body, offset: int) -> None:
+            if opcode == mcapfile.MESSAGE:
+                if len(body) < 22:
+                    raise Malformed(offset, "a message record is shorter than its header")
+                channel_id, sequence, log_time, _publish = mcapfile._MESSAGE_HEAD.unpack_from(body)
+                sink = by_channel.get(channel_id)
+                if sink is not None:
+                    sink.add(log_time, sequence, body[22:])
+            elif opcode == mcapfile.SCHEMA:
+                schema = mcapfile.parse_schema(bytes(body), offset)
+                schemas.setdefault(schema.id, schema)
+            elif opcode == mcapfile.CHANNEL:
+                channel = mcapfile.parse_channel(bytes(body), offset)
+                contents.topics.add(channel.topic)
+                if channel.id in by_channel:
+                    return
+                sink = None
+                if channel.topic in wanted:
+                    layout = _layout(path, channel, schemas.get(channel.schema_id))
+                    sink = contents.sinks.get(channel.topic)
+                    if sink is None:
+                        sink = contents.sinks[channel.topic] = _Sink(channel.topic, layout)
+                    elif sink.layout.schema_text != layout.schema_text:
+                        raise DataError(f"{path}: two channels {channel.topic} with different schemas: not a rig log?")
+                by_channel[channel.id] = sink
+
+        try:
+            for record in scanner.records():
+                opcode, body, offset = record.opcode, record.body, record.offset
+                if opcode == mcapfile.CHUNK and read_chunks:
+                    chunk = mcapfile.parse_chunk(body, offset)
+                    data = memoryview(mcapfile.decompress(chunk, offset))
+                    for inner, _pos, inner_body in mcapfile.inner_records(data, offset):
+                        on_record(inner, inner_body, offset)
+                elif opcode in (mcapfile.MESSAGE, mcapfile.SCHEMA, mcapfile.CHANNEL):
+                    on_record(opcode, memoryview(body), offset)
+                elif opcode == mcapfile.METADATA and metadata:
+                    found = mcapfile.parse_metadata(body, offset)
+                    contents.metadata[found.name] = dict(found.metadata)
+                elif opcode == mcapfile.ATTACHMENT and attachments:
+                    found = mcapfile.parse_attachment(body, offset)
+                    contents.attachments[found.name] = found.data
+                elif opcode == mcapfile.DATA_END:
+                    expected = mcapfile.parse_data_end(body, offset).data_section_crc
+                    if scanner.data_crc is not None and expected != 0 and expected != scanner.data_crc:
+                        raise Malformed(offset, "the data section fails its CRC check")
+                    if not (channels or metadata or attachments):
+                        break  # the messages are all read; the summary repeats what is known
+        except Malformed as exc:
+            raise _damaged(path, exc.words) from None
+    return contents
 
 
 def read_logs(path: str | Path, topics: list[str]) -> dict[str, ChannelData]:
     """Every message of ``topics`` (those present) from the complete log at ``path``."""
     path = Path(path)
-    summary = None
-    with _open(path) as stream:
-        try:
-            reader = make_reader(stream, validate_crcs=True)
-            summary = reader.get_summary()
-            if summary is None:
-                raise _read_error(path, EOFError("no summary section"))
-            layouts: dict[int, Layout] = {}
-            wanted: dict[int, str] = {}
-            for channel in summary.channels.values():
-                if channel.topic not in topics:
-                    continue
-                schema = summary.schemas.get(channel.schema_id)
-                if schema is None or schema.encoding != SCHEMA_ENCODING or channel.message_encoding != "cdr":
-                    raise DataError(
-                        f"{path}: channel {channel.topic} is not ros2msg/cdr "
-                        f"({getattr(schema, 'encoding', 'no schema')}/{channel.message_encoding}): not a rig log?"
-                    )
-                layouts[channel.id] = layout_from_ros2msg(schema.name, schema.data.decode("utf-8"))
-                wanted[channel.id] = channel.topic
-            raw: dict[int, tuple[list[int], list[int], list[bytes]]] = {cid: ([], [], []) for cid in wanted}
-            if wanted:
-                for _schema, channel, message in reader.iter_messages(topics=list(wanted.values()), log_time_order=False):
-                    times, sequences, datas = raw[channel.id]
-                    times.append(message.log_time)
-                    sequences.append(message.sequence)
-                    datas.append(message.data)
-        except DataError:
-            raise
-        except _READ_ERRORS as exc:
-            raise _read_error(path, exc, finished=summary is not None) from None
+    contents = _scan(path, topics)
     out: dict[str, ChannelData] = {}
-    for cid, (times, sequences, datas) in raw.items():
-        layout = layouts[cid]
-        log_time = np.asarray(times, dtype=np.int64)
-        sequence = np.asarray(sequences, dtype=np.int64)
+    for topic, sink in contents.sinks.items():
+        layout = sink.layout
+        if sink.sizes:
+            raise DataError(
+                f"{path}: channel {topic}: cannot decode messages: message sizes {sorted(sink.sizes)[:5]} bytes, "
+                f"expected {layout.size} from its schema {layout.schema_name}"
+            )
+        log_time = np.frombuffer(sink.times, dtype=np.uint64)
+        if log_time.shape[0] and int(log_time.max()) > _MAX_TIME_NS:
+            raise DataError(f"{path}: channel {topic}: a log time of {int(log_time.max())} ns is impossible (past the year 2262)")
+        log_time = log_time.astype(np.int64)
+        sequence = np.frombuffer(sink.sequences, dtype=np.uint64).astype(np.int64)
         order = np.argsort(log_time, kind="stable")
         try:
             if layout.fixed:
-                values: Any = layout.unpack_many(datas)[order]
+                values: Any = np.frombuffer(sink.data, dtype=layout.dtype)[order] if len(sink.times) else np.zeros(0, layout.dtype)
             else:
-                values = [layout.unpack(datas[i]) for i in order]
+                values = [layout.unpack(sink.data[i]) for i in order]
         except ValueError as exc:
-            raise DataError(f"{path}: channel {wanted[cid]}: cannot decode messages: {exc}") from None
-        out[wanted[cid]] = ChannelData(wanted[cid], log_time[order], sequence[order], values)
+            raise DataError(f"{path}: channel {topic}: cannot decode messages: {exc}") from None
+        sink.data = bytearray()
+        out[topic] = ChannelData(topic, log_time[order], sequence[order], values)
     return out
 
 
@@ -207,13 +315,7 @@ def read_channel(path: str | Path, topic: str) -> ChannelData:
 
 
 def list_topics(path: str | Path) -> list[str]:
-    path = Path(path)
-    with _open(path) as stream:
-        try:
-            summary = make_reader(stream).get_summary()
-        except _READ_ERRORS as exc:
-            raise _read_error(path, exc, finished=False) from None
-    return sorted(c.topic for c in summary.channels.values()) if summary else []
+    return sorted(_scan(Path(path), channels=True).topics)
 
 
 def events_from(data: ChannelData | None) -> list[Event]:
@@ -236,37 +338,42 @@ def read_events(path: str | Path) -> list[Event]:
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """Every metadata record by name (a later record of the same name wins)."""
-    path = Path(path)
-    with _open(path) as stream:
-        try:
-            return {m.name: dict(m.metadata) for m in make_reader(stream, validate_crcs=True).iter_metadata()}
-        except _READ_ERRORS as exc:
-            raise _read_error(path, exc, finished=False) from None
+    return _scan(Path(path), metadata=True).metadata
 
 
 def read_attachments(path: str | Path) -> dict[str, bytes]:
     """Every attachment's data by name."""
-    path = Path(path)
-    with _open(path) as stream:
-        try:
-            return {a.name: a.data for a in make_reader(stream, validate_crcs=True).iter_attachments()}
-        except _READ_ERRORS as exc:
-            raise _read_error(path, exc, finished=False) from None
+    return _scan(Path(path), attachments=True).attachments
 
 
-def record_window(telemetry: ChannelData, events: list[Event]) -> tuple[int, int | None]:
-    """(start device time us, end log time ns or None) of the part an identifier wants."""
+def record_window(telemetry: ChannelData, events: list[Event], source: str | Path = "the recording") -> tuple[int, int | None]:
+    """(start device time us, end log time ns or None) of the part an identifier wants;
+    `DataError` naming ``source`` for an event whose device time is not a whole number of
+    microseconds in the device clock's range."""
     device_us = telemetry.values["device_time_us"]
     start_us = int(device_us[0]) if len(telemetry) else 0
     end_ns = None
     for event in events:
         if event.name == "release_detected" and "release_device_time_us" in event.detail:
-            start_us = int(event.detail["release_device_time_us"])
+            start_us = _device_time(source, event, "release_device_time_us")
         elif event.name == "steps_started" and "device_time_us" in event.detail:
-            start_us = int(event.detail["device_time_us"])
+            start_us = _device_time(source, event, "device_time_us")
         elif event.name == "recording_ended":
             end_ns = event.log_time_ns
     return start_us, end_ns
+
+
+def _device_time(source, event: Event, key: str) -> int:
+    value = event.detail[key]
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= _MAX_TIME_NS:
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        raise DataError(
+            f"{source}: the {event.name} event gives {key} as {shown}, not a device time in whole microseconds: "
+            "not a rig log, or an edited one"
+        )
+    return value
 
 
 def load_mcap_record(path: str | Path, *, whole: bool = False):
@@ -287,7 +394,7 @@ def load_mcap_record(path: str | Path, *, whole: bool = False):
     values = telemetry.values
     keep = np.ones(len(telemetry), dtype=bool)
     if not whole:
-        start_us, end_ns = record_window(telemetry, events_from(data.get(EVENTS_TOPIC)))
+        start_us, end_ns = record_window(telemetry, events_from(data.get(EVENTS_TOPIC)), path)
         keep &= values["device_time_us"] >= start_us
         if end_ns is not None:
             keep &= telemetry.log_time_ns <= end_ns

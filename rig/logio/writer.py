@@ -37,7 +37,6 @@ flush, and `rig recover` rebuilds it.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import json
 import os
@@ -49,7 +48,9 @@ from typing import Any, Iterable, Mapping, Sequence
 from mcap.writer import CompressionType, Writer
 
 from rig._version import __version__
-from rig.errors import LogPathError, LogWriteError
+from rig.errors import LogWriteError
+from rig.files import open_output
+from rig.files import path_error as path_error  # re-exported: rig.api words its own path errors with it
 from rig.logio.schema import MESSAGE_ENCODING, SCHEMA_ENCODING, Field, Layout
 
 EVENTS_TOPIC = "/events"
@@ -103,74 +104,10 @@ def metadata_strings(values: Mapping[str, Any], prefix: str = "") -> dict[str, s
 
 
 def open_for_writing(path: Path, overwrite: bool, *, shown_as: Path | None = None):
-    """Open ``path`` as a new binary file, turning OS errors into `LogPathError`s.
-
-    ``shown_as``: the name the messages give (the requested output when ``path`` is a
-    temporary file next to it).
-    """
-    name = path if shown_as is None else shown_as
-    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
-    try:
-        fd = os.open(path, flags, 0o644)
-    except FileExistsError:
-        if path.is_dir():
-            raise LogPathError(f"{name}: is a directory; give a file name ending in .mcap") from None
-        raise LogPathError(f"{name}: already exists; refusing to overwrite it") from None
-    except OSError as exc:
-        raise path_error(name, exc) from None
-    return os.fdopen(fd, "wb", buffering=1 << 16)
-
-
-@contextlib.contextmanager
-def replacing(path: Path, purpose: str = "writing", *, durable: bool = False):
-    """Write a whole new ``path`` safely: yield a binary stream to a temporary file next to
-    it, renamed onto ``path`` only when the block succeeds, removed otherwise.
-
-    durable: flush and fsync before the rename, so a power cut leaves the old file or the
-    whole new one. Every OS error becomes a `LogPathError` naming ``path``, never the
-    temporary file (``.NAME.purpose-PID``).
-    """
-    temporary = path.with_name(f".{path.name}.{purpose}-{os.getpid()}")
-    try:
-        with open_for_writing(temporary, overwrite=True, shown_as=path) as stream:
-            yield stream
-            if durable:
-                stream.flush()
-                os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except OSError as exc:
-        raise path_error(path, exc) from None
-    finally:
-        if temporary.exists():
-            temporary.unlink()
-
-
-def path_error(path: Path, exc: OSError) -> LogPathError:
-    """A `LogPathError` naming ``path`` and the likely cause of ``exc`` (from its errno)."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if exc.errno == errno.ENOENT:
-        if parent.is_dir():  # the directory is there but takes no new files (/proc, a FUSE mount)
-            return LogPathError(
-                f"{path}: cannot write in {parent}: it exists but refuses new files ({errno.errorcode[exc.errno]}: {_reason(exc)})"
-            )
-        return LogPathError(f"{path}: cannot create it: directory {parent} does not exist")
-    if exc.errno in (errno.EACCES, errno.EPERM):
-        return LogPathError(f"{path}: cannot write in {parent}: permission denied (is it writable by you?)")
-    if exc.errno == errno.EROFS:
-        return LogPathError(f"{path}: cannot write in {parent}: read-only file system")
-    if exc.errno == errno.EISDIR:
-        return LogPathError(f"{path}: is a directory; give a file name ending in .mcap")
-    if exc.errno == errno.ENOTDIR:
-        return LogPathError(f"{path}: cannot create it: a part of {parent} is a file, not a directory")
-    if exc.errno == errno.ENOSPC:
-        return LogPathError(f"{path}: cannot create it: no space left on the device")
-    return LogPathError(f"{path}: cannot create it: {_reason(exc)}")
-
-
-def _reason(exc: OSError) -> str:
-    """The OS's own words for ``exc``'s errno, lower case ("no such file or directory")."""
-    text = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
-    return text[:1].lower() + text[1:]
+    """Open ``path`` to write a log into as it grows (`rig.files.open_output`: a new regular
+    file, an existing one only with ``overwrite``, a character device or FIFO written
+    through); every problem is a `LogPathError` naming ``shown_as`` (default ``path``)."""
+    return open_output(path, overwrite, shown_as=shown_as)
 
 
 def new_writer(stream, compression: str = "zstd", chunk_bytes: int = DEFAULT_CHUNK_BYTES) -> Writer:

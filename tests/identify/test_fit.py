@@ -69,7 +69,7 @@ def test_general_terms_angle_offset_and_torque_bias():
     assert fit.values["torque_bias"] == pytest.approx(0.05, rel=0.2)
     assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.05)
     assert fit.params.angle_offset_rad == fit.values["angle_offset"]
-    assert fit.jacobian.shape == (fit.n, len(fit.columns)) == (fit.n, 5 + 2)
+    assert fit.covariance.shape == (len(fit.columns),) * 2 == (5 + 2,) * 2
 
 
 def test_fixed_plant_parameters_and_a_parameter_at_its_bound_is_flagged():
