@@ -40,6 +40,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import stat
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -236,7 +237,8 @@ class McapLog:
             finally:  # a failing tap still leaves a finished file
                 self._writer.finish()
                 self._stream.flush()
-                os.fsync(self._stream.fileno())
+                if stat.S_ISREG(os.fstat(self._stream.fileno()).st_mode):  # a device written through has no fsync
+                    os.fsync(self._stream.fileno())
         except OSError as exc:
             self._abandon()
             raise self._write_error(exc) from None
