@@ -67,12 +67,12 @@ def assert_dev_null_intact() -> None:
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A folder on a 64 KiB tmpfs (mount needs root; skipped with the reason where it is
+    """A folder on a 256 KiB tmpfs (mount needs root; skipped with the reason where it is
     not permitted, as in an unprivileged container: the RLIMIT_FSIZE cases cover the class
     there)."""
     mount = tmp_path / "small-disk"
     mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", os.fspath(mount)], capture_output=True, text=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", os.fspath(mount)], capture_output=True, text=True)
     if done.returncode != 0:
         pytest.skip(f"cannot mount a small tmpfs here ({done.stderr.strip() or 'mount failed'}): the file-size-limit cases cover a full disk")
     try:

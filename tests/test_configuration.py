@@ -263,3 +263,75 @@ def test_a_merge_key_may_be_overridden(tmp_path):
         config.load(path, SimConfig)
     path.write_text("plant: &p\n  length_m: 0.5\n")
     assert config.load(path, SimConfig).plant.length_m == 0.5  # ... and an anchor alone changes nothing
+
+
+def _alias_bomb(levels: int, width: int = 9, key: str = "telemetry_rates_hz") -> str:
+    """``levels`` lists of ``width`` aliases of the list before (width**levels values)."""
+    lines = ["a0: &l0 [" + ", ".join(["1"] * width) + "]"]
+    lines += [f"a{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * width) + "]" for i in range(1, levels)]
+    return "\n".join(lines + [f"{key}: *l{levels - 1}"]) + "\n"
+
+
+@pytest.mark.parametrize("cls, key", [(SimConfig, "telemetry_rates_hz"), (RigConfig, "rig_id"), (SimConfig, "plant")])
+def test_an_alias_bomb_is_refused_before_it_is_expanded(tmp_path, cls, key):
+    """Nine levels of nine aliases: 395 bytes that stand for 387 million values (70 s and
+    3.4 GB before); refused as soon as the count passes the limit, the message short."""
+    path = tmp_path / "bomb.yaml"
+    path.write_text(_alias_bomb(9, key=key))
+    with pytest.raises(ConfigError) as caught:
+        config.load(path, cls)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: the YAML stands for more than 100,000 values") and "alias" in message
+    assert len(message) < 300
+
+
+def test_the_values_aliases_stand_for_are_counted_exactly(tmp_path, monkeypatch):
+    sizes = [1 + 9]  # list i: itself and nine of list i - 1
+    for _ in range(3):
+        sizes.append(1 + 9 * sizes[-1])
+    total = 1 + sum(1 + s for s in sizes) + 1 + sizes[-1]  # the mapping, each key and list, "seed" and its alias
+    path = tmp_path / "small-bomb.yaml"
+    path.write_text(_alias_bomb(4, key="seed"))
+    monkeypatch.setattr(config, "MAX_YAML_NODES", total)
+    with pytest.raises(ConfigError, match="a0: unknown key"):  # at the limit: read, then refused as a config
+        config.load(path, SimConfig)
+    monkeypatch.setattr(config, "MAX_YAML_NODES", total - 1)
+    with pytest.raises(ConfigError, match="stands for more than"):
+        config.load(path, SimConfig)
+
+
+@pytest.mark.parametrize("text", ["a: " + "[" * 3000 + "]" * 3000 + "\n", "a: " + "{b: " * 3000 + "1" + "}" * 3000 + "\n"])
+def test_deep_nesting_is_refused_before_it_recurses(tmp_path, text):
+    path = tmp_path / "deep.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"nest more than 64 levels deep \(line 1\)"):
+        config.load(path, RigConfig)
+
+
+def test_nesting_and_aliases_a_config_uses_are_fine(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text("base: &b {length_m: 0.5}\n")
+    assert config.load_yaml(path) == {"base": {"length_m": 0.5}}
+    path.write_text("plant: &p\n  length_m: 0.5\ntelemetry_rates_hz: &r [100, 1000]\n")
+    assert config.load(path, SimConfig).telemetry_rates_hz == (100, 1000)
+
+
+def test_a_config_larger_than_any_config_is_refused_unread(tmp_path):
+    path = tmp_path / "big.yaml"
+    path.write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(ConfigError, match=r"bytes, more than a config file can hold \(1,048,576 at most\)"):
+        config.load(path, RigConfig)
+
+
+def test_a_config_that_is_a_fifo_or_a_device_is_refused_without_blocking(tmp_path):
+    from tests.special import fifo, zero_device
+
+    for make in (fifo, zero_device):
+        path = make(tmp_path)
+        with pytest.raises(ConfigError, match=rf"^{path}: a (FIFO|character device).*, not a config file"):
+            config.load(path, SimConfig)
+
+
+def test_a_long_value_in_a_message_is_cut_short():
+    text = config._describe(list(range(10**6)))
+    assert len(text) <= 40 and text.startswith("[0, 1, 2, 3")

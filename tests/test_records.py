@@ -247,3 +247,50 @@ def test_jittering_time_stamps_are_refused_and_mild_jitter_passes():
     wild = np.concatenate([[0.0], np.cumsum(step * rng.uniform(0.1, 2.5, step.shape))])
     with pytest.raises(DataError, match=r"irregular sampling: \d+% of the time steps differ from the median"):
         check_record(Record(wild, np.cos(5.4 * wild), source="jitter.csv"))
+
+
+def test_a_huge_quoted_field_is_one_line_not_a_csv_error(tmp_path):
+    path = tmp_path / "r.csv"
+    path.write_text('t,alpha\n0,"' + "1" * 200_000 + '"\n')
+    with pytest.raises(DataError, match=r"line 2: a field of more than 131,072 characters \(a quote left open\?\)"):
+        load_record(path)
+    path.write_text('t,alpha\n0,"0.1\n' + "0.2,0.3\n" * 30_000)  # a quote left open runs to the end of the file
+    with pytest.raises(DataError, match="a field of more than"):
+        load_record(path)
+
+
+def test_a_file_without_line_breaks_is_refused_before_it_fills_the_memory(tmp_path):
+    path = tmp_path / "sparse.csv"
+    with open(path, "wb") as stream:
+        stream.truncate(3 << 30)  # 3 GB of holes: NUL bytes, no line break
+    with pytest.raises(DataError, match=r"line 1 is longer than 1,048,576 characters: not a CSV recording"):
+        load_record(path)
+    path.write_bytes(b"t,alpha\n0,\x00\n")
+    with pytest.raises(DataError, match=r"line 2: (a NUL byte|column alpha is not a number)"):
+        load_record(path)
+
+
+def test_a_recording_that_is_a_fifo_or_a_device_is_refused_without_blocking(tmp_path):
+    from tests.special import fifo, zero_device
+
+    for make, suffix in ((fifo, ".csv"), (zero_device, ".csv"), (fifo, ".mcap"), (zero_device, ".mcap")):
+        path = make(tmp_path, f"{make.__name__}{suffix}")
+        with pytest.raises(DataError, match=rf"^{path}: a (FIFO|character device).*, not a recording file"):
+            load_record(path)
+
+
+def test_a_long_csv_is_read_in_the_memory_of_its_columns(tmp_path):
+    """600,000 rows: the columns (9.6 MB) and little else, not a Python float per cell."""
+    import tracemalloc
+
+    n = 600_000
+    t = np.arange(n) / 1000.0
+    np.savetxt(tmp_path / "long.csv", np.column_stack([t, 0.5 * np.cos(5 * t)]), delimiter=",", header="t,alpha", comments="", fmt="%.9g")
+    tracemalloc.start()
+    try:
+        record = load_record(tmp_path / "long.csv")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert record.t.shape == (n,)
+    assert peak < 40e6, f"{peak / 1e6:.0f} MB to read {2 * n * 8 / 1e6:.1f} MB of data"

@@ -236,7 +236,8 @@ class History:
                 )
                 c.execute("COMMIT")
             except BaseException:
-                c.execute("ROLLBACK")
+                if c.in_transaction:  # SQLite rolls back itself on some errors (a full disk)
+                    c.execute("ROLLBACK")
                 raise
         except sqlite3.Error as exc:
             raise _error(self.path, exc) from None
@@ -446,7 +447,8 @@ def _prepare(connection: sqlite3.Connection, path: Path) -> None:
                 connection.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         connection.execute("COMMIT")
     except BaseException:
-        connection.execute("ROLLBACK")
+        if connection.in_transaction:
+            connection.execute("ROLLBACK")
         raise
 
 

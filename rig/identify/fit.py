@@ -339,7 +339,8 @@ def effective_sample_size(residuals: np.ndarray, max_lag: int = 2000) -> float:
     lags = min(max_lag, n // 2)
     size = 1 << int(2 * n - 1).bit_length()  # a power of two: pocketfft is slow on odd sizes
     spectrum = np.fft.rfft(r, size)
-    acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[: lags + 1] / var
+    np.multiply(spectrum, np.conj(spectrum), out=spectrum)  # in place: a 600 k record's spectrum is 17 MB
+    acf = np.fft.irfft(spectrum, size)[: lags + 1] / var
     total = 0.0
     for k in range(1, lags + 1):
         if acf[k] <= 0.0:
@@ -510,6 +511,20 @@ class _SegmentJacobian:
         return np.sqrt(squares)
 
 
+def _scaled_gram(J) -> tuple[np.ndarray, np.ndarray]:
+    """(scale, Js^T Js) with Js = J / scale, scale the column norms (zero ones taken as 1):
+    the conditioning and covariance of the fit come from these. A dense J is divided in
+    place (the same quotients as J / scale, without a second copy): it is not used again."""
+    if isinstance(J, _SegmentJacobian):
+        scale = J.column_norms()
+        scale[scale == 0] = 1.0
+        return scale, J.normal_equations(np.zeros(J.shape[0]))[0] / np.outer(scale, scale)
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    J /= scale
+    return scale, J.T @ J
+
+
 def _normal_equations(J, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(J^T J, J^T r) of a dense Jacobian (the products as they always were) or a
     `_SegmentJacobian`."""
@@ -532,11 +547,14 @@ class FitStatus(StrEnum):
 class _Solution:
     x: np.ndarray
     residuals: np.ndarray
-    jacobian: np.ndarray
+    jacobian: np.ndarray | None
     cost: float
     nfev: int
     status: FitStatus
     message: str
+    gram: tuple[np.ndarray, np.ndarray] | None = None
+    """(column scale, scaled J^T J): what the standard errors need of the Jacobian, kept
+    instead of it (`_scaled_gram`)."""
 
     @property
     def success(self) -> bool:
@@ -607,6 +625,7 @@ def levenberg_marquardt(
             decrease = (cost - cost_new) / max(cost, 1e-300)
             x, r, cost = x_new, r_new, cost_new
             lam = max(lam / 5.0, 1e-12)
+            J = None  # the old Jacobian goes before the new one is made: one at a time in memory
             if decrease < tolerance and scaled_step < 1e3 * tolerance or scaled_step < tolerance:
                 message, status = "converged", FitStatus.CONVERGED
                 J = jacobian(x)
@@ -719,6 +738,8 @@ def fit_output_error(
         solution = levenberg_marquardt(
             problem.residuals, lambda x: problem.jacobian(x, upper), x0, lower, upper, max_nfev=max_nfev, spent=spent
         )
+        if solution.jacobian is not None and solution.jacobian.shape[0]:  # one Jacobian in memory at a time
+            solution.gram, solution.jacobian = _scaled_gram(solution.jacobian), None
         if best is None or solution.cost < best.cost:
             best = solution
     if best.diverged:
@@ -733,21 +754,10 @@ def _result(problem: _Problem, solution, terms, lower, upper, n_starts) -> FitRe
     residuals = problem.measured - simulated
     n = residuals.shape[0]
     sigma = float(math.sqrt(residuals @ residuals / n))
-    J = solution.jacobian
-    solution.jacobian = None  # the Jacobian is not kept: it is the largest array of a fit
+    scale, jtj = solution.gram
     n_fitted = x.shape[0]
     n_eff = effective_sample_size(residuals)
     notes = []
-    if isinstance(J, _SegmentJacobian):
-        scale = J.column_norms()
-        scale[scale == 0] = 1.0
-        jtj = J.normal_equations(residuals)[0] / np.outer(scale, scale)
-    else:
-        scale = np.linalg.norm(J, axis=0)
-        scale[scale == 0] = 1.0
-        J /= scale  # in place: the same quotients as J / scale, without a second copy
-        jtj = J.T @ J
-    del J
     try:
         condition = np.linalg.cond(jtj)
         cov = np.linalg.pinv(jtj) / np.outer(scale, scale)

@@ -293,16 +293,21 @@ def read_logs(path: str | Path, topics: list[str]) -> dict[str, ChannelData]:
             raise DataError(f"{path}: channel {topic}: a log time of {int(log_time.max())} ns is impossible (past the year 2262)")
         log_time = log_time.astype(np.int64)
         sequence = np.frombuffer(sink.sequences, dtype=np.uint64).astype(np.int64)
-        order = np.argsort(log_time, kind="stable")
+        in_order = bool(np.all(log_time[1:] >= log_time[:-1]))
+        order = np.arange(log_time.shape[0]) if in_order else np.argsort(log_time, kind="stable")
         try:
-            if layout.fixed:
-                values: Any = np.frombuffer(sink.data, dtype=layout.dtype)[order] if len(sink.times) else np.zeros(0, layout.dtype)
-            else:
-                values = [layout.unpack(sink.data[i]) for i in order]
+            if not layout.fixed:
+                values: Any = [layout.unpack(sink.data[i]) for i in order]
+            elif not len(sink.times):
+                values = np.zeros(0, layout.dtype)
+            else:  # the messages' own buffer, reordered only when they were written out of order
+                values = np.frombuffer(sink.data, dtype=layout.dtype)
+                values = values if in_order else values[order]
         except ValueError as exc:
             raise DataError(f"{path}: channel {topic}: cannot decode messages: {exc}") from None
-        sink.data = bytearray()
-        out[topic] = ChannelData(topic, log_time[order], sequence[order], values)
+        if not in_order:
+            log_time, sequence = log_time[order], sequence[order]
+        out[topic] = ChannelData(topic, log_time, sequence, values)
     return out
 
 
@@ -398,17 +403,21 @@ def load_mcap_record(path: str | Path, *, whole: bool = False):
         keep &= values["device_time_us"] >= start_us
         if end_ns is not None:
             keep &= telemetry.log_time_ns <= end_ns
-    picked = values[keep]
+    picked = values if keep.all() else values[keep]
     if picked.shape[0] == 0:
         raise DataError(f"{path}: no telemetry samples in the recorded window (was the recording cut short?)")
     device_us = picked["device_time_us"].astype(np.int64)
     t = (device_us - device_us[0]) * 1e-6
-    v = np.asarray(picked["cart_velocity_m_s"], dtype=np.float64)
+
+    def column(name: str) -> np.ndarray:  # a copy of its own: the messages' buffer is let go
+        return np.ascontiguousarray(picked[name], dtype=np.float64)
+
+    v = column("cart_velocity_m_s")
     return Record(
         t=t,
-        alpha=np.asarray(picked["angle_rad"], dtype=np.float64),
-        u=np.asarray(picked["commanded_velocity_m_s"], dtype=np.float64),
-        x=np.asarray(picked["cart_position_m"], dtype=np.float64),
+        alpha=column("angle_rad"),
+        u=column("commanded_velocity_m_s"),
+        x=column("cart_position_m"),
         v=v if np.isfinite(v).all() else None,
         source=str(path),
     )

@@ -207,3 +207,60 @@ def test_a_busy_database_is_one_line(tmp_path, monkeypatch):
         holder.execute("ROLLBACK")
         holder.close()
     assert "locked by another process" in _one_line(refused.value)
+
+
+def test_a_history_that_is_a_device_or_a_fifo_is_refused_and_gets_no_journal(tmp_path):
+    from tests.special import assert_dev_null_intact, fifo, null_device
+
+    for path in (null_device(tmp_path), fifo(tmp_path)):
+        mode = os.stat(path).st_mode
+        with pytest.raises(HistoryError, match=rf"^{path}: a (character device|FIFO).*, not a history database file"):
+            open_history(path)
+        assert os.stat(path).st_mode == mode
+        assert not Path(f"{path}-journal").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "null"]
+    assert_dev_null_intact()
+
+
+def test_a_new_history_on_a_full_disk_leaves_no_file(small_disk):
+    (small_disk / "filler").write_bytes(b"x" * (small_disk_free(small_disk) - 2048))
+    with pytest.raises(HistoryError, match="no space left on the device"):
+        open_history(small_disk / "history.sqlite")
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+
+
+def small_disk_free(path: Path) -> int:
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize
+
+
+def test_a_new_history_over_the_file_size_limit_leaves_no_file(tmp_path):
+    """The same class without a mount: RLIMIT_FSIZE makes every write past 2 KiB fail."""
+    code = (
+        "import resource, signal, sys\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (2048, 2048))\n"
+        "from rig.history.store import HistoryError, open_history\n"
+        "try:\n"
+        f"    open_history({str(tmp_path / 'history.sqlite')!r})\n"
+        "except HistoryError as exc:\n"
+        "    print(exc)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=Path(__file__).resolve().parents[2])
+    assert "no space left on the device" in done.stdout or "cannot be used" in done.stdout, done
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_while_appending_keeps_the_history_as_it_was(small_disk):
+    with open_history(small_disk / "history.sqlite") as history:
+        history.append(_session())
+    before = (small_disk / "history.sqlite").read_bytes()
+    (small_disk / "filler").write_bytes(b"x" * max(small_disk_free(small_disk) - 512, 0))
+    with open_history(small_disk / "history.sqlite") as history:
+        with pytest.raises(HistoryError, match="no space left on the device: nothing was added"):
+            for _ in range(200):
+                history.append(_session())
+    (small_disk / "filler").unlink()
+    with open_history(small_disk / "history.sqlite") as history:
+        count = len(history.sessions())
+    assert count >= 1 and (count > 1 or (small_disk / "history.sqlite").read_bytes() == before)
