@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import datetime
 import errno
+import os
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -239,7 +240,7 @@ class History:
                 if c.in_transaction:  # SQLite rolls back itself on some errors (a full disk)
                     c.execute("ROLLBACK")
                 raise
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
         return session_id
 
@@ -278,7 +279,7 @@ class History:
                     chunk,
                 ):
                     comparisons.setdefault(sid, {})[name] = Comparison(*numbers)
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
         out = []
         for r in rows:
@@ -300,7 +301,7 @@ class History:
         """The rig ids in the database, sorted."""
         try:
             return [r[0] for r in self.connection.execute("SELECT DISTINCT rig_id FROM sessions ORDER BY rig_id")]
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
 
 
@@ -317,7 +318,9 @@ def _chunks(items: Sequence, size: int) -> Iterable[Sequence]:
         yield items[i : i + size]
 
 
-def _error(path: Path, exc: sqlite3.Error) -> HistoryError:
+def _error(path: Path, exc: Exception) -> HistoryError:
+    if isinstance(exc, UnicodeDecodeError):
+        return HistoryError(f"{path}: a damaged history database (a text in it is not readable): restore it from a copy")
     text = str(exc)
     if "locked" in text or "busy" in text:
         return HistoryError(
@@ -346,14 +349,18 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
     elif not create:
         raise HistoryError(f"{path}: no such history database")
     else:
-        _create(path)
+        _create(Path(os.path.realpath(path)))  # a dangling link: the history goes where it points
     try:
         connection = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None)
     except sqlite3.Error as exc:
         raise HistoryError(f"{path}: cannot open the history database: {exc}") from None
+    connection.text_factory = _text  # a damaged byte in a text is shown, not a UnicodeDecodeError
     try:
         connection.execute("PRAGMA foreign_keys = ON")
         _prepare(connection, path)
+    except UnicodeDecodeError:  # SQLite's own message quotes the damaged schema text
+        connection.close()
+        raise HistoryError(f"{path}: a damaged history database (its schema text is not readable): restore it from a copy") from None
     except sqlite3.DatabaseError as exc:
         connection.close()
         if "not a database" in str(exc) or "malformed" in str(exc):
@@ -365,10 +372,13 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
     return History(connection, path)
 
 
+def _text(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
 def _create(path: Path) -> None:
     """A new, empty history at ``path``: made under a unique temporary name next to it
     and linked into place (a database another process made meanwhile is kept)."""
-    import os
     import secrets
 
     try:

@@ -72,8 +72,9 @@ REQUIRED_FIELDS: dict[str, dict[str, str]] = {
 }
 """The fields rig reads from each channel, and what each must be."""
 
-NUMBERS_ONLY = frozenset({BALANCE_TOPIC})
-"""Channels read as a table of numbers: every field must be one."""
+NUMBERS_ONLY = frozenset({BALANCE_TOPIC, TELEMETRY_TOPIC})
+"""Channels read as a table of numbers (one fixed-size record per message): every field
+must be one, also those rig does not use."""
 
 _MAX_TIME_NS = 2**63 - 1
 

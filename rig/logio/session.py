@@ -107,9 +107,11 @@ def config_metadata(config: Any) -> dict[str, Any]:
 
 def yaml_attachment(name: str, path: str | Path) -> Attachment:
     """The config file at ``path`` as an attachment ``configs/<name>.yaml``."""
+    from rig.files import read_input
+
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_input(path, "config", LogPathError, max_bytes=1 << 20)
     except OSError as exc:
         raise LogPathError(f"{path}: cannot read the {name} config to attach it: {exc.strerror}") from None
     return Attachment(f"configs/{name}.yaml", data, "application/yaml")

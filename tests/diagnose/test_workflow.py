@@ -153,3 +153,19 @@ def test_physically_different_rivals_that_fit_equally_well_name_nothing():
     assert "quadratic_drag" in diagnosis.stop_reason and "stribeck" in diagnosis.stop_reason
     earning = [c.candidate.name for c in diagnosis.last_ranking if c.earns_place]
     assert {"quadratic_drag", "stribeck"} <= set(earning)
+
+
+def test_only_the_fits_the_steps_keep_hold_curves():
+    """The candidates tried at each step keep their numbers; the curves (as long as the
+    record) stay only on the steps' fits: memory does not grow with the candidates."""
+    record = hidden_effect_record(with_effects(base_plant(0.5), "coulomb"), duration_s=8, rate_hz=250, theta0_rad=1.0, seed=1)
+    diagnosis = diagnose(record, length_m=0.5, jobs=1)
+    assert diagnosis.effects == ["coulomb"]
+    kept = {id(diagnosis.start_fit), id(diagnosis.final_fit)} | {id(f) for s in diagnosis.steps for f in (s.fit_before, s.fit_after)}
+    for ranking in [s.ranking for s in diagnosis.steps] + [diagnosis.last_ranking]:
+        for candidate in ranking:
+            if candidate.fit is None or id(candidate.fit) in kept:
+                continue
+            assert candidate.fit.residuals.shape == (0,) and candidate.fit.sigma > 0
+    for fit in (diagnosis.start_fit, diagnosis.final_fit):
+        assert fit.residuals.shape == fit.t.shape == (record.t.shape[0],) or fit.residuals.shape[0] > 100

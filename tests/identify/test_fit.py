@@ -158,3 +158,54 @@ def test_the_effective_sample_size_is_at_most_n_and_n_for_white_noise():
     alternating = np.tile([1.0, -1.0], 1000)  # negative correlation counts as no correlation
     assert effective_sample_size(alternating) == 2000
     assert effective_sample_size(np.zeros(100)) == 100
+
+
+def test_a_jacobian_kept_per_segment_gives_the_dense_fit(monkeypatch):
+    """Over `DENSE_JACOBIAN_BYTES` the normal equations are summed segment by segment
+    (10 minutes at 1 kHz would need 300 MB dense): the same fit to the solver's precision."""
+    import rig.identify.fit as fit_module
+
+    truth = coulomb_truth()
+    record = make_record(truth, duration_s=60.0, rate_hz=250.0, theta0=1.5, seed=3)
+    terms = ["stiffness", "viscous", "coulomb"]
+    dense = fit_output_error(record.t, record.alpha, terms, {"stiffness": 25.0}, segment_s=12.0)
+    monkeypatch.setattr(fit_module, "DENSE_JACOBIAN_BYTES", 0)
+    blocks = fit_output_error(record.t, record.alpha, terms, {"stiffness": 25.0}, segment_s=12.0)
+    assert len(blocks.segment_slices) == len(dense.segment_slices) == 5
+    for name in terms:
+        assert blocks.values[name] == pytest.approx(dense.values[name], rel=1e-7)
+        assert blocks.stderr[name] == pytest.approx(dense.stderr[name], rel=1e-5)
+    assert blocks.sigma == pytest.approx(dense.sigma, rel=1e-9)
+    np.testing.assert_allclose(blocks.covariance, dense.covariance, rtol=1e-4, atol=1e-3 * np.abs(dense.covariance).max())
+
+
+def test_the_segment_jacobian_is_the_dense_one_by_blocks():
+    from rig.identify.fit import _Problem, _SegmentJacobian
+
+    record = make_record(coulomb_truth(), duration_s=20.0, rate_hz=200.0, seed=5)
+    cuts = [slice(0, 1500), slice(1500, 2800), slice(2800, 4001)]
+    segments = [(record.t[s], record.alpha[s]) for s in cuts]
+    base = plant.PlantParameters.for_uniform_bar(0.5).vector()
+    problem = _Problem(segments, ("viscous", "coulomb"), base, [5, 5, 5])
+    x = np.array([0.06, 0.04] + [v for s in cuts for v in (record.alpha[s.start], 0.0)])
+    upper = np.full(x.shape, np.inf)
+    dense = problem.jacobian(x, upper)
+    problem.dense = False
+    blocks = problem.jacobian(x, upper)
+    assert isinstance(blocks, _SegmentJacobian) and blocks.shape == dense.shape
+    r = np.random.default_rng(1).normal(size=dense.shape[0])
+    A, g = blocks.normal_equations(r)
+    np.testing.assert_allclose(A, dense.T @ dense, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(g, dense.T @ r, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(blocks.column_norms(), np.linalg.norm(dense, axis=0), rtol=1e-12)
+    assert np.count_nonzero(dense[:1500, 4:]) == 0  # segment 0's rows: no other segment's columns
+
+
+def test_a_record_fitted_whole_is_shared_not_copied():
+    record = make_record(coulomb_truth(), duration_s=8.0, rate_hz=250.0, seed=2)
+    first = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], coulomb_truth())
+    second = fit_output_error(record.t, record.alpha, ["viscous"], coulomb_truth())
+    for fit in (first, second):
+        assert np.shares_memory(fit.t, record.t) and np.shares_memory(fit.measured, record.alpha)
+        assert not fit.measured.flags.writeable  # read only: no fit can change the recording
+    np.testing.assert_array_equal(first.residuals, first.measured - first.simulated)

@@ -110,6 +110,8 @@ def _cdr(fields, values: dict, i: int) -> bytes:
         else:
             size = struct.calcsize(_CODES[kind])
             out += b"\x00" * ((-len(out)) % size)
+            if not isinstance(value, (int, float)):
+                value = 0  # a text where the edited schema wants a number
             if kind.startswith(("int", "uint")):
                 number = int(value) if not (isinstance(value, float) and not math.isfinite(value)) else 0
                 bits = 8 * size
