@@ -194,7 +194,7 @@ def _layout(path: Path, channel: mcapfile.Channel, schema: mcapfile.Schema | Non
     types = {f.name: f.type for f in layout.fields}
     wanted = dict(REQUIRED_FIELDS.get(topic, {}))
     if topic in NUMBERS_ONLY:
-        wanted.update({name: NUMBER for name in types})
+        wanted = {**{name: NUMBER for name in types}, **wanted}  # what a field must be above: kept
     for name, kind in wanted.items():
         allowed = {INTEGER: _INTEGER_TYPES, NUMBER: _NUMBER_TYPES, TEXT: {"string"}}[kind]
         if name not in types:
