@@ -22,6 +22,13 @@ plans its outputs with one `OutputPlan`, given every file it reads:
   mount is refused here, before any work).
 - The writing itself is `rig.files.writing`: a unique temporary name in the target's
   folder, renamed into place when whole (nothing is left on a failure or a full disk).
+- A history database (`OutputPlan.database`) is planned like an output: never an input
+  or another output, a regular file or new.
+
+Every option of every command that names a file has a `FileOption` as its argparse
+type, saying its role (input, output, folder, database); it refuses special files at
+the door, and tests/test_file_options.py finds every such option from the parsers to
+try it, so an option added later is covered by adding its type.
 
 Failure modes: `OutputRefused` (a UsageError, exit code 2), one line naming the option,
 the path and what to do, the same words in every command.

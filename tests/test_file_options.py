@@ -7,9 +7,9 @@ fails for an option that looks like a file (its metavar or its name) but says no
 so an option added later is either tried here or caught. For each command a valid run
 is described once (`BASES`); each probe puts one option's value in it:
 
-- an input (or a database) that is a FIFO, a character device like /dev/zero, a block
-  device or a socket: refused with one line and exit 2, at once (a FIFO is never waited
-  on, /dev/zero never read);
+- an input (or a database) that is a FIFO, a character device like /dev/zero or a
+  socket: refused with one line and exit 2, at once (a FIFO is never waited on,
+  /dev/zero never read);
 - an output that is a character device like /dev/null (written through: it stays a
   device, nothing appears beside it), a FIFO without a reader (refused, not waited on), a
   block device or a socket (refused); a folder option given a FIFO, a device or a file;
@@ -195,7 +195,7 @@ def _one_line(run) -> bool:
 
 
 @pytest.mark.parametrize("command, action, option", list(_file_actions((INPUT, DATABASE))))
-@pytest.mark.parametrize("kind", ["fifo", "zero", "block", "socket"])
+@pytest.mark.parametrize("kind", ["fifo", "zero", "socket"])  # (a block device takes the same path as /dev/zero: tests/test_files.py)
 def test_an_input_that_is_not_a_regular_file_is_refused_at_once(command, action, option, kind, lab, runner, tmp_path):
     work = tmp_path / "work"
     shutil.copytree(lab, work, symlinks=True)

@@ -24,6 +24,11 @@ Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_ide
   cut into segments of ``segment_s`` seconds; every segment has its own initial state,
   the plant terms are shared. This keeps long records (hundreds of cycles) free of
   accumulated phase error. Segments are independent (no continuity constraints).
+- Memory grows with the record as a few arrays of its length: one Jacobian at a time,
+  not kept after the fit (the standard errors keep its scaled Gram matrix); over
+  `DENSE_JACOBIAN_BYTES` it is kept per segment (`_SegmentJacobian`: 10 minutes at 1 kHz
+  in 20 s segments, 24 MB instead of 300); a recording fitted whole is shared by the
+  fits, not copied (benchmarks/bench_long_recording.py).
 
 Bounds (`BOUNDS`, from `rig.parameters`), where physics demands them: stiffness > 0 (a hanging pendulum is
 stable); viscous, coulomb, quadratic_drag and stribeck >= 0 (a passive bearing dissipates:
@@ -424,51 +429,41 @@ class _Problem:
         dense Jacobian would exceed `DENSE_JACOBIAN_BYTES` a `_SegmentJacobian`."""
         self.steps_spent += (3 + self.n_terms) * self.steps_per_simulation
         h = self.steps(x, upper)
-        n_cols = x.shape[0]
-        if not self.dense:
-            return self._segment_jacobian(x, h)
-        J = np.zeros((self.offsets[-1], n_cols))
         p0 = self.vector(x)
-        for i, (t, _a) in enumerate(self.segments):
-            ic_col = self.n_terms + 2 * i
-            rows = 3 + self.n_terms
-            params = np.tile(p0, (rows, 1))
-            initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
-            initial[1, 0] += h[ic_col]
-            initial[2, 1] += h[ic_col + 1]
-            for j in range(self.n_terms):
-                params[3 + j, self.index[j]] += h[j]
-            sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
-            sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
+        k = self.n_terms
+        if not self.dense:
+            blocks = []
+            for i in range(len(self.segments)):
+                columns = self._differences(i, x, h, p0)
+                blocks.append(np.column_stack([*columns[2:], columns[0], columns[1]]))
+            return _SegmentJacobian(k, blocks, self.offsets)
+        J = np.zeros((self.offsets[-1], x.shape[0]))
+        for i in range(len(self.segments)):
+            ic_col = k + 2 * i
             block = slice(self.offsets[i], self.offsets[i + 1])
-            J[block, ic_col] = (sims[1] - sims[0]) / h[ic_col]
-            J[block, ic_col + 1] = (sims[2] - sims[0]) / h[ic_col + 1]
-            for j in range(self.n_terms):
-                J[block, j] = (sims[3 + j] - sims[0]) / h[j]
+            columns = self._differences(i, x, h, p0)
+            J[block, ic_col] = columns[0]
+            J[block, ic_col + 1] = columns[1]
+            for j in range(k):
+                J[block, j] = columns[2 + j]
         return J
 
-    def _segment_jacobian(self, x, h) -> "_SegmentJacobian":
-        """The Jacobian of `jacobian`, one block per segment (the same differences)."""
-        p0 = self.vector(x)
-        blocks = []
-        for i, (t, _a) in enumerate(self.segments):
-            ic_col = self.n_terms + 2 * i
-            rows = 3 + self.n_terms
-            params = np.tile(p0, (rows, 1))
-            initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
-            initial[1, 0] += h[ic_col]
-            initial[2, 1] += h[ic_col + 1]
-            for j in range(self.n_terms):
-                params[3 + j, self.index[j]] += h[j]
-            sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
-            sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
-            block = np.empty((t.shape[0], self.n_terms + 2))
-            for j in range(self.n_terms):
-                block[:, j] = (sims[3 + j] - sims[0]) / h[j]
-            block[:, self.n_terms] = (sims[1] - sims[0]) / h[ic_col]
-            block[:, self.n_terms + 1] = (sims[2] - sims[0]) / h[ic_col + 1]
-            blocks.append(block)
-        return _SegmentJacobian(self.n_terms, blocks, self.offsets)
+    def _differences(self, i: int, x, h, p0) -> list[np.ndarray]:
+        """Segment ``i``'s forward differences: d/d theta0_i, d/d omega0_i, then one per
+        free term, from one batched simulation."""
+        t = self.segments[i][0]
+        ic_col = self.n_terms + 2 * i
+        rows = 3 + self.n_terms
+        params = np.tile(p0, (rows, 1))
+        initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
+        initial[1, 0] += h[ic_col]
+        initial[2, 1] += h[ic_col + 1]
+        for j in range(self.n_terms):
+            params[3 + j, self.index[j]] += h[j]
+        sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
+        sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
+        return [(sims[1] - sims[0]) / h[ic_col], (sims[2] - sims[0]) / h[ic_col + 1],
+                *((sims[3 + j] - sims[0]) / h[j] for j in range(self.n_terms))]
 
 
 DENSE_JACOBIAN_BYTES = 64 * 1024 * 1024
