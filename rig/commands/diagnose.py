@@ -145,8 +145,8 @@ def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress
     from rig.records import load_record
     from rig.results import write_results
 
-    record = load_record(path)
-    diagnosis = diagnose(record, model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
+    # The recording is not held here: once the window is cut, only the cut stays in memory.
+    diagnosis = diagnose(load_record(path), model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
     report = str(write_report(diagnosis, report_dir)) if report_dir else None
     if out_path:
         write_results(out_path, results_for(diagnosis))

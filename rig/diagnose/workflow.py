@@ -270,8 +270,11 @@ def _at_bound(fit: FitResult, term: str, bounds: dict[str, tuple[float, float]])
 
 
 def _window(record: Record) -> tuple[Record, Window | None]:
+    """The free vibration cut out of ``record``: its time and angle only (the diagnosis
+    reads nothing else, and a copy of the cart's columns would be as long as the record)."""
     window = find_window(record)
-    return record.between(window.start_s, window.end_s), window
+    keep = (record.t >= window.start_s) & (record.t <= window.end_s)
+    return Record(record.t[keep], record.alpha[keep], source=record.source), window
 
 
 def diagnose(

@@ -28,7 +28,9 @@ Numerics (chosen by measurement on 10 s, 1 kHz records, see benchmarks/bench_ide
   not kept after the fit (the standard errors keep its scaled Gram matrix); over
   `DENSE_JACOBIAN_BYTES` it is kept per segment (`_SegmentJacobian`: 10 minutes at 1 kHz
   in 20 s segments, 24 MB instead of 300); a recording fitted whole is shared by the
-  fits, not copied (benchmarks/bench_long_recording.py).
+  fits, not copied (benchmarks/bench_long_recording.py). (An in-place product in the
+  effective sample size's FFT would save 17 MB there, but numpy's loop for an operand
+  that is also the output rounds differently: the last bits of every result moved.)
 
 Bounds (`BOUNDS`, from `rig.parameters`), where physics demands them: stiffness > 0 (a hanging pendulum is
 stable); viscous, coulomb, quadratic_drag and stribeck >= 0 (a passive bearing dissipates:
@@ -354,8 +356,7 @@ def effective_sample_size(residuals: np.ndarray, max_lag: int = 2000) -> float:
     lags = min(max_lag, n // 2)
     size = 1 << int(2 * n - 1).bit_length()  # a power of two: pocketfft is slow on odd sizes
     spectrum = np.fft.rfft(r, size)
-    np.multiply(spectrum, np.conj(spectrum), out=spectrum)  # in place: a 600 k record's spectrum is 17 MB
-    acf = np.fft.irfft(spectrum, size)[: lags + 1] / var
+    acf = np.fft.irfft(spectrum * np.conj(spectrum), size)[: lags + 1] / var
     total = 0.0
     for k in range(1, lags + 1):
         if acf[k] <= 0.0:
