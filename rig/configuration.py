@@ -26,6 +26,7 @@ from typing import Any, Callable, TypeVar
 import yaml
 
 from rig.errors import ConfigError, OutOfRange
+from rig.numbers import NotANumber, is_number_text, parse_number
 from rig.parameters import check_fields, with_parameter_fields
 
 T = TypeVar("T")
@@ -126,11 +127,15 @@ def _check_size(text: str, path: str | Path) -> None:
 
 
 class NumberLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, which also reads ``1e3``, ``2.5E-4`` and ``-1e9`` as numbers
-    (YAML 1.1 wants a dot and a signed exponent, so PyYAML reads them as text; YAML 1.2
-    and every lab user read them as numbers). Integers stay integers, quoted text stays
-    text. A key given twice in one mapping is an error (PyYAML keeps the last silently:
-    the first of two ``max_velocity_m_s`` lines would be ignored)."""
+    """PyYAML's safe loader with numbers as a lab writes them (`parse_number`'s rule):
+    ``1e3``, ``2.5E-4`` and ``-1e9`` are numbers (YAML 1.1 wants a dot and a signed
+    exponent, so PyYAML reads them as text; YAML 1.2 and every lab user read them as
+    numbers), ``017`` is 17 (not YAML 1.1's octal 15), and what YAML 1.1 alone reads as a
+    number (``1_0`` as 10, ``0x10``, ``0b11``, ``1:30`` as 90) is a `SuspectNumber`: text
+    that a number field refuses, naming the key. Integers stay integers, quoted text
+    stays text, ``.inf``/``.nan`` are floats (the range checks refuse them). A key given
+    twice in one mapping is an error (PyYAML keeps the last silently: the first of two
+    ``max_velocity_m_s`` lines would be ignored)."""
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
@@ -150,12 +155,33 @@ class NumberLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-NumberLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+class SuspectNumber(str):
+    """A plain YAML scalar that YAML 1.1 reads as a number and a lab would not write as
+    one (``1_0``, ``0x10``, ``1:30``): text, which `from_mapping` refuses where a number
+    is wanted (`NotANumber`'s reason) and keeps as text where text is."""
+
+
+_INT_TAG, _FLOAT_TAG, _SUSPECT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float", "tag:rig:suspect-number"
+_YAML_11_NUMBERS = [
+    regexp for resolvers in yaml.SafeLoader.yaml_implicit_resolvers.values() for tag, regexp in resolvers
+    if tag in (_INT_TAG, _FLOAT_TAG)
+]
+NumberLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in (_INT_TAG, _FLOAT_TAG)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+NumberLoader.add_implicit_resolver(_INT_TAG, re.compile(r"^[-+]?[0-9]+$"), list("-+0123456789"))
 NumberLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    _FLOAT_TAG,
+    re.compile(r"^(?:[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
     list("-+0123456789."),
 )
+for _regexp in dict.fromkeys(_YAML_11_NUMBERS):  # after ours: what only YAML 1.1 calls a number
+    NumberLoader.add_implicit_resolver(_SUSPECT_TAG, _regexp, list("-+0123456789."))
+NumberLoader.add_constructor(_INT_TAG, lambda loader, node: int(loader.construct_scalar(node)))
+NumberLoader.add_constructor(_SUSPECT_TAG, lambda loader, node: SuspectNumber(loader.construct_scalar(node)))
+
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,9 +276,9 @@ def option(where: Range | tuple[type, str] | None = None, *, integer: bool = Fal
 
     def parse(text: str):
         try:
-            value = int(text) if integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if integer else 'a number'}") from None
+            value = parse_number(text, integer=integer)
+        except NotANumber as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
         try:
             check_number("", value, where)
         except OutOfRange as exc:
@@ -261,6 +287,67 @@ def option(where: Range | tuple[type, str] | None = None, *, integer: bool = Fal
 
     parse.__name__ = "int" if integer else "number"
     return parse
+
+
+def text_problem(text: str, *, name: bool = False) -> str | None:
+    """Why ``text`` cannot be stored as text in a file (None: it can): bytes that are not
+    UTF-8 (the shell passes them through, Python keeps them as lone surrogates that no
+    file encoding takes) and, for a ``name`` (a rig's name), an empty text or control
+    characters."""
+    bad = next((i for i, ch in enumerate(text) if "\ud800" <= ch <= "\udfff"), None)
+    if bad is not None:
+        code = ord(text[bad])
+        byte = f" (byte 0x{code - 0xDC00:02x})" if 0xDC80 <= code <= 0xDCFF else ""
+        return f"not UTF-8 text{byte} at character {bad + 1}: set the terminal to UTF-8 or use plain ASCII"
+    if name:
+        if not text.strip():
+            return "an empty name"
+        control = next((ch for ch in text if ord(ch) < 32 or ord(ch) == 127), None)
+        if control is not None:
+            return f"a control character ({control!r}) in a name"
+    return None
+
+
+def text_option(*, name: bool = False) -> Callable[[str], str]:
+    """An argparse ``type`` for text a command writes into files (``--note``, ``--rig``):
+    UTF-8 text (`text_problem`), refused in argparse's one line before anything runs;
+    ``name``: a rig's name, not empty, without control characters (spaces around it
+    are dropped)."""
+    import argparse
+
+    def parse(text: str) -> str:
+        problem = text_problem(text, name=name)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(f"{shown_text(text)}: {problem}")
+        return text.strip() if name else text
+
+    parse.__name__ = "name" if name else "text"
+    return parse
+
+
+def scheduler_option(text: str) -> str:
+    """An argparse ``type`` for ``--scheduler ADDRESS``: not empty (an empty address used
+    to be ignored, running the batch locally without a word)."""
+    import argparse
+
+    problem = text_problem(text, name=True)
+    if problem is not None:
+        problem = "an empty address" if not text.strip() else problem.replace("in a name", "in an address")
+        raise argparse.ArgumentTypeError(f"{shown_text(text)}: {problem}: give the Dask scheduler's address, e.g. tcp://host:8786")
+    return text.strip()
+
+
+def shown_text(text: str) -> str:
+    """``text`` quoted for a message; text with bytes that are not UTF-8 as those bytes."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return repr(text.encode("utf-8", "surrogateescape"))
+    return repr(text)
+
+
+JOBS = Range(1, 1024, unit="worker processes")
+"""What ``--jobs N`` may be, on every command that takes it."""
 
 
 def from_mapping(data: Any, cls: type[T], *, source: str = "config", key: str = "") -> T:
@@ -352,8 +439,10 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
             raise ConfigError(f"{source}: {key}: expected a mapping, got {_describe(value)}")
         return {str(k): _convert(v, args[1] if args else Any, source, f"{key}.{k}") for k, v in value.items()}
     if hint is Any:
-        return value
-    if hint in (float, int) and isinstance(value, str) and _looks_numeric(value):
+        return _plain_text(value)
+    if hint in (float, int) and isinstance(value, SuspectNumber):
+        raise ConfigError(f"{source}: {key}: {NotANumber(value, _suspect_reason(value)).args[0]}")
+    if hint in (float, int) and isinstance(value, str) and is_number_text(value):
         raise ConfigError(
             f"{source}: {key}: expected a number, got the text {_describe(value)}: write it without quotes"
         )
@@ -379,7 +468,7 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
     if hint is str:
         if not isinstance(value, str):
             raise ConfigError(f"{source}: {key}: expected a string, got {_describe(value)}")
-        return value
+        return str(value)
     if isinstance(hint, type) and issubclass(hint, __import__("enum").Enum):
         try:
             return hint(value)
@@ -389,12 +478,29 @@ def _convert(value: Any, hint: Any, source: str, key: str, allowed: str | None =
     raise ConfigError(f"{source}: {key}: unsupported type {hint!r}")  # pragma: no cover
 
 
-def _looks_numeric(text: str) -> bool:
+def _suspect_reason(text: str) -> str:
+    """Why a `SuspectNumber` is no number (YAML 1.1 would have read it as one)."""
+    bare = text.lstrip("+-")
+    if "_" not in text and ":" in text:
+        return f"YAML 1.1 reads {text} in base 60 (1:30 as 90): write the number itself, or quote it if it is text"
+    if bare[:2].lower() in ("0x", "0b", "0o"):
+        return f"YAML 1.1 reads {text} in base {dict(x=16, b=2, o=8)[bare[1].lower()]}: write the decimal number, or quote it if it is text"
     try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+        parse_number(text)
+    except NotANumber as exc:
+        return exc.reason
+    return "YAML 1.1 would read it as another number"  # pragma: no cover - every suspect fails the rule
+
+
+def _plain_text(value: Any) -> Any:
+    """``value`` with every `SuspectNumber` in it (free-form parts of a file) as plain text."""
+    if isinstance(value, SuspectNumber):
+        return str(value)
+    if isinstance(value, dict):
+        return {_plain_text(k): _plain_text(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain_text(v) for v in value]
+    return value
 
 
 TWO_TURNS = 4 * math.pi
@@ -525,3 +631,110 @@ class SimConfig:
             raise ValueError("telemetry_rates_hz must list at least one rate")
         if self.firmware not in ("python", "c"):
             raise ValueError(f"firmware must be python or c, not {self.firmware!r}")
+        check_simulated_device(self)
+        check_simulated_plant(self)
+
+
+SIM_MIN_PHYSICS_RATE_HZ = 1000
+"""The slowest physics a simulated rig runs: the device polls its firmware once per physics
+step, and its watchdog and 1 kHz commands count milliseconds."""
+
+SIM_STEP_LIMIT = 1.0
+"""The largest (fastest rate of the plant) x (physics step) the simulator accepts. RK4 is
+stable on a decaying mode up to 2.79 and on an oscillation up to 2.83; past that the state
+grows without bound (NaN within a few steps). 1 keeps a margin and the motion accurate."""
+
+
+def check_simulated_device(config: "SimConfig") -> None:
+    """`OutOfRange` naming the key for what the simulated device cannot announce or run
+    (the wire's integers, PROTOCOL.md's HelloReply, the C core's own check): a firmware id
+    over 16 characters or not printable ASCII, a watchdog not a whole number of
+    milliseconds from 1 to 65535, more than 8 telemetry rates or one whose period is not
+    whole microseconds or that the physics rate is not a multiple of, a physics rate
+    below `SIM_MIN_PHYSICS_RATE_HZ` or not dividing 1,000,000, a drive maximum under
+    1 mm/s, a travel the cart's start (0 m) is not inside."""
+    fid = config.firmware_id
+    if not fid or len(fid) > 16 or not all(" " <= ch <= "~" for ch in fid):
+        raise OutOfRange("firmware_id", f"{shown_text(fid)}: 1 to 16 printable ASCII characters (the wire's HelloReply carries 16 bytes)")
+    watchdog_ms = config.watchdog_s * 1000
+    if abs(watchdog_ms - round(watchdog_ms)) > 1e-6 or not 1 <= round(watchdog_ms) <= 0xFFFF:
+        raise OutOfRange("watchdog_s", f"{config.watchdog_s:g} s is not a whole number of milliseconds from 1 to 65535 (the wire carries ms)")
+    rate = config.physics_rate_hz
+    if rate < SIM_MIN_PHYSICS_RATE_HZ:
+        raise OutOfRange(
+            "physics_rate_hz", f"{rate} Hz is too low: at least {SIM_MIN_PHYSICS_RATE_HZ} Hz (the device polls its firmware every "
+            "physics step, and its watchdog and commands count milliseconds)"
+        )
+    rates = config.telemetry_rates_hz
+    if len(rates) > 8:
+        raise OutOfRange("telemetry_rates_hz", f"{len(rates)} rates: a device announces at most 8")
+    for i, r in enumerate(rates):
+        if r in rates[:i]:
+            raise OutOfRange(f"telemetry_rates_hz[{i}]", f"{r} Hz is listed twice")
+        if r > rate or rate % r:
+            raise OutOfRange(
+                f"telemetry_rates_hz[{i}]", f"{r} Hz is not offered: physics_rate_hz {rate} is not a multiple of it "
+                "(a telemetry rate must divide the physics rate, which divides 1,000,000)"
+            )
+    if 1_000_000 % rate:
+        raise OutOfRange("physics_rate_hz", f"{rate} Hz does not divide 1,000,000: a physics step must be whole microseconds (e.g. 1000, 2000, 4000, 5000)")
+    if config.max_velocity_m_s < 0.001:
+        raise OutOfRange("max_velocity_m_s", f"{config.max_velocity_m_s:g} m/s is too small for a drive: at least 0.001 m/s (the wire carries um/s)")
+    if not config.travel_min_m < 0 < config.travel_max_m:
+        raise OutOfRange(
+            "travel_min_m" if config.travel_min_m >= 0 else "travel_max_m",
+            f"the travel {config.travel_min_m:g} to {config.travel_max_m:g} m must hold 0 m, where the simulated cart starts",
+        )
+
+
+def check_simulated_plant(config: "SimConfig") -> None:
+    """`OutOfRange` naming the plant key for a true plant the simulator cannot integrate or
+    that is not a passive bar: friction that feeds energy in (a negative cubic term: an
+    identified cubic fit is negative only over the speeds it saw), a constant torque
+    beyond gravity's largest (the bar could not hang still), or a rate of the plant
+    (the drive constant, the natural frequency, the friction's slope at the speeds the bar
+    can reach) that the physics step cannot follow (`SIM_STEP_LIMIT`)."""
+    plant = config.plant
+    if plant.cubic_s_rad2 < 0:
+        raise OutOfRange(
+            "plant.cubic_s_rad2", f"{plant.cubic_s_rad2:g} s/rad^2 is negative: the simulated bar's friction must dissipate at every "
+            "speed (a negative cubic term feeds energy in above sqrt(c1/|c3|) and the swing grows without bound); "
+            "simulate the friction itself (viscous_per_s, coulomb_rad_s2)"
+        )
+    step_s = 1.0 / config.physics_rate_hz
+    k = plant.parameters().stiffness_per_s2
+    if abs(plant.torque_bias_rad_s2) >= k:
+        raise OutOfRange(
+            "plant.torque_bias_rad_s2", f"{plant.torque_bias_rad_s2:g} rad/s^2 is not below k = {k:.4g} 1/s^2, gravity's largest "
+            "torque on the bar: it could not hang still, and would be driven round faster and faster"
+        )
+    speed = 2.0 * math.sqrt(k) + abs(config.push_rad_s) + 1.0  # from upright to hanging, a push, some margin
+    if plant.length_m is not None:
+        stiffness = ("plant.length_m", f"{plant.length_m:g} m (k = 3g/2l = {k:.3g} 1/s^2, a natural frequency of {math.sqrt(k):.3g} rad/s)")
+    else:
+        stiffness = ("plant.stiffness_per_s2", f"{k:g} 1/s^2 (a natural frequency of {math.sqrt(k):.3g} rad/s)")
+    rates = [
+        (math.sqrt(k), *stiffness),
+        (plant.drive_per_s, "plant.drive_per_s", f"{plant.drive_per_s:g} 1/s"),
+        (plant.viscous_per_s, "plant.viscous_per_s", f"{plant.viscous_per_s:g} 1/s"),
+        (3.0 * plant.cubic_s_rad2 * speed**2, "plant.cubic_s_rad2", f"{plant.cubic_s_rad2:g} s/rad^2 (at {speed:.3g} rad/s)"),
+        (2.0 * plant.quadratic_per_rad * speed, "plant.quadratic_per_rad", f"{plant.quadratic_per_rad:g} 1/rad (at {speed:.3g} rad/s)"),
+        (plant.stribeck_rad_s2 * 0.8578 / plant.stribeck_velocity_rad_s, "plant.stribeck_rad_s2",
+         f"{plant.stribeck_rad_s2:g} rad/s^2 over {plant.stribeck_velocity_rad_s:g} rad/s"),
+    ]
+    fastest, key, value = max(rates, key=lambda entry: entry[0])
+    if not fastest * step_s <= SIM_STEP_LIMIT:
+        needed = _physics_rate_for(fastest)
+        advice = f"raise physics_rate_hz to {needed} Hz, or check the value" if needed else "no physics rate up to 1 MHz follows it: check the value"
+        raise OutOfRange(
+            key, f"{value} is too fast for the simulator's physics at {config.physics_rate_hz} Hz (a rate of {fastest:.3g} 1/s; "
+            f"the integration diverges beyond {SIM_STEP_LIMIT:g} per {step_s * 1e6:g} us step): {advice}"
+        )
+
+
+def _physics_rate_for(rate_per_s: float) -> int | None:
+    """The lowest physics rate (a divisor of 1,000,000) whose step follows ``rate_per_s``."""
+    for candidate in (1000, 2000, 4000, 5000, 8000, 10_000, 20_000, 25_000, 40_000, 50_000, 100_000, 200_000, 250_000, 500_000, 1_000_000):
+        if rate_per_s / candidate <= SIM_STEP_LIMIT:
+            return candidate
+    return None

@@ -49,6 +49,7 @@ import numpy as np
 
 from rig.errors import DataError
 from rig.files import open_input
+from rig.numbers import parse_number, why_not_a_number
 from rig.series import Record
 
 MIN_SAMPLES = 20
@@ -294,6 +295,13 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
             raise _csv_problem(path, reader.line_num, exc) from None
 
 
+def _number(cell: str) -> float:
+    """A CSV cell as a number by the one rule (`rig.numbers.parse_number`: no ``1_0``, no
+    other digits than ASCII's); Python's ``float`` where the two agree, an ASCII cell
+    without an underscore (the fast path: checked cell by cell, the file is a stream)."""
+    return float(cell) if cell.isascii() and "_" not in cell else parse_number(cell)
+
+
 def _read_rows(path: Path, reader, require_angle: bool) -> Record:
     try:
         header = next(reader)
@@ -319,11 +327,13 @@ def _read_rows(path: Path, reader, require_angle: bool) -> Record:
         for c in wanted:
             i = index[c]
             try:
-                columns[c].append(float(row[i]))
+                columns[c].append(_number(row[i]))
             except IndexError:
                 raise DataError(f"{path}: line {line_number} has {len(row)} fields, column {c} is missing") from None
             except ValueError:
                 shown = row[i] if len(row[i]) <= 40 else row[i][:37] + "..."
-                raise DataError(f"{path}: line {line_number}: column {c} is not a number: {shown!r}") from None
+                raise DataError(
+                    f"{path}: line {line_number}: column {c} is not a number: {shown!r} ({why_not_a_number(row[i])})"
+                ) from None
     get = lambda c: np.frombuffer(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
     return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))
