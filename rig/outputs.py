@@ -26,9 +26,9 @@ plans its outputs with one `OutputPlan`, given every file it reads:
   or another output, a regular file or new.
 
 Every option of every command that names a file has a `FileOption` as its argparse
-type, saying its role (input, output, folder, database); it refuses special files at
-the door, and tests/test_file_options.py finds every such option from the parsers to
-try it, so an option added later is covered by adding its type.
+type, saying its role (input, output, folder, database): tests/test_file_options.py
+finds every such option from the parsers to try it, so an option added later is covered
+by adding its type.
 
 Failure modes: `OutputRefused` (a UsageError, exit code 2), one line naming the option,
 the path and what to do, the same words in every command.
@@ -75,11 +75,9 @@ class FileOption:
     suffix: the name's required ending (an output, e.g. ".mcap"). folders: an input that
     may also be a folder of recordings (or a glob pattern).
 
-    The value is the text given, unchanged. A special file is refused here, at the door,
-    as argparse's one line naming the option: an input or a database that is not a
-    regular file (a FIFO, a device, a socket), an output that is a block device or a
-    socket. The readers (`rig.files`) and `OutputPlan` hold the same rule again, for the
-    Python API and for a file that changes in between.
+    The value is the text given, unchanged: the rule itself is applied where the file is
+    opened (`rig.files`, the readers, `OutputPlan`), so it holds for the Python API too and
+    for a file that changes in between, and a refusal is the command's one line.
     """
 
     role: str
@@ -93,22 +91,6 @@ class FileOption:
         return self.what
 
     def __call__(self, text: str) -> str:
-        import argparse
-
-        from rig.errors import LogPathError
-        from rig.files import check_input, output_kind
-
-        if text == STDOUT:
-            return text
-        if self.role in (INPUT, DATABASE):
-            if not (self.folders and os.path.isdir(text)):
-                check_input(text, self.what, argparse.ArgumentTypeError)
-        elif self.role == OUTPUT:
-            try:
-                output_kind(text)
-            except LogPathError as exc:
-                if not os.path.isdir(text):  # a folder is refused by the command, in its own words
-                    raise argparse.ArgumentTypeError(str(exc)) from None
         return text
 
 

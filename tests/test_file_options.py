@@ -39,7 +39,8 @@ FILE_DESTS = re.compile(r"(.*_)?(config|file|files|input|params|baseline|drive|o
 
 BASES: dict[str, list[dict]] = {
     # command: valid runs, as {dest: value} (True: a flag); the first that holds a probed
-    # option is used for it, else the first. Every output is named (nothing goes to a
+    # option is used for it, else the first (check FILE refuses --config: the options
+    # of a recording made now are probed on the --sim run). Every output is named (nothing goes to a
     # default path) and --force is given where it exists: refusals must hold with it.
     "sim": [{"pty": True}],
     "status": [{"sim": True}],
@@ -53,7 +54,8 @@ BASES: dict[str, list[dict]] = {
     "demo": [{"out_dir": "demo-out"}],
     "check": [
         {"file": "rec.mcap", "baseline": "base.yaml", "history": "hist.sqlite"},
-        {"sim": True, "baseline": "base.yaml", "duration": "3", "sim_seed": "1", "out": "out.mcap", "force": True, "history": "hist.sqlite"},
+        {"sim": True, "baseline": "base.yaml", "duration": "3", "sim_seed": "1", "out": "out.mcap", "force": True, "history": "hist.sqlite",
+         "config": "configs/rig.yaml", "sim_config": "configs/sim.yaml"},
     ],
     "history": [{"db": ["hist.sqlite"]}],
 }

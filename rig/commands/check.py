@@ -106,6 +106,8 @@ def run(args) -> int:
         raise UsageError("give a recording FILE, or --sim or --port P to record one now")
     if not live and (args.duration is not None or args.out):
         raise UsageError("--duration and --out are for a recording made now (--sim or --port)")
+    if not live and (args.config or args.sim_config):
+        raise UsageError("--config and --sim-config set up a recording made now (--sim or --port): a FILE is checked as it is")
     if args.sim_seed is not None and not args.sim:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
     from rig import configuration
