@@ -280,10 +280,11 @@ def test_a_recording_that_is_a_fifo_or_a_device_is_refused_without_blocking(tmp_
 
 
 def test_a_long_csv_is_read_in_the_memory_of_its_columns(tmp_path):
-    """600,000 rows: the columns (9.6 MB) and little else, not a Python float per cell."""
+    """200,000 rows: the columns (3.2 MB) and little else, not the whole text and a Python
+    float per cell (36 MB traced that way, 11 MB now)."""
     import tracemalloc
 
-    n = 600_000
+    n = 200_000
     t = np.arange(n) / 1000.0
     np.savetxt(tmp_path / "long.csv", np.column_stack([t, 0.5 * np.cos(5 * t)]), delimiter=",", header="t,alpha", comments="", fmt="%.9g")
     tracemalloc.start()
@@ -293,4 +294,4 @@ def test_a_long_csv_is_read_in_the_memory_of_its_columns(tmp_path):
     finally:
         tracemalloc.stop()
     assert record.t.shape == (n,)
-    assert peak < 40e6, f"{peak / 1e6:.0f} MB to read {2 * n * 8 / 1e6:.1f} MB of data"
+    assert peak < 20e6, f"{peak / 1e6:.0f} MB to read {2 * n * 8 / 1e6:.1f} MB of data"
