@@ -25,7 +25,9 @@ line shows angle, cart position, rate and deadline misses. ``--json`` prints one
 outcome, reason, rate_hz, achieved_hz, ticks, deadline_misses, period_jitter_us
 {p50, p99, max}, max_abs_alpha, max_abs_x, rms_alpha, log, with ``--swing-up``
 swing_up {caught, time_s (start to the first catch), max_abs_x_m (the largest |x| while
-swinging up), attempts}. ``--live [[HOST:]PORT]``
+swinging up), attempts}, and estimates (what the loop estimated while it ran, each value
+with its standard error: the drive constant, with --swing-up the friction, and every
+re-design it made: `rig.control.loop.BalanceResult.estimates`). ``--live [[HOST:]PORT]``
 serves the run to Foxglove while it runs (`rig.live`): the telemetry stream, the ticks and
 the events, with the log's schemas; with ``--sim`` the simulated rig then runs at real
 speed. What the live view dropped is a note and a ``live`` metadata record in the log.
@@ -240,13 +242,40 @@ def _safe_span(rig, config) -> tuple[float, float]:
     return rig.info.travel_min_m + margin, rig.info.travel_max_m - margin
 
 
+def _half_span(rig, config) -> float:
+    """The safe span's half width around the cart's set point (m)."""
+    low, high = _safe_span(rig, config)
+    centre = config.x_ref_m if config.x_ref_m is not None else 0.5 * (rig.info.travel_min_m + rig.info.travel_max_m)
+    return min(high - centre, centre - low)
+
+
+def _preflight(args, rig, design, config, swing_plant) -> None:
+    """Say what is identified and what a plausible error would do (stderr); refuse (UsageError)
+    a design whose default parameter puts the margin at risk (`rig.control.preflight`)."""
+    from rig.control.preflight import run_preflight
+    from rig.control.schedule import schedule_for
+
+    results = None
+    if args.params is not None:
+        from rig.results import load_results
+
+        results = load_results(args.params)
+    preflight = run_preflight(
+        design, config, half_span_m=_half_span(rig, config), velocity_limit_m_s=rig.safe_max_velocity_m_s, results=results,
+        source=args.params, swing_up=args.swing_up, swing_plant=swing_plant, schedule=schedule_for(design, config) if args.swing_up else None,
+    )
+    for line in preflight.lines():
+        print(f"rig balance: {line}", file=sys.stderr, flush=True)
+    reason = preflight.refusal()
+    if reason is not None:
+        raise UsageError(reason)
+
+
 def _check_swing_up(rig, design, config, swing_plant) -> None:
     """Refuse (UsageError) a plant that cannot be swung up here, or whose catch the LQR cannot hold."""
     from rig.control.swingup import check_catch, check_swing_up, predict
 
-    low, high = _safe_span(rig, config)
-    centre = config.x_ref_m if config.x_ref_m is not None else 0.5 * (rig.info.travel_min_m + rig.info.travel_max_m)
-    half_span = min(high - centre, centre - low)
+    half_span = _half_span(rig, config)
     limit = min(config.swing_up.max_velocity_m_s, rig.safe_max_velocity_m_s)
     prediction = predict(swing_plant, config.swing_up, rate_hz=config.rate_hz, half_span_m=half_span, velocity_limit_m_s=limit)
     check_swing_up(prediction, swing_plant, config.swing_up, half_span_m=half_span, velocity_limit_m_s=limit)
@@ -268,6 +297,31 @@ def _plot(args, result, design, config, swing_plant, span) -> None:
         angle_limit_rad=config.supervisor.angle_limit_rad,
     ):
         print(f"rig balance: plot {path}", file=sys.stderr)
+
+
+def _estimates_text(estimates: dict) -> str:
+    """One line on what the loop estimated while it ran and what it loaded."""
+    parts = []
+    drive = estimates.get("drive_per_s") or {}
+    if drive.get("value") is not None:
+        parts.append(f"a = {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
+    else:
+        parts.append(f"a: no estimate ({drive.get('status', 'off')})")
+    when = {"swinging": "while swinging", "catch": "at the catch", "balancing": "while balancing"}
+    loaded = [f"{r['drive_per_s_loaded']:.4g} 1/s {when.get(r['at'], r['at'])}" for r in estimates.get("redesigns", [])]
+    if loaded:
+        parts.append("re-designed for " + ", ".join(loaded))
+    friction = estimates.get("friction") or {}
+    viscous, coulomb = friction.get("viscous_per_s") or {}, friction.get("coulomb_rad_s2") or {}
+    if viscous.get("value") is not None and coulomb.get("value") is not None:
+        parts.append(
+            f"friction c1 {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, c2 {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
+            f"rad/s^2 ({friction['windows']} half swings)"
+        )
+    put_off = sum((estimates.get("catches_put_off") or {}).values())
+    if put_off:
+        parts.append(f"catch put off on {put_off} ticks (its transient would not have held)")
+    return "online: " + "; ".join(parts)
 
 
 def run(args) -> int:
@@ -320,6 +374,7 @@ def run(args) -> int:
             check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
             if swing_plant is not None:
                 _check_swing_up(rig, design, config, swing_plant)
+            _preflight(args, rig, design, config, swing_plant)
             simulated = rig.simulator is not None
             feed = None
             if live is not None:
@@ -402,5 +457,7 @@ def run(args) -> int:
             su = result.swing_up
             when = f"caught {su['time_s']:.2f} s after the start" if su["caught"] else "never caught"
             print(f"  swing-up: {when}, {su['attempts']} attempt(s), max |x| {su['max_abs_x_m']:.3f} m while swinging")
+        if result.estimates:
+            print(f"  {_estimates_text(result.estimates)}")
         print(f"  log {result.log}")
     return EXIT_STATUS.get(result.outcome, EXIT_STATUS.get(result.reason, 1))

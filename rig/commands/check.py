@@ -111,8 +111,11 @@ def run(args) -> int:
     if args.sim_seed is not None and not args.sim:
         raise UsageError("--sim-seed is for the simulated rig: give --sim")
     from rig import configuration
+    from rig.commands import check_balance
     from rig.outputs import OutputPlan
 
+    if not live and check_balance.is_balance_run(args.file):  # a balance log: its online estimates
+        return check_balance.run(args)
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     named = [(args.config, "rig"), (args.sim_config, "sim"), (None, "record")]
     plan = OutputPlan("check", [args.file, args.baseline, *(given or configuration.find_config(name) for given, name in named)])

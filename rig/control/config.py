@@ -122,15 +122,18 @@ class SwingUpConfig:
 
     The law: acceleration_m_s2 is the limit A of the wanted cart acceleration, energy_gain
     the gain on the energy error (as a fraction of the upright's), energy_target_fraction the energy
-the swing-up aims at (a fraction of the upright's: above 1 the bar passes the top slowly
-instead of creeping towards it), position_gain_per_s2
+the swing-up aims at (a fraction of the upright's: above 1 the bar arrives at the top
+instead of turning back short of it, swing after swing), position_gain_per_s2
     and velocity_gain_per_s the spring and damper that keep the cart near its centre,
     max_velocity_m_s the clip of the swing-up's commands (the rig's safe maximum clips
     too). kick_energy_fraction, rest_rate_rad_s: below this energy (fraction of the
     upright's) and rate the bar counts as at rest and the law pushes to start it.
     The catch: the LQR takes over when |alpha| < catch_angle_rad, |alpha'| <
     catch_rate_rad_s and the energy is within catch_energy_fraction of the upright's;
-    catching_s later the phase is balancing. The limits: timeout_s is the cap on one
+    catching_s later the phase is balancing. catch_predict: inside the window, catch only
+    when the LQR's transient, predicted with the velocity clip (`rig.control.catch`), stays
+    within catch_track_fraction of the safe half-span and catch_angle_fraction of the
+    angle limit; else wait for a better moment or the next pass. The limits: timeout_s is the cap on one
     swing-up (start or fall to catch), max_attempts the number of swing-ups (a failed
     catch or a fall starts the next), energy_limit_fraction the cap on the energy while
     swinging or letting down (above it the run stops: the bar must never go over the top
@@ -143,16 +146,19 @@ instead of creeping towards it), position_gain_per_s2
 
     acceleration_m_s2: float = number(4.0, 0, 100, low_open=True, unit="m/s^2")
     energy_gain: float = number(20.0, 0, 1e4, low_open=True)
-    energy_target_fraction: float = number(1.01, 1, 2, why="a fraction of the upright's energy: below 1 the bar never gets there")
+    energy_target_fraction: float = number(1.04, 1, 2, why="a fraction of the upright's energy: below 1 the bar never gets there")
     position_gain_per_s2: float = number(20.0, 0, 1e4, unit="1/s^2")
     velocity_gain_per_s: float = number(3.0, 0, 1e3, unit="1/s")
     max_velocity_m_s: float = number(1.0, 0, 10, low_open=True, unit="m/s")
     kick_energy_fraction: float = number(0.01, 0, 1, low_open=True)
     rest_rate_rad_s: float = number(0.2, 0, 100, low_open=True, unit="rad/s")
-    catch_angle_rad: float = number(0.2, 0, 1, low_open=True, unit="rad")
-    catch_rate_rad_s: float = number(2.0, 0, 100, low_open=True, unit="rad/s")
+    catch_angle_rad: float = number(0.25, 0, 1, low_open=True, unit="rad")
+    catch_rate_rad_s: float = number(3.0, 0, 100, low_open=True, unit="rad/s")
     catch_energy_fraction: float = number(0.2, 0, 1, low_open=True)
     catching_s: float = number(0.5, 0, 60, low_open=True, unit="s")
+    catch_predict: bool = True
+    catch_track_fraction: float = number(0.85, 0, 1, low_open=True)
+    catch_angle_fraction: float = number(0.9, 0, 1, low_open=True)
     timeout_s: float = number(15.0, 0, 3600, low_open=True, unit="s")
     max_attempts: int = number(3, 1, 1000)
     energy_limit_fraction: float = number(1.4, 1, 10, low_open=True, why="above the upright's energy, which the catch needs")
@@ -172,6 +178,38 @@ instead of creeping towards it), position_gain_per_s2
 
 
 @dataclasses.dataclass(frozen=True)
+class OnlineConfig:
+    """What the loop estimates while it runs, and when it re-designs (`rig.control.online`,
+    `rig.control.schedule`).
+
+    drive: estimate the drive constant a of eq. (1) from the run's own motion (windows of
+    window_s; converged after min_windows windows with a relative standard error at most
+    converged_rel). friction: estimate viscous and Coulomb friction while the bar swings.
+    redesign: at the hand-over points (the swing-up's drive constant as soon as the
+    estimate converged, before the catch; the LQR gains at the catch, and once while
+    balancing when it converged only then), load the gains designed for the estimate
+    when it differs from the ones in use by more than redesign_threshold (relative).
+    The gains come from a schedule designed before the run over schedule_low to
+    schedule_high times the design's a, schedule_step apart (relative); an estimate
+    outside it is not used (the run goes on with the gains it has, and says so).
+    """
+
+    drive: bool = True
+    friction: bool = True
+    redesign: bool = True
+    window_s: float = number(0.02, 0, 1, low_open=True, unit="s")
+    min_windows: int = number(20, 2, 100_000)
+    converged_rel: float = number(0.01, 0, 1, low_open=True)
+    redesign_threshold: float = number(0.02, 0, 1)
+    schedule_low: float = number(0.5, 0, 1, low_open=True)
+    schedule_high: float = number(2.0, 1, 100)
+    schedule_step: float = number(0.03, 0, 1, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_numbers(self)
+
+
+@dataclasses.dataclass(frozen=True)
 class BalanceConfig:
     """The balance loop (configs/balance.yaml).
 
@@ -186,7 +224,8 @@ class BalanceConfig:
     push_rad_s, link_down_s, encoder_stuck_s: sizes of the simulated faults (0 s: for the
     rest of the run). estop_button_s, encoder_error_s: how long the simulated e-stop button
     is held, or the encoder signals an error (0 s: until the simulator is powered off). status_interval_s: how often the terminal status line is redrawn.
-    swing_up: `rig balance --swing-up` (`SwingUpConfig`).
+    swing_up: `rig balance --swing-up` (`SwingUpConfig`). online: the estimates made while
+    running and the re-design (`OnlineConfig`).
     """
 
     rate_hz: float = number(1000.0, 200, MAX_RATE_HZ, unit="Hz", why="at least 200 to hold the bar; the loop runs in Python")
@@ -211,6 +250,7 @@ class BalanceConfig:
     supervisor: SupervisorConfig = dataclasses.field(default_factory=SupervisorConfig)
     realtime: RealtimeConfig = dataclasses.field(default_factory=RealtimeConfig)
     swing_up: SwingUpConfig = dataclasses.field(default_factory=SwingUpConfig)
+    online: OnlineConfig = dataclasses.field(default_factory=OnlineConfig)
 
     def __post_init__(self) -> None:
         check_numbers(self)
