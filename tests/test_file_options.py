@@ -192,8 +192,8 @@ def _snapshot(root: Path) -> dict[str, tuple]:
 
 
 def _one_line(run) -> bool:
-    lines = [line for line in run.stderr.splitlines() if line.startswith("rig")]
-    return len(lines) == 1 and ("error" in lines[0])
+    """One error line ("rig: error: ..." or argparse's "rig CMD: error: ..."); notes may come before it."""
+    return len([line for line in run.stderr.splitlines() if re.match(r"^rig( \w+)?: error: ", line)]) == 1
 
 
 @pytest.mark.parametrize("command, action, option", list(_file_actions((INPUT, DATABASE))))

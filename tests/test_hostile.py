@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import stat
 import tempfile
@@ -336,8 +337,8 @@ def check_scenario(scenario: Scenario, data: st.DataObject, seeds: Path, runner:
         assert run.code in scenario.codes, f"exit {run.code}: {about}"
         assert not run.traceback, f"traceback: {about}"
         if run.code == 2:
-            errors = [line for line in run.stderr.splitlines() if line.startswith("rig")]
-            assert len(errors) == 1 and "error" in errors[0], f"not one line: {about}"
+            errors = [line for line in run.stderr.splitlines() if re.match(r"^rig( \w+)?: error: ", line)]
+            assert len(errors) == 1, f"not one error line: {about}"
         changed = sorted(
             name for name in set(before) | set(after)
             if _outside(name, outputs) and before.get(name) != after.get(name)
