@@ -1,7 +1,9 @@
 /*
  * Cost of the device's work on the host build: per received frame (by kind of frame,
  * from the first byte to the answer handed to uart_write), per telemetry sample (a
- * poll that takes one, encodes and frames it) and per idle poll. Run by
+ * poll that takes one, encodes and frames it), per idle poll, per poll writing a
+ * failed output again, and the worst main-loop pass the boards' main() can make (a
+ * sample due and a full 64-byte receive chunk of queries, each answered). Run by
  * benchmarks/bench_firmware.py, which builds it per CRC method and prints the table.
  *
  *     bench_device [--rounds 15] [--iterations 20000]
@@ -25,6 +27,40 @@ static double now_ns(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+/* The time-stamp counter on x86-64 (a constant-rate clock: cycles of the nominal
+   frequency, not the core's actual cycles under turbo or throttling); 0 elsewhere. */
+#if defined(__x86_64__) || defined(__i386__)
+#include <x86intrin.h>
+static double now_ticks(void)
+{
+    return (double)__rdtsc();
+}
+#else
+static double now_ticks(void)
+{
+    return 0.0;
+}
+#endif
+
+typedef struct {
+    double ns, ticks;
+} mark;
+
+static double ticks[64]; /* per round, beside the nanoseconds */
+
+static mark begin(void)
+{
+    mark m = {now_ns(), now_ticks()};
+    return m;
+}
+
+static void finish(mark start, long iterations, double *times, int round)
+{
+    double t = now_ticks();
+    times[round] = (now_ns() - start.ns) / (double)iterations;
+    ticks[round] = (t - start.ticks) / (double)iterations;
 }
 
 static int compare(const void *a, const void *b)
@@ -69,8 +105,10 @@ static volatile uint32_t sink;
 static void report(const char *name, const char *what, double *rounds, int count, unsigned long work)
 {
     qsort(rounds, (size_t)count, sizeof *rounds, compare);
-    printf("{\"case\": \"%s\", \"what\": \"%s\", \"best_ns\": %.1f, \"median_ns\": %.1f, \"crc_table\": %d, \"work\": %lu}\n",
-           name, what, rounds[0], rounds[count / 2], RIG_CRC32_TABLE, work);
+    qsort(ticks, (size_t)count, sizeof *ticks, compare);
+    printf("{\"case\": \"%s\", \"what\": \"%s\", \"best_ns\": %.1f, \"median_ns\": %.1f, \"best_tsc\": %.1f, "
+           "\"median_tsc\": %.1f, \"crc_table\": %d, \"work\": %lu}\n",
+           name, what, rounds[0], rounds[count / 2], ticks[0], ticks[count / 2], RIG_CRC32_TABLE, work);
 }
 
 /* A frame fed over and over to a device in a given state. */
@@ -83,12 +121,12 @@ static void bench_frame(const char *name, const char *what, const uint8_t *frame
         prepare();
     }
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig_device_receive(&rig->device, frame, length);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report(name, what, times, rounds, rig->board.frames_written);
 }
@@ -143,9 +181,17 @@ int main(int argc, char **argv)
     bench_frame("start_telemetry", "StartTelemetry: Ack", frame, n, rounds, iterations, NULL);
     memset(&m, 0, sizeof m);
     m.type = RIG_HELLO;
-    m.body.hello.protocol_version = 1;
+    m.body.hello.protocol_version = RIG_PROTOCOL_VERSION;
     n = frame_of(m, frame);
-    bench_frame("hello", "Hello: HelloReply (the longest answer, 54 B)", frame, n, rounds, iterations, NULL);
+    bench_frame("hello", "Hello: HelloReply (54 B frame)", frame, n, rounds, iterations, NULL);
+    memset(&m, 0, sizeof m);
+    m.type = RIG_GET_CAPABILITIES;
+    n = frame_of(m, frame);
+    bench_frame("get_capabilities", "GetCapabilities: Capabilities", frame, n, rounds, iterations, NULL);
+    m.type = RIG_GET_DIAGNOSTICS;
+    n = frame_of(m, frame);
+    bench_frame("get_diagnostics", "GetDiagnostics: Diagnostics (43 B payload)", frame, n, rounds,
+                iterations, NULL);
     uint8_t payload[RIG_MAX_PAYLOAD];
     memset(payload, 0x5A, sizeof payload);
     n = rig_frame_encode(payload, sizeof payload, frame);
@@ -159,12 +205,12 @@ int main(int argc, char **argv)
     double times[64];
     fresh();
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.now_us += 10;
             rig_device_poll(&rig->device);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("poll_idle", "poll, nothing due (watchdog, inputs, travel)", times, rounds, 0);
     fresh();
@@ -174,26 +220,81 @@ int main(int argc, char **argv)
     n = frame_of(m, frame);
     rig_device_receive(&rig->device, frame, n);
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             rig->board.tx_length = 0;
             rig->board.now_us += 1000;
             rig_device_poll(&rig->device);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("poll_telemetry", "poll taking a telemetry sample (37 B frame)", times, rounds, rig->board.frames_written);
+
+    /* a poll writing a failed output again (DRIVE_FAULT latched, the enable output refused) */
+    fresh();
+    rig->board.fail_enable = true;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_PING; /* a session: the drive is to be engaged */
+    n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    for (int r = 0; r < rounds; r++) {
+        mark start = begin();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += 10;
+            rig_device_poll(&rig->device);
+        }
+        finish(start, iterations, times, r);
+    }
+    report("poll_output_retry", "poll writing a refused output again", times, rounds, 0);
+
+    /* the worst pass of the boards' main loop: a sample due, then 64 received bytes of
+       GetDiagnostics frames (the costliest answer per byte received), each answered */
+    fresh();
+    memset(&m, 0, sizeof m);
+    m.type = RIG_START_TELEMETRY;
+    m.body.start_telemetry.rate_hz = 1000;
+    n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    uint8_t chunk[64];
+    size_t chunk_length = 0;
+    unsigned queries = 0;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_GET_DIAGNOSTICS;
+    for (;;) {
+        m.seq = (uint16_t)(queries + 1u);
+        n = frame_of(m, frame);
+        if (chunk_length + n > sizeof chunk) {
+            break;
+        }
+        memcpy(chunk + chunk_length, frame, n);
+        chunk_length += n;
+        queries++;
+    }
+    for (int r = 0; r < rounds; r++) {
+        mark start = begin();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += 1000;
+            rig_device_poll(&rig->device);
+            rig_device_receive(&rig->device, chunk, chunk_length);
+        }
+        finish(start, iterations, times, r);
+    }
+    char what[96];
+    snprintf(what, sizeof what, "main-loop pass: a sample and %u GetDiagnostics in 64 B, all answered", queries);
+    report("pass_worst", what, times, rounds, rig->board.frames_written);
 
     /* the CRC alone over a telemetry payload */
     uint8_t bytes[31];
     memset(bytes, 0xA5, sizeof bytes);
     for (int r = 0; r < rounds; r++) {
-        double start = now_ns();
+        mark start = begin();
         for (long i = 0; i < iterations; i++) {
             bytes[0] = (uint8_t)i;
             sink += rig_crc32(bytes, sizeof bytes);
         }
-        times[r] = (now_ns() - start) / (double)iterations;
+        finish(start, iterations, times, r);
     }
     report("crc32_31", "CRC-32 of 31 bytes (a telemetry payload)", times, rounds, 0);
     fake_board_free(&rig->board);

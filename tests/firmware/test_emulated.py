@@ -1,8 +1,10 @@
-"""The Cortex-M firmware in QEMU, checked over its pty with the real driver.
+"""The Cortex-M firmware in QEMU, checked over its pty with the real driver, on both ports.
 
-`firmware/emulate --json --panel` builds the lm3s6965evb image if needed, boots it in
-qemu-system-arm and serves UART0 (the protocol) and UART1 (the stand-in plant's test
-panel: e-stop button, encoder error) on ptys. The checks are those of the host against a
+`firmware/emulate --json --panel --board B` builds the board's image if needed, boots it
+in qemu-system-arm (lm3s6965evb; netduinoplus2 for the STM32F4 port) and serves the
+protocol UART and the stand-in plant's test panel (e-stop button, encoder error) on
+ptys. Every check runs on both images, with the same exclusions: the stand-in has no
+pendulum (a fixed angle) and real firmware refuses SimFault. The checks are those of the host against a
 real rig: handshake and device information, Ping, telemetry at the highest offered rate
 (device timestamps 1/rate apart, no frame lost), SetVelocity and its refusals, travel
 limits, the watchdog trip, e-stop and ClearFaults with its cause check, ZeroEncoder,
@@ -18,6 +20,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -58,12 +61,17 @@ def start_emulator(*args: str) -> tuple[subprocess.Popen, dict]:
     return process, json.loads(line)
 
 
-@pytest.fixture(scope="module")
-def emulator():
+FIRMWARE_IDS = {"lm3s6965evb": "rig-fw lm3s 2", "stm32f4": "rig-fw stm32f4 2"}
+"""The boards whose images these checks run on (QEMU's lm3s6965evb and netduinoplus2)."""
+
+
+@pytest.fixture(scope="module", params=sorted(FIRMWARE_IDS))
+def emulator(request):
     require_tool("make", "make")
     require_tool("arm-none-eabi-gcc", "gcc-arm-none-eabi and libnewlib-arm-none-eabi")
     require_tool("qemu-system-arm", "qemu-system-arm")
-    process, ports = start_emulator("--panel")
+    process, ports = start_emulator("--panel", "--board", request.param)
+    ports["board"] = request.param
     try:
         yield ports
     finally:
@@ -144,9 +152,10 @@ def clear_until(rig, faults: Fault, timeout_s: float = 5.0) -> None:
             return
 
 
-def test_handshake_and_device_information(rig):
+def test_handshake_and_device_information(rig, emulator):
     info = rig.info
-    assert (info.protocol_version, info.firmware_id) == (1, "rig-fw lm3s 0.1")
+    assert (info.protocol_version, info.firmware_id) == (2, FIRMWARE_IDS[emulator["board"]])
+    assert info.stand_in and not info.has_controller and info.health.reset_cause in ("power_on", "mcu_watchdog")
     assert info.counts_per_turn == 4096 and info.watchdog_s == 0.1
     assert (info.travel_min_m, info.travel_max_m, info.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert info.telemetry_rates_hz == (100, 200, 500, 1000)
@@ -168,29 +177,85 @@ def test_ping_is_acked_with_its_seq(emulator):
                     return got
             return got
 
-        port.write(b"\x00" + codec.encode(Hello(1), 500))
-        assert [type(m) for m in answers(2.0)] == [HelloReply]
+        for _attempt in range(3):  # as a host does (PROTOCOL.md 5.2): bytes written at open may be lost
+            port.write(b"\x00" + codec.encode(Hello(2), 500))
+            got = answers(1.0)
+            if got:
+                break
+        assert [type(m) for m in got] == [HelloReply]
         for seq in (501, 65535, 0):
             port.write(codec.encode(Ping(), seq))
             assert answers(2.0) == [Ack(acked_seq=seq, acked_type=0x02)]
-        port.write(codec.encode(Hello(1), 1))  # disarm the watchdog again
+        port.write(codec.encode(Hello(2), 1))  # disarm the watchdog again
 
 
-def test_telemetry_at_the_highest_rate(rig):
+def test_a_burst_of_frames_is_taken_in_whole_and_the_pass_is_timed(emulator):
+    """2000 Pings written at once (18 kB, far more than the 255-byte receive queue): every
+    one is acked and the device lost no byte, because a port leaves bytes in the UART
+    while its queue is full (QEMU's UARTs then hold the rest back). The device's own
+    counters say so, and its worst main-loop pass is measured, in cycles and us alike."""
+    count = 2000
+    with serial.Serial(emulator["port"], timeout=0.05) as port:
+        decoder = codec.MessageDecoder()
+        port.write(b"\x00" + codec.encode(Hello(2), 1))
+        time.sleep(0.2)
+        decoder.feed(port.read(65536))
+        frames = b"".join(codec.encode(Ping(), (100 + i) & 0xFFFF) for i in range(count))
+        writer = threading.Thread(target=port.write, args=(frames,), daemon=True)  # read meanwhile:
+        writer.start()  # QEMU's UART blocks on a full pty
+        acked, last = [], time.monotonic()
+        while len(acked) < count and time.monotonic() - last < 3.0:
+            got = [m.acked_seq for _s, m in decoder.feed(port.read(4096)) if isinstance(m, Ack)]
+            if got:
+                acked += got
+                last = time.monotonic()
+        writer.join(timeout=10)
+        port.write(codec.encode(Hello(2), 2))  # disarm the watchdog the Pings armed
+    assert acked == [(100 + i) & 0xFFFF for i in range(count)]
+    rig = open_rig(port=emulator["port"])
+    try:
+        health = rig.device_health()
+    finally:
+        rig.close()
+    assert health.rx_overruns == 0 and health.rx_frame_errors == 0 and health.tx_frames_dropped == 0
+    cpu_hz = {"lm3s6965evb": 50_000_000, "stm32f4": 168_000_000}[emulator["board"]]
+    assert health.worst_loop_cycles > 0 and health.worst_loop_s is not None
+    assert health.worst_loop_s == pytest.approx(health.worst_loop_cycles / cpu_hz, abs=1e-6)
+
+
+def test_telemetry_at_the_highest_rate_is_read_on_the_grid(rig):
+    """PROTOCOL.md 5.7: each sample is stamped when its sensors were read, and a port reads
+    them at the grid points (it wakes when the device asks). A port whose main loop ran
+    off the grid (a free-running wake-up timer, a poll at the end of a long pass) reads
+    most samples far from their grid point: the median phase and the device's own count
+    of late samples show it. QEMU runs on the host's time, so a stalled emulator skips
+    grid points (the host sees gaps in device time, never samples read at one moment)."""
     rate = max(rig.info.telemetry_rates_hz)
+    period = 1_000_000 // rate
+    window = 200  # board_config.sample_window_us of this port
     rig.keepalive(True)
     rig.start_telemetry(rate)
     rig.wait_for_sample(2.0)
+    late_before = rig.device_health().late_samples
     before = rig.counters()
     rig.collect(True)
     time.sleep(3.0)
+    rig.collect(False)
     samples = rig.drain()
+    late_after = rig.device_health().late_samples
     after = rig.counters()
     assert len(samples) > 1000, "fewer than 1000 samples in 3 s"
-    steps = {b.device_time_us - a.device_time_us for a, b in zip(samples, samples[1:])}
-    assert steps == {1_000_000 // rate}
+    stamps = [s.device_time_us for s in samples]
+    slots = [t // period for t in stamps]
+    assert all(a < b for a, b in zip(slots, slots[1:])), "two samples in one period: a burst, not readings on a grid"
+    phases = sorted(t % period for t in stamps)
+    assert phases[len(phases) // 2] < window, f"the median reading is {phases[len(phases) // 2]} us off its grid point"
+    off = sum(1 for p in phases if p > window)
+    # the device counts at least the late readings the host sees (and those of grid points
+    # skipped by a stall, read more than a period late, which look on time to the host)
+    assert off <= late_after - late_before
     assert after.sequence_gaps == before.sequence_gaps and after.crc_errors == before.crc_errors
-    assert all(s.status & Status.TELEMETRY_ON for s in samples)
+    assert all(s.status & Status.TELEMETRY_ON and s.status & Status.STAND_IN for s in samples)
     assert len({s.sequence for s in samples}) == len(samples)
 
 
@@ -288,7 +353,11 @@ def test_estop_latches_clamps_and_clear_faults_releases_the_fault_only(rig):
     rig.start_telemetry(1000)
     rig.estop()
     sample = wait_for(rig, lambda s: s.faults & Fault.ESTOP)
-    assert sample.status & Status.CLAMPED and not sample.status & Status.DRIVE_ENABLED
+    assert sample.status & Status.CLAMPED and sample.commanded_velocity_m_s == 0.0
+    # the quick stop brakes with the drive enabled for the stop-hold time (200 ms), then it is disabled
+    released = wait_for(rig, lambda s: not s.status & Status.DRIVE_ENABLED)
+    assert 0.15e6 <= released.device_time_us - sample.device_time_us <= 0.25e6 + 20e3
+    assert released.faults & Fault.ESTOP and released.status & Status.CLAMPED
     with pytest.raises(DeviceFault, match="estop"):
         rig._request(SetVelocity(0.1))  # a refused SetVelocity is answered: Nack(FAULTED)
     rig.clear_faults()
@@ -340,7 +409,7 @@ def test_rig_status_command(emulator):
     done = subprocess.run([sys.executable, "-m", "rig.cli", "status", "--port", emulator["port"]], capture_output=True,
                           text=True, timeout=60, env=env, cwd=REPO)
     assert done.returncode == 0, done.stderr
-    assert "rig-fw lm3s 0.1 (protocol 1)" in done.stdout and "faults none" in done.stdout
+    assert f"{FIRMWARE_IDS[emulator['board']]} (protocol 2, stand-in plant)" in done.stdout and "faults none" in done.stdout
 
 
 def children_of(pid: int) -> list[int]:
