@@ -312,6 +312,10 @@ def _value(value: Any, dotted: str, source: str, *, low: float | None = None, hi
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         quoted = " (write it without quotes)" if is_number_text(value) else ""
         _refuse(source, dotted, f"expected a number, got {_describe(value)}{quoted}")
+    try:
+        value = float(value)
+    except OverflowError:
+        _refuse(source, dotted, f"{str(value)[:12]}... ({len(str(value))} digits) is too large for a number")
     if not math.isfinite(value):
         _refuse(source, dotted, f"{value} is not a finite number")
     below = low is not None and (value <= low if low_open else value < low)

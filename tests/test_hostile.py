@@ -96,9 +96,7 @@ SCENARIOS = [
              ("rec.mcap", "base.yaml"), ("hist.sqlite",), frozenset({0, 1, 2, 3, 4}), examples=12,
              mutated=("rec.mcap", "hist.sqlite")),
     Scenario("check against a baseline", ["check", "rec.mcap", "--baseline", "base.yaml", "--no-history"],
-             ("rec.mcap", "base.yaml"), (), frozenset({0, 1, 2, 3, 4}), examples=12, mutated=("base.yaml",),
-             pending="a fit value over the float range in a baseline (10**400): OverflowError in rig/results.py _value "
-                     "(issue 23 s.3, results types: harden-content)"),
+             ("rec.mcap", "base.yaml"), (), frozenset({0, 1, 2, 3, 4}), examples=12, mutated=("base.yaml",)),
     Scenario("lqr", ["lqr", "--params", "results.yaml", "--balance-config", "balance.yaml"], ("results.yaml", "balance.yaml"),
              examples=10),
     Scenario("balance", ["balance", "--sim", "--duration", "0.3", "--params", "results.yaml", "--config", "rig.yaml",

@@ -83,6 +83,8 @@ WRONG = [
     ("plant", {}, "plant: give exactly one of length_m and stiffness_per_s2"),
     ("plant.viscous_per_s", "abc", "plant.viscous_per_s: expected a number, got 'abc'"),
     ("plant.stiffness_per_s2", None, "plant: give exactly one of length_m and stiffness_per_s2"),
+    ("fits.coulomb.params.viscous", 10**400, "fits.coulomb.params.viscous: 100000000000... (401 digits) is too large for a number"),
+    ("fits.coulomb.stderr.coulomb", -(10**309), "fits.coulomb.stderr.coulomb: -10000000000... (311 digits) is too large"),
 ]
 SOME_WRONG = [WRONG[0], WRONG[10], WRONG[13], WRONG[22], WRONG[30]]
 
