@@ -83,6 +83,7 @@ class RecordingSession:
         self.clamped = False
         self._next_poll = 0.0
         self._next_link_us = 0
+        self._last_event_ns = 0
         self.progress_text = None
         self.commanded_m_s: float | None = None
 
@@ -117,7 +118,13 @@ class RecordingSession:
         return self.anchor.host_log_time_ns(self.clock.now())
 
     def event(self, name: str, log_time_ns: int | None = None, **detail) -> None:
-        self.log.event(self.now_ns() if log_time_ns is None else log_time_ns, name, **detail)
+        """Log an event at ``log_time_ns`` (a device time mapped by the anchor), else now on
+        the host clock, but never before the event logged last: the two clocks are anchored
+        once and can disagree by the link's latency, and a reader sorts events by log time."""
+        if log_time_ns is None:
+            log_time_ns = max(self.now_ns(), self._last_event_ns)
+        self._last_event_ns = max(self._last_event_ns, log_time_ns)
+        self.log.event(log_time_ns, name, **detail)
 
     def pump(self) -> int:
         """Wait for the next poll, write every new sample; returns how many arrived.
