@@ -43,7 +43,7 @@ from typing import Any, Mapping
 import yaml
 
 from rig.configuration import PlantConfig, Range, from_mapping, load, number, number_text, to_mapping
-from rig.errors import ConfigError, ModelError, UsageError
+from rig.errors import ConfigError, ModelError
 from rig.numbers import is_number_text
 from rig.parameters import FIT_TERMS, PAPER_MODELS, PAPER_SYMBOLS, model_entry, paper_symbol
 from rig.plant import PlantParameters
@@ -312,6 +312,10 @@ def _value(value: Any, dotted: str, source: str, *, low: float | None = None, hi
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         quoted = " (write it without quotes)" if is_number_text(value) else ""
         _refuse(source, dotted, f"expected a number, got {_describe(value)}{quoted}")
+    try:
+        value = float(value)
+    except OverflowError:
+        _refuse(source, dotted, f"{str(value)[:12]}... ({len(str(value))} digits) is too large for a number")
     if not math.isfinite(value):
         _refuse(source, dotted, f"{value} is not a finite number")
     below = low is not None and (value <= low if low_open else value < low)
@@ -341,15 +345,14 @@ def _describe(value: Any) -> str:
 
 
 def write_results(path: str | Path, obj: IdentifiedParameters) -> None:
-    """Write ``obj`` as YAML to ``path`` (atomically: a temporary file, then rename)."""
-    path = Path(path)
+    """Write ``obj`` as YAML to ``path`` by `rig.files.writing` (a temporary file with a
+    unique name, renamed into place when whole; a device such as /dev/null written
+    through); `LogPathError` naming ``path`` when it cannot be written, leaving nothing."""
+    from rig.files import writing
+
     text = yaml.safe_dump(_plain(to_mapping(obj)), sort_keys=False, default_flow_style=False)
-    temporary = path.with_name(path.name + ".tmp")
-    try:
-        temporary.write_text(text, encoding="utf-8")
-        temporary.replace(path)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot write the results: {exc.strerror or exc}") from None
+    with writing(path, durable=True) as stream:
+        stream.write(text.encode("utf-8"))
 
 
 def keep_identified_drive(

@@ -23,6 +23,7 @@ import json
 from rig.configuration import JOBS, SimPlantConfig, scheduler_option
 from rig.configuration import option as number_option
 from rig.jsonable import json_safe
+from rig.outputs import FOLDER, INPUT, OUTPUT, FileOption
 from rig.parameters import BY_NAME
 
 
@@ -41,6 +42,7 @@ def add_parser(subparsers):
     parser.add_argument(
         "files",
         nargs="+",
+        type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
         help=(
             "recording: CSV with columns t,alpha (s, rad) or MCAP; several, folders of them (searched "
@@ -60,9 +62,10 @@ def add_parser(subparsers):
         metavar="L",
         help="pendulum length in m: fixes the stiffness 3g/(2L) (default: stiffness fitted)",
     )
-    parser.add_argument("--report", metavar="DIR", help="write report.md and PNG figures into DIR")
+    parser.add_argument("--report", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write report.md and PNG figures into DIR")
     parser.add_argument(
         "--out",
+        type=FileOption(OUTPUT, "results file", "results"),
         metavar="FILE",
         help=(
             "write the augmented model as a results file (YAML); an existing FILE needs --force and "
@@ -143,8 +146,8 @@ def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress
     from rig.records import load_record
     from rig.results import write_results
 
-    record = load_record(path)
-    diagnosis = diagnose(record, model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
+    # The recording is not held here: once the window is cut, only the cut stays in memory.
+    diagnosis = diagnose(load_record(path), model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
     report = str(write_report(diagnosis, report_dir)) if report_dir else None
     if out_path:
         write_results(out_path, results_for(diagnosis))

@@ -26,6 +26,8 @@ another writer for longer than `BUSY_TIMEOUT_S`.
 from __future__ import annotations
 
 import datetime
+import errno
+import os
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -235,9 +237,10 @@ class History:
                 )
                 c.execute("COMMIT")
             except BaseException:
-                c.execute("ROLLBACK")
+                if c.in_transaction:  # SQLite rolls back itself on some errors (a full disk)
+                    c.execute("ROLLBACK")
                 raise
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
         return session_id
 
@@ -276,7 +279,7 @@ class History:
                     chunk,
                 ):
                     comparisons.setdefault(sid, {})[name] = Comparison(*numbers)
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
         out = []
         for r in rows:
@@ -298,7 +301,7 @@ class History:
         """The rig ids in the database, sorted."""
         try:
             return [r[0] for r in self.connection.execute("SELECT DISTINCT rig_id FROM sessions ORDER BY rig_id")]
-        except sqlite3.Error as exc:
+        except (sqlite3.Error, UnicodeDecodeError) as exc:
             raise _error(self.path, exc) from None
 
 
@@ -315,22 +318,30 @@ def _chunks(items: Sequence, size: int) -> Iterable[Sequence]:
         yield items[i : i + size]
 
 
-def _error(path: Path, exc: sqlite3.Error) -> HistoryError:
+def _error(path: Path, exc: Exception) -> HistoryError:
+    if isinstance(exc, UnicodeDecodeError):
+        return HistoryError(f"{path}: a damaged history database (a text in it is not readable): restore it from a copy")
     text = str(exc)
     if "locked" in text or "busy" in text:
         return HistoryError(
             f"{path}: the history database is locked by another process for over {BUSY_TIMEOUT_S:g} s: "
             "is another rig check or batch writing to it?"
         )
+    if "full" in text:
+        return HistoryError(f"{path}: no space left on the device: nothing was added (the history is as it was)")
     return HistoryError(f"{path}: the history database cannot be used: {text}")
 
 
 def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> History:
     """Open (creating it if ``create`` and it is missing) and migrate the history at
-    ``path``; `HistoryError` for one that is not ours or is newer (module docstring)."""
+    ``path``; `HistoryError` for one that is not ours or is newer (module docstring), or
+    that is not a regular file (a device such as /dev/null, a FIFO: SQLite would put its
+    journal next to it). A new database is built under a temporary name and put in place
+    whole, so a failure (a full disk) leaves no file behind."""
+    from rig.files import check_input
+
     path = Path(path)
-    if path.is_dir():
-        raise HistoryError(f"{path}: a folder, not a history database file")
+    check_input(path, "history database", HistoryError)
     if path.exists():
         if not create and path.stat().st_size == 0:
             raise HistoryError(f"{path}: an empty file, not a history database (`rig check` or `rig identify --history` write one)")
@@ -338,17 +349,18 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
     elif not create:
         raise HistoryError(f"{path}: no such history database")
     else:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise HistoryError(f"{path}: cannot create the folder for the history: {exc.strerror or exc}") from None
+        _create(Path(os.path.realpath(path)))  # a dangling link: the history goes where it points
     try:
         connection = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None)
     except sqlite3.Error as exc:
         raise HistoryError(f"{path}: cannot open the history database: {exc}") from None
+    connection.text_factory = _text  # a damaged byte in a text is shown, not a UnicodeDecodeError
     try:
         connection.execute("PRAGMA foreign_keys = ON")
         _prepare(connection, path)
+    except UnicodeDecodeError:  # SQLite's own message quotes the damaged schema text
+        connection.close()
+        raise HistoryError(f"{path}: a damaged history database (its schema text is not readable): restore it from a copy") from None
     except sqlite3.DatabaseError as exc:
         connection.close()
         if "not a database" in str(exc) or "malformed" in str(exc):
@@ -358,6 +370,48 @@ def open_history(path: str | Path = DEFAULT_PATH, *, create: bool = True) -> His
         connection.close()
         raise
     return History(connection, path)
+
+
+def _text(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
+def _create(path: Path) -> None:
+    """A new, empty history at ``path``: made under a unique temporary name next to it
+    and linked into place (a database another process made meanwhile is kept)."""
+    import secrets
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise HistoryError(f"{path}: cannot create the folder for the history: {exc.strerror or exc}") from None
+    temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        connection = sqlite3.connect(str(temporary), timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            _prepare(connection, path)
+        finally:
+            connection.close()
+        try:
+            os.link(temporary, path)
+        except FileExistsError:
+            pass  # another process made it first: theirs is opened
+        except OSError as exc:
+            if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP) or path.exists():
+                raise
+            os.replace(temporary, path)  # a file system without hard links (FAT)
+    except sqlite3.Error as exc:
+        raise _error(path, exc) from None
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise HistoryError(f"{path}: no space left on the device: the history database was not created") from None
+        raise HistoryError(f"{path}: cannot create the history database: {exc.strerror or exc}") from None
+    finally:
+        for leftover in (temporary, Path(f"{temporary}-journal")):
+            try:
+                leftover.unlink()
+            except FileNotFoundError:
+                pass
 
 
 def _check_header(path: Path) -> None:
@@ -403,7 +457,8 @@ def _prepare(connection: sqlite3.Connection, path: Path) -> None:
                 connection.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         connection.execute("COMMIT")
     except BaseException:
-        connection.execute("ROLLBACK")
+        if connection.in_transaction:
+            connection.execute("ROLLBACK")
         raise
 
 
