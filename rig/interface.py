@@ -17,6 +17,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 from firmware_protocol.messages import Fault, Feature, ResetCause, SimFaultKind, Status
+from rig.errors import UsageError
 
 
 @dataclass(frozen=True)
@@ -315,6 +316,24 @@ class Rig(ABC):
         """Link health counters."""
 
     @abstractmethod
+    def load_controller(self, messages) -> None:
+        """Send the balance loop's loads (PROTOCOL.md 5.10: LoadGain, LoadEstimator,
+        LoadLimits, LoadSwingUp, LoadLetDown), each acknowledged; `UsageError` on a rig
+        without the loop on its device, `RigError` for a refused load."""
+        raise UsageError("this rig has no balance loop on the device")
+
+    def arm_loop(self, swing_up: bool = False) -> None:
+        """Start the loaded device loop: balancing, or swinging up first."""
+        raise UsageError("this rig has no balance loop on the device")
+
+    def disarm_loop(self, let_down: bool = False) -> None:
+        """Stop the device loop: now (velocity zero), or after letting the bar down."""
+        raise UsageError("this rig has no balance loop on the device")
+
+    def drain_loop_reports(self) -> list:
+        """The device loop's reports since the last call: (LoopReport, host receive time s)."""
+        return []
+
     def device_health(self) -> DeviceHealth:
         """Ask the device for its own counters and reset cause now (RigConnectionError if
         it does not answer); `info.health` holds what it said at the handshake."""

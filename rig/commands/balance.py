@@ -31,6 +31,12 @@ re-design it made: `rig.control.loop.BalanceResult.estimates`). ``--live [[HOST:
 serves the run to Foxglove while it runs (`rig.live`): the telemetry stream, the ticks and
 the events, with the log's schemas; with ``--sim`` the simulated rig then runs at real
 speed. What the live view dropped is a note and a ``live`` metadata record in the log.
+``--on-device``: the device runs the loop (`rig.control.device_loop`, PROTOCOL.md 5.10):
+the host designs the same LQR, loads it with the estimator and the limits (with
+``--swing-up`` the swing-up and let-down laws too: they run on the device), arms,
+pings, logs the device's reports with the same tick schema and stops it; deadline
+misses are the ticks the device missed. A device without the loop says so on stderr
+and the run falls back to the host loop.
 
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
 outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
@@ -123,6 +129,12 @@ def add_parser(subparsers):
         help="balance config YAML (default configs/balance.yaml)",
     )
     add_estimator_argument(parser)
+    parser.add_argument(
+        "--on-device",
+        action="store_true",
+        help="run the balance loop on the device (the host designs, loads, supervises and logs); a device without it "
+        "falls back to the host loop, saying so",
+    )
     parser.add_argument(
         "--start-angle",
         type=option((SimConfig, "start_angle_rad")),
@@ -371,7 +383,21 @@ def run(args) -> int:
                       sim_firmware=args.sim_firmware) as rig:
             if args.lift and rig.simulator is None:
                 raise UsageError(f"--lift works only on the simulated rig, and {port} is not `rig sim --pty`: lift the pendulum by hand")
-            check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
+            on_device = args.on_device and rig.info.has_controller
+            if args.on_device and not on_device:
+                print(
+                    f"rig balance: {rig.info.port} has no balance loop on the device (its firmware does not announce "
+                    "it): balancing on the host loop instead",
+                    file=sys.stderr, flush=True,
+                )
+            if on_device:
+                from rig.control.device_loop import check_device_run
+
+                reports = check_device_run(rig, design, config, faults=faults)
+                check_run(rig, design, dataclasses.replace(config, telemetry_rate_hz=reports), duration_s=duration,
+                          swing_up=args.swing_up)
+            else:
+                check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
             if swing_plant is not None:
                 _check_swing_up(rig, design, config, swing_plant)
             _preflight(args, rig, design, config, swing_plant)
@@ -408,10 +434,18 @@ def run(args) -> int:
 
                     remote_stop = RemoteStop()
                     live.on_estop(remote_stop.request)
-                result = run_balance(
-                    rig, design, config, duration_s=duration, faults=faults, log=log, console=console, swing_up=swing_plant,
-                    remote_stop=remote_stop,
-                )
+                if on_device:
+                    from rig.control.device_loop import run_device_balance
+
+                    result = run_device_balance(
+                        rig, design, config, duration_s=duration, log=log, console=console, swing_up=swing_plant,
+                        remote_stop=remote_stop,
+                    )
+                else:
+                    result = run_balance(
+                        rig, design, config, duration_s=duration, faults=faults, log=log, console=console, swing_up=swing_plant,
+                        remote_stop=remote_stop,
+                    )
             finally:
                 if live is not None:
                     live.on_estop(None)

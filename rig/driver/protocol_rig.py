@@ -14,7 +14,9 @@ Failure modes, each a one-line error with the likely cause:
 - a device that does not answer its queries: `ProtocolError`;
 - a refused command (Nack): `DeviceFault` for FAULTED / CAUSE_PRESENT, `UsageError` for
   simulator-only commands sent to hardware, `RigError` otherwise;
-- the link lost mid-run: `RigConnectionError` from the next command.
+- the link lost mid-run: `RigConnectionError` from the next command;
+- a controller command (`load_controller`, `arm_loop`, `disarm_loop`) to a device without
+  the balance loop: `UsageError` saying so; one it refuses: `RigError` naming the reason.
 """
 
 from __future__ import annotations
@@ -28,10 +30,14 @@ from firmware_protocol import codec
 from firmware_protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
+    Arm,
+    ArmMode,
     Capabilities,
     Clamp,
     ClearFaults,
     Diagnostics,
+    Disarm,
+    DisarmMode,
     EStop,
     Fault,
     Feature,
@@ -39,6 +45,7 @@ from firmware_protocol.messages import (
     GetDiagnostics,
     Hello,
     HelloReply,
+    LoopReport,
     Nack,
     NackReason,
     Ping,
@@ -59,6 +66,9 @@ from rig.transport import Link
 
 MAX_COLLECTED_SAMPLES = 4_000_000
 """Bound on samples kept for `drain` between two drains (over an hour at 1 kHz)."""
+
+MAX_LOOP_REPORTS = 1_000_000
+"""Bound on the device loop's reports kept between two `drain_loop_reports`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,6 +103,7 @@ class ProtocolRig(Rig):
         self._collected: collections.deque[Sample] = collections.deque(maxlen=MAX_COLLECTED_SAMPLES)
         self._replies: dict[int, Ack | Nack | Capabilities | Diagnostics] = {}
         self._hello: HelloReply | None = None
+        self._loop_reports: collections.deque[tuple[LoopReport, float]] = collections.deque(maxlen=MAX_LOOP_REPORTS)
         self._nacks = 0
         self.last_nack: Nack | None = None
         self._keepalive = False
@@ -126,6 +137,8 @@ class ProtocolRig(Rig):
                         self.last_nack = message
                     if len(self._replies) > 256:
                         self._replies.pop(next(iter(self._replies)))
+                elif isinstance(message, LoopReport):
+                    self._loop_reports.append((message, now))
                 elif isinstance(message, HelloReply):
                     self._hello = message
             self._arrived.notify_all()
@@ -352,6 +365,28 @@ class ProtocolRig(Rig):
         self._keepalive = bool(enabled)
         if enabled:
             self._send(Ping())
+
+    # -- Rig interface: the balance loop on the device (PROTOCOL.md 5.10) ------------
+    def _loop_request(self, message) -> None:
+        if not self.info.has_controller:
+            raise UsageError(f"{self.link.name} has no balance loop on the device (its Capabilities lack CONTROLLER)")
+        self._request(message)
+
+    def load_controller(self, messages) -> None:
+        for message in messages:
+            self._loop_request(message)
+
+    def arm_loop(self, swing_up: bool = False) -> None:
+        self._loop_request(Arm(ArmMode.SWING_UP if swing_up else ArmMode.BALANCE))
+
+    def disarm_loop(self, let_down: bool = False) -> None:
+        self._loop_request(Disarm(DisarmMode.LET_DOWN if let_down else DisarmMode.STOP))
+
+    def drain_loop_reports(self) -> list:
+        with self._lock:
+            reports = list(self._loop_reports)
+            self._loop_reports.clear()
+        return reports
 
     # -- Rig interface: state ------------------------------------------------------
     @property
