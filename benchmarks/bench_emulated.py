@@ -29,6 +29,19 @@ comes from the microsecond clock (1 us = 1000 / 2^SHIFT instructions: the resolu
 The worst pass is the one seen: bursts that line up with a telemetry sample and the
 largest receive chunk make it; more --bursts make that likelier.
 
+Then (``--loop``, or alone with ``--loop-only``) the balance loop's tick in instructions:
+the board boots under -icount again, the nominal design's loads (zero gains, so that the
+stand-in's fixed encoder angle and still cart keep the loop running; a product costs the
+same for any coefficient in the fixed point) and an angle limit of pi are loaded, and on
+a fresh boot each, at the slowest and the fastest rate the board offers, the loop only
+tracks (loaded, not armed: the tick's reading and tracking estimate), balances, or swings
+up for --loop-seconds with pings only (no telemetry); Diagnostics' worst_tick_cycles (the
+longest main-loop pass that ran a tick: the tick with the board's and the stand-in's work
+and a Ping's answer) is read after each, in instructions, with what it leaves of a 10 kHz period on a 168 MHz
+Cortex-M4F at one instruction a cycle (an M4 takes 1-3 cycles for a load, a 64-bit
+multiply-accumulate 1-2, a taken branch 2-4: read the figure as a lower bound, the
+headroom as an upper one).
+
 Prints the load average with the figures; QEMU on a busy host stalls now and then.
 """
 
@@ -54,8 +67,16 @@ from firmware_protocol.messages import (  # noqa: E402
     Ack,
     ClearFaults,
     Diagnostics,
+    Arm,
+    ArmMode,
+    Disarm,
     Fault,
+    GetCapabilities,
     GetDiagnostics,
+    LoadEstimator,
+    LoadGain,
+    LoadLimits,
+    LoadSwingUp,
     Hello,
     HelloReply,
     Ping,
@@ -252,6 +273,84 @@ def worst_pass(board: str, args) -> None:
         emulator.wait(timeout=10)
 
 
+def request(link: Link, message, timeout_s: float = 30.0):
+    """Send and wait for the Ack / Nack (or the query's answer) of ``message``."""
+    seq = link.send(message)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for _s, m in link.read():
+            if getattr(m, "acked_seq", None) == seq:
+                return m
+    sys.exit(f"bench_emulated: no answer to {type(message).__name__}")
+
+
+def worst_tick(board: str, args) -> None:
+    """The worst pass with a tick, each rate (the slowest and fastest offered) and mode on
+    a fresh boot (Diagnostics' worst figures count from power-on)."""
+    emulator, port = emulate(board)
+    try:
+        link = Link(port)
+        link.hello()
+        rates = request(link, GetCapabilities()).loop_rates_hz
+        link.send(Hello(PROTOCOL_VERSION))
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+    if not rates:
+        print("  no balance loop on this image")
+        return
+    for rate in sorted({min(rates), max(rates)}):
+        for mode in (None, ArmMode.BALANCE, ArmMode.SWING_UP):
+            tick_figure(board, rate, mode, args)
+
+
+def tick_figure(board: str, rate: int, mode, args) -> None:
+    from rig.control.config import BalanceConfig
+    from rig.plant import upright_energy
+
+    emulator, port = emulate(board, "--icount", str(args.shift))
+    try:
+        link = Link(port)
+        link.hello()
+        upright = float(upright_energy(BalanceConfig().nominal_plant.parameters().vector()))
+        period = 1.0 / rate
+        beta = 0.2
+        rows = [(1.0, period, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, period), (0.0, 0.0, 0.0, 1.0)]
+        corrections = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, beta / period)]
+        loads = [ClearFaults(), LoadGain(rate, (0.0, 0.0, 0.0, 0.0, 0.0))]
+        loads += [LoadEstimator(i, rows[i], 0.001, corrections[i]) for i in range(4)]
+        loads += [LoadLimits(0.0, 3.141593, 0.05, 1.0, 6.0, 0.5, 1, beta),
+                  LoadSwingUp(upright / 2, 0.05, 4.0, 20 / upright, 1.04 * upright, 20.0, 3.0, 1.0, 0.01 * upright, 0.2,
+                              1.4 * upright, 0.25, 3.0, 0.2 * upright, 60.0, 3)]
+        for message in loads:
+            answer = request(link, message)
+            if not isinstance(answer, Ack):
+                sys.exit(f"bench_emulated: {type(message).__name__} refused: {answer}")
+        time.sleep(0.05)  # two ticks tracked before Arm
+        name = "tracking" if mode is None else mode.name.lower()
+        answer = request(link, Arm(mode) if mode is not None else Ping())
+        if not isinstance(answer, Ack):
+            print(f"  {rate} Hz {name}: Arm refused ({answer})")
+            return
+        end = time.monotonic() + args.loop_seconds
+        while time.monotonic() < end:
+            link.send(Ping())
+            time.sleep(0.02)
+            link.read()
+        d = request(link, GetDiagnostics())
+        request(link, Disarm())
+        n = instructions(board, d.worst_tick_cycles, args.shift)
+        # the STM32F4's cycles come from its microsecond clock in QEMU (no DWT), the lm3s's are SysTick's
+        resolution = 1000 / 2**args.shift if board == "stm32f4" else instructions(board, 1, args.shift)
+        print(f"  {rate:5d} Hz {name:8s}: worst pass with a tick {d.worst_tick_cycles} cycles = {n:.0f} "
+              f"instructions (resolution {resolution:.3g}; the worst pass of all {d.worst_loop_cycles} cycles); "
+              f"at 1 instruction a cycle on a 168 MHz M4F {n / 168:.1f} us, {n / 16_800:.0%} of a 10 kHz period")
+        link.send(Hello(PROTOCOL_VERSION))
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--board", choices=("lm3s6965evb", "stm32f4", "both"), default="both")
@@ -259,12 +358,18 @@ def main() -> int:
     parser.add_argument("--pings", type=int, default=2000)
     parser.add_argument("--shift", type=int, default=3, help="-icount shift for the worst pass (default 3: 8 ns)")
     parser.add_argument("--bursts", type=int, default=400)
+    parser.add_argument("--loop", action="store_true", help="also the balance loop's worst tick in instructions")
+    parser.add_argument("--loop-only", action="store_true", help="only the balance loop's worst tick")
+    parser.add_argument("--loop-seconds", type=float, default=2.0, help="seconds of ticks per rate and mode (host time)")
     args = parser.parse_args()
     boards = ("lm3s6965evb", "stm32f4") if args.board == "both" else (args.board,)
     for board in boards:
         print(f"{board}:")
-        link_figures(board, args)
-        worst_pass(board, args)
+        if not args.loop_only:
+            link_figures(board, args)
+            worst_pass(board, args)
+        if args.loop or args.loop_only:
+            worst_tick(board, args)
     load = os.getloadavg()
     print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
     return 0

@@ -138,6 +138,128 @@ static void fault(void)
     rig->board.estop = false;
 }
 
+static uint32_t f32_bits(float f)
+{
+    uint32_t b;
+    memcpy(&b, &f, sizeof b);
+    return b;
+}
+
+static void send(rig_message m)
+{
+    uint8_t frame[RIG_MAX_FRAME];
+    size_t n = frame_of(m, frame);
+    rig_device_receive(&rig->device, frame, n);
+    rig->board.tx_length = 0;
+}
+
+/* A device with the loop at `rate_hz`, everything loaded, armed in `mode` (the bar 0.05
+   rad from upright to balance, hanging to swing up), then `iterations` polls a period
+   apart per round: each poll runs one tick. */
+static void bench_loop(const char *name, const char *what, uint8_t mode, uint16_t rate_hz, bool telemetry, int rounds,
+                       long iterations)
+{
+    double times[64];
+    if (rig) {
+        fake_board_free(&rig->board);
+        free(rig);
+    }
+    rig = calloc(1, sizeof *rig);
+    if (!rig) {
+        abort();
+    }
+    fake_board_init(&rig->board, &rig->hal);
+    rig_device_config config = fake_board_vector_config();
+    config.watchdog_ms = 60000; /* no Ping inside the timed polls (a round is at most 20 s at 1 kHz) */
+    config.loop_rate_count = 1;
+    config.loop_rates_hz[0] = rate_hz;
+    config.max_link_grace_ms = 500;
+    if (!rig_device_init(&rig->device, &config, &rig->hal)) {
+        abort();
+    }
+    uint32_t counts = config.counts_per_turn;
+    rig->board.encoder_counts = (int32_t)(mode == RIG_ARM_BALANCE ? counts / 2u - counts / 125u : 0u);
+    rig_message m;
+    memset(&m, 0, sizeof m);
+    m.type = RIG_PING;
+    send(m);
+    const float gain[RIG_GAINS] = {-5.25f, -7.5f, -31.0f, -5.0f, -0.3125f};
+    memset(&m, 0, sizeof m);
+    m.type = RIG_LOAD_GAIN;
+    m.body.load_gain.rate_hz = rate_hz;
+    for (unsigned i = 0; i < RIG_GAINS; i++) {
+        m.body.load_gain.gain_bits[i] = f32_bits(gain[i]);
+    }
+    send(m);
+    const float period = 1.0f / (float)rate_hz;
+    const float rows[4][8] = {
+        {1, period, 0, 0, 0, 1, 0, 0}, {0, 1, 0, 0, 0, 0, 1, 0}, {0, 0, 1, period, 0, 0, 0, 1}, {0, 0, 0, 1, 0, 0, 0, 0.2f / period},
+    };
+    for (uint8_t r = 0; r < 4u; r++) {
+        memset(&m, 0, sizeof m);
+        m.type = RIG_LOAD_ESTIMATOR;
+        m.body.load_estimator.row = r;
+        for (unsigned j = 0; j < 4u; j++) {
+            m.body.load_estimator.transition_bits[j] = f32_bits(rows[r][j]);
+        }
+        m.body.load_estimator.input_gain_bits = f32_bits(rows[r][4]);
+        for (unsigned j = 0; j < 3u; j++) {
+            m.body.load_estimator.correction_bits[j] = f32_bits(rows[r][5 + j]);
+        }
+        send(m);
+    }
+    memset(&m, 0, sizeof m);
+    m.type = RIG_LOAD_LIMITS;
+    m.body.load_limits = (rig_load_limits){.setpoint_um = 0, .angle_limit_urad = 500000, .travel_margin_um = 50000,
+                                           .velocity_clip_um_s = 1000000, .innovation_limit_urad = 100000,
+                                           .link_grace_ms = 200, .encoder_sign = 1, .tracking_gain_bits = f32_bits(0.2f)};
+    send(m);
+    const float upright = 58.86f * 2.0f;
+    const float su[RIG_SWING_UP_F32] = {58.86f, 0.05f, 4.0f, 20.0f / upright, 1.04f * upright, 20.0f, 3.0f, 1.0f,
+                                        0.01f * upright, 0.2f, 1.4f * upright, 0.25f, 3.0f, 0.2f * upright};
+    memset(&m, 0, sizeof m);
+    m.type = RIG_LOAD_SWING_UP;
+    for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
+        m.body.load_swing_up.f32_bits[i] = f32_bits(su[i]);
+    }
+    m.body.load_swing_up.timeout_ms = 65000;
+    m.body.load_swing_up.max_attempts = 3;
+    send(m);
+    if (telemetry) {
+        memset(&m, 0, sizeof m);
+        m.type = RIG_START_TELEMETRY;
+        m.body.start_telemetry.rate_hz = 1000;
+        send(m);
+    }
+    uint64_t step_us = 1000000u / rate_hz;
+    for (int i = 0; i < 8; i++) { /* the tracking estimate runs */
+        rig->board.now_us += step_us;
+        rig_device_poll(&rig->device);
+    }
+    memset(&m, 0, sizeof m);
+    m.type = RIG_ARM;
+    m.body.arm.mode = mode;
+    send(m);
+    for (int r = 0; r < rounds; r++) {
+        memset(&m, 0, sizeof m);
+        m.type = RIG_PING; /* between the timed polls: the watchdog (60 s) fed */
+        send(m);
+        mark start = begin();
+        for (long i = 0; i < iterations; i++) {
+            rig->board.tx_length = 0;
+            rig->board.now_us += step_us;
+            rig_device_poll(&rig->device);
+        }
+        finish(start, iterations, times, r);
+    }
+    if (!(rig->device.state.loop.phase == (mode == RIG_ARM_BALANCE ? RIG_PHASE_BALANCING : RIG_PHASE_SWINGING))) {
+        fprintf(stderr, "%s: the loop left its phase (%u, stop %u): the figures are not of ticks\n", name,
+                rig->device.state.loop.phase, rig->device.state.loop.stop_reason);
+        exit(1);
+    }
+    report(name, what, times, rounds, rig->board.frames_written);
+}
+
 int main(int argc, char **argv)
 {
     int rounds = 15;
@@ -284,6 +406,16 @@ int main(int argc, char **argv)
     char what[96];
     snprintf(what, sizeof what, "main-loop pass: a sample and %u GetDiagnostics in 64 B, all answered", queries);
     report("pass_worst", what, times, rounds, rig->board.frames_written);
+
+    /* the balance loop's ticks: balancing at 1 kHz with telemetry and its LoopReport at
+       each tick (the costliest pass of a 1 kHz loop), balancing and swinging up at 10 kHz
+       without telemetry (the tick alone) */
+    bench_loop("tick_balance_telemetry_1k", "poll running a balancing tick, its telemetry and LoopReport (1 kHz)",
+               RIG_ARM_BALANCE, 1000, true, rounds, iterations);
+    bench_loop("tick_balance_10k", "poll running a balancing tick (10 kHz, no telemetry)", RIG_ARM_BALANCE, 10000,
+               false, rounds, iterations);
+    bench_loop("tick_swing_10k", "poll running a swing-up tick (10 kHz, no telemetry)", RIG_ARM_SWING_UP, 10000,
+               false, rounds, iterations);
 
     /* the CRC alone over a telemetry payload */
     uint8_t bytes[31];

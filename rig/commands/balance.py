@@ -36,7 +36,9 @@ the host designs the same LQR, loads it with the estimator and the limits (with
 ``--swing-up`` the swing-up and let-down laws too: they run on the device), arms,
 pings, logs the device's reports with the same tick schema and stops it; deadline
 misses are the ticks the device missed. A device without the loop says so on stderr
-and the run falls back to the host loop.
+and the run falls back to the host loop. On the host loop (a real rig, not --sim) a
+warning comes first when this host's last `rig status --timing` at the rate said it
+misses deadlines.
 
 Exit status: 0 when balanced, 1 when the pendulum fell or the run was aborted (the
 outcome says which), 2 for bad input, 130 after Ctrl-C and 143 after SIGTERM (the run
@@ -398,6 +400,12 @@ def run(args) -> int:
                           swing_up=args.swing_up)
             else:
                 check_run(rig, design, config, duration_s=duration, faults=faults, swing_up=args.swing_up)
+                if not rig.clock.is_virtual:
+                    from rig.control.timing import warning_for
+
+                    warning = warning_for(config.rate_hz)
+                    if warning is not None:
+                        print(f"rig balance: warning: {warning}", file=sys.stderr, flush=True)
             if swing_plant is not None:
                 _check_swing_up(rig, design, config, swing_plant)
             _preflight(args, rig, design, config, swing_plant)

@@ -8,6 +8,14 @@ telemetry sample (angle, cart, status and latched faults) and the link counters.
 code 0 when the rig answered, nonzero with a one-line reason when it did not; 1 also when
 it answered the handshake and then sent no telemetry (what it said is printed first): a
 rig that goes silent is a rig failure.
+
+``--timing [--rate HZ] [--seconds S]`` talks to no rig: it runs a bare fixed-rate loop on
+this host (`rig.control.timing`, as cyclictest does) at the balance loop's rate (default
+the balance config's rate_hz) and prints the deadline misses, the wake-up lateness and
+period jitter percentiles and a verdict: the host loop holds the rate here (exit 0), or
+it will miss deadlines and ``rig balance --on-device`` is recommended (exit 1). The
+figures are kept for this host, and `rig balance` on the host loop warns at its start
+when they say it will miss deadlines.
 """
 
 from __future__ import annotations
@@ -15,10 +23,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 
 from firmware_protocol.messages import Feature
+from rig import configuration
+from rig.configuration import number, option
 from rig.connect import add_connection_arguments, rig_from_args
-from rig.errors import RigConnectionError, RigError
+from rig.console import Console
+from rig.control.config import BalanceConfig
+from rig.errors import RigConnectionError, RigError, UsageError
+from rig.outputs import INPUT, FileOption
 from rig.interface import DeviceHealth, describe_faults
 
 FEATURE_WORDS = {
@@ -59,7 +73,63 @@ def add_parser(subparsers):
     )
     add_connection_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--timing", action="store_true",
+        help="no rig: run a bare fixed-rate loop on this host and say whether it can hold the loop rate (or recommend --on-device)",
+    )
+    parser.add_argument(
+        "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ",
+        help="with --timing: the loop rate to try (default: rate_hz of the balance config)",
+    )
+    parser.add_argument(
+        "--seconds", type=option((TimingOptions, "seconds")), metavar="S",
+        help="with --timing: how long the loop runs (default 3)",
+    )
+    parser.add_argument(
+        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+        help="with --timing: balance config YAML for the default rate and the real-time settings (default configs/balance.yaml)",
+    )
     return parser
+
+
+@dataclasses.dataclass(frozen=True)
+class TimingOptions:
+    """--seconds of `rig status --timing`."""
+
+    seconds: float = number(3.0, 0.1, 600, unit="s")
+
+
+def run_timing(args) -> int:
+    """`rig status --timing` (see the module docstring)."""
+    from rig.control.timing import measure_timing, save_report
+
+    config = configuration.load(args.balance_config, BalanceConfig, default_name="balance")
+    rate = float(args.rate if args.rate is not None else config.rate_hz)
+    seconds = float(args.seconds if args.seconds is not None else 3.0)
+    console = Console() if sys.stderr.isatty() and not args.json else None
+    progress = None
+    if console is not None:
+        progress = lambda ticks, misses: console.progress(f"{ticks / rate:4.1f} of {seconds:g} s at {rate:g} Hz, {misses} misses")  # noqa: E731
+    report = measure_timing(rate, seconds, config.realtime, progress=progress)
+    if console is not None:
+        console.done()
+    note = save_report(report)
+    notes = report.notes + ([note] if note else [])
+    if args.json:
+        out = report.to_json()
+        out["notes"] = notes
+        print(json.dumps(out))
+        return 0 if report.holds else 1
+    late, jitter = report.lateness_us, report.jitter_us
+    load = " ".join(f"{x:.2f}" for x in report.load_average)
+    print(f"timing on {report.host}: a bare loop at {rate:g} Hz for {seconds:g} s (load {load})")
+    print(f"  ticks          {report.ticks}, {report.deadline_misses} deadline misses ({report.miss_fraction:.3%})")
+    print(f"  wake-up late   p50 {late['p50']:.0f} us, p99 {late['p99']:.0f} us, p99.9 {late['p999']:.0f} us, max {late['max']:.0f} us")
+    print(f"  period jitter  p50 {jitter['p50']:.0f} us, p99 {jitter['p99']:.0f} us, p99.9 {jitter['p999']:.0f} us, max {jitter['max']:.0f} us")
+    for line in notes:
+        print(f"  note           {line}")
+    print(f"  verdict        {report.verdict()}")
+    return 0 if report.holds else 1
 
 
 def wrapped_angle(angle_rad: float) -> float:
@@ -69,6 +139,10 @@ def wrapped_angle(angle_rad: float) -> float:
 
 
 def run(args) -> int:
+    if args.timing:
+        return run_timing(args)
+    if args.rate is not None or args.seconds is not None:
+        raise UsageError("--rate and --seconds go with --timing")
     with rig_from_args(args, need_port_default=True) as rig:
         info = rig.info
         sample = None

@@ -155,7 +155,10 @@ def clear_until(rig, faults: Fault, timeout_s: float = 5.0) -> None:
 def test_handshake_and_device_information(rig, emulator):
     info = rig.info
     assert (info.protocol_version, info.firmware_id) == (2, FIRMWARE_IDS[emulator["board"]])
-    assert info.stand_in and not info.has_controller and info.health.reset_cause in ("power_on", "mcu_watchdog")
+    assert info.stand_in and info.health.reset_cause in ("power_on", "mcu_watchdog")
+    # the balance loop on the device, ticked by the board's timer
+    assert info.has_controller and info.max_link_grace_s == 0.5
+    assert info.loop_rates_hz == {"lm3s6965evb": (500, 1000, 2000), "stm32f4": (500, 1000, 2000, 5000, 10000)}[emulator["board"]]
     assert info.counts_per_turn == 4096 and info.watchdog_s == 0.1
     assert (info.travel_min_m, info.travel_max_m, info.max_velocity_m_s) == (-0.4, 0.4, 1.5)
     assert info.telemetry_rates_hz == (100, 200, 500, 1000)

@@ -413,6 +413,11 @@ void board_pass_begin(void)
     rig_looptime_begin(&looptime, board_cycles());
 }
 
+void board_pass_ticked(void)
+{
+    rig_looptime_ticked(&looptime);
+}
+
 void board_pass_end(void)
 {
     rig_looptime_end(&looptime, board_cycles());
@@ -507,6 +512,8 @@ static void hal_board_diagnostics(void *ctx, rig_board_diagnostics *out)
     out->rx_overruns = rig_ring_overruns(&board_rx) + uart_overruns;
     out->worst_loop_cycles = looptime.worst_cycles;
     out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
+    out->worst_tick_cycles = looptime.worst_tick_cycles;
+    out->worst_tick_us = looptime.worst_tick_cycles / CYCLES_PER_US;
 }
 
 const rig_hal board_hal = {
@@ -537,6 +544,11 @@ const rig_device_config board_config = {
     .watchdog_ms = 100,
     .rate_count = 4,
     .rates_hz = {100, 200, 500, 1000},
+    /* the balance loop on the device; its tick source is this board's timer (the main loop wakes
+       at rig_device_poll's next deadline, a tick's grid point among them) */
+    .loop_rate_count = 3,
+    .loop_rates_hz = {500, 1000, 2000},
+    .max_link_grace_ms = 500,
     .features = RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_MCU_WATCHDOG | RIG_FEATURE_CLAMP,
     .stop_hold_ms = RIG_DEFAULT_STOP_HOLD_MS,
     .sample_window_us = 200,

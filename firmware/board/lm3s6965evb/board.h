@@ -75,6 +75,8 @@ int board_panel_read(void);
  * pass's time for Diagnostics' worst_loop_*. */
 void board_pass_begin(void);
 void board_pass_end(void);
+/* This pass ran a balance-loop tick (rig_device_ticked): its time counts for worst_tick_*. */
+void board_pass_ticked(void);
 
 /* The rig HAL of this board (its outputs; no sensors wired) and its configuration. */
 extern const rig_hal board_hal;

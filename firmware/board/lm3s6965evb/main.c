@@ -57,6 +57,9 @@ int main(void)
         /* the periodic work first, so that a sample due at this wake-up is read at once */
         standin_advance(board_now_us());
         uint64_t next = rig_device_poll(&device);
+        if (rig_device_ticked(&device)) {
+            board_pass_ticked();
+        }
         uint8_t bytes[64];
         size_t count = 0;
         while (count < sizeof bytes && rig_ring_pop(&board_rx, &bytes[count])) {

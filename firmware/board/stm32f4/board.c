@@ -381,6 +381,11 @@ void board_pass_begin(void)
     rig_looptime_begin(&looptime, board_cycles());
 }
 
+void board_pass_ticked(void)
+{
+    rig_looptime_ticked(&looptime);
+}
+
 void board_pass_end(void)
 {
     rig_looptime_end(&looptime, board_cycles());
@@ -416,4 +421,6 @@ void board_diagnostics(rig_board_diagnostics *out)
     out->rx_overruns = rig_ring_overruns(&board_rx) + uart_overruns;
     out->worst_loop_cycles = looptime.worst_cycles;
     out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
+    out->worst_tick_cycles = looptime.worst_tick_cycles;
+    out->worst_tick_us = looptime.worst_tick_cycles / CYCLES_PER_US;
 }

@@ -95,6 +95,8 @@ void board_wake_at(uint64_t deadline_us);
 void board_wait_for_interrupt(void);
 void board_pass_begin(void);
 void board_pass_end(void);
+/* This pass ran a balance-loop tick (rig_device_ticked): its time counts for worst_tick_*. */
+void board_pass_ticked(void);
 
 /* The peripherals of a cart (hal.c): configured by board_hal_init, kept up by
  * board_hal_service once per main-loop pass (the step ramp, the 16-bit counters). */

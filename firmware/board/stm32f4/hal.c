@@ -349,6 +349,11 @@ const rig_device_config board_config = {
     .watchdog_ms = 100,
     .rate_count = 4,
     .rates_hz = {100, 200, 500, 1000},
+    /* the balance loop on the device; its tick source is this board's timer (the main loop wakes
+       at rig_device_poll's next deadline, a tick's grid point among them) */
+    .loop_rate_count = 5,
+    .loop_rates_hz = {500, 1000, 2000, 5000, 10000},
+    .max_link_grace_ms = 500,
     .features = RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_DRIVE_READY | RIG_FEATURE_MCU_WATCHDOG | RIG_FEATURE_END_SWITCHES
                 | RIG_FEATURE_ESTOP_INPUT | RIG_FEATURE_ENCODER_ERROR_INPUT | RIG_FEATURE_CLAMP
                 | (DRIVE_STEPDIR ? RIG_FEATURE_CART_VELOCITY : 0u),

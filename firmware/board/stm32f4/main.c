@@ -69,6 +69,9 @@ int main(void)
         standin_advance(now);
 #endif
         uint64_t next = rig_device_poll(&device);
+        if (rig_device_ticked(&device)) {
+            board_pass_ticked();
+        }
         uint8_t bytes[64];
         size_t count = 0;
         while (count < sizeof bytes && rig_ring_pop(&board_rx, &bytes[count])) {
