@@ -20,8 +20,6 @@ from rig.errors import UsageError
 from tests.control.helpers import nominal_design, read_ticks, sim_config
 
 
-
-
 def device_run(firmware: str, *, duration_s=2.0, log_path=None, rate_hz=1000.0, swing_up=None, **sim_changes):
     config = BalanceConfig()
     design = nominal_design(rate_hz)
@@ -120,3 +118,15 @@ def test_a_device_without_the_loop_falls_back_to_the_host_loop_saying_so(tmp_pat
     assert len(fallback) == 1 and "host loop instead" in fallback[0]
     out = json.loads(captured.out)
     assert out["outcome"] == "balanced" and "estimates" in out  # the host loop's result (it estimates online)
+
+
+def test_the_device_loop_runs_at_10_khz_behind_a_10_khz_plant():
+    """The simulator's physics raised to 10 kHz (a multiple of every telemetry rate): the
+    device ticks at every step, reports at 1 kHz, misses none; both logics alike."""
+    changes = dict(physics_rate_hz=10_000, loop_rates_hz=(1000, 2000, 5000, 10_000))
+    results = [device_run(firmware, rate_hz=10_000.0, duration_s=1.0, **changes) for firmware in ("python", "c")]
+    assert results[0].to_json() == results[1].to_json()
+    fast = results[0]
+    assert fast.outcome == Outcome.BALANCED and fast.deadline_misses == 0
+    assert fast.ticks >= 10_000 and abs(fast.achieved_hz - 10_000) < 10
+    assert fast.rms_alpha < 0.015
