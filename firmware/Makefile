@@ -127,8 +127,8 @@ TARGET_CFLAGS := $(WARNINGS) -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -Os -g -f
 TARGET_LDFLAGS := -mcpu=$(ARM_CPU) -mthumb -mfloat-abi=soft -nostartfiles --specs=nano.specs -T $(BOARD_DIR)/link.ld \
                   -Wl,--gc-sections -Wl,-Map=$(TARGET_DIR)/rig-fw.map
 BOARD_SRC := $(wildcard $(BOARD_DIR)/*.c)
-PORT_SRC := $(filter-out $(PORT_SRC_EXCLUDE),$(wildcard port/*.c) $(wildcard standin/*.c))
-PORT_HDR := $(wildcard port/*.h) $(wildcard standin/*.h)
+PORT_SRC := $(filter-out $(PORT_SRC_EXCLUDE),$(wildcard port/*.c) $(wildcard standin/*.c)) $(EXTRA_PORT_SRC)
+PORT_HDR := $(wildcard port/*.h) $(wildcard standin/*.h) $(wildcard hil/*.h)
 CORE_OBJ := $(patsubst src/%.c,$(TARGET_DIR)/core/%.o,$(CORE_SRC))
 PORT_OBJ := $(patsubst %.c,$(TARGET_DIR)/%.o,$(PORT_SRC))
 BOARD_OBJ := $(patsubst $(BOARD_DIR)/%.c,$(TARGET_DIR)/board/%.o,$(BOARD_SRC))
@@ -145,6 +145,9 @@ $(TARGET_DIR)/port/%.o: port/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 $(TARGET_DIR)/standin/%.o: standin/%.c $(BOARD_DEPS)
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
+$(TARGET_DIR)/hil/%.o: hil/%.c $(BOARD_DEPS)
 	@mkdir -p $(dir $@)
 	$(ARM_CC) $(TARGET_CFLAGS) -c -o $@ $<
 

@@ -25,7 +25,7 @@ decimated to the telemetry rate, one per telemetry frame; the device's own tick 
 overruns are in the tick and deadline_misses fields). It ends after the duration held
 (Disarm: STOP, or LET_DOWN with --swing-up and then the let-down's end), on a stop of the
 device's own (the reason mapped to the host loop's `StopReason`), on Ctrl-C / SIGTERM / the
-live view's e-stop (Disarm at once), or when the link is lost (the device's grace and
+live view's e-stop (Disarm at once), when no report came for STALE_REPORTS_S, or when the link is lost (the device's grace and
 let-down take over; the host only reports).
 
 Failure modes: `UsageError` for a rate the device does not offer, a run the device loop
@@ -66,6 +66,10 @@ an encoder that jumps; a bar moving 0.1 rad farther than predicted in 1 ms is no
 LINK_GRACE_S = 0.5
 """How long the device balances on after the host link is lost (at most the device's
 max_link_grace_s), before its controlled stop (5.3)."""
+
+STALE_REPORTS_S = 1.0
+"""No LoopReport for this long (host clock) while armed ends the run (stale_telemetry): the
+device, or its link, has stopped (its own watchdog and grace then stop the cart)."""
 
 MAX_REPORT_TELEMETRY_HZ = 1000
 """The fastest telemetry (and so report) rate asked for: a telemetry frame and a report
@@ -255,6 +259,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
     stop: Stop | None = None
     armed = False
     disarming = False
+    last_report_s = 0.0
     with StopSignals(on_signal, second_interrupt_raises=False):
         rig.clear_faults()
         rig.clamp(False)
@@ -310,9 +315,16 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
                         continue
                     raise
                 armed = True
+                last_report_s = clock.now()
                 samples_by_time.clear()
                 continue
-            for report, _received in rig.drain_loop_reports():
+            reports = rig.drain_loop_reports()
+            if reports:
+                last_report_s = now
+            elif now - last_report_s > STALE_REPORTS_S:
+                stop = Stop(StopReason.STALE_TELEMETRY, f"no report from the device loop for {now - last_report_s:.1f} s")
+                break
+            for report, _received in reports:
                 stop = _take_report(run, report, samples_by_time.pop(report.device_time_us, None), log, log_time, upright,
                                     config, swing_up is not None) or stop
             if len(samples_by_time) > 4 * telemetry_rate:

@@ -398,6 +398,18 @@ int board_panel_read(void)
     return (int)(rig_mmio_read(UART_DR(UART1)) & 0xFFu);
 }
 
+void board_panel_write(const uint8_t *bytes, size_t length)
+{
+    for (size_t i = 0; i < length; i++) {
+        for (unsigned spins = 0; rig_mmio_read(UART_FR(UART1)) & FR_TXFF; spins++) {
+            if (spins > 1000000u) {
+                return; /* a panel line that never drains: give up the frame, never the main loop */
+            }
+        }
+        rig_mmio_write(UART_DR(UART1), bytes[i]);
+    }
+}
+
 void board_wait_for_interrupt(void)
 {
     /* interrupts off while deciding, so one arriving in between still wakes the WFI */

@@ -30,7 +30,13 @@
 #define BOARD_CPU_HZ 50000000u
 #define BOARD_CRYSTAL_HZ 8000000u
 #define BOARD_UART_BAUD 1000000u
+#if BOARD_HIL
+/* hardware in the loop under QEMU: the plant's steps are the clock, and the emulator is
+   descheduled for 100 ms and more on a busy host, which a 50 ms watchdog takes for a hang */
+#define BOARD_WATCHDOG_WARN_MS 1000u
+#else
 #define BOARD_WATCHDOG_WARN_MS 50u    /* the watchdog interrupts (drive off) after this ... */
+#endif
 #define BOARD_PLL_LOCK_TRIES 100000u  /* ... and resets after twice it; a PLL that does not lock */
 
 /* GPIO port B (APB), the safety lines. */
@@ -70,6 +76,8 @@ void board_wait_for_interrupt(void);
 
 /* A byte from the stand-in's test panel on UART1 (QEMU's second serial port), or -1. */
 int board_panel_read(void);
+/* Write to the test panel's UART (the HIL plant's line in a HIL=1 build). */
+void board_panel_write(const uint8_t *bytes, size_t length);
 
 /* The main loop's healthy path, once per complete pass: feed the watchdog, and keep the
  * pass's time for Diagnostics' worst_loop_*. */

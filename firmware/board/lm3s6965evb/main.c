@@ -17,6 +17,9 @@
 #include "rig_cpu.h"
 #include "rig_device.h"
 #include "standin_hal.h"
+#if BOARD_HIL
+#include "hil_hal.h"
+#endif
 #include "standin_plant.h"
 
 #ifndef BOARD_TEST_HOOKS
@@ -43,9 +46,53 @@ static void panel(int byte)
 #endif
 }
 
+#if BOARD_HIL
+/* Hardware in the loop (hil_hal.h): each step frame from the plant sets the clock, one poll
+ * runs (a tick when the step is on the loop's grid), the drive frame answers it; the
+ * host's bytes are handled between steps, at the last step's time. Never sleeps: the
+ * plant's next frame is the only clock. */
+static void hil_main(void)
+{
+    hil_hal(&hal, &board_hal);
+    config = board_config;
+    hil_config(&config);
+    if (!rig_device_init(&device, &config, &hal)) {
+        board_fault_stop(0u);
+    }
+    for (;;) {
+        board_pass_begin();
+        for (int byte = board_panel_read(); byte >= 0; byte = board_panel_read()) {
+            if (hil_feed((uint8_t)byte)) {
+                (void)rig_device_poll(&device);
+                if (rig_device_ticked(&device)) {
+                    board_pass_ticked();
+                }
+                uint8_t frame[RIG_MAX_FRAME];
+                size_t n = hil_drive_frame(frame, sizeof frame);
+                board_panel_write(frame, n);
+                break;
+            }
+        }
+        uint8_t bytes[64];
+        size_t count = 0;
+        while (count < sizeof bytes && rig_ring_pop(&board_rx, &bytes[count])) {
+            count++;
+        }
+        if (count != 0u) {
+            rig_device_receive(&device, bytes, count);
+        }
+        board_uart_service();
+        board_pass_end();
+    }
+}
+#endif
+
 int main(void)
 {
     board_init();
+#if BOARD_HIL
+    hil_main();
+#endif
     standin_hal(&hal, &board_hal);
     config = board_config;
     standin_config(&config);
