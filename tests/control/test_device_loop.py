@@ -130,3 +130,41 @@ def test_the_device_loop_runs_at_10_khz_behind_a_10_khz_plant():
     assert fast.outcome == Outcome.BALANCED and fast.deadline_misses == 0
     assert fast.ticks >= 10_000 and abs(fast.achieved_hz - 10_000) < 10
     assert fast.rms_alpha < 0.015
+
+
+def test_the_live_view_serves_the_device_loops_ticks(tmp_path, capsys):
+    from rig.logio import read_channel
+    from rig.control.ticklog import TICK_TOPIC
+    from tests.live.conftest import free_port
+    from tests.live.wsclient import SpecClient
+
+    port = free_port()
+    log = tmp_path / "live.mcap"
+    client = SpecClient(f"ws://127.0.0.1:{port}", topics=[TICK_TOPIC])
+    assert main(["balance", "--sim", "--on-device", "--duration", "0.5", "--json", "--log", str(log), "--live", str(port)]) == 0
+    capsys.readouterr()
+    logged = read_channel(log, TICK_TOPIC)
+    assert client.wait_closed(15) and len(logged) >= 500
+    assert len(client.messages[TICK_TOPIC]) > 0.9 * len(logged)
+
+
+def test_a_device_whose_reports_stop_ends_the_run_and_is_disarmed():
+    """Reports that stop coming while armed (a device or link gone quiet) end the run
+    after STALE_REPORTS_S, the loop disarmed and the cart stopped."""
+    from firmware_protocol.messages import Status
+
+    with open_rig(sim=True, sim_config=sim_config(), sim_firmware="c") as rig:
+        drain = rig.drain_loop_reports
+        calls = {"n": 0}
+
+        def quiet_after_a_while():
+            calls["n"] += 1
+            reports = drain()
+            return reports if calls["n"] < 300 else []
+
+        rig.drain_loop_reports = quiet_after_a_while
+        result = run_device_balance(rig, nominal_design(), BalanceConfig(), duration_s=5.0)
+        assert result.reason == StopReason.STALE_TELEMETRY and "no report from the device loop" in result.message
+        rig.clock.sleep(0.05)
+        sample, _ = rig.latest()
+        assert not sample.status & Status.LOOP_RUNNING and sample.commanded_velocity_m_s == 0.0
