@@ -1,7 +1,7 @@
 """The balance loop on the host beside the loop on the device, idle and under a CPU hog; run by hand.
 
     python benchmarks/bench_device_loop.py [--rate 1000] [--duration 10] [--runs 2] [--hogs 2]
-                                           [--firmware c]
+                                           [--firmware c] [--normal-scheduling]
 
 For each load (idle; then --hogs busy processes, `while True: pass`, started before the
 run and killed after it) and each loop (`rig balance --lift` on the host loop, and
@@ -16,6 +16,8 @@ used (max |x|), and the load average. The device's ticks follow the simulator's 
 steps (the tick's source behind the simulator), so what it misses are steps, and the
 host's scheduling reaches it only through the link (the pings, and the grace when they
 stop). On hardware the tick comes from the board's timer: not measured here.
+--normal-scheduling runs both with a balance config whose real-time section asks for no
+SCHED_FIFO and no mlockall (a lab PC where python has no CAP_SYS_NICE).
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ def one_run(loop: str, args, log: Path) -> dict:
                    "--duration", str(args.duration), "--json", "--log", str(log), "--force"]
         if loop == "device":
             command.append("--on-device")
+        if args.balance_config is not None:
+            command += ["--balance-config", str(args.balance_config)]
         done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=args.duration * 4 + 60)
     finally:
         sim.send_signal(signal.SIGTERM)
@@ -76,8 +80,17 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--firmware", choices=("c", "python"), default="c")
+    parser.add_argument("--normal-scheduling", action="store_true", help="no SCHED_FIFO, no mlockall for either loop")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        args.balance_config = None
+        if args.normal_scheduling:
+            import yaml
+
+            base = yaml.safe_load((ROOT / "configs" / "balance.yaml").read_text())
+            base.setdefault("realtime", {}).update(fifo_priority=0, lock_memory=False)
+            args.balance_config = Path(tmp) / "balance.yaml"
+            args.balance_config.write_text(yaml.safe_dump(base))
         for hogs in (0, args.hogs):
             workers = [multiprocessing.Process(target=hog, daemon=True) for _ in range(hogs)]
             for w in workers:

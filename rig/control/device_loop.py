@@ -261,19 +261,19 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
     disarming = False
     last_report_s = 0.0
     with StopSignals(on_signal, second_interrupt_raises=False):
+        # everything loaded before the clamp lets go (on the simulated rig, before its
+        # operator lets go of a lifted bar): the loop is armed a period after the release
         rig.clear_faults()
-        rig.clamp(False)
         rig.set_velocity(0.0)
         rig.start_telemetry(telemetry_rate)
         rig.keepalive(True)
-        rig.collect(True)
-        rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
-        sample = rig.wait_for_sample(1.0)
+        sample = rig.wait_for_sample(max(0.5, 20.0 / telemetry_rate))
         rig.load_controller(controller_loads(
             design, config, info, x_ref_m=x_ref_m, travel_margin_m=margin, velocity_clip_m_s=rig.safe_max_velocity_m_s,
             measured_velocity=sample.cart_velocity_m_s is not None, swing_plant=swing_up,
         ))
-        rig.drain()
+        rig.clamp(False)
+        rig.collect(True)
         period = 1.0 / telemetry_rate
         next_t = clock.now() + period
         wait_until = clock.now() + (config.catch_timeout_s if swing_up is None else 0.0)
