@@ -12,9 +12,13 @@ Which side runs the swing-up: the device. The catch then happens at a tick bound
 with no link in between, and the device can let the bar down on its own when the link
 is lost (5.3: a cart that quick-stops under a balanced bar drops it); the host keeps the
 pre-flight checks (`rig balance` refuses a swing-up that cannot work before anything
-moves). What the host loop has and the device does not (yet): the predicted catch
-(`rig.control.catch`: the device catches as soon as the bar is in the window), the
-online estimates and re-design, the Kalman estimator, injected faults.
+moves). The host estimates the drive constant online from the telemetry while the device
+balances (`rig.control.online.DriveEstimator`, as the host loop does: in the log and the
+result's estimates), but does not re-design with it: what the host loop has and the
+device does not (yet) is the re-design at the hand-over points (a LoadGain while armed
+would carry it, PROTOCOL.md 5.10), the predicted catch (`rig.control.catch`: the device
+catches as soon as the bar is in the window), friction estimates, the Kalman estimator,
+injected faults.
 
 `run_device_balance` waits for the catch window (plain balance: the host arms the loop
 when |alpha| is within catch_angle_rad, as the host loop engages), arms, pings (the
@@ -54,6 +58,7 @@ from rig import plant
 from rig.console import StopSignals
 from rig.control.estimator import upright_angle
 from rig.control.loop import BalanceResult, DurationHistogram
+from rig.control.online import NOT_FOLLOWING, DriveEstimator
 from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
 from rig.control.swingup import PHASE_CODE, Phase
 from rig.control.ticklog import TickLog
@@ -206,8 +211,9 @@ def swing_up_loads(swing_plant, config, *, x_ref_m: float, velocity_limit_m_s: f
 class _Run:
     """What one device-side run accumulates from the reports (plain floats)."""
 
-    def __init__(self, rate_hz: float):
+    def __init__(self, rate_hz: float, drive: DriveEstimator | None = None):
         self.rate = rate_hz
+        self.drive = drive
         self.ticks = 0
         self.overruns = 0
         self.first_time_us = None
@@ -240,9 +246,12 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
         x_ref_m = config.x_ref_m if config.x_ref_m is not None else 0.5 * (info.travel_min_m + info.travel_max_m)
     log = log or TickLog()
     clock = rig.clock
-    run = _Run(rate)
+    online = config.online
+    run = _Run(rate, DriveEstimator(window_s=online.window_s, min_windows=online.min_windows,
+                                    converged_rel=online.converged_rel) if online.drive else None)
     p = (swing_up.vector if swing_up is not None else design.params.vector())
     upright = float(plant.upright_energy(p))
+    design_drive = float(design.params.drive_per_s)
     notes: list[str] = []
     requested: list[Stop] = []
 
@@ -326,7 +335,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
                 break
             for report, _received in reports:
                 stop = _take_report(run, report, samples_by_time.pop(report.device_time_us, None), log, log_time, upright,
-                                    config, swing_up is not None) or stop
+                                    config, swing_up is not None, design_drive) or stop
             if len(samples_by_time) > 4 * telemetry_rate:
                 samples_by_time.clear()
             if run.stopped is not None:
@@ -359,7 +368,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
             except RigError as exc:
                 notes.append(f"the device loop could not be disarmed: {exc}")
             for report, _received in rig.drain_loop_reports():
-                _take_report(run, report, None, log, log_time, upright, config, swing_up is not None)
+                _take_report(run, report, None, log, log_time, upright, config, swing_up is not None, design_drive)
         rig.keepalive(False)
         rig.collect(False)
         supervisor = Supervisor(config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m,
@@ -372,7 +381,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
     return _result(run, stop, design, log, notes, swing_up is not None, t0)
 
 
-def _take_report(run: _Run, report, sample, log, log_time, upright: float, config, swing: bool):
+def _take_report(run: _Run, report, sample, log, log_time, upright: float, config, swing: bool, design_drive: float):
     """Account one LoopReport (and the telemetry sample of its tick, if it came) and log it."""
     phase = LoopPhase(report.phase)
     if run.first_time_us is None:
@@ -401,6 +410,13 @@ def _take_report(run: _Run, report, sample, log, log_time, upright: float, confi
         run.stopped = LoopStop(report.stop_reason)
     run.last = report
     nan = math.nan
+    drive = run.drive
+    if drive is not None and sample is not None:
+        v = sample.cart_velocity_m_s
+        drive.update(sample.device_time_us, sample.cart_position_m, None if v is None or v != v else v,
+                     sample.commanded_velocity_m_s, not sample.faults and not (sample.status & NOT_FOLLOWING))
+    drive_value = drive.value if drive is not None else nan
+    drive_stderr = drive.stderr if drive is not None else nan
     t = (report.device_time_us - run.first_time_us) * 1e-6
     theta = nan if sample is None else sample.angle_rad
     energy = 0.5 * report.alpha_dot_rad_s ** 2 + 0.5 * upright * (1.0 + math.cos(report.alpha_rad)) if swing else nan
@@ -411,7 +427,8 @@ def _take_report(run: _Run, report, sample, log, log_time, upright: float, confi
         nan if sample is None or sample.cart_velocity_m_s is None else sample.cart_velocity_m_s,
         report.x_m, report.x_dot_m_s, report.alpha_rad, report.alpha_dot_rad_s, report.applied_velocity_m_s,
         report.applied_velocity_m_s, 1.0 if phase == LoopPhase.BALANCING else 0.0, report.overruns,
-        PHASE_CODE[Phase.STOPPED if run.stopped is not None else _PHASES[phase]], energy, nan, nan, nan, nan, nan, nan, nan,
+        PHASE_CODE[Phase.STOPPED if run.stopped is not None else _PHASES[phase]], energy, drive_value, drive_stderr, nan, nan,
+        nan, nan, design_drive,
     ))
     if report.flags & LoopFlag.GRACE and not getattr(run, "grace_logged", False):
         run.grace_logged = True
@@ -451,5 +468,8 @@ def _result(run: _Run, stop: Stop, design, log, notes, swing: bool, t0: float) -
             "max_abs_x_m": float(run.swing_max_x),
             "attempts": max(1, run.attempts),
         },
-        estimates=None,
+        estimates=None if run.drive is None else {
+            "drive_per_s": run.drive.summary(), "gains_drive_per_s": float(design.params.drive_per_s), "redesigns": [],
+            "design_drive_per_s": float(design.params.drive_per_s),
+        },
     )

@@ -43,6 +43,9 @@ def test_the_device_loop_balances_as_well_as_the_host_loop(firmware):
     assert abs(device.achieved_hz - 1000.0) < 1.0
     # the same design and estimator on the device: the same hold within a few percent
     assert device.rms_alpha == pytest.approx(host.rms_alpha, rel=0.05)
+    # the host estimates the drive constant from the telemetry while the device balances
+    drive = device.estimates["drive_per_s"]
+    assert drive["converged"] and drive["value"] == pytest.approx(20.0, rel=0.01)
     assert device.max_abs_x == pytest.approx(host.max_abs_x, rel=0.1)
 
 
@@ -117,7 +120,9 @@ def test_a_device_without_the_loop_falls_back_to_the_host_loop_saying_so(tmp_pat
     fallback = [line for line in captured.err.splitlines() if "no balance loop on the device" in line]
     assert len(fallback) == 1 and "host loop instead" in fallback[0]
     out = json.loads(captured.out)
-    assert out["outcome"] == "balanced" and "estimates" in out  # the host loop's result (it estimates online)
+    assert out["outcome"] == "balanced"
+    ticks = read_ticks(tmp_path / "b.mcap")
+    assert np.all(np.isfinite(ticks["compute_s"]))  # the host loop's ticks (the device loop's have no compute time)
 
 
 def test_the_device_loop_runs_at_10_khz_behind_a_10_khz_plant():
