@@ -315,7 +315,6 @@ class Rig(ABC):
     def counters(self) -> LinkCounters:
         """Link health counters."""
 
-    @abstractmethod
     def load_controller(self, messages) -> None:
         """Send the balance loop's loads (PROTOCOL.md 5.10: LoadGain, LoadEstimator,
         LoadLimits, LoadSwingUp, LoadLetDown), each acknowledged; `UsageError` on a rig
@@ -334,6 +333,7 @@ class Rig(ABC):
         """The device loop's reports since the last call: (LoopReport, host receive time s)."""
         return []
 
+    @abstractmethod
     def device_health(self) -> DeviceHealth:
         """Ask the device for its own counters and reset cause now (RigConnectionError if
         it does not answer); `info.health` holds what it said at the handshake."""

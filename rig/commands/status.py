@@ -32,8 +32,8 @@ from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console
 from rig.control.config import BalanceConfig
 from rig.errors import RigConnectionError, RigError, UsageError
-from rig.outputs import INPUT, FileOption
 from rig.interface import DeviceHealth, describe_faults
+from rig.outputs import INPUT, FileOption
 
 FEATURE_WORDS = {
     Feature.SIMULATED: "the simulator's commands",

@@ -13,10 +13,13 @@ with no link in between, and the device can let the bar down on its own when the
 is lost (5.3: a cart that quick-stops under a balanced bar drops it); the host keeps the
 pre-flight checks (`rig balance` refuses a swing-up that cannot work before anything
 moves). The host estimates the drive constant online from the telemetry while the device
-balances (`rig.control.online.DriveEstimator`, as the host loop does: in the log and the
-result's estimates), but does not re-design with it: what the host loop has and the
-device does not (yet) is the re-design at the hand-over points (a LoadGain while armed
-would carry it, PROTOCOL.md 5.10), the predicted catch (`rig.control.catch`: the device
+balances (`rig.control.online.DriveEstimator`, as the host loop does), and once, while
+balancing, when the estimate has converged inside the gain schedule and differs from the
+gains' by more than the re-design threshold, loads the schedule's gains for it
+(`rig.control.schedule`; a LoadGain while armed, used from the device's next tick, its
+delay state carried over: PROTOCOL.md 5.10), a `redesign` event as in the host loop.
+What the host loop has and the device does not (yet): the swing-up's drive constant
+re-designed before the catch, the predicted catch (`rig.control.catch`: the device
 catches as soon as the bar is in the window), friction estimates, the Kalman estimator,
 injected faults.
 
@@ -59,6 +62,7 @@ from rig.console import StopSignals
 from rig.control.estimator import upright_angle
 from rig.control.loop import BalanceResult, DurationHistogram
 from rig.control.online import NOT_FOLLOWING, DriveEstimator
+from rig.control.schedule import schedule_for
 from rig.control.supervisor import Outcome, Stop, StopReason, Supervisor
 from rig.control.swingup import PHASE_CODE, Phase
 from rig.control.ticklog import TickLog
@@ -230,6 +234,8 @@ class _Run:
         self.attempts = 0
         self.last = None
         self.stopped = None
+        self.gains_drive_per_s = math.nan
+        self.redesigns: list[dict] = []
 
 
 def run_device_balance(rig, design, config, *, duration_s: float | None = None, log: TickLog | None = None, console=None,
@@ -251,7 +257,9 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
                                     converged_rel=online.converged_rel) if online.drive else None)
     p = (swing_up.vector if swing_up is not None else design.params.vector())
     upright = float(plant.upright_energy(p))
-    design_drive = float(design.params.drive_per_s)
+    run.gains_drive_per_s = float(design.params.drive_per_s)
+    schedule = schedule_for(design, config)
+    redesign_done = schedule is None
     notes: list[str] = []
     requested: list[Stop] = []
 
@@ -335,7 +343,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
                 break
             for report, _received in reports:
                 stop = _take_report(run, report, samples_by_time.pop(report.device_time_us, None), log, log_time, upright,
-                                    config, swing_up is not None, design_drive) or stop
+                                    config, swing_up is not None) or stop
             if len(samples_by_time) > 4 * telemetry_rate:
                 samples_by_time.clear()
             if run.stopped is not None:
@@ -347,6 +355,26 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
                 else:
                     stop = Stop(StopReason.DEVICE_FAULT, f"the device loop stopped ({reason.name})")
                 break
+            if not redesign_done and run.drive is not None and run.drive.converged and run.last is not None \
+                    and run.last.phase == LoopPhase.BALANCING and not disarming:
+                redesign_done = True
+                value = run.drive.value
+                if schedule.covers(value):
+                    point = schedule.nearest(value)
+                    if abs(point.drive_per_s / run.gains_drive_per_s - 1.0) > config.online.redesign_threshold:
+                        try:
+                            rig.load_controller([LoadGain(int(round(design.rate_hz)), point.gains)])
+                        except RigError as exc:
+                            notes.append(f"the re-designed gains were not loaded: {exc}")
+                        else:
+                            record = {"at": "balancing", "t_s": (run.last.device_time_us - run.first_time_us) * 1e-6,
+                                      "drive_per_s": value, "stderr": run.drive.stderr,
+                                      "previous_drive_per_s": run.gains_drive_per_s, "drive_per_s_loaded": point.drive_per_s}
+                            run.redesigns.append(record)
+                            run.gains_drive_per_s = point.drive_per_s
+                            log.event(log_time(run.last.device_time_us), "redesign", **record)
+                else:
+                    notes.append(f"the drive estimate {value:.4g} 1/s is outside the gain schedule: the gains were kept")
             if run.held_from_us is not None and held_until_us is None:
                 held_until_us = run.held_from_us + int(duration * 1e6)
             if not disarming and held_until_us is not None and run.last is not None and run.last.device_time_us >= held_until_us:
@@ -368,7 +396,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
             except RigError as exc:
                 notes.append(f"the device loop could not be disarmed: {exc}")
             for report, _received in rig.drain_loop_reports():
-                _take_report(run, report, None, log, log_time, upright, config, swing_up is not None, design_drive)
+                _take_report(run, report, None, log, log_time, upright, config, swing_up is not None)
         rig.keepalive(False)
         rig.collect(False)
         supervisor = Supervisor(config.supervisor, rate_hz=rate, travel_min_m=info.travel_min_m, travel_max_m=info.travel_max_m,
@@ -381,7 +409,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
     return _result(run, stop, design, log, notes, swing_up is not None, t0)
 
 
-def _take_report(run: _Run, report, sample, log, log_time, upright: float, config, swing: bool, design_drive: float):
+def _take_report(run: _Run, report, sample, log, log_time, upright: float, config, swing: bool):
     """Account one LoopReport (and the telemetry sample of its tick, if it came) and log it."""
     phase = LoopPhase(report.phase)
     if run.first_time_us is None:
@@ -428,7 +456,7 @@ def _take_report(run: _Run, report, sample, log, log_time, upright: float, confi
         report.x_m, report.x_dot_m_s, report.alpha_rad, report.alpha_dot_rad_s, report.applied_velocity_m_s,
         report.applied_velocity_m_s, 1.0 if phase == LoopPhase.BALANCING else 0.0, report.overruns,
         PHASE_CODE[Phase.STOPPED if run.stopped is not None else _PHASES[phase]], energy, drive_value, drive_stderr, nan, nan,
-        nan, nan, design_drive,
+        nan, nan, run.gains_drive_per_s,
     ))
     if report.flags & LoopFlag.GRACE and not getattr(run, "grace_logged", False):
         run.grace_logged = True
@@ -469,7 +497,7 @@ def _result(run: _Run, stop: Stop, design, log, notes, swing: bool, t0: float) -
             "attempts": max(1, run.attempts),
         },
         estimates=None if run.drive is None else {
-            "drive_per_s": run.drive.summary(), "gains_drive_per_s": float(design.params.drive_per_s), "redesigns": [],
+            "drive_per_s": run.drive.summary(), "gains_drive_per_s": run.gains_drive_per_s, "redesigns": list(run.redesigns),
             "design_drive_per_s": float(design.params.drive_per_s),
         },
     )

@@ -3,6 +3,7 @@ and the C core), its log, the fallback to the host loop, and the loads it sends.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -138,8 +139,8 @@ def test_the_device_loop_runs_at_10_khz_behind_a_10_khz_plant():
 
 
 def test_the_live_view_serves_the_device_loops_ticks(tmp_path, capsys):
-    from rig.logio import read_channel
     from rig.control.ticklog import TICK_TOPIC
+    from rig.logio import read_channel
     from tests.live.conftest import free_port
     from tests.live.wsclient import SpecClient
 
@@ -173,3 +174,24 @@ def test_a_device_whose_reports_stop_ends_the_run_and_is_disarmed():
         rig.clock.sleep(0.05)
         sample, _ = rig.latest()
         assert not sample.status & Status.LOOP_RUNNING and sample.commanded_velocity_m_s == 0.0
+
+
+def test_a_drive_faster_than_designed_is_re_designed_while_the_device_balances():
+    """The simulated drive 20% faster than the design's: the host's estimate converges, the
+    schedule's gains for it go to the running device (a LoadGain while armed), and the
+    device's commands change from the next tick on; with the re-design off they do not."""
+    from rig.control.config import OnlineConfig
+
+    results = []
+    for redesign in (True, False):
+        config = dataclasses.replace(BalanceConfig(), online=dataclasses.replace(OnlineConfig(), redesign=redesign))
+        with open_rig(sim=True, sim_config=sim_config(plant_drive_per_s=24.0), sim_firmware="c") as rig:
+            result = run_device_balance(rig, nominal_design(), config, duration_s=3.0)
+        results.append(result)
+    on, off = results
+    assert on.outcome == off.outcome == Outcome.BALANCED
+    [redesign] = on.estimates["redesigns"]
+    assert redesign["drive_per_s_loaded"] == pytest.approx(24.0, rel=0.03) and redesign["previous_drive_per_s"] == 20.0
+    assert on.estimates["gains_drive_per_s"] == redesign["drive_per_s_loaded"]
+    assert off.estimates["redesigns"] == [] and off.estimates["gains_drive_per_s"] == 20.0
+    assert on.rms_alpha != off.rms_alpha  # the device ran the new gains
