@@ -14,8 +14,8 @@
    noise, length and duration drawn per case from a seeded generator. Each case is
    diagnosed by ours and by equation-error sparse regression (PySINDy's STLSQ with the
    same candidate library: w (the start model's viscous term), sgn w, w|w|, w^3, a
-   Stribeck shape exp(-(w/v)^2) sgn w with v = 0.1 of the largest speed, cos(alpha) (an
-   offset, to first order), a constant (torque bias), sin(alpha) (stiffness), each
+   Stribeck shape exp(-(w/v)^2) sgn w with v = 0.1 of the largest speed, cos(theta) (an
+   offset, to first order), a constant (torque bias), sin(theta) (stiffness), each
    scaled to unit rms so the threshold means the same for all, on Savitzky-Golay
    derivatives of the same window). PySINDy's threshold is chosen on a
    separate calibration suite (other seeds) to maximise correct minus false alarms, so
@@ -26,7 +26,7 @@
    torque bias that the method reports as ambiguous between the two (ours: a step's
    ``ambiguous_with``; PySINDy: both coefficients kept) counts as the hidden one, except
    in the large-angle torque-bias cases, where they must be told apart. For PySINDy,
-   "natural_frequency" is named when the sin(alpha) coefficient differs from the given
+   "natural_frequency" is named when the sin(theta) coefficient differs from the given
    stiffness by more than 1% (only in the --length cases; elsewhere the stiffness is
    free in both methods).
 
@@ -210,7 +210,7 @@ def sindy(case: Case, threshold: float) -> tuple[list[str], set[str]]:
     window = find_window(record)
     record = record.between(window.start_s, window.end_s)
     t = record.t
-    theta, omega, accel = smoothed_derivatives(t, record.alpha)
+    theta, omega, accel = smoothed_derivatives(t, record.theta)
     edge = max(3, t.shape[0] // 50)
     keep = slice(edge, t.shape[0] - edge)
     x = np.column_stack([theta[keep], omega[keep]])

@@ -48,7 +48,7 @@ def make_csv(path: Path) -> float:
     quantum = 2 * math.pi / COUNTS
     rng = np.random.default_rng(2024)
     measured = np.round((theta + rng.normal(0.0, NOISE_RAD, t.shape)) / quantum) * quantum
-    np.savetxt(path, np.column_stack([t, measured]), delimiter=",", header="t,alpha", comments="", fmt="%.9g")
+    np.savetxt(path, np.column_stack([t, measured]), delimiter=",", header="t,theta", comments="", fmt="%.9g")
     return float(np.sqrt(np.mean((measured - theta) ** 2)))
 
 

@@ -54,8 +54,8 @@ def make_records(folder: Path) -> dict[float, dict[str, Path]]:
         base_ns = 1_700_000_000_000_000_000
         with McapLog(mcap, metadata={"session": {"kind": "free_vibration"}}) as log:
             channel = log.add_channel("/telemetry", "rig_msgs/msg/Telemetry", TELEMETRY_FIELDS)
-            for i, (t, alpha) in enumerate(zip(record.t, record.alpha)):
-                log.write(channel, base_ns + int(round(t * 1e9)), (5_000_000 + int(round(t * 1e6)), float(alpha), 0.0, math.nan, 0.0, 19, 0, i & 0xFFFF))
+            for i, (t, theta) in enumerate(zip(record.t, record.theta)):
+                log.write(channel, base_ns + int(round(t * 1e9)), (5_000_000 + int(round(t * 1e6)), float(theta), 0.0, math.nan, 0.0, 19, 0, i & 0xFFFF))
         out[duration] = {"csv": csv, "mcap": mcap, "samples": record.t.shape[0]}
     return out
 

@@ -130,21 +130,23 @@ def record_free_vibration(rig: Rig, path: str | Path, *, duration_s: float | Non
 
 
 def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
-    """Read a recording (CSV with columns ``t,alpha[,u,x,v]``, or an MCAP log of ``rig record``).
+    """Read a recording (CSV with columns ``t,theta[,u,x,v]``, or an MCAP log of ``rig record``).
 
     Parameters
     ----------
     path : str or Path
         The file. ``.mcap`` files are read as `rig record` logs (the free vibration from
-        the release on); anything else as CSV (t in s, alpha in rad, 0 = hanging).
+        the release on); anything else as CSV (t in s, theta in rad from hanging: 0
+        hanging, pi upright; a column ``alpha``, as earlier releases wrote it, is read as
+        theta when there is no ``theta``).
     require_angle : bool, default True
         False accepts drive data without an angle column (``t,u,x``).
 
     Returns
     -------
     Record
-        Arrays ``t`` (s), ``alpha`` (rad) and, where present, ``u`` (m/s), ``x`` (m),
-        ``v`` (m/s).
+        Arrays ``t`` (s), ``theta`` (rad from hanging) and, where present, ``u`` (m/s),
+        ``x`` (m), ``v`` (m/s).
 
     Raises
     ------

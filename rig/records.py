@@ -8,10 +8,13 @@ Formats:
 
 - CSV (any suffix but ``.mcap``, UTF-8 with or without a byte-order mark, as
   spreadsheets write it): first line the column names, then numbers. Column
-  ``t`` (seconds) is required, and ``alpha`` (radians, encoder frame, 0 = hanging at
-  rest) unless ``require_angle=False`` (drive data). Optional ``u`` (commanded cart
-  velocity, m/s), ``x`` (cart position, m), ``v`` (cart velocity, m/s). Other columns
-  are ignored.
+  ``t`` (seconds) is required, and ``theta`` (radians, the angle from hanging: 0 hanging
+  at rest, pi upright, as rig/plant.py and the protocol name it) unless
+  ``require_angle=False`` (drive data). Optional ``u`` (commanded cart velocity, m/s),
+  ``x`` (cart position, m), ``v`` (cart velocity, m/s). Other columns are ignored.
+  ``alpha`` is read as theta (the angle from hanging) in a file without a ``theta``
+  column: the name earlier releases of rig wrote (`rig export`, ``t,alpha`` CSVs) and
+  the shared real recordings use (`LEGACY_ANGLE_COLUMN`).
 - MCAP (suffix ``.mcap``): read by ``rig.logio.load_mcap_record``, imported lazily; the
   recorder's issue provides it. When an angle is required, a log whose ``session``
   metadata record has kind ``drive_step`` (`rig record --drive-step`) is refused: it is
@@ -63,6 +66,13 @@ MAX_SPAN_RAD = 4 * math.pi
 
 DRIVE_STEP_KIND = "drive_step"
 """The MCAP ``session`` kind of `rig record --drive-step` logs (rig.commands.record)."""
+
+ANGLE_COLUMN = "theta"
+"""The CSV column of the pendulum's angle from hanging, rad."""
+
+LEGACY_ANGLE_COLUMN = "alpha"
+"""Read as the angle from hanging when a CSV has no `ANGLE_COLUMN`: what earlier releases
+wrote for it (the angle from upright is never stored in a recording)."""
 
 OPTIONAL_COLUMNS = ("u", "x", "v")
 
@@ -175,7 +185,7 @@ def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
         except ImportError:
             raise DataError(
                 f"{path}: cannot read MCAP recordings: MCAP support not installed yet "
-                "(rig.logio is missing); convert to CSV with columns t,alpha"
+                "(rig.logio is missing); convert to CSV with columns t,theta"
             ) from None
         if require_angle:
             kind = read_metadata(path).get("session", {}).get("kind")
@@ -186,24 +196,26 @@ def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
                 )
         record = load_mcap_record(path)
     else:
-        record = _load_csv(path, require_angle)
+        return _load_csv(path, require_angle)
     return check_record(record, require_angle=require_angle)
 
 
-def check_record(record: Record, *, require_angle: bool = True) -> Record:
-    """Validate ``record`` (lengths, finiteness, monotonic time, length, motion)."""
+def check_record(record: Record, *, require_angle: bool = True, angle_column: str = ANGLE_COLUMN) -> Record:
+    """Validate ``record`` (lengths, finiteness, monotonic time, length, motion); messages
+    name the angle ``angle_column`` (a CSV's own name for it)."""
     name = record.source
     t = np.asarray(record.t, dtype=np.float64)
     arrays = {"t": t}
-    if record.alpha is not None:
-        arrays["alpha"] = np.asarray(record.alpha, dtype=np.float64)
+    if record.theta is not None:
+        arrays["theta"] = np.asarray(record.theta, dtype=np.float64)
     elif require_angle:
-        raise DataError(f"{name}: the recording has no angle (alpha)")
+        raise DataError(f"{name}: the recording has no angle (theta)")
     for column in OPTIONAL_COLUMNS:
         value = getattr(record, column)
         if value is not None:
             arrays[column] = np.asarray(value, dtype=np.float64)
     for column, values in arrays.items():
+        column = angle_column if column == ANGLE_COLUMN else column
         if values.ndim != 1 or values.shape[0] != t.shape[0]:
             raise DataError(f"{name}: column {column} has {values.shape} values, t has {t.shape[0]}")
         bad = ~np.isfinite(values)
@@ -225,8 +237,8 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
         )
     _check_sampling(name, t)
     if require_angle:
-        alpha = arrays["alpha"]
-        span = float(alpha.max() - alpha.min())
+        theta = arrays["theta"]
+        span = float(theta.max() - theta.min())
         if span < MIN_MOTION_RAD:
             raise DataError(
                 f"{name}: no motion: the angle spans only {span:.3g} rad over {t[-1] - t[0]:.3g} s "
@@ -239,7 +251,7 @@ def check_record(record: Record, *, require_angle: bool = True) -> Record:
             )
     return Record(
         t=t,
-        alpha=arrays.get("alpha"),
+        theta=arrays.get("theta"),
         u=arrays.get("u"),
         x=arrays.get("x"),
         v=arrays.get("v"),
@@ -275,10 +287,11 @@ def _csv_problem(path: Path, line: int, exc: csv.Error) -> DataError:
         why = "a NUL byte (a binary file?)"
     else:
         why = "not a line of CSV (a quote in the wrong place?)"
-    return DataError(f"{path}: line {line}: {why}: expected a CSV recording with columns t,alpha")
+    return DataError(f"{path}: line {line}: {why}: expected a CSV recording with columns t,theta")
 
 
 def _load_csv(path: Path, require_angle: bool) -> Record:
+    """The CSV at ``path``, read and checked (`check_record`, naming the file's columns)."""
     try:
         raw = open_input(path, "recording")
     except FileNotFoundError:
@@ -288,11 +301,12 @@ def _load_csv(path: Path, require_angle: bool) -> Record:
     with io.TextIOWrapper(raw, encoding="utf-8-sig", newline="") as stream:
         reader = csv.reader(_lines(stream, path))
         try:
-            return _read_rows(path, reader, require_angle)
+            record, angle = _read_rows(path, reader, require_angle)
         except UnicodeDecodeError as exc:
             raise DataError(f"{path}: cannot read: {exc}") from None
         except csv.Error as exc:
             raise _csv_problem(path, reader.line_num, exc) from None
+    return check_record(record, require_angle=require_angle, angle_column=angle)
 
 
 def _number(cell: str) -> float:
@@ -302,13 +316,15 @@ def _number(cell: str) -> float:
     return float(cell) if cell.isascii() and "_" not in cell else parse_number(cell)
 
 
-def _read_rows(path: Path, reader, require_angle: bool) -> Record:
+def _read_rows(path: Path, reader, require_angle: bool) -> tuple[Record, str]:
+    """(the rows as a Record, the name of the file's angle column)."""
     try:
         header = next(reader)
     except StopIteration:
-        raise DataError(f"{path}: empty file, expected a CSV with columns t,alpha") from None
+        raise DataError(f"{path}: empty file, expected a CSV with columns t,theta") from None
     names = [h.strip() for h in header]
-    needed = ["t", "alpha"] if require_angle else ["t"]
+    angle = ANGLE_COLUMN if ANGLE_COLUMN in names or LEGACY_ANGLE_COLUMN not in names else LEGACY_ANGLE_COLUMN
+    needed = ["t", angle] if require_angle else ["t"]
     missing = [c for c in needed if c not in names]
     if missing:
         found = ", ".join(names) if any(names) else "none"
@@ -316,9 +332,9 @@ def _read_rows(path: Path, reader, require_angle: bool) -> Record:
             found = found[:197] + "..."
         raise DataError(
             f"{path}: missing column(s) {', '.join(missing)} (columns found: {found}); "
-            "expected a CSV with header t,alpha[,u,x,v]"
+            "expected a CSV with header t,theta[,u,x,v] (theta: the angle from hanging, rad)"
         )
-    wanted = [c for c in ["t", "alpha", *OPTIONAL_COLUMNS] if c in names]
+    wanted = [c for c in ["t", angle, *OPTIONAL_COLUMNS] if c in names]
     index = {c: names.index(c) for c in wanted}
     columns: dict[str, array] = {c: array("d") for c in wanted}
     for line_number, row in enumerate(reader, start=2):
@@ -336,4 +352,4 @@ def _read_rows(path: Path, reader, require_angle: bool) -> Record:
                     f"{path}: line {line_number}: column {c} is not a number: {shown!r} ({why_not_a_number(row[i])})"
                 ) from None
     get = lambda c: np.frombuffer(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
-    return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))
+    return Record(t=get("t"), theta=get(angle), u=get("u"), x=get("x"), v=get("v"), source=str(path)), angle

@@ -93,7 +93,7 @@ def hidden_effect_record(
         t = np.arange(n) / rate_hz
     quantum = 2.0 * math.pi / counts_per_turn
     measured = theta + params.angle_offset_rad + rng.normal(0.0, noise_rad, n)
-    return Record(t=t, alpha=np.round(measured / quantum) * quantum, source=source)
+    return Record(t=t, theta=np.round(measured / quantum) * quantum, source=source)
 
 
 def noise_floor(noise_rad: float, counts_per_turn: int = 16384) -> float:
@@ -103,7 +103,7 @@ def noise_floor(noise_rad: float, counts_per_turn: int = 16384) -> float:
 
 
 def record_to_csv(record: Record, path, extra: Mapping[str, np.ndarray] | None = None) -> None:
-    """Write ``record`` as a CSV with columns t,alpha (and ``extra`` columns)."""
-    columns = {"t": record.t, "alpha": record.alpha, **(extra or {})}
+    """Write ``record`` as a CSV with columns t,theta (and ``extra`` columns)."""
+    columns = {"t": record.t, "theta": record.theta, **(extra or {})}
     data = np.column_stack(list(columns.values()))
     np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")

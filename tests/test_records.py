@@ -19,35 +19,57 @@ def swing(n=200, rate=100.0):
     return t, 0.5 * np.cos(5.4 * t)
 
 
-def test_reads_t_alpha_and_optional_columns_ignoring_others(tmp_path):
+def test_reads_t_theta_and_optional_columns_ignoring_others(tmp_path):
     t, a = swing()
     rows = [(ti, ai, 0.1, 0.2, 9.0) for ti, ai in zip(t, a)]
-    record = load_record(write_csv(tmp_path / "r.csv", "t,alpha,u,x,omega", rows))
+    record = load_record(write_csv(tmp_path / "r.csv", "t,theta,u,x,omega", rows))
     np.testing.assert_allclose(record.t, t)
-    np.testing.assert_allclose(record.alpha, a)
+    np.testing.assert_allclose(record.theta, a)
     assert record.u is not None and record.x is not None and record.v is None
     assert record.source.endswith("r.csv")
     assert record.sample_rate_hz == pytest.approx(100.0)
 
 
+def test_an_alpha_column_of_earlier_files_is_the_angle_from_hanging(tmp_path):
+    """``t,alpha`` CSVs (earlier exports, /work/shared/data/real) load as theta, unshifted."""
+    t, a = swing()
+    legacy = load_record(write_csv(tmp_path / "old.csv", "t,alpha", zip(t, a)))
+    np.testing.assert_array_equal(legacy.theta, load_record(write_csv(tmp_path / "new.csv", "t,theta", zip(t, a))).theta)
+    np.testing.assert_allclose(legacy.theta, a)  # not shifted by pi: alpha there meant from hanging
+
+
+def test_theta_wins_over_an_alpha_column(tmp_path):
+    t, a = swing()
+    record = load_record(write_csv(tmp_path / "both.csv", "t,alpha,theta", [(ti, ai + 3.0, ai) for ti, ai in zip(t, a)]))
+    np.testing.assert_allclose(record.theta, a)
+
+
+def test_a_record_has_no_alpha_and_says_where_the_angle_is():
+    t, a = swing()
+    with pytest.raises(AttributeError, match=r"Record\.theta .*theta - pi"):
+        Record(t=t, theta=a).alpha
+    with pytest.raises(AttributeError, match="no attribute 'omega'"):
+        Record(t=t, theta=a).omega
+
+
 def test_between_cuts_every_column(tmp_path):
     t, a = swing()
-    record = Record(t=t, alpha=a, u=np.zeros_like(t))
+    record = Record(t=t, theta=a, u=np.zeros_like(t))
     cut = record.between(0.5, 1.0)
     assert cut.t[0] == pytest.approx(0.5) and cut.t[-1] == pytest.approx(1.0)
-    assert cut.u.shape == cut.t.shape == cut.alpha.shape
+    assert cut.u.shape == cut.t.shape == cut.theta.shape
 
 
 def test_missing_columns_name_the_file_and_the_columns_found(tmp_path):
     path = write_csv(tmp_path / "bad.csv", "time,angle", [(0, 0)] * 30)
-    with pytest.raises(DataError, match=r"bad\.csv: missing column\(s\) t, alpha \(columns found: time, angle\)"):
+    with pytest.raises(DataError, match=r"bad\.csv: missing column\(s\) t, theta \(columns found: time, angle\)"):
         load_record(path)
 
 
 def test_drive_data_needs_no_angle(tmp_path):
     rows = [(i * 0.01, 0.1, 0.0) for i in range(30)]
     record = load_record(write_csv(tmp_path / "drive.csv", "t,u,x", rows), require_angle=False)
-    assert record.alpha is None and record.u.shape == (30,)
+    assert record.theta is None and record.u.shape == (30,)
 
 
 def test_non_monotonic_time_says_where(tmp_path):
@@ -58,7 +80,7 @@ def test_non_monotonic_time_says_where(tmp_path):
         load_record(path)
 
 
-def test_nan_says_where(tmp_path):
+def test_nan_says_where_naming_the_files_own_column(tmp_path):
     t, a = swing()
     a[42] = math.nan
     path = write_csv(tmp_path / "r.csv", "t,alpha", zip(t, a))
@@ -67,8 +89,8 @@ def test_nan_says_where(tmp_path):
 
 
 def test_text_in_a_number_column(tmp_path):
-    path = write_csv(tmp_path / "r.csv", "t,alpha", [(0, 0), (0.01, "oops")])
-    with pytest.raises(DataError, match=r"line 3: column alpha is not a number: 'oops'"):
+    path = write_csv(tmp_path / "r.csv", "t,theta", [(0, 0), (0.01, "oops")])
+    with pytest.raises(DataError, match=r"line 3: column theta is not a number: 'oops'"):
         load_record(path)
 
 
@@ -101,8 +123,8 @@ def test_mcap_dispatches_to_logio_or_says_it_is_missing(tmp_path, monkeypatch):
 
 
 def test_check_record_rejects_mismatched_lengths():
-    with pytest.raises(DataError, match="column alpha has"):
-        check_record(Record(t=np.arange(30.0), alpha=np.zeros(29)))
+    with pytest.raises(DataError, match="column theta has"):
+        check_record(Record(t=np.arange(30.0), theta=np.zeros(29)))
 
 
 def test_mcap_goes_through_logio_and_is_checked(tmp_path, monkeypatch):
@@ -114,7 +136,7 @@ def test_mcap_goes_through_logio_and_is_checked(tmp_path, monkeypatch):
 
     def load_mcap_record(path):
         seen.append(path)
-        return Record(t=t, alpha=a, source=str(path))
+        return Record(t=t, theta=a, source=str(path))
 
     def read_metadata(path):
         return {"session": {"kind": "free_vibration"}}
@@ -122,7 +144,7 @@ def test_mcap_goes_through_logio_and_is_checked(tmp_path, monkeypatch):
     logio = types.SimpleNamespace(load_mcap_record=load_mcap_record, read_metadata=read_metadata)
     monkeypatch.setitem(sys.modules, "rig.logio", logio)
     record = load_record(tmp_path / "run.mcap")
-    assert seen == [tmp_path / "run.mcap"] and record.alpha.shape == a.shape
+    assert seen == [tmp_path / "run.mcap"] and record.theta.shape == a.shape
     a[3] = math.nan
     with pytest.raises(DataError, match="NaN"):
         load_record(tmp_path / "run.mcap")
@@ -138,7 +160,7 @@ def test_angles_in_degrees_are_refused(tmp_path):
 def test_a_full_swing_in_radians_is_accepted(tmp_path):
     t, _a = swing()
     record = load_record(write_csv(tmp_path / "r.csv", "t,alpha", zip(t, 3.1 * np.cos(5.4 * t))))
-    assert np.ptp(record.alpha) > 2 * 3.0
+    assert np.ptp(record.theta) > 2 * 3.0
 
 
 def test_a_drive_step_mcap_is_refused_as_a_free_vibration(tmp_path, monkeypatch):
@@ -147,7 +169,7 @@ def test_a_drive_step_mcap_is_refused_as_a_free_vibration(tmp_path, monkeypatch)
 
     t, a = swing()
     logio = types.SimpleNamespace(
-        load_mcap_record=lambda path: Record(t=t, alpha=a, u=np.zeros_like(t), x=np.zeros_like(t), source=str(path)),
+        load_mcap_record=lambda path: Record(t=t, theta=a, u=np.zeros_like(t), x=np.zeros_like(t), source=str(path)),
         read_metadata=lambda path: {"session": {"kind": "drive_step"}},
     )
     monkeypatch.setitem(sys.modules, "rig.logio", logio)

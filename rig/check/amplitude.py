@@ -40,21 +40,22 @@ class AmplitudeRange:
     high: float
 
 
-def swing_amplitudes(t: np.ndarray, alpha: np.ndarray, noise_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """(times s, amplitudes rad) at the turning points of ``alpha``: half the swing from
-    each turning point to the next (to the one before, at the last), so that an offset of
-    the equilibrium or a decay within a few cycles cannot bias it."""
-    theta, _w, _a = smoothed_derivatives(t, alpha)
-    turns = turning_points(t, alpha, max(noise_rad, 1e-9))
+def swing_amplitudes(t: np.ndarray, measured: np.ndarray, noise_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """(times s, amplitudes rad) at the turning points of the ``measured`` angle from
+    hanging: half the swing from each turning point to the next (to the one before, at
+    the last), so that an offset of the equilibrium or a decay within a few cycles cannot
+    bias it."""
+    theta, _w, _a = smoothed_derivatives(t, measured)
+    turns = turning_points(t, measured, max(noise_rad, 1e-9))
     if turns.size < 2:
         return t[turns], np.zeros(turns.size)
     swings = 0.5 * np.abs(np.diff(theta[turns]))
     return t[turns], np.concatenate([swings, swings[-1:]])
 
 
-def amplitude_range(t: np.ndarray, alpha: np.ndarray, noise_rad: float) -> AmplitudeRange | None:
+def amplitude_range(t: np.ndarray, theta: np.ndarray, noise_rad: float) -> AmplitudeRange | None:
     """The range from the last turning point's amplitude to the first's (None: too few)."""
-    _times, amplitudes = swing_amplitudes(t, alpha, noise_rad)
+    _times, amplitudes = swing_amplitudes(t, theta, noise_rad)
     if amplitudes.size < 2:
         return None
     return AmplitudeRange(float(amplitudes[-1]), float(amplitudes[0]))
@@ -74,7 +75,7 @@ def covers(outer: AmplitudeRange, inner: AmplitudeRange) -> bool:
 def matched_window(record: Record, wanted: AmplitudeRange, noise_rad: float) -> tuple[float, float]:
     """(start s, end s) of the part of ``record`` (a free vibration) whose swings span
     ``wanted`` (see the module docstring)."""
-    times, amplitudes = swing_amplitudes(record.t, record.alpha, noise_rad)
+    times, amplitudes = swing_amplitudes(record.t, record.theta, noise_rad)
     high, low = wanted.high * (1 + MATCH_TOLERANCE), wanted.low * (1 - MATCH_TOLERANCE)
     inside = np.flatnonzero((amplitudes <= high) & (amplitudes >= low))
     if inside.size < MIN_TURNS:

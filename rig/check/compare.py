@@ -289,7 +289,7 @@ class Check:
 def _fit(cut: Record, baseline: Baseline) -> FitResult:
     """The baseline's model fitted to ``cut`` (started from the baseline's values too)."""
     segment_s = SEGMENT_S if cut.duration_s > LONG_RECORD_S else None
-    return fit_output_error(cut.t, cut.alpha, baseline.terms, baseline.fixed, [dict(baseline.values)], segment_s=segment_s)
+    return fit_output_error(cut.t, cut.theta, baseline.terms, baseline.fixed, [dict(baseline.values)], segment_s=segment_s)
 
 
 def _refitted(baseline: Baseline, common: AmplitudeRange) -> tuple[Baseline | None, str]:
@@ -327,7 +327,7 @@ def check_record(record: Record, baseline: Baseline) -> Check:
     window = find_window(record)
     cut = record.between(window.start_s, window.end_s)
     notes: list[str] = []
-    here = amplitude_range(cut.t, cut.alpha, window.noise_rad)
+    here = amplitude_range(cut.t, cut.theta, window.noise_rad)
     if baseline.amplitude is None:
         notes.append(
             f"the baseline {baseline.path} does not say which amplitudes it was fitted over: compared over "
@@ -357,7 +357,7 @@ def check_record(record: Record, baseline: Baseline) -> Check:
         start_s, end_s = matched_window(cut, wanted, window.noise_rad)
         cut = cut.between(start_s, end_s)
     window_s = (float(cut.t[0]), float(cut.t[-1]))
-    amplitude = amplitude_range(cut.t, cut.alpha, window.noise_rad)
+    amplitude = amplitude_range(cut.t, cut.theta, window.noise_rad)
     try:
         fit = _fit(cut, baseline)
     except RigError as exc:

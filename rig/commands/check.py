@@ -57,7 +57,7 @@ def add_parser(subparsers):
     )
     parser.add_argument(
         "file", nargs="?", type=FileOption(INPUT, "recording", "recording"), metavar="FILE",
-        help="a recording made earlier (CSV t,alpha or MCAP)",
+        help="a recording made earlier (CSV t,theta or MCAP)",
     )
     add_connection_arguments(parser)
     parser.add_argument(

@@ -1,6 +1,6 @@
 """`rig diagnose`: name the effect a friction model is missing, add it, show the gap shrink.
 
-Reads a recording (CSV ``t,alpha`` or MCAP, via `rig.records.load_record`), cuts out the
+Reads a recording (CSV ``t,theta`` or MCAP, via `rig.records.load_record`), cuts out the
 free vibration, fits the starting model (``--model``, stiffness fixed by ``--length`` or
 fitted), then names missing effects one per step by the workflow of
 `rig.diagnose.workflow` until none earns its place. Prints a summary, or with ``--json``
@@ -45,7 +45,7 @@ def add_parser(subparsers):
         type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
         help=(
-            "recording: CSV with columns t,alpha (s, rad) or MCAP; several, folders of them (searched "
+            "recording: CSV with columns t,theta (s, rad from hanging) or MCAP; several, folders of them (searched "
             "recursively) or glob patterns are diagnosed one per worker process, and --report/--out are "
             "then folders holding one report folder and one results file per recording, named after it"
         ),

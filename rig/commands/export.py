@@ -1,10 +1,10 @@
 """`rig export FILE.mcap --csv OUT`: a recording's telemetry as CSV.
 
 Writes the samples the identifier uses (from the release, or the first drive step, to
-the end of the recording) with the header ``t,alpha,u,x[,v]`` (s, rad with 0 = hanging,
-m/s, m, m/s); `rig identify` and every other command read that CSV back like the MCAP
-file. ``--all`` writes every sample of the log instead. A balance log (`rig balance`,
-/balance/tick) is written tick by tick, one column per tick field.
+the end of the recording) with the header ``t,theta,u,x[,v]`` (s, rad from hanging: 0
+hanging, pi upright, m/s, m, m/s); `rig identify` and every other command read that CSV
+back like the MCAP file. ``--all`` writes every sample of the log instead. A balance log
+(`rig balance`, /balance/tick) is written tick by tick, one column per tick field.
 
 ``--csv -`` writes the CSV to standard output and the summary to stderr; a closed standard
 output is refused (exit 2), one that cannot be written (a full disk) is one line (exit 1),
@@ -28,10 +28,10 @@ from rig.outputs import INPUT, OUTPUT, FileOption
 def add_parser(subparsers):
     parser = subparsers.add_parser(
         "export",
-        help="write a recording's telemetry as CSV (columns t, alpha, u, x, and v when measured)",
+        help="write a recording's telemetry as CSV (columns t, theta, u, x, and v when measured)",
         description=(
-            "Export an MCAP recording to CSV with columns t (s, from the release), alpha "
-            "(rad, 0 = hanging), u (commanded cart velocity, m/s), x (cart position, m) and, "
+            "Export an MCAP recording to CSV with columns t (s, from the release), theta "
+            "(rad from hanging: 0 hanging, pi upright), u (commanded cart velocity, m/s), x (cart position, m) and, "
             "only when the drive measures it, v (cart velocity, m/s). A balance log from `rig "
             "balance` is written tick by tick, one column per field of /balance/tick. The "
             "summary line names the columns written."

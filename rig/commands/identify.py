@@ -4,7 +4,7 @@
                  [--method default|paper] [--out results.yaml [--force]] [--plots DIR]
                  [--json] [--joint] [--drive FILE]
 
-Each FILE (CSV t,alpha[,...] or MCAP) is identified on its free-vibration window (found
+Each FILE (CSV t,theta[,...] or MCAP) is identified on its free-vibration window (found
 automatically unless --start/--end give it); several files run in a process pool, or
 with --joint as one fit with shared friction and per-recording initial states. --drive
 fits the drive constant a of eq. (1) from t,u,x data. --out writes the parameters the
@@ -44,7 +44,7 @@ def add_parser(subparsers):
         "identify",
         help="identify friction (linear, Coulomb, cubic) and the drive constant from recordings",
         description=(
-            "Fit the paper's friction models to free-vibration recordings (CSV t,alpha or MCAP), "
+            "Fit the paper's friction models to free-vibration recordings (CSV t,theta or MCAP), "
             "with the stiffness fitted unless --length fixes it; optionally the drive constant "
             "from drive-step data."
         ),
@@ -386,7 +386,7 @@ def _session_facts(args, ident) -> dict:
     if len(ident.sources) == 1 and ident.method == "default":
         cut, info = ident.data[0], ident.window_info[0]
         noise = info.noise_rad if info is not None else noise_floor_estimate(ident.best_model().fit.residuals)
-        found = amplitude_range(cut.t, cut.alpha, noise)
+        found = amplitude_range(cut.t, cut.theta, noise)
         if found is not None:
             facts["amplitude_rad"] = [found.low, found.high]
     identity = recording_identity(ident.sources[0])

@@ -52,7 +52,7 @@ def results_for(diagnosis: Diagnosis) -> IdentifiedParameters:
         "sigma_start": diagnosis.start_fit.sigma,
         "noise_floor": diagnosis.noise_floor,
         "stop_reason": diagnosis.stop_reason,
-        "initial_conditions": {"alpha0": fit.initial_states[0][0], "omega0": fit.initial_states[0][1]},
+        "initial_conditions": {"theta0": fit.initial_states[0][0], "omega0": fit.initial_states[0][1]},
     }
     return IdentifiedParameters(plant=plant, model=name, sources=[diagnosis.source], fits={"diagnose": summary})
 

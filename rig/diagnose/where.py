@@ -9,7 +9,7 @@ and looks at its disagreement with the record in four ways:
   the model;
 - the unexplained torque: the record's acceleration (Savitzky-Golay derivatives) minus
   the model's at the recorded state, and how much of it lines up with each of w, sgn w,
-  w|w|, w^3, sin(alpha), cos(alpha) and a constant (uncentred R^2 of each alone, after
+  w|w|, w^3, sin(theta), cos(theta) and a constant (uncentred R^2 of each alone, after
   removing from each shape what the model's own free terms can already make);
 - localisation in time (residual by thirds of the record, also relative to the swing
   there) and in state space (the
@@ -37,7 +37,7 @@ import numpy as np
 from rig import plant
 from rig.identify.fit import FitResult, smoothed_derivatives
 
-FEATURES = ("w", "sgn w", "w|w|", "w^3", "sin alpha", "cos alpha", "constant")
+FEATURES = ("w", "sgn w", "w|w|", "w^3", "sin theta", "cos theta", "constant")
 """Shapes the unexplained torque is compared with."""
 
 TRACKING_FRACTION = 0.05
@@ -50,8 +50,8 @@ TERM_FEATURE = {
     "coulomb": "sgn w",
     "quadratic_drag": "w|w|",
     "cubic": "w^3",
-    "stiffness": "sin alpha",
-    "angle_offset": "cos alpha",
+    "stiffness": "sin theta",
+    "angle_offset": "cos theta",
     "torque_bias": "constant",
 }
 """The shape of the torque each fit term contributes (to first order for the offset)."""
@@ -61,8 +61,8 @@ FEATURE_MEANING = {
     "sgn w": "a friction of constant size (Coulomb)",
     "w|w|": "drag growing with the square of speed",
     "w^3": "friction growing with the cube of speed",
-    "sin alpha": "gravity's torque (a wrong stiffness: length or inertia)",
-    "cos alpha": "an angle offset (the encoder's zero)",
+    "sin theta": "gravity's torque (a wrong stiffness: length or inertia)",
+    "cos theta": "an angle offset (the encoder's zero)",
     "constant": "a constant torque (torque bias)",
 }
 
@@ -144,11 +144,11 @@ def noise_floor_estimate(residuals: np.ndarray) -> float:
     return float(math.sqrt(np.mean(d * d) / 1.5))
 
 
-def turning_points(t: np.ndarray, alpha: np.ndarray, noise: float) -> np.ndarray:
+def turning_points(t: np.ndarray, measured: np.ndarray, noise: float) -> np.ndarray:
     """Indices of the turning points of the smoothed angle: the extreme between each
     pair of crossings of its centre (the median), with a hysteresis of a few noise
     levels so that noise near a crossing or at rest makes no extra turning points."""
-    theta, _w, _a = smoothed_derivatives(t, alpha)
+    theta, _w, _a = smoothed_derivatives(t, measured)
     centre = float(np.median(theta))
     band = max(3.0 * noise, 1e-9)
     side = np.zeros(theta.shape[0], dtype=np.int8)
@@ -173,10 +173,10 @@ def turning_points(t: np.ndarray, alpha: np.ndarray, noise: float) -> np.ndarray
     return np.asarray(turns, dtype=np.int64)
 
 
-def envelope(t: np.ndarray, alpha: np.ndarray, noise: float) -> Envelope:
-    """Half-cycle amplitudes of ``alpha`` and the decrement law that fits them best."""
-    theta, _w, _a = smoothed_derivatives(t, alpha)
-    turns = turning_points(t, alpha, noise)
+def envelope(t: np.ndarray, measured: np.ndarray, noise: float) -> Envelope:
+    """Half-cycle amplitudes of the measured angle and the decrement law that fits them best."""
+    theta, _w, _a = smoothed_derivatives(t, measured)
+    turns = turning_points(t, measured, noise)
     if turns.size < 2:
         return Envelope(np.zeros(0), np.zeros(0), None, None, None)
     times = 0.5 * (t[turns[:-1]] + t[turns[1:]])
@@ -289,8 +289,8 @@ def analyse(fit: FitResult, noise_floor_rad: float | None = None) -> Where:
         "sgn w": np.sign(omega),
         "w|w|": omega * np.abs(omega),
         "w^3": omega**3,
-        "sin alpha": np.sin(theta),
-        "cos alpha": np.cos(theta),
+        "sin theta": np.sin(theta),
+        "cos theta": np.cos(theta),
         "constant": np.ones_like(omega),
     }
     energy = float(torque @ torque) if torque.size else 0.0
@@ -409,8 +409,8 @@ FEATURE_EFFECTS = {
     "sgn w": ("coulomb", "stribeck"),
     "w|w|": ("quadratic_drag", "stribeck"),
     "w^3": ("cubic", "quadratic_drag"),
-    "sin alpha": ("natural_frequency",),
-    "cos alpha": ("angle_offset", "torque_bias"),
+    "sin theta": ("natural_frequency",),
+    "cos theta": ("angle_offset", "torque_bias"),
     "constant": ("torque_bias", "angle_offset"),
 }
 

@@ -274,7 +274,7 @@ def _window(record: Record) -> tuple[Record, Window | None]:
     reads nothing else, and a copy of the cart's columns would be as long as the record)."""
     window = find_window(record)
     keep = (record.t >= window.start_s) & (record.t <= window.end_s)
-    return Record(record.t[keep], record.alpha[keep], source=record.source), window
+    return Record(record.t[keep], record.theta[keep], source=record.source), window
 
 
 def diagnose(
@@ -307,12 +307,12 @@ def diagnose(
     window = None
     if find_release:
         record, window = _window(record)
-    t, alpha = record.t, record.alpha
+    t, theta = record.t, record.theta
     note = describe_gaps(t)
     if note:
         say(f"note: {note}")
     segment_s = SEGMENT_S if t[-1] - t[0] > SEGMENT_OVER_S else None
-    _theta, omega, _acc = smoothed_derivatives(t, alpha)
+    _theta, omega, _acc = smoothed_derivatives(t, theta)
     speed = float(np.max(np.abs(omega)))
 
     terms = tuple(START_MODELS[model])
@@ -320,15 +320,15 @@ def diagnose(
         fixed = {"stiffness": plant.stiffness_from_length(length_m)}
     else:
         terms = ("stiffness",) + terms
-        fixed = {"stiffness": _stiffness_guess(t, alpha)}
+        fixed = {"stiffness": _stiffness_guess(t, theta)}
     bounds: dict[str, tuple[float, float]] = {}
     say(f"fitting the {model} model to {t.shape[0]} samples ({t[-1] - t[0]:.3g} s)")
-    current = fit_output_error(t, alpha, terms, fixed, segment_s=segment_s)
+    current = fit_output_error(t, theta, terms, fixed, segment_s=segment_s)
     start_fit = current
     noise = noise_floor_estimate(current.residuals)
     fixed_values = {name: float(current.params.vector()[index]) for name, index in TERMS.items()}
     workers = pool.worker_count(jobs, t.shape[0] * substeps_for(t))
-    fitter = _Fitter(_Run(t, alpha, fixed_values, speed, segment_s), workers)
+    fitter = _Fitter(_Run(t, theta, fixed_values, speed, segment_s), workers)
     try:
         steps, where, ranking, stop_reason, current = _steps(current, bounds, noise, speed, stop_at_floor, fitter, say)
     finally:
@@ -397,10 +397,10 @@ def _steps(current, bounds, noise, speed, stop_at_floor, fitter, say):
     return steps, where, ranking, stop_reason, current
 
 
-def _stiffness_guess(t: np.ndarray, alpha: np.ndarray) -> float:
+def _stiffness_guess(t: np.ndarray, theta: np.ndarray) -> float:
     """(2 pi / period)^2 from the zero crossings of the mean-free angle, 1/s^2 (a 0.5 m
     bar's when it crosses fewer than three times)."""
-    period = crossing_period(t, alpha)
+    period = crossing_period(t, theta)
     if period is None:
         return plant.stiffness_from_length(0.5)
     return (2.0 * math.pi / period) ** 2
@@ -426,7 +426,7 @@ class _Run:
     """What every candidate fit of one diagnosis shares (the workers get it at the fork)."""
 
     t: np.ndarray
-    alpha: np.ndarray
+    theta: np.ndarray
     fixed_values: dict[str, float]
     speed: float
     segment_s: float | None
@@ -473,10 +473,10 @@ class _Fitter:
     def _attached(self, results):
         """Each (fit, failure) from a worker with this process's own recording arrays put
         back where the worker left them out (`_fit_task`): fits of one record share them."""
-        t, alpha = _shared_view(self.run.t), _shared_view(self.run.alpha)
+        t, theta = _shared_view(self.run.t), _shared_view(self.run.theta)
         for fit, failure in results:
             if fit is not None and fit.t is None:
-                fit.t, fit.measured = t, alpha
+                fit.t, fit.measured = t, theta
             yield fit, failure
 
     def close(self) -> None:
@@ -524,7 +524,7 @@ def _fit_task(
     in_worker = run is None
     run = pool.shared() if run is None else run
     fit, failure = _fit_candidate(
-        run.t, run.alpha, base, catalogue.candidate(name), bounds, run.fixed_values, run.speed, run.segment_s,
+        run.t, run.theta, base, catalogue.candidate(name), bounds, run.fixed_values, run.speed, run.segment_s,
         max_nfev, start, piece,
     )
     if in_worker and fit is not None and np.shares_memory(fit.t, run.t):
@@ -550,7 +550,7 @@ def _slim(fit: FitResult | None) -> FitResult | None:
     return dataclasses.replace(fit, t=empty, measured=empty, simulated=empty, residuals=empty)
 
 
-def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None):
+def _fit_candidate(t, theta, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None):
     """The output-error fit of ``current`` + candidate ``c`` (None and the reason if it fails).
 
     Started from the current solution with the candidate's terms at their fixed values
@@ -570,7 +570,7 @@ def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s,
     try:
         fit = fit_output_error(
             t,
-            alpha,
+            theta,
             current.terms + new_terms,
             current.params,
             starts,

@@ -185,15 +185,15 @@ def _base_vector(fixed: Mapping[str, float] | plant.PlantParameters, terms: tupl
     return base
 
 
-def _pieces(t, alpha) -> list[tuple[np.ndarray, np.ndarray]]:
+def _pieces(t, theta) -> list[tuple[np.ndarray, np.ndarray]]:
     if isinstance(t, np.ndarray) and t.ndim == 1:
-        t, alpha = [t], [alpha]
+        t, theta = [t], [theta]
     pieces = []
-    for ti, ai in zip(t, alpha, strict=True):
+    for ti, ai in zip(t, theta, strict=True):
         ti = np.asarray(ti, dtype=np.float64)
         ai = np.asarray(ai, dtype=np.float64)
         if ti.ndim != 1 or ti.shape != ai.shape:
-            raise UsageError(f"t and alpha must be 1-D arrays of one length, got {ti.shape} and {ai.shape}")
+            raise UsageError(f"t and theta must be 1-D arrays of one length, got {ti.shape} and {ai.shape}")
         pieces.append((ti, ai))
     return pieces
 
@@ -253,7 +253,7 @@ def substeps_for(t: np.ndarray) -> int:
     return max(1, int(math.ceil(dt / MAX_STEP_S - 1e-9)))
 
 
-def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | None = None):
+def smoothed_derivatives(t: np.ndarray, measured: np.ndarray, window_s: float | None = None):
     """(theta, omega, omega') from a Savitzky-Golay fit (cubic, ``window_s`` long), SI.
 
     The window defaults to a tenth of the dominant period found from the zero crossings
@@ -262,14 +262,14 @@ def smoothed_derivatives(t: np.ndarray, alpha: np.ndarray, window_s: float | Non
     n = t.shape[0]
     dt = float(np.median(np.diff(t)))
     if window_s is None:
-        period = crossing_period(t, alpha)
+        period = crossing_period(t, measured)
         window_s = (20.0 * 7 * dt if period is None else period) / 10.0
     largest = n if n % 2 else n - 1
     window = min(max(7, int(round(window_s / dt)) | 1), largest)
     order = min(3, window - 1)
-    theta = savgol(alpha, window, order)
-    omega = savgol(alpha, window, order, deriv=1, delta=dt)
-    accel = savgol(alpha, window, order, deriv=2, delta=dt)
+    theta = savgol(measured, window, order)
+    omega = savgol(measured, window, order, deriv=1, delta=dt)
+    accel = savgol(measured, window, order, deriv=2, delta=dt)
     return theta, omega, accel
 
 
@@ -293,8 +293,8 @@ def equation_error_guess(
         zeros_p[name] = 0.0
     zeros_p[plant.STRIBECK_VELOCITY] = base[plant.STRIBECK_VELOCITY]
     linear_terms = [n for n in terms if n not in ("stribeck_velocity",)]
-    for t, alpha in pieces:
-        theta, omega, accel = smoothed_derivatives(t, alpha, window_s)
+    for t, measured in pieces:
+        theta, omega, accel = smoothed_derivatives(t, measured, window_s)
         states.append((float(theta[0]), float(omega[0])))
         offset = base[plant.ANGLE_OFFSET] if "angle_offset" not in terms else 0.0
         th = theta - offset
@@ -382,7 +382,7 @@ class _Problem:
     """Residuals and Jacobian over the unknowns [free terms..., theta0_i, omega0_i...]."""
 
     def __init__(self, segments, terms, base, substeps, whole=None):
-        self.segments = segments  # list of (t, alpha)
+        self.segments = segments  # list of (t, theta)
         self.terms = terms
         self.index = np.array([TERMS[n] for n in terms], dtype=np.int64)
         self.base = base
@@ -647,7 +647,7 @@ def levenberg_marquardt(
 
 def fit_output_error(
     t: np.ndarray | Sequence[np.ndarray],
-    alpha: np.ndarray | Sequence[np.ndarray],
+    theta: np.ndarray | Sequence[np.ndarray],
     free_terms: Sequence[str],
     fixed: Mapping[str, float] | plant.PlantParameters,
     initial: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
@@ -661,7 +661,7 @@ def fit_output_error(
 ) -> FitResult:
     """Fit ``free_terms`` and every segment's initial state to measured angles.
 
-    t, alpha: times (s) and measured encoder angles (rad), one array each, or sequences of
+    t, theta: times (s) and measured angles from hanging (rad), one array each, or sequences of
     arrays for several pieces (recordings) fitted jointly. fixed: values of the terms not
     fitted (a `PlantParameters`, or a mapping of term names; the stiffness must be there
     unless it is free); also the fallback start of the free terms. initial: one starting
@@ -680,7 +680,7 @@ def fit_output_error(
             if name not in TERMS:
                 raise UsageError(f"unknown bound term {name!r} (known: {', '.join(TERMS)})")
         all_bounds.update(bounds)
-    pieces = _pieces(t, alpha)
+    pieces = _pieces(t, theta)
     segments = []
     whole = None
     for ti, ai in pieces:

@@ -207,14 +207,14 @@ class Identification:
 
     def to_json(self) -> dict:
         """The `rig identify --json` object (docs/guide/identify.md documents it)."""
-        alpha0, omega0 = self.initial_conditions
+        theta0, omega0 = self.initial_conditions
         out = {
             "source": self.sources[0] if len(self.sources) == 1 else list(self.sources),
             "method": self.method,
             "window": list(self.window),
             "stiffness": self.k,
             "equivalent_length_m": self.equivalent_length,
-            "initial_conditions": {"alpha0": alpha0, "omega0": omega0},
+            "initial_conditions": {"theta0": theta0, "omega0": omega0},
             "models": {name: m.to_json() for name, m in self.models.items()},
         }
         if self.notes:
@@ -222,7 +222,7 @@ class Identification:
         if len(self.sources) > 1:
             out["windows"] = [list(w) for w in self.windows]
             out["initial_conditions_per_source"] = [
-                {"alpha0": a, "omega0": w} for a, w in self.initial_conditions_per_source
+                {"theta0": a, "omega0": w} for a, w in self.initial_conditions_per_source
             ]
         return out
 
@@ -310,7 +310,7 @@ def check_fit(ident: "Identification") -> None:
         source = ", ".join(ident.sources)
         raise DataError(
             f"{source}: no model fits: the best, {best.name}, has {' and '.join(problems)}; "
-            "is alpha in radians, and is this a free vibration (check the window with --start/--end)?"
+            "is the angle in radians, and is this a free vibration (check the window with --start/--end)?"
         )
 
 
@@ -339,7 +339,7 @@ def _model_from_fit(name: str, fit: FitResult, stiffness_fixed: bool, elapsed: f
     )
 
 
-def _fit_models(pieces_t, pieces_alpha, models, stiffness, segment_s, progress=None) -> dict[str, ModelResult]:
+def _fit_models(pieces_t, pieces_theta, models, stiffness, segment_s, progress=None) -> dict[str, ModelResult]:
     fixed = {"stiffness": stiffness if stiffness is not None else 1.0}
     results: dict[str, ModelResult] = {}
     linear_start = None
@@ -350,12 +350,12 @@ def _fit_models(pieces_t, pieces_alpha, models, stiffness, segment_s, progress=N
             progress(f"fitting the {name} model")
         started = time.perf_counter()
         terms = MODELS[name] if stiffness is not None else ("stiffness", *MODELS[name])
-        fit = fit_output_error(pieces_t, pieces_alpha, terms, fixed, segment_s=segment_s)
+        fit = fit_output_error(pieces_t, pieces_theta, terms, fixed, segment_s=segment_s)
         if linear_fit is not None and name != "linear" and fit.cost > linear_fit.cost:
             # Both models contain the linear one, so a higher cost is a wrong local
             # minimum: start again from the linear result (c2 = 0) and keep the better.
             start = {**linear_start, MODELS[name][1]: 0.0}
-            retry = fit_output_error(pieces_t, pieces_alpha, terms, fixed, start, segment_s=segment_s, guess=False)
+            retry = fit_output_error(pieces_t, pieces_theta, terms, fixed, start, segment_s=segment_s, guess=False)
             fit = retry if retry.cost < fit.cost else fit
         if name == "linear":
             linear_fit = fit
@@ -402,7 +402,7 @@ def identify_record(
             if progress:
                 def report(count, elapsed_s, _budget, name=name, position=position):
                     progress(paper_progress(name, position, sizes, count, elapsed_s))
-            pf = fit_paper(cut.t, cut.alpha, MODELS[name], stiffness, on_simulation=report)
+            pf = fit_paper(cut.t, cut.theta, MODELS[name], stiffness, on_simulation=report)
             k = stiffness if stiffness is not None else pf.values["stiffness"]
             params = {"stiffness": k, **{t: pf.values[t] for t in MODELS[name]}}
             stderr = {t: pf.stderr[t] for t in pf.terms}
@@ -414,7 +414,7 @@ def identify_record(
     else:
         if segment_s is None and window[1] - window[0] > LONG_RECORD_S:
             segment_s = SEGMENT_S
-        results = _fit_models(cut.t, cut.alpha, models, stiffness, segment_s, progress)
+        results = _fit_models(cut.t, cut.theta, models, stiffness, segment_s, progress)
     best = min(results.values(), key=lambda m: m.sigma)
     k = stiffness if stiffness is not None else best.k
     ident = Identification(
@@ -476,7 +476,7 @@ def identify_joint(
     longest = max(c.duration_s for c in cuts)
     if segment_s is None and longest > LONG_RECORD_S:
         segment_s = SEGMENT_S
-    results = _fit_models([c.t for c in cuts], [c.alpha for c in cuts], models, stiffness, segment_s, progress)
+    results = _fit_models([c.t for c in cuts], [c.theta for c in cuts], models, stiffness, segment_s, progress)
     best = min(results.values(), key=lambda m: m.sigma)
     # The first segment of each recording holds that recording's initial state.
     firsts, index = [], 0

@@ -66,12 +66,12 @@ class PaperFit:
     message: str
 
 
-def initial_state_linear_fit(t: np.ndarray, alpha: np.ndarray) -> tuple[float, float]:
-    """(alpha0 rad, omega0 rad/s) from a straight line through the first 0.1 s."""
+def initial_state_linear_fit(t: np.ndarray, theta: np.ndarray) -> tuple[float, float]:
+    """(theta0 rad, omega0 rad/s) from a straight line through the first 0.1 s."""
     first = t - t[0] <= INITIAL_FIT_S
     if first.sum() < 2:
         first[:2] = True
-    slope, intercept = np.polyfit(t[first] - t[0], alpha[first], 1)
+    slope, intercept = np.polyfit(t[first] - t[0], theta[first], 1)
     return float(intercept), float(slope)
 
 
@@ -90,7 +90,7 @@ def simulate_rk45(t: np.ndarray, state: tuple[float, float], p: np.ndarray) -> n
 
 def fit_paper(
     t: np.ndarray,
-    alpha: np.ndarray,
+    theta: np.ndarray,
     terms: tuple[str, ...],
     stiffness: float | None,
     on_simulation=None,
@@ -113,12 +113,12 @@ def fit_paper(
             f"most {MAX_WINDOW_S:g} s (it takes about 10 s per model for 10 s): cut it with --start/--end, "
             "or use the default method"
         )
-    state = initial_state_linear_fit(t, alpha)
+    state = initial_state_linear_fit(t, theta)
     names = tuple(terms) if stiffness is not None else ("stiffness", *terms)
     base = plant.PlantParameters(stiffness_per_s2=stiffness or 1.0).vector()
     p0 = np.full(len(names), START_COEFFICIENT)
     if stiffness is None:
-        p0[0] = (2 * math.pi / dominant_period(t, alpha)) ** 2
+        p0[0] = (2 * math.pi / dominant_period(t, theta)) ** 2
     index = [TERMS[n] for n in names]
 
     budget = MAX_SIMULATIONS_PER_TERM * (len(names) + 1)
@@ -135,7 +135,7 @@ def fit_paper(
         return simulated
 
     try:
-        values, covariance = curve_fit(model, t, alpha, p0=p0, nan_policy="raise", maxfev=budget)
+        values, covariance = curve_fit(model, t, theta, p0=p0, nan_policy="raise", maxfev=budget)
         message = "curve_fit converged"
     except RuntimeError:
         raise ModelError(
@@ -145,7 +145,7 @@ def fit_paper(
     except ValueError:
         raise ModelError("the paper's procedure failed: its simulation left the finite numbers (a diverging fit)") from None
     simulated = model(t, *values)
-    residuals = alpha - simulated
+    residuals = theta - simulated
     sigma = float(math.sqrt(np.sum(residuals**2) / residuals.shape[0]))
     errors = np.sqrt(np.clip(np.diag(covariance), 0.0, None)) if np.all(np.isfinite(covariance)) else np.full(len(names), np.nan)
     return PaperFit(

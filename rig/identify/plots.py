@@ -44,7 +44,7 @@ def figure_motion(ident):
     plt = pyplot()
     fig, axes = plt.subplots(len(ident.full), 1, figsize=(9, 3.2 * len(ident.full)), squeeze=False)
     for ax, full, (t0, t1) in zip(axes[:, 0], ident.full, ident.windows):
-        mark_data(ax.plot(full.t, full.alpha, lw=0.6, color="0.3", label="recorded θ")[0])
+        mark_data(ax.plot(full.t, full.theta, lw=0.6, color="0.3", label="recorded θ")[0])
         ax.axvspan(t0, t1, color="tab:green", alpha=0.12, label="free-vibration window (fitted)")
         ax.set_xlabel(LABEL["t"])
         ax.set_ylabel(LABEL["theta"])
@@ -62,8 +62,8 @@ def figure_initial(ident):
     cut = ident.data[0]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     first = cut.t - cut.t[0] <= 3 * INITIAL_FIT_S
-    mark_data(ax.plot(cut.t[first], cut.alpha[first], ".", ms=3, color="0.3", label="recorded θ")[0])
-    a0, w0 = initial_state_linear_fit(cut.t, cut.alpha)
+    mark_data(ax.plot(cut.t[first], cut.theta[first], ".", ms=3, color="0.3", label="recorded θ")[0])
+    a0, w0 = initial_state_linear_fit(cut.t, cut.theta)
     line = cut.t[first] - cut.t[0] <= INITIAL_FIT_S
     ax.plot(cut.t[first][line], a0 + w0 * (cut.t[first][line] - cut.t[0]), color="tab:orange",
             label=f"paper: 0.1 s line, ω0 = {w0:.4g} rad/s")
@@ -80,7 +80,7 @@ def figure_model(name: str, model, cut):
     plt = pyplot()
     fit = model.fit
     t = getattr(fit, "t", cut.t)
-    measured = getattr(fit, "measured", cut.alpha)
+    measured = getattr(fit, "measured", cut.theta)
     fig, ax = plt.subplots(figsize=(9, 4.2))
     # Two colours and widths that stay apart where the curves lie on each other.
     mark_data(ax.plot(t, measured, lw=2.2, color="0.7", label="recorded θ")[0])
@@ -94,7 +94,7 @@ def figure_residuals(name: str, model, cut):
     plt = pyplot()
     fit = model.fit
     t = getattr(fit, "t", cut.t)
-    residuals = getattr(fit, "measured", cut.alpha) - fit.simulated
+    residuals = getattr(fit, "measured", cut.theta) - fit.simulated
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 1]})
     mark_data(ax1.plot(t, residuals, lw=0.5, color="tab:purple", label="recorded - simulated")[0])
     ax1.grid(alpha=0.3)

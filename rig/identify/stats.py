@@ -94,10 +94,10 @@ def chi2_survival(q: float, dof: int) -> float:
     return min(1.0, math.exp(log_prefix) * h)
 
 
-def crossing_period(t: np.ndarray, alpha: np.ndarray) -> float | None:
+def crossing_period(t: np.ndarray, theta: np.ndarray) -> float | None:
     """The dominant period (s) from the zero crossings of the mean-free angle (twice the
     median time between crossings); None when there are fewer than three crossings."""
-    centred = alpha - np.median(alpha)
+    centred = theta - np.median(theta)
     crossings = np.flatnonzero(np.diff(np.signbit(centred)))
     if crossings.size < 3:
         return None

@@ -1,17 +1,17 @@
 """`export_csv`: a recording's telemetry as CSV, for people and tools that want CSV.
 
 The CSV holds what `load_mcap_record` returns (the identifier's view: from the release,
-or the first step, to the end of the recording) with the header ``t,alpha,u,x[,v]``:
-t in s from the first row, alpha in rad (0 = hanging), u the commanded cart velocity in
-m/s, x the cart position in m, v the measured cart velocity in m/s when the drive
-reports it. `rig.records.load_record` reads it back to the same arrays (to the printed
+or the first step, to the end of the recording) with the header ``t,theta,u,x[,v]``:
+t in s from the first row, theta in rad (the angle from hanging: 0 hanging, pi upright),
+u the commanded cart velocity in m/s, x the cart position in m, v the measured cart
+velocity in m/s when the drive reports it. `rig.records.load_record` reads it back to the same arrays (to the printed
 precision: t to 1 us, the rest to 10 significant digits). ``whole=True`` exports every
 sample instead.
 
 A balance log (from `rig balance`: /balance/tick, no /telemetry) is exported tick by
 tick instead, one column per tick field in the log's order (tick, planned_wake_s, ...,
-alpha_rad, x_m, u_sent_m_s, ...), every tick (it has no recorded window), to 15
-significant digits.
+theta_rad, alpha_rad (from upright), x_m, u_sent_m_s, ...), every tick (it has no
+recorded window), to 15 significant digits.
 
 Failure modes: the reader's `DataError`s for the input; `LogPathError` for an output
 that exists (without ``overwrite``) or cannot be created. The CSV is written to a
@@ -53,7 +53,7 @@ def write_csv(
         _write_table(csv_path, names, table, "%.15g")
         return int(table.shape[0]), names
     record = load_mcap_record(mcap_path, whole=whole)
-    columns = [("t", record.t, "%.6f"), ("alpha", record.alpha, "%.10g"), ("u", record.u, "%.10g"), ("x", record.x, "%.10g")]
+    columns = [("t", record.t, "%.6f"), ("theta", record.theta, "%.10g"), ("u", record.u, "%.10g"), ("x", record.x, "%.10g")]
     if record.v is not None:
         columns.append(("v", record.v, "%.10g"))
     names = [c[0] for c in columns]

@@ -2,7 +2,7 @@
 
 `load_mcap_record(path)` is what `rig.records.load_record` calls for ``.mcap`` files: it
 returns the part of the telemetry an identifier wants, as a `rig.series.Record` (t in s
-from its first sample, alpha in rad, u, x, v):
+from its first sample, theta in rad from hanging (the telemetry's angle_rad), u, x, v):
 
 - a free-vibration recording: from the release (the ``release_detected`` event's
   ``release_device_time_us``) to the ``recording_ended`` event;
@@ -416,7 +416,7 @@ def load_mcap_record(path: str | Path, *, whole: bool = False):
     v = column("cart_velocity_m_s")
     return Record(
         t=t,
-        alpha=column("angle_rad"),
+        theta=column("angle_rad"),
         u=column("commanded_velocity_m_s"),
         x=column("cart_position_m"),
         v=v if np.isfinite(v).all() else None,

@@ -17,9 +17,9 @@ def test_export_writes_the_recorded_window(tmp_path, capsys):
     write_log(path, 1000)
     csv = tmp_path / "log.csv"
     assert main(["export", str(path), "--csv", str(csv)]) == 0
-    assert capsys.readouterr().out == f"wrote 900 rows to {csv} (columns t,alpha,u,x from {path})\n"
-    assert csv.read_text().startswith("t,alpha,u,x\n0.000000,")
-    np.testing.assert_allclose(load_record(csv).alpha, load_mcap_record(path).alpha, rtol=1e-9)
+    assert capsys.readouterr().out == f"wrote 900 rows to {csv} (columns t,theta,u,x from {path})\n"
+    assert csv.read_text().startswith("t,theta,u,x\n0.000000,")
+    np.testing.assert_allclose(load_record(csv).theta, load_mcap_record(path).theta, rtol=1e-9)
 
 
 def test_export_all_and_json(tmp_path, capsys):
@@ -27,7 +27,7 @@ def test_export_all_and_json(tmp_path, capsys):
     write_log(path, 1000)
     csv = tmp_path / "all.csv"
     assert main(["export", str(path), "--csv", str(csv), "--all", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"path": str(csv), "rows": 1000, "columns": ["t", "alpha", "u", "x"], "source": str(path)}
+    assert json.loads(capsys.readouterr().out) == {"path": str(csv), "rows": 1000, "columns": ["t", "theta", "u", "x"], "source": str(path)}
     assert len(csv.read_text().splitlines()) == 1001
 
 
@@ -70,8 +70,8 @@ def test_export_names_the_measured_velocity_column_when_written(tmp_path, capsys
     log.close()
     csv = tmp_path / "v.csv"
     assert main(["export", str(path), "--csv", str(csv)]) == 0
-    assert "(columns t,alpha,u,x,v from" in capsys.readouterr().out
-    assert csv.read_text().startswith("t,alpha,u,x,v\n")
+    assert "(columns t,theta,u,x,v from" in capsys.readouterr().out
+    assert csv.read_text().startswith("t,theta,u,x,v\n")
 
 
 def test_export_into_an_unwritable_directory_names_the_output_not_a_temporary_file(tmp_path, capsys):

@@ -37,7 +37,7 @@ def test_a_closed_standard_output_is_one_line(recording):
 
 def test_a_reader_that_stops_reading_ends_it_quietly(recording):
     process = _export(recording, stdout=subprocess.PIPE)
-    assert process.stdout.readline() == b"t,alpha,u,x,v\n"  # `| head -1`
+    assert process.stdout.readline() == b"t,theta,u,x,v\n"  # `| head -1`
     process.stdout.close()
     err = process.stderr.read()
     process.wait(timeout=120)

@@ -159,7 +159,7 @@ def test_balance_makes_its_default_log_folder(lab, capsys):
 def test_export_to_standard_output(lab, capfdbinary):
     assert main(["export", "data/log.mcap", "--csv", "-"]) == 0
     captured = capfdbinary.readouterr()
-    assert captured.out.startswith(b"t,alpha,u,x\n0.000000,")
+    assert captured.out.startswith(b"t,theta,u,x\n0.000000,")
     assert len(captured.out.splitlines()) == 901
     assert b"wrote 900 rows to standard output" in captured.err
     assert not (lab / "-").exists()

@@ -102,10 +102,10 @@ def test_record_starts_at_the_release(recording):
     record = load_record(path)
     release = next(e for e in read_events(path) if e.name == "release_detected")
     assert record.t[0] == 0.0 and record.t.shape[0] == 3001
-    assert record.alpha[0] == pytest.approx(release.detail["angle_rad"])
+    assert record.theta[0] == pytest.approx(release.detail["angle_rad"])
     # released from the hold (1.0 rad) within a few samples: still near it, already falling
-    assert 0.99 < record.alpha[0] < 1.0 and release.detail["detected_after_s"] < 0.06
-    assert record.alpha[5] < record.alpha[0] and record.alpha.min() < -0.9
+    assert 0.99 < record.theta[0] < 1.0 and release.detail["detected_after_s"] < 0.06
+    assert record.theta[5] < record.theta[0] and record.theta.min() < -0.9
 
 
 def test_independent_reader_agrees(recording):

@@ -83,8 +83,8 @@ def test_release_is_found_from_the_angle_alone(tmp_path, capsys, hardware):
     # within a quarter tremor period before, or a few samples after, the hand opened
     assert let_go_us - 40_000 <= release.detail["release_device_time_us"] <= let_go_us + 30_000
     record = load_record(out)
-    assert record.alpha[0] == pytest.approx(HOLD_RAD, abs=0.01)
-    assert record.alpha.min() < -0.7  # it swung through to the other side
+    assert record.theta[0] == pytest.approx(HOLD_RAD, abs=0.01)
+    assert record.theta.min() < -0.7  # it swung through to the other side
     assert read_metadata(out)["device"]["simulated"] == "False"
 
 

@@ -28,7 +28,7 @@ def test_record_identify_balance_on_the_c_device(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["samples"] > 4000
     python, c = load_record(tmp_path / "free-python.mcap"), load_record(tmp_path / "free-c.mcap")
     # one board, one noise seed, the same frames from both logics: the same recording
-    assert np.array_equal(python.t, c.t) and np.array_equal(python.alpha, c.alpha) and np.array_equal(python.x, c.x)
+    assert np.array_equal(python.t, c.t) and np.array_equal(python.theta, c.theta) and np.array_equal(python.x, c.x)
     assert main(["identify", str(tmp_path / "free-c.mcap"), "--models", "coulomb", "--length", "0.5", "--json"]) == 0
     coulomb = json.loads(capsys.readouterr().out)["models"]["coulomb"]["params"]
     assert coulomb["coulomb"] == pytest.approx(0.04273, rel=0.1)

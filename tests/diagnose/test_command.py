@@ -137,7 +137,7 @@ def test_a_recording_with_gaps_is_diagnosed_in_segments_and_says_so(spans, tmp_p
     for start, length in spans:
         keep &= ~((record.t > start) & (record.t < start + length))
     path = tmp_path / "gap.csv"
-    record_to_csv(dataclasses.replace(record, t=record.t[keep], alpha=record.alpha[keep]), path)
+    record_to_csv(dataclasses.replace(record, t=record.t[keep], theta=record.theta[keep]), path)
     assert main(["diagnose", str(path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert [s["effect"] for s in result["steps"]] == ["coulomb"]

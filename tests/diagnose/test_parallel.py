@@ -362,7 +362,7 @@ def test_the_pool_is_not_started_for_a_small_job(counted_pools, monkeypatch):
 
 def test_fits_from_separate_starts_combine_as_the_fit_core_combines_them():
     record, _options = _two_effects()
-    fit = fit_output_error(record.t, record.alpha, ("stiffness", "viscous"), {"stiffness": 29.4})
+    fit = fit_output_error(record.t, record.theta, ("stiffness", "viscous"), {"stiffness": 29.4})
     cheaper = dataclasses.replace(fit, cost=fit.cost / 2, message="cheaper")
     second = dataclasses.replace(fit, message="second")
     failed = (None, "fit failed: the simulation diverged from every start (test)")

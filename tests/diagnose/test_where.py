@@ -23,7 +23,7 @@ from rig.synthetic import base_plant, hidden_effect_record, noise_floor
 def test_envelope_law_and_log_slope(friction, law, slope_range):
     params = plant.PlantParameters.for_uniform_bar(0.5, **friction)
     record = hidden_effect_record(params, rate_hz=500, duration_s=12, theta0_rad=0.4, noise_rad=2e-4, seed=3)
-    env = envelope(record.t, record.alpha, noise_floor(2e-4))
+    env = envelope(record.t, record.theta, noise_floor(2e-4))
     assert env.best_law == law
     assert slope_range[0] < env.log_slope < slope_range[1]
     assert np.all(np.diff(env.amplitudes) < 0)
@@ -32,7 +32,7 @@ def test_envelope_law_and_log_slope(friction, law, slope_range):
 def test_turning_points_one_per_half_swing_despite_noise():
     params = base_plant(0.5, viscous_per_s=0.05)
     record = hidden_effect_record(params, rate_hz=1000, duration_s=6, theta0_rad=0.2, noise_rad=1e-3, seed=4)
-    turns = turning_points(record.t, record.alpha, 1e-3)
+    turns = turning_points(record.t, record.theta, 1e-3)
     half_period = np.pi / np.sqrt(params.stiffness_per_s2)
     gaps = np.diff(record.t[turns])
     assert np.all(np.abs(gaps - half_period) < 0.1 * half_period)
@@ -49,14 +49,14 @@ def test_noise_floor_estimate_sees_only_the_white_part(noise):
 
 def _linear_fit(record, stiffness=None):
     terms = ("viscous",) if stiffness else ("stiffness", "viscous")
-    return fit_output_error(record.t, record.alpha, terms, {"stiffness": stiffness or 29.0})
+    return fit_output_error(record.t, record.theta, terms, {"stiffness": stiffness or 29.0})
 
 
 def test_words_for_an_offset_and_for_a_wrong_stiffness():
     offset = hidden_effect_record(base_plant(0.5, angle_offset_rad=0.03), rate_hz=500, duration_s=6, seed=6)
     where = analyse(_linear_fit(offset))
     assert "constant part" in where.text()
-    assert max(where.feature_r2, key=where.feature_r2.get) in ("cos alpha", "constant")
+    assert max(where.feature_r2, key=where.feature_r2.get) in ("cos theta", "constant")
     wrong = hidden_effect_record(base_plant(0.5), rate_hz=200, duration_s=8, seed=7)
     where = analyse(_linear_fit(wrong, stiffness=plant.stiffness_from_length(0.52)))
     assert "phase drifts" in where.text()

@@ -15,8 +15,8 @@ from tests.identify.synthetic import PAPER_COULOMB, make_record
 TRUTH = plant.PlantParameters.for_uniform_bar(0.5, **PAPER_COULOMB)
 
 
-def write(path, record, columns=("t", "alpha")):
-    data = np.column_stack([record.t, record.alpha])
+def write(path, record, columns=("t", "theta")):
+    data = np.column_stack([record.t, record.theta])
     np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
     return str(path)
 
@@ -38,7 +38,7 @@ def test_json_names_every_parameter_as_rig_parameters_does(coulomb_csv, capsys):
     assert out["window"][0] == pytest.approx(0.5, abs=0.03)
     assert out["stiffness"] == pytest.approx(TRUTH.stiffness_per_s2, rel=2e-3)
     assert out["equivalent_length_m"] == pytest.approx(0.5, rel=2e-3)
-    assert set(out["initial_conditions"]) == {"alpha0", "omega0"}
+    assert set(out["initial_conditions"]) == {"theta0", "omega0"}
     assert set(out["models"]) == {"linear", "coulomb", "cubic"}
     assert set(out["models"]["linear"]["params"]) == {"stiffness", "viscous"}
     for name, second in (("coulomb", "coulomb"), ("cubic", "cubic")):
@@ -93,9 +93,9 @@ def test_paper_method_runs_on_a_short_record(tmp_path, capsys):
     paper = run_json(capsys, path, "--method", "paper", "--length", "0.5", "--models", "linear")
     ours = run_json(capsys, path, "--length", "0.5", "--models", "linear")
     assert paper["method"] == "paper"
-    slope, intercept = np.polyfit(record.t[record.t <= 0.1], record.alpha[record.t <= 0.1], 1)
+    slope, intercept = np.polyfit(record.t[record.t <= 0.1], record.theta[record.t <= 0.1], 1)
     assert paper["initial_conditions"]["omega0"] == pytest.approx(slope)
-    assert paper["initial_conditions"]["alpha0"] == pytest.approx(intercept)
+    assert paper["initial_conditions"]["theta0"] == pytest.approx(intercept)
     assert 0.0 < paper["models"]["linear"]["params"]["viscous"] < 1.0
     assert ours["models"]["linear"]["sigma"] <= paper["models"]["linear"]["sigma"] * (1 + 1e-9)
 
@@ -107,7 +107,7 @@ def test_several_files_in_a_pool_and_joint(tmp_path, capsys):
     assert isinstance(listed, list) and [o["source"] for o in listed] == [a, b]
     joint = run_json(capsys, a, b, "--models", "coulomb", "--joint")
     assert joint["source"] == [a, b] and len(joint["initial_conditions_per_source"]) == 2
-    assert joint["initial_conditions_per_source"][1]["alpha0"] == pytest.approx(-0.7, abs=0.01)
+    assert joint["initial_conditions_per_source"][1]["theta0"] == pytest.approx(-0.7, abs=0.01)
     assert joint["models"]["coulomb"]["params"]["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
 
 
@@ -132,15 +132,15 @@ def bad_files(tmp_path):
     files["cols.csv"] = "missing column"
     back = t.copy()
     back[100] = back[98]
-    np.savetxt(tmp_path / "time.csv", np.column_stack([back, swing]), delimiter=",", header="t,alpha", comments="")
+    np.savetxt(tmp_path / "time.csv", np.column_stack([back, swing]), delimiter=",", header="t,theta", comments="")
     files["time.csv"] = "not strictly increasing"
     holes = swing.copy()
     holes[50] = math.nan
-    np.savetxt(tmp_path / "nan.csv", np.column_stack([t, holes]), delimiter=",", header="t,alpha", comments="")
+    np.savetxt(tmp_path / "nan.csv", np.column_stack([t, holes]), delimiter=",", header="t,theta", comments="")
     files["nan.csv"] = "NaN"
-    np.savetxt(tmp_path / "short.csv", np.column_stack([t[:8], swing[:8]]), delimiter=",", header="t,alpha", comments="")
+    np.savetxt(tmp_path / "short.csv", np.column_stack([t[:8], swing[:8]]), delimiter=",", header="t,theta", comments="")
     files["short.csv"] = "too short"
-    np.savetxt(tmp_path / "still.csv", np.column_stack([t, np.full_like(t, 0.2)]), delimiter=",", header="t,alpha", comments="")
+    np.savetxt(tmp_path / "still.csv", np.column_stack([t, np.full_like(t, 0.2)]), delimiter=",", header="t,theta", comments="")
     files["still.csv"] = "no motion"
     return files
 
@@ -310,7 +310,7 @@ def _gapped(tmp_path, spans, name="gap.csv"):
     for start, length in spans:
         keep &= ~((record.t > start) & (record.t < start + length))
     path = tmp_path / name
-    np.savetxt(path, np.column_stack([record.t[keep], record.alpha[keep]]), delimiter=",", header="t,alpha", comments="", fmt="%.9g")
+    np.savetxt(path, np.column_stack([record.t[keep], record.theta[keep]]), delimiter=",", header="t,theta", comments="", fmt="%.9g")
     return str(path)
 
 
@@ -332,7 +332,7 @@ def test_a_gap_is_said_and_the_fit_is_as_good(spans, tmp_path, capsys):
 def test_time_in_another_unit_is_refused_at_once(scale, unit, tmp_path, capsys):
     record = make_record(TRUTH, duration_s=10.0, rate_hz=1000.0, theta0=1.0, seed=22)
     path = tmp_path / "ms.csv"
-    np.savetxt(path, np.column_stack([record.t * scale, record.alpha]), delimiter=",", header="t,alpha", comments="", fmt="%.12g")
+    np.savetxt(path, np.column_stack([record.t * scale, record.theta]), delimiter=",", header="t,theta", comments="", fmt="%.12g")
     started = time.monotonic()
     assert main(["identify", str(path)]) == 2
     assert time.monotonic() - started < 30  # refused before any fit (it used to run 166 s)

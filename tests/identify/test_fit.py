@@ -28,7 +28,7 @@ def test_coulomb_recovered_within_3_percent_and_sigma_at_the_noise_floor(length_
     truth = coulomb_truth(length_m)
     noise = 5e-4
     record = make_record(truth, duration_s=duration_s, rate_hz=rate_hz, theta0=theta0, noise_rad=noise, seed=3)
-    fit = fit_output_error(record.t, record.alpha, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0})
+    fit = fit_output_error(record.t, record.theta, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0})
     assert fit.values["viscous"] == pytest.approx(truth.viscous_per_s, rel=0.03)
     assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.03)
     assert fit.values["stiffness"] == pytest.approx(truth.stiffness_per_s2, rel=1e-3)
@@ -45,9 +45,9 @@ def test_cubic_shows_the_papers_pattern_and_linear_is_clearly_worse():
     truth = coulomb_truth()
     record = make_record(truth, duration_s=8.0, rate_hz=500.0, theta0=0.3, seed=1)
     k = {"stiffness": truth.stiffness_per_s2}
-    coulomb = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], k)
-    cubic = fit_output_error(record.t, record.alpha, ["viscous", "cubic"], k)
-    linear = fit_output_error(record.t, record.alpha, ["viscous"], k)
+    coulomb = fit_output_error(record.t, record.theta, ["viscous", "coulomb"], k)
+    cubic = fit_output_error(record.t, record.theta, ["viscous", "cubic"], k)
+    linear = fit_output_error(record.t, record.theta, ["viscous"], k)
     assert cubic.values["cubic"] < 0
     assert cubic.values["viscous"] > coulomb.values["viscous"]
     assert cubic.sigma < 1.25 * coulomb.sigma
@@ -61,7 +61,7 @@ def test_general_terms_angle_offset_and_torque_bias():
     record = make_record(truth, duration_s=6.0, rate_hz=500.0, theta0=2.0, seed=2)
     fit = fit_output_error(
         record.t,
-        record.alpha,
+        record.theta,
         ["stiffness", "viscous", "coulomb", "angle_offset", "torque_bias"],
         {"stiffness": 1.0},
     )
@@ -75,7 +75,7 @@ def test_general_terms_angle_offset_and_torque_bias():
 def test_fixed_plant_parameters_and_a_parameter_at_its_bound_is_flagged():
     truth = plant.PlantParameters.for_uniform_bar(0.5, viscous_per_s=0.1)
     record = make_record(truth, duration_s=5.0, rate_hz=200.0, seed=4)
-    fit = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], truth)
+    fit = fit_output_error(record.t, record.theta, ["viscous", "coulomb"], truth)
     assert BOUNDS["coulomb"][0] <= fit.values["coulomb"] < 1e-4
     assert not fit.reliable["coulomb"]
     assert any(note.startswith("coulomb = ") and "at its bound 0" in note for note in fit.notes)
@@ -86,7 +86,7 @@ def test_multiple_shooting_on_a_long_record():
     truth = coulomb_truth(viscous_per_s=0.02, coulomb_rad_s2=0.01)
     record = make_record(truth, duration_s=60.0, rate_hz=200.0, theta0=1.0, seed=5)
     fit = fit_output_error(
-        record.t, record.alpha, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0}, segment_s=15.0
+        record.t, record.theta, ["stiffness", "viscous", "coulomb"], {"stiffness": 1.0}, segment_s=15.0
     )
     assert len(fit.initial_states) == len(fit.segment_slices) == 4
     assert fit.values["coulomb"] == pytest.approx(0.01, rel=0.03)
@@ -98,7 +98,7 @@ def test_joint_pieces_share_parameters_with_their_own_initial_states():
     truth = coulomb_truth()
     a = make_record(truth, duration_s=4.0, rate_hz=200.0, theta0=1.0, seed=6)
     b = make_record(truth, duration_s=4.0, rate_hz=200.0, theta0=-0.6, seed=7)
-    fit = fit_output_error([a.t, b.t], [a.alpha, b.alpha], ["viscous", "coulomb"], {"stiffness": truth.stiffness_per_s2})
+    fit = fit_output_error([a.t, b.t], [a.theta, b.theta], ["viscous", "coulomb"], {"stiffness": truth.stiffness_per_s2})
     assert fit.initial_states[0][0] == pytest.approx(1.0, abs=5e-3)
     assert fit.initial_states[1][0] == pytest.approx(-0.6, abs=5e-3)
     assert fit.values["coulomb"] == pytest.approx(truth.coulomb_rad_s2, rel=0.05)
@@ -168,9 +168,9 @@ def test_a_jacobian_kept_per_segment_gives_the_dense_fit(monkeypatch):
     truth = coulomb_truth()
     record = make_record(truth, duration_s=60.0, rate_hz=250.0, theta0=1.5, seed=3)
     terms = ["stiffness", "viscous", "coulomb"]
-    dense = fit_output_error(record.t, record.alpha, terms, {"stiffness": 25.0}, segment_s=12.0)
+    dense = fit_output_error(record.t, record.theta, terms, {"stiffness": 25.0}, segment_s=12.0)
     monkeypatch.setattr(fit_module, "DENSE_JACOBIAN_BYTES", 0)
-    blocks = fit_output_error(record.t, record.alpha, terms, {"stiffness": 25.0}, segment_s=12.0)
+    blocks = fit_output_error(record.t, record.theta, terms, {"stiffness": 25.0}, segment_s=12.0)
     assert len(blocks.segment_slices) == len(dense.segment_slices) == 5
     for name in terms:
         assert blocks.values[name] == pytest.approx(dense.values[name], rel=1e-7)
@@ -184,10 +184,10 @@ def test_the_segment_jacobian_is_the_dense_one_by_blocks():
 
     record = make_record(coulomb_truth(), duration_s=20.0, rate_hz=200.0, seed=5)
     cuts = [slice(0, 1500), slice(1500, 2800), slice(2800, 4001)]
-    segments = [(record.t[s], record.alpha[s]) for s in cuts]
+    segments = [(record.t[s], record.theta[s]) for s in cuts]
     base = plant.PlantParameters.for_uniform_bar(0.5).vector()
     problem = _Problem(segments, ("viscous", "coulomb"), base, [5, 5, 5])
-    x = np.array([0.06, 0.04] + [v for s in cuts for v in (record.alpha[s.start], 0.0)])
+    x = np.array([0.06, 0.04] + [v for s in cuts for v in (record.theta[s.start], 0.0)])
     upper = np.full(x.shape, np.inf)
     dense = problem.jacobian(x, upper)
     problem.dense = False
@@ -203,9 +203,9 @@ def test_the_segment_jacobian_is_the_dense_one_by_blocks():
 
 def test_a_record_fitted_whole_is_shared_not_copied():
     record = make_record(coulomb_truth(), duration_s=8.0, rate_hz=250.0, seed=2)
-    first = fit_output_error(record.t, record.alpha, ["viscous", "coulomb"], coulomb_truth())
-    second = fit_output_error(record.t, record.alpha, ["viscous"], coulomb_truth())
+    first = fit_output_error(record.t, record.theta, ["viscous", "coulomb"], coulomb_truth())
+    second = fit_output_error(record.t, record.theta, ["viscous"], coulomb_truth())
     for fit in (first, second):
-        assert np.shares_memory(fit.t, record.t) and np.shares_memory(fit.measured, record.alpha)
+        assert np.shares_memory(fit.t, record.t) and np.shares_memory(fit.measured, record.theta)
         assert not fit.measured.flags.writeable  # read only: no fit can change the recording
     np.testing.assert_array_equal(first.residuals, first.measured - first.simulated)

@@ -28,12 +28,12 @@ def _cut(record, *spans):
     keep = np.ones(record.t.shape[0], dtype=bool)
     for start, length in spans:
         keep &= ~((record.t > start) & (record.t < start + length))
-    return record.t[keep], record.alpha[keep]
+    return record.t[keep], record.theta[keep]
 
 
 @pytest.mark.parametrize("spans", [[(5.0, 1.0)], [(5.0, 3.0)], [(2.0, 0.5), (6.0, 1.0)]])
 def test_a_record_with_gaps_is_fitted_in_segments_at_about_the_cost_without(record, spans):
-    whole = fit_output_error(record.t, record.alpha, TERMS, FIXED)
+    whole = fit_output_error(record.t, record.theta, TERMS, FIXED)
     t, alpha = _cut(record, *spans)
     fit = fit_output_error(t, alpha, TERMS, FIXED)
     assert len(fit.segment_slices) == len(spans) + 1  # one segment on each side of every gap
@@ -68,10 +68,10 @@ def test_dropped_frames_do_not_multiply_the_substeps(record):
 
 
 def test_a_fit_stops_at_its_budget_and_says_so(record):
-    full = fit_output_error(record.t, record.alpha, TERMS, FIXED)
+    full = fit_output_error(record.t, record.theta, TERMS, FIXED)
     assert full.success and not any("stopped before" in n for n in full.notes)
     budget = full.integration_steps // 4
-    cut = fit_output_error(record.t, record.alpha, TERMS, FIXED, max_steps=budget)
+    cut = fit_output_error(record.t, record.theta, TERMS, FIXED, max_steps=budget)
     assert not cut.success
     assert any(f"gave up: the budget of {budget:.3g} integration steps is spent" in n for n in cut.notes)
     one_iteration = (1 + 3 + len(TERMS)) * record.t.shape[0]
@@ -81,14 +81,14 @@ def test_a_fit_stops_at_its_budget_and_says_so(record):
 def test_every_start_shares_one_budget(record):
     starts = [{"viscous": 0.01, "coulomb": 0.0}, {"viscous": 0.2, "coulomb": 0.2}, {"viscous": 0.05, "coulomb": 0.05}]
     budget = 60 * record.t.shape[0]
-    fit = fit_output_error(record.t, record.alpha, TERMS, FIXED, starts, max_steps=budget)
+    fit = fit_output_error(record.t, record.theta, TERMS, FIXED, starts, max_steps=budget)
     assert fit.integration_steps <= budget + (1 + 3 + len(TERMS)) * record.t.shape[0]
 
 
 def test_a_simulation_too_long_for_bounded_work_is_refused_before_fitting(record, monkeypatch):
     monkeypatch.setattr(fitcore, "MAX_SIMULATION_STEPS", 5000)
     with pytest.raises(DataError, match=r"10001 samples .* too long to fit; cut a shorter window"):
-        fit_output_error(record.t, record.alpha, TERMS, FIXED)
+        fit_output_error(record.t, record.theta, TERMS, FIXED)
 
 
 def test_a_long_stretch_is_cut_so_no_compiled_call_runs_long(record, monkeypatch):
@@ -96,7 +96,7 @@ def test_a_long_stretch_is_cut_so_no_compiled_call_runs_long(record, monkeypatch
     slices = split_segments(record.t, None)
     assert len(slices) >= 4
     assert all((s.stop - s.start) * substeps_for(record.t[s]) <= 3000 for s in slices)
-    fit = fit_output_error(record.t, record.alpha, TERMS, FIXED)
+    fit = fit_output_error(record.t, record.theta, TERMS, FIXED)
     assert len(fit.segment_slices) == len(slices)
     assert fit.values["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
 

@@ -16,7 +16,7 @@ TRUTH = plant.PlantParameters.for_uniform_bar(0.5, **PAPER_COULOMB)
 def test_a_small_swing_in_degrees_fails_with_its_rms_error():
     # 0.15 rad = 8.6 degrees: a span the reader's degree check lets through.
     record = make_record(TRUTH, duration_s=4.0, rate_hz=200.0, theta0=0.15, seed=5)
-    degrees = Record(t=record.t, alpha=np.degrees(record.alpha), source="swing.csv")
+    degrees = Record(t=record.t, theta=np.degrees(record.theta), source="swing.csv")
     with pytest.raises(DataError, match=r"^swing\.csv: no model fits: the best, linear, has an rms error of [\d.]+ rad"):
         identify_record(degrees, ("linear",))
 
@@ -24,8 +24,8 @@ def test_a_small_swing_in_degrees_fails_with_its_rms_error():
 def test_a_fit_whose_k_ends_at_its_bound_fails():
     t = np.arange(0.0, 4.0, 0.005)
     creep = 0.3 * t + np.random.default_rng(1).normal(0.0, 1e-3, t.shape)
-    with pytest.raises(DataError, match=r"creep\.csv: no model fits: .*k = .* at its bound 0; is alpha in radians"):
-        identify_record(Record(t=t, alpha=creep, source="creep.csv"), ("linear",), start_s=0.0, end_s=4.0)
+    with pytest.raises(DataError, match=r"creep\.csv: no model fits: .*k = .* at its bound 0; is the angle in radians"):
+        identify_record(Record(t=t, theta=creep, source="creep.csv"), ("linear",), start_s=0.0, end_s=4.0)
 
 
 def test_a_good_fit_passes_the_check():

@@ -95,7 +95,7 @@ def check_identification(name, models):
     record = load_record(DATA / name)
     ident = identify_record(record, models)
     cut = ident.data[0]
-    amplitude = float(np.max(np.abs(cut.alpha)))
+    amplitude = float(np.max(np.abs(cut.theta)))
     best = ident.best_model()
     assert best.name in ("coulomb", "cubic")
     assert best.sigma < 0.03 * amplitude, (name, best.name, best.sigma)

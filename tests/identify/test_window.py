@@ -34,9 +34,9 @@ def test_bar_lifted_by_hand_from_hanging_starts_at_the_turning_point():
     hold = np.zeros(int(rate))
     lift = 0.8 * np.sin(0.5 * np.pi * lift_t) ** 2  # the hand raises the bar to 0.8 rad
     free = make_record(TRUTH, duration_s=5.0, rate_hz=rate, theta0=0.8, noise_rad=0.0)
-    alpha = np.concatenate([hold, lift, free.alpha])
+    alpha = np.concatenate([hold, lift, free.theta])
     t = np.arange(alpha.shape[0]) / rate
-    window = find_window(Record(t=t, alpha=alpha, source="<lift>"))
+    window = find_window(Record(t=t, theta=alpha, source="<lift>"))
     assert window.start_s == pytest.approx(2.0, abs=0.03)
     assert window.start_reason == "last turning point before the first swing, after a lift by hand from rest"
 
@@ -54,7 +54,7 @@ def test_noise_only_is_a_data_error():
     rng = np.random.default_rng(0)
     t = np.arange(0, 5, 1e-3)
     with pytest.raises(DataError, match="no free vibration found|too short"):
-        find_window(Record(t=t, alpha=rng.normal(0, 1e-4, t.shape), source="noise.csv"))
+        find_window(Record(t=t, theta=rng.normal(0, 1e-4, t.shape), source="noise.csv"))
 
 
 
@@ -78,7 +78,7 @@ def hand_braked_record(brake_s: float, rate: float = 1000.0, noise_rad: float = 
     swing = plant.simulate_clamped(rest_t - rest_t[0], state[0], state[1], free, 4)
     alpha = np.concatenate([alpha_up, braked, swing])
     alpha += np.random.default_rng(seed).normal(0.0, noise_rad, alpha.shape)
-    return Record(t=t, alpha=alpha, source="<hand-braked>")
+    return Record(t=t, theta=alpha, source="<hand-braked>")
 
 
 @pytest.mark.parametrize("brake_s", [0.1, 0.2])
@@ -100,9 +100,9 @@ def test_a_clean_lift_by_hand_keeps_its_turning_point(rate, noise_rad):
     lift_t = np.arange(0, 1.0, 1 / rate)
     lift = 0.8 * np.sin(0.5 * np.pi * lift_t) ** 2
     free = make_record(TRUTH, duration_s=5.0, rate_hz=rate, theta0=0.8, noise_rad=noise_rad)
-    alpha = np.concatenate([np.zeros(int(rate)), lift, free.alpha])
+    alpha = np.concatenate([np.zeros(int(rate)), lift, free.theta])
     t = np.arange(alpha.shape[0]) / rate
-    window = find_window(Record(t=t, alpha=alpha, source="<lift>"))
+    window = find_window(Record(t=t, theta=alpha, source="<lift>"))
     assert window.start_s == pytest.approx(2.0, abs=0.03)
     assert "still on the bar" not in window.start_reason
 

@@ -173,5 +173,5 @@ def test_the_custom_writer_makes_a_log_rig_reads(tmp_path):
     """The helper itself: with rig's own schema its log reads like a recorder's."""
     path = write_custom_log(tmp_path / "log.mcap")
     record = load_mcap_record(path)
-    assert record.t.shape[0] == 500 and record.alpha[0] == pytest.approx(0.8 * math.cos(0.54) * math.exp(-0.005), rel=1e-12)
+    assert record.t.shape[0] == 500 and record.theta[0] == pytest.approx(0.8 * math.cos(0.54) * math.exp(-0.005), rel=1e-12)
     assert read_metadata(path)["session"]["kind"] == "free_vibration"

@@ -17,7 +17,7 @@ def test_record_starts_at_the_release_and_ends_with_the_recording(tmp_path):
     record = load_mcap_record(path)
     assert record.t.shape[0] == 900
     assert record.t[0] == 0.0 and record.t[-1] == pytest.approx(0.899)
-    assert record.alpha[0] == telemetry_row(100)[1]
+    assert record.theta[0] == telemetry_row(100)[1]
     assert record.v is None  # the drive did not measure velocity (NaN)
     assert record.x[0] == pytest.approx(0.1)
     whole = load_mcap_record(path, whole=True)
@@ -28,7 +28,7 @@ def test_load_record_dispatches_mcap(tmp_path):
     path = tmp_path / "log.mcap"
     write_log(path, 1000)
     record = load_record(path)
-    assert record.alpha.shape == (900,) and record.source == str(path)
+    assert record.theta.shape == (900,) and record.source == str(path)
 
 
 def test_truncated_file_error_names_recover(tmp_path):
@@ -58,10 +58,10 @@ def test_csv_export_reads_back_to_the_same_arrays(tmp_path):
     write_log(path, 1000)
     csv = tmp_path / "log.csv"
     assert export_csv(path, csv) == 900
-    assert csv.read_text().splitlines()[0] == "t,alpha,u,x"
+    assert csv.read_text().splitlines()[0] == "t,theta,u,x"
     from_csv, from_mcap = load_record(csv), load_mcap_record(path)
     np.testing.assert_allclose(from_csv.t, from_mcap.t, atol=1e-6)
-    np.testing.assert_allclose(from_csv.alpha, from_mcap.alpha, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(from_csv.theta, from_mcap.theta, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(from_csv.x, from_mcap.x, rtol=1e-9)
     with pytest.raises(LogPathError, match="already exists"):
         export_csv(path, csv)

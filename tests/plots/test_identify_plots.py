@@ -43,7 +43,7 @@ def test_the_drive_plot_shows_the_command_in_the_legend_and_its_own_panel():
     for i in range(1, t.shape[0]):
         v += 20.0 * (u[i - 1] - v) * 0.001
         x[i] = x[i - 1] + v * 0.001
-    drive = fit_drive(Record(t=t, alpha=np.zeros_like(t), u=u, x=x, source="steps.csv"))
+    drive = fit_drive(Record(t=t, theta=np.zeros_like(t), u=u, x=x, source="steps.csv"))
     fig = plots.figure_drive(drive)
     check_figure(fig, fill=0.7)
     position, command = fig.axes
