@@ -12,6 +12,10 @@ results come back in the tasks' order, each failure as a `Failure` (the batch go
 ``on_result`` is called as each task finishes (so a history database keeps what was done
 when the batch is interrupted), and ``progress`` gets (done, total, failed).
 
+`skip_by_kind` leaves out, before the batch runs, what is by its kind not a free
+vibration (drive steps, balance logs: `rig.records.not_a_free_vibration`), and
+`report_skipped` names each with the reason; a skip is not a failure.
+
 Every task first limits OpenBLAS to one thread (`rig.executors.single_blas_thread`), so
 the local pool and a Dask worker compute the same numbers to the last bit.
 
@@ -80,6 +84,38 @@ def expand_inputs(arguments: Sequence[str]) -> list[Path]:
             raise UsageError(f"{argument}: no such recording (no file or folder of that name)")
         found.extend(files)
     return list(dict.fromkeys(found))
+
+
+def is_batch(arguments: Sequence[str], paths: Sequence) -> bool:
+    """Whether ``arguments`` (expanded to ``paths``) are a batch: several recordings, or a
+    folder or pattern (which may stand for one today and more tomorrow)."""
+    return len(paths) > 1 or any(glob.has_magic(a) or Path(a).is_dir() for a in arguments)
+
+
+def skip_by_kind(paths: Sequence[str], why: Callable[[str], str | None] | None = None) -> tuple[list[str], list[tuple[str, str]]]:
+    """(the recordings of ``paths`` to analyse, [(recording, why it is skipped)]): a batch
+    skips what is, by its kind, not a free vibration (``why``, by default
+    `rig.records.not_a_free_vibration`: drive steps, balance logs, drive data). A
+    damaged or cut-off recording is not skipped: it stays a failure of the batch."""
+    if why is None:
+        from rig.records import not_a_free_vibration as why
+    kept: list[str] = []
+    skipped: list[tuple[str, str]] = []
+    for path in paths:
+        reason = why(path)
+        if reason is None:
+            kept.append(path)
+        else:
+            skipped.append((path, reason))
+    return kept, skipped
+
+
+def report_skipped(label: str, skipped: Sequence[tuple[str, str]], stream=None) -> None:
+    """One line per skipped recording on stderr: ``rig LABEL: skipped FILE: REASON``."""
+    stream = stream or sys.stderr
+    for path, reason in skipped:
+        stream.write(f"rig {label}: skipped {path}: {reason}\n")
+    stream.flush()
 
 
 def _folder(folder: Path) -> list[Path]:
@@ -270,8 +306,11 @@ __all__ = [
     "Failure",
     "ProgressBar",
     "expand_inputs",
+    "is_batch",
     "open_executor",
     "output_names",
     "report_failures",
+    "report_skipped",
     "run_batch",
+    "skip_by_kind",
 ]

@@ -33,6 +33,10 @@ more than `MAX_GAPS` gaps, and (when an angle is required) no motion: the angle 
 moves more than a few encoder steps, or an angle span far above a turn (`MAX_SPAN_RAD`:
 degrees, not radians), or a drive-step MCAP log.
 
+`not_a_free_vibration(path)` tells, from what a file says of itself (an MCAP log's
+``session`` kind, a balance log's metadata, a CSV's header) and without loading it, why
+it is not a free vibration: what a batch over a folder skips (`rig.batch.skip_by_kind`).
+
 Gaps (`find_gaps`: samples missing for more than `GAP_FACTOR` median intervals and
 `MIN_GAP_S`) are not refused: the fit core (`rig.identify.fit.split_segments`) fits the
 motion on each side as its own segment with shared friction, and `describe_gaps` says so.
@@ -198,6 +202,60 @@ def load_record(path: str | Path, *, require_angle: bool = True) -> Record:
     else:
         return _load_csv(path, require_angle)
     return check_record(record, require_angle=require_angle)
+
+
+FREE_VIBRATION_KIND = "free_vibration"
+"""The MCAP ``session`` kind of `rig record` (and `rig check`) free vibrations."""
+
+HEADER_PROBE_CHARS = 1 << 16
+"""How much of a CSV `not_a_free_vibration` reads to find its header line."""
+
+
+def not_a_free_vibration(path: str | Path) -> str | None:
+    """Why the recording at ``path`` is, by its kind, not a free vibration to identify
+    (a drive-step or balance log, drive data or a balance log's ticks as CSV), or None.
+
+    The kind is read from what the file says of itself (an MCAP log's ``session``
+    metadata, a balance log's ``balance``/``tick_log`` records; a CSV's header), without
+    loading it. None also when the kind cannot be told (a damaged or cut-off log, an
+    unreadable file, a CSV without the columns of any kind): `load_record` then says
+    what is wrong with it, as an error.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".mcap":
+            return _mcap_kind(path)
+        return _csv_kind(path)
+    except (OSError, DataError, UnicodeDecodeError, ImportError):
+        return None
+
+
+def _mcap_kind(path: Path) -> str | None:
+    from rig.logio.reader import read_metadata
+
+    metadata = read_metadata(path)
+    kind = metadata.get("session", {}).get("kind")
+    if kind == DRIVE_STEP_KIND:
+        return "a drive-step recording (`rig record --drive-step`): its drive constant is fitted with --drive FILE"
+    if kind is None and ("balance" in metadata or "tick_log" in metadata):
+        return "a balance log (`rig balance`), not a free vibration"
+    if kind is not None and kind != FREE_VIBRATION_KIND:
+        return f"a recording of kind {kind!r}, not a free vibration"
+    return None
+
+
+def _csv_kind(path: Path) -> str | None:
+    with open_input(path, "recording") as raw:
+        head = raw.read(HEADER_PROBE_CHARS)
+    line = head.decode("utf-8-sig", errors="replace").splitlines()[0] if head.strip() else ""
+    names = {name.strip() for name in next(csv.reader([line]), [])}
+    if ANGLE_COLUMN in names or LEGACY_ANGLE_COLUMN in names:
+        return None
+    if {"tick", "theta_rad"} <= names or {"tick", "alpha_rad"} <= names:
+        return "a balance log's ticks as CSV (`rig export` of a balance log), not a free vibration"
+    if {"t", "u", "x"} <= names:
+        return "drive data (columns t,u,x without an angle): its drive constant is fitted with --drive FILE"
+    return None
 
 
 def check_record(record: Record, *, require_angle: bool = True, angle_column: str = ANGLE_COLUMN) -> Record:

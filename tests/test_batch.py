@@ -148,7 +148,10 @@ def test_identify_over_a_folder_reports_the_bad_recording_and_identifies_the_res
     folder, files, bad = recordings
     code, out, err = _identify_json(capsys, str(folder), "--models", "coulomb")
     assert code == 2
-    assert err == f"rig identify: {bad}: only 2 samples, at least 20 are needed: too short to fit\n"
+    assert err == (
+        f"rig identify: {bad}: only 2 samples, at least 20 are needed: too short to fit\n"
+        "rig identify: 2 identified, 1 failed, 0 skipped (not free vibrations)\n"
+    )
     assert [o["source"] for o in out] == [str(files[0]), str(files[1]), str(bad)]
     assert out[2] == {"source": str(bad), "error": f"{bad}: only 2 samples, at least 20 are needed: too short to fit"}
     for o in out[:2]:

@@ -11,6 +11,10 @@ model as a results file `rig lqr`/`rig balance` read (an existing FILE needs ``-
 the recording is never written: `rig.outputs`). Progress goes to stderr when it
 is a terminal.
 
+Several recordings, or a folder or pattern, skip what is by its kind not a free vibration
+(drive steps, balance logs: `rig.batch.skip_by_kind`), one line each on stderr; a skip is
+not a failure.
+
 Failure modes (one line, exit 2): a missing or unusable recording (`DataError` naming the
 file and the cause), a bad ``--length``, an output that is the recording, exists without ``--force`` or
 cannot be created (`rig.outputs.OutputRefused`).
@@ -108,12 +112,20 @@ def _progress_lines():
 def run(args) -> int:
     import math
 
-    from rig.batch import expand_inputs
+    from rig.batch import expand_inputs, is_batch, report_skipped, skip_by_kind
     from rig.errors import UsageError
 
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     files = [str(p) for p in expand_inputs(args.files)]
+    if is_batch(args.files, files):
+        files, skipped = skip_by_kind(files)
+        report_skipped("diagnose", skipped)
+        if not files:
+            raise UsageError(
+                f"{' '.join(args.files)}: no free vibration to diagnose among {len(skipped)} recording(s) "
+                "(each skipped, above; record one with `rig record`)"
+            )
     if len(files) > 1:
         return _run_batch(args, files)
     if args.scheduler:

@@ -15,8 +15,16 @@ An existing --out file is updated, not replaced (`OUT_RULE`): what this call ide
 replaces what the file held, and a drive constant identified earlier is kept (with a
 note on stderr) unless --drive gives a new one. --force replaces the file outright.
 
+Several files, or a folder or pattern, are a batch: what is by its kind not a free
+vibration (a drive-step or balance log, drive data or balance ticks as CSV:
+`rig.records.not_a_free_vibration`) is skipped, one line on stderr each naming the file
+and why, and is not a failure; a damaged or cut-off recording stays one (exit 2: it needs
+`rig recover`). A single file named alone is never skipped: it is an error when it is not
+a free vibration.
+
 Failure modes: every bad argument or recording is a UsageError/DataError (one line,
 exit code 2) naming the argument or file; a diverging fit is a ModelError (exit code 1).
+A batch exits with the largest exit code of its failures (0 when only skips).
 """
 
 from __future__ import annotations
@@ -125,7 +133,7 @@ def add_batch_arguments(parser) -> None:
 
 
 def _check_args(args) -> None:
-    from rig.batch import expand_inputs
+    from rig.batch import expand_inputs, is_batch, report_skipped, skip_by_kind
     from rig.identify.models import METHODS, parse_models
 
     if not args.files and not args.drive:
@@ -149,8 +157,20 @@ def _check_args(args) -> None:
         raise UsageError(
             "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
         )
+    args.skipped = []
     if args.files:
-        args.files = [str(p) for p in expand_inputs(args.files)]
+        named = list(args.files)
+        args.files = [str(p) for p in expand_inputs(named)]
+        if is_batch(named, args.files):
+            args.files, args.skipped = skip_by_kind(args.files)
+            report_skipped("identify", args.skipped)
+            if not args.files:
+                raise UsageError(
+                    f"{' '.join(named)}: no free vibration to identify among {len(args.skipped)} recording(s) "
+                    "(each skipped, above; record one with `rig record`)"
+                )
+        if args.joint and len(args.files) < 2:
+            raise UsageError(f"--joint needs at least two free vibrations ({len(args.files)} found)")
         if args.out and len(args.files) > 1 and not args.joint:
             raise UsageError(
                 f"--out with several recordings ({len(args.files)} found) needs --joint (one parameter set to write)"
@@ -288,6 +308,13 @@ def _identify_all(args, options, progress):
         finally:
             bar.done()
     args.batch_exit_code = report_failures("identify", results)
+    failed = sum(isinstance(r, Failure) for r in results)
+    if failed or args.skipped:
+        print(
+            f"rig identify: {len(results) - failed} identified, {failed} failed, {len(args.skipped)} skipped "
+            "(not free vibrations)",
+            file=sys.stderr,
+        )
     objects = [{"source": r.source, "error": r.message} if isinstance(r, Failure) else r[0] for r in results]
     texts = [r[1] for r in results if not isinstance(r, Failure)]
     return objects, texts, None
