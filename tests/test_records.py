@@ -47,9 +47,9 @@ def test_theta_wins_over_an_alpha_column(tmp_path):
 def test_a_record_has_no_alpha_and_says_where_the_angle_is():
     t, a = swing()
     with pytest.raises(AttributeError, match=r"Record\.theta .*theta - pi"):
-        Record(t=t, theta=a).alpha
+        _ = Record(t=t, theta=a).alpha
     with pytest.raises(AttributeError, match="no attribute 'omega'"):
-        Record(t=t, theta=a).omega
+        _ = Record(t=t, theta=a).omega
 
 
 def test_between_cuts_every_column(tmp_path):
