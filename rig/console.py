@@ -3,6 +3,9 @@
 - `Console`: lines for the operator (`say`) and one progress line redrawn in place
   (`progress`, at most once per interval), shown only where the stream is a terminal
   unless told otherwise; `done` clears the progress line before anything else prints.
+  The progress line fits the terminal's width (`terminal_width`, read at every redraw,
+  so a resized window is followed) by `fit_line`: whole fields ("energy 98%", separated
+  by two spaces or ", ") are left off from the end, never cut mid-word or from their unit.
 - `StopSignals`: while active (a ``with`` block on the main thread), SIGINT and SIGTERM
   become a request (`requested`, `signal`) or a callback instead of an exception, so the
   job stops at a point of its choosing with its files finished and the drive zeroed. A
@@ -20,11 +23,47 @@ main thread `StopSignals` installs nothing (Python delivers signals there only).
 from __future__ import annotations
 
 import math
+import os
+import re
+import shutil
 import signal
 import sys
 import threading
 import time
 from typing import Callable, TextIO
+
+FIELD_SEPARATOR = re.compile(r"( {2,}|, )")
+"""What separates the fields of a status line: two spaces or more, or a comma and a space."""
+
+
+def terminal_width(stream: TextIO | None = None) -> int:
+    """The columns of the terminal ``stream`` shows on: $COLUMNS when set, else the
+    terminal's own size (``stream``'s, then `shutil.get_terminal_size`'s: stdout's, 80
+    when none)."""
+    if "COLUMNS" not in os.environ and stream is not None:
+        try:
+            return os.get_terminal_size(stream.fileno()).columns
+        except (AttributeError, OSError, ValueError):
+            pass
+    return shutil.get_terminal_size((80, 24)).columns
+
+
+def fit_line(text: str, width: int) -> str:
+    """``text`` within ``width`` characters: whole fields left off from the end (see
+    `FIELD_SEPARATOR`); a first field longer than the width is cut at a space."""
+    if len(text) <= width:
+        return text
+    parts = FIELD_SEPARATOR.split(text)  # field, separator, field, ...
+    kept = parts[0]
+    for i in range(2, len(parts), 2):
+        candidate = kept + parts[i - 1] + parts[i]
+        if len(candidate) > width:
+            break
+        kept = candidate
+    if len(kept) <= width:
+        return kept
+    cut = kept.rfind(" ", 0, width + 1)
+    return kept[:cut].rstrip() if cut > 0 else kept[:width]
 
 
 class Console:
@@ -32,10 +71,14 @@ class Console:
 
     ``prefix`` starts every line ("rig identify: "). ``show_progress`` defaults to whether
     the stream is a terminal (a progress line in a log file is noise); ``speak`` False
-    silences `say` as well (e.g. ``--json`` into a pipe).
+    silences `say` as well (e.g. ``--json`` into a pipe). ``width``: the progress line's
+    columns (default: the terminal's, less one so that the cursor never wraps).
     """
 
-    def __init__(self, *, prefix: str = "", show_progress: bool | None = None, speak: bool = True, stream: TextIO | None = None, width: int = 78):
+    def __init__(
+        self, *, prefix: str = "", show_progress: bool | None = None, speak: bool = True, stream: TextIO | None = None,
+        width: int | None = None,
+    ):
         self.stream = stream if stream is not None else sys.stderr
         if show_progress is None:
             isatty = getattr(self.stream, "isatty", None)
@@ -61,7 +104,8 @@ class Console:
         if now - self._last_s < interval_s:
             return
         self._last_s = now
-        line = f"{self.prefix}{text}"[: self.width]
+        width = self.width if self.width is not None else max(terminal_width(self.stream) - 1, 20)
+        line = fit_line(f"{self.prefix}{text}", width)
         self.stream.write("\r" + line.ljust(max(self._shown, len(line))))
         self.stream.flush()
         self._shown = len(line)

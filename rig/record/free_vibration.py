@@ -124,7 +124,7 @@ def _record_decay(session: RecordingSession, release: Release, limit_s: float, l
     )
     fed = start
     session.progress_text = lambda: (
-        f"recording {(session.t_us[-1] - release.device_time_us) * 1e-6:6.1f} s  {len(session.t_us) - start:7d} samples  "
+        f"recording {(session.t_us[-1] - release.device_time_us) * 1e-6:.1f} s  {len(session.t_us) - start} samples  "
         f"amplitude {decay.amplitude_rad:.4f} rad"
     )
     ended = None
