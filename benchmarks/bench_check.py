@@ -6,7 +6,7 @@ Every run is a pair of recordings like the ones `rig record --sim --duration 10`
 configs/sim.yaml's rig (the paper's Coulomb friction, l = 0.5 m, 1 kHz, 2e-4 rad noise,
 a 16384-count encoder, held at 1 rad and let go), made with `rig.synthetic` (the plant's
 own integrator at a quarter of the fitter's step), each with its own noise seed: the
-baseline recording goes through `rig identify FILE --models coulomb --out base.yaml` (the
+baseline recording goes through `rig identify FILE --model coulomb --out base.yaml` (the
 command itself, in-process; the Coulomb model is the best of the three on this rig, the
 one a check of a full baseline compares), the other through `rig.check.check_record` against `load_baseline`. An
 unchanged run has the same plant in both; a changed run multiplies one parameter of the
@@ -88,7 +88,7 @@ def one_run(parameter: str | None, delta: float, seed: int) -> tuple[str, str, f
         record_to_csv(recording(TRUE, 2 * seed), base_csv)
         results = Path(folder) / "base.yaml"
         with contextlib.redirect_stdout(io.StringIO()):
-            code = cli.main(["identify", str(base_csv), "--models", "coulomb", "--out", str(results)])
+            code = cli.main(["identify", str(base_csv), "--model", "coulomb", "--out", str(results)])
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # cli.main's handler: the pool ends workers by SIGTERM
         if code != 0:
             return "failed", f"identify exit {code}", math.nan

@@ -124,7 +124,7 @@ def main() -> None:
         "identify": lambda log: ["identify", args.file],
         "diagnose": lambda log: ["diagnose", args.file],
         "record": lambda log: ["record", "--sim", "--duration", "300", "--json", "--force", "--out", str(log)],
-        "balance": lambda log: ["balance", "--sim", "--duration", "600", "--json", "--force", "--log", str(log)],
+        "balance": lambda log: ["balance", "--sim", "--duration", "600", "--json", "--force", "--out", str(log)],
     }
     for command in args.commands:
         for how in ("SIGINT", "SIGTERM"):

@@ -114,7 +114,7 @@ def run(argv: list[str], python_path: Path, cwd: Path) -> dict:
 COMMANDS = {
     "identify": lambda path, out: ["identify", str(path), "--json"],
     "diagnose": lambda path, out: ["diagnose", str(path), "--json"],
-    "export": lambda path, out: ["export", str(path), "--csv", str(out), "--force"],
+    "export": lambda path, out: ["export", str(path), "--out", str(out), "--force"],
 }
 
 

@@ -136,7 +136,7 @@ def pty_balance(firmware: str, duration_s: float) -> dict:
             cpu0, t0 = cpu_seconds(server.pid), time.monotonic()
             done = subprocess.run(
                 [sys.executable, "-m", "rig.cli", "balance", "--port", port, "--lift", "--duration", str(duration_s),
-                 "--json", "--log", str(Path(scratch) / "b.mcap")],
+                 "--json", "--out", str(Path(scratch) / "b.mcap")],
                 cwd=ROOT, capture_output=True, text=True,
             )
             share = (cpu_seconds(server.pid) - cpu0) / (time.monotonic() - t0)

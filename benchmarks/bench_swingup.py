@@ -5,7 +5,7 @@ shipped configs/sim.yaml by a uniform factor in [0.8, 1.2], a noise seed, and an
 swing (a third start hanging at rest, the rest let go from |theta0| up to 1.5 rad). Then,
 through the real commands in a worker process, it records 20 s of free vibration on that
 rig (`rig record --sim`) and drive steps (`rig record --sim --drive-step`), identifies it
-as an operator would (`rig identify --models coulomb,cubic`: the cubic model for the LQR,
+as an operator would (`rig identify --model coulomb,cubic`: the cubic model for the LQR,
 the Coulomb fit the swing-up uses), once with the drive steps (``--drive``: mode
 ``steps``) and once without them (the drive constant left at its default, 20 1/s:
 mode ``nosteps``), and runs
@@ -116,9 +116,9 @@ def prepare(trial: dict, work: Path) -> dict:
     steps = [
         ("record", ["record", "--sim", "--sim-config", str(sim_file), "--out", str(free), "--force", "--json", "--duration", "20"]),
         ("record drive steps", ["record", "--sim", "--sim-config", str(sim_file), "--drive-step", "--out", str(drive), "--force", "--json"]),
-        ("identify", ["identify", str(free), "--drive", str(drive), "--models", "coulomb,cubic", "--out",
+        ("identify", ["identify", str(free), "--drive", str(drive), "--model", "coulomb,cubic", "--out",
                       str(work / "results-steps.yaml"), "--force", "--json"]),
-        ("identify without drive steps", ["identify", str(free), "--models", "coulomb,cubic", "--out",
+        ("identify without drive steps", ["identify", str(free), "--model", "coulomb,cubic", "--out",
                                           str(work / "results-nosteps.yaml"), "--force", "--json"]),
     ]
     for name, argv in steps:
@@ -155,7 +155,7 @@ def run_mode(trial: dict, work: Path, mode: str, balance_config: str | None) -> 
     log = work / f"balance-{mode}.mcap"
     argv = [
         "balance", "--sim", "--sim-config", str(work / "sim.yaml"), "--swing-up", "--params", str(work / f"results-{mode}.yaml"),
-        "--start-angle", f"{trial['start_angle_rad']!r}", "--duration", "10", "--fault", "push@5", "--json", "--log", str(log),
+        "--start-angle", f"{trial['start_angle_rad']!r}", "--duration", "10", "--fault", "push@5", "--json", "--out", str(log),
         "--force",
     ]
     if mode == "true":
@@ -313,7 +313,7 @@ def main() -> int:
 
     if args.default:
         with tempfile.TemporaryDirectory() as tmp:
-            code, out, err = _run(["balance", "--sim", "--swing-up", "--duration", "10", "--json", "--log", str(Path(tmp) / "d.mcap")])
+            code, out, err = _run(["balance", "--sim", "--swing-up", "--duration", "10", "--json", "--out", str(Path(tmp) / "d.mcap")])
         print(out.strip() or err.strip())
         return code
 
@@ -393,7 +393,7 @@ def realtime(runs: int, off_default: bool) -> int:
                     pass
                 load = os.getloadavg()[0]
                 done = subprocess.run(
-                    [sys.executable, "-m", "rig.cli", "balance", "--port", port, "--swing-up", "--duration", "10", "--json", "--log",
+                    [sys.executable, "-m", "rig.cli", "balance", "--port", port, "--swing-up", "--duration", "10", "--json", "--out",
                      str(work / f"rt-{n}.mcap"), *extra_balance], cwd=ROOT, capture_output=True, text=True, timeout=120,
                 )
             finally:

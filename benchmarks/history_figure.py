@@ -4,7 +4,7 @@ Each rig (configs/sim.yaml's plant; rig-2's bar 2 cm longer) is identified once 
 baseline (`rig identify FILE --rig NAME --history DB --out NAME.yaml`), then checked every
 week for ten weeks (`rig check FILE --baseline NAME.yaml --recorded DATE --history DB`)
 on recordings like `rig record --sim --duration 10` makes, each with its own noise. rig-3's
-bearing wears: its Coulomb friction grows by 3% a week. Then `rig history --db DB --plots
+bearing wears: its Coulomb friction grows by 3% a week. Then `rig history --history DB --plots
 DIR` draws every parameter; the Coulomb friction plot is copied to
 docs/figures/history-coulomb.png and the table and fleet line are printed.
 
@@ -69,7 +69,7 @@ def main() -> int:
                 out = rig_cli("check", str(path), "--baseline", str(folder / f"{name}.yaml"), "--history", str(db), "--recorded", day)
                 print(f"{name} week {week}: " + next(line for line in out.splitlines() if "verdict:" in line).strip())
         plots = folder / "plots"
-        print(rig_cli("history", "--db", str(db), "--plots", str(plots)))
+        print(rig_cli("history", "--history", str(db), "--plots", str(plots)))
         target = Path(args.out)
         target.mkdir(parents=True, exist_ok=True)
         shutil.copy(plots / "coulomb-coulomb.png", target / "history-coulomb.png")

@@ -287,14 +287,15 @@ class ProgressBar:
 
 
 def report_failures(label: str, results: Sequence[Any], stream=None) -> int:
-    """One line per `Failure` on stderr (a bug's traceback after its line); the exit code
+    """One line per `Failure` on stderr (``rig LABEL: error: FILE: ...``, the prefix of
+    every error; a bug's traceback after its line); the exit code
     of the batch: 0 if none failed, else the largest exit code among the failures."""
     stream = stream or sys.stderr
     codes = []
     for item in results:
         if isinstance(item, Failure):
             named = item.message if item.source in item.message else f"{item.source}: {item.message}"
-            stream.write(f"rig {label}: {named}\n")
+            stream.write(f"rig {label}: error: {named}\n")
             if item.traceback:
                 stream.write(item.traceback)
             codes.append(item.exit_code)

@@ -1,8 +1,11 @@
 """The `rig` command line: one entry point, one module per subcommand.
 
 Each module in `rig.commands` provides ``add_parser(subparsers)`` and ``run(args) -> int``.
-This module turns every `RigError` into one line on stderr (``rig: error: ...``) and its
-exit code, Ctrl-C into exit 130 and SIGTERM into 143; anything else is a bug and keeps its
+This module turns every `RigError` into one line on stderr and its exit code, with the
+prefix argparse gives its own errors (``rig identify: error: ...``: one prefix for every
+error of every command; ``rig: error:`` before a command is known), says once on stderr
+when an option was given by its old name (``rig balance: note: --log is now --out``,
+`rig.arguments.hidden_alias`), Ctrl-C into exit 130 and SIGTERM into 143; anything else is a bug and keeps its
 traceback.
 
 SIGTERM stops the program with 143 from the first line of this module on, before the heavy
@@ -210,12 +213,13 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
         if not getattr(args, "_run", None):
             parser.print_help()
             return 2
+        _note_renamed(parser, chosen, sys.argv[1:] if argv is None else list(argv))
         code = int(args._run(args) or 0)
         if _stopped_by and code not in (130, 143):  # raised, and swallowed on its way up
             return _stopped(_stopped_by[-1])
         return code
     except RigError as exc:
-        print(f"rig: error: {exc}", file=sys.stderr)
+        print(f"{_prog(chosen)}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except Terminated:
         return _stopped(signal.SIGTERM)
@@ -229,6 +233,22 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
         raise
 
 
+def _prog(chosen: str | None) -> str:
+    """The prefix of the command's lines: ``rig identify`` (``rig`` before a command is known)."""
+    return f"rig {chosen}" if chosen else "rig"
+
+
+def _note_renamed(parser: argparse.ArgumentParser, chosen: str | None, arguments: list[str]) -> None:
+    """One note on stderr per old option name ``arguments`` used (`rig.arguments.hidden_alias`)."""
+    from rig.arguments import renamed
+
+    if chosen is None:
+        return
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for old, new in renamed(action.choices[chosen], arguments[1:]):
+        print(f"{_prog(chosen)}: note: {old} is now {new} (the old name still works, for now)", file=sys.stderr)
+
+
 def _stopped(signum: int) -> int:
     """The line and the exit status of a run a stop signal ended."""
     if signum == signal.SIGTERM:
@@ -239,7 +259,7 @@ def _stopped(signum: int) -> int:
 
 
 def _pipe_closed() -> int:
-    """The reader of standard output stopped reading (``rig export --csv - | head``): leave
+    """The reader of standard output stopped reading (``rig export --out - | head``): leave
     quietly with 141, what a shell shows for a program SIGPIPE ended. Standard output is
     pointed at /dev/null first, so that the interpreter's last flush cannot fail again."""
     try:

@@ -99,7 +99,7 @@ def test_failures_are_reported_one_line_each_with_the_batch_exit_code(capsys):
     import sys
 
     assert batch.report_failures("identify", results, sys.stderr) == 2
-    assert capsys.readouterr().err == "rig identify: a.csv: no motion\nrig identify: b.csv: it broke\nTraceback\n"
+    assert capsys.readouterr().err == "rig identify: error: a.csv: no motion\nrig identify: error: b.csv: it broke\nTraceback\n"
     assert batch.report_failures("identify", [1, 2]) == 0
 
 
@@ -146,17 +146,17 @@ def _identify_json(capsys, *argv):
 
 def test_identify_over_a_folder_reports_the_bad_recording_and_identifies_the_rest(recordings, capsys):
     folder, files, bad = recordings
-    code, out, err = _identify_json(capsys, str(folder), "--models", "coulomb")
+    code, out, err = _identify_json(capsys, str(folder), "--model", "coulomb")
     assert code == 2
     assert err == (
-        f"rig identify: {bad}: only 2 samples, at least 20 are needed: too short to fit\n"
+        f"rig identify: error: {bad}: only 2 samples, at least 20 are needed: too short to fit\n"
         "rig identify: 2 identified, 1 failed, 0 skipped (not free vibrations)\n"
     )
     assert [o["source"] for o in out] == [str(files[0]), str(files[1]), str(bad)]
     assert out[2] == {"source": str(bad), "error": f"{bad}: only 2 samples, at least 20 are needed: too short to fit"}
     for o in out[:2]:
         assert o["models"]["coulomb"]["params"]["coulomb"] == pytest.approx(0.04, rel=0.1)
-    serial = _identify_json(capsys, str(folder), "--models", "coulomb", "--jobs", "1")
+    serial = _identify_json(capsys, str(folder), "--model", "coulomb", "--jobs", "1")
     assert serial == (code, out, err)
 
 
@@ -173,7 +173,7 @@ def test_diagnose_over_many_recordings_writes_a_report_and_results_per_recording
     code = cli.main(["diagnose", str(files[0]), str(files[1]), str(bad), "--report", str(reports), "--out", str(results)])
     captured = capsys.readouterr()
     failures = [line for line in captured.err.splitlines() if "created the folder" not in line]
-    assert code == 2 and failures == [f"rig diagnose: {bad}: only 2 samples, at least 20 are needed: too short to fit"]
+    assert code == 2 and failures == [f"rig diagnose: error: {bad}: only 2 samples, at least 20 are needed: too short to fit"]
     assert sorted(p.name for p in reports.iterdir()) == ["check", "check-2"]
     assert (reports / "check" / "report.md").is_file() and (reports / "check-2" / "report.md").is_file()
     assert sorted(p.name for p in results.iterdir()) == ["check-2.yaml", "check.yaml"]
@@ -226,7 +226,7 @@ def test_an_unreachable_scheduler_is_one_line(recordings, capsys, monkeypatch):
     folder, _files, _bad = recordings
     assert cli.main(["identify", str(folder), "--scheduler", "tcp://127.0.0.1:9", "--json"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("rig: error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answers") and err.count("\n") == 1
+    assert err.startswith("rig identify: error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answers") and err.count("\n") == 1
 
 
 @pytest.mark.parametrize(
@@ -248,7 +248,7 @@ def test_a_scheduler_address_that_is_none_is_one_line(recordings, capsys, addres
     _folder, files, _bad = recordings
     assert cli.main([command, str(files[0]), str(files[1]), "--scheduler", address, "--json"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
+    assert err.startswith(f"rig {command}: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
 
 
 def _server(behaviour: str):
@@ -296,7 +296,7 @@ def test_a_server_that_is_not_a_scheduler_is_one_line_within_the_timeout(recordi
     finally:
         stop()
     err = capsys.readouterr().err
-    assert code == 2 and err.startswith(f"rig: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
+    assert code == 2 and err.startswith(f"rig identify: error: --scheduler {address}: ") and message in err and err.count("\n") == 1, err
 
 
 def test_a_scheduler_for_one_recording_or_a_joint_fit_is_refused(recordings, capsys):

@@ -83,7 +83,7 @@ def test_skip_by_kind_keeps_the_order_and_splits_kept_from_skipped(folder):
 
 
 def test_identify_over_a_folder_identifies_the_free_vibrations_and_names_each_skip(folder, capsys):
-    code = cli.main(["identify", str(folder), "--models", "coulomb", "--json", "--jobs", "2"])
+    code = cli.main(["identify", str(folder), "--model", "coulomb", "--json", "--jobs", "2"])
     captured = capsys.readouterr()
     assert code == 0  # skips are not failures
     results = json.loads(captured.out)
@@ -98,17 +98,17 @@ def test_identify_over_a_folder_identifies_the_free_vibrations_and_names_each_sk
 def test_a_cut_off_recording_in_the_folder_stays_a_failure_with_exit_2(folder, tmp_path, capsys):
     free = write_log(tmp_path / "whole.mcap", 400).path
     _cut_off(free, folder / "killed.mcap")
-    code = cli.main(["identify", str(folder), "--models", "coulomb", "--jobs", "1"])
+    code = cli.main(["identify", str(folder), "--model", "coulomb", "--jobs", "1"])
     err = capsys.readouterr().err
     assert code == 2
-    assert f"rig identify: {folder / 'killed.mcap'}: " in err and "rig recover" in err
+    assert f"rig identify: error: {folder / 'killed.mcap'}: " in err and "rig recover" in err
     assert f"skipped {folder / 'killed.mcap'}" not in err
     assert "2 identified, 1 failed, 4 skipped" in err
 
 
 def test_a_folder_of_one_free_vibration_among_skips_prints_its_table(folder, capsys):
     (folder / "old.csv").unlink()
-    assert cli.main(["identify", str(folder), "--models", "coulomb"]) == 0
+    assert cli.main(["identify", str(folder), "--model", "coulomb"]) == 0
     captured = capsys.readouterr()
     assert "free.csv" in captured.out and "coulomb" in captured.out
     assert captured.err.count("rig identify: skipped ") == 4
@@ -131,7 +131,7 @@ def test_a_file_named_alone_is_never_skipped(folder, capsys):
 
 def test_shell_expanded_names_are_a_batch_too(folder, capsys):
     names = [str(folder / n) for n in ("free.csv", "balance.mcap", "drive.mcap")]
-    assert cli.main(["identify", *names, "--models", "coulomb"]) == 0
+    assert cli.main(["identify", *names, "--model", "coulomb"]) == 0
     err = capsys.readouterr().err
     assert err.count("rig identify: skipped ") == 2
 

@@ -87,10 +87,10 @@ def test_the_commands_refuse_before_anything_moves_and_leave_no_log(tmp_path, ca
     config = tmp_path / "rig.yaml"
     config.write_text("max_velocity_m_s: 2.0\n")
     for argv in (["balance", "--sim", "--duration", "1"], ["record", "--sim", "--duration", "1"]):
-        assert main([*argv, "--config", str(config), "--out" if argv[0] == "record" else "--log", "x.mcap"]) == 2
+        assert main([*argv, "--config", str(config), "--out", "x.mcap"]) == 2
         err = capsys.readouterr().err
         assert err == (
-            f"rig: error: {config}: max_velocity_m_s: 2 m/s is above the maximum of in-process simulated rig "
+            f"rig {argv[0]}: error: {config}: max_velocity_m_s: 2 m/s is above the maximum of in-process simulated rig "
             "(1.5 m/s), so the clip would silently be the device's: set it to at most 1.5\n"
         )
         assert not (tmp_path / "x.mcap").exists()
@@ -106,7 +106,7 @@ def test_the_commands_refuse_before_anything_moves_and_leave_no_log(tmp_path, ca
 def test_balance_settings_that_depend_on_the_travel_are_checked_against_the_device(tmp_path, capsys, text, message):
     path = tmp_path / "balance.yaml"
     path.write_text(text)
-    assert main(["balance", "--sim", "--balance-config", str(path), "--log", str(tmp_path / "b.mcap")]) == 2
+    assert main(["balance", "--sim", "--balance-config", str(path), "--out", str(tmp_path / "b.mcap")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not (tmp_path / "b.mcap").exists()

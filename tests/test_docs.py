@@ -76,10 +76,15 @@ def test_the_test_extra_installs_everything_the_docs_build_needs():
     assert set(extras["docs"]) <= set(extras["test"])  # .ci/run installs only the test extra
 
 
-OUTPUT_OPTIONS = ("--out", "--log", "--plots", "--report", "--csv", "--history")
+OUTPUT_OPTIONS = ("--out", "--plots", "--report", "--history")
 ELSEWHERE = ("/dev/", "tcp://", "../other-lab/", "../shared/", "logs/recordings/")
 """Paths an example may name that no example writes: ports, a cluster, another lab's files,
 the real recordings, a folder of the reader's own."""
+
+
+def _outputs(words: list[str]) -> tuple[str, ...]:
+    """The options that name what the command ``words`` writes (`rig history` reads its --history)."""
+    return tuple(o for o in OUTPUT_OPTIONS if not (o == "--history" and words[1:2] == ["history"]))
 
 
 def _examples():
@@ -103,17 +108,19 @@ def test_every_example_writes_under_logs_and_reads_what_an_example_wrote():
     written = set()
     for _page, words in examples:
         for i, word in enumerate(words[:-1]):
-            if word in OUTPUT_OPTIONS:
+            if word in _outputs(words):
                 written.add(words[i + 1].rstrip("/"))
     problems = []
     for page, words in examples:
+        outputs = _outputs(words)
         for i, word in enumerate(words[1:], start=1):
             before = words[i - 1]
-            if before in OUTPUT_OPTIONS and not word.startswith("logs/") and word != "-":
+            if before in outputs and not word.startswith("logs/") and word != "-":
                 problems.append(f"{page}: {' '.join(words)}: writes {word} outside logs/")
             is_input = ("/" in word or word.endswith((".mcap", ".csv", ".yaml"))) and not word.startswith("-")
-            if not is_input or before in OUTPUT_OPTIONS or before == ">" or word.startswith(ELSEWHERE):
+            if not is_input or before in outputs or before == ">" or word.startswith(ELSEWHERE):
                 continue
-            if word.rstrip("/") not in written and not any(fnmatch.fnmatch(w, word) for w in written):
+            folder = word.rstrip("/") + "/"  # a folder an example writes into (`rig identify logs/`)
+            if word.rstrip("/") not in written and not any(fnmatch.fnmatch(w, word) or w.startswith(folder) for w in written):
                 problems.append(f"{page}: {' '.join(words)}: reads {word}, which no example writes")
     assert problems == []

@@ -46,18 +46,18 @@ BASES: dict[str, list[dict]] = {
     "status": [{"sim": True}],
     "record": [{"sim": True, "duration": "2", "out": "out.mcap", "force": True}],
     "recover": [{"input": "cut.mcap", "out": "out.mcap", "force": True}],
-    "export": [{"input": "rec.mcap", "csv": "out.csv", "force": True}],
-    "identify": [{"files": ["rec.csv"], "models": "coulomb", "length": "0.5", "out": "out.yaml", "force": True}],
+    "export": [{"input": "rec.mcap", "out": "out.csv", "force": True}],
+    "identify": [{"files": ["rec.csv"], "model": "coulomb", "length": "0.5", "out": "out.yaml", "force": True}],
     "lqr": [{"params": "results.yaml"}],
-    "balance": [{"sim": True, "duration": "0.3", "params": "results.yaml", "log": "out.mcap", "force": True}],
+    "balance": [{"sim": True, "duration": "0.3", "params": "results.yaml", "out": "out.mcap", "force": True}],
     "diagnose": [{"files": ["rec.csv"], "length": "0.5", "jobs": "1", "out": "out.yaml", "force": True}],
-    "demo": [{"out_dir": "demo-out"}],
+    "demo": [{"out": "demo-out"}],
     "check": [
         {"file": "rec.mcap", "baseline": "base.yaml", "history": "hist.sqlite"},
         {"sim": True, "baseline": "base.yaml", "duration": "3", "sim_seed": "1", "out": "out.mcap", "force": True, "history": "hist.sqlite",
          "config": "configs/rig.yaml", "sim_config": "configs/sim.yaml"},
     ],
-    "history": [{"db": ["hist.sqlite"]}],
+    "history": [{"history": ["hist.sqlite"]}],
 }
 
 CONTENT = {
@@ -111,6 +111,16 @@ def test_the_guard_sees_hidden_aliases():
     assert found == ["--out", "--log", "--old-config"]
 
 
+def test_renamed_options_are_probed_by_their_old_names_too():
+    """The old names of the options issue 18 renamed (rig.arguments.hidden_alias) are file
+    options of their own, so every probe below runs with them as with the new names."""
+    probed = {(command, option) for command, _action, option in (p.values for p in _file_actions((INPUT, OUTPUT, FOLDER, DATABASE)))}
+    for command, old, new in [
+        ("balance", "--log", "--out"), ("export", "--csv", "--out"), ("demo", "--out-dir", "--out"), ("history", "--db", "--history"),
+    ]:
+        assert {(command, old), (command, new)} <= probed, (command, old)
+
+
 def _argv(command: str, values: dict) -> list[str]:
     """The argv of ``rig command`` with ``values`` by dest (the parser's first option
     string for each; positionals in their order)."""
@@ -121,9 +131,11 @@ def _argv(command: str, values: dict) -> list[str]:
             continue
         value = values[action.dest]
         argv += list(value) if isinstance(value, list) else [value]
+    given = set()
     for action in parser._actions:
-        if not action.option_strings or action.dest not in values:
-            continue
+        if not action.option_strings or action.dest not in values or action.dest in given:
+            continue  # a hidden alias shares its option's dest: the value is given once
+        given.add(action.dest)
         value = values[action.dest]
         option = values.get(("option", action.dest), action.option_strings[0])
         if value is True:
@@ -171,8 +183,8 @@ def lab(tmp_path_factory, runner):
     for argv in (
         ["record", "--sim", "--duration", "6", "--out", "rec.mcap"],
         ["record", "--sim", "--drive-step", "--out", "drive.mcap"],
-        ["identify", "rec.mcap", "--drive", "drive.mcap", "--out", "results.yaml", "--models", "coulomb,cubic"],
-        ["identify", "rec.mcap", "--out", "base.yaml", "--models", "coulomb"],
+        ["identify", "rec.mcap", "--drive", "drive.mcap", "--out", "results.yaml", "--model", "coulomb,cubic"],
+        ["identify", "rec.mcap", "--out", "base.yaml", "--model", "coulomb"],
         ["check", "rec.mcap", "--baseline", "base.yaml", "--history", "hist.sqlite"],
     ):
         run = runner.run(argv, root, timeout=120)

@@ -84,13 +84,13 @@ class Scenario:
 
 
 SCENARIOS = [
-    Scenario("identify a CSV", ["identify", "rec.csv", "--length", "0.5", "--models", "coulomb", "--out", "out.yaml", "--json"],
+    Scenario("identify a CSV", ["identify", "rec.csv", "--length", "0.5", "--model", "coulomb", "--out", "out.yaml", "--json"],
              ("rec.csv",), ("out.yaml",), examples=10),
-    Scenario("identify an MCAP with its drive", ["identify", "rec.mcap", "--drive", "drive.mcap", "--models", "coulomb", "--out", "out.yaml"],
+    Scenario("identify an MCAP with its drive", ["identify", "rec.mcap", "--drive", "drive.mcap", "--model", "coulomb", "--out", "out.yaml"],
              ("rec.mcap", "drive.mcap"), ("out.yaml",), examples=15),
     Scenario("diagnose", ["diagnose", "rec.csv", "--length", "0.5", "--jobs", "1", "--out", "out.yaml"], ("rec.csv",), ("out.yaml",),
              examples=4),
-    Scenario("export", ["export", "rec.mcap", "--csv", "out.csv"], ("rec.mcap",), ("out.csv",), examples=10),
+    Scenario("export", ["export", "rec.mcap", "--out", "out.csv"], ("rec.mcap",), ("out.csv",), examples=10),
     Scenario("recover", ["recover", "rec.mcap", "--out", "out.mcap"], ("rec.mcap",), ("out.mcap",), examples=12),
     Scenario("check a recording", ["check", "rec.mcap", "--baseline", "base.yaml", "--history", "hist.sqlite"],
              ("rec.mcap", "base.yaml"), ("hist.sqlite",), frozenset({0, 1, 2, 3, 4}), examples=12,
@@ -100,12 +100,19 @@ SCENARIOS = [
     Scenario("lqr", ["lqr", "--params", "results.yaml", "--balance-config", "balance.yaml"], ("results.yaml", "balance.yaml"),
              examples=10),
     Scenario("balance", ["balance", "--sim", "--duration", "0.3", "--params", "results.yaml", "--config", "rig.yaml",
-                         "--sim-config", "sim.yaml", "--log", "out.mcap"],
+                         "--sim-config", "sim.yaml", "--out", "out.mcap"],
              ("results.yaml", "rig.yaml", "sim.yaml"), ("out.mcap",), examples=6),
     Scenario("record", ["record", "--sim", "--duration", "1", "--config", "rig.yaml", "--record-config", "record.yaml",
                         "--out", "out.mcap"],
              ("rig.yaml", "record.yaml"), ("out.mcap",), examples=6),
-    Scenario("history", ["history", "--db", "hist.sqlite"], (), ("hist.sqlite",), frozenset({0, 2}), examples=8),
+    Scenario("history", ["history", "--history", "hist.sqlite"], (), ("hist.sqlite",), frozenset({0, 2}), examples=8),
+    # the old names of renamed options (rig.arguments.hidden_alias) keep the same contract
+    Scenario("export by --csv", ["export", "rec.mcap", "--csv", "out.csv"], ("rec.mcap",), ("out.csv",), examples=3),
+    Scenario("balance by --log", ["balance", "--sim", "--duration", "0.3", "--params", "results.yaml", "--log", "out.mcap"],
+             ("results.yaml",), ("out.mcap",), examples=2),
+    Scenario("history by --db", ["history", "--db", "hist.sqlite"], (), ("hist.sqlite",), frozenset({0, 2}), examples=3),
+    Scenario("identify by --models", ["identify", "rec.csv", "--length", "0.5", "--models", "coulomb", "--json"],
+             ("rec.csv",), examples=2),
 ]
 
 
@@ -280,8 +287,8 @@ def seeds(tmp_path_factory, runner) -> Path:
     for argv in (
         ["record", "--sim", "--duration", "4", "--out", "rec.mcap"],
         ["record", "--sim", "--drive-step", "--duration", "3", "--out", "drive.mcap"],
-        ["identify", "rec.mcap", "--drive", "drive.mcap", "--out", "results.yaml", "--models", "coulomb,cubic"],
-        ["identify", "rec.mcap", "--out", "base.yaml", "--models", "coulomb"],
+        ["identify", "rec.mcap", "--drive", "drive.mcap", "--out", "results.yaml", "--model", "coulomb,cubic"],
+        ["identify", "rec.mcap", "--out", "base.yaml", "--model", "coulomb"],
         ["check", "rec.mcap", "--baseline", "base.yaml", "--history", "hist.sqlite"],
     ):
         run = runner.run(argv, root, timeout=120)

@@ -116,7 +116,7 @@ def test_two_outputs_of_one_command_are_never_one_file(data):
     plan = OutputPlan("t", [data])
     plan.file("out.yaml", "--out")
     with pytest.raises(OutputRefused, match="--out writes that file already"):
-        plan.file("./out.yaml", "--log")
+        plan.file("./out.yaml", "--out")
     plan = OutputPlan("t", [data])
     plan.file("figs/report.md", "--out")
     with pytest.raises(OutputRefused, match="--out figs/report.md is written there too"):

@@ -4,6 +4,7 @@ and a drift check."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -39,12 +40,12 @@ def test_the_quickstart_chains_its_files():
     written = set()
     for command in commands:
         words = shlex.split(command)
-        for option in ("--out", "--log", "--plots", "--report"):
+        for option in ("--out", "--plots", "--report"):
             if option in words:
                 target = words[words.index(option) + 1]
                 assert target.startswith("logs/"), f"{command}: {option} {target} is not under logs/"
                 written.add(target)
-        reads = [w for w in words[2:] if w.startswith("logs/") and words[words.index(w) - 1] not in ("--out", "--log", "--plots", "--report", "--history")]
+        reads = [w for w in words[2:] if w.startswith("logs/") and words[words.index(w) - 1] not in ("--out", "--plots", "--report", "--history")]
         for path in reads:
             assert path in written, f"{command}: reads {path} before any step writes it"
 
@@ -72,3 +73,12 @@ def test_the_quickstart_runs_verbatim_twice_in_an_empty_folder(tmp_path):
     second = _run(tmp_path)  # re-runnable: --force replaces, the history grows
     assert "verdict: ok" in second
     assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]
+    # the folder every command wrote to, identified as a whole: the free vibrations, the rest skipped by kind
+    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, "PYTHONPATH": str(ROOT)}
+    folder = subprocess.run([sys.executable, "-m", "rig.cli", "identify", "logs/", "--json"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=300, env=env)
+    assert folder.returncode == 0, folder.stderr
+    assert sorted(r["source"] for r in json.loads(folder.stdout)) == ["logs/check.mcap", "logs/free.mcap"]
+    assert "rig identify: skipped logs/balance.mcap: a balance log" in folder.stderr
+    assert "rig identify: skipped logs/drive.mcap: a drive-step recording" in folder.stderr
+    assert "error" not in folder.stderr

@@ -16,9 +16,9 @@ in all). It is refused before anything moves when the identified plant cannot be
 up within the track and the velocity limit, or when the LQR cannot hold the catch.
 ``--plots DIR`` draws angle, cart position, energy and phase over time from the log.
 ``--estimator filtered|kalman`` picks the state estimate (default: the
-config's ``estimator``). Every tick is logged to an MCAP file (``--log``, default
+config's ``estimator``). Every tick is logged to an MCAP file (``--out``, default
 ``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
-an existing ``--log`` file is refused unless ``--force``). ``--fault NAME@T`` injects
+an existing ``--out`` file is refused unless ``--force``). ``--fault NAME@T`` injects
 push, link_down, encoder_stuck, estop_button or encoder_error T seconds after the catch (``NAME@start+T``: after the
 start of the run; simulated rig only). At a terminal a status
 line shows angle, cart position, rate and deadline misses. ``--json`` prints one object:
@@ -38,7 +38,7 @@ still stops the rig, finishes its log and reports: outcome aborted, reason inter
 or terminated). Failure modes before the run, all raised before the log file is created
 (a refused run leaves no file): `UsageError` for a
 bad ``--fault`` or one timed at or after the duration, a missing params file, a bad rate
-or duration, an existing ``--log`` without ``--force``, ``--lift`` or ``--fault`` on a
+or duration, an existing ``--out`` without ``--force``, ``--lift`` or ``--fault`` on a
 port that is not a pseudo-terminal (checked before connecting) or a rig that is not
 simulated (checked after), a params file that cannot be linearised (Coulomb or Stribeck
 friction, as `rig diagnose --out` may write); `ModelError` when the LQR has no solution;
@@ -57,6 +57,7 @@ import time
 from pathlib import Path
 
 from rig import configuration
+from rig.arguments import config_value, hidden_alias, loaded, shown_default
 from rig.configuration import RigConfig, SimConfig, option
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
@@ -90,16 +91,21 @@ def add_parser(subparsers):
     add_connection_arguments(parser)
     parser.add_argument(
         "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: the config's nominal plant)",
+        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
     )
-    parser.add_argument(
-        "--duration", type=option((BalanceConfig, "duration_s")), metavar="S", help="seconds to hold after the catch (default: duration_s of the config)"
+    shown_default(
+        parser.add_argument(
+            "--duration", type=option((BalanceConfig, "duration_s")), metavar="S",
+            help="seconds to hold after the catch (default: %(shown_default)s)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "duration_s", "s"),
     )
-    parser.add_argument(
-        "--rate",
-        type=option((BalanceConfig, "rate_hz")),
-        metavar="HZ",
-        help="loop rate, 200 to 10000 (default: rate_hz of the config; at most the device's fastest telemetry)",
+    shown_default(
+        parser.add_argument(
+            "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ",
+            help="loop rate, 200 to 10000 (default: %(shown_default)s; at most the device's fastest telemetry)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
     parser.add_argument(
         "--fault",
@@ -137,11 +143,15 @@ def add_parser(subparsers):
             "and lets go as the loop starts"
         ),
     )
-    parser.add_argument(
-        "--log", type=FileOption(OUTPUT, "log", suffix=".mcap"), metavar="PATH",
-        help="MCAP log file (default logs/balance-<UTC time>.mcap); must not exist unless --force",
+    out = shown_default(
+        parser.add_argument(
+            "--out", type=FileOption(OUTPUT, "log", suffix=".mcap"), metavar="FILE.mcap",
+            help="the MCAP tick log (default: balance-<UTC time>.mcap in %(shown_default)s); must not exist unless --force",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "log_dir"),
     )
-    parser.add_argument("--force", action="store_true", help="overwrite the --log file if it exists (never an input file)")
+    hidden_alias(parser, out, "--log")
+    parser.add_argument("--force", action="store_true", help="overwrite the --out file if it exists (never an input file)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the outcome")
     add_live_argument(parser)
     return parser
@@ -156,18 +166,18 @@ def _inputs(args) -> list[str | Path | None]:
 
 
 def _log_path(args, config) -> tuple[Path, str | None]:
-    """(path, stem): the --log file (checked by `rig.outputs`: never an input, an existing
+    """(path, stem): the --out file (checked by `rig.outputs`: never an input, an existing
     one only with --force; stem None), or the first free default name and its stem."""
     from rig.outputs import OutputPlan
 
     plan = OutputPlan("balance", _inputs(args))
     if args.plots:  # checked with the log, before anything moves
         plan.folder(args.plots, "--plots", writes=("balance.png",))
-    if args.log:
-        if Path(args.log).suffix.lower() != ".mcap" and args.log != os.devnull:
-            plan.refuse_inputs(args.log, "--log")  # an input by another name is refused as such first
-            raise UsageError(f"--log {args.log}: the balance log must be an .mcap file (or {os.devnull}: no log)")
-        return plan.file(args.log, "--log", force=args.force).path, None
+    if args.out:
+        if Path(args.out).suffix.lower() != ".mcap" and args.out != os.devnull:
+            plan.refuse_inputs(args.out, "--out")  # an input by another name is refused as such first
+            raise UsageError(f"--out {args.out}: the balance log must be an .mcap file (or {os.devnull}: no log)")
+        return plan.file(args.out, "--out", force=args.force).path, None
     stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     return plan.file(_free_name(Path(config.log_dir), stem), "the log").path, stem
 

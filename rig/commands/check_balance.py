@@ -1,7 +1,7 @@
 """`rig check BALANCE.mcap --baseline R`: a balance run's online estimates as a drift signal.
 
 `rig check` hands a balance log (an MCAP file with a ``balance`` summary, `rig balance
---log`) here: its drive constant and friction, estimated while the loop ran
+--out`) here: its drive constant and friction, estimated while the loop ran
 (`rig.control.drift`), are compared with the baseline results file, and the verdict is
 printed as for a free vibration: ok (exit 0) or drifted (exit 3), ``--json`` one object.
 A balance run is not a history session (the history holds free-vibration fits); the

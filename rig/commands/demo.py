@@ -5,7 +5,7 @@ simulated rig in virtual time): record a free vibration and drive steps, identif
 friction models and the drive constant, design the LQR on the cubic fit, swing the
 pendulum up from hanging (energy control on the Coulomb fit), balance it through a push
 and let it down (with a plot of angle, cart position, energy and phase), and diagnose
-the recording. Everything lands in one folder (default logs/demo-TIMESTAMP/),
+the recording. Everything lands in one folder (--out, default logs/demo-<local time>/),
 and a summary says what each step found. A step that fails is reported with its error
 and the steps that need its output are skipped; the exit code is nonzero then. Ctrl-C
 stops the demo (each step finishes its files as it would on its own). ``--live
@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rig.arguments import hidden_alias
 from rig.configuration import Range, option
 from rig.console import Console
 from rig.errors import Terminated, UsageError
@@ -59,10 +60,13 @@ def add_parser(subparsers):
             "Coulomb model), identify the linear, Coulomb and cubic models and the drive "
             "constant, design the LQR on the cubic model's linearisation, swing the pendulum up "
             "from hanging, balance it for a while with a push, let it down, and diagnose the recording. Prints what each step found; "
-            "every file lands in --out-dir."
+            "every file lands in the --out folder."
         ),
     )
-    parser.add_argument("--out-dir", type=FileOption(FOLDER, "folder"), metavar="DIR", help="where to write (default logs/demo-TIMESTAMP)")
+    out = parser.add_argument(
+        "--out", type=FileOption(FOLDER, "folder"), metavar="DIR", help="the folder to write into (default: logs/demo-<local time>)"
+    )
+    hidden_alias(parser, out, "--out-dir")
     parser.add_argument(
         "--balance-seconds",
         type=option(Range(0, MAX_BALANCE_S, low_open=True, unit="s", why="longer runs: rig balance --sim --duration S")),
@@ -71,7 +75,7 @@ def add_parser(subparsers):
         help=f"length of the balance run, at most {MAX_BALANCE_S:g} s (default 10)",
     )
     parser.add_argument(
-        "--force", action="store_true", help="replace the files of an earlier demo in --out-dir (the demo's own names only)"
+        "--force", action="store_true", help="replace the files of an earlier demo in the --out folder (the demo's own names only)"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object with every step's result")
     add_live_argument(parser, sim_note=False)
@@ -82,11 +86,11 @@ def _check_options(args, out: Path) -> None:
     """The folder checked before the first step starts (the options are checked as they
     are read, by argparse: `rig.configuration.option`)."""
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out-dir {out}: is a file, not a folder")
+        raise UsageError(f"--out {out}: is a file, not a folder")
     taken = [name for name in DEMO_FILES if (out / name).exists()]
     if taken and not args.force:
         raise UsageError(
-            f"--out-dir {out}: holds {', '.join(taken)} already (an earlier demo?); give another folder, "
+            f"--out {out}: holds {', '.join(taken)} already (an earlier demo?); give another folder, "
             "or --force to replace them"
         )
 
@@ -107,7 +111,7 @@ def _steps(out: Path, balance_seconds: float) -> list[Step]:
         Step(
             "balance",
             ["balance", "--sim", "--swing-up", "--params", results, "--duration", f"{balance_seconds:g}", "--fault",
-             f"push@{balance_seconds / 2:g}", "--log", str(out / "balance.mcap"), "--force", "--plots", str(out / "plots"), "--json"],
+             f"push@{balance_seconds / 2:g}", "--out", str(out / "balance.mcap"), "--force", "--plots", str(out / "plots"), "--json"],
             needs=["lqr"],
         ),
         Step("diagnose", ["diagnose", free, "--report", str(out / "diagnosis"), "--json"], needs=["record"]),
@@ -184,7 +188,7 @@ def _summarise(step: Step) -> str:
 
 
 def run(args) -> int:
-    out = Path(args.out_dir) if args.out_dir else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
     _check_options(args, out)
     steps = _steps(out, args.balance_seconds)
     by_name = {s.name: s for s in steps}

@@ -1,12 +1,12 @@
-"""`rig export FILE.mcap --csv OUT`: a recording's telemetry as CSV.
+"""`rig export FILE.mcap --out OUT.csv`: a recording's telemetry as CSV.
 
 Writes the samples the identifier uses (from the release, or the first drive step, to
 the end of the recording) with the header ``t,theta,u,x[,v]`` (s, rad from hanging: 0
 hanging, pi upright, m/s, m, m/s); `rig identify` and every other command read that CSV
-back like the MCAP file. ``--all`` writes every sample of the log instead. A balance log
+back like the MCAP file (``--csv``, the option's earlier name, still works). ``--all`` writes every sample of the log instead. A balance log
 (`rig balance`, /balance/tick) is written tick by tick, one column per tick field.
 
-``--csv -`` writes the CSV to standard output and the summary to stderr; a closed standard
+``--out -`` writes the CSV to standard output and the summary to stderr; a closed standard
 output is refused (exit 2), one that cannot be written (a full disk) is one line (exit 1),
 and a reader that stops reading (``| head``) ends it quietly (exit 141, as SIGPIPE would).
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import sys
 
+from rig.arguments import hidden_alias
 from rig.errors import LogWriteError, UsageError
 from rig.logio.export import write_csv
 from rig.outputs import INPUT, OUTPUT, FileOption
@@ -38,10 +39,11 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("input", type=FileOption(INPUT, "recording", "mcap"), metavar="FILE.mcap", help="the recording")
-    parser.add_argument(
-        "--csv", type=FileOption(OUTPUT, "CSV"), metavar="OUT", required=True,
-        help="the CSV file to write, or - for standard output (the summary then goes to stderr)",
+    out = parser.add_argument(
+        "--out", type=FileOption(OUTPUT, "CSV"), metavar="OUT.csv",
+        help="the CSV file to write (required), or - for standard output (the summary then goes to stderr)",
     )
+    hidden_alias(parser, out, "--csv")
     parser.add_argument("--all", action="store_true", help="every sample of the log, not only the recorded window")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -51,26 +53,28 @@ def add_parser(subparsers):
 def run(args) -> int:
     from rig.outputs import STDOUT, OutputPlan
 
-    to_stdout = args.csv == STDOUT
+    if args.out is None:
+        raise UsageError("give --out OUT.csv, the CSV to write (or --out - for standard output)")
+    to_stdout = args.out == STDOUT
     if to_stdout:
         if args.force:
-            raise UsageError("--force replaces an existing --csv file; standard output (-) needs none")
+            raise UsageError("--force replaces an existing --out file; standard output (-) needs none")
         if sys.stdout is None:
-            raise UsageError("--csv -: standard output is closed: give --csv FILE, or run it with its output to a file or a pipe")
+            raise UsageError("--out -: standard output is closed: give --out FILE, or run it with its output to a file or a pipe")
         try:
             rows, columns = write_csv(args.input, sys.stdout.buffer, whole=args.all)
         except BrokenPipeError:
             raise  # the reader stopped reading (`| head`): the CLI leaves quietly
         except OSError as exc:
-            raise LogWriteError(f"--csv -: cannot write to standard output: {exc.strerror or exc}") from None
+            raise LogWriteError(f"--out -: cannot write to standard output: {exc.strerror or exc}") from None
         summary = sys.stderr
     else:
-        OutputPlan("export", [args.input]).file(args.csv, "--csv", force=args.force)
-        rows, columns = write_csv(args.input, args.csv, overwrite=True, whole=args.all)
+        OutputPlan("export", [args.input]).file(args.out, "--out", force=args.force)
+        rows, columns = write_csv(args.input, args.out, overwrite=True, whole=args.all)
         summary = sys.stdout
-    shown = "standard output" if to_stdout else args.csv
+    shown = "standard output" if to_stdout else args.out
     if args.json:
-        print(json.dumps({"path": args.csv, "rows": rows, "columns": columns, "source": args.input}), file=summary)
+        print(json.dumps({"path": args.out, "rows": rows, "columns": columns, "source": args.input}), file=summary)
     else:
         print(f"wrote {rows} rows to {shown} (columns {','.join(columns)} from {args.input})", file=summary)
     return 0

@@ -1,9 +1,9 @@
 """`rig history`: each parameter of a rig over time, and the rig of a fleet that stands out.
 
-    rig history [--db FILE ...] [--rig ID] [--plots DIR] [--json]
+    rig history [--history DB ...] [--rig NAME] [--plots DIR] [--json]
 
 Reads one history database (default logs/history.sqlite, what `rig check` and
-`rig identify --history` append to) or several (``--db`` again for each: one per lab,
+`rig identify --history` append to) or several (``--history`` again for each: one per lab,
 merged here), and prints a table per rig (every session: when, kind, verdict, each
 model's parameters +- standard error, sigma, the recording), then the fleet comparison
 (`rig.history.view.fleet_outliers`). ``--plots DIR`` writes a PNG per model and
@@ -21,6 +21,7 @@ import json
 import sys
 from dataclasses import asdict
 
+from rig.arguments import hidden_alias
 from rig.errors import UsageError
 from rig.jsonable import json_safe
 from rig.outputs import DATABASE, FOLDER, FileOption
@@ -36,13 +37,14 @@ def add_parser(subparsers):
             "parameter over time with error bars (--plots), and which rig's friction stands out of the fleet."
         ),
     )
-    parser.add_argument(
-        "--db", action="append", type=FileOption(DATABASE, "history database", "history"), metavar="FILE",
-        help="history database (default logs/history.sqlite); give --db again to merge several",
+    history = parser.add_argument(
+        "--history", action="append", type=FileOption(DATABASE, "history database", "history"), metavar="DB",
+        help="the history database (default: logs/history.sqlite); give --history again to merge several",
     )
+    hidden_alias(parser, history, "--db")
     from rig.configuration import text_option
 
-    parser.add_argument("--rig", metavar="ID", type=text_option(name=True), help="only this rig's sessions (the fleet comparison still uses all)")
+    parser.add_argument("--rig", metavar="NAME", type=text_option(name=True), help="only this rig's sessions (the fleet comparison still uses all)")
     parser.add_argument("--plots", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write a PNG per model and parameter into DIR")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
@@ -53,7 +55,7 @@ def run(args) -> int:
     from rig.history.view import fleet_outliers, format_table, plot_series, usable_sessions
     from rig.outputs import OutputPlan
 
-    paths = args.db or [str(DEFAULT_PATH)]
+    paths = args.history or [str(DEFAULT_PATH)]
     plan = OutputPlan("history")
     for path in dict.fromkeys(paths):
         plan.add_input(path)  # read (a database of an older schema is migrated in place)

@@ -1,6 +1,6 @@
 """`rig identify`: the pendulum's friction models (and the drive constant) from recordings.
 
-    rig identify FILE... [--models linear,coulomb,cubic] [--length L] [--start S --end E]
+    rig identify FILE... [--model linear,coulomb,cubic] [--length L] [--start S --end E]
                  [--method default|paper] [--out results.yaml [--force]] [--plots DIR]
                  [--json] [--joint] [--drive FILE]
 
@@ -34,6 +34,7 @@ import math
 import sys
 from pathlib import Path
 
+from rig.arguments import cores_value, hidden_alias, shown_default
 from rig.configuration import JOBS, SimPlantConfig, option, scheduler_option, text_option
 from rig.console import Console
 from rig.errors import UsageError
@@ -62,13 +63,18 @@ def add_parser(subparsers):
         nargs="*",
         type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
-        help="free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns",
+        help=(
+            "free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns; "
+            "several are a batch, which skips and names what is not a free vibration (balance logs, drive steps)"
+        ),
     )
-    parser.add_argument(
-        "--models",
+    model = parser.add_argument(
+        "--model",
         default="linear,coulomb,cubic",
-        help="comma-separated, any of linear, coulomb, cubic (default: %(default)s)",
+        metavar="MODEL[,MODEL...]",
+        help="the friction model to fit, or several comma-separated: any of linear, coulomb, cubic (default: %(default)s)",
     )
+    hidden_alias(parser, model, "--models")
     parser.add_argument("--length", type=option((SimPlantConfig, "length_m")), metavar="L", help="bar length in m: fixes k = 3g/(2L)")
     parser.add_argument("--start", type=option(), metavar="S", help="window start, s (default: found)")
     parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
@@ -117,9 +123,12 @@ def add_history_arguments(parser) -> None:
 
 def add_batch_arguments(parser) -> None:
     """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
-    parser.add_argument(
-        "--jobs", type=option(JOBS, integer=True), metavar="N",
-        help="several recordings: local worker processes, 1 to 1024 (default: one per core)"
+    shown_default(
+        parser.add_argument(
+            "--jobs", type=option(JOBS, integer=True), metavar="N",
+            help="several recordings: local worker processes, 1 to 1024 (default: %(shown_default)s)",
+        ),
+        cores_value,
     )
     parser.add_argument(
         "--scheduler",
@@ -138,7 +147,7 @@ def _check_args(args) -> None:
 
     if not args.files and not args.drive:
         raise UsageError("give at least one recording FILE (or --drive FILE)")
-    args.model_names = parse_models(args.models)
+    args.model_names = parse_models(args.model)
     if args.method not in METHODS:
         raise UsageError(f"--method: unknown method {args.method!r} (known: {', '.join(METHODS)})")
     if args.length is not None and not (math.isfinite(args.length) and args.length > 0):

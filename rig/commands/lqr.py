@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from rig.arguments import config_value, loaded, shown_default
 from rig.configuration import option
 from rig.control.config import BalanceConfig
 from rig.errors import ModelError, RigError, UsageError
@@ -50,10 +51,14 @@ def add_parser(subparsers):
     )
     parser.add_argument(
         "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: the config's nominal plant)",
+        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
     )
-    parser.add_argument(
-        "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ", help="loop rate to design for, 200 to 10000 (default: rate_hz of the balance config)"
+    shown_default(
+        parser.add_argument(
+            "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ",
+            help="loop rate to design for, 200 to 10000 (default: %(shown_default)s)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
     parser.add_argument(
         "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",

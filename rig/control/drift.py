@@ -193,7 +193,7 @@ def compare_estimates(estimates: dict, baseline, *, source: str, baseline_path: 
     if all(v is None for _, v in friction):
         notes.append("the run has no friction estimate (friction is estimated while the bar swings: run with --swing-up)")
     elif values is None:
-        notes.append("the baseline has no Coulomb fit (fits.coulomb) to compare the friction with (`rig identify --models coulomb,cubic`)")
+        notes.append("the baseline has no Coulomb fit (fits.coulomb) to compare the friction with (`rig identify --model coulomb,cubic`)")
     else:
         for (term, now), key, floor, unit in zip(friction, ("viscous", "coulomb"), FRICTION_FLOOR, ("1/s", "rad/s^2")):
             if now is None or key not in values:

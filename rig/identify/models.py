@@ -261,10 +261,10 @@ def parse_models(text: str | Sequence[str]) -> tuple[str, ...]:
     """Model names from "linear,coulomb" (or a sequence); UsageError names unknown ones."""
     names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
     if not names:
-        raise UsageError("--models: give at least one of linear, coulomb, cubic")
+        raise UsageError("--model: give at least one of linear, coulomb, cubic")
     for name in names:
         if name not in MODELS:
-            raise UsageError(f"--models: unknown model {name!r} (known: {', '.join(MODELS)})")
+            raise UsageError(f"--model: unknown model {name!r} (known: {', '.join(MODELS)})")
     return tuple(dict.fromkeys(names))
 
 

@@ -392,7 +392,7 @@ def load_mcap_record(path: str | Path, *, whole: bool = False):
         if BALANCE_TOPIC in topics:
             raise DataError(
                 f"{path}: a balance log from `rig balance` ({BALANCE_TOPIC}, no {TELEMETRY_TOPIC}), not a recording from "
-                f"`rig record`: identify from a free-vibration recording; `rig export {path} --csv OUT` writes its ticks as CSV"
+                f"`rig record`: identify from a free-vibration recording; `rig export {path} --out OUT.csv` writes its ticks as CSV"
             )
         raise DataError(
             f"{path}: no {TELEMETRY_TOPIC} channel (channels: {', '.join(topics) or 'none'}): not a recording from `rig record`"

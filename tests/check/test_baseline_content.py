@@ -279,7 +279,7 @@ def test_rig_balance_swing_up_says_it_in_one_line_before_anything_moves(made, tm
     _recording, data = made
     path = _mutated(data, tmp_path, key, value)
     log = tmp_path / "balance.mcap"
-    code = cli.main(["balance", "--sim", "--swing-up", "--params", str(path), "--log", str(log), "--duration", "2"])
+    code = cli.main(["balance", "--sim", "--swing-up", "--params", str(path), "--out", str(log), "--duration", "2"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and f"{path}: {words}" in err, err
     assert not log.exists()

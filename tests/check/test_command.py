@@ -110,7 +110,7 @@ def test_bad_input_is_one_line_and_exit_2(bench, tmp_path, capsys, argv, expecte
     foreign.write_text("not a database")
     names = {"BASE": str(results), "REC": str(recording), "MISSING": str(tmp_path / "missing.yaml"), "NOTOURS": str(foreign)}
     got, out, err = _check(capsys, *[names.get(a, a) for a in argv])
-    assert got == 2 and out == "" and err.startswith("rig: error: ") and err.count("\n") == 1, err
+    assert got == 2 and out == "" and err.startswith("rig check: error: ") and err.count("\n") == 1, err
     assert expected.replace("MISSING", names["MISSING"]) in err
 
 
@@ -130,7 +130,7 @@ def test_history_shows_every_session_and_plots_each_parameter(bench, tmp_path, c
     for seed, when in ((60, "2026-01-05T09:00:00"), (61, "2026-02-05T09:00:00")):
         recording = _csv(tmp_path / f"c{seed}.csv", seed=seed)
         assert _check(capsys, str(recording), "--baseline", str(results), "--history", str(db), "--recorded", when)[0] == 0
-    assert cli.main(["history", "--db", str(db), "--plots", str(tmp_path / "plots")]) == 0
+    assert cli.main(["history", "--history", str(db), "--plots", str(tmp_path / "plots")]) == 0
     out = capsys.readouterr().out
     assert "bench-1: 2 sessions, 2026-01-05 to 2026-02-05" in out
     assert out.count(" check    ok ") == 2
@@ -138,12 +138,12 @@ def test_history_shows_every_session_and_plots_each_parameter(bench, tmp_path, c
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
         "coulomb-coulomb.png", "coulomb-sigma.png", "coulomb-stiffness.png", "coulomb-viscous.png",
     ]
-    assert cli.main(["history", "--db", str(db), "--json"]) == 0
+    assert cli.main(["history", "--history", str(db), "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
     assert [s["recorded_utc"] for s in payload["sessions"]] == ["2026-01-05T09:00:00+00:00", "2026-02-05T09:00:00+00:00"]
-    assert cli.main(["history", "--db", str(db), "--rig", "other"]) == 2
+    assert cli.main(["history", "--history", str(db), "--rig", "other"]) == 2
     assert "no sessions of that rig" in capsys.readouterr().err
-    assert cli.main(["history", "--db", str(tmp_path / "none.sqlite")]) == 2
+    assert cli.main(["history", "--history", str(tmp_path / "none.sqlite")]) == 2
     assert "no such history database" in capsys.readouterr().err
 
 
@@ -151,10 +151,10 @@ def test_the_fleet_flags_the_rig_whose_friction_stands_out(bench, tmp_path, caps
     _folder, results = bench
     dbs = []
     for rig, coulomb in (("r1", 0.0427), ("r2", 0.0431), ("r3", 0.0424), ("r4", 0.0700)):
-        db = tmp_path / f"{rig}.sqlite"  # one database per lab, merged by --db
+        db = tmp_path / f"{rig}.sqlite"  # one database per lab, merged by --history
         recording = _csv(tmp_path / f"{rig}.csv", dataclasses.replace(TRUE, coulomb_rad_s2=coulomb), seed=70)
         cli.main(["check", str(recording), "--baseline", str(results), "--history", str(db), "--rig", rig])
-        dbs += ["--db", str(db)]
+        dbs += ["--history", str(db)]
     capsys.readouterr()
     assert cli.main(["history", *dbs]) == 0
     fleet = capsys.readouterr().out.split("fleet: ")[1]
@@ -211,7 +211,7 @@ def test_the_real_rotary_rig_recorded_again_is_ok(tmp_path, capsys):
         assert got == 0, out
     got, out, _err = _check(capsys, str(_real("aau_cart_pendulum_2.csv")), "--baseline", str(results), "--no-history")
     assert got in (2, 3, 4)  # another rig: not ok
-    assert cli.main(["history", "--db", str(db)]) == 0
+    assert cli.main(["history", "--history", str(db)]) == 0
     assert "rotary: 3 sessions" in capsys.readouterr().out
 
 

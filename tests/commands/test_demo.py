@@ -11,7 +11,7 @@ import pytest
 
 def test_demo_runs_every_step_and_recovers_the_simulated_truth(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "rig.cli", "demo", "--out-dir", str(tmp_path / "demo"), "--balance-seconds", "4", "--json"],
+        [sys.executable, "-m", "rig.cli", "demo", "--out", str(tmp_path / "demo"), "--balance-seconds", "4", "--json"],
         capture_output=True, text=True, timeout=400,
     )
     assert result.returncode == 0, result.stderr
@@ -34,8 +34,8 @@ def test_demo_says_so_when_it_cannot_write(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     result = subprocess.run(
-        [sys.executable, "-m", "rig.cli", "demo", "--out-dir", str(blocker / "sub")],
+        [sys.executable, "-m", "rig.cli", "demo", "--out", str(blocker / "sub")],
         capture_output=True, text=True, timeout=60,
     )
     assert result.returncode == 2
-    assert result.stderr.startswith("rig: error: cannot create")
+    assert result.stderr.startswith("rig demo: error: cannot create")

@@ -1,4 +1,4 @@
-"""`rig export --csv -` when standard output is closed, full, or its reader stops reading
+"""`rig export --out -` when standard output is closed, full, or its reader stops reading
 (issue 23, section 3: an AttributeError before): one line, or a quiet exit 141 as
 SIGPIPE would give, never a traceback."""
 
@@ -25,14 +25,14 @@ def recording(tmp_path_factory):
 
 
 def _export(recording, **popen):
-    return subprocess.Popen([sys.executable, "-m", "rig.cli", "export", str(recording), "--csv", "-"], env=ENV, stderr=subprocess.PIPE, **popen)
+    return subprocess.Popen([sys.executable, "-m", "rig.cli", "export", str(recording), "--out", "-"], env=ENV, stderr=subprocess.PIPE, **popen)
 
 
 def test_a_closed_standard_output_is_one_line(recording):
     process = _export(recording, stdout=subprocess.DEVNULL, preexec_fn=lambda: os.close(1))
     _out, err = process.communicate(timeout=120)
     assert process.returncode == 2
-    assert err.decode() == "rig: error: --csv -: standard output is closed: give --csv FILE, or run it with its output to a file or a pipe\n"
+    assert err.decode() == "rig export: error: --out -: standard output is closed: give --out FILE, or run it with its output to a file or a pipe\n"
 
 
 def test_a_reader_that_stops_reading_ends_it_quietly(recording):
@@ -49,4 +49,4 @@ def test_a_full_standard_output_is_one_line(recording):
         process = _export(recording, stdout=full)
         _out, err = process.communicate(timeout=120)
     assert process.returncode == 1
-    assert err.decode() == "rig: error: --csv -: cannot write to standard output: No space left on device\n"
+    assert err.decode() == "rig export: error: --out -: cannot write to standard output: No space left on device\n"

@@ -36,14 +36,14 @@ def test_an_input_named_like_the_outputs_old_temporary_file_survives(command, re
     given = folder / "z.yaml.tmp"
     given.write_bytes(recording.read_bytes())
     argv = [command, str(given), "--length", "0.5", "--out", str(folder / "z.yaml")]
-    assert main(argv + (["--models", "coulomb"] if command == "identify" else ["--jobs", "1"])) == 0, capsys.readouterr()
+    assert main(argv + (["--model", "coulomb"] if command == "identify" else ["--jobs", "1"])) == 0, capsys.readouterr()
     assert given.read_bytes() == recording.read_bytes()
     assert sorted(p.name for p in folder.iterdir()) == ["z.yaml", "z.yaml.tmp"]
 
 
 def test_an_unrelated_temporary_looking_file_is_never_overwritten(recording, tmp_path, capsys):
     (tmp_path / "x.yaml.tmp").write_bytes(b"someone's notes")
-    assert main(["identify", str(recording), "--length", "0.5", "--models", "coulomb", "--out", str(tmp_path / "x.yaml")]) == 0
+    assert main(["identify", str(recording), "--length", "0.5", "--model", "coulomb", "--out", str(tmp_path / "x.yaml")]) == 0
     assert (tmp_path / "x.yaml.tmp").read_bytes() == b"someone's notes"
     capsys.readouterr()
 
@@ -58,15 +58,15 @@ def test_a_full_disk_leaves_no_output_and_no_temporary_file(command, recording, 
     _fill(small_disk, 1024)
     out = small_disk / "results.yaml"
     argv = [command, str(recording), "--length", "0.5", "--out", str(out)]
-    assert main(argv + (["--models", "coulomb"] if command == "identify" else ["--jobs", "1"])) == 2
+    assert main(argv + (["--model", "coulomb"] if command == "identify" else ["--jobs", "1"])) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"rig: error: {out}: not written: no space left on the device") and err.count("\n") == 1
+    assert err.startswith(f"rig {command}: error: {out}: not written: no space left on the device") and err.count("\n") == 1
     assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
 
 
 def test_a_check_on_a_full_disk_leaves_no_empty_history(recording, small_disk, tmp_path, capsys):
     baseline = tmp_path / "base.yaml"
-    assert main(["identify", str(recording), "--length", "0.5", "--models", "coulomb", "--out", str(baseline)]) == 0
+    assert main(["identify", str(recording), "--length", "0.5", "--model", "coulomb", "--out", str(baseline)]) == 0
     _fill(small_disk, 2048)
     history = small_disk / "history.sqlite"
     assert main(["check", str(recording), "--baseline", str(baseline), "--rig", "lab", "--history", str(history)]) == 2
@@ -90,7 +90,7 @@ def _limited(argv: list[str], cwd: Path, limit: int) -> subprocess.CompletedProc
 
 @pytest.mark.parametrize("command", ["identify", "diagnose"])
 def test_a_write_over_the_file_size_limit_leaves_nothing(command, recording, tmp_path):
-    extra = ["--models", "coulomb"] if command == "identify" else ["--jobs", "1"]
+    extra = ["--model", "coulomb"] if command == "identify" else ["--jobs", "1"]
     done = _limited([command, str(recording), "--length", "0.5", "--out", "results.yaml", *extra], tmp_path, 512)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done
     assert "results.yaml: not written: the file would exceed the size limit" in done.stderr, done
@@ -119,14 +119,14 @@ def read_only_folder(tmp_path):
 
 def test_balance_refuses_a_read_only_plots_folder_before_the_loop_runs(read_only_folder, tmp_path, capsys):
     log = tmp_path / "balance.mcap"
-    argv = ["balance", "--sim", "--duration", "0.5", "--log", str(log), "--plots", str(read_only_folder)]
+    argv = ["balance", "--sim", "--duration", "0.5", "--out", str(log), "--plots", str(read_only_folder)]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"rig: error: --plots {read_only_folder}: cannot write in {read_only_folder}: ") and err.count("\n") == 1
+    assert err.startswith(f"rig balance: error: --plots {read_only_folder}: cannot write in {read_only_folder}: ") and err.count("\n") == 1
     assert not log.exists()  # refused before the loop: no log written
 
 
-@pytest.mark.parametrize("command", [["identify", "--models", "coulomb"], ["diagnose", "--jobs", "1"]])
+@pytest.mark.parametrize("command", [["identify", "--model", "coulomb"], ["diagnose", "--jobs", "1"]])
 def test_an_output_in_a_read_only_folder_is_refused_before_any_fit(command, recording, read_only_folder, capsys, monkeypatch):
     import rig.diagnose.workflow
     import rig.identify.fit
@@ -145,6 +145,6 @@ def test_demo_live_on_a_port_in_use_leaves_no_folder(tmp_path, capsys):
         taken.listen()
         port = taken.getsockname()[1]
         out = tmp_path / "demo"
-        assert main(["demo", "--out-dir", str(out), "--live", f"127.0.0.1:{port}"]) == 2
+        assert main(["demo", "--out", str(out), "--live", f"127.0.0.1:{port}"]) == 2
     assert "in use" in capsys.readouterr().err
     assert not out.exists()

@@ -52,7 +52,7 @@ def test_a_plant_at_the_edge_gives_a_verdict_or_one_line_and_no_warning(tmp_path
     assert [str(w.message) for w in seen] == []
     assert code in (0, 1, 2), captured.err
     if code in (1, 2) and command == "lqr" and not captured.out:
-        assert captured.err.count("\n") == 1 and captured.err.startswith("rig: error: "), captured.err
+        assert captured.err.count("\n") == 1 and captured.err.startswith(f"rig {command}: error: "), captured.err
     if "beyond what the LQR design can compute" in captured.err:
         assert f"--params {params}: the plant (k = " in captured.err
 

@@ -51,7 +51,7 @@ COMMANDS = {
     "identify --out": (lambda out: ["identify", "data/rec.csv", "--out", out], "rec.csv"),
     "identify --drive --out": (lambda out: ["identify", "data/rec.csv", "--drive", "data/rec.csv", "--out", out], "rec.csv"),
     "diagnose --out": (lambda out: ["diagnose", "data/rec.csv", "--out", out], "rec.csv"),
-    "export --csv": (lambda out: ["export", "data/log.mcap", "--csv", out], "log.mcap"),
+    "export --out": (lambda out: ["export", "data/log.mcap", "--out", out], "log.mcap"),
     "recover --out": (lambda out: ["recover", "data/log.mcap", "--out", out], "log.mcap"),
 }
 
@@ -74,7 +74,7 @@ def test_no_command_writes_its_input_by_any_name(command, force, lab, capsys):
 
 def test_balance_never_writes_its_params_or_configs(lab, capsys, tmp_path):
     params = lab / "results.yaml"
-    assert main(["identify", "data/rec.csv", "--length", "0.5", "--models", "cubic", "--out", str(params)]) == 0
+    assert main(["identify", "data/rec.csv", "--length", "0.5", "--model", "cubic", "--out", str(params)]) == 0
     config = lab / "balance.yaml"
     config.write_text("duration_s: 1.0\n")
     sim = lab / "sim.yaml"
@@ -82,9 +82,9 @@ def test_balance_never_writes_its_params_or_configs(lab, capsys, tmp_path):
     os.symlink(sim, lab / "sim-link.yaml")
     capsys.readouterr()
     for argv in (
-        ["--params", "results.yaml", "--log", "./results.yaml"],
-        ["--balance-config", "balance.yaml", "--log", "balance.yaml"],
-        ["--sim-config", "sim.yaml", "--log", "sim-link.yaml"],
+        ["--params", "results.yaml", "--out", "./results.yaml"],
+        ["--balance-config", "balance.yaml", "--out", "balance.yaml"],
+        ["--sim-config", "sim.yaml", "--out", "sim-link.yaml"],
     ):
         before = {p: p.read_bytes() for p in (params, config, sim)}
         assert main(["balance", "--sim", *argv, "--force"]) == 2
@@ -123,21 +123,21 @@ def test_identify_updates_only_a_results_file_of_ours(lab, capsys):
     drive.write_text("t,u,x\n" + "".join(f"{i * 0.01},{0.1 if i > 10 else 0},{0}\n" for i in range(100)))
     assert main(["identify", "--drive", "steps.csv", "--out", "notes.yaml"]) == 2
     assert "not a results file of rig" in capsys.readouterr().err and notes.read_text() == "plant: [1, 2]\n"
-    assert main(["identify", "data/rec.csv", "--models", "linear", "--out", "notes.yaml", "--force"]) == 0
+    assert main(["identify", "data/rec.csv", "--model", "linear", "--out", "notes.yaml", "--force"]) == 0
     assert load_results(notes).model == "linear"
     capsys.readouterr()
-    assert main(["identify", "data/rec.csv", "--models", "cubic", "--out", "notes.yaml"]) == 0  # now ours: merged
+    assert main(["identify", "data/rec.csv", "--model", "cubic", "--out", "notes.yaml"]) == 0  # now ours: merged
     assert load_results(notes).model == "cubic"
 
 
 @pytest.mark.parametrize(
     "argv, created",
     [
-        (["identify", "data/rec.csv", "--models", "linear", "--out", "a/b/results.yaml"], "a/b/results.yaml"),
-        (["identify", "data/rec.csv", "--models", "linear", "--plots", "figs/run1"], "figs/run1"),
-        (["export", "data/log.mcap", "--csv", "a/b/log.csv"], "a/b/log.csv"),
+        (["identify", "data/rec.csv", "--model", "linear", "--out", "a/b/results.yaml"], "a/b/results.yaml"),
+        (["identify", "data/rec.csv", "--model", "linear", "--plots", "figs/run1"], "figs/run1"),
+        (["export", "data/log.mcap", "--out", "a/b/log.csv"], "a/b/log.csv"),
         (["recover", "data/log.mcap", "--out", "a/b/fixed.mcap"], "a/b/fixed.mcap"),
-        (["balance", "--sim", "--duration", "0.5", "--log", "a/b/balance.mcap"], "a/b/balance.mcap"),
+        (["balance", "--sim", "--duration", "0.5", "--out", "a/b/balance.mcap"], "a/b/balance.mcap"),
     ],
 )
 def test_a_missing_folder_is_created_and_said(argv, created, lab, capsys):
@@ -157,19 +157,19 @@ def test_balance_makes_its_default_log_folder(lab, capsys):
 
 
 def test_export_to_standard_output(lab, capfdbinary):
-    assert main(["export", "data/log.mcap", "--csv", "-"]) == 0
+    assert main(["export", "data/log.mcap", "--out", "-"]) == 0
     captured = capfdbinary.readouterr()
     assert captured.out.startswith(b"t,theta,u,x\n0.000000,")
     assert len(captured.out.splitlines()) == 901
     assert b"wrote 900 rows to standard output" in captured.err
     assert not (lab / "-").exists()
-    assert main(["export", "data/log.mcap", "--csv", "-", "--force"]) == 2
+    assert main(["export", "data/log.mcap", "--out", "-", "--force"]) == 2
 
 
 def test_demo_checks_its_options_and_folder_before_starting(lab, capsys):
     for seconds in ("-1", "0", "nan", "inf", "1e9", "ten"):
         with pytest.raises(SystemExit) as exit_info:
-            main(["demo", "--balance-seconds", seconds, "--out-dir", "d"])
+            main(["demo", "--balance-seconds", seconds, "--out", "d"])
         assert exit_info.value.code == 2
         err = capsys.readouterr().err
         assert err.startswith("rig demo: error: argument --balance-seconds: ") and err.count("\n") == 1
@@ -177,7 +177,7 @@ def test_demo_checks_its_options_and_folder_before_starting(lab, capsys):
     assert not (lab / "d").exists()
     (lab / "d").mkdir()
     (lab / "d" / "results.yaml").write_text("mine\n")
-    assert main(["demo", "--out-dir", "d"]) == 2
+    assert main(["demo", "--out", "d"]) == 2
     assert "holds results.yaml already" in capsys.readouterr().err
     assert (lab / "d" / "results.yaml").read_text() == "mine\n"
 

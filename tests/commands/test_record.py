@@ -155,7 +155,7 @@ def test_unwritable_output_fails_before_anything_is_clamped(tmp_path, capsys, cl
     (tmp_path / "adir.mcap").mkdir()
     out = tmp_path / (name if name != "adir" else "adir.mcap")
     code, _out, err = record(capsys, "--duration", "1", "--out", out)
-    assert code == 2 and match in err and err.startswith("rig: error:")
+    assert code == 2 and match in err and err.startswith("rig record: error:")
     assert clamp_calls == []
 
 
@@ -207,7 +207,7 @@ def test_rig_identify_recovers_the_simulated_friction_and_drive_constant(tmp_pat
     free, drive = tmp_path / "free.mcap", tmp_path / "drive.mcap"
     assert record(capsys, "--duration", "15", "--out", free, "--json")[0] == 0
     assert record(capsys, "--drive-step", "--out", drive, "--json")[0] == 0
-    assert main(["identify", str(free), "--models", "coulomb", "--drive", str(drive), "--json"]) == 0
+    assert main(["identify", str(free), "--model", "coulomb", "--drive", str(drive), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     params = result["models"]["coulomb"]["params"]
     assert params["viscous"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values

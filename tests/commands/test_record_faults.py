@@ -59,7 +59,7 @@ def test_a_fault_whose_cause_is_present_is_one_line_and_leaves_no_file(tmp_path,
         code = main(["record", "--sim", *extra, "--out", str(out)])
         err = capsys.readouterr().err
         assert code == 1
-        assert err.startswith("rig: error: ") and err.count("\n") == 1
+        assert err.startswith("rig record: error: ") and err.count("\n") == 1
         assert "cannot clear the latched fault (travel limit): its cause is still present" in err
         assert "during the drive steps" not in err
         assert not out.exists()

@@ -126,7 +126,7 @@ def test_port_disappearing_mid_recording_leaves_a_valid_file(server, tmp_path):
     server.stop()
     stdout, stderr = proc.communicate(timeout=15)
     assert proc.returncode == 1
-    assert stderr.startswith("rig: error: lost the connection to") and str(out) in stderr and "valid" in stderr
+    assert stderr.startswith("rig record: error: lost the connection to") and str(out) in stderr and "valid" in stderr
     with open(out, "rb") as stream:
         reader = make_reader(stream, validate_crcs=True)
         assert reader.get_summary() is not None

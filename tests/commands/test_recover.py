@@ -86,5 +86,5 @@ def test_recover_of_a_damaged_chunk_says_so(tmp_path, capsys):
 def test_recover_into_an_unwritable_directory_names_the_output(truncated, capsys):
     assert main(["recover", str(truncated), "--out", "/proc/x.mcap"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("rig: error: /proc/x.mcap: cannot write in /proc: ") and err.count("\n") == 1
+    assert err.startswith("rig recover: error: /proc/x.mcap: cannot write in /proc: ") and err.count("\n") == 1
     assert "recovering-" not in err and "does not exist" not in err

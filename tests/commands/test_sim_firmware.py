@@ -29,11 +29,11 @@ def test_record_identify_balance_on_the_c_device(tmp_path, capsys):
     python, c = load_record(tmp_path / "free-python.mcap"), load_record(tmp_path / "free-c.mcap")
     # one board, one noise seed, the same frames from both logics: the same recording
     assert np.array_equal(python.t, c.t) and np.array_equal(python.theta, c.theta) and np.array_equal(python.x, c.x)
-    assert main(["identify", str(tmp_path / "free-c.mcap"), "--models", "coulomb", "--length", "0.5", "--json"]) == 0
+    assert main(["identify", str(tmp_path / "free-c.mcap"), "--model", "coulomb", "--length", "0.5", "--json"]) == 0
     coulomb = json.loads(capsys.readouterr().out)["models"]["coulomb"]["params"]
     assert coulomb["coulomb"] == pytest.approx(0.04273, rel=0.1)
     code = main(["balance", "--sim", "--sim-firmware", "c", "--lift", "--duration", "2", "--fault", "push@1",
-                 "--log", str(tmp_path / "b.mcap"), "--json"])
+                 "--out", str(tmp_path / "b.mcap"), "--json"])
     result = json.loads(capsys.readouterr().out)
     assert code == 0 and result["outcome"] == "balanced", result
 
@@ -59,7 +59,7 @@ def test_rig_sim_serves_the_c_device_on_a_pty():
 def test_sim_firmware_needs_sim(capsys):
     assert main(["status", "--port", "/dev/null", "--sim-firmware", "c"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("rig: error: --sim-firmware chooses the simulated rig's device logic") and err.count("\n") == 1
+    assert err.startswith("rig status: error: --sim-firmware chooses the simulated rig's device logic") and err.count("\n") == 1
     with pytest.raises(SystemExit) as exited:
         main(["status", "--sim", "--sim-firmware", "rust"])
     assert exited.value.code == 2 and "invalid choice: 'rust'" in capsys.readouterr().err
@@ -69,5 +69,5 @@ def test_the_c_device_without_a_compiler_is_one_line(fresh, monkeypatch, capsys)
     monkeypatch.setenv("CC", "/nonexistent/cc")
     assert main(["status", "--sim", "--sim-firmware", "c"]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("rig: error: the C device needs a C compiler") and err.count("\n") == 1
+    assert err.startswith("rig status: error: the C device needs a C compiler") and err.count("\n") == 1
     assert main(["status", "--sim"]) == 0  # the Python device needs none

@@ -66,7 +66,7 @@ def test_status_errors_are_one_line_with_nonzero_exit():
     result = rig_command("status", "--port", "/dev/ttyNOPE7")
     assert result.returncode == 1
     assert result.stderr.strip().count("\n") == 0
-    assert result.stderr.startswith("rig: error: no such port /dev/ttyNOPE7")
+    assert result.stderr.startswith("rig status: error: no such port /dev/ttyNOPE7")
     assert "Traceback" not in result.stderr
 
 

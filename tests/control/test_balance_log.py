@@ -1,4 +1,4 @@
-"""`rig balance --log`: an existing file is refused unless --force; default names never collide."""
+"""`rig balance --out`: an existing file is refused unless --force; default names never collide."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ RUN = ["balance", "--sim", "--duration", "0.2", "--json"]
 def test_an_existing_log_is_refused_without_force(tmp_path, capsys):
     log = tmp_path / "run.mcap"
     log.write_bytes(b"an earlier run")
-    assert main([*RUN, "--log", str(log)]) == 2
+    assert main([*RUN, "--out", str(log)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(log) in err and "--force" in err
     assert log.read_bytes() == b"an earlier run"
@@ -23,7 +23,7 @@ def test_an_existing_log_is_refused_without_force(tmp_path, capsys):
 def test_force_overwrites_the_log(tmp_path, capsys):
     log = tmp_path / "run.mcap"
     log.write_bytes(b"an earlier run")
-    assert main([*RUN, "--log", str(log), "--force"]) == 0
+    assert main([*RUN, "--out", str(log), "--force"]) == 0
     assert json.loads(capsys.readouterr().out)["log"] == str(log)
     assert read_metadata(log)["balance"]["outcome"] == "balanced"
 

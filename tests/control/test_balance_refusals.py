@@ -19,7 +19,7 @@ from rig.cli import main
 )
 def test_refused_runs_name_the_argument_and_leave_no_log(argv, message, tmp_path, capsys):
     log = tmp_path / "refused.mcap"
-    assert main(["balance", *argv, "--log", str(log)]) == 2
+    assert main(["balance", *argv, "--out", str(log)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
     assert not log.exists()
@@ -28,7 +28,7 @@ def test_refused_runs_name_the_argument_and_leave_no_log(argv, message, tmp_path
 def test_a_fault_beyond_the_config_duration_is_refused(tmp_path, capsys):
     config = tmp_path / "balance.yaml"
     config.write_text("duration_s: 3.0\n")
-    argv = ["balance", "--sim", "--balance-config", str(config), "--fault", "push@4", "--log", str(tmp_path / "r.mcap")]
+    argv = ["balance", "--sim", "--balance-config", str(config), "--fault", "push@4", "--out", str(tmp_path / "r.mcap")]
     assert main(argv) == 2
     assert "within the --duration of 3 s" in capsys.readouterr().err
     assert not (tmp_path / "r.mcap").exists()
@@ -42,9 +42,9 @@ def test_a_refused_default_log_is_not_created(tmp_path, capsys, monkeypatch):
 
 def test_a_pyserial_url_is_left_to_the_rig_to_say_whether_it_is_simulated(tmp_path, capsys):
     log = tmp_path / "url.mcap"
-    assert main(["balance", "--port", "socket://127.0.0.1:9", "--lift", "--log", str(log)]) != 0
+    assert main(["balance", "--port", "socket://127.0.0.1:9", "--lift", "--out", str(log)]) != 0
     err = capsys.readouterr().err
-    assert "--lift works only" not in err and "rig: error:" in err
+    assert "--lift works only" not in err and "rig balance: error:" in err
     assert not log.exists()
 
 
@@ -53,7 +53,7 @@ def test_a_pyserial_url_is_left_to_the_rig_to_say_whether_it_is_simulated(tmp_pa
 def test_the_log_must_be_an_mcap_file_and_nothing_there_is_touched(name, force, tmp_path, capsys):
     log = tmp_path / name
     log.write_text("t,alpha\n0,0.1\n")
-    code = main(["balance", "--sim", "--lift", "--duration", "0.5", "--log", str(log), *(["--force"] if force else [])])
+    code = main(["balance", "--sim", "--lift", "--duration", "0.5", "--out", str(log), *(["--force"] if force else [])])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "must be an .mcap file" in err and len(err.splitlines()) == 1, err
     assert log.read_text() == "t,alpha\n0,0.1\n"

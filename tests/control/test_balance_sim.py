@@ -34,14 +34,14 @@ def test_end_to_end_record_identify_design_balance_on_a_coulomb_rig(tmp_path, ca
 
     monkeypatch.chdir(tmp_path)
     assert main(["record", "--sim", "--duration", "8", "--out", "rec.mcap", "--json"]) == 0
-    assert main(["identify", "rec.mcap", "--models", "cubic", "--out", "results.yaml", "--json"]) == 0
+    assert main(["identify", "rec.mcap", "--model", "cubic", "--out", "results.yaml", "--json"]) == 0
     identified = load_results("results.yaml")
     assert identified.model == "cubic" and identified.plant.coulomb_rad_s2 == 0.0
     assert identified.plant.viscous_per_s > 0.0
     capsys.readouterr()
     assert main(["lqr", "--params", "results.yaml", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["verdict"] == "stable"
-    assert main(["balance", "--sim", "--params", "results.yaml", "--duration", "5", "--json", "--log", "bal.mcap"]) == 0
+    assert main(["balance", "--sim", "--params", "results.yaml", "--duration", "5", "--json", "--out", "bal.mcap"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["outcome"] == "balanced" and result["max_abs_alpha"] < 0.1
     ticks = read_ticks(tmp_path / "bal.mcap")

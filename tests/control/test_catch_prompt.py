@@ -16,7 +16,7 @@ def _short_catch(tmp_path):
 
 
 def test_a_sim_run_that_catches_nothing_says_never_caught(tmp_path, capsys):
-    argv = ["balance", "--sim", "--start-angle", "0.02", "--balance-config", _short_catch(tmp_path), "--log", str(tmp_path / "n.mcap")]
+    argv = ["balance", "--sim", "--start-angle", "0.02", "--balance-config", _short_catch(tmp_path), "--out", str(tmp_path / "n.mcap")]
     assert main(argv) == 1
     captured = capsys.readouterr()
     assert "never caught within 0.5 s" in captured.out
@@ -26,7 +26,7 @@ def test_a_sim_run_that_catches_nothing_says_never_caught(tmp_path, capsys):
 
 def test_without_lift_the_simulator_says_lift_does_it_and_a_miss_is_not_caught(pty_simulator, tmp_path, capsys):
     argv = ["balance", "--port", pty_simulator, "--rate", "200", "--balance-config", _short_catch(tmp_path)]
-    assert main([*argv, "--json", "--log", str(tmp_path / "p.mcap")]) == 1
+    assert main([*argv, "--json", "--out", str(tmp_path / "p.mcap")]) == 1
     captured = capsys.readouterr()
     hint = f"rig balance: {pty_simulator} is the simulated rig, whose pendulum nobody can lift by hand: give --lift"
     assert PROMPT not in captured.err  # the device says it is simulated: no hand will lift it

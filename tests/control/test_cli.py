@@ -68,7 +68,7 @@ def test_a_diagnose_results_file_is_refused_with_what_to_use_instead(command, tm
     diagnosed = {"start_model": "linear", "effects": ["coulomb", "stribeck"], "terms": ["stiffness", "viscous", "coulomb"]}
     results = IdentifiedParameters(plant=plant_config(params), model="linear+coulomb+stribeck", fits={"diagnose": diagnosed})
     write_results(path, results)
-    log_argument = ["--log", str(tmp_path / "b.mcap")] if command[0] == "balance" else []
+    log_argument = ["--out", str(tmp_path / "b.mcap")] if command[0] == "balance" else []
     assert main([*command, "--params", str(path), *log_argument]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
@@ -126,7 +126,7 @@ def test_bad_balance_config_names_the_key(tmp_path, capsys):
 
 def test_balance_json_has_exactly_the_documented_keys_and_a_log(tmp_path, capsys):
     log = tmp_path / "run.mcap"
-    assert main(["balance", "--sim", "--duration", "1.5", "--json", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--duration", "1.5", "--json", "--out", str(log)]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result) == BALANCE_KEYS
     assert result["outcome"] == "balanced" and result["reason"] == "duration"
@@ -140,7 +140,7 @@ def test_balance_json_has_exactly_the_documented_keys_and_a_log(tmp_path, capsys
 def test_balance_exit_status_says_when_the_pendulum_fell(tmp_path, capsys):
     config = tmp_path / "balance.yaml"
     config.write_text(yaml.safe_dump({"encoder_sign": -1.0}))
-    argv = ["balance", "--sim", "--duration", "2", "--json", "--balance-config", str(config), "--log", str(tmp_path / "f.mcap")]
+    argv = ["balance", "--sim", "--duration", "2", "--json", "--balance-config", str(config), "--out", str(tmp_path / "f.mcap")]
     assert main(argv) == 1
     captured = capsys.readouterr()
     assert json.loads(captured.out)["outcome"] == "fell"
@@ -167,12 +167,12 @@ def test_an_unphysical_results_file_is_refused_by_lqr_and_balance(tmp_path, caps
     path.write_text(yaml.safe_dump(data))
     assert main([*command, "--params", str(path)]) == 2
     err = capsys.readouterr().err
-    assert err == f"rig: error: {path}: {expected}" + err[len(f"rig: error: {path}: {expected}"):] and err.count("\n") == 1
+    assert err == f"rig {command[0]}: error: {path}: {expected}" + err[len(f"rig {command[0]}: error: {path}: {expected}"):] and err.count("\n") == 1
     assert "STABLE" not in capsys.readouterr().out
 
 
 def test_balance_says_which_faults_it_injected_and_which_never_came(tmp_path, capsys):
-    argv = ["balance", "--sim", "--lift", "--duration", "2", "--log", os.devnull, "--force",
+    argv = ["balance", "--sim", "--lift", "--duration", "2", "--out", os.devnull, "--force",
             "--fault", "push@1", "--fault", "push@start+0.4", "--fault", "encoder_stuck@1.9"]
     code = main([*argv, "--json"])
     result = json.loads(capsys.readouterr().out)
@@ -182,13 +182,13 @@ def test_balance_says_which_faults_it_injected_and_which_never_came(tmp_path, ca
     assert code == 1 and result["reason"] == "encoder_frozen"  # the stuck encoder stopped the run
     assert [round(f["t_s"], 2) for f in injected] == [0.4, 1.0, 1.9]
     assert result["faults"]["not_injected"] == []
-    assert main(["balance", "--sim", "--lift", "--duration", "1", "--log", os.devnull, "--force", "--fault", "push@0.5",
+    assert main(["balance", "--sim", "--lift", "--duration", "1", "--out", os.devnull, "--force", "--fault", "push@0.5",
                  "--fault", "push@start+30", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert [f["fault"] for f in result["faults"]["injected"]] == ["push"]
     assert result["faults"]["not_injected"] == ["push@start+30"]
-    assert main(["balance", "--sim", "--duration", "1", "--log", os.devnull, "--force", "--fault", "push@0.5"]) == 0
+    assert main(["balance", "--sim", "--duration", "1", "--out", os.devnull, "--force", "--fault", "push@0.5"]) == 0
     out = capsys.readouterr().out
     assert "  faults: push at 0.50 s after the catch" in out
-    assert main(["balance", "--sim", "--duration", "1", "--json", "--log", os.devnull, "--force"]) == 0
+    assert main(["balance", "--sim", "--duration", "1", "--json", "--out", os.devnull, "--force"]) == 0
     assert "faults" not in json.loads(capsys.readouterr().out)  # none asked for: the key is left out

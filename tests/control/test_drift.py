@@ -71,7 +71,7 @@ def balance_log(tmp_path_factory):
     sim = tmp / "sim.yaml"
     sim.write_text(yaml.safe_dump({"plant": {"drive_per_s": 18.0}}))
     log = tmp / "run.mcap"
-    assert main(["balance", "--sim", "--sim-config", str(sim), "--swing-up", "--duration", "2", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--sim-config", str(sim), "--swing-up", "--duration", "2", "--out", str(log)]) == 0
     same, slower = tmp / "same.yaml", tmp / "old.yaml"
     write_results(same, baseline(drive=18.0))
     write_results(slower, baseline(drive=20.0))

@@ -222,7 +222,7 @@ def test_cli_estimator_option(tmp_path, capsys):
     assert summary["estimator"] == "kalman" and summary["verdict"] == "stable"
     slowest = max(e["re"] for e in summary["eigenvalues_with_estimator_s"])
     assert slowest == pytest.approx(-nominal_design().slowest_decay_per_s, rel=1e-6)  # separation: the controller's
-    argv = ["balance", "--sim", "--estimator", "kalman", "--duration", "2", "--json", "--log", str(tmp_path / "k.mcap")]
+    argv = ["balance", "--sim", "--estimator", "kalman", "--duration", "2", "--json", "--out", str(tmp_path / "k.mcap")]
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["outcome"] == "balanced"
     with pytest.raises(SystemExit):

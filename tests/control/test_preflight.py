@@ -120,12 +120,12 @@ def test_rig_balance_refuses_before_anything_moves_and_leaves_no_log(tmp_path, c
     margin = 0.05
     sim.write_text(yaml.safe_dump({"travel_min_m": -(span + margin), "travel_max_m": span + margin}))
     log = tmp_path / "run.mcap"
-    code = main(["balance", "--sim", "--sim-config", str(sim), "--params", str(path), "--duration", "1", "--log", str(log)])
+    code = main(["balance", "--sim", "--sim-config", str(sim), "--params", str(path), "--duration", "1", "--out", str(log)])
     err = capsys.readouterr().err
     assert code == 2 and "refused: a = 20 1/s is the default" in err and "rig identify logs/free.mcap --drive" in err
     assert "pre-flight:" in err and not log.exists()
     steps, _ = results_file(tmp_path, drive_identified=True)
-    assert main(["balance", "--sim", "--sim-config", str(sim), "--params", str(steps), "--duration", "1", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--sim-config", str(sim), "--params", str(steps), "--duration", "1", "--out", str(log)]) == 0
 
 
 def test_without_online_redesign_a_swing_up_row_uses_the_design_gains():

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.realtime
 def test_balance_over_the_pty_simulator_in_real_time(pty_simulator, tmp_path, capsys):
     log = tmp_path / "rt.mcap"
-    code = main(["balance", "--port", pty_simulator, "--lift", "--rate", "200", "--duration", "2", "--json", "--log", str(log)])
+    code = main(["balance", "--port", pty_simulator, "--lift", "--rate", "200", "--duration", "2", "--json", "--out", str(log)])
     result = json.loads(capsys.readouterr().out)
     assert code == 0 and result["outcome"] == "balanced", result
     assert len(read_channel(log, "/balance/tick")) == result["ticks"]
@@ -39,7 +39,7 @@ def test_start_angle_needs_the_simulated_rig(capsys):
 def test_signals_stop_the_run_with_a_named_reason_a_finished_log_and_the_shell_status(tmp_path, signum, reason, status):
     log = tmp_path / "term.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "balance", "--sim", "--duration", "600", "--json", "--log", str(log)],
+        [sys.executable, "-m", "rig.cli", "balance", "--sim", "--duration", "600", "--json", "--out", str(log)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -80,7 +80,7 @@ def test_cli_reports_a_full_disk_as_log_failed(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(McapTickLog, "tick", failing_tick)
     monkeypatch.setattr(McapTickLog, "close", failing_close)
-    assert main(["balance", "--sim", "--duration", "2", "--json", "--log", str(tmp_path / "full.mcap")]) == 1
+    assert main(["balance", "--sim", "--duration", "2", "--json", "--out", str(tmp_path / "full.mcap")]) == 1
     captured = capsys.readouterr()
     result = json.loads(captured.out)
     assert result["outcome"] == "aborted" and result["reason"] == "log_failed"

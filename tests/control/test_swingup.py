@@ -163,7 +163,7 @@ def test_the_command_refuses_before_moving_and_leaves_no_log(tmp_path, capsys):
 
     long_bar = plant.PlantParameters.for_uniform_bar(2.0, drive_per_s=20.0, viscous_per_s=0.06)
     write_results(tmp_path / "long.yaml", IdentifiedParameters(plant=plant_config(long_bar), fits={"coulomb": {"params": {"c1": 0.06, "c2": 0.04}}}))
-    code = main(["balance", "--sim", "--swing-up", "--params", str(tmp_path / "long.yaml"), "--log", str(tmp_path / "x.mcap")])
+    code = main(["balance", "--sim", "--swing-up", "--params", str(tmp_path / "long.yaml"), "--out", str(tmp_path / "x.mcap")])
     err = capsys.readouterr().err
     assert code == 2 and "swing-up refused" in err and "Traceback" not in err
     assert not (tmp_path / "x.mcap").exists()
@@ -177,7 +177,7 @@ def test_from_hanging_at_rest_caught_within_4_s_inside_the_track_and_let_down(tm
     from rig.cli import main
 
     log = tmp_path / "run.mcap"
-    code = main(["balance", "--sim", "--swing-up", "--duration", "2", "--json", "--log", str(log), "--plots", str(tmp_path / "plots")])
+    code = main(["balance", "--sim", "--swing-up", "--duration", "2", "--json", "--out", str(log), "--plots", str(tmp_path / "plots")])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert out["outcome"] == "balanced"
@@ -198,7 +198,7 @@ def test_from_hanging_at_rest_caught_within_4_s_inside_the_track_and_let_down(tm
 def test_balance_without_swing_up_has_no_swing_up_object(capsys):
     from rig.cli import main
 
-    assert main(["balance", "--sim", "--duration", "0.5", "--json", "--log", os.devnull, "--force"]) == 0
+    assert main(["balance", "--sim", "--duration", "0.5", "--json", "--out", os.devnull, "--force"]) == 0
     assert "swing_up" not in json.loads(capsys.readouterr().out)
 
 

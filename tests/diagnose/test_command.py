@@ -71,7 +71,7 @@ def test_bad_recordings_fail_with_one_line(tmp_path, capsys, content, match):
         path.write_text(content)
     assert main(["diagnose", str(path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("rig: error: ") and "\n" not in err
+    assert err.startswith("rig diagnose: error: ") and "\n" not in err
     assert match in err and str(path) in err
 
 

@@ -173,7 +173,7 @@ def test_an_error_raised_in_a_worker_prints_the_same_one_line_error(error, monke
     assert outcomes[0] == outcomes[1]
     code, out, err = outcomes[0]
     assert code == error().exit_code and out == ""
-    assert err == f"rig: error: {error()}\n"
+    assert err == f"rig diagnose: error: {error()}\n"
 
 
 @needs_fork

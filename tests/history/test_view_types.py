@@ -53,7 +53,7 @@ def _damaged(path, sql: str):
 @pytest.mark.parametrize("sql, words", DAMAGE)
 def test_a_session_with_a_field_of_the_wrong_type_is_left_out_with_a_note(tmp_path, capsys, sql, words):
     db = _damaged(_database(tmp_path / "h.sqlite"), sql)
-    assert main(["history", "--db", str(db)]) == 0
+    assert main(["history", "--history", str(db)]) == 0
     captured = capsys.readouterr()
     (note,) = captured.err.splitlines()
     assert note.startswith(f"rig history: note: {db}: session 2 (rig ") and "left out: " in note and words in note, note
@@ -67,19 +67,19 @@ def test_a_session_with_a_field_of_the_wrong_type_is_left_out_with_a_note(tmp_pa
 
 def test_json_and_plots_work_on_the_rest(tmp_path, capsys):
     db = _damaged(_database(tmp_path / "h.sqlite"), DAMAGE[0][0])
-    assert main(["history", "--db", str(db), "--json", "--plots", str(tmp_path / "plots")]) == 0
+    assert main(["history", "--history", str(db), "--json", "--plots", str(tmp_path / "plots")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert [s["id"] for s in out["sessions"]] == [1, 3, 4] and len(out["notes"]) == 1 and out["plots"]
 
 
 def test_many_damaged_sessions_are_counted_not_listed(tmp_path, capsys):
     db = _damaged(_database(tmp_path / "h.sqlite", sessions=12), "UPDATE models SET sigma_rad = 'x' WHERE session_id > 2")
-    assert main(["history", "--db", str(db)]) == 0
+    assert main(["history", "--history", str(db)]) == 0
     notes = capsys.readouterr().err.splitlines()
     assert len(notes) == NOTED_SESSIONS + 1 and notes[-1].endswith(f"{10 - NOTED_SESSIONS} more sessions left out for the same kind of reason")
 
 
 def test_an_undamaged_database_has_no_notes(tmp_path, capsys):
     db = _database(tmp_path / "h.sqlite")
-    assert main(["history", "--db", str(db)]) == 0
+    assert main(["history", "--history", str(db)]) == 0
     assert capsys.readouterr().err == ""

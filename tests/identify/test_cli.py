@@ -57,7 +57,7 @@ def test_json_names_every_parameter_as_rig_parameters_does(coulomb_csv, capsys):
 
 def test_length_fixes_k_and_out_writes_the_cubic_model(coulomb_csv, tmp_path, capsys):
     results = tmp_path / "results.yaml"
-    out = run_json(capsys, coulomb_csv, "--length", "0.5", "--models", "coulomb,cubic", "--out", str(results))
+    out = run_json(capsys, coulomb_csv, "--length", "0.5", "--model", "coulomb,cubic", "--out", str(results))
     assert out["stiffness"] == pytest.approx(plant.stiffness_from_length(0.5))
     assert "stiffness" not in out["models"]["cubic"]["stderr"]
     assert out["models"]["cubic"]["params"]["stiffness"] == pytest.approx(plant.stiffness_from_length(0.5))
@@ -71,13 +71,13 @@ def test_length_fixes_k_and_out_writes_the_cubic_model(coulomb_csv, tmp_path, ca
 
 
 def test_given_window_and_table_output(coulomb_csv, capsys):
-    assert main(["identify", coulomb_csv, "--start", "1.0", "--end", "4.0", "--models", "linear"]) == 0
+    assert main(["identify", coulomb_csv, "--start", "1.0", "--end", "4.0", "--model", "linear"]) == 0
     text = capsys.readouterr().out
     assert "window 1.000 to 4.000 s (given)" in text and "linear" in text
 
 
 def test_plots_are_written(coulomb_csv, tmp_path, capsys):
-    assert main(["identify", coulomb_csv, "--models", "linear,coulomb", "--plots", str(tmp_path / "fig")]) == 0
+    assert main(["identify", coulomb_csv, "--model", "linear,coulomb", "--plots", str(tmp_path / "fig")]) == 0
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
     assert names == sorted(
         f"release_{n}.png"
@@ -90,8 +90,8 @@ def test_paper_method_runs_on_a_short_record(tmp_path, capsys):
     # Mid-swing like the paper's record, where its 0.1 s straight line is nearly right.
     record = make_record(TRUTH, duration_s=1.5, rate_hz=200.0, theta0=0.0044, omega0=-1.2693, seed=12)
     path = write(tmp_path / "short.csv", record)
-    paper = run_json(capsys, path, "--method", "paper", "--length", "0.5", "--models", "linear")
-    ours = run_json(capsys, path, "--length", "0.5", "--models", "linear")
+    paper = run_json(capsys, path, "--method", "paper", "--length", "0.5", "--model", "linear")
+    ours = run_json(capsys, path, "--length", "0.5", "--model", "linear")
     assert paper["method"] == "paper"
     slope, intercept = np.polyfit(record.t[record.t <= 0.1], record.theta[record.t <= 0.1], 1)
     assert paper["initial_conditions"]["omega0"] == pytest.approx(slope)
@@ -103,9 +103,9 @@ def test_paper_method_runs_on_a_short_record(tmp_path, capsys):
 def test_several_files_in_a_pool_and_joint(tmp_path, capsys):
     a = write(tmp_path / "a.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=1.0, seed=13))
     b = write(tmp_path / "b.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=-0.7, seed=14))
-    listed = run_json(capsys, a, b, "--models", "coulomb")
+    listed = run_json(capsys, a, b, "--model", "coulomb")
     assert isinstance(listed, list) and [o["source"] for o in listed] == [a, b]
-    joint = run_json(capsys, a, b, "--models", "coulomb", "--joint")
+    joint = run_json(capsys, a, b, "--model", "coulomb", "--joint")
     assert joint["source"] == [a, b] and len(joint["initial_conditions_per_source"]) == 2
     assert joint["initial_conditions_per_source"][1]["theta0"] == pytest.approx(-0.7, abs=0.01)
     assert joint["models"]["coulomb"]["params"]["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
@@ -151,7 +151,7 @@ def test_bad_input_gives_one_error_line_and_exit_code_2(tmp_path, capsys):
         captured = capsys.readouterr()
         lines = captured.err.strip().splitlines()
         assert code == 2, name
-        assert len(lines) == 1 and lines[0].startswith("rig: error: ") and name in lines[0], captured.err
+        assert len(lines) == 1 and lines[0].startswith("rig identify: error: ") and name in lines[0], captured.err
         assert expected in lines[0]
         assert captured.out == ""
 
@@ -160,7 +160,7 @@ def test_bad_input_gives_one_error_line_and_exit_code_2(tmp_path, capsys):
     "argv, expected",
     [
         ([], "at least one recording"),
-        (["x.csv", "--models", "quadratic"], "unknown model 'quadratic'"),
+        (["x.csv", "--model", "quadratic"], "unknown model 'quadratic'"),
         (["x.csv", "--method", "fast"], "unknown method 'fast'"),
         (["x.csv", "--start", "3", "--end", "2"], "is empty"),
         (["a.csv", "b.csv", "--out", "r.yaml"], "needs --joint"),
@@ -175,7 +175,7 @@ def test_bad_arguments(argv, expected, capsys):
 
 def test_drive_alone_updates_an_existing_results_file(coulomb_csv, tmp_path, capsys):
     results = tmp_path / "results.yaml"
-    assert main(["identify", coulomb_csv, "--models", "cubic", "--out", str(results)]) == 0
+    assert main(["identify", coulomb_csv, "--model", "cubic", "--out", str(results)]) == 0
     p = plant.PlantParameters.for_uniform_bar(0.5, drive_per_s=12.0).vector()
     t = np.arange(0, 2.0, 2e-3)
     u = np.where(t < 1.0, 0.2, 0.0)
@@ -243,9 +243,9 @@ def drive_csv(path, a):
 def test_out_keeps_an_identified_drive_constant_unless_forced(coulomb_csv, tmp_path, capsys):
     results = tmp_path / "results.yaml"
     steps = drive_csv(tmp_path / "steps.csv", 12.0)
-    assert main(["identify", coulomb_csv, "--models", "cubic", "--drive", steps, "--out", str(results)]) == 0
+    assert main(["identify", coulomb_csv, "--model", "cubic", "--drive", steps, "--out", str(results)]) == 0
     capsys.readouterr()
-    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(results)]) == 0
+    assert main(["identify", coulomb_csv, "--model", "linear", "--out", str(results)]) == 0
     err = capsys.readouterr().err
     assert f"{results}: kept the drive constant a = 12" in err and "--force" in err
     kept = load_results(results)
@@ -253,7 +253,7 @@ def test_out_keeps_an_identified_drive_constant_unless_forced(coulomb_csv, tmp_p
     assert kept.model == "linear" and kept.plant.cubic_s_rad2 == 0.0
     assert set(kept.fits) >= {"linear", "drive"} and "drive_note" not in kept.fits and "cubic" not in kept.fits
     assert kept.sources == [coulomb_csv, steps]
-    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(results), "--force"]) == 0
+    assert main(["identify", coulomb_csv, "--model", "linear", "--out", str(results), "--force"]) == 0
     assert "kept" not in capsys.readouterr().err
     replaced = load_results(results)
     assert not replaced.drive_identified and replaced.plant.drive_per_s == 20.0 and "drive" not in replaced.fits
@@ -262,7 +262,7 @@ def test_out_keeps_an_identified_drive_constant_unless_forced(coulomb_csv, tmp_p
 def test_out_refuses_to_update_a_file_that_is_not_a_results_file(coulomb_csv, tmp_path, capsys):
     other = tmp_path / "sim.yaml"
     other.write_text("rig:\n  port: /dev/ttyUSB0\n")
-    assert main(["identify", coulomb_csv, "--models", "linear", "--out", str(other)]) == 2
+    assert main(["identify", coulomb_csv, "--model", "linear", "--out", str(other)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"--out {other}: exists and is not a results file of rig (rig: unknown key" in err and "--force" in err
     assert other.read_text() == "rig:\n  port: /dev/ttyUSB0\n"
@@ -282,7 +282,7 @@ def test_force_needs_out_and_a_recording(argv, expected, capsys):
 
 def test_table_explains_its_marks_and_its_reasons_are_flat(tmp_path, capsys):
     moving = write(tmp_path / "moving.csv", make_record(TRUTH, duration_s=3.0, rate_hz=200.0, theta0=1.0, seed=15))
-    assert main(["identify", moving, "--models", "linear,coulomb"]) == 0
+    assert main(["identify", moving, "--model", "linear,coulomb"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith(f"{moving}: window ") and "start: start of the file, already in motion" in lines[0]
     assert "(" not in lines[0] and ")" not in lines[0]
@@ -317,11 +317,11 @@ def _gapped(tmp_path, spans, name="gap.csv"):
 @pytest.mark.parametrize("spans", [[(5.0, 1.0)], [(5.0, 3.0)], [(2.0, 1.0), (6.0, 0.5)]])
 def test_a_gap_is_said_and_the_fit_is_as_good(spans, tmp_path, capsys):
     path = _gapped(tmp_path, spans)
-    out = run_json(capsys, path, "--length", "0.5", "--models", "coulomb")
+    out = run_json(capsys, path, "--length", "0.5", "--model", "coulomb")
     assert out["notes"][0].startswith(f"samples are missing (a gap of {spans[0][1]:.3f} s at t = {spans[0][0]:.3f} s")
     coulomb = out["models"]["coulomb"]
     assert coulomb["params"]["coulomb"] == pytest.approx(TRUTH.coulomb_rad_s2, rel=0.05)
-    assert main(["identify", path, "--length", "0.5", "--models", "coulomb"]) == 0
+    assert main(["identify", path, "--length", "0.5", "--model", "coulomb"]) == 0
     table = capsys.readouterr().out.splitlines()
     assert table[1].startswith("  note: samples are missing (a gap of")
 

@@ -38,7 +38,7 @@ def balance_with_a_client(pty_port, port, log):
     """One `rig balance --port ... --lift --live PORT` run watched by a spec client."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "rig.cli", "balance", "--port", pty_port, "--lift", "--duration", "2",
-         "--live", str(port), "--log", str(log), "--json", "--force"],
+         "--live", str(port), "--out", str(log), "--json", "--force"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     client = SpecClient(f"ws://127.0.0.1:{port}")
@@ -93,11 +93,11 @@ def test_balance_on_the_pty_simulator_serves_what_the_log_holds(pty_simulator, p
 def test_sim_is_paced_to_real_time_and_simulates_the_same(port, tmp_path, capsys):
     duration = 0.5
     args = ["balance", "--sim", "--duration", f"{duration}", "--json"]
-    assert main([*args, "--log", str(tmp_path / "plain.mcap")]) == 0
+    assert main([*args, "--out", str(tmp_path / "plain.mcap")]) == 0
     client = SpecClient(f"ws://127.0.0.1:{port}", topics=[TICK_TOPIC])
     capsys.readouterr()
     start = time.monotonic()
-    assert main([*args, "--log", str(tmp_path / "live.mcap"), "--live", f"0.0.0.0:{port}"]) == 0
+    assert main([*args, "--out", str(tmp_path / "live.mcap"), "--live", f"0.0.0.0:{port}"]) == 0
     elapsed = time.monotonic() - start
     err = capsys.readouterr().err
     assert "--live with --sim: the simulated rig runs at real speed" in err
@@ -117,10 +117,10 @@ def test_a_port_in_use_is_refused_before_the_rig_or_the_log_is_touched(tmp_path,
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         taken = busy.getsockname()[1]
-        code = main(["balance", "--sim", "--duration", "0.2", "--log", str(tmp_path / "b.mcap"), "--live", str(taken)])
+        code = main(["balance", "--sim", "--duration", "0.2", "--out", str(tmp_path / "b.mcap"), "--live", str(taken)])
     assert code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        f"rig: error: --live 127.0.0.1:{taken}: port {taken} is in use (another `rig ... --live`, or a Foxglove bridge?): "
+        f"rig balance: error: --live 127.0.0.1:{taken}: port {taken} is in use (another `rig ... --live`, or a Foxglove bridge?): "
         f"two processes need two ports; give another, e.g. --live {taken + 1}"
     ]
     assert not (tmp_path / "b.mcap").exists()
@@ -128,7 +128,7 @@ def test_a_port_in_use_is_refused_before_the_rig_or_the_log_is_touched(tmp_path,
 
 @pytest.mark.parametrize("spec, says", [("0.0.0.0", "PORT or HOST:PORT"), ("99999", "0 to 65535"), ("[::1", "[ADDRESS]:PORT")])
 def test_a_bad_live_address_is_exit_2(spec, says, tmp_path, capsys):
-    code = main(["balance", "--sim", "--duration", "0.2", "--log", str(tmp_path / "b.mcap"), "--live", spec])
+    code = main(["balance", "--sim", "--duration", "0.2", "--out", str(tmp_path / "b.mcap"), "--live", spec])
     err = capsys.readouterr().err
     assert code == 2 and says in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "b.mcap").exists()
 
@@ -138,7 +138,7 @@ def test_the_live_views_estop_stops_the_run_at_once_and_estops_the_device(port, 
     log = tmp_path / "estop.mcap"
     start = ["--swing-up"] if swing else ["--lift"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "balance", "--sim", *start, "--duration", "60", "--live", str(port), "--log", str(log), "--json"],
+        [sys.executable, "-m", "rig.cli", "balance", "--sim", *start, "--duration", "60", "--live", str(port), "--out", str(log), "--json"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     client = SpecClient(f"ws://127.0.0.1:{port}", topics=[TICK_TOPIC])

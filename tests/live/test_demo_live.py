@@ -29,7 +29,7 @@ def test_the_steps_that_talk_to_the_rig_share_the_demos_server(monkeypatch, tmp_
         step.outcome, step.summary = "ok", "done"
 
     monkeypatch.setattr(demo, "_run_step", fake_step)
-    assert main(["demo", "--out-dir", str(tmp_path / "demo"), "--live", str(port)]) == 0
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--live", str(port)]) == 0
     url = f"ws://127.0.0.1:{port}"
     assert seen == [
         ("record", url, "_Borrowed"),
@@ -48,7 +48,7 @@ def test_the_steps_that_talk_to_the_rig_share_the_demos_server(monkeypatch, tmp_
 def test_the_whole_demo_live(port, tmp_path):
     client = SpecClient(f"ws://127.0.0.1:{port}", connect_timeout_s=60)
     result = subprocess.run(
-        [sys.executable, "-m", "rig.cli", "demo", "--out-dir", str(tmp_path / "demo"), "--balance-seconds", "2", "--json", "--live", str(port)],
+        [sys.executable, "-m", "rig.cli", "demo", "--out", str(tmp_path / "demo"), "--balance-seconds", "2", "--json", "--live", str(port)],
         cwd=ROOT, capture_output=True, text=True, timeout=900,
     )
     assert result.returncode == 0, result.stderr

@@ -65,11 +65,11 @@ def test_every_command_reading_it_stays_small_and_says_one_line(log, tmp_path, w
     data = log.read_bytes()
     (tmp_path / "bad.mcap").write_bytes(change(data, chunks(data)[1]))
     record_to_csv(hidden_effect_record(base_plant(0.5), duration_s=4, rate_hz=250, theta0_rad=0.5), tmp_path / "ok.csv")
-    assert runner.run(["identify", "ok.csv", "--length", "0.5", "--out", "base.yaml", "--models", "linear"], tmp_path).code == 0
+    assert runner.run(["identify", "ok.csv", "--length", "0.5", "--out", "base.yaml", "--model", "linear"], tmp_path).code == 0
     for argv in (
         ["identify", "bad.mcap"],
         ["diagnose", "bad.mcap"],
-        ["export", "bad.mcap", "--csv", "out.csv"],
+        ["export", "bad.mcap", "--out", "out.csv"],
         ["check", "bad.mcap", "--baseline", "base.yaml", "--no-history"],
         ["identify", "ok.csv", "--drive", "bad.mcap"],
     ):

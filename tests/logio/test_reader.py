@@ -94,7 +94,7 @@ def test_a_balance_log_is_named_as_such_with_what_to_do(tmp_path):
         load_mcap_record(path)
     message = str(caught.value)
     assert message.startswith(f"{path}: a balance log from `rig balance`") and "\n" not in message
-    assert f"rig export {path} --csv OUT" in message
+    assert f"rig export {path} --out OUT.csv" in message
 
 
 def test_csv_export_of_a_balance_log_writes_every_tick_field(tmp_path):

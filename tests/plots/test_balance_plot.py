@@ -13,14 +13,14 @@ from tests.figures import check_figure, data_fill
 @pytest.fixture(scope="module")
 def swing_log(tmp_path_factory):
     log = tmp_path_factory.mktemp("swing") / "swing.mcap"
-    assert main(["balance", "--sim", "--swing-up", "--duration", "3", "--fault", "push@1.5", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--swing-up", "--duration", "3", "--fault", "push@1.5", "--out", str(log)]) == 0
     return log
 
 
 @pytest.fixture(scope="module")
 def lift_log(tmp_path_factory):
     log = tmp_path_factory.mktemp("lift") / "lift.mcap"
-    assert main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@1", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@1", "--out", str(log)]) == 0
     return log
 
 

@@ -147,7 +147,7 @@ def test_record_gives_the_same_frames(lockstep, tmp_path, capsys):
 
 def test_balance_with_faults_gives_the_same_frames(lockstep, tmp_path, capsys):
     code = main(["balance", "--sim", "--lift", "--duration", "2", "--fault", "push@0.3", "--fault", "estop_button@0.6",
-                 "--log", str(tmp_path / "b.mcap"), "--json"])
+                 "--out", str(tmp_path / "b.mcap"), "--json"])
     out = capsys.readouterr().out
     assert code == 1 and json.loads(out)["reason"] == "device_fault", out  # the e-stop button stops the run
     (pair,) = lockstep

@@ -149,7 +149,7 @@ def test_rig_record_sim_finishes_the_recording_and_says_it_in_one_line(tmp_path,
     out = tmp_path / "free.mcap"
     assert main(["record", "--sim", "--duration", "8", "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("rig: error: the simulated plant diverged at t = 3.0"), err
+    assert err.count("\n") == 1 and err.startswith("rig record: error: the simulated plant diverged at t = 3.0"), err
     events = [e.name for e in read_events(out)]  # a finished file: the indexed reader takes it
     assert events[-2:] == ["recording_ended", "unclamped"] or events[-1] == "recording_ended", events
     assert read_metadata(out)["summary"]["ended"] == "error"
@@ -169,7 +169,7 @@ def test_rig_sim_pty_stops_with_one_line_and_exit_1(monkeypatch, capsys):
         stop.cancel()
     out, err = capsys.readouterr()
     assert "simulated rig serving on /dev/pts/" in out
-    assert err.splitlines()[-1].startswith("rig: error: the simulated plant diverged"), err
+    assert err.splitlines()[-1].startswith("rig sim: error: the simulated plant diverged"), err
 
 
 def test_a_client_of_the_pty_server_sees_the_link_go_silent(monkeypatch, tmp_path):

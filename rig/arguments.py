@@ -1,0 +1,143 @@
+"""What the command line's options share, so that every command speaks one dialect.
+
+- `hidden_alias(parser, action, *old)`: the old names of a renamed option (``--log`` of
+  balance's ``--out``), still accepted for a while and shown nowhere: each is an option
+  of its own with ``help=argparse.SUPPRESS`` and the new option's dest, type and metavar,
+  so --help, the usage line and the errors name the new option only, and every check
+  that walks the parser's actions (the file rule's test, the hostile harness) sees the
+  alias too. `renamed(parser, argv)` lists the old names a command line used, for
+  `rig.cli`'s one note on stderr.
+- `shown_default(action, value)`: the value an option takes when it is not given, for
+  defaults that a config file or this machine decides, computed only when --help is
+  formatted (``%(shown_default)s`` in the help text): `config_value` ("10 s, duration_s
+  in configs/balance.yaml"), `cores_value` ("2, one per core").
+
+Failure modes: `hidden_alias` raises ValueError for an old name that another option has
+(a programming error, caught by the tests). A config that cannot be read when --help is
+shown is said in the help text ("unreadable: ...") instead of a value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Callable, Sequence
+
+_COPIED = ("type", "metavar", "choices", "nargs", "const")
+
+
+def hidden_alias(parser: argparse.ArgumentParser, action: argparse.Action, *old: str) -> argparse.Action:
+    """Accept ``old`` option strings for ``action`` without showing them (module
+    docstring); returns ``action``."""
+    kind = type(action).__name__
+    for name in old:
+        if name in parser._option_string_actions:  # argparse's table of the option strings it accepts
+            raise ValueError(f"{parser.prog}: {name} already names another option")
+        if kind == "_StoreAction":
+            kwargs = {key: getattr(action, key) for key in _COPIED if getattr(action, key) is not None}
+            alias = parser.add_argument(name, dest=action.dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs)
+        elif kind == "_AppendAction":
+            kwargs = {key: getattr(action, key) for key in ("type", "metavar", "choices") if getattr(action, key) is not None}
+            alias = parser.add_argument(
+                name, dest=action.dest, action="append", default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs
+            )
+        elif kind == "_StoreTrueAction":
+            alias = parser.add_argument(name, dest=action.dest, action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        else:
+            raise ValueError(f"{parser.prog}: no hidden alias for a {kind} option")
+        alias.renamed_to = action.option_strings[0]
+    return action
+
+
+def aliases(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """{old name: the name it stands for} of every hidden alias of ``parser``."""
+    return {
+        option: action.renamed_to
+        for action in parser._actions
+        if getattr(action, "renamed_to", None)
+        for option in action.option_strings
+    }
+
+
+def renamed(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[tuple[str, str]]:
+    """[(old name, new name)] of the hidden aliases ``argv`` used (``--log X`` or
+    ``--log=X``), each once, in the order used; nothing after a ``--``."""
+    table = aliases(parser)
+    used: dict[str, str] = {}
+    for token in argv:
+        if token == "--":
+            break
+        name = token.split("=", 1)[0]
+        if name in table:
+            used.setdefault(name, table[name])
+    return list(used.items())
+
+
+class _Shown:
+    """A help text's default, computed when the help is formatted (``str``)."""
+
+    def __init__(self, value: Callable[[], str]):
+        self._value = value
+
+    def __str__(self) -> str:
+        return self._value()
+
+
+def shown_default(action: argparse.Action, value: Callable[[], str]) -> argparse.Action:
+    """Give ``action`` the default ``value()``, shown as ``%(shown_default)s`` in its help
+    (argparse fills a help text's ``%(name)s`` from the action's attributes)."""
+    action.shown_default = _Shown(value)
+    return action
+
+
+def config_value(
+    name: str, load: Callable[[], object], key: str, unit: str = "", show: Callable[[object], str] | None = None,
+):
+    """What config ``name`` (configs/NAME.yaml, as the command finds it) gives ``key``
+    (dotted), as "VALUE UNIT, KEY in PATH"; ``load()`` reads it, ``show(value)`` words it."""
+
+    def value() -> str:
+        from rig.configuration import find_config
+
+        path = find_config(name)
+        where = f"{key} in {_shown_path(path)}" if path is not None else f"{key} of the built-in {name} config"
+        try:
+            found = load()
+            for part in key.split("."):
+                found = getattr(found, part)
+        except Exception as exc:  # noqa: BLE001 - --help shows what it can; the run reports it properly
+            return f"{where} (unreadable: {str(exc).splitlines()[0][:80]})"
+        text = show(found) if show is not None else (f"{found:g}" if isinstance(found, float) else str(found))
+        return f"{text}{' ' + unit if unit else ''}, {where}"
+
+    return value
+
+
+def loaded(cls: type, name: str) -> Callable[[], object]:
+    """``config_value``'s loader of config ``name`` (configs/NAME.yaml) into ``cls``."""
+
+    def load():
+        from rig import configuration
+
+        return configuration.load(None, cls, default_name=name)
+
+    return load
+
+
+def cores_value() -> str:
+    """The local worker processes a batch uses by default: one per core it may run on."""
+    from rig.executors import cores
+
+    return f"{cores()}, one per core"
+
+
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the working folder when it is inside it, else as it is."""
+    try:
+        return os.path.relpath(path) if Path(path).resolve().is_relative_to(Path.cwd().resolve()) else str(path)
+    except (OSError, ValueError):
+        return str(path)
+
+
+__all__ = ["aliases", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]
