@@ -461,7 +461,7 @@ def _append_history(args, objects, identities) -> None:
 
 
 LEGEND = (
-    "c1 is the viscous term of every model, c2 the coulomb term (Coulomb model) or the cubic one (cubic model)",
+    "viscous is the paper's c1; coulomb and cubic are its c2 in the Coulomb and in the cubic model",
     "LB p = Ljung-Box p-value of the residual: small = residual not white, the model misses something",
     "?    = standard error unreliable: the value is at or near its bound, or not separable from the others",
     "!    = physically impossible (outside the parameter's range): see the note under the model",

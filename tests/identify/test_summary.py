@@ -131,7 +131,7 @@ def test_the_table_has_a_named_column_with_its_unit_per_parameter(ident):
     assert cubic[:end].rstrip().endswith(f"{model.params['cubic']:.5g} +- {model.stderr['cubic']:.2g}")
     k_end = header.index("stiffness (1/s^2)") + len("stiffness (1/s^2)")
     assert cubic[:k_end].rstrip().endswith(f"+- {model.stderr['stiffness']:.2g}")  # k with its standard error
-    assert any("c1 is the viscous term of every model" in line for line in lines)
+    assert any("viscous is the paper's c1" in line for line in lines)
 
 
 def test_earlier_results_spelled_with_c1_c2_and_k_are_read_by_name():
