@@ -102,10 +102,10 @@ def test_record_starts_at_the_release(recording):
     record = load_record(path)
     release = next(e for e in read_events(path) if e.name == "release_detected")
     assert record.t[0] == 0.0 and record.t.shape[0] == 3001
-    assert record.alpha[0] == pytest.approx(release.detail["angle_rad"])
+    assert record.theta[0] == pytest.approx(release.detail["angle_rad"])
     # released from the hold (1.0 rad) within a few samples: still near it, already falling
-    assert 0.99 < record.alpha[0] < 1.0 and release.detail["detected_after_s"] < 0.06
-    assert record.alpha[5] < record.alpha[0] and record.alpha.min() < -0.9
+    assert 0.99 < record.theta[0] < 1.0 and release.detail["detected_after_s"] < 0.06
+    assert record.theta[5] < record.theta[0] and record.theta.min() < -0.9
 
 
 def test_independent_reader_agrees(recording):
@@ -155,7 +155,7 @@ def test_unwritable_output_fails_before_anything_is_clamped(tmp_path, capsys, cl
     (tmp_path / "adir.mcap").mkdir()
     out = tmp_path / (name if name != "adir" else "adir.mcap")
     code, _out, err = record(capsys, "--duration", "1", "--out", out)
-    assert code == 2 and match in err and err.startswith("rig: error:")
+    assert code == 2 and match in err and err.startswith("rig record: error:")
     assert clamp_calls == []
 
 
@@ -207,7 +207,7 @@ def test_rig_identify_recovers_the_simulated_friction_and_drive_constant(tmp_pat
     free, drive = tmp_path / "free.mcap", tmp_path / "drive.mcap"
     assert record(capsys, "--duration", "15", "--out", free, "--json")[0] == 0
     assert record(capsys, "--drive-step", "--out", drive, "--json")[0] == 0
-    assert main(["identify", str(free), "--models", "coulomb", "--drive", str(drive), "--json"]) == 0
+    assert main(["identify", str(free), "--model", "coulomb", "--drive", str(drive), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     params = result["models"]["coulomb"]["params"]
     assert params["viscous"] == pytest.approx(0.06151, rel=0.05)  # configs/sim.yaml: the paper's Coulomb values

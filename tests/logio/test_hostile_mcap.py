@@ -65,11 +65,11 @@ def test_every_command_reading_it_stays_small_and_says_one_line(log, tmp_path, w
     data = log.read_bytes()
     (tmp_path / "bad.mcap").write_bytes(change(data, chunks(data)[1]))
     record_to_csv(hidden_effect_record(base_plant(0.5), duration_s=4, rate_hz=250, theta0_rad=0.5), tmp_path / "ok.csv")
-    assert runner.run(["identify", "ok.csv", "--length", "0.5", "--out", "base.yaml", "--models", "linear"], tmp_path).code == 0
+    assert runner.run(["identify", "ok.csv", "--length", "0.5", "--out", "base.yaml", "--model", "linear"], tmp_path).code == 0
     for argv in (
         ["identify", "bad.mcap"],
         ["diagnose", "bad.mcap"],
-        ["export", "bad.mcap", "--csv", "out.csv"],
+        ["export", "bad.mcap", "--out", "out.csv"],
         ["check", "bad.mcap", "--baseline", "base.yaml", "--no-history"],
         ["identify", "ok.csv", "--drive", "bad.mcap"],
     ):
@@ -173,5 +173,5 @@ def test_the_custom_writer_makes_a_log_rig_reads(tmp_path):
     """The helper itself: with rig's own schema its log reads like a recorder's."""
     path = write_custom_log(tmp_path / "log.mcap")
     record = load_mcap_record(path)
-    assert record.t.shape[0] == 500 and record.alpha[0] == pytest.approx(0.8 * math.cos(0.54) * math.exp(-0.005), rel=1e-12)
+    assert record.t.shape[0] == 500 and record.theta[0] == pytest.approx(0.8 * math.cos(0.54) * math.exp(-0.005), rel=1e-12)
     assert read_metadata(path)["session"]["kind"] == "free_vibration"
