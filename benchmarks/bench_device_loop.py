@@ -46,7 +46,7 @@ def one_run(loop: str, args, log: Path) -> dict:
     try:
         port = json.loads(sim.stdout.readline())["port"]
         command = [sys.executable, "-m", "rig.cli", "balance", "--port", port, "--lift", "--rate", str(args.rate),
-                   "--duration", str(args.duration), "--json", "--log", str(log), "--force"]
+                   "--duration", str(args.duration), "--json", "--out", str(log), "--force"]
         if loop == "device":
             command.append("--on-device")
         if args.balance_config is not None:

@@ -9,7 +9,7 @@ code 0 when the rig answered, nonzero with a one-line reason when it did not; 1 
 it answered the handshake and then sent no telemetry (what it said is printed first): a
 rig that goes silent is a rig failure.
 
-``--timing [--rate HZ] [--seconds S]`` talks to no rig: it runs a bare fixed-rate loop on
+``--timing [--rate HZ] [--duration S]`` talks to no rig: it runs a bare fixed-rate loop on
 this host (`rig.control.timing`, as cyclictest does) at the balance loop's rate (default
 the balance config's rate_hz) and prints the deadline misses, the wake-up lateness and
 period jitter percentiles and a verdict: the host loop holds the rate here (exit 0), or
@@ -27,6 +27,7 @@ import sys
 
 from firmware_protocol.messages import Feature
 from rig import configuration
+from rig.arguments import config_value, loaded, shown_default
 from rig.configuration import number, option
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console
@@ -77,13 +78,16 @@ def add_parser(subparsers):
         "--timing", action="store_true",
         help="no rig: run a bare fixed-rate loop on this host and say whether it can hold the loop rate (or recommend --on-device)",
     )
-    parser.add_argument(
-        "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ",
-        help="with --timing: the loop rate to try (default: rate_hz of the balance config)",
+    shown_default(
+        parser.add_argument(
+            "--rate", type=option((BalanceConfig, "rate_hz")), metavar="HZ",
+            help="with --timing: the loop rate to try (default: %(shown_default)s)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
     parser.add_argument(
-        "--seconds", type=option((TimingOptions, "seconds")), metavar="S",
-        help="with --timing: how long the loop runs (default 3)",
+        "--duration", type=option((TimingOptions, "duration_s")), metavar="S",
+        help="with --timing: how long the loop runs (default: 3 s)",
     )
     parser.add_argument(
         "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
@@ -94,9 +98,9 @@ def add_parser(subparsers):
 
 @dataclasses.dataclass(frozen=True)
 class TimingOptions:
-    """--seconds of `rig status --timing`."""
+    """--duration of `rig status --timing`."""
 
-    seconds: float = number(3.0, 0.1, 600, unit="s")
+    duration_s: float = number(3.0, 0.1, 600, unit="s")
 
 
 def run_timing(args) -> int:
@@ -105,7 +109,7 @@ def run_timing(args) -> int:
 
     config = configuration.load(args.balance_config, BalanceConfig, default_name="balance")
     rate = float(args.rate if args.rate is not None else config.rate_hz)
-    seconds = float(args.seconds if args.seconds is not None else 3.0)
+    seconds = float(args.duration if args.duration is not None else 3.0)
     console = Console() if sys.stderr.isatty() and not args.json else None
     progress = None
     if console is not None:
@@ -141,8 +145,8 @@ def wrapped_angle(angle_rad: float) -> float:
 def run(args) -> int:
     if args.timing:
         return run_timing(args)
-    if args.rate is not None or args.seconds is not None:
-        raise UsageError("--rate and --seconds go with --timing")
+    if args.rate is not None or args.duration is not None:
+        raise UsageError("--rate and --duration go with --timing")
     with rig_from_args(args, need_port_default=True) as rig:
         info = rig.info
         sample = None

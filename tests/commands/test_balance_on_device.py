@@ -37,7 +37,7 @@ def test_the_c_device_balances_with_its_own_loop_over_the_pty(tmp_path):
     process, port = sim_pty("c")
     try:
         done = rig_cli("balance", "--port", port, "--on-device", "--lift", "--duration", "1.5", "--json",
-                       "--log", str(tmp_path / "b.mcap"))
+                       "--out", str(tmp_path / "b.mcap"))
     finally:
         stop(process)
     assert done.returncode == 0, done.stderr
@@ -51,13 +51,13 @@ def test_the_host_loop_warns_when_the_pre_flight_said_it_misses_deadlines(tmp_pa
     env = dict(os.environ, RIG_TIMING_DIR=str(tmp_path / "timing"))
     process, port = sim_pty("python")
     try:
-        timing = rig_cli("status", "--timing", "--rate", "1000", "--seconds", "0.3", "--json", env=env)
+        timing = rig_cli("status", "--timing", "--rate", "1000", "--duration", "0.3", "--json", env=env)
         kept = tmp_path / "timing"
         [path] = list(kept.iterdir())
         saved = json.loads(path.read_text())
         saved.update(deadline_misses=900, ticks=100, holds=False)  # as a loaded machine measures it
         path.write_text(json.dumps(saved))
-        done = rig_cli("balance", "--port", port, "--lift", "--duration", "0.3", "--json", "--log", str(tmp_path / "h.mcap"), env=env)
+        done = rig_cli("balance", "--port", port, "--lift", "--duration", "0.3", "--json", "--out", str(tmp_path / "h.mcap"), env=env)
     finally:
         stop(process)
     assert timing.returncode in (0, 1), timing.stderr

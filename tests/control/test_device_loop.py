@@ -106,7 +106,7 @@ def test_swing_up_on_the_device_catches_holds_and_lets_down(firmware):
 
 def test_on_device_with_the_cli(tmp_path, capsys):
     log = tmp_path / "b.mcap"
-    assert main(["balance", "--sim", "--on-device", "--sim-firmware", "c", "--duration", "1", "--json", "--log", str(log)]) == 0
+    assert main(["balance", "--sim", "--on-device", "--sim-firmware", "c", "--duration", "1", "--json", "--out", str(log)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["outcome"] == "balanced" and out["deadline_misses"] == 0 and out["log"] == str(log)
 
@@ -115,7 +115,7 @@ def test_a_device_without_the_loop_falls_back_to_the_host_loop_saying_so(tmp_pat
     sim_yaml = tmp_path / "sim.yaml"
     sim_yaml.write_text("loop_rates_hz: []\n")
     code = main(["balance", "--sim", "--sim-config", str(sim_yaml), "--on-device", "--duration", "0.5", "--json",
-                 "--log", str(tmp_path / "b.mcap")])
+                 "--out", str(tmp_path / "b.mcap")])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     fallback = [line for line in captured.err.splitlines() if "no balance loop on the device" in line]
@@ -147,7 +147,7 @@ def test_the_live_view_serves_the_device_loops_ticks(tmp_path, capsys):
     port = free_port()
     log = tmp_path / "live.mcap"
     client = SpecClient(f"ws://127.0.0.1:{port}", topics=[TICK_TOPIC])
-    assert main(["balance", "--sim", "--on-device", "--duration", "0.5", "--json", "--log", str(log), "--live", str(port)]) == 0
+    assert main(["balance", "--sim", "--on-device", "--duration", "0.5", "--json", "--out", str(log), "--live", str(port)]) == 0
     capsys.readouterr()
     logged = read_channel(log, TICK_TOPIC)
     assert client.wait_closed(15) and len(logged) >= 500

@@ -55,17 +55,17 @@ def test_a_corrupt_cache_gives_no_warning_and_no_error(tmp_path):
 
 
 def test_rig_status_timing_prints_the_figures_and_keeps_them(capsys, tmp_path):
-    code = main(["status", "--timing", "--rate", "500", "--seconds", "0.4", "--json"])
+    code = main(["status", "--timing", "--rate", "500", "--duration", "0.4", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == (0 if out["holds"] else 1)
     assert out["rate_hz"] == 500.0 and out["ticks"] + out["deadline_misses"] >= 190
     kept = json.loads((tmp_path / "cache" / "timing" / "testhost-500hz.json").read_text())
     assert kept["ticks"] == out["ticks"]
-    code = main(["status", "--timing", "--rate", "500", "--seconds", "0.2"])
+    code = main(["status", "--timing", "--rate", "500", "--duration", "0.2"])
     text = capsys.readouterr().out
     assert "a bare loop at 500 Hz" in text and "verdict" in text and "p99.9" in text
 
 
 def test_rate_without_timing_is_refused(capsys):
     assert main(["status", "--sim", "--rate", "500"]) == 2
-    assert "--rate and --seconds go with --timing" in capsys.readouterr().err
+    assert "--rate and --duration go with --timing" in capsys.readouterr().err

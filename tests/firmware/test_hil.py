@@ -88,7 +88,7 @@ def test_rig_balance_on_device_swings_up_the_hil_plant_over_the_emulated_pty(tmp
     process, ports = emulated_hil()
     try:
         done = subprocess.run([sys.executable, "-m", "rig.cli", "balance", "--port", ports["port"], "--on-device",
-                               "--swing-up", "--duration", "2", "--json", "--log", str(tmp_path / "hil.mcap")],
+                               "--swing-up", "--duration", "2", "--json", "--out", str(tmp_path / "hil.mcap")],
                               cwd=FIRMWARE.parent, capture_output=True, text=True, timeout=600)
     finally:
         process.terminate()
