@@ -147,6 +147,8 @@ def run(args) -> int:
         return run_timing(args)
     if args.rate is not None or args.duration is not None:
         raise UsageError("--rate and --duration go with --timing")
+    if args.balance_config is not None:
+        raise UsageError(f"--balance-config {args.balance_config}: read only with --timing (the rate and the real-time settings)")
     with rig_from_args(args, need_port_default=True) as rig:
         info = rig.info
         sample = None

@@ -133,16 +133,21 @@ class FirmwareConfig:
         fid = config.firmware_id
         if not fid.isascii() or "\x00" in fid or len(fid) > codec.FIRMWARE_ID_SIZE:
             raise ValueError(f"firmware_id {fid!r}: at most {codec.FIRMWARE_ID_SIZE} ASCII characters")
+        travel_min_um, travel_max_um = round(config.travel_min_m * US_PER_S), round(config.travel_max_m * US_PER_S)
+        max_velocity_um_s = round(config.max_velocity_m_s * US_PER_S)
+        # limits no balance loop can run with (no velocity to command: a rig a test makes
+        # to see the host refuse it) give a device without the loop, not one that fails
+        loop = DeviceLoop.possible(int(config.counts_per_turn), travel_min_um, travel_max_um, max_velocity_um_s)
         return cls(
             firmware_id=fid,
             counts_per_turn=int(config.counts_per_turn),
-            travel_min_um=round(config.travel_min_m * US_PER_S),
-            travel_max_um=round(config.travel_max_m * US_PER_S),
-            max_velocity_um_s=round(config.max_velocity_m_s * US_PER_S),
+            travel_min_um=travel_min_um,
+            travel_max_um=travel_max_um,
+            max_velocity_um_s=max_velocity_um_s,
             watchdog_ms=watchdog_ms,
             rates_hz=rates,
-            loop_rates_hz=tuple(int(r) for r in config.loop_rates_hz),
-            max_link_grace_ms=round(config.max_link_grace_s * 1000),
+            loop_rates_hz=tuple(int(r) for r in config.loop_rates_hz) if loop else (),
+            max_link_grace_ms=round(config.max_link_grace_s * 1000) if loop else 0,
         )
 
 
