@@ -494,6 +494,7 @@ static uint8_t arm(rig_device *d, uint8_t mode)
     rig_loop_input in;
     rig_loop_measure(loop, encoder_reading(d, now.encoder_counts), now.cart_position_um, now.cart_velocity_um_s, &in);
     if (d->state.clamped || now.cart_position_um < loop->low_um || now.cart_position_um > loop->high_um
+        || at_min(d, now.cart_position_um) || at_max(d, now.cart_position_um) /* an end switch pressed */
         || (mode == RIG_ARM_BALANCE && (in.alpha > loop->angle_limit_q || in.alpha < -loop->angle_limit_q))) {
         return RIG_NACK_OUT_OF_RANGE;
     }

@@ -453,7 +453,7 @@ static int32_t let_down(const rig_loop *loop, int64_t e, int64_t cosine)
     return velocity_for(loop, wanted);
 }
 
-static int32_t lqr(const rig_loop *loop, bool at_min, bool at_max)
+static int32_t lqr(const rig_loop *loop)
 {
     const int32_t *s = loop->estimate;
     int64_t z[RIG_GAINS] = {(int64_t)s[0] - loop->setpoint_q, s[1], s[2], s[3], loop->u1};
@@ -461,11 +461,7 @@ static int32_t lqr(const rig_loop *loop, bool at_min, bool at_max)
     for (unsigned j = 0; j < RIG_GAINS; j++) {
         sum += rig_term_apply(&loop->gain[j], z[j]);
     }
-    int64_t u = clip(-rig_round_guard(sum), loop->velocity_clip_q);
-    if ((at_min && u < 0) || (at_max && u > 0)) {
-        u = 0; /* at a travel limit: never further out */
-    }
-    return (int32_t)u;
+    return (int32_t)clip(-rig_round_guard(sum), loop->velocity_clip_q);
 }
 
 /* Predict over `spans` ticks with the command that acted (u2), correct with the
@@ -541,7 +537,7 @@ uint8_t rig_loop_step(rig_loop *loop, const rig_loop_input *in, uint32_t spans, 
         if (in_catch_window(loop, in->alpha, e)) {
             enter(loop, RIG_PHASE_BALANCING, phase_changed);
             memcpy(loop->estimate, loop->tracking, sizeof loop->estimate);
-            u = lqr(loop, at_min, at_max);
+            u = lqr(loop);
         } else if (loop->phase_ticks > loop->swing_timeout_ticks) {
             return RIG_STOP_NOT_CAUGHT;
         } else {
@@ -564,7 +560,7 @@ uint8_t rig_loop_step(rig_loop *loop, const rig_loop_input *in, uint32_t spans, 
         } else if (!estimate(loop, in, spans)) {
             return RIG_STOP_ESTIMATOR;
         }
-        u = lqr(loop, at_min, at_max);
+        u = lqr(loop);
         break;
     default: /* letting down */
         if (e > loop->swing.energy_limit_q) {
@@ -580,6 +576,9 @@ uint8_t rig_loop_step(rig_loop *loop, const rig_loop_input *in, uint32_t spans, 
         }
         u = let_down(loop, e, cosine);
         break;
+    }
+    if ((at_min && u < 0) || (at_max && u > 0)) {
+        u = 0; /* at a travel limit or a pressed end switch, in every phase: never further out */
     }
     loop->u2 = loop->u1;
     loop->u1 = u;

@@ -589,6 +589,115 @@ static void test_capabilities_announce_the_loop(void)
     fake_board_free(&board);
 }
 
+/* -- the end switches and the travel rule (PROTOCOL.md 5.10) -------------------------- */
+
+/* The command one step of `live` computes for the input, the loop copied first. */
+static int32_t step_copy(const rig_loop *live, const rig_loop_input *in, bool at_min, bool at_max, uint8_t *stop)
+{
+    rig_loop copy = *live;
+    bool changed = false;
+    *stop = rig_loop_step(&copy, in, 1u, at_min, at_max, &changed);
+    return copy.u1;
+}
+
+/* For cart states on both sides of the set-point and both directions of motion: the command
+ * at a limit is the free command with its outward part removed (on either side), and the
+ * free command takes both signs. Returns how many states were checked. */
+static int travel_rule_holds(const rig_loop *live, const char *phase)
+{
+    int negative = 0, positive = 0, checked = 0, wrong = 0;
+    for (int k = -8; k <= 8; k++) {
+        for (int j = -4; j <= 4; j++) {
+            rig_loop l = *live;
+            int32_t x = (int32_t)lround(k * 0.02 * (1 << 30));
+            int32_t v = (int32_t)lround(j * 0.25 * (1 << 27));
+            l.tracking[0] = l.estimate[0] = x;
+            l.tracking[1] = l.estimate[1] = v;
+            rig_loop_input in = {.x_um = (int32_t)lround(k * 20000.0), .x = x, .v = 0, .has_v = false,
+                                 .alpha = l.tracking[2]};
+            uint8_t s0, s1, s2;
+            int32_t u = step_copy(&l, &in, false, false, &s0);
+            int32_t at_min = step_copy(&l, &in, true, false, &s1);
+            int32_t at_max = step_copy(&l, &in, false, true, &s2);
+            if (s0 != RIG_STOP_NONE || s1 != RIG_STOP_NONE || s2 != RIG_STOP_NONE) {
+                continue;
+            }
+            checked++;
+            negative += u < 0;
+            positive += u > 0;
+            wrong += at_min != (u < 0 ? 0 : u) || at_max != (u > 0 ? 0 : u);
+        }
+    }
+    char what[320];
+    snprintf(what, sizeof what, "%s: at the min side never further out (<0 -> 0), at the max side never >0, "
+             "the rest unchanged (%d states, %d wrong, %d negative, %d positive)", phase, checked, wrong, negative, positive);
+    CHECK(checked > 20 && wrong == 0 && negative > 0 && positive > 0, what);
+    return checked;
+}
+
+static void test_the_travel_rule_holds_in_every_phase(void)
+{
+    setup();
+    loaded();
+    load_swing_up();
+    load_let_down();
+    hold_at(0.0);
+    CHECK(answer_now(arm(RIG_ARM_BALANCE)) == 0, "armed to balance");
+    run_for(5000);
+    CHECK(t->device.state.loop.phase == RIG_PHASE_BALANCING && !t->device.state.loop.starting, "balancing");
+    travel_rule_holds(&t->device.state.loop, "balancing (LQR)");
+    rig_loop down = t->device.state.loop;
+    rig_loop_let_down(&down);
+    travel_rule_holds(&down, "letting down");
+    teardown();
+    setup();
+    loaded();
+    load_swing_up();
+    load_let_down();
+    hold_at(-PI_D + 0.3);
+    CHECK(answer_now(arm(RIG_ARM_SWING_UP)) == 0, "armed to swing up");
+    run_for(5000);
+    CHECK(t->device.state.loop.phase == RIG_PHASE_SWINGING, "swinging");
+    travel_rule_holds(&t->device.state.loop, "swinging up");
+    teardown();
+}
+
+static void test_arm_is_refused_while_an_end_switch_is_pressed(void)
+{
+    for (int side = 0; side < 2; side++) {
+        for (uint8_t mode = RIG_ARM_BALANCE; mode <= RIG_ARM_SWING_UP; mode++) {
+            setup();
+            loaded();
+            load_swing_up();
+            load_let_down();
+            hold_at(mode == RIG_ARM_BALANCE ? 0.0 : -PI_D + 0.001);
+            bool *pressed = side == 0 ? &t->board.switch_min : &t->board.switch_max;
+            *pressed = true;
+            run_for(2000);
+            CHECK(rig_device_faults(&t->device) == RIG_FAULT_TRAVEL_LIMIT, "the switch latches TRAVEL_LIMIT");
+            CHECK(answer_now(cmd(RIG_CLEAR_FAULTS)) == 0, "ClearFaults clears it (the way back in: 5.4)");
+            run_for(3000);
+            CHECK(answer_now(arm(mode)) == RIG_NACK_OUT_OF_RANGE, side == 0 ? "Arm with the min switch pressed: OUT_OF_RANGE"
+                                                                          : "Arm with the max switch pressed: OUT_OF_RANGE");
+            int outward = 0;
+            for (int k = 0; k < 200; k++) {
+                if (k % 40 == 0) {
+                    cmd(RIG_PING);
+                }
+                run_for(1000);
+                int32_t v = t->board.drive_velocity_um_s;
+                outward += side == 0 ? v < 0 : v > 0;
+            }
+            CHECK(outward == 0 && (rig_device_status(&t->device) & RIG_STATUS_LOOP_RUNNING) == 0,
+                  "no loop runs, nothing drives into the switch");
+            *pressed = false;
+            hold_at(mode == RIG_ARM_BALANCE ? 0.0 : -PI_D + 0.001);
+            CHECK(answer_now(arm(mode)) == 0, "released: Arm is acked");
+            teardown();
+        }
+    }
+}
+
 int main(void)
 {
     test_shifts_and_coefficients();
@@ -602,5 +711,7 @@ int main(void)
     test_link_loss_with_a_let_down_is_a_controlled_stop();
     test_hello_and_faults_stop_the_loop();
     test_capabilities_announce_the_loop();
+    test_the_travel_rule_holds_in_every_phase();
+    test_arm_is_refused_while_an_end_switch_is_pressed();
     return test_summary(RIG_FW_SIM ? "test_loop (simulator build)" : "test_loop (real firmware build)");
 }

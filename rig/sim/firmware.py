@@ -554,7 +554,7 @@ class PythonFirmware(Firmware):
         hal = self.hal
         x = hal.position_um
         inp = loop.measure(wrap_int32(hal.encoder_raw_counts - self.encoder_zero), x, hal.velocity_um_s)
-        if (self.clamped or x < loop.low_um or x > loop.high_um
+        if (self.clamped or x < loop.low_um or x > loop.high_um or self._at_min(x) or self._at_max(x)
                 or (mode == ArmMode.BALANCE and abs(inp.alpha) > loop.angle_limit_q)):
             return NackReason.OUT_OF_RANGE
         loop.start(mode, self.effective_velocity_um_s())

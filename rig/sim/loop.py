@@ -460,15 +460,12 @@ class DeviceLoop:
                       - product(down.velocity, s[1]))
         return self._velocity_for(wanted)
 
-    def _lqr(self, at_min: bool, at_max: bool) -> int:
+    def _lqr(self) -> int:
         s = self.estimate
         g = self.gain
         total = (apply(g[0], s[0] - self.setpoint_q) + apply(g[1], s[1]) + apply(g[2], s[2]) + apply(g[3], s[3])
                  + apply(g[4], self.u1))
-        u = clip(-round_guard(total), self.velocity_clip_q)
-        if (at_min and u < 0) or (at_max and u > 0):
-            u = 0
-        return u
+        return clip(-round_guard(total), self.velocity_clip_q)
 
     def _estimate(self, inp: Input, spans: int) -> bool:
         s = self.estimate
@@ -523,7 +520,7 @@ class DeviceLoop:
                 self._enter(LoopPhase.BALANCING)
                 changed = True
                 self.estimate = list(self.tracking)
-                u = self._lqr(at_min, at_max)
+                u = self._lqr()
             elif self.phase_ticks > self.swing_timeout_ticks:
                 return LoopStop.NOT_CAUGHT, changed
             else:
@@ -542,7 +539,7 @@ class DeviceLoop:
                     self.starting = False
                 elif not self._estimate(inp, spans):
                     return LoopStop.ESTIMATOR, changed
-                u = self._lqr(at_min, at_max)
+                u = self._lqr()
         else:
             if e > self.swing.energy_limit_q:
                 return LoopStop.ENERGY, changed
@@ -553,6 +550,8 @@ class DeviceLoop:
             if self.settled_ticks >= self.settle_ticks or self.phase_ticks > self.let_down_timeout_ticks:
                 return (LoopStop.LINK_LOST if self.flags & LoopFlag.LINK_LOST else LoopStop.LET_DOWN), changed
             u = self._let_down(e, cosine)
+        if (at_min and u < 0) or (at_max and u > 0):
+            u = 0  # at a travel limit or a pressed end switch, in every phase: never further out
         self.u2 = self.u1
         self.u1 = u
         return LoopStop.NONE, changed
