@@ -259,12 +259,14 @@ uint8_t rig_loop_load_limits(rig_loop *loop, const rig_load_limits *l)
         || !rig_term_of(beta, RIG_Q_ONE, RIG_Q_ONE, &tracking)) {
         return RIG_NACK_OUT_OF_RANGE;
     }
-    loop->setpoint_q = (int32_t)to_q(l->setpoint_um, UM_TO_Q30);
+    /* saturated, never cast: an innovation limit past Q29's 4 rad is "never" (|e_alpha| <= pi
+     * after the wrap), a clip past Q27's 16 m/s is clipped at 16 m/s; none of them wraps */
+    loop->setpoint_q = saturate(to_q(l->setpoint_um, UM_TO_Q30));
     loop->low_um = (int32_t)low;
     loop->high_um = (int32_t)high;
-    loop->angle_limit_q = (int32_t)to_q(l->angle_limit_urad, URAD_TO_Q29);
-    loop->velocity_clip_q = (int32_t)to_q(l->velocity_clip_um_s, UM_S_TO_Q27);
-    loop->innovation_limit_q = (int32_t)to_q(l->innovation_limit_urad, URAD_TO_Q29);
+    loop->angle_limit_q = saturate(to_q(l->angle_limit_urad, URAD_TO_Q29));
+    loop->velocity_clip_q = saturate(to_q(l->velocity_clip_um_s, UM_S_TO_Q27));
+    loop->innovation_limit_q = saturate(to_q(l->innovation_limit_urad, URAD_TO_Q29));
     loop->link_grace_ms = l->link_grace_ms;
     loop->encoder_sign = l->encoder_sign;
     loop->tracking_gain = tracking;

@@ -698,6 +698,79 @@ static void test_arm_is_refused_while_an_end_switch_is_pressed(void)
     }
 }
 
+/* -- no load wraps an int32 (rig_loop_load_limits saturates) -------------------------- */
+
+static void test_limits_past_the_q_ranges_saturate_never_wrap(void)
+{
+    rig_loop loop;
+    CHECK(rig_loop_init(&loop, COUNTS, -400000, 400000, 20000000, 500), "a device with a 20 m/s drive");
+    const int32_t innovations[] = {3141593, 4000000, 4294967, 5000000, 6283185, 2 * 3141593};
+    for (unsigned i = 0; i < sizeof innovations / sizeof innovations[0]; i++) {
+        rig_load_limits l = limits();
+        l.innovation_limit_urad = innovations[i];
+        CHECK(rig_loop_load_limits(&loop, &l) == 0 && loop.innovation_limit_q >= (int32_t)lround(3.14159 * (1 << 29)),
+              "an innovation limit from pi to 2 pi: acked, at least pi in Q29 (saturated, never negative)");
+    }
+    rig_load_limits l = limits();
+    l.innovation_limit_urad = 2 * 3141593 + 1;
+    CHECK(rig_loop_load_limits(&loop, &l) == RIG_NACK_OUT_OF_RANGE, "an innovation limit past 2 pi is refused");
+    const int32_t clips[] = {15999999, 16000000, 17000000, 20000000};
+    for (unsigned i = 0; i < sizeof clips / sizeof clips[0]; i++) {
+        l = limits();
+        l.velocity_clip_um_s = clips[i];
+        CHECK(rig_loop_load_limits(&loop, &l) == 0 && loop.velocity_clip_q >= (int32_t)lround(15.99 * (1 << 27)),
+              "a clip from 16 to 20 m/s on a 20 m/s drive: acked, saturated at Q27's 16 m/s, never negative");
+    }
+    l = limits();
+    l.velocity_clip_um_s = 20000001;
+    CHECK(rig_loop_load_limits(&loop, &l) == RIG_NACK_OUT_OF_RANGE, "a clip past the drive's maximum is refused");
+    /* the 17 m/s clip in use: a state the gain pushes positive commands positive, never a wrapped -15 m/s */
+    l = limits();
+    l.velocity_clip_um_s = 17000000;
+    rig_loop_load_limits(&loop, &l);
+    const float gain[RIG_GAINS] = {-100.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    uint32_t bits[RIG_GAINS];
+    for (unsigned i = 0; i < RIG_GAINS; i++) {
+        bits[i] = bits_of(gain[i]);
+    }
+    CHECK(rig_loop_load_gain(&loop, bits) == 0, "a gain of 100 (m/s)/m on x");
+    loop.phase = RIG_PHASE_BALANCING;
+    loop.mode = RIG_ARM_BALANCE;
+    loop.starting = false;
+    memset(loop.estimate, 0, sizeof loop.estimate);
+    loop.estimate[0] = (int32_t)lround(0.3 * (1 << 30)); /* 0.3 m: -K z = 30 m/s, clipped */
+    loop.innovation_limit_q = INT32_MAX;
+    rig_loop_input in = {.x_um = 300000, .x = loop.estimate[0], .v = 0, .has_v = false, .alpha = 0};
+    bool changed = false;
+    memset(loop.transition, 0, sizeof loop.transition);
+    for (unsigned i = 0; i < 4u; i++) {
+        rig_term_of(bits_of(1.0f), RIG_Q_ONE, RIG_Q_ONE, &loop.transition[i][i]);
+    }
+    uint8_t stop = rig_loop_step(&loop, &in, 1u, false, false, &changed);
+    CHECK(stop == RIG_STOP_NONE && rig_loop_um_s(loop.u1) > 15900000, "the command is the clip, +16 m/s, not wrapped");
+}
+
+/* and through the device: a 5 rad innovation limit never stops the loop (ESTIMATOR) */
+static void test_a_large_innovation_limit_balances_on(void)
+{
+    setup();
+    cmd(RIG_PING);
+    load_gain(RATE_HZ, GAIN);
+    load_rows(0.2f);
+    rig_load_limits l = limits();
+    l.innovation_limit_urad = 5000000;
+    CHECK(answer_now(load_limits(l)) == 0, "a 5 rad innovation limit: acked");
+    run_for(5000);
+    hold_at(0.0);
+    CHECK(answer_now(arm(RIG_ARM_BALANCE)) == 0, "armed");
+    for (int k = 0; k < 5; k++) {
+        cmd(RIG_PING);
+        run_for(10000);
+    }
+    CHECK(t->device.state.loop.phase == RIG_PHASE_BALANCING, "balancing on after 50 ms (no ESTIMATOR stop)");
+    teardown();
+}
+
 int main(void)
 {
     test_shifts_and_coefficients();
@@ -713,5 +786,7 @@ int main(void)
     test_capabilities_announce_the_loop();
     test_the_travel_rule_holds_in_every_phase();
     test_arm_is_refused_while_an_end_switch_is_pressed();
+    test_limits_past_the_q_ranges_saturate_never_wrap();
+    test_a_large_innovation_limit_balances_on();
     return test_summary(RIG_FW_SIM ? "test_loop (simulator build)" : "test_loop (real firmware build)");
 }

@@ -305,11 +305,12 @@ class DeviceLoop:
         tracking = term_of(beta, Q_ONE, Q_ONE)
         if tracking is None:
             return OUT_OF_RANGE
-        self.setpoint_q = to_q(setpoint_um, UM_TO_Q30)
+        # saturated as rig_loop.c's int32 fields are (never wrapped)
+        self.setpoint_q = saturate(to_q(setpoint_um, UM_TO_Q30))
         self.low_um, self.high_um = low, high
-        self.angle_limit_q = to_q(angle_limit_urad, URAD_TO_Q29)
-        self.velocity_clip_q = to_q(velocity_clip_um_s, UM_S_TO_Q27)
-        self.innovation_limit_q = to_q(innovation_limit_urad, URAD_TO_Q29)
+        self.angle_limit_q = saturate(to_q(angle_limit_urad, URAD_TO_Q29))
+        self.velocity_clip_q = saturate(to_q(velocity_clip_um_s, UM_S_TO_Q27))
+        self.innovation_limit_q = saturate(to_q(innovation_limit_urad, URAD_TO_Q29))
         self.link_grace_ms = link_grace_ms
         self.encoder_sign = encoder_sign
         self.tracking_gain = tracking

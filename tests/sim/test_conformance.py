@@ -50,6 +50,8 @@ from firmware_protocol.messages import (
     LoadLetDown,
     LoadLimits,
     LoadSwingUp,
+    LoopPhase,
+    LoopStop,
     Ping,
     SetVelocity,
     SimFault,
@@ -190,9 +192,14 @@ def loop_message(rng: random.Random):
                          tuple(g * rng.uniform(0.5, 1.5) for g in GAINS_1KHZ) if sane else tuple(f32() for _ in range(5))),
         lambda: LoadEstimator(row, rows[row], 0.0, corrections[row]) if sane else
         LoadEstimator(row, tuple(f32() for _ in range(4)), f32(), tuple(f32() for _ in range(3))),
-        lambda: LoadLimits(rng.choice([0.0, 0.01, 0.3]), rng.choice([0.5, 3.141593, 0.05, 0.0, -0.1, 4.0]),
-                           rng.choice([0.0, 0.005, 0.02, 0.06, -0.01]), rng.choice([1.0, 1.5, 1.6, 0.0, 0.2]),
-                           rng.choice([0.1, 0.002, 7.0, 0.0]), rng.choice([0.0, 0.05, 0.5, 1.0, 1.001]),
+        # values at and past each range's edge: the set-point at the margin, the angle at pi, the clip at the
+        # drive's 1.5 m/s, the innovation limit from pi past Q29's 4 rad to 2 pi and beyond (saturated, never wrapped)
+        lambda: LoadLimits(rng.choice([0.0, 0.01, 0.3, 0.045, -0.045, 0.0450001]),
+                           rng.choice([0.5, 3.141593, 3.141594, 0.05, 0.0, -0.1, 4.0]),
+                           rng.choice([0.0, 0.005, 0.02, 0.06, -0.01, 0.0499999, 0.05]),
+                           rng.choice([1.0, 1.5, 1.500001, 1.6, 0.0, 0.2]),
+                           rng.choice([0.1, 0.002, 7.0, 0.0, 3.141593, 4.0, 4.3, 5.0, 6.283186, 6.283187]),
+                           rng.choice([0.0, 0.05, 0.5, 1.0, 1.001]),
                            rng.choice([1, -1]), rng.choice([gamma, 1.0, 1.5, -0.2, 0.0])),
         lambda: LoadSwingUp(58.86, 0.05, 4.0, 20 / 117.72, 1.04 * 117.72, 20.0, 3.0, rng.choice([1.0, 1.6]), 1.18, 0.2,
                             1.4 * 117.72, 0.25, 3.0, 23.5, rng.choice([15.0, 0.05, 0.0]), rng.choice([3, 1, 0]))
@@ -204,7 +211,8 @@ def loop_message(rng: random.Random):
     ]
     if rng.random() < 0.25:  # a whole session, as a host starts one: clear, load everything, arm
         gain = LoadGain(rng.choice([1000, 2000]), tuple(g * rng.uniform(0.8, 1.2) for g in GAINS_1KHZ))
-        limits = LoadLimits(0.0, rng.choice([0.5, 3.141593]), rng.choice([0.0, 0.01]), 1.0, rng.choice([0.1, 0.005]),
+        limits = LoadLimits(0.0, rng.choice([0.5, 3.141593]), rng.choice([0.0, 0.01]), 1.0,
+                            rng.choice([0.1, 0.005, 0.005, 5.0, 6.283186]),
                             rng.choice([0.0, 0.05, 0.5]), rng.choice([1, -1]), gamma)
         swing = LoadSwingUp(58.86, 0.05, 4.0, 20 / 117.72, 1.04 * 117.72, 20.0, 3.0, 1.0, 1.18, 0.2, 1.4 * 117.72,
                             rng.choice([0.25, 3.0]), rng.choice([3.0, 30.0]), rng.choice([23.5, 200.0]),
@@ -318,8 +326,13 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
     if seed % 3 != 2:  # main-loop stalls of 1.5-6 ms
         starts = sorted(rng.uniform(0, 1.0) for _ in range(8))
         stall_polls(pair, [(a, a + rng.uniform(0.0015, 0.006)) for a in starts])
+    return run_stream(pair, random_stream(rng, steps))
+
+
+def run_stream(pair: LockstepDevice, stream) -> LockstepDevice:
+    """(time, bytes) pairs into both devices in the in-process link's quanta, then 0.2 s more."""
     now = 0.0
-    for t, frame in random_stream(rng, steps):
+    for t, frame in stream:
         while now < t:  # the in-process link's quantum
             now = min(t, now + 0.00025)
             pair.advance_to(now)
@@ -331,6 +344,35 @@ def run_random(seed: int, steps: int) -> LockstepDevice:
         pair.advance_to(now)
         pair.take_output(now)
     return pair
+
+
+def balancing_stream(knock_at_s: float | None, innovation_limit_rad: float):
+    """A session that balances from 30 ms on (pinged every 20 ms), optionally knocked."""
+    rows = [(1.0, 0.001, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.001), (0.0, 0.0, 0.0, 1.0)]
+    corrections = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 200.0)]
+    loads = [ClearFaults(), Clamp(False), StartTelemetry(100), LoadGain(1000, GAINS_1KHZ),
+             *(LoadEstimator(i, rows[i], 0.0, corrections[i]) for i in range(4)),
+             LoadLimits(0.0, 3.141593, 0.0, 1.0, innovation_limit_rad, 0.05, 1, 0.2)]
+    messages = [(0.005, m) for m in loads] + [(0.03, Arm(ArmMode.BALANCE))]
+    messages += [(0.02 * k + 0.01, Ping()) for k in range(15)]
+    if knock_at_s is not None:
+        messages.append((knock_at_s, SimFault(SimFaultKind.PUSH, 60.0)))
+    return [(t, codec.encode(m, seq)) for seq, (t, m) in enumerate(sorted(messages, key=lambda tm: tm[0]))]
+
+
+@pytest.mark.parametrize("stop", [LoopStop.ESTIMATOR, LoopStop.OVERRUN, LoopStop.LINK_LOST])
+def test_the_estimator_and_overrun_stops_give_the_same_frames(stop):
+    """The random streams rarely reach these two: a knock past a small innovation limit, and
+    a main loop that stalls for 20 ms (20 ticks in a row at 1 kHz), in lockstep; without
+    either the same session balances until its pings end (LINK_LOST)."""
+    config = dataclasses.replace(SimConfig(), seed=1, start_angle_rad=0.05, travel_min_m=-0.4, travel_max_m=0.4)
+    pair = LockstepDevice(config)
+    if stop == LoopStop.OVERRUN:
+        stall_polls(pair, [(0.1, 0.12)])
+    pair = run_stream(pair, balancing_stream(0.1 if stop == LoopStop.ESTIMATOR else None,
+                                             0.01 if stop != LoopStop.OVERRUN else 3.0))
+    assert LoopPhase.BALANCING in pair.phases_seen
+    assert pair.stops_seen == {LoopStop.NONE, stop}, pair.stops_seen
 
 
 def test_random_command_streams_give_the_same_frames():
@@ -349,7 +391,9 @@ def test_random_command_streams_give_the_same_frames():
     assert reasons == {1, 2, 3, 4, 5, 6, 7, 8}
     assert faults == 0x5F and status == 0xDF  # no DEVICE_RESET, STAND_IN here
     assert failures > 0  # the failing outputs were written and counted alike
-    assert phases == {0, 1, 2, 3} and {1, 2, 3, 5} <= stops, (phases, stops)
+    # (ESTIMATOR and OVERRUN: test_the_estimator_and_overrun_stops_give_the_same_frames)
+    assert phases == {0, 1, 2, 3} and {LoopStop.DISARM, LoopStop.ANGLE, LoopStop.TRAVEL,
+                                       LoopStop.FAULT} <= stops, (phases, stops)
 
 
 @pytest.mark.slow

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_protocol.messages import Fault, LoopPhase, LoopStop
 from rig.errors import RigError
-from rig.sim.loop import Input
+from rig.sim.loop import INT32_MAX, UM_S_TO_Q27, URAD_TO_Q29, DeviceLoop, Input, to_q
 from tests.control.test_device_link_loss import armed_rig
 
 
@@ -80,3 +80,27 @@ def test_arm_is_refused_while_an_end_switch_is_pressed(balancing, side):
     rig.clock.sleep(0.01)
     rig.arm_loop()
     assert firmware.loop.phase == LoopPhase.BALANCING
+
+
+def limits(**changes):
+    values = dict(setpoint_um=0, angle_limit_urad=500000, travel_margin_um=50000, velocity_clip_um_s=1000000,
+                  innovation_limit_urad=100000, link_grace_ms=200, encoder_sign=1, tracking_gain_bits=0x3E4CCCCD)
+    values.update(changes)
+    return values
+
+
+@pytest.mark.parametrize("innovation_urad", [3141593, 4000000, 4294967, 5000000, 6283186])
+def test_an_innovation_limit_past_q29_saturates(innovation_urad):
+    loop = DeviceLoop(16384, -400000, 400000, 20000000, 500)
+    assert loop.load_limits(**limits(innovation_limit_urad=innovation_urad)) == 0
+    assert loop.innovation_limit_q == min(to_q(innovation_urad, URAD_TO_Q29), INT32_MAX)
+    assert loop.load_limits(**limits(innovation_limit_urad=6283187)) != 0
+
+
+@pytest.mark.parametrize("clip_um_s", [15999999, 16000000, 17000000, 20000000])
+def test_a_velocity_clip_past_q27_saturates(clip_um_s):
+    loop = DeviceLoop(16384, -400000, 400000, 20000000, 500)
+    assert loop.load_limits(**limits(velocity_clip_um_s=clip_um_s)) == 0
+    assert 0 < loop.velocity_clip_q <= INT32_MAX
+    assert loop.velocity_clip_q == min(to_q(clip_um_s, UM_S_TO_Q27), INT32_MAX)
+    assert loop.load_limits(**limits(velocity_clip_um_s=20000001)) != 0
