@@ -502,6 +502,13 @@ static uint8_t arm(rig_device *d, uint8_t mode)
     return 0;
 }
 
+/* Why a loop the host ends (Disarm STOP, Hello) stops: DISARM, or LINK_LOST when the grace
+ * had already run out (the controlled stop after it): the lapse still latches WATCHDOG (5.3). */
+static uint8_t host_stop_reason(const rig_device *d)
+{
+    return (d->state.loop.flags & RIG_LOOP_FLAG_LINK_LOST) != 0u ? RIG_STOP_LINK_LOST : RIG_STOP_DISARM;
+}
+
 static uint8_t disarm(rig_device *d, uint8_t mode)
 {
     rig_loop *loop = &d->state.loop;
@@ -517,7 +524,7 @@ static uint8_t disarm(rig_device *d, uint8_t mode)
         return 0;
     }
     if (loop_running(d)) {
-        stop_loop(d, RIG_STOP_DISARM);
+        stop_loop(d, host_stop_reason(d));
     }
     return 0;
 }
@@ -660,7 +667,7 @@ static void handle(rig_device *d, rig_decode_status status, const rig_message *m
     switch (m->type) {
     case RIG_HELLO:
         if (loop_running(d)) {
-            stop_loop(d, RIG_STOP_DISARM);
+            stop_loop(d, host_stop_reason(d));
             send_loop_report(d);
         }
         d->state.watchdog_armed = false;

@@ -771,6 +771,59 @@ static void test_a_large_innovation_limit_balances_on(void)
     teardown();
 }
 
+/* -- the host ends a let-down after the grace ran out: still WATCHDOG (5.3) ---------- */
+
+static void test_disarm_or_hello_after_the_grace_still_latches_watchdog(void)
+{
+    for (int by_hello = 0; by_hello < 2; by_hello++) {
+        setup();
+        loaded();
+        load_swing_up();
+        load_let_down();
+        hold_at(0.0);
+        arm(RIG_ARM_BALANCE);
+        run_for(100000 + 200000 + 1000);
+        take();
+        CHECK(t->device.state.loop.phase == RIG_PHASE_LETTING_DOWN
+                  && (t->device.state.loop.flags & RIG_LOOP_FLAG_LINK_LOST) != 0,
+              "after the grace: letting down on its own");
+        if (by_hello) {
+            rig_message h = {.type = RIG_HELLO};
+            h.body.hello.protocol_version = RIG_PROTOCOL_VERSION;
+            send_message(h);
+        } else {
+            disarm(RIG_DISARM_STOP);
+        }
+        run_for(1000);
+        take();
+        const rig_message *r = last_of(RIG_LOOP_REPORT);
+        CHECK(r && r->body.loop_report.stop_reason == RIG_STOP_LINK_LOST,
+              by_hello ? "Hello after the grace: the stop is LINK_LOST, not DISARM"
+                       : "Disarm(STOP) after the grace: the stop is LINK_LOST, not DISARM");
+        CHECK((rig_device_faults(&t->device) & RIG_FAULT_WATCHDOG) != 0 && !t->device.state.watchdog_armed,
+              "WATCHDOG latched, the session ended");
+        CHECK(t->board.quick_stop && t->board.drive_velocity_um_s == 0, "the quick stop");
+        teardown();
+    }
+    /* the control: a Disarm(STOP) within the grace is DISARM, no fault */
+    setup();
+    loaded();
+    load_swing_up();
+    load_let_down();
+    hold_at(0.0);
+    arm(RIG_ARM_BALANCE);
+    run_for(100000 + 100000);
+    take();
+    CHECK((t->device.state.loop.flags & RIG_LOOP_FLAG_GRACE) != 0, "within the grace");
+    disarm(RIG_DISARM_STOP);
+    run_for(1000);
+    take();
+    CHECK(last_of(RIG_LOOP_REPORT) && last_of(RIG_LOOP_REPORT)->body.loop_report.stop_reason == RIG_STOP_DISARM
+              && rig_device_faults(&t->device) == 0,
+          "Disarm(STOP) within the grace: DISARM, no fault");
+    teardown();
+}
+
 int main(void)
 {
     test_shifts_and_coefficients();
@@ -788,5 +841,6 @@ int main(void)
     test_arm_is_refused_while_an_end_switch_is_pressed();
     test_limits_past_the_q_ranges_saturate_never_wrap();
     test_a_large_innovation_limit_balances_on();
+    test_disarm_or_hello_after_the_grace_still_latches_watchdog();
     return test_summary(RIG_FW_SIM ? "test_loop (simulator build)" : "test_loop (real firmware build)");
 }

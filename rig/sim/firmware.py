@@ -571,8 +571,12 @@ class PythonFirmware(Firmware):
                 self.report_due = True
             return 0
         if self.loop_running():
-            self._stop_loop(LoopStop.DISARM)
+            self._stop_loop(self._host_stop_reason())
         return 0
+
+    def _host_stop_reason(self) -> int:
+        """DISARM, or LINK_LOST once the grace ran out: the lapse still latches WATCHDOG (5.3)."""
+        return LoopStop.LINK_LOST if self.loop.flags & LoopFlag.LINK_LOST else LoopStop.DISARM
 
     def _carry_out_loop(self, code: int, m, now: int) -> int:
         """A valid controller command on a device with the loop: the answer (0 or a NackReason)."""
@@ -696,7 +700,7 @@ class PythonFirmware(Firmware):
             return
         if code == MessageType.HELLO:
             if self.loop_running():
-                self._stop_loop(LoopStop.DISARM)
+                self._stop_loop(self._host_stop_reason())
                 self._send_loop_report()
             self.watchdog_armed = False
             self.requested_velocity_um_s = 0  # the session ends (PROTOCOL.md 5.3)

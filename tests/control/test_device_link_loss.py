@@ -11,7 +11,7 @@ import random
 
 import pytest
 
-from firmware_protocol.messages import Fault, LoopFlag, LoopPhase, LoopStop, SimFault, SimFaultKind, Status
+from firmware_protocol.messages import PROTOCOL_VERSION, Fault, Hello, LoopFlag, LoopPhase, LoopStop, SimFault, SimFaultKind, Status
 from rig.connect import open_rig
 from rig.control.config import BalanceConfig
 from rig.control.device_loop import LINK_GRACE_S, controller_loads
@@ -116,5 +116,32 @@ def test_a_cut_link_both_ways_ends_the_same_way(firmware, seed):
         else:
             assert sample.faults & Fault.WATCHDOG
             assert not sample.status & (Status.LOOP_RUNNING | Status.DRIVE_ENABLED)
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize("firmware", ["python", "c"])
+@pytest.mark.parametrize("ending", ["disarm", "hello"])
+def test_the_host_ending_the_let_down_after_the_grace_still_latches_watchdog(firmware, ending):
+    """5.3: once the grace ran out WATCHDOG latches and the session ends, even when the host
+    comes back during the device's own let-down and ends it (Disarm STOP or a new Hello)."""
+    rig = armed_rig(firmware, let_down=True)
+    try:
+        rig.clock.sleep(0.2)
+        rig.keepalive(False)
+        rig.clock.sleep(WATCHDOG_S + GRACE_S + 0.1)
+        lowering = [r for r, _ in rig.drain_loop_reports() if r.phase == LoopPhase.LETTING_DOWN]
+        assert lowering and lowering[-1].flags & LoopFlag.LINK_LOST
+        if ending == "disarm":
+            rig.disarm_loop()
+        else:
+            rig._send(Hello(PROTOCOL_VERSION))  # as a host that reconnects opens its session
+        rig.clock.sleep(0.05)
+        stops = [r for r, _ in rig.drain_loop_reports() if r.phase == LoopPhase.IDLE]
+        assert stops and stops[-1].stop_reason == LoopStop.LINK_LOST, [r.stop_reason for r in stops]
+        sample = rig.wait_for_sample(0.1)
+        assert sample.faults & Fault.WATCHDOG and not sample.status & Status.LOOP_RUNNING
+        rig.clock.sleep(1.0)  # the quick stop's hold (5.8), then the drive is off
+        assert not rig.wait_for_sample(0.1).status & Status.DRIVE_ENABLED
     finally:
         rig.close()
