@@ -138,7 +138,12 @@ static uint16_t load_gain(uint16_t rate, const float gain[RIG_GAINS])
 }
 
 /* the tracking filter as the estimator: x and x' measured, alpha measured, alpha' filtered */
-static void load_rows(float gamma)
+static void load_rows_but(float gamma, int skipped);
+
+static void load_rows(float gamma) { load_rows_but(gamma, -1); }
+
+/* the four rows but `skipped` (-1: all four) */
+static void load_rows_but(float gamma, int skipped)
 {
     const float period = 1.0f / (float)RATE_HZ;
     const float rows[4][8] = {
@@ -148,6 +153,9 @@ static void load_rows(float gamma)
         {0, 0, 0, 1, 0, 0, 0, gamma / period},
     };
     for (uint8_t r = 0; r < 4u; r++) {
+        if ((int)r == skipped) {
+            continue;
+        }
         rig_message m = {.type = RIG_LOAD_ESTIMATOR};
         m.body.load_estimator.row = r;
         for (unsigned j = 0; j < 4u; j++) {
@@ -824,6 +832,102 @@ static void test_disarm_or_hello_after_the_grace_still_latches_watchdog(void)
     teardown();
 }
 
+/* -- the mutation survivors of the review: each check's exact edge ---------------- */
+
+static void test_arm_needs_every_load(void)
+{
+    /* 0 the gain, 1-4 a row, 5 the limits, 6 (SWING_UP) the swing-up law; 7 none missing */
+    for (int missing = 0; missing <= 7; missing++) {
+        uint8_t mode = missing == 6 ? RIG_ARM_SWING_UP : RIG_ARM_BALANCE;
+        setup();
+        cmd(RIG_PING);
+        if (missing != 0) {
+            load_gain(RATE_HZ, GAIN);
+        }
+        load_rows_but(0.2f, missing >= 1 && missing <= 4 ? missing - 1 : -1);
+        if (missing != 5) {
+            load_limits(limits());
+        }
+        run_for(5000);
+        hold_at(mode == RIG_ARM_BALANCE ? 0.0 : -PI_D + 0.001);
+        char what[96];
+        snprintf(what, sizeof what, "Arm with load %d missing: INCOMPLETE (7: none missing, acked)", missing);
+        CHECK(answer_now(arm(mode)) == (missing == 7 ? 0 : RIG_NACK_INCOMPLETE), what);
+        teardown();
+    }
+}
+
+static void stall_then_poll(unsigned periods_late)
+{
+    t->board.now_us = t->device.state.next_tick_us + periods_late * 1000u;
+    rig_device_poll(&t->device);
+}
+
+static void test_overrun_is_sixteen_in_a_row(void)
+{
+    setup();
+    loaded();
+    hold_at(0.0);
+    arm(RIG_ARM_BALANCE);
+    run_for(3000);
+    stall_then_poll(16);
+    take();
+    CHECK(last_of(RIG_LOOP_REPORT) && last_of(RIG_LOOP_REPORT)->body.loop_report.stop_reason == RIG_STOP_OVERRUN,
+          "16 missed at once: OVERRUN");
+    teardown();
+    setup();
+    loaded();
+    hold_at(0.0);
+    arm(RIG_ARM_BALANCE);
+    run_for(3000);
+    stall_then_poll(15);
+    CHECK(t->device.state.loop.phase == RIG_PHASE_BALANCING, "15 missed: it goes on");
+    stall_then_poll(1);
+    take();
+    CHECK(last_of(RIG_LOOP_REPORT) && last_of(RIG_LOOP_REPORT)->body.loop_report.stop_reason == RIG_STOP_OVERRUN,
+          "15 then 1 on the next tick: 16 in a row, OVERRUN");
+    teardown();
+}
+
+/* a check on |x| made with both signs: the stop for a jump of `alpha` rad in one tick */
+static uint8_t stop_after_a_jump(double alpha, float gamma, int32_t innovation_urad, int32_t angle_urad)
+{
+    setup();
+    cmd(RIG_PING);
+    load_gain(RATE_HZ, GAIN);
+    load_rows(gamma);
+    rig_load_limits l = limits();
+    l.innovation_limit_urad = innovation_urad;
+    l.angle_limit_urad = angle_urad;
+    load_limits(l);
+    run_for(5000);
+    hold_at(0.0);
+    arm(RIG_ARM_BALANCE);
+    run_for(3000);
+    set_angle(alpha);
+    run_for(1000);
+    take();
+    const rig_message *r = last_of(RIG_LOOP_REPORT);
+    uint8_t stop = r && r->body.loop_report.phase == RIG_PHASE_IDLE ? r->body.loop_report.stop_reason : RIG_STOP_NONE;
+    teardown();
+    return stop;
+}
+
+static void test_the_angle_and_innovation_checks_have_both_signs(void)
+{
+    CHECK(stop_after_a_jump(0.51, 0.2f, 3000000, 500000) == RIG_STOP_ANGLE, "+0.51 rad past a 0.5 rad limit: ANGLE");
+    CHECK(stop_after_a_jump(-0.51, 0.2f, 3000000, 500000) == RIG_STOP_ANGLE, "-0.51 rad: ANGLE too");
+    CHECK(stop_after_a_jump(-0.49, 0.2f, 3000000, 500000) != RIG_STOP_ANGLE, "-0.49 rad: no ANGLE (within the limit)");
+    CHECK(stop_after_a_jump(0.3, 0.2f, 100000, 3000000) == RIG_STOP_ESTIMATOR, "+0.3 rad jump, 0.1 rad limit: ESTIMATOR");
+    CHECK(stop_after_a_jump(-0.3, 0.2f, 100000, 3000000) == RIG_STOP_ESTIMATOR, "-0.3 rad jump: ESTIMATOR too");
+    CHECK(stop_after_a_jump(-0.05, 0.2f, 100000, 3000000) == RIG_STOP_NONE, "-0.05 rad: balances on");
+    /* the corrected estimate out of its format: alpha' += (gamma / T) e_alpha, 0.05 rad x 2e4 /s = 1000 rad/s,
+     * beyond Q25's 64 rad/s */
+    CHECK(stop_after_a_jump(0.05, 20.0f, 100000, 3000000) == RIG_STOP_ESTIMATOR,
+          "a correction that leaves the Q25 format: ESTIMATOR (never a wrapped estimate)");
+    CHECK(stop_after_a_jump(-0.05, 20.0f, 100000, 3000000) == RIG_STOP_ESTIMATOR, "on the negative side too");
+}
+
 int main(void)
 {
     test_shifts_and_coefficients();
@@ -842,5 +946,8 @@ int main(void)
     test_limits_past_the_q_ranges_saturate_never_wrap();
     test_a_large_innovation_limit_balances_on();
     test_disarm_or_hello_after_the_grace_still_latches_watchdog();
+    test_arm_needs_every_load();
+    test_overrun_is_sixteen_in_a_row();
+    test_the_angle_and_innovation_checks_have_both_signs();
     return test_summary(RIG_FW_SIM ? "test_loop (simulator build)" : "test_loop (real firmware build)");
 }

@@ -360,17 +360,31 @@ def balancing_stream(knock_at_s: float | None, innovation_limit_rad: float):
     return [(t, codec.encode(m, seq)) for seq, (t, m) in enumerate(sorted(messages, key=lambda tm: tm[0]))]
 
 
-@pytest.mark.parametrize("stop", [LoopStop.ESTIMATOR, LoopStop.OVERRUN, LoopStop.LINK_LOST])
-def test_the_estimator_and_overrun_stops_give_the_same_frames(stop):
+# (knock at s, innovation limit rad, poll stalls, the stop): the first tick after a stall that
+# ends at 0.11610 s misses 15 grid points, after one that ends at 0.11710 s 16 (ticks at 1 kHz);
+# two stalls back to back miss 15 then 1: in a row, 16
+STOP_CASES = {
+    "knock: ESTIMATOR": (0.1, 0.01, [], LoopStop.ESTIMATOR),
+    "20 missed: OVERRUN": (None, 3.0, [(0.1001, 0.12)], LoopStop.OVERRUN),
+    "16 missed: OVERRUN": (None, 3.0, [(0.1001, 0.1171)], LoopStop.OVERRUN),
+    "15 missed: balances on": (None, 3.0, [(0.1001, 0.1161)], LoopStop.LINK_LOST),
+    "15 then 1 missed: OVERRUN": (None, 3.0, [(0.1001, 0.1161), (0.1163, 0.1182)], LoopStop.OVERRUN),
+    "15, on time, 15: balances on": (None, 3.0, [(0.1001, 0.1161), (0.1201, 0.1361)], LoopStop.LINK_LOST),
+    "neither: LINK_LOST when the pings end": (None, 0.01, [], LoopStop.LINK_LOST),
+}
+
+
+@pytest.mark.parametrize("case", list(STOP_CASES))
+def test_the_estimator_and_overrun_stops_give_the_same_frames(case):
     """The random streams rarely reach these two: a knock past a small innovation limit, and
-    a main loop that stalls for 20 ms (20 ticks in a row at 1 kHz), in lockstep; without
-    either the same session balances until its pings end (LINK_LOST)."""
+    a main loop that stalls for 16 ticks in a row (not 15; misses on consecutive ticks add
+    up), in lockstep; without either the session balances until its pings end (LINK_LOST)."""
+    knock, limit, stalls, stop = STOP_CASES[case]
     config = dataclasses.replace(SimConfig(), seed=1, start_angle_rad=0.05, travel_min_m=-0.4, travel_max_m=0.4)
     pair = LockstepDevice(config)
-    if stop == LoopStop.OVERRUN:
-        stall_polls(pair, [(0.1, 0.12)])
-    pair = run_stream(pair, balancing_stream(0.1 if stop == LoopStop.ESTIMATOR else None,
-                                             0.01 if stop != LoopStop.OVERRUN else 3.0))
+    if stalls:
+        stall_polls(pair, stalls)
+    pair = run_stream(pair, balancing_stream(knock, limit))
     assert LoopPhase.BALANCING in pair.phases_seen
     assert pair.stops_seen == {LoopStop.NONE, stop}, pair.stops_seen
 

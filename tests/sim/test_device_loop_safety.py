@@ -104,3 +104,60 @@ def test_a_velocity_clip_past_q27_saturates(clip_um_s):
     assert 0 < loop.velocity_clip_q <= INT32_MAX
     assert loop.velocity_clip_q == min(to_q(clip_um_s, UM_S_TO_Q27), INT32_MAX)
     assert loop.load_limits(**limits(velocity_clip_um_s=20000001)) != 0
+
+
+def step_with_alpha(live, alpha_q: int):
+    loop = copy.deepcopy(live)
+    x = loop.tracking[0]
+    stop, _ = loop.step(Input(x_um=round(x / 2**30 * 1e6), x=x, v=0, has_v=False, alpha=alpha_q), 1, False, False)
+    return stop
+
+
+def test_the_angle_and_innovation_checks_have_both_signs(balancing):
+    _rig, firmware = balancing
+    live = firmware.loop
+    limit, innovation = live.angle_limit_q, live.innovation_limit_q
+    assert innovation < limit
+    for sign in (1, -1):
+        assert step_with_alpha(live, sign * (limit + 2**20)) == LoopStop.ANGLE, sign
+        jump = copy.deepcopy(live)
+        jump.angle_limit_q = INT32_MAX  # only the innovation check can stop it
+        predicted = jump.estimate[2]
+        assert step_with_alpha(jump, predicted + sign * (innovation + 2**24)) == LoopStop.ESTIMATOR, sign
+        assert step_with_alpha(jump, predicted + sign * (innovation // 4)) == LoopStop.NONE, sign
+
+
+def test_arm_needs_every_load():
+    """Arm refused (INCOMPLETE) with the gain, any one estimator row or the limits missing."""
+    from firmware_protocol.messages import LoadEstimator, LoadGain, LoadLimits
+    from rig.connect import open_rig
+    from rig.control.config import BalanceConfig
+    from rig.control.device_loop import controller_loads
+    from tests.control.helpers import nominal_design, sim_config
+
+    def without(drop):
+        rig = open_rig(sim=True, sim_config=sim_config(), sim_firmware="python")
+        try:
+            rig.clear_faults()
+            rig.clamp(False)
+            rig.start_telemetry(1000)
+            rig.keepalive(True)
+            rig.wait_for_sample(1.0)
+            loads = controller_loads(nominal_design(), BalanceConfig(), rig.info, x_ref_m=0.0, travel_margin_m=0.05,
+                                     velocity_clip_m_s=1.0)
+            rig.load_controller([m for m in loads if not drop(m)])
+            rig.clock.sleep(0.01)
+            try:
+                rig.arm_loop()
+            except RigError as refused:
+                return str(refused)
+            return None
+        finally:
+            rig.close()
+
+    assert without(lambda m: False) is None  # everything loaded: armed
+    missing = [lambda m: isinstance(m, LoadGain), lambda m: isinstance(m, LoadLimits)]
+    missing += [lambda m, i=i: isinstance(m, LoadEstimator) and m.row == i for i in range(4)]
+    for drop in missing:
+        refused = without(drop)
+        assert refused is not None and "INCOMPLETE" in refused.upper().replace(" ", "_"), refused
