@@ -13,7 +13,7 @@ from firmware_protocol.messages import LoadEstimator, LoadGain, LoadLimits, Load
 from rig.cli import main
 from rig.connect import open_rig
 from rig.control.config import BalanceConfig
-from rig.control.device_loop import controller_loads, run_device_balance, tracking_gain
+from rig.control.device_loop import STALE_REPORTS_S, controller_loads, run_device_balance, tracking_gain
 from rig.control.loop import run_balance
 from rig.control.supervisor import Outcome, StopReason
 from rig.control.ticklog import TICK_FIELDS, McapTickLog
@@ -161,16 +161,24 @@ def test_a_device_whose_reports_stop_ends_the_run_and_is_disarmed():
 
     with open_rig(sim=True, sim_config=sim_config(), sim_firmware="c") as rig:
         drain = rig.drain_loop_reports
-        calls = {"n": 0}
+        calls = {"n": 0, "last_s": None}
 
         def quiet_after_a_while():
             calls["n"] += 1
             reports = drain()
-            return reports if calls["n"] < 300 else []
+            if calls["n"] < 300:
+                if reports:
+                    calls["last_s"] = rig.clock.now()
+                return reports
+            return []
 
         rig.drain_loop_reports = quiet_after_a_while
         result = run_device_balance(rig, nominal_design(), BalanceConfig(), duration_s=5.0)
+        ended_s = rig.clock.now()
         assert result.reason == StopReason.STALE_TELEMETRY and "no report from the device loop" in result.message
+        # after STALE_REPORTS_S without a report, not at the run's end (5 s) nor at once
+        assert calls["last_s"] is not None
+        assert STALE_REPORTS_S <= ended_s - calls["last_s"] <= STALE_REPORTS_S + 0.25, ended_s - calls["last_s"]
         rig.clock.sleep(0.05)
         sample, _ = rig.latest()
         assert not sample.status & Status.LOOP_RUNNING and sample.commanded_velocity_m_s == 0.0
