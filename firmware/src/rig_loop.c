@@ -316,6 +316,7 @@ uint8_t rig_loop_load_swing_up(rig_loop *loop, const rig_load_swing_up *w)
     n.timeout_ms = w->timeout_ms;
     n.max_attempts = w->max_attempts;
     loop->swing = n;
+    loop->swing_timeout_ticks = rig_loop_ticks(loop, n.timeout_ms); /* used from the next tick (5.10), running or not */
     loop->loaded |= RIG_LOADED_SWING_UP;
     return 0;
 }
@@ -335,6 +336,8 @@ uint8_t rig_loop_load_let_down(rig_loop *loop, const rig_load_let_down *w)
     n.timeout_ms = w->timeout_ms;
     n.settle_ms = w->settle_ms;
     loop->down = n;
+    loop->let_down_timeout_ticks = rig_loop_ticks(loop, n.timeout_ms); /* used from the next tick (5.10) */
+    loop->settle_ticks = rig_loop_ticks(loop, n.settle_ms);
     loop->loaded |= RIG_LOADED_LET_DOWN;
     return 0;
 }

@@ -199,7 +199,11 @@ static uint16_t disarm(uint8_t mode)
 }
 
 /* the nominal plant's swing-up (configs/balance.yaml) */
-static uint16_t load_swing_up(void)
+static uint16_t load_swing_up_ms(uint16_t timeout_ms);
+
+static uint16_t load_swing_up(void) { return load_swing_up_ms(15000); }
+
+static uint16_t load_swing_up_ms(uint16_t timeout_ms)
 {
     const float upright = 58.86f * 2.0f;
     const float f[RIG_SWING_UP_F32] = {58.86f, 0.05f, 4.0f, 20.0f / upright, 1.04f * upright, 20.0f, 3.0f, 1.0f,
@@ -208,20 +212,24 @@ static uint16_t load_swing_up(void)
     for (unsigned i = 0; i < RIG_SWING_UP_F32; i++) {
         m.body.load_swing_up.f32_bits[i] = bits_of(f[i]);
     }
-    m.body.load_swing_up.timeout_ms = 15000;
+    m.body.load_swing_up.timeout_ms = timeout_ms;
     m.body.load_swing_up.max_attempts = 3;
     return send_message(m);
 }
 
-static uint16_t load_let_down(void)
+static uint16_t load_let_down_ms(uint16_t timeout_ms, uint16_t settle_ms);
+
+static uint16_t load_let_down(void) { return load_let_down_ms(15000, 500); }
+
+static uint16_t load_let_down_ms(uint16_t timeout_ms, uint16_t settle_ms)
 {
     const float f[RIG_LET_DOWN_F32] = {0.6f, 5.0f, 1.0f, 0.002f * 117.72f, 0.01f};
     rig_message m = {.type = RIG_LOAD_LET_DOWN};
     for (unsigned i = 0; i < RIG_LET_DOWN_F32; i++) {
         m.body.load_let_down.f32_bits[i] = bits_of(f[i]);
     }
-    m.body.load_let_down.timeout_ms = 15000;
-    m.body.load_let_down.settle_ms = 500;
+    m.body.load_let_down.timeout_ms = timeout_ms;
+    m.body.load_let_down.settle_ms = settle_ms;
     return send_message(m);
 }
 
@@ -928,6 +936,46 @@ static void test_the_angle_and_innovation_checks_have_both_signs(void)
     CHECK(stop_after_a_jump(-0.05, 20.0f, 100000, 3000000) == RIG_STOP_ESTIMATOR, "on the negative side too");
 }
 
+/* -- LoadSwingUp / LoadLetDown while running: their timeouts from the next tick (5.10) -- */
+
+static void test_timeouts_loaded_while_running_act_from_the_next_tick(void)
+{
+    setup();
+    loaded();
+    load_swing_up();
+    load_let_down();
+    hold_at(-PI_D + 0.3);
+    CHECK(answer_now(arm(RIG_ARM_SWING_UP)) == 0, "swinging up, a 15 s timeout");
+    run_for(100000);
+    cmd(RIG_PING);
+    CHECK(t->device.state.loop.phase == RIG_PHASE_SWINGING, "swinging after 100 ms");
+    take();
+    load_swing_up_ms(50); /* 100 ms into the swing: past the new timeout */
+    run_for(2000);
+    take();
+    CHECK(last_of(RIG_LOOP_REPORT) && last_of(RIG_LOOP_REPORT)->body.loop_report.stop_reason == RIG_STOP_NOT_CAUGHT,
+          "a 50 ms swing-up timeout loaded 100 ms into the swing: NOT_CAUGHT at the next tick");
+    teardown();
+    setup();
+    loaded();
+    load_swing_up();
+    load_let_down();
+    hold_at(0.0);
+    arm(RIG_ARM_BALANCE);
+    run_for(5000);
+    disarm(RIG_DISARM_LET_DOWN);
+    run_for(100000);
+    cmd(RIG_PING);
+    CHECK(t->device.state.loop.phase == RIG_PHASE_LETTING_DOWN, "letting down after 100 ms, a 15 s timeout");
+    take();
+    load_let_down_ms(50, 500);
+    run_for(2000);
+    take();
+    CHECK(last_of(RIG_LOOP_REPORT) && last_of(RIG_LOOP_REPORT)->body.loop_report.stop_reason == RIG_STOP_LET_DOWN,
+          "a 50 ms let-down timeout loaded 100 ms into it: the let-down ends at the next tick");
+    teardown();
+}
+
 int main(void)
 {
     test_shifts_and_coefficients();
@@ -949,5 +997,6 @@ int main(void)
     test_arm_needs_every_load();
     test_overrun_is_sixteen_in_a_row();
     test_the_angle_and_innovation_checks_have_both_signs();
+    test_timeouts_loaded_while_running_act_from_the_next_tick();
     return test_summary(RIG_FW_SIM ? "test_loop (simulator build)" : "test_loop (real firmware build)");
 }

@@ -358,6 +358,7 @@ class DeviceLoop:
         n.timeout_ms = timeout_ms
         n.max_attempts = max_attempts
         self.swing = n
+        self.swing_timeout_ticks = self.ticks(n.timeout_ms)  # used from the next tick (5.10), also while running
         self.loaded |= LOADED_SWING_UP
         return 0
 
@@ -379,6 +380,8 @@ class DeviceLoop:
         n.timeout_ms = timeout_ms
         n.settle_ms = settle_ms
         self.down = n
+        self.let_down_timeout_ticks = self.ticks(n.timeout_ms)  # used from the next tick (5.10), also while running
+        self.settle_ticks = self.ticks(n.settle_ms)
         self.loaded |= LOADED_LET_DOWN
         return 0
 

@@ -161,3 +161,23 @@ def test_arm_needs_every_load():
     for drop in missing:
         refused = without(drop)
         assert refused is not None and "INCOMPLETE" in refused.upper().replace(" ", "_"), refused
+
+
+def f32_bits(*values):
+    import struct
+
+    return [struct.unpack("<I", struct.pack("<f", v))[0] for v in values]
+
+
+def test_timeouts_loaded_while_running_act_from_the_next_tick(balancing):
+    """PROTOCOL.md 5.10: LoadSwingUp and LoadLetDown while running are used from the next tick,
+    their timeouts too (counted from the phase's start)."""
+    _rig, firmware = balancing
+    down = copy.deepcopy(firmware.loop)
+    down.let_down()
+    hanging = Input(x_um=0, x=0, v=0, has_v=False, alpha=down.tracking[2])
+    for _ in range(100):  # 100 ms at 1 kHz
+        assert down.step(hanging, 1, False, False)[0] == LoopStop.NONE
+    law = f32_bits(0.6, 5.0, 1.0, 0.002 * 117.72, 0.01)
+    assert down.load_let_down(law, 50, 500) == 0
+    assert down.step(hanging, 1, False, False)[0] == LoopStop.LET_DOWN
