@@ -238,6 +238,26 @@ class _Run:
         self.redesigns: list[dict] = []
 
 
+def _stale_reports_message(rig, quiet_s: float) -> str:
+    """Why the reports stopped, as far as the device says: a device that answers GetDiagnostics
+    with another reset cause (or more watchdog resets) than at the handshake reset while its
+    loop ran; one that answers but streams no telemetry either most likely reset too (a reset
+    device starts with telemetry off, PROTOCOL.md 5.7)."""
+    quiet = f"no report from the device loop for {quiet_s:.1f} s"
+    try:
+        now = rig.device_health()
+    except RigError:
+        return f"{quiet}, and no answer to GetDiagnostics: the link or the device is gone"
+    before = getattr(rig.info, "health", None)
+    if before is not None and (now.reset_cause != before.reset_cause or now.watchdog_resets != before.watchdog_resets):
+        return f"the device reset (cause {now.reset_cause}) while its loop ran: {quiet}"
+    _sample, age_s = rig.latest()
+    if age_s > STALE_REPORTS_S:
+        return (f"{quiet} and no telemetry either, though the device answers: it most likely reset "
+                f"(its last reset cause: {now.reset_cause})")
+    return quiet
+
+
 def run_device_balance(rig, design, config, *, duration_s: float | None = None, log: TickLog | None = None, console=None,
                        swing_up=None, remote_stop=None, faults=(), x_ref_m: float | None = None) -> BalanceResult:
     """Balance with the loop on the device (see the module docstring); ``swing_up`` (the
@@ -339,7 +359,7 @@ def run_device_balance(rig, design, config, *, duration_s: float | None = None, 
             if reports:
                 last_report_s = now
             elif now - last_report_s > STALE_REPORTS_S:
-                stop = Stop(StopReason.STALE_TELEMETRY, f"no report from the device loop for {now - last_report_s:.1f} s")
+                stop = Stop(StopReason.STALE_TELEMETRY, _stale_reports_message(rig, now - last_report_s))
                 break
             for report, _received in reports:
                 stop = _take_report(run, report, samples_by_time.pop(report.device_time_us, None), log, log_time, upright,

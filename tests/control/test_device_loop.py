@@ -184,6 +184,38 @@ def test_a_device_whose_reports_stop_ends_the_run_and_is_disarmed():
         assert not sample.status & Status.LOOP_RUNNING and sample.commanded_velocity_m_s == 0.0
 
 
+@pytest.mark.parametrize("cause", ["pin", "power_on"])
+def test_a_device_that_resets_while_it_balances_is_named(cause):
+    """A reset while armed (pin, brown-out, power): the device restarts with its loop idle and
+    telemetry off; the run ends on the stale reports and says the device reset, with the cause
+    when it differs from the handshake's, and the drive ends with velocity zero, no loop."""
+    from firmware_protocol.messages import ResetCause, Status
+
+    with open_rig(sim=True, sim_config=sim_config(), sim_firmware="python") as rig:
+        board = rig.link.device
+        drain = rig.drain_loop_reports
+        calls = {"n": 0}
+
+        def reset_after_a_while():
+            calls["n"] += 1
+            if calls["n"] == 300:
+                old = board.firmware
+                board.firmware = type(old)(board, old.config)  # the device starts again
+                board.firmware.reset_cause = ResetCause[cause.upper()]
+            return drain()
+
+        rig.drain_loop_reports = reset_after_a_while
+        result = run_device_balance(rig, nominal_design(), BalanceConfig(), duration_s=5.0)
+        assert result.reason == StopReason.STALE_TELEMETRY, result
+        if cause == "pin":
+            assert "the device reset (cause pin)" in result.message, result.message
+        else:
+            assert "most likely reset (its last reset cause: power_on)" in result.message, result.message
+        rig.clock.sleep(0.05)
+        status = board.firmware.observe()
+        assert status.commanded_velocity_um_s == 0 and not board.firmware.loop_running()
+
+
 def test_a_drive_faster_than_designed_is_re_designed_while_the_device_balances():
     """The simulated drive 20% faster than the design's: the host's estimate converges, the
     schedule's gains for it go to the running device (a LoadGain while armed), and the
