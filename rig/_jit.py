@@ -20,6 +20,12 @@ them, in this order of preference, by:
 3. ``"python"``: the functions unchanged, with ``RIG_NO_JIT=1`` or without numba: the
    same numbers, only slower.
 
+Functions declared ``nogil`` (a whole simulation) release the GIL while their compiled
+code runs, in both compiled forms, so threads run several at once on several cores
+(`releases_gil` says whether they do here). pycc has no such option: the build passes
+numba the flag numba's own ``nogil=True`` sets (`_releasing_gil`) and records the
+functions it was set for (``.nogil`` beside the module).
+
 Failure modes, each reported as one warning and never an exception: a failed build is
 remembered for a day (a ``.failed`` file next to where the module would be, holding the
 compiler's output), then retried; a module that is not the size recorded at its build
@@ -54,6 +60,9 @@ import numpy as np
 _LOG = logging.getLogger(__name__)
 _BUILDING = "_RIG_AOT_BUILDING"
 _SIGNATURE = "__rig_signature__"
+_NOGIL = "__rig_nogil__"
+_RELEASED: set[str] = set()
+"""Names (module.function) of the compiled functions that release the GIL in this process."""
 _BUILD_TIMEOUT_S = 900
 _RETRY_FAILED_S = 86400.0
 _KEEP_BUILDS = 4
@@ -65,13 +74,17 @@ _SCALARS = {"f8": "float", "i8": "_index", "b1": "bool"}
 _ARRAYS = {"f8[::1]": 1, "f8[:,::1]": 2}
 
 
-def jit(*argument_types: str, returns: str, inplace: tuple[str, ...] = ()):
+def jit(*argument_types: str, returns: str, inplace: tuple[str, ...] = (), nogil: bool = False):
     """Declare a plant function's types for compilation (it is returned unchanged).
 
     argument_types: one per parameter, each ``"f8"`` (float), ``"i8"`` (integer), ``"b1"``
     (bool), ``"f8[::1]"`` (1-D float64 array) or ``"f8[:,::1]"`` (2-D, rows contiguous).
     returns: numba's name of the result type (``"f8"``, ``"none"``, ``"f8[::1]"``,
     ``"UniTuple(f8, 4)"``...). inplace: names of array parameters the function writes to.
+    nogil: the compiled function releases the GIL while it runs (see `releases_gil`): for
+    the long ones (a whole simulation), which other threads may run beside; never for
+    the short ones a real-time loop calls, whose every call would then queue for the GIL
+    behind whatever thread took it meanwhile.
     """
     for kind in argument_types:
         if kind not in _SCALARS and kind not in _ARRAYS:
@@ -85,6 +98,7 @@ def jit(*argument_types: str, returns: str, inplace: tuple[str, ...] = ()):
             if name not in names or _ARRAYS.get(argument_types[names.index(name)]) is None:
                 raise TypeError(f"{function.__name__}: in-place parameter {name!r} is not an array parameter")
         setattr(function, _SIGNATURE, (tuple(argument_types), returns, tuple(inplace)))
+        setattr(function, _NOGIL, bool(nogil))
         return function
 
     return declare
@@ -106,21 +120,36 @@ def compile_module(namespace: dict) -> str:
         except (KeyError, TypeError, OSError):  # no source file (a frozen install, say)
             compiled = None
         else:
-            compiled = _load_or_build(namespace["__name__"], source)
+            compiled, released = _load_or_build(namespace["__name__"], source)
         if compiled is not None:
             for name, function in functions.items():
                 namespace[name] = _checked(getattr(compiled, name), function)
+                if name in released and getattr(function, _NOGIL):
+                    _RELEASED.add(f"{namespace['__name__']}.{name}")
             return "aot"
     try:
         import numba
     except ImportError:  # pragma: no cover - numba is a declared dependency
         return "python"
     for name, function in functions.items():
+        nogil = getattr(function, _NOGIL)
         try:
-            namespace[name] = numba.njit(cache=True, fastmath=False)(function)
+            namespace[name] = numba.njit(cache=True, fastmath=False, nogil=nogil)(function)
         except RuntimeError:  # numba finds nowhere to cache: compile on every run instead
-            namespace[name] = numba.njit(cache=False, fastmath=False)(function)
+            namespace[name] = numba.njit(cache=False, fastmath=False, nogil=nogil)(function)
+        if nogil:
+            _RELEASED.add(f"{namespace['__name__']}.{name}")
     return "numba"
+
+
+def releases_gil(function) -> bool:
+    """Whether the compiled form of ``function`` (a module's declared function, as the
+    module now holds it) runs without the GIL, so that threads can run several at once:
+    declared ``nogil``, and compiled (ahead of time with the GIL released, or by numba);
+    False for the plain Python form, and for an ahead-of-time build that could not
+    release it (see `_build`)."""
+    function = getattr(function, "py_func", None) or getattr(function, "__wrapped__", function)
+    return f"{function.__module__}.{function.__name__}" in _RELEASED
 
 
 def _declared(namespace: dict) -> dict:
@@ -160,29 +189,30 @@ def _prefix(module_name: str) -> str:
     return f"_rig_aot_{module_name.rsplit('.', 1)[-1]}_"
 
 
-def _load_or_build(module_name: str, source: Path):
+def _load_or_build(module_name: str, source: Path) -> tuple[object | None, frozenset[str]]:
+    """(the compiled module or None, the names of its functions that release the GIL)."""
     directory = cache_directory()
     name = build_name(module_name, source)
     path = directory / (name + _SUFFIX)
     failed = directory / (name + ".failed")
     if _intact(path):
-        return _load(name, path, directory)
+        return _load(name, path, directory), _released_names(path)
     if _failed_recently(failed):
-        return None
+        return None, frozenset()
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         _LOG.warning("rig: cannot write %s (%s); using numba's just-in-time compiler", directory, exc)
-        return None
+        return None, frozenset()
     why = distrust(directory)
     if why is not None:  # said before 12 s of compiling, not after
         _LOG.warning("rig: not compiling into %s: %s; using numba's just-in-time compiler", directory, why)
-        return None
+        return None, frozenset()
     try:
         lock = os.open(directory / (name + ".lock"), os.O_RDONLY | os.O_CREAT, 0o644)
     except OSError as exc:
         _LOG.warning("rig: cannot write %s (%s); using numba's just-in-time compiler", directory, exc)
-        return None
+        return None, frozenset()
     try:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -197,9 +227,18 @@ def _load_or_build(module_name: str, source: Path):
     finally:
         os.close(lock)
     if not _intact(path):
-        return None
+        return None, frozenset()
     _remove_old_builds(directory, module_name, keep=name)
-    return _load(name, path, directory)
+    return _load(name, path, directory), _released_names(path)
+
+
+def _released_names(path: Path) -> frozenset[str]:
+    """The functions of the build at ``path`` compiled to release the GIL, as its build
+    recorded them (``.nogil`` beside it; none when that is missing or unreadable)."""
+    try:
+        return frozenset(path.with_name(path.name + ".nogil").read_text().split())
+    except OSError:
+        return frozenset()
 
 
 def _intact(path: Path) -> bool:
@@ -309,7 +348,7 @@ def _remove_old_builds(directory: Path, module_name: str, keep: str) -> None:
     builds.sort(reverse=True)
     for _mtime, old in builds[_KEEP_BUILDS - 1 :]:
         stem = old.name[: -len(_SUFFIX)]
-        companions = (old.name + ".size", stem + ".lock", stem + ".failed")
+        companions = (old.name + ".size", old.name + ".nogil", stem + ".lock", stem + ".failed")
         for leftover in (old, *(directory / companion for companion in companions)):
             try:
                 leftover.unlink()
@@ -369,6 +408,7 @@ def _build(module_name: str, source: Path, directory: Path, name: str) -> None:
     from numba.pycc import CC
 
     functions = _declared(vars(module))
+    nogil = {}
     with tempfile.TemporaryDirectory(dir=directory, prefix=name + ".") as scratch:
         cc = CC(name)
         cc.output_dir = scratch
@@ -377,16 +417,58 @@ def _build(module_name: str, source: Path, directory: Path, name: str) -> None:
             function = getattr(dispatcher, "py_func", dispatcher)
             argument_types, returns, _inplace = getattr(function, _SIGNATURE)
             cc.export(function_name, f"{returns}({', '.join(argument_types)})")(function)
-        cc.compile()
+            if getattr(function, _NOGIL):
+                nogil[function] = function_name
+        released = _releasing_gil(nogil, cc.compile)
         built = Path(scratch) / (name + _SUFFIX)
         size = Path(scratch) / "size"
         size.write_text(str(built.stat().st_size))
-        for written in (built, size):
+        marker = Path(scratch) / "nogil"
+        marker.write_text("".join(f"{n}\n" for n in sorted(released)))
+        for written in (built, size, marker):
             with open(written, "rb") as handle:
                 os.fsync(handle.fileno())  # a power cut must not leave a truncated module
         final = directory / (name + _SUFFIX)
+        os.replace(marker, final.with_name(final.name + ".nogil"))
         os.replace(size, final.with_name(final.name + ".size"))
         os.replace(built, final)
+
+
+def _releasing_gil(nogil: dict, compile_all) -> set[str]:
+    """Run ``compile_all`` (pycc's ``CC.compile``) with the Python entry point of each
+    function in ``nogil`` (function -> exported name) compiled to release the GIL while the
+    compiled code runs, as numba's ``nogil=True`` does just in time; the exported names it
+    was done for.
+
+    pycc has no option for it (numba issue 6382): its module compiler passes one set of
+    compilation flags to numba's ``compile_extra`` for every export, so that call is
+    wrapped here, in the build's own process, and the flags copied with ``release_gil``
+    for the functions in ``nogil``. If a numba version no longer compiles through that
+    name, nothing is released, the build says so in its ``.nogil`` record (empty), and
+    callers run those functions on one thread (`releases_gil`).
+    """
+    try:
+        from numba.pycc import compiler as pycc_compiler
+
+        original = pycc_compiler.compile_extra
+    except (ImportError, AttributeError):  # pragma: no cover - a numba without that layout
+        compile_all()
+        return set()
+    released: set[str] = set()
+
+    def compile_extra(typingctx, targetctx, func, args, return_type, flags, *rest, **options):
+        if func in nogil:
+            flags = flags.copy()
+            flags.release_gil = True
+            released.add(nogil[func])
+        return original(typingctx, targetctx, func, args, return_type, flags, *rest, **options)
+
+    pycc_compiler.compile_extra = compile_extra
+    try:
+        compile_all()
+    finally:
+        pycc_compiler.compile_extra = original
+    return released
 
 
 if __name__ == "__main__":

@@ -29,7 +29,9 @@ friction holds it as long as the other torques stay within c_c + c_s.
 Parameters travel as one float64 vector, indexed by the constants below, so that the
 same code runs as plain Python and compiled (`rig._jit`: ahead of time into an extension
 module built once from this file and rig/parameters.py, else numba's just-in-time
-compiler; `BACKEND` says which). Each function declares its argument types for that.
+compiler; `BACKEND` says which). Each function declares its argument types for that; the
+whole simulations release the GIL while they run (`SIMULATIONS_RELEASE_GIL`), the
+per-step functions a real-time loop calls keep it.
 The order, names, units and bounds of the parameters are `rig.parameters.PARAMETERS`;
 `PlantParameters` is the readable form, one field per parameter.
 
@@ -51,7 +53,7 @@ import math
 import numpy as np
 
 from rig import parameters
-from rig._jit import compile_module, jit
+from rig._jit import compile_module, jit, releases_gil
 from rig.errors import ModelError
 
 GRAVITY = 9.81
@@ -305,7 +307,7 @@ def step(state, u, dt, clamped, p):
     state[3] = v
 
 
-@jit("f8[::1]", "f8", "f8", "f8[::1]", "i8", returns="f8[::1]")
+@jit("f8[::1]", "f8", "f8", "f8[::1]", "i8", nogil=True, returns="f8[::1]")
 def simulate_clamped(times, theta0, omega0, p, substeps):
     """Free vibration with the cart clamped (eq. (3)): theta at each of ``times``, rad.
 
@@ -374,7 +376,7 @@ def linearise_upright(params: PlantParameters) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-@jit("f8[::1]", "f8[:,::1]", "f8[:,::1]", "i8", returns="f8[:,::1]")
+@jit("f8[::1]", "f8[:,::1]", "f8[:,::1]", "i8", nogil=True, returns="f8[:,::1]")
 def simulate_clamped_batch(times, initial, params, substeps):
     """Many free vibrations at once: row j of the result is `simulate_clamped` from
     initial[j] = (theta0, omega0) with parameter vector params[j], rad.
@@ -408,7 +410,7 @@ def driving_samples(theta, cart_accel, p):
     return out
 
 
-@jit("f8[::1]", "f8[::1]", "f8", "f8", "f8[::1]", "i8", returns="Tuple((f8[::1], f8[::1]))")
+@jit("f8[::1]", "f8[::1]", "f8", "f8", "f8[::1]", "i8", nogil=True, returns="Tuple((f8[::1], f8[::1]))")
 def simulate_cart(times, u, x0, v0, p, substeps):
     """The cart under eq. (1) with u held between samples: (x in m, v in m/s) at ``times``.
 
@@ -434,3 +436,7 @@ def simulate_cart(times, u, x0, v0, p, substeps):
 
 BACKEND = compile_module(globals())
 """How the functions above run: "aot" (compiled ahead of time), "numba" or "python" (`rig._jit`)."""
+
+SIMULATIONS_RELEASE_GIL = releases_gil(simulate_clamped) and releases_gil(simulate_clamped_batch)
+"""Whether `simulate_clamped` and `simulate_clamped_batch` run without the GIL here (both
+compiled forms; not the plain Python one), so that threads fit on several cores at once."""

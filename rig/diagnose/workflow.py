@@ -63,13 +63,14 @@ physically different, so when two of them earn their place equally well at the n
 floor none is named.
 
 Parallel fits: the fits of one round (every candidate's screening, then the refits of
-the leader and its rivals) do not depend on each other, so they run at once on worker
-processes forked from this one (`rig.diagnose.pool`: ``jobs``, else
-``RIG_DIAGNOSE_JOBS``, else one per core unless the window is small or NumPy's BLAS runs
+the leader and its rivals) do not depend on each other, so they run at once on threads
+of this process (`rig.diagnose.pool`: ``jobs``, else ``RIG_DIAGNOSE_JOBS``, else one per
+core unless the window is small, the simulations hold the GIL, or NumPy's BLAS runs
 several threads, as it does unless told otherwise, e.g. by the CLI), a candidate with
 two starting points (Stribeck) split into one fit per start and combined as the fit core
-combines them. The progress lines, the rankings and every number are a serial run's, to
-the last bit (tests/diagnose/test_parallel.py); only the wall time differs (README.md).
+combines them; a round of one fit shares out its Jacobian's simulations instead (the fit
+core). The progress lines, the rankings and every number are a serial run's, to the last
+bit (tests/diagnose/test_parallel.py); only the wall time differs (docs' benchmarks).
 
 Failure modes: `DataError` from the window finder (no motion, too short), `UsageError`
 for an unknown starting model or a non-positive length or ``jobs`` setting, `ModelError`
@@ -293,7 +294,7 @@ def diagnose(
     3g/(2 length_m), else it is fitted. find_release: cut the free vibration out first
     (False: use the whole record as it is). stop_at_floor: also stop as soon as the
     residual is white and at the noise floor (see the module docstring; off by default). progress: called with one line per stage.
-    jobs: processes to fit the candidates on (`rig.diagnose.pool.worker_count`; default
+    jobs: threads to fit the candidates on (`rig.diagnose.pool.worker_count`; default
     ``RIG_DIAGNOSE_JOBS``, else one per core for windows that are not small when BLAS
     runs one thread); the diagnosis is the same, to the last digit, whatever it is.
     """
@@ -322,12 +323,12 @@ def diagnose(
         terms = ("stiffness",) + terms
         fixed = {"stiffness": _stiffness_guess(t, alpha)}
     bounds: dict[str, tuple[float, float]] = {}
+    workers = pool.worker_count(jobs, t.shape[0] * substeps_for(t))
     say(f"fitting the {model} model to {t.shape[0]} samples ({t[-1] - t[0]:.3g} s)")
-    current = fit_output_error(t, alpha, terms, fixed, segment_s=segment_s)
+    current = fit_output_error(t, alpha, terms, fixed, segment_s=segment_s, threads=workers)
     start_fit = current
     noise = noise_floor_estimate(current.residuals)
     fixed_values = {name: float(current.params.vector()[index]) for name, index in TERMS.items()}
-    workers = pool.worker_count(jobs, t.shape[0] * substeps_for(t))
     fitter = _Fitter(_Run(t, alpha, fixed_values, speed, segment_s), workers)
     try:
         steps, where, ranking, stop_reason, current = _steps(current, bounds, noise, speed, stop_at_floor, fitter, say)
@@ -433,19 +434,18 @@ class _Run:
 
 
 class _Fitter:
-    """Runs a step's candidate fits, in this process or on `workers` forked processes
-    (`rig.diagnose.pool`, started at the first step that has two fits to share out)."""
+    """Runs a step's candidate fits, in this thread or on `count` threads at once
+    (`rig.diagnose.pool.map_fits`)."""
 
     def __init__(self, run: _Run, workers: int):
         self.run = run
         self.count = workers
-        self.workers: pool.Workers | None = None
 
     def fits(self, base: _Base, bounds, jobs):
         """(fit, failure) of `_fit_candidate` for each (candidate, max_nfev, start) of
         ``jobs``, yielded in that order.
 
-        On workers, a candidate with several starting points (the Stribeck law) is fitted
+        On threads, a candidate with several starting points (the Stribeck law) is fitted
         from each on its own and the results combined as the fit core combines them
         (`_combined`), so that its two fits, the longest of a step, run at once.
         """
@@ -455,34 +455,20 @@ class _Fitter:
             pieces = list(range(n)) if n > 1 else [None]
             parts.append(len(pieces))
             for piece in pieces:
-                units.append((c.name, base, bounds, max_nfev, start, piece))
+                units.append((c.name, base, bounds, max_nfev, start, piece, self.run))
                 weights.append(len(c.terms) * (n if piece is None else 1))
-        here = (_fit_task(c.name, base, bounds, max_nfev, start, run=self.run) for c, max_nfev, start in jobs)
+        here = (
+            _fit_task(c.name, base, bounds, max_nfev, start, run=self.run, threads=self.count)
+            for c, max_nfev, start in jobs
+        )
         if self.count <= 1 or len(units) <= 1:
             return here
-        if self.workers is None:
-            try:
-                self.workers = pool.Workers(min(self.count, len(catalogue.CATALOGUE)), self.run)
-            except OSError:  # no process to be had (a process limit, memory): the same fits, here
-                self.count = 1
-                return here
         # Longest first (a two-term law fitted from all its starts), so none starts last.
         order = sorted(range(len(units)), key=lambda i: -weights[i])
-        return _grouped(self._attached(self.workers.map(_fit_task, units, order)), parts)
-
-    def _attached(self, results):
-        """Each (fit, failure) from a worker with this process's own recording arrays put
-        back where the worker left them out (`_fit_task`): fits of one record share them."""
-        t, alpha = _shared_view(self.run.t), _shared_view(self.run.alpha)
-        for fit, failure in results:
-            if fit is not None and fit.t is None:
-                fit.t, fit.measured = t, alpha
-            yield fit, failure
+        return _grouped(pool.map_fits(_fit_task, units, order, min(self.count, len(units))), parts)
 
     def close(self) -> None:
-        if self.workers is not None:
-            self.workers.close()
-            self.workers = None
+        """Nothing to release: the threads are the process's own (`rig.threads`)."""
 
 
 def _grouped(results, parts: list[int]):
@@ -517,26 +503,14 @@ def _guess(c: catalogue.Candidate, start) -> bool:
 
 def _fit_task(
     name: str, base: _Base, bounds, max_nfev: int, start: _Base | None, piece: int | None = None,
-    run: _Run | None = None,
+    run: _Run | None = None, threads: int | None = None,
 ):
-    """`_fit_candidate` of the candidate called ``name`` (from its ``piece``-th start
-    alone if given), here or in a worker (whose `_Run` came with the fork)."""
-    in_worker = run is None
-    run = pool.shared() if run is None else run
-    fit, failure = _fit_candidate(
+    """`_fit_candidate` of the candidate called ``name`` on ``run``'s recording (from its
+    ``piece``-th start alone if given; its simulations shared out over ``threads``)."""
+    return _fit_candidate(
         run.t, run.alpha, base, catalogue.candidate(name), bounds, run.fixed_values, run.speed, run.segment_s,
-        max_nfev, start, piece,
+        max_nfev, start, piece, threads,
     )
-    if in_worker and fit is not None and np.shares_memory(fit.t, run.t):
-        fit.t = fit.measured = None  # the recording itself: not sent back (`_Fitter._attached`)
-    return fit, failure
-
-
-def _shared_view(array: np.ndarray) -> np.ndarray:
-    """A read-only view of ``array``, as the fit core keeps a recording it fits whole."""
-    view = array.view()
-    view.flags.writeable = False
-    return view
 
 
 def _slim(fit: FitResult | None) -> FitResult | None:
@@ -550,7 +524,9 @@ def _slim(fit: FitResult | None) -> FitResult | None:
     return dataclasses.replace(fit, t=empty, measured=empty, simulated=empty, residuals=empty)
 
 
-def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None):
+def _fit_candidate(
+    t, alpha, current, c, bounds, fixed_values, speed, segment_s, max_nfev, start=None, piece=None, threads=None
+):
     """The output-error fit of ``current`` + candidate ``c`` (None and the reason if it fails).
 
     Started from the current solution with the candidate's terms at their fixed values
@@ -579,6 +555,7 @@ def _fit_candidate(t, alpha, current, c, bounds, fixed_values, speed, segment_s,
             bounds=fit_bounds,
             guess=_guess(c, start),
             max_nfev=max_nfev,
+            threads=threads,
         )
     except RigError as exc:
         return None, f"fit failed: {exc}"

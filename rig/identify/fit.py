@@ -57,6 +57,7 @@ diverges (non-finite residuals from every start).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -64,7 +65,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from rig import plant
+from rig import plant, threads
 from rig.errors import DataError, ModelError, UsageError
 from rig.identify.stats import chi2_survival, crossing_period, savgol
 from rig.parameters import BY_NAME, FIT_TERMS
@@ -381,7 +382,7 @@ def ljung_box(residuals: np.ndarray, lags: int | None = None) -> tuple[float, in
 class _Problem:
     """Residuals and Jacobian over the unknowns [free terms..., theta0_i, omega0_i...]."""
 
-    def __init__(self, segments, terms, base, substeps, whole=None):
+    def __init__(self, segments, terms, base, substeps, whole=None, threads_to_use=None):
         self.segments = segments  # list of (t, alpha)
         self.terms = terms
         self.index = np.array([TERMS[n] for n in terms], dtype=np.int64)
@@ -399,6 +400,8 @@ class _Problem:
         self.steps_spent = 0
         n_columns = self.n_terms + 2 * len(segments)
         self.dense = self.offsets[-1] * n_columns * 8 <= DENSE_JACOBIAN_BYTES
+        self.threads = threads.default_threads() if threads_to_use is None else max(1, int(threads_to_use))
+        self._recent: list[tuple[bytes, np.ndarray]] = []
 
     def vector(self, x):
         p = self.base.copy()
@@ -406,14 +409,37 @@ class _Problem:
         return p
 
     def simulate(self, x):
+        """The simulated encoder angle at ``x`` over every segment, rad. The last
+        `_REMEMBERED` simulations are kept and given again for the same ``x`` (the solver
+        asks for the Jacobian where it has just simulated, and the result for the
+        solution): the compiled code is deterministic, so the numbers are those a new
+        simulation would give; the step count is charged either way, so the budget and
+        `FitResult.integration_steps` are what they would be."""
+        threads.check_stop()
         self.steps_spent += self.steps_per_simulation
+        key = x.tobytes()
+        for known, out in self._recent:
+            if known == key:
+                return out
         p = self.vector(x)
         out = np.empty(self.offsets[-1])
-        for i, (t, _a) in enumerate(self.segments):
+
+        def segment(i):
             ic = x[self.n_terms + 2 * i : self.n_terms + 2 * i + 2]
-            sim = plant.simulate_clamped(t, ic[0], ic[1], p, self.substeps[i])
+            sim = plant.simulate_clamped(self.segments[i][0], ic[0], ic[1], p, self.substeps[i])
             out[self.offsets[i] : self.offsets[i + 1]] = sim + p[plant.ANGLE_OFFSET]
+
+        if len(self.segments) > 1 and self.threads > 1:
+            threads.run([functools.partial(segment, i) for i in range(len(self.segments))], self.threads)
+        else:
+            for i in range(len(self.segments)):
+                segment(i)
+        self._recent = [(key, out), *self._recent[: _REMEMBERED - 1]]
         return out
+
+    def _remembered(self, x) -> np.ndarray | None:
+        key = x.tobytes()
+        return next((out for known, out in self._recent if known == key), None)
 
     def residuals(self, x):
         """Simulated minus measured angle, rad; non-finite where the simulation diverged."""
@@ -428,43 +454,84 @@ class _Problem:
     def jacobian(self, x, upper):
         """d(simulated)/d(x) by forward differences: a dense array, or for a problem whose
         dense Jacobian would exceed `DENSE_JACOBIAN_BYTES` a `_SegmentJacobian`."""
+        threads.check_stop()
         self.steps_spent += (3 + self.n_terms) * self.steps_per_simulation
         h = self.steps(x, upper)
         p0 = self.vector(x)
         k = self.n_terms
-        if not self.dense:
+        segments = range(len(self.segments))
+        if not self.dense:  # a wave of segments at a time (one per thread): memory stays a block's
             blocks = []
-            for i in range(len(self.segments)):
-                columns = self._differences(i, x, h, p0)
-                blocks.append(np.column_stack([*columns[2:], columns[0], columns[1]]))
+            for start in range(0, len(segments), self.threads):
+                wave = segments[start : start + self.threads]
+                for i, rows in zip(wave, self._perturbed(x, h, p0, wave)):
+                    columns = self._differences(i, x, h, rows)
+                    blocks.append(np.column_stack([*columns[2:], columns[0], columns[1]]))
             return _SegmentJacobian(k, blocks, self.offsets)
+        sims = self._perturbed(x, h, p0, segments)
         J = np.zeros((self.offsets[-1], x.shape[0]))
-        for i in range(len(self.segments)):
+        for i in segments:
             ic_col = k + 2 * i
             block = slice(self.offsets[i], self.offsets[i + 1])
-            columns = self._differences(i, x, h, p0)
+            columns = self._differences(i, x, h, sims[i])
+            sims[i] = None
             J[block, ic_col] = columns[0]
             J[block, ic_col + 1] = columns[1]
             for j in range(k):
                 J[block, j] = columns[2 + j]
         return J
 
-    def _differences(self, i: int, x, h, p0) -> list[np.ndarray]:
+    def _perturbed(self, x, h, p0, segments: range) -> list[np.ndarray]:
+        """Per segment of ``segments``, the simulations a forward-difference Jacobian needs, one row each
+        (offset added): at ``x`` (row 0: the simulation just made there when it is
+        remembered), theta0_i and omega0_i stepped, then each free term stepped, from
+        batched calls shared out over `threads` (rows of one segment, or whole segments:
+        the same rows to the last bit whichever thread runs them)."""
+        k = self.n_terms
+        rows = 3 + k
+        base = self._remembered(x)
+        first = 0 if base is None else 1
+        sims, jobs = [], []
+        per_segment = max(1, -(-self.threads // len(segments)))  # row groups per segment
+        for i in segments:
+            t = self.segments[i][0]
+            ic_col = k + 2 * i
+            params = np.tile(p0, (rows, 1))
+            initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
+            initial[1, 0] += h[ic_col]
+            initial[2, 1] += h[ic_col + 1]
+            for j in range(k):
+                params[3 + j, self.index[j]] += h[j]
+            out = np.empty((rows, t.shape[0]))
+            if base is not None:
+                out[0] = base[self.offsets[i] : self.offsets[i + 1]]
+            sims.append(out)
+            edges = np.linspace(first, rows, min(per_segment, rows - first) + 1).round().astype(int)
+            for a, b in zip(edges[:-1], edges[1:]):
+                jobs.append(functools.partial(self._rows, t, initial[a:b], params[a:b], self.substeps[i], out[a:b]))
+        if self.threads > 1 and len(jobs) > 1:
+            threads.run(jobs, self.threads)
+        else:
+            for job in jobs:
+                job()
+        return sims
+
+    @staticmethod
+    def _rows(t, initial, params, substeps, out) -> None:
+        threads.check_stop()
+        out[:] = plant.simulate_clamped_batch(t, initial, params, substeps)
+        out += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
+
+    def _differences(self, i: int, x, h, sims) -> list[np.ndarray]:
         """Segment ``i``'s forward differences: d/d theta0_i, d/d omega0_i, then one per
-        free term, from one batched simulation."""
-        t = self.segments[i][0]
+        free term, from its rows of `_perturbed`."""
         ic_col = self.n_terms + 2 * i
-        rows = 3 + self.n_terms
-        params = np.tile(p0, (rows, 1))
-        initial = np.tile(x[ic_col : ic_col + 2], (rows, 1))
-        initial[1, 0] += h[ic_col]
-        initial[2, 1] += h[ic_col + 1]
-        for j in range(self.n_terms):
-            params[3 + j, self.index[j]] += h[j]
-        sims = plant.simulate_clamped_batch(t, initial, params, self.substeps[i])
-        sims += params[:, plant.ANGLE_OFFSET : plant.ANGLE_OFFSET + 1]
         return [(sims[1] - sims[0]) / h[ic_col], (sims[2] - sims[0]) / h[ic_col + 1],
                 *((sims[3 + j] - sims[0]) / h[j] for j in range(self.n_terms))]
+
+
+_REMEMBERED = 2
+"""Simulations a fit keeps for reuse: the last accepted point and the last trial step."""
 
 
 DENSE_JACOBIAN_BYTES = 64 * 1024 * 1024
@@ -658,6 +725,7 @@ def fit_output_error(
     bounds: Mapping[str, tuple[float, float]] | None = None,
     max_nfev: int = 200,
     max_steps: int = MAX_FIT_STEPS,
+    threads: int | None = None,
 ) -> FitResult:
     """Fit ``free_terms`` and every segment's initial state to measured angles.
 
@@ -671,6 +739,9 @@ def fit_output_error(
     per segment (default: smoothed derivatives). bounds: overrides of `BOUNDS`.
     max_nfev: residual evaluations per start. max_steps: integration steps for the whole
     fit (`MAX_FIT_STEPS`); a fit that spends them stops and says so in its notes.
+    threads: how many threads the simulations of one Jacobian (and the segments of one
+    simulation) are shared out over (default `rig.threads.default_threads()`: the cores,
+    when the compiled plant releases the GIL); the result is the same to the last bit.
     """
     terms = _check_terms(free_terms)
     base = _base_vector(fixed, terms)
@@ -722,7 +793,7 @@ def fit_output_error(
             states.append((float(a[0]), float(om[0])))
     lower = np.array([all_bounds[n][0] for n in terms] + [-np.inf] * (2 * len(segments)))
     upper = np.array([all_bounds[n][1] for n in terms] + [np.inf] * (2 * len(segments)))
-    problem = _Problem(segments, terms, base, substeps, whole)
+    problem = _Problem(segments, terms, base, substeps, whole, threads)
     if problem.steps_per_simulation > MAX_SIMULATION_STEPS:
         raise DataError(
             f"{sum(problem.sizes)} samples at {max(substeps)} integration steps each take "
