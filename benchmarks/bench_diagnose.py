@@ -3,10 +3,10 @@
 1. Speed: a full diagnosis of a 10 s, 1 kHz recording (Coulomb friction and an encoder
    offset hidden from the linear model), timed in-process (after a warm-up that fills
    numba's cache) and as a whole `python -m rig.cli diagnose FILE --json` process, each
-   serially (``jobs=1``, ``RIG_DIAGNOSE_JOBS=1``) and with the default worker processes,
-   the two runs alternated; CPU time includes the workers'. OpenBLAS runs one thread, as
-   in the CLI (without that the default is serial in-process: see
-   `rig.diagnose.pool.blas_single_threaded`). Target: under 10 s.
+   serially (``jobs=1``, ``RIG_DIAGNOSE_JOBS=1``) and with the default threads (one per
+   core), the two runs alternated. OpenBLAS runs one thread, as in the CLI (without that
+   the default is serial in-process: see `rig.diagnose.pool.blas_single_threaded`).
+   The target of 0.5 s is benchmarks/bench_speed.py's (``diagnose``).
 2. Naming: one suite of synthetic recordings (`rig.synthetic`) with hidden
    effects (coulomb, quadratic drag, stribeck, cubic, encoder offset, torque bias at a
    large release angle, wrong length, two effects at once) and negative controls (nothing
@@ -30,15 +30,13 @@
    stiffness by more than 1% (only in the --length cases; elsewhere the stiffness is
    free in both methods).
 
-3. Pools (``--pools``): the candidate fits on the home-made worker pool that
-   rig.diagnose.pool held until `HOMEMADE_POOL_COMMIT` (read from git) against the
-   `concurrent.futures.ProcessPoolExecutor` it uses now (`rig.executors.local_pool`),
-   two workers each, alternated, in-process and as whole processes, on the speed record
-   and on the real recordings given with ``--real``; every diagnosis must be the same to
-   the last bit (its JSON and final residuals), else the benchmark fails.
+3. Threads against worker processes: the candidate fits run on threads of the diagnosing
+   process (`rig.diagnose.pool`); the worker processes they replaced are timed beside
+   them, whole processes, by ``python benchmarks/bench_speed.py diagnose --reference
+   TREE`` with TREE a checkout of a commit before the change (the diagnoses must be
+   equal).
 
     python benchmarks/bench_diagnose.py [--seeds N] [--repeat N] [--skip-sindy] [--skip-speed]
-    python benchmarks/bench_diagnose.py --pools [--repeat N] [--real FILE ...]
 
 PySINDy is needed only here (`pip install pysindy`), never by the package or its tests.
 Failure modes: ImportError naming pysindy if it is missing (use --skip-sindy); a failing
@@ -336,125 +334,13 @@ def speed_benchmark(repeat: int) -> None:
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 
-HOMEMADE_POOL_COMMIT = "bb793db"
-"""The last commit with the home-made pool (multiprocessing pipes, its own dispatch loop)."""
-
-
-def _homemade_pool():
-    """The home-made rig.diagnose.pool module of `HOMEMADE_POOL_COMMIT`, loaded from git."""
-    import importlib.util
-
-    source = subprocess.run(
-        ["git", "show", f"{HOMEMADE_POOL_COMMIT}:rig/diagnose/pool.py"], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout
-    folder = Path(tempfile.mkdtemp())
-    path = folder / "homemade_pool.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("homemade_pool", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_POOL_SWITCH = """
-import sys
-sys.path.insert(0, {root!r})
-import importlib.util
-spec = importlib.util.spec_from_file_location("homemade_pool", {path!r})
-homemade = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(homemade)
-from rig.diagnose import pool
-if {homemade!r}:
-    pool.Workers, pool.shared = homemade.Workers, homemade.shared
-from rig import cli
-sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
-def _fingerprint(d) -> str:
-    """A diagnosis to the last bit: its JSON (floats by repr) and its final residuals."""
-    return json.dumps(d.to_json(), sort_keys=True) + d.final_fit.residuals.tobytes().hex()
-
-
-def pools_benchmark(repeat: int, real: list[str]) -> None:
-    from rig.diagnose import pool
-    from rig.records import load_record
-
-    homemade = _homemade_pool()
-    current = (pool.Workers, pool.shared)
-    variants = {
-        "home-made": (homemade.Workers, homemade.shared),
-        "ProcessPoolExecutor": current,
-    }
-    params = base_plant(0.5, viscous_per_s=0.06151, coulomb_rad_s2=0.04273, angle_offset_rad=0.01)
-    records = [("speed record (10 s, 1 kHz)", hidden_effect_record(
-        params, rate_hz=1000, duration_s=10, theta0_rad=1.0, noise_rad=5e-4, seed=1
-    ))]
-    records += [(Path(f).name, load_record(f)) for f in real]
-    print(f"load average {os.getloadavg()[0]:.2f} at the start; two workers each")
-    diagnose(records[0][1], jobs=1)  # warm-up
-    for label, record in records:
-        times = {name: [] for name in variants}
-        cpu = {name: [] for name in variants}
-        prints = set()
-        names = list(variants)
-        for i in range(repeat):
-            for name in names if i % 2 == 0 else names[::-1]:
-                pool.Workers, pool.shared = variants[name]
-                try:
-                    started, started_cpu = time.perf_counter(), _cpu_s()
-                    d = diagnose(record, jobs=2)
-                    times[name].append(time.perf_counter() - started)
-                    cpu[name].append(_cpu_s() - started_cpu)
-                finally:
-                    pool.Workers, pool.shared = current
-                prints.add(_fingerprint(d))
-        if len(prints) != 1:
-            sys.exit(f"{label}: the two pools gave different diagnoses")
-        for name in variants:
-            print(
-                f"{label}, in-process, {name}: median {np.median(times[name]):.3f} s wall, "
-                f"{np.median(cpu[name]):.3f} s CPU over {repeat} (named {d.effects})"
-            )
-        print(f"  {label}: ProcessPoolExecutor / home-made wall {np.median(times['ProcessPoolExecutor']) / np.median(times['home-made']):.3f}; identical: True")
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "release.csv"
-        record_to_csv(records[0][1], path)
-        module_path = Path(homemade.__file__)
-        walls = {name: [] for name in variants}
-        outputs = set()
-        names = list(variants)
-        for i in range(repeat):
-            for name in names if i % 2 == 0 else names[::-1]:
-                code = _POOL_SWITCH.format(root=str(ROOT), path=str(module_path), homemade=name == "home-made")
-                env = {**os.environ, JOBS_ENV: "2"}
-                started = time.perf_counter()
-                run = subprocess.run(
-                    [sys.executable, "-c", code, "diagnose", str(path), "--json"], cwd=ROOT, env=env,
-                    capture_output=True, text=True,
-                )
-                walls[name].append(time.perf_counter() - started)
-                if run.returncode != 0:
-                    sys.exit(f"rig diagnose failed: {run.stderr}")
-                outputs.add(run.stdout)
-        for name in variants:
-            print(f"whole process `rig diagnose FILE --json`, {name}: median {np.median(walls[name]):.3f} s wall over {repeat}")
-        print(f"  outputs of all {2 * repeat} runs identical: {len(outputs) == 1}")
-    print(f"load average {os.getloadavg()[0]:.2f} at the end")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=5, help="cases per kind in the test suite (default 5; 0: speed only)")
     parser.add_argument("--repeat", type=int, default=3, help="timed repetitions of the speed benchmark")
     parser.add_argument("--skip-sindy", action="store_true", help="run ours only")
     parser.add_argument("--skip-speed", action="store_true", help="skip the speed benchmark")
-    parser.add_argument("--pools", action="store_true", help="the home-made pool against ProcessPoolExecutor, only")
-    parser.add_argument("--real", nargs="*", default=[], metavar="FILE", help="with --pools: real recordings too")
     args = parser.parse_args()
-    if args.pools:
-        pools_benchmark(args.repeat, args.real)
-        return
     if not args.skip_speed:
         speed_benchmark(args.repeat)
     if args.seeds < 1:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import glob
 import sys
+import threading
 import time
 from concurrent.futures import Executor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from rig import executors
+from rig import executors, threads
 from rig.errors import RigError, UsageError
 
 _PRELOAD = ("rig.batch", "rig.identify.models", "rig.records")
@@ -126,8 +127,11 @@ def open_executor(tasks: int, *, scheduler: str | None = None, jobs: int | None 
 
 
 def _task(function: Callable, args: tuple) -> Any:
-    """What a worker runs: one BLAS thread, then ``function(*args)``."""
+    """What a worker runs: one BLAS thread (and, off the main thread, as on a Dask worker,
+    one thread for its fits: `rig.threads`), then ``function(*args)``."""
     executors.single_blas_thread()
+    if threading.current_thread() is not threading.main_thread():
+        threads.limit(1)
     return function(*args)
 
 

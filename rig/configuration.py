@@ -16,17 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import reprlib
 import types
 import typing
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
-import yaml
-
 from rig.errors import ConfigError, OutOfRange
-from rig.numbers import NotANumber, is_number_text, parse_number
+from rig.numbers import NotANumber, SuspectNumber, is_number_text, parse_number
 from rig.parameters import check_fields, with_parameter_fields
 
 T = TypeVar("T")
@@ -81,6 +78,10 @@ def load_yaml(path: str | Path, what: str = "config") -> Any:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a YAML text file (is it a recording or another binary file?)") from None
+    import yaml
+
+    from rig.yaml_loader import NumberLoader
+
     try:
         _check_size(text, path)
         data = yaml.load(text, Loader=NumberLoader)  # noqa: S506 - a SafeLoader
@@ -96,6 +97,10 @@ def _check_size(text: str, path: str | Path) -> None:
     nests deeper than `MAX_YAML_DEPTH`: counted on the parser's events, before the document
     is composed (composing recurses, and aliases are expanded only later, when the values
     are used)."""
+    import yaml
+
+    from rig.yaml_loader import NumberLoader
+
     count = 0
     sizes: dict[str, int] = {}
     open_collections: list[tuple[str | None, int]] = []
@@ -126,60 +131,6 @@ def _check_size(text: str, path: str | Path) -> None:
             )
 
 
-class NumberLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with numbers as a lab writes them (`parse_number`'s rule):
-    ``1e3``, ``2.5E-4`` and ``-1e9`` are numbers (YAML 1.1 wants a dot and a signed
-    exponent, so PyYAML reads them as text; YAML 1.2 and every lab user read them as
-    numbers), ``017`` is 17 (not YAML 1.1's octal 15), and what YAML 1.1 alone reads as a
-    number (``1_0`` as 10, ``0x10``, ``0b11``, ``1:30`` as 90) is a `SuspectNumber`: text
-    that a number field refuses, naming the key. Integers stay integers, quoted text
-    stays text, ``.inf``/``.nan`` are floats (the range checks refuse them). A key given
-    twice in one mapping is an error (PyYAML keeps the last silently: the first of two
-    ``max_velocity_m_s`` lines would be ignored)."""
-
-    def construct_mapping(self, node, deep=False):
-        if isinstance(node, yaml.MappingNode):
-            seen: dict = {}
-            for key_node, _value in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":  # "<<: *anchor" merges; its keys may be overridden
-                    continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    first = seen.setdefault(key, key_node)
-                except TypeError:  # an unhashable key: PyYAML's own error follows
-                    continue
-                if first is not key_node:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"the key {key!r} is given twice (first on line {first.start_mark.line + 1})", key_node.start_mark
-                    )
-        return super().construct_mapping(node, deep=deep)
-
-
-class SuspectNumber(str):
-    """A plain YAML scalar that YAML 1.1 reads as a number and a lab would not write as
-    one (``1_0``, ``0x10``, ``1:30``): text, which `from_mapping` refuses where a number
-    is wanted (`NotANumber`'s reason) and keeps as text where text is."""
-
-
-_INT_TAG, _FLOAT_TAG, _SUSPECT_TAG = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float", "tag:rig:suspect-number"
-_YAML_11_NUMBERS = [
-    regexp for resolvers in yaml.SafeLoader.yaml_implicit_resolvers.values() for tag, regexp in resolvers
-    if tag in (_INT_TAG, _FLOAT_TAG)
-]
-NumberLoader.yaml_implicit_resolvers = {
-    first: [(tag, regexp) for tag, regexp in resolvers if tag not in (_INT_TAG, _FLOAT_TAG)]
-    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
-}
-NumberLoader.add_implicit_resolver(_INT_TAG, re.compile(r"^[-+]?[0-9]+$"), list("-+0123456789"))
-NumberLoader.add_implicit_resolver(
-    _FLOAT_TAG,
-    re.compile(r"^(?:[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
-    list("-+0123456789."),
-)
-for _regexp in dict.fromkeys(_YAML_11_NUMBERS):  # after ours: what only YAML 1.1 calls a number
-    NumberLoader.add_implicit_resolver(_SUSPECT_TAG, _regexp, list("-+0123456789."))
-NumberLoader.add_constructor(_INT_TAG, lambda loader, node: int(loader.construct_scalar(node)))
-NumberLoader.add_constructor(_SUSPECT_TAG, lambda loader, node: SuspectNumber(loader.construct_scalar(node)))
 
 
 
@@ -738,3 +689,12 @@ def _physics_rate_for(rate_per_s: float) -> int | None:
         if rate_per_s / candidate <= SIM_STEP_LIMIT:
             return candidate
     return None
+
+
+def __getattr__(name: str):
+    """`NumberLoader` (rig.yaml_loader), imported with PyYAML only when asked for."""
+    if name == "NumberLoader":
+        from rig.yaml_loader import NumberLoader
+
+        return NumberLoader
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

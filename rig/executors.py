@@ -167,6 +167,9 @@ def local_pool(count: int, shared_object: Any = None, *, context=None) -> Proces
 
 
 def _start_worker(parent_pid: int | None, mask) -> None:
+    from rig import threads
+
+    threads.limit(1)  # the pool keeps every core busy already: one thread per worker's fits
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the CLI's handler inherited by fork
     _die_with_parent(parent_pid)

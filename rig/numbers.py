@@ -83,4 +83,12 @@ def is_number_text(text: Any) -> bool:
     return True
 
 
-__all__ = ["NotANumber", "is_number_text", "number_parser", "parse_number", "why_not_a_number"]
+class SuspectNumber(str):
+    """A plain YAML scalar that YAML 1.1 reads as a number and a lab would not write as
+    one (``1_0``, ``0x10``, ``1:30``): text, which `from_mapping` refuses where a number
+    is wanted (`rig.configuration`: `NotANumber`'s reason) and keeps as text where text is
+    (made by `rig.yaml_loader.NumberLoader`)."""
+
+
+__all__ = ["NotANumber", "SuspectNumber", "is_number_text", "number_parser", "parse_number", "why_not_a_number"]
+

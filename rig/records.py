@@ -321,11 +321,64 @@ def _read_rows(path: Path, reader, require_angle: bool) -> Record:
     wanted = [c for c in ["t", "alpha", *OPTIONAL_COLUMNS] if c in names]
     index = {c: names.index(c) for c in wanted}
     columns: dict[str, array] = {c: array("d") for c in wanted}
-    for line_number, row in enumerate(reader, start=2):
+    first = 2  # the CSV record number of the chunk's first row (the header is 1)
+    while True:
+        rows, stopped = _chunk(reader)
+        if not _append_plain(rows, index, columns):
+            _append_checked(path, rows, first, index, columns)
+        if stopped is not None:  # after the rows before it, as a row-by-row reader would
+            raise stopped
+        if len(rows) < _CHUNK_ROWS:
+            break
+        first += len(rows)
+    get = lambda c: np.frombuffer(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
+    return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))
+
+
+_CHUNK_ROWS = 4096
+"""Rows parsed at a time: the plain fast path of a whole chunk, memory a chunk's."""
+
+
+def _chunk(reader) -> tuple[list, BaseException | None]:
+    """The next `_CHUNK_ROWS` rows of ``reader``, and the error that stopped it early
+    (a bad line, a decoding error), to be raised once the rows before it are taken."""
+    rows: list = []
+    try:
+        for _ in range(_CHUNK_ROWS):
+            rows.append(next(reader))
+    except StopIteration:
+        pass
+    except Exception as exc:  # noqa: BLE001 - raised by the caller after these rows
+        return rows, exc
+    return rows, None
+
+
+def _append_plain(rows: list, index: dict[str, int], columns: dict[str, array]) -> bool:
+    """Append ``rows`` when every one is plain (every wanted cell ASCII, no underscore, a
+    number to ``float``, no blank row): `_number`'s fast path for the whole chunk at
+    once, the same floats. False, appending nothing, otherwise."""
+    parsed = {}
+    try:
+        for c, i in index.items():
+            cells = [row[i] for row in rows]
+            text = "".join(cells)
+            if not text.isascii() or "_" in text:
+                return False
+            parsed[c] = array("d", map(float, cells))
+    except (IndexError, ValueError):  # a short or blank row, a cell that is not a number
+        return False
+    for c, values in parsed.items():
+        columns[c].extend(values)
+    return True
+
+
+def _append_checked(path: Path, rows: list, first: int, index: dict[str, int], columns: dict[str, array]) -> None:
+    """Append ``rows`` one by one, blank rows skipped, each cell by `_number`; the first
+    problem is a `DataError` naming its line (``first``: the first row's)."""
+    for line_number, row in enumerate(rows, start=first):
         if not row or all(not cell.strip() for cell in row):
             continue
-        for c in wanted:
-            i = index[c]
+        for c, i in index.items():
             try:
                 columns[c].append(_number(row[i]))
             except IndexError:
@@ -335,5 +388,3 @@ def _read_rows(path: Path, reader, require_angle: bool) -> Record:
                 raise DataError(
                     f"{path}: line {line_number}: column {c} is not a number: {shown!r} ({why_not_a_number(row[i])})"
                 ) from None
-    get = lambda c: np.frombuffer(columns[c], dtype=np.float64) if c in columns else None  # noqa: E731
-    return Record(t=get("t"), alpha=get("alpha"), u=get("u"), x=get("x"), v=get("v"), source=str(path))

@@ -112,8 +112,9 @@ class _Batch:
             self.running += 1
             return index
 
-    def work(self) -> None:
-        """Run calls until none is left (in the caller or a helper)."""
+    def work(self, caller: bool = False) -> None:
+        """Run calls until none is left (in the caller or a helper). In the caller, a stop
+        (Ctrl-C, SIGTERM: not an `Exception`) raised during a call leaves at once."""
         while True:
             index = self.take()
             if index is None:
@@ -121,7 +122,11 @@ class _Batch:
             _local.depth = getattr(_local, "depth", 0) + 1
             try:
                 self.results[index] = self.calls[index]()
-            except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            except Exception as exc:  # noqa: BLE001 - handed to the caller
+                self.errors[index] = exc
+            except BaseException as exc:
+                if caller:
+                    raise
                 self.errors[index] = exc
             finally:
                 _local.depth -= 1
@@ -184,7 +189,7 @@ def run(calls: Sequence[Callable[[], Any]], threads: int | None = None, order: S
         for _ in range(helpers):
             tasks.put(batch)
     try:
-        batch.work()
+        batch.work(caller=True)
         batch.wait()
     except BaseException:
         with batch.lock:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from rig import batch, cli, executors
+from rig import batch, cli, executors, plant
 from rig.errors import DataError, UsageError
 from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
 
@@ -315,3 +315,27 @@ def test_with_other_threads_running_the_workers_come_from_a_fork_server(monkeypa
     monkeypatch.setattr(executors, "os_threads", lambda: 1)
     with batch.open_executor(len(tasks), jobs=2) as executor:
         assert executor._mp_context.get_start_method() == "fork"
+
+
+def _fit_threads(_i):
+    from rig import threads
+
+    return threads.default_threads()
+
+
+@needs_fork
+@pytest.mark.skipif(not plant.SIMULATIONS_RELEASE_GIL, reason="the plant's simulations hold the GIL here: one thread anyway")
+def test_a_workers_fits_run_on_one_thread_the_pool_keeps_the_cores_busy():
+    tasks = [(i,) for i in range(4)]
+    with batch.open_executor(len(tasks), jobs=2) as executor:
+        assert batch.run_batch(_fit_threads, tasks, [f"r{i}" for i in range(4)], executor) == [1, 1, 1, 1]
+    done = []
+    worker = threading.Thread(target=lambda: done.append(batch._task(_fit_threads, (0,))))  # a Dask worker's thread
+    from rig import threads
+
+    try:
+        worker.start()
+        worker.join()
+        assert done == [1]
+    finally:
+        threads.limit(None)

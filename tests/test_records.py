@@ -295,3 +295,65 @@ def test_a_long_csv_is_read_in_the_memory_of_its_columns(tmp_path):
         tracemalloc.stop()
     assert record.t.shape == (n,)
     assert peak < 20e6, f"{peak / 1e6:.0f} MB to read {2 * n * 8 / 1e6:.1f} MB of data"
+
+
+def _csv_cases():
+    """Files a lab writes, and broken ones, each with its problem in a different place."""
+    t = np.arange(0.0, 3.0, 1e-3)
+    alpha = 0.5 * np.exp(-0.2 * t) * np.cos(5.4 * t)
+    plain = "t,alpha\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, alpha))
+    lines = plain.splitlines(keepends=True)
+
+    def replaced(at, line):
+        return "".join(lines[:at] + [line] + lines[at + 1 :])
+
+    return {
+        "plain": plain,
+        "extra columns, spaces": "t, alpha ,u,note\n" + "".join(f" {float(a)!r} ,{float(b)!r},0.1,x\n" for a, b in zip(t, alpha)),
+        "blank rows": replaced(5, "\n") .replace(lines[2000], " , \n" + lines[2000]),
+        "a lab's exponents": plain.replace("e-05", "E-5"),
+        "text late": replaced(2500, "2.5,oops\n"),
+        "text early, a short row later": replaced(3, "0.002,x\n").replace(lines[2900], "2.9\n"),
+        "an underscore": replaced(1200, "1.199,1_0\n"),
+        "non-ASCII digits": replaced(4100 % len(lines), "\u0661.0,0.5\n"),
+        "a short row": replaced(4099 % len(lines), "1.0\n"),
+        "nan in the middle": replaced(800, "0.799,nan\n"),
+        "a NUL after a bad cell": replaced(10, "0.009,bad\n").replace(lines[2000], "2.0,\x000.1\n"),
+        "a NUL": replaced(2000, "2.0,\x000.1\n"),
+    }
+
+
+@pytest.mark.parametrize("chunk", [3, 4096])
+def test_the_fast_path_reads_what_the_row_by_row_reader_reads(tmp_path, monkeypatch, chunk):
+    """Numbers to the last bit, and the same first error (its line, its words), whether a
+    chunk goes the plain way or row by row."""
+    import rig.records as records
+
+    monkeypatch.setattr(records, "_CHUNK_ROWS", chunk)
+    for name, text in _csv_cases().items():
+        path = tmp_path / "r.csv"
+        path.write_text(text)
+        outcomes = []
+        for plain_allowed in (True, False):
+            if not plain_allowed:
+                monkeypatch.setattr(records, "_append_plain", lambda *a: False)  # the row-by-row reader alone
+            try:
+                r = load_record(path)
+                outcomes.append(("ok", r.t.tobytes(), r.alpha.tobytes(), None if r.u is None else r.u.tobytes()))
+            except DataError as exc:
+                outcomes.append(("error", str(exc)))
+        monkeypatch.undo()
+        monkeypatch.setattr(records, "_CHUNK_ROWS", chunk)
+        assert outcomes[0] == outcomes[1], name
+    assert records._append_plain is not None
+
+
+def test_the_first_problem_is_reported_even_with_a_worse_one_later_in_the_chunk(tmp_path):
+    t = np.arange(0.0, 3.0, 1e-3)
+    rows = [f"{float(a)!r},{float(0.5 * np.cos(5 * a))!r}" for a in t]
+    rows[100] = "0.1,oops"
+    rows[200] = '0.2,"open quote\x00'
+    path = tmp_path / "r.csv"
+    path.write_text("t,alpha\n" + "\n".join(rows) + "\n")
+    with pytest.raises(DataError, match=r"line 102: column alpha is not a number: 'oops'"):
+        load_record(path)

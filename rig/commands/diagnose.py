@@ -141,16 +141,19 @@ def _options(args) -> dict:
 
 def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress=None) -> tuple[str, str]:
     """Diagnose one recording, write its report and results files; (JSON text, summary)."""
-    from rig.diagnose.report import results_for, write_report
     from rig.diagnose.workflow import diagnose
     from rig.records import load_record
-    from rig.results import write_results
 
     # The recording is not held here: once the window is cut, only the cut stays in memory.
     diagnosis = diagnose(load_record(path), model=options["model"], length_m=options["length_m"], progress=progress, jobs=jobs)
-    report = str(write_report(diagnosis, report_dir)) if report_dir else None
-    if out_path:
-        write_results(out_path, results_for(diagnosis))
+    report = None
+    if report_dir or out_path:  # the report's and results' modules (figures, YAML) only when asked for
+        from rig.diagnose.report import results_for, write_report
+        from rig.results import write_results
+
+        report = str(write_report(diagnosis, report_dir)) if report_dir else None
+        if out_path:
+            write_results(out_path, results_for(diagnosis))
     payload = json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain)
     return payload, _summary(diagnosis, report, out_path)
 

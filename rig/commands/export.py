@@ -21,7 +21,6 @@ import json
 import sys
 
 from rig.errors import LogWriteError, UsageError
-from rig.logio.export import write_csv
 from rig.outputs import INPUT, OUTPUT, FileOption
 
 
@@ -49,6 +48,7 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
+    from rig.logio.export import write_csv
     from rig.outputs import STDOUT, OutputPlan
 
     to_stdout = args.csv == STDOUT

@@ -28,8 +28,6 @@ import contextlib
 import json
 import math
 
-import numpy as np
-
 from rig.configuration import option
 from rig.control.config import BalanceConfig
 from rig.errors import ModelError, RigError, UsageError
@@ -83,6 +81,8 @@ def add_estimator_argument(parser) -> None:
 
 
 def _complex_list(values) -> list[dict]:
+    import numpy as np
+
     return [{"re": float(np.real(v)), "im": float(np.imag(v))} for v in values]
 
 
@@ -100,6 +100,8 @@ def numerics_checked(params_path):
     failed: a plant at the edge of its range, k or a of 1e300 or 1e-300) as one
     `ModelError` naming the file, instead of lines of warnings before an error or a result."""
     import warnings
+
+    import numpy as np
 
     with warnings.catch_warnings(), np.errstate(all="raise"):
         warnings.simplefilter("error", RuntimeWarning)
@@ -148,6 +150,8 @@ def _estimator_text(config) -> str:
 
 def design_summary(design, source: str, config) -> dict:
     """The JSON form of a design (and of the loop with its estimator)."""
+    import numpy as np
+
     from rig.control.design import loop_verdict, z_to_s
 
     p = design.params
@@ -188,6 +192,8 @@ def design_summary(design, source: str, config) -> dict:
 
 
 def _matrix(rows) -> str:
+    import numpy as np
+
     return "\n".join("  [" + "  ".join(f"{v:+10.4f}" for v in row) + " ]" for row in np.atleast_2d(rows))
 
 
@@ -234,6 +240,8 @@ def preflight(args, design, config):
 
 
 def run(args) -> int:
+    import numpy as np
+
     from rig.control.design import loop_verdict, z_to_s
 
     design, config, source = design_from_args(args)

@@ -34,7 +34,6 @@ from rig.errors import UsageError
 from rig.live.options import open_live
 from rig.outputs import INPUT, OUTPUT, FileOption
 from rig.record.config import RecordConfig
-from rig.record.detect import RecordingEnd
 
 
 def add_parser(subparsers):
@@ -129,6 +128,8 @@ def run(args) -> int:
     else:
         _print_summary(summary)
     if stop.requested:  # a stop that came as the recording ended still ends the program as a stop
+        from rig.record.detect import RecordingEnd
+
         if summary["ended"] != RecordingEnd.INTERRUPTED:
             name = "SIGTERM" if stop.exit_code == 143 else "Ctrl-C"
             print(f"rig record: stopped by {name} as the recording ended; {summary['path']} is complete", file=sys.stderr)
@@ -164,6 +165,8 @@ def _output_path(args, config: RecordConfig, kind: str) -> Path:
 
 
 def _print_summary(s: dict) -> None:
+    from rig.record.detect import RecordingEnd
+
     ended = {
         RecordingEnd.DECAYED: "the amplitude decayed into the noise",
         RecordingEnd.DURATION: "--duration reached",

@@ -17,7 +17,6 @@ import json
 from pathlib import Path
 
 from rig.errors import UsageError
-from rig.logio import recover
 from rig.outputs import INPUT, OUTPUT, FileOption, OutputPlan
 
 
@@ -39,6 +38,8 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
+    from rig.logio import recover
+
     out = Path(args.out)
     if out.suffix.lower() != ".mcap":
         raise UsageError(f"--out {out}: the recovered file must be an .mcap file")

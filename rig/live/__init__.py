@@ -14,9 +14,27 @@ Failure modes are in each module; all are `RigError`s (`UsageError` for a port i
 bad address or a non-loopback host not asked for).
 """
 
-from rig.live.address import DEFAULT_HOST, DEFAULT_PORT, LiveAddress, is_loopback, parse_live_address
-from rig.live.pace import WallClockPacer, pace_to_wall_clock
-from rig.live.server import SUBPROTOCOL, LiveChannel, LiveServer, LogTap
+from rig._lazy import lazy
+
+_WHERE = {
+    "DEFAULT_HOST": "address",
+    "DEFAULT_PORT": "address",
+    "LiveAddress": "address",
+    "is_loopback": "address",
+    "parse_live_address": "address",
+    "WallClockPacer": "pace",
+    "pace_to_wall_clock": "pace",
+    "SUBPROTOCOL": "server",
+    "LiveChannel": "server",
+    "LiveServer": "server",
+    "LogTap": "server",
+}
+"""Where each name of the package lives: imported on first use (PEP 562), so that the
+commands' ``--live`` option (`rig.live.options`) does not load the server, foxglove-sdk
+and MCAP for a ``--help``."""
+
+__getattr__, __dir__ = lazy(__name__, globals(), _WHERE)
+
 
 __all__ = [
     "DEFAULT_HOST",

@@ -16,13 +16,16 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from typing import TYPE_CHECKING
 
 from rig.live.address import DEFAULT_HOST, DEFAULT_PORT, is_loopback, parse_live_address
-from rig.live.server import LiveServer
+
+if TYPE_CHECKING:  # imported where a server is opened: `rig CMD --help` does not load foxglove or MCAP
+    from rig.live.server import LiveServer
 
 LAYOUT_FILE = "configs/foxglove-layout.json"
 
-_shared: dict[tuple[str, int], LiveServer] = {}
+_shared: dict[tuple[str, int], "LiveServer"] = {}
 
 
 def add_live_argument(parser, *, sim_note: bool = True) -> None:
@@ -64,6 +67,8 @@ def open_live(spec: str | None, *, command: str, stream=None):
     shared = _shared.get((address.host, address.port))
     if shared is not None:
         return _Borrowed(shared)
+    from rig.live.server import LiveServer
+
     server = LiveServer(address, allow_network=address.explicit_host, name=f"rig {command}")
     if not is_loopback(address.host):
         print(

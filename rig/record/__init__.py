@@ -19,16 +19,36 @@ steps_started, step, recording_ended). Failure modes: see each module; every err
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
-from rig.console import Console, StopSignals
-from rig.interface import Rig
-from rig.logio import open_session_log
-from rig.record.config import DriveStepConfig, RecordConfig
-from rig.record.detect import DecayDetector, Lifted, RecordingEnd, Release, ReleaseDetector, wrap_angle
-from rig.record.drive_steps import plan_drive_steps, record_drive_steps
-from rig.record.free_vibration import record_free_vibration
-from rig.record.session import RecordingCancelled, RecordingSession, ReleaseTimeout
+from rig._lazy import lazy
+
+if TYPE_CHECKING:
+    from rig.console import Console, StopSignals
+    from rig.interface import Rig
+    from rig.record.config import RecordConfig
+
+_WHERE = {
+    "DriveStepConfig": "config",
+    "RecordConfig": "config",
+    "DecayDetector": "detect",
+    "Lifted": "detect",
+    "RecordingEnd": "detect",
+    "Release": "detect",
+    "ReleaseDetector": "detect",
+    "wrap_angle": "detect",
+    "plan_drive_steps": "drive_steps",
+    "record_drive_steps": "drive_steps",
+    "record_free_vibration": "free_vibration",
+    "RecordingCancelled": "session",
+    "RecordingSession": "session",
+    "ReleaseTimeout": "session",
+}
+"""Where each name of the package lives: imported on first use (PEP 562), so that a
+command's options (`rig.record.config`) do not load NumPy and MCAP for a ``--help``."""
+
+__getattr__, __dir__ = lazy(__name__, globals(), _WHERE)
+
 
 FREE_VIBRATION = "free_vibration"
 DRIVE_STEP = "drive_step"
@@ -60,6 +80,13 @@ def record(
     ``tap``: the live view's (`rig.live.LiveServer.tap`; see `rig.logio.McapLog`).
     Returns the summary (path, samples, rate_hz, duration_s, ended, amplitudes, ...).
     """
+    from rig.console import Console, StopSignals
+    from rig.logio import open_session_log
+    from rig.record.config import RecordConfig
+    from rig.record.drive_steps import record_drive_steps
+    from rig.record.free_vibration import record_free_vibration
+    from rig.record.session import RecordingSession
+
     if kind not in (FREE_VIBRATION, DRIVE_STEP):
         raise ValueError(f"kind must be {FREE_VIBRATION!r} or {DRIVE_STEP!r}, got {kind!r}")
     config = config or RecordConfig()

@@ -10,22 +10,20 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rig import cli
+from rig import cli, threads
 from rig.diagnose import diagnose, pool, workflow
 from rig.errors import ModelError, RigError, UsageError
 from rig.identify.fit import fit_output_error, substeps_for
 from rig.synthetic import base_plant, hidden_effect_record, record_to_csv, with_effects
 
 ROOT = Path(__file__).resolve().parents[2]
-
-needs_fork = pytest.mark.skipif(not pool.can_fork(), reason="worker processes need fork (Linux)")
 
 
 def _two_effects():
@@ -69,43 +67,57 @@ def _assert_identical(a, b, path="diagnosis"):
 
 @pytest.fixture
 def counted_pools(monkeypatch):
-    """How many worker pools were started (so a parallel run is known to be one)."""
+    """The thread counts of the rounds of candidate fits shared out (so a parallel run is
+    known to be one)."""
     started = []
+    real = pool.map_fits
 
-    class Counted(pool.Workers):
-        def __init__(self, count, shared_object=None):
-            super().__init__(count, shared_object)
-            started.append(count)
+    def counted(function, tasks, order, count):
+        started.append(count)
+        return real(function, tasks, order, count)
 
-    monkeypatch.setattr(pool, "Workers", Counted)
+    monkeypatch.setattr(pool, "map_fits", counted)
     return started
 
 
-@needs_fork
+needs_threads = pytest.mark.skipif(
+    not pool.simulations_release_gil(), reason="the plant's simulations hold the GIL here (RIG_NO_JIT or no compiler)"
+)
+
+
+@needs_threads
 @pytest.mark.parametrize("make", [_two_effects, _ambiguous_rivals], ids=["two-effects", "ambiguous-rivals"])
-def test_two_processes_give_the_serial_diagnosis_exactly(make, counted_pools):
+def test_two_threads_give_the_serial_diagnosis_exactly(make, counted_pools):
     record, options = make()
     said = {1: [], 2: []}
     serial = diagnose(record, jobs=1, progress=said[1].append, **options)
     assert counted_pools == []
     parallel = diagnose(record, jobs=2, progress=said[2].append, **options)
-    assert counted_pools == [2]
+    assert counted_pools and set(counted_pools) == {2}
     _assert_identical(serial, parallel)
     assert said[1] == said[2]
     assert serial.to_json() == parallel.to_json()
     assert serial.steps or serial.stop_reason.startswith("ambiguous between")
 
 
-@needs_fork
-def test_no_processes_to_be_had_means_the_same_fits_here(monkeypatch):
+@needs_threads
+def test_no_thread_to_be_had_means_the_same_fits_here(monkeypatch):
     record, _options = _two_effects()
     serial = diagnose(record, jobs=1)
 
-    def refuse(*_args, **_kwargs):
-        raise BlockingIOError(11, "Resource temporarily unavailable")
+    def refuse(self):
+        raise RuntimeError("can't start new thread")
 
-    monkeypatch.setattr(pool, "Workers", refuse)
+    monkeypatch.setattr(threads, "_helpers", [])
+    monkeypatch.setattr(threads, "_owner_pid", None)
+    monkeypatch.setattr(threads.threading.Thread, "start", refuse)
     _assert_identical(serial, diagnose(record, jobs=2))
+
+
+def test_a_plant_that_holds_the_gil_fits_serially_whatever_is_asked(monkeypatch):
+    monkeypatch.setattr(pool, "simulations_release_gil", lambda: False)
+    assert pool.worker_count(2, pool.PARALLEL_MIN_WORK) == 1
+    assert pool.worker_count(None, 10 * pool.PARALLEL_MIN_WORK) == 1
 
 
 def _fail_on(term, exc_factory):
@@ -119,15 +131,15 @@ def _fail_on(term, exc_factory):
     return fit
 
 
-@needs_fork
-def test_a_candidate_fit_failing_in_a_worker_is_reported_as_in_a_serial_run(monkeypatch, counted_pools):
+@needs_threads
+def test_a_candidate_fit_failing_on_a_thread_is_reported_as_in_a_serial_run(monkeypatch, counted_pools):
     record, _options = _two_effects()
     monkeypatch.setattr(
         workflow, "fit_output_error", _fail_on("quadratic_drag", lambda: ModelError("the simulation diverged (test)"))
     )
     serial = diagnose(record, jobs=1)
     parallel = diagnose(record, jobs=2)
-    assert counted_pools == [2]
+    assert set(counted_pools) == {2}
     _assert_identical(serial, parallel)
     failed = [c for c in parallel.steps[0].ranking if c.candidate.name == "quadratic_drag"]
     assert failed[0].fit is None and failed[0].reason == "fit failed: the simulation diverged (test)"
@@ -142,13 +154,13 @@ class _TwoArgumentError(RigError):
         super().__init__(f"{what}: {detail}")
 
 
-@needs_fork
+@needs_threads
 @pytest.mark.parametrize(
     "error",
     [lambda: UsageError("a bad candidate (test)"), lambda: _TwoArgumentError("candidate", "it broke (test)")],
     ids=["usage-error", "unpicklable-rig-error"],
 )
-def test_an_error_raised_in_a_worker_prints_the_same_one_line_error(error, monkeypatch, tmp_path, capsys):
+def test_an_error_raised_on_a_thread_prints_the_same_one_line_error(error, monkeypatch, tmp_path, capsys):
     path = tmp_path / "release.csv"
     record, _options = _two_effects()
     record_to_csv(record, path)
@@ -176,17 +188,18 @@ def test_an_error_raised_in_a_worker_prints_the_same_one_line_error(error, monke
     assert err == f"rig: error: {error()}\n"
 
 
-@needs_fork
-def test_a_bug_in_a_worker_raises_the_same_exception_with_the_worker_traceback(monkeypatch):
+@needs_threads
+def test_a_bug_on_a_thread_raises_the_same_exception_with_its_own_traceback(monkeypatch):
     record, _options = _two_effects()
     monkeypatch.setattr(workflow, "fit_output_error", _fail_on("cubic", lambda: ValueError("a bug (test)")))
     with pytest.raises(ValueError, match=r"^a bug \(test\)$") as serial:
         diagnose(record, jobs=1)
     with pytest.raises(ValueError, match=r"^a bug \(test\)$") as parallel:
         diagnose(record, jobs=2)
-    assert serial.value.__cause__ is None
-    assert isinstance(parallel.value.__cause__, pool.RemoteTraceback)
-    assert "in _fit_candidate" in str(parallel.value.__cause__)
+    assert serial.value.__cause__ is None and parallel.value.__cause__ is None
+    frames = [entry.name for entry in parallel.traceback]
+    assert "_fit_candidate" in frames and "fit" in frames  # where it was raised, not a copy
+    assert threads.active() == 0
 
 
 def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
@@ -195,11 +208,11 @@ def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
     monkeypatch.setattr(pool, "_openblas_threads", lambda: None)  # the variables decide
-    monkeypatch.setattr(pool, "can_fork", lambda: True)
+    monkeypatch.setattr(pool, "simulations_release_gil", lambda: True)
     monkeypatch.setattr(pool, "cores", lambda: 2)
     large, small = pool.PARALLEL_MIN_WORK, pool.PARALLEL_MIN_WORK - 1
     assert pool.worker_count(None, large) == 2
-    assert pool.worker_count(None, small) == 1  # the pool's start-up would cost more
+    assert pool.worker_count(None, small) == 1  # handing fits to threads would cost what they gain
     assert pool.worker_count(3, small) == 3  # asked for: done
     monkeypatch.setenv(pool.JOBS_ENV, "1")
     assert pool.worker_count(None, large) == 1
@@ -220,7 +233,7 @@ def test_jobs_from_the_argument_the_environment_or_the_cores(monkeypatch):
     assert pool.worker_count(None, large) == 2
     monkeypatch.setattr(pool, "cores", lambda: 1)
     assert pool.worker_count(None, large) == 1
-    monkeypatch.setattr(pool, "can_fork", lambda: False)
+    monkeypatch.setattr(pool, "simulations_release_gil", lambda: False)
     assert pool.worker_count(2, large) == 1
 
 
@@ -252,26 +265,12 @@ def test_a_bad_jobs_setting_is_a_usage_error(value, monkeypatch):
 
 @pytest.fixture(scope="module")
 def long_csv(tmp_path_factory):
-    """A recording long enough that the workers are still fitting a second after the start."""
+    """A recording long enough that the fits still run a second after the start."""
     path = tmp_path_factory.mktemp("data") / "long.csv"
     params = with_effects(base_plant(0.5, viscous_per_s=0.03), "coulomb", "quadratic_drag")
     record = hidden_effect_record(params, rate_hz=1000, duration_s=60, theta0_rad=1.2, noise_rad=3e-4, seed=50)
     record_to_csv(record, path)
     return path
-
-
-def _marked(marker: str) -> list[int]:
-    """Processes whose environment holds ``marker`` (the CLI and its workers)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if marker.encode() in (entry / "environ").read_bytes():
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
 
 
 def _children(pid: int) -> list[int]:
@@ -282,8 +281,16 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in text.split()]
 
 
-def _start(path: Path, marker: str) -> subprocess.Popen:
-    env = {**os.environ, pool.JOBS_ENV: "2", "RIG_TEST_MARKER": marker, "PYTHONPATH": str(ROOT)}
+def _threads(pid: int) -> int:
+    """How many threads process ``pid`` runs (Linux: /proc/PID/task; OpenBLAS runs one,
+    as the CLI sets it, so a second is a helper of `rig.threads`)."""
+    return len(list(Path(f"/proc/{pid}/task").glob("*")))
+
+
+def _start(path: Path) -> tuple[subprocess.Popen, list[int]]:
+    """`rig diagnose` started and caught fitting on its helper thread; (the process, any
+    child processes seen meanwhile)."""
+    env = {**os.environ, pool.JOBS_ENV: "2", "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
         [sys.executable, "-m", "rig.cli", "diagnose", str(path), "--json"],
         cwd=ROOT,
@@ -293,31 +300,25 @@ def _start(path: Path, marker: str) -> subprocess.Popen:
         start_new_session=True,
     )
     deadline = time.monotonic() + 60
-    while len(_children(process.pid)) < 2:
+    children: set[int] = set()
+    while _threads(process.pid) < 2:
+        children.update(_children(process.pid))
         assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline, "the workers never started"
+        assert time.monotonic() < deadline, "no fit ever ran on a helper thread"
         time.sleep(0.02)
     time.sleep(0.3)  # well inside a fit
-    return process
+    children.update(_children(process.pid))
+    return process, sorted(children)
 
 
-def _gone(marker: str, within_s: float) -> list[int]:
-    deadline = time.monotonic() + within_s
-    while _marked(marker) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return _marked(marker)
-
-
-@needs_fork
+@needs_threads
 @pytest.mark.parametrize(
     "how, code, message",
     [("ctrl-c", 130, "rig: interrupted\n"), ("sigterm", 143, "rig: terminated (SIGTERM)\n")],
 )
-def test_ctrl_c_and_sigterm_stop_the_workers_promptly(long_csv, how, code, message):
-    marker = uuid.uuid4().hex
-    process = _start(long_csv, marker)
+def test_ctrl_c_and_sigterm_stop_the_threaded_fits_promptly(long_csv, how, code, message):
+    process, children = _start(long_csv)
     try:
-        workers = _children(process.pid)
         sent = time.monotonic()
         if how == "ctrl-c":
             os.killpg(process.pid, signal.SIGINT)  # the terminal's Ctrl-C goes to the whole group
@@ -329,28 +330,36 @@ def test_ctrl_c_and_sigterm_stop_the_workers_promptly(long_csv, how, code, messa
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
     assert process.returncode == code
-    assert err.decode() == message  # one line: no traceback from the parent or a worker
+    assert err.decode() == message  # one line: no traceback from either thread
     assert out == b""
     assert took < 8.0  # promptly: the fits left to do would take far longer (and communicate gives up at 10 s)
-    assert len(workers) == 2
-    assert _gone(marker, 1.0) == []
+    assert children == []  # the fits ran on threads: no worker process to leave behind
 
 
-@needs_fork
-def test_workers_die_with_a_killed_parent(long_csv):
-    marker = uuid.uuid4().hex
-    process = _start(long_csv, marker)
-    try:
-        os.kill(process.pid, signal.SIGKILL)
-        process.communicate(timeout=10)
-        left = _gone(marker, 2.0)
-    finally:
-        for pid in _marked(marker):
-            os.kill(pid, signal.SIGKILL)
-    assert left == []
+def test_helper_threads_give_up_a_fit_whose_caller_was_stopped(monkeypatch):
+    """In a library (a notebook's Ctrl-C), the helper thread stops at its next simulation
+    instead of fitting on for nobody."""
+    record, _options = _two_effects()
+    calls = {"n": 0}
+    real = workflow._fit_candidate
+
+    def stopped_after_a_while(*args, **kwargs):
+        if threading.current_thread() is threading.main_thread():
+            calls["n"] += 1
+            if calls["n"] == 2:
+                raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(workflow, "_fit_candidate", stopped_after_a_while)
+    with pytest.raises(KeyboardInterrupt):
+        diagnose(record, jobs=2)
+    deadline = time.monotonic() + 10
+    while threads.active() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert threads.active() == 0
 
 
-def test_the_pool_is_not_started_for_a_small_job(counted_pools, monkeypatch):
+def test_fits_are_not_shared_out_for_a_small_job(counted_pools, monkeypatch):
     monkeypatch.delenv(pool.JOBS_ENV, raising=False)
     monkeypatch.setattr(pool, "blas_single_threaded", lambda: True)  # as in the CLI: the size alone decides
     params = with_effects(base_plant(0.5), "coulomb")

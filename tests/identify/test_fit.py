@@ -209,3 +209,90 @@ def test_a_record_fitted_whole_is_shared_not_copied():
         assert np.shares_memory(fit.t, record.t) and np.shares_memory(fit.measured, record.alpha)
         assert not fit.measured.flags.writeable  # read only: no fit can change the recording
     np.testing.assert_array_equal(first.residuals, first.measured - first.simulated)
+
+
+def _reference_jacobian(problem, x, upper):
+    """The forward-difference Jacobian written out plainly: every column from its own
+    simulations, one segment at a time, nothing remembered, no thread."""
+    h = problem.steps(x, upper)
+    k = problem.n_terms
+    p0 = problem.vector(x)
+    J = np.zeros((problem.offsets[-1], x.shape[0]))
+    for i, (t, _a) in enumerate(problem.segments):
+        rows = slice(problem.offsets[i], problem.offsets[i + 1])
+        ic = k + 2 * i
+
+        def sim(theta0, omega0, p, t=t, substeps=problem.substeps[i]):
+            return plant.simulate_clamped(t, theta0, omega0, p, substeps) + p[plant.ANGLE_OFFSET]
+
+        at = sim(x[ic], x[ic + 1], p0)
+        J[rows, ic] = (sim(x[ic] + h[ic], x[ic + 1], p0) - at) / h[ic]
+        J[rows, ic + 1] = (sim(x[ic], x[ic + 1] + h[ic + 1], p0) - at) / h[ic + 1]
+        for j in range(k):
+            p = p0.copy()
+            p[problem.index[j]] += h[j]
+            J[rows, j] = (sim(x[ic], x[ic + 1], p) - at) / h[j]
+    return J
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 8])
+def test_the_jacobian_on_threads_is_the_plain_one_to_the_last_bit(threads):
+    """Rows shared out over threads (several per segment, or whole segments), with and
+    without the simulation just made at x reused: the same bytes as the plain loop."""
+    from rig.identify.fit import _Problem
+
+    record = make_record(coulomb_truth(), duration_s=20.0, rate_hz=200.0, seed=5)
+    cuts = [slice(0, 1500), slice(1500, 2800), slice(2800, 4001)]
+    segments = [(record.t[s], record.alpha[s]) for s in cuts]
+    base = plant.PlantParameters.for_uniform_bar(0.5).vector()
+    x = np.array([0.06, 0.04] + [v for s in cuts for v in (record.alpha[s.start], 0.0)])
+    upper = np.full(x.shape, np.inf)
+    expected = _reference_jacobian(_Problem(segments, ("viscous", "coulomb"), base, [5, 4, 5]), x, upper)
+    for remembered in (False, True):
+        problem = _Problem(segments, ("viscous", "coulomb"), base, [5, 4, 5], threads_to_use=threads)
+        if remembered:
+            problem.simulate(x)
+        got = problem.jacobian(x, upper)
+        assert got.tobytes() == expected.tobytes(), (threads, remembered)
+        problem.dense = False
+        blocks = problem.jacobian(x, upper)
+        for i, block in enumerate(blocks.blocks):
+            rows = slice(problem.offsets[i], problem.offsets[i + 1])
+            columns = [*range(2), 2 + 2 * i, 3 + 2 * i]
+            assert block.tobytes() == np.ascontiguousarray(expected[rows][:, columns]).tobytes()
+
+
+def test_a_remembered_simulation_is_given_only_for_the_same_point_and_still_counted():
+    from rig.identify.fit import _Problem
+
+    record = make_record(coulomb_truth(), duration_s=8.0, rate_hz=200.0, seed=4)
+    base = plant.PlantParameters.for_uniform_bar(0.5).vector()
+    problem = _Problem([(record.t, record.alpha)], ("viscous", "coulomb"), base, [5], threads_to_use=1)
+    x = np.array([0.06, 0.04, record.alpha[0], 0.0])
+    first = problem.simulate(x).copy()
+    moved = x.copy()
+    moved[1] *= 1.01  # another point: a new simulation
+    other = problem.simulate(moved)
+    again = problem.simulate(x)
+    assert again.tobytes() == first.tobytes()
+    assert other.tobytes() != first.tobytes()
+    assert problem.steps_spent == 3 * problem.steps_per_simulation  # the budget counts every call
+
+
+def test_a_fit_on_threads_is_the_serial_fit_to_the_last_bit(monkeypatch):
+    import rig.identify.fit as fit_module
+
+    record = make_record(coulomb_truth(), duration_s=40.0, rate_hz=250.0, theta0=1.4, seed=8)
+    terms = ["stiffness", "viscous", "coulomb"]
+    for dense_limit in (fit_module.DENSE_JACOBIAN_BYTES, 0):
+        monkeypatch.setattr(fit_module, "DENSE_JACOBIAN_BYTES", dense_limit)
+        fits = [
+            fit_output_error(record.t, record.alpha, terms, {"stiffness": 25.0}, segment_s=12.0, threads=n)
+            for n in (1, 2)
+        ]
+        serial, threaded = fits
+        assert len(serial.segment_slices) > 1
+        assert serial.integration_steps == threaded.integration_steps
+        assert serial.simulated.tobytes() == threaded.simulated.tobytes()
+        assert serial.covariance.tobytes() == threaded.covariance.tobytes()
+        assert [serial.values[n] for n in terms] == [threaded.values[n] for n in terms]
