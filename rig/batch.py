@@ -31,12 +31,13 @@ import glob
 import sys
 import threading
 import time
-from concurrent.futures import Executor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+
+if TYPE_CHECKING:  # concurrent.futures is imported where a batch runs: one file needs none of it
+    from concurrent.futures import Executor
 
 from rig import executors, threads
 from rig.errors import RigError, UsageError
@@ -186,6 +187,9 @@ def run_batch(
 
 def _round(function, tasks, sources, executor, indices, finished) -> list[int]:
     """One pass over ``indices`` on ``executor``; the indices lost to a broken pool."""
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
     futures = {}
     lost: list[int] = []
     try:

@@ -38,15 +38,14 @@ from __future__ import annotations
 
 import contextlib
 import os
-import pickle
 import signal
-import socket
 import sys
 import traceback
 import warnings
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
-from multiprocessing import get_all_start_methods, get_context
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+
+if TYPE_CHECKING:  # multiprocessing and concurrent.futures are imported where a pool is made
+    from concurrent.futures import Executor, Future, ProcessPoolExecutor
 
 from rig.errors import RigError, UsageError
 
@@ -66,6 +65,8 @@ def cores() -> int:
 
 def can_fork() -> bool:
     """Whether `local_pool` can work here (Linux with the fork start method)."""
+    from multiprocessing import get_all_start_methods
+
     return sys.platform.startswith("linux") and "fork" in get_all_start_methods()
 
 
@@ -112,6 +113,8 @@ def batch_context(preload: Sequence[str] = ()):
     would inherit), else from a clean single-threaded server (forkserver, with
     ``preload`` imported there once; slower to start, see the README's batch section).
     A batch shares nothing at the fork."""
+    from multiprocessing import get_all_start_methods, get_context
+
     methods = get_all_start_methods()
     if "fork" in methods and os_threads() == 1:
         return get_context("fork")
@@ -126,6 +129,9 @@ def local_pool(count: int, shared_object: Any = None, *, context=None) -> Proces
     workers see ``shared_object``.
 
     Raises OSError when no process can be had (a process limit, memory)."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
     global _SHARED
     context = context or get_context("fork")
     forked = context.get_start_method() == "fork"
@@ -241,6 +247,8 @@ def _probe_scheduler(address: str, endpoint: tuple[str, int], timeout_s: float) 
     """A Dask scheduler speaks first (its handshake) as soon as a connection is made: a port
     that refuses, or accepts and stays silent (another server), is a UsageError within
     ``timeout_s`` instead of a wait that Dask does not bound."""
+    import socket
+
     try:
         with socket.create_connection(endpoint, timeout=timeout_s) as connection:
             connection.settimeout(timeout_s)
@@ -308,6 +316,8 @@ def call(function: Callable, args: tuple) -> tuple:
 
 
 def _sendable(exc: Exception) -> Exception:
+    import pickle
+
     try:
         pickle.loads(pickle.dumps(exc, protocol=pickle.HIGHEST_PROTOCOL))
         return exc
@@ -361,6 +371,8 @@ def ordered_map(
 def terminate(executor: Executor) -> None:
     """Stop ``executor`` now: a local pool's workers are terminated (SIGKILL after
     `_TERMINATE_WAIT_S`) and waited for; a Dask executor's tasks are cancelled."""
+    from concurrent.futures import ProcessPoolExecutor
+
     if not isinstance(executor, ProcessPoolExecutor):
         executor.shutdown(wait=False)  # dask's ClientExecutor cancels its futures
         return

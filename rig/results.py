@@ -40,8 +40,6 @@ import stat
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from rig.configuration import PlantConfig, Range, from_mapping, load, number, number_text, to_mapping
 from rig.errors import ConfigError, ModelError
 from rig.numbers import is_number_text
@@ -348,6 +346,8 @@ def write_results(path: str | Path, obj: IdentifiedParameters) -> None:
     """Write ``obj`` as YAML to ``path`` by `rig.files.writing` (a temporary file with a
     unique name, renamed into place when whole; a device such as /dev/null written
     through); `LogPathError` naming ``path`` when it cannot be written, leaving nothing."""
+    import yaml  # here: `rig identify` without --out needs no PyYAML
+
     from rig.files import writing
 
     text = yaml.safe_dump(_plain(to_mapping(obj)), sort_keys=False, default_flow_style=False)

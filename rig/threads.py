@@ -2,45 +2,71 @@
 (`rig.plant.SIMULATIONS_RELEASE_GIL`), so that the fits use every core of one process
 with no worker process to start, no data to pickle and nothing to import again.
 
-`run(calls, threads)` runs a list of zero-argument callables, ``threads`` at a time (the
-calling thread is one of them), and returns their results in the list's order, as a loop
-would; an exception of a call is raised in the caller, the same object with its own
-traceback (the first one in list order among those that ran), once every call that had
-started is over. `default_threads()` is how many to use: the cores this process may run
-on (`os.sched_getaffinity`), 1 when the simulations hold the GIL (the plain Python plant:
-threads would only take turns), or what `limit(n)` set (a batch's worker processes, which
-already keep every core busy, set 1).
+`run(calls, threads)` runs a list of zero-argument callables, at most ``threads`` at a
+time (the calling thread is one of them), and returns their results in the list's order,
+as a loop would; an exception of a call is raised in the caller, the same object with its
+own traceback (the first one in list order among those that ran), once every call that
+had started is over. `default_threads()` is how many to use: the cores this process may
+run on (`os.sched_getaffinity`), 1 when the simulations hold the GIL (the plain Python
+plant: threads would only take turns), or what `limit(n)` set (a batch's worker
+processes, which already keep every core busy, set 1).
 
-The helper threads are daemon threads started once per process and reused (a fork gets
-new ones: threads do not survive it). A call is never interrupted: when the caller is
-stopped (Ctrl-C, SIGTERM: both raised in the main thread) while helpers still run, no
-further call starts, `stopping()` turns true in the helpers (long work, the fit core's
-simulations, checks it through `check_stop` and gives up with `Cancelled`), and the stop
-is raised at once without waiting for them: a helper's compiled simulation ends within
-`rig.identify.fit.MAX_SEGMENT_STEPS` steps (about 22 ms), and its result is dropped.
+Calls may run `run` themselves (a fit among a round of fits shares out its Jacobian's
+simulations): such an inner batch gets no thread of its own, only the threads that are
+idle meanwhile, the newest batch first, and a caller waiting for its own calls to end
+helps with the batches opened inside them. So a round of unequal fits keeps every core
+busy to its end, and a thread never waits while work it could do is left (the inner
+caller runs whatever nobody took). Which thread runs a call never changes its result.
 
-Failure modes: those of the calls; RuntimeError if no thread can be started (then
-`run` runs every call in the caller, as with one thread).
+The helper threads are daemon threads started when first needed and reused (a forked
+child starts its own). A call is never interrupted: when the caller is stopped (Ctrl-C,
+SIGTERM: both raised in the main thread) while helpers still run, no further call of
+that batch (or of a batch opened inside it) starts, `stopping()` turns true in the
+helpers (long work, the fit core's simulations, checks it through `check_stop` and gives
+up with `Cancelled`), and the stop is raised at once without waiting for them: a
+helper's compiled simulation ends within `rig.identify.fit.MAX_SEGMENT_STEPS` steps
+(about 22 ms), and its result is dropped.
+
+Failure modes: those of the calls; when no thread can be started, every call runs in the
+caller, as with one thread.
 """
 
 from __future__ import annotations
 
 import os
-import queue
 import threading
 from typing import Any, Callable, Sequence
 
 _limit: int | None = None
-_helpers: list[threading.Thread] = []
-_tasks: "queue.SimpleQueue | None" = None
-_owner_pid: int | None = None
-_start_lock = threading.Lock()
 _local = threading.local()
-_busy: set[threading.Thread] = set()
+_MAX_DEPTH = 2
+"""Nesting of `run` that still shares out: a round of fits, then each fit's simulations."""
 
 
 class Cancelled(Exception):
     """Raised in a helper thread whose batch of calls was given up (see `check_stop`)."""
+
+
+class _Pool:
+    """The helper threads and the batches open for them, under one lock."""
+
+    def __init__(self):
+        self.changed = threading.Condition(threading.Lock())
+        self.open: list[_Batch] = []
+        self.helpers: list[threading.Thread] = []
+        self.busy: set[threading.Thread] = set()
+
+
+_pool = _Pool()
+
+
+def _after_fork() -> None:  # the parent's threads (and whoever held the lock) are not in the child
+    global _pool
+    _pool = _Pool()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork)
 
 
 def cores() -> int:
@@ -61,11 +87,10 @@ def limit(threads: int | None) -> None:
 
 def default_threads() -> int:
     """Threads to run simulations on: `limit`'s setting, else the cores, but 1 when the
-    plant's simulations hold the GIL, and 1 inside a call that `run` runs (its work is
-    already shared out: one level of threads is enough)."""
+    plant's simulations hold the GIL, and 1 below `_MAX_DEPTH` nested `run` calls."""
     from rig import plant
 
-    if not plant.SIMULATIONS_RELEASE_GIL or getattr(_local, "depth", 0):
+    if not plant.SIMULATIONS_RELEASE_GIL or getattr(_local, "depth", 0) >= _MAX_DEPTH:
         return 1
     return _limit if _limit is not None else cores()
 
@@ -73,7 +98,8 @@ def default_threads() -> int:
 def active() -> int:
     """Helper threads of this process running a call now (0 once every `run` is over and
     every helper has let go of a batch that was given up)."""
-    return len(_busy)
+    with _pool.changed:
+        return len(_pool.busy)
 
 
 def stopping() -> bool:
@@ -84,97 +110,110 @@ def stopping() -> bool:
 
 def check_stop() -> None:
     """Raise `Cancelled` in a helper thread whose batch was given up (a no-op elsewhere)."""
-    batch = getattr(_local, "batch", None)
-    if batch is not None and batch.given_up:
+    if stopping() and threading.current_thread() is not threading.main_thread():
         raise Cancelled()
 
 
 class _Batch:
-    """One `run`: the calls, where each result goes, and who is still at work."""
+    """One `run`: the calls, where each result goes, and who is still at work (every
+    field but the lists' items is guarded by the pool's lock)."""
 
-    def __init__(self, calls: Sequence[Callable[[], Any]], order: Sequence[int]):
+    def __init__(self, calls: Sequence[Callable[[], Any]], order: Sequence[int], width: int):
         self.calls = calls
         self.order = order
+        self.width = width  # at most this many threads at once, the caller among them
         self.results: list[Any] = [None] * len(calls)
         self.errors: list[BaseException | None] = [None] * len(calls)
         self.next = 0
         self.running = 0
-        self.given_up = False
-        self.lock = threading.Lock()
-        self.idle = threading.Condition(self.lock)
+        self.parent: _Batch | None = getattr(_local, "batch", None)
+        self.depth = getattr(_local, "depth", 0)
+        self._given_up = False
 
-    def take(self) -> int | None:
-        with self.lock:
-            if self.given_up or self.next >= len(self.calls):
-                return None
-            index = self.order[self.next]
-            self.next += 1
-            self.running += 1
-            return index
+    @property
+    def given_up(self) -> bool:
+        return self._given_up or (self.parent is not None and self.parent.given_up)
 
-    def work(self, caller: bool = False) -> None:
-        """Run calls until none is left (in the caller or a helper). In the caller, a stop
-        (Ctrl-C, SIGTERM: not an `Exception`) raised during a call leaves at once."""
-        while True:
-            index = self.take()
-            if index is None:
-                return
-            _local.depth = getattr(_local, "depth", 0) + 1
-            try:
-                self.results[index] = self.calls[index]()
-            except Exception as exc:  # noqa: BLE001 - handed to the caller
-                self.errors[index] = exc
-            except BaseException as exc:
-                if caller:
-                    raise
-                self.errors[index] = exc
-            finally:
-                _local.depth -= 1
-                with self.lock:
-                    self.running -= 1
-                    self.idle.notify_all()
+    def give_up(self) -> None:
+        self._given_up = True
 
-    def wait(self) -> None:
-        with self.lock:
-            while self.running or (self.next < len(self.calls) and not self.given_up):
-                self.idle.wait()
+    def take(self, caller: bool) -> int | None:
+        """The next call's index, counted as running (None: none left for this thread)."""
+        if self.next >= len(self.calls) or self.given_up or (not caller and self.running >= self.width):
+            return None
+        index = self.order[self.next]
+        self.next += 1
+        self.running += 1
+        return index
+
+    @property
+    def over(self) -> bool:
+        return self.running == 0 and (self.next >= len(self.calls) or self.given_up)
 
 
-def _helper(tasks: "queue.SimpleQueue") -> None:
+def _call(batch: _Batch, index: int, own: bool) -> None:
+    """Run call ``index`` of ``batch`` in this thread. A stop (not an `Exception`) raised in
+    a caller's own call, or in the main thread, leaves at once; other errors are kept for
+    the batch's caller."""
+    saved = getattr(_local, "batch", None), getattr(_local, "depth", 0)
+    _local.batch, _local.depth = batch, batch.depth + 1
+    try:
+        batch.results[index] = batch.calls[index]()
+    except Exception as exc:  # noqa: BLE001 - handed to the batch's caller
+        batch.errors[index] = exc
+    except BaseException as exc:
+        batch.errors[index] = exc
+        if own or threading.current_thread() is threading.main_thread():
+            raise
+    finally:
+        _local.batch, _local.depth = saved
+        with _pool.changed:
+            batch.running -= 1
+            _pool.changed.notify_all()
+
+
+def _newest(min_depth: int) -> tuple[_Batch, int] | None:
+    """(batch, call index) of the newest open batch at ``min_depth`` or deeper that has a
+    call for a helping thread (the pool's lock held)."""
+    for batch in reversed(_pool.open):
+        if batch.depth >= min_depth:
+            index = batch.take(caller=False)
+            if index is not None:
+                return batch, index
+    return None
+
+
+def _helper(pool: _Pool) -> None:
     me = threading.current_thread()
     while True:
-        batch = tasks.get()
-        _local.batch = batch
-        _busy.add(me)
+        with pool.changed:
+            found = _newest(0)
+            while found is None:
+                pool.changed.wait()
+                found = _newest(0)
+            pool.busy.add(me)
         try:
-            batch.work()
+            _call(*found, own=False)
         finally:
-            _busy.discard(me)
-            _local.batch = None
+            with pool.changed:
+                pool.busy.discard(me)
 
 
-def _ensure_helpers(count: int) -> "queue.SimpleQueue | None":
-    """The task queue of at least ``count`` helper threads of this process (None: none
-    could be started)."""
-    global _tasks, _owner_pid
-    with _start_lock:
-        if _owner_pid != os.getpid():  # a forked child: the parent's threads are not here
-            _helpers.clear()
-            _tasks = queue.SimpleQueue()
-            _owner_pid = os.getpid()
-        try:
-            while len(_helpers) < count:
-                thread = threading.Thread(target=_helper, args=(_tasks,), name=f"rig-fit-{len(_helpers) + 1}", daemon=True)
-                thread.start()
-                _helpers.append(thread)
-        except RuntimeError:
-            if not _helpers:
-                return None
-        return _tasks
+def _ensure_helpers(count: int) -> None:
+    """At least ``count`` helper threads in this process (fewer if none can be started);
+    the pool's lock held."""
+    pool = _pool
+    try:
+        while len(pool.helpers) < count:
+            thread = threading.Thread(target=_helper, args=(pool,), name=f"rig-fit-{len(pool.helpers) + 1}", daemon=True)
+            thread.start()
+            pool.helpers.append(thread)
+    except RuntimeError:  # no thread to be had: the caller runs what nobody takes
+        pass
 
 
 def run(calls: Sequence[Callable[[], Any]], threads: int | None = None, order: Sequence[int] | None = None) -> list[Any]:
-    """The results of ``calls`` in their order, run ``threads`` (default
+    """The results of ``calls`` in their order, run at most ``threads`` (default
     `default_threads()`) at a time, started in ``order`` (indices of ``calls``, e.g.
     longest first; default as given); see the module docstring for errors and stops."""
     calls = list(calls)
@@ -182,23 +221,49 @@ def run(calls: Sequence[Callable[[], Any]], threads: int | None = None, order: S
     if sorted(order) != list(range(len(calls))):
         raise ValueError("order must be a permutation of the call indices")
     threads = default_threads() if threads is None else threads
-    helpers = min(threads, len(calls)) - 1
-    tasks = _ensure_helpers(helpers) if helpers > 0 else None
-    batch = _Batch(calls, order)
-    if tasks is not None:
-        for _ in range(helpers):
-            tasks.put(batch)
+    batch = _Batch(calls, order, max(1, min(threads, len(calls))))
+    shared = batch.width > 1
+    if shared:
+        with _pool.changed:
+            if batch.depth == 0:
+                _ensure_helpers(batch.width - 1)
+            _pool.open.append(batch)
+            _pool.changed.notify_all()
     try:
-        batch.work(caller=True)
-        batch.wait()
+        while True:
+            with _pool.changed:
+                index = batch.take(caller=True)
+            if index is None:
+                break
+            _call(batch, index, own=True)
+        if shared:
+            _help_until_over(batch)
     except BaseException:
-        with batch.lock:
-            batch.given_up = True
+        with _pool.changed:
+            batch.give_up()
         raise
+    finally:
+        if shared:
+            with _pool.changed:
+                _pool.open.remove(batch)
     for error in batch.errors:
         if error is not None:
             raise error
     return batch.results
+
+
+def _help_until_over(batch: _Batch) -> None:
+    """Wait for ``batch``'s calls on other threads to end, meanwhile running calls of the
+    batches opened inside them."""
+    while True:
+        with _pool.changed:
+            found = _newest(batch.depth + 1)
+            while found is None:
+                if batch.over:
+                    return
+                _pool.changed.wait()
+                found = _newest(batch.depth + 1)
+        _call(*found, own=False)
 
 
 __all__ = ["Cancelled", "active", "check_stop", "cores", "default_threads", "limit", "run", "stopping"]

@@ -108,7 +108,9 @@ def test_default_threads_follow_the_cores_the_limit_and_the_plant(monkeypatch):
     finally:
         threads.limit(None)
     assert threads.default_threads() == 4
-    assert threads.run([threads.default_threads], 2) == [1]  # inside a call: one level of threads
+    assert threads.run([threads.default_threads], 2) == [4]  # a call may share out its own work
+    nested = threads.run([lambda: threads.run([threads.default_threads], 2)], 2)
+    assert nested == [[1]]  # but not a third level
     monkeypatch.setattr(plant, "SIMULATIONS_RELEASE_GIL", False)  # threads would only take turns
     assert threads.default_threads() == 1
     for bad in (0, -1, 1.5, True, "2"):
@@ -172,3 +174,42 @@ def test_the_compiled_simulations_let_other_threads_run_meanwhile():
         helper.join()
         sys.setswitchinterval(previous)
     assert min(ratios) > 0.2, ratios  # held: the count moves only at a switch, a few per cent at most
+
+
+def test_an_inner_batch_gets_the_threads_that_are_idle_and_the_waiting_caller_helps():
+    """A round of two calls, one short and one that shares out four pieces of its own:
+    once the short one is over, its thread (here the caller) runs pieces of the long one."""
+    ran_on: dict[int, int] = {}
+    gate = threading.Event()
+
+    def piece(i):
+        def run():
+            if i == 0:
+                gate.wait(5)  # the first piece waits until the short call is surely over
+            ran_on[i] = threading.get_ident()
+            time.sleep(0.05)
+            return i
+
+        return run
+
+    def long_call():
+        return threads.run([piece(i) for i in range(4)], 2)
+
+    def short_call():
+        gate.set()
+        return "short"
+
+    caller = threading.get_ident()
+    assert threads.run([short_call, long_call], 2) == ["short", [0, 1, 2, 3]]
+    assert len(set(ran_on.values())) == 2  # the pieces ran on two threads
+    assert caller in ran_on.values()  # one of them the caller, done with its own call
+    assert threads.active() == 0
+
+
+def test_a_failing_piece_of_an_inner_batch_fails_its_own_call_only():
+    def inner():
+        return threads.run([lambda: 1, lambda: (_ for _ in ()).throw(KeyError("piece"))], 2)
+
+    with pytest.raises(KeyError, match="piece"):
+        threads.run([lambda: "fine", inner], 2)
+    assert threads.run([lambda: "fine", lambda: threads.run([lambda: 1, lambda: 2], 2)], 2) == ["fine", [1, 2]]

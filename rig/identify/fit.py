@@ -485,14 +485,14 @@ class _Problem:
         """Per segment of ``segments``, the simulations a forward-difference Jacobian needs, one row each
         (offset added): at ``x`` (row 0: the simulation just made there when it is
         remembered), theta0_i and omega0_i stepped, then each free term stepped, from
-        batched calls shared out over `threads` (rows of one segment, or whole segments:
-        the same rows to the last bit whichever thread runs them)."""
+        one call per row shared out over `threads` (the same rows to the last bit
+        whichever thread runs them)."""
         k = self.n_terms
         rows = 3 + k
         base = self._remembered(x)
         first = 0 if base is None else 1
         sims, jobs = [], []
-        per_segment = max(1, -(-self.threads // len(segments)))  # row groups per segment
+        per_segment = rows if self.threads > 1 else 1  # a call per row: idle threads join in (rig.threads)
         for i in segments:
             t = self.segments[i][0]
             ic_col = k + 2 * i

@@ -23,6 +23,7 @@ names or a bad length or method, `ModelError` when a fit diverges.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rig import plant
+from rig import plant, threads
 from rig.errors import DataError, UsageError
 from rig.identify.fit import BOUNDS, FitResult, fit_output_error
 from rig.identify.window import Window, find_window
@@ -340,29 +341,50 @@ def _model_from_fit(name: str, fit: FitResult, stiffness_fixed: bool, elapsed: f
 
 
 def _fit_models(pieces_t, pieces_alpha, models, stiffness, segment_s, progress=None) -> dict[str, ModelResult]:
+    """Each model's fit, at once on threads when the simulations release the GIL
+    (`rig.threads`: the fits do not depend on each other; a retry from the linear result,
+    below, comes after). The same fits, to the last bit, as one after another."""
     fixed = {"stiffness": stiffness if stiffness is not None else 1.0}
+    order = sorted(models, key=lambda m: m != "linear")
+    terms = {name: MODELS[name] if stiffness is not None else ("stiffness", *MODELS[name]) for name in order}
+    count = threads.default_threads()
+
+    def fitted(name):
+        started = time.perf_counter()
+        fit = fit_output_error(pieces_t, pieces_alpha, terms[name], fixed, segment_s=segment_s)
+        return fit, time.perf_counter() - started
+
+    if count > 1 and len(order) > 1:
+        if progress:
+            for name in order:
+                progress(f"fitting the {name} model")
+        longest_first = sorted(range(len(order)), key=lambda i: -len(terms[order[i]]))
+        first = dict(zip(order, threads.run([functools.partial(fitted, n) for n in order], count, longest_first)))
+    else:
+        first = None
     results: dict[str, ModelResult] = {}
     linear_start = None
     linear_fit = None
-    order = sorted(models, key=lambda m: m != "linear")
     for name in order:
-        if progress:
-            progress(f"fitting the {name} model")
+        if first is None:
+            if progress:
+                progress(f"fitting the {name} model")
+            fit, elapsed = fitted(name)
+        else:
+            fit, elapsed = first[name]
         started = time.perf_counter()
-        terms = MODELS[name] if stiffness is not None else ("stiffness", *MODELS[name])
-        fit = fit_output_error(pieces_t, pieces_alpha, terms, fixed, segment_s=segment_s)
         if linear_fit is not None and name != "linear" and fit.cost > linear_fit.cost:
             # Both models contain the linear one, so a higher cost is a wrong local
             # minimum: start again from the linear result (c2 = 0) and keep the better.
             start = {**linear_start, MODELS[name][1]: 0.0}
-            retry = fit_output_error(pieces_t, pieces_alpha, terms, fixed, start, segment_s=segment_s, guess=False)
+            retry = fit_output_error(pieces_t, pieces_alpha, terms[name], fixed, start, segment_s=segment_s, guess=False)
             fit = retry if retry.cost < fit.cost else fit
         if name == "linear":
             linear_fit = fit
             linear_start = {"viscous": fit.values["viscous"]}
             if stiffness is None:
                 linear_start["stiffness"] = fit.values["stiffness"]
-        results[name] = _model_from_fit(name, fit, stiffness is not None, time.perf_counter() - started)
+        results[name] = _model_from_fit(name, fit, stiffness is not None, elapsed + time.perf_counter() - started)
     return {name: results[name] for name in models}
 
 

@@ -108,8 +108,7 @@ def test_no_thread_to_be_had_means_the_same_fits_here(monkeypatch):
     def refuse(self):
         raise RuntimeError("can't start new thread")
 
-    monkeypatch.setattr(threads, "_helpers", [])
-    monkeypatch.setattr(threads, "_owner_pid", None)
+    monkeypatch.setattr(threads, "_pool", threads._Pool())  # no helper started yet, and none can be
     monkeypatch.setattr(threads.threading.Thread, "start", refuse)
     _assert_identical(serial, diagnose(record, jobs=2))
 
