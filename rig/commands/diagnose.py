@@ -1,6 +1,6 @@
 """`rig diagnose`: name the effect a friction model is missing, add it, show the gap shrink.
 
-Reads a recording (CSV ``t,alpha`` or MCAP, via `rig.records.load_record`), cuts out the
+Reads a recording (CSV ``t,theta`` or MCAP, via `rig.records.load_record`), cuts out the
 free vibration, fits the starting model (``--model``, stiffness fixed by ``--length`` or
 fitted), then names missing effects one per step by the workflow of
 `rig.diagnose.workflow` until none earns its place. Prints a summary, or with ``--json``
@@ -10,6 +10,10 @@ one object: ``{"start_model", "sigma_start", "steps": [{"effect", "where", "evid
 model as a results file `rig lqr`/`rig balance` read (an existing FILE needs ``--force``;
 the recording is never written: `rig.outputs`). Progress goes to stderr when it
 is a terminal.
+
+Several recordings, or a folder or pattern, skip what is by its kind not a free vibration
+(drive steps, balance logs: `rig.batch.skip_by_kind`), one line each on stderr; a skip is
+not a failure.
 
 Failure modes (one line, exit 2): a missing or unusable recording (`DataError` naming the
 file and the cause), a bad ``--length``, an output that is the recording, exists without ``--force`` or
@@ -45,7 +49,7 @@ def add_parser(subparsers):
         type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
         help=(
-            "recording: CSV with columns t,alpha (s, rad) or MCAP; several, folders of them (searched "
+            "recording: CSV with columns t,theta (s, rad from hanging) or MCAP; several, folders of them (searched "
             "recursively) or glob patterns are diagnosed one per worker process, and --report/--out are "
             "then folders holding one report folder and one results file per recording, named after it"
         ),
@@ -108,12 +112,20 @@ def _progress_lines():
 def run(args) -> int:
     import math
 
-    from rig.batch import expand_inputs
+    from rig.batch import expand_inputs, is_batch, report_skipped, skip_by_kind
     from rig.errors import UsageError
 
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     files = [str(p) for p in expand_inputs(args.files)]
+    if is_batch(args.files, files):
+        files, skipped = skip_by_kind(files)
+        report_skipped("diagnose", skipped)
+        if not files:
+            raise UsageError(
+                f"{' '.join(args.files)}: no free vibration to diagnose among {len(skipped)} recording(s) "
+                "(each skipped, above; record one with `rig record`)"
+            )
     if len(files) > 1:
         return _run_batch(args, files)
     if args.scheduler:

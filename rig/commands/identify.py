@@ -1,10 +1,10 @@
 """`rig identify`: the pendulum's friction models (and the drive constant) from recordings.
 
-    rig identify FILE... [--models linear,coulomb,cubic] [--length L] [--start S --end E]
+    rig identify FILE... [--model linear,coulomb,cubic] [--length L] [--start S --end E]
                  [--method default|paper] [--out results.yaml [--force]] [--plots DIR]
                  [--json] [--joint] [--drive FILE]
 
-Each FILE (CSV t,alpha[,...] or MCAP) is identified on its free-vibration window (found
+Each FILE (CSV t,theta[,...] or MCAP) is identified on its free-vibration window (found
 automatically unless --start/--end give it); several files run in a process pool, or
 with --joint as one fit with shared friction and per-recording initial states. --drive
 fits the drive constant a of eq. (1) from t,u,x data. --out writes the parameters the
@@ -15,8 +15,16 @@ An existing --out file is updated, not replaced (`OUT_RULE`): what this call ide
 replaces what the file held, and a drive constant identified earlier is kept (with a
 note on stderr) unless --drive gives a new one. --force replaces the file outright.
 
+Several files, or a folder or pattern, are a batch: what is by its kind not a free
+vibration (a drive-step or balance log, drive data or balance ticks as CSV:
+`rig.records.not_a_free_vibration`) is skipped, one line on stderr each naming the file
+and why, and is not a failure; a damaged or cut-off recording stays one (exit 2: it needs
+`rig recover`). A single file named alone is never skipped: it is an error when it is not
+a free vibration.
+
 Failure modes: every bad argument or recording is a UsageError/DataError (one line,
 exit code 2) naming the argument or file; a diverging fit is a ModelError (exit code 1).
+A batch exits with the largest exit code of its failures (0 when only skips).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import math
 import sys
 from pathlib import Path
 
+from rig.arguments import cores_value, hidden_alias, shown_default
 from rig.configuration import JOBS, SimPlantConfig, option, scheduler_option, text_option
 from rig.console import Console
 from rig.errors import UsageError
@@ -44,7 +53,7 @@ def add_parser(subparsers):
         "identify",
         help="identify friction (linear, Coulomb, cubic) and the drive constant from recordings",
         description=(
-            "Fit the paper's friction models to free-vibration recordings (CSV t,alpha or MCAP), "
+            "Fit the paper's friction models to free-vibration recordings (CSV t,theta or MCAP), "
             "with the stiffness fitted unless --length fixes it; optionally the drive constant "
             "from drive-step data."
         ),
@@ -54,13 +63,18 @@ def add_parser(subparsers):
         nargs="*",
         type=FileOption(INPUT, "recording", "recording", folders=True),
         metavar="FILE",
-        help="free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns",
+        help=(
+            "free-vibration recordings (.csv or .mcap), folders of them (searched recursively) or glob patterns; "
+            "several are a batch, which skips and names what is not a free vibration (balance logs, drive steps)"
+        ),
     )
-    parser.add_argument(
-        "--models",
+    model = parser.add_argument(
+        "--model",
         default="linear,coulomb,cubic",
-        help="comma-separated, any of linear, coulomb, cubic (default: %(default)s)",
+        metavar="MODEL[,MODEL...]",
+        help="the friction model to fit, or several comma-separated: any of linear, coulomb, cubic (default: %(default)s)",
     )
+    hidden_alias(parser, model, "--models")
     parser.add_argument("--length", type=option((SimPlantConfig, "length_m")), metavar="L", help="bar length in m: fixes k = 3g/(2L)")
     parser.add_argument("--start", type=option(), metavar="S", help="window start, s (default: found)")
     parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
@@ -109,9 +123,12 @@ def add_history_arguments(parser) -> None:
 
 def add_batch_arguments(parser) -> None:
     """--jobs and --scheduler: where several recordings are analysed (rig.batch)."""
-    parser.add_argument(
-        "--jobs", type=option(JOBS, integer=True), metavar="N",
-        help="several recordings: local worker processes, 1 to 1024 (default: one per core)"
+    shown_default(
+        parser.add_argument(
+            "--jobs", type=option(JOBS, integer=True), metavar="N",
+            help="several recordings: local worker processes, 1 to 1024 (default: %(shown_default)s)",
+        ),
+        cores_value,
     )
     parser.add_argument(
         "--scheduler",
@@ -125,12 +142,12 @@ def add_batch_arguments(parser) -> None:
 
 
 def _check_args(args) -> None:
-    from rig.batch import expand_inputs
+    from rig.batch import expand_inputs, is_batch, report_skipped, skip_by_kind
     from rig.identify.models import METHODS, parse_models
 
     if not args.files and not args.drive:
         raise UsageError("give at least one recording FILE (or --drive FILE)")
-    args.model_names = parse_models(args.models)
+    args.model_names = parse_models(args.model)
     if args.method not in METHODS:
         raise UsageError(f"--method: unknown method {args.method!r} (known: {', '.join(METHODS)})")
     if args.length is not None and not (math.isfinite(args.length) and args.length > 0):
@@ -149,8 +166,20 @@ def _check_args(args) -> None:
         raise UsageError(
             "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
         )
+    args.skipped = []
     if args.files:
-        args.files = [str(p) for p in expand_inputs(args.files)]
+        named = list(args.files)
+        args.files = [str(p) for p in expand_inputs(named)]
+        if is_batch(named, args.files):
+            args.files, args.skipped = skip_by_kind(args.files)
+            report_skipped("identify", args.skipped)
+            if not args.files:
+                raise UsageError(
+                    f"{' '.join(named)}: no free vibration to identify among {len(args.skipped)} recording(s) "
+                    "(each skipped, above; record one with `rig record`)"
+                )
+        if args.joint and len(args.files) < 2:
+            raise UsageError(f"--joint needs at least two free vibrations ({len(args.files)} found)")
         if args.out and len(args.files) > 1 and not args.joint:
             raise UsageError(
                 f"--out with several recordings ({len(args.files)} found) needs --joint (one parameter set to write)"
@@ -288,6 +317,13 @@ def _identify_all(args, options, progress):
         finally:
             bar.done()
     args.batch_exit_code = report_failures("identify", results)
+    failed = sum(isinstance(r, Failure) for r in results)
+    if failed or args.skipped:
+        print(
+            f"rig identify: {len(results) - failed} identified, {failed} failed, {len(args.skipped)} skipped "
+            "(not free vibrations)",
+            file=sys.stderr,
+        )
     objects = [{"source": r.source, "error": r.message} if isinstance(r, Failure) else r[0] for r in results]
     texts = [r[1] for r in results if not isinstance(r, Failure)]
     return objects, texts, None
@@ -386,7 +422,7 @@ def _session_facts(args, ident) -> dict:
     if len(ident.sources) == 1 and ident.method == "default":
         cut, info = ident.data[0], ident.window_info[0]
         noise = info.noise_rad if info is not None else noise_floor_estimate(ident.best_model().fit.residuals)
-        found = amplitude_range(cut.t, cut.alpha, noise)
+        found = amplitude_range(cut.t, cut.theta, noise)
         if found is not None:
             facts["amplitude_rad"] = [found.low, found.high]
     identity = recording_identity(ident.sources[0])
