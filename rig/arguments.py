@@ -114,13 +114,27 @@ def config_value(
     return value
 
 
+_LOADED: dict[tuple, object] = {}
+"""Configs read for a --help, by (type, name, file, its size and time): one reading for
+every option that shows a value of the same file (balance shows three)."""
+
+
 def loaded(cls: type, name: str) -> Callable[[], object]:
-    """``config_value``'s loader of config ``name`` (configs/NAME.yaml) into ``cls``."""
+    """``config_value``'s loader of config ``name`` (configs/NAME.yaml) into ``cls``; the
+    file is read once while it stays the same (`_LOADED`)."""
 
     def load():
         from rig import configuration
 
-        return configuration.load(None, cls, default_name=name)
+        path = configuration.find_config(name)
+        try:
+            stat = Path(path).stat() if path is not None else None
+        except OSError:
+            stat = None
+        key = (cls, name, None if path is None else str(path), None if stat is None else (stat.st_size, stat.st_mtime_ns))
+        if key not in _LOADED or stat is None and path is not None:
+            _LOADED[key] = configuration.load(None, cls, default_name=name)
+        return _LOADED[key]
 
     return load
 

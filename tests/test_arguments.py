@@ -117,3 +117,23 @@ def test_help_computes_the_config_defaults(tmp_path, monkeypatch):
     assert "(default: 500 Hz, rate_hz in configs/balance.yaml)" in " ".join(_help("lqr").split())
     (tmp_path / "configs" / "balance.yaml").write_text("rate_hz: [1\n")
     assert "rate_hz in configs/balance.yaml (unreadable: " in " ".join(_help("lqr").split())
+
+
+def test_a_config_shown_by_several_options_is_read_once_until_it_changes(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from rig import configuration
+
+    (tmp_path / "configs").mkdir()
+    shipped = Path(__file__).resolve().parents[1] / "configs" / "balance.yaml"
+    mine = tmp_path / "configs" / "balance.yaml"
+    mine.write_text(shipped.read_text())
+    monkeypatch.chdir(tmp_path)
+    reads = []
+    real = configuration.load_yaml
+    monkeypatch.setattr(configuration, "load_yaml", lambda path, *a, **k: reads.append(path) or real(path, *a, **k))
+    first = _help("balance")
+    assert len(reads) == 1  # three options show values of configs/balance.yaml
+    mine.write_text(shipped.read_text().replace("duration_s: 10.0 ", "duration_s: 7.25 "))
+    assert "7.25 s, duration_s in configs/balance.yaml" in " ".join(_help("balance").split())
+    assert len(reads) == 2 and first != _help("balance")
