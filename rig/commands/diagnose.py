@@ -84,9 +84,9 @@ def add_parser(subparsers):
         type=number_option(JOBS, integer=True),
         metavar="N",
         help=(
-            "worker processes for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
+            "threads for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
             "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
-            "several recordings, for the recordings (each diagnosed serially)"
+            "several recordings, worker processes for the recordings (each diagnosed on one thread)"
         ),
     )
     parser.add_argument(
