@@ -398,6 +398,18 @@ int board_panel_read(void)
     return (int)(rig_mmio_read(UART_DR(UART1)) & 0xFFu);
 }
 
+void board_panel_write(const uint8_t *bytes, size_t length)
+{
+    for (size_t i = 0; i < length; i++) {
+        for (unsigned spins = 0; rig_mmio_read(UART_FR(UART1)) & FR_TXFF; spins++) {
+            if (spins > 1000000u) {
+                return; /* a panel line that never drains: give up the frame, never the main loop */
+            }
+        }
+        rig_mmio_write(UART_DR(UART1), bytes[i]);
+    }
+}
+
 void board_wait_for_interrupt(void)
 {
     /* interrupts off while deciding, so one arriving in between still wakes the WFI */
@@ -411,6 +423,11 @@ void board_wait_for_interrupt(void)
 void board_pass_begin(void)
 {
     rig_looptime_begin(&looptime, board_cycles());
+}
+
+void board_pass_ticked(void)
+{
+    rig_looptime_ticked(&looptime);
 }
 
 void board_pass_end(void)
@@ -507,6 +524,8 @@ static void hal_board_diagnostics(void *ctx, rig_board_diagnostics *out)
     out->rx_overruns = rig_ring_overruns(&board_rx) + uart_overruns;
     out->worst_loop_cycles = looptime.worst_cycles;
     out->worst_loop_us = looptime.worst_cycles / CYCLES_PER_US;
+    out->worst_tick_cycles = looptime.worst_tick_cycles;
+    out->worst_tick_us = looptime.worst_tick_cycles / CYCLES_PER_US;
 }
 
 const rig_hal board_hal = {
@@ -537,6 +556,11 @@ const rig_device_config board_config = {
     .watchdog_ms = 100,
     .rate_count = 4,
     .rates_hz = {100, 200, 500, 1000},
+    /* the balance loop on the device; its tick source is this board's timer (the main loop wakes
+       at rig_device_poll's next deadline, a tick's grid point among them) */
+    .loop_rate_count = 3,
+    .loop_rates_hz = {500, 1000, 2000},
+    .max_link_grace_ms = 500,
     .features = RIG_FEATURE_DRIVE_ENABLE | RIG_FEATURE_MCU_WATCHDOG | RIG_FEATURE_CLAMP,
     .stop_hold_ms = RIG_DEFAULT_STOP_HOLD_MS,
     .sample_window_us = 200,
