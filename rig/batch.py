@@ -33,15 +33,17 @@ from __future__ import annotations
 
 import glob
 import sys
+import threading
 import time
-from concurrent.futures import Executor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
-from rig import executors
+if TYPE_CHECKING:  # concurrent.futures is imported where a batch runs: one file needs none of it
+    from concurrent.futures import Executor
+
+from rig import executors, threads
 from rig.errors import RigError, UsageError
 
 _PRELOAD = ("rig.batch", "rig.identify.models", "rig.records")
@@ -162,8 +164,11 @@ def open_executor(tasks: int, *, scheduler: str | None = None, jobs: int | None 
 
 
 def _task(function: Callable, args: tuple) -> Any:
-    """What a worker runs: one BLAS thread, then ``function(*args)``."""
+    """What a worker runs: one BLAS thread (and, off the main thread, as on a Dask worker,
+    one thread for its fits: `rig.threads`), then ``function(*args)``."""
     executors.single_blas_thread()
+    if threading.current_thread() is not threading.main_thread():
+        threads.limit(1)
     return function(*args)
 
 
@@ -218,6 +223,9 @@ def run_batch(
 
 def _round(function, tasks, sources, executor, indices, finished) -> list[int]:
     """One pass over ``indices`` on ``executor``; the indices lost to a broken pool."""
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
     futures = {}
     lost: list[int] = []
     try:
