@@ -189,7 +189,7 @@ def test_a_device_that_resets_while_it_balances_is_named(cause):
     """A reset while armed (pin, brown-out, power): the device restarts with its loop idle and
     telemetry off; the run ends on the stale reports and says the device reset, with the cause
     when it differs from the handshake's, and the drive ends with velocity zero, no loop."""
-    from firmware_protocol.messages import ResetCause, Status
+    from firmware_protocol.messages import ResetCause
 
     with open_rig(sim=True, sim_config=sim_config(), sim_firmware="python") as rig:
         board = rig.link.device
