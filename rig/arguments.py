@@ -6,7 +6,9 @@
   so --help, the usage line and the errors name the new option only, and every check
   that walks the parser's actions (the file rule's test, the hostile harness) sees the
   alias too. `renamed(parser, argv)` lists the old names a command line used, for
-  `rig.cli`'s one note on stderr.
+  `rig.cli`'s one note on stderr. A single-valued option given twice with different
+  values by its two names (``--csv b.csv --out c.csv``), or by an old name twice, is a
+  usage error instead of the last one silently winning: the user meant one of them.
 - `shown_default(action, value)`: the value an option takes when it is not given, for
   defaults that a config file or this machine decides, computed only when --help is
   formatted (``%(shown_default)s`` in the help text): `config_value` ("10 s, duration_s
@@ -27,16 +29,44 @@ from typing import Callable, Sequence
 _COPIED = ("type", "metavar", "choices", "nargs", "const")
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A store action whose names (the new one and its hidden aliases) share ``given``: a
+    second value that differs from the first, by either name, is a usage error."""
+
+    given: dict
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        first = self.given.get(id(namespace))
+        if first is not None and first[0] is namespace and first[2] != values:
+            _, name, value = first
+            if name == option_string:
+                parser.error(f"{name} given twice ({_shown(value)}, {_shown(values)}): give it once")
+            new = getattr(self, "renamed_to", None) or self.option_strings[0]
+            parser.error(f"{name} {_shown(value)} and {option_string} {_shown(values)} both given: they are one option ({new}), give it once")
+        self.given[id(namespace)] = (namespace, option_string, values)
+        super().__call__(parser, namespace, values, option_string)
+
+
+def _shown(value) -> str:
+    return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
 def hidden_alias(parser: argparse.ArgumentParser, action: argparse.Action, *old: str) -> argparse.Action:
     """Accept ``old`` option strings for ``action`` without showing them (module
     docstring); returns ``action``."""
     kind = type(action).__name__
+    if kind == "_StoreAction":
+        action.__class__ = _StoreOnce  # the new name shares the aliases' check (see _StoreOnce)
+        action.given = {}
     for name in old:
         if name in parser._option_string_actions:  # argparse's table of the option strings it accepts
             raise ValueError(f"{parser.prog}: {name} already names another option")
         if kind == "_StoreAction":
             kwargs = {key: getattr(action, key) for key in _COPIED if getattr(action, key) is not None}
-            alias = parser.add_argument(name, dest=action.dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs)
+            alias = parser.add_argument(
+                name, action=_StoreOnce, dest=action.dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs
+            )
+            alias.given = action.given
         elif kind == "_AppendAction":
             kwargs = {key: getattr(action, key) for key in ("type", "metavar", "choices") if getattr(action, key) is not None}
             alias = parser.add_argument(

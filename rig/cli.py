@@ -129,7 +129,17 @@ COMMANDS = (
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors, as every other error of rig: ``rig balance: error:
-    argument --rate: 1e+09 is outside its range: 200 to 10000 Hz (rig balance --help)``."""
+    argument --rate: 1e+09 is outside its range: 200 to 10000 Hz (rig balance --help)``.
+
+    Abbreviated option names are refused (``allow_abbrev=False``) on every command: an
+    abbreviation would reach the hidden old names of renamed options (``--cs`` for export's
+    ``--csv``) without their note, and its errors named them (``--mod could match --model,
+    --models``); a script that abbreviates also breaks the day an option with the same
+    prefix is added."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help)\n")
@@ -209,7 +219,9 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
         parser = build_parser(chosen)
         if _stopped_by:  # raised while the command's modules were imported, and swallowed there
             return _stopped(_stopped_by[-1])
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # the command's own prefix and help hint, not the root parser's
+            _command_parser(parser, getattr(args, "command", None)).error(f"unrecognized arguments: {' '.join(extra)}")
         if not getattr(args, "_run", None):
             parser.print_help()
             return 2
@@ -236,6 +248,14 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
 def _prog(chosen: str | None) -> str:
     """The prefix of the command's lines: ``rig identify`` (``rig`` before a command is known)."""
     return f"rig {chosen}" if chosen else "rig"
+
+
+def _command_parser(parser: argparse.ArgumentParser, command: str | None) -> argparse.ArgumentParser:
+    """The parser of ``command`` (the root parser when no command was given)."""
+    if command is None:
+        return parser
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices[command]
 
 
 def _note_renamed(parser: argparse.ArgumentParser, chosen: str | None, arguments: list[str]) -> None:

@@ -61,7 +61,7 @@ def test_history_merges_databases_given_by_both_names():
 
 def test_an_old_name_says_once_that_it_changed_and_the_run_is_the_same(tmp_path, capsys):
     missing = tmp_path / "missing.mcap"
-    assert cli.main(["export", str(missing), "--csv", str(tmp_path / "a.csv"), "--csv", str(tmp_path / "b.csv")]) == 2
+    assert cli.main(["export", str(missing), "--csv", str(tmp_path / "a.csv"), "--csv", str(tmp_path / "a.csv")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "rig export: note: --csv is now --out (the old name still works, for now)"
     assert len(err) == 2 and err[1].startswith("rig export: error: ") and str(missing) in err[1]

@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from rig.arguments import config_value, loaded, shown_default
-from rig.configuration import option
+from rig.configuration import Range, option
 from rig.control.config import BalanceConfig
 from rig.errors import ModelError, RigError, UsageError
 from rig.jsonable import finite_or_none
@@ -70,7 +70,7 @@ def add_parser(subparsers):
         help="pre-flight the swing-up's catch (at its catch angle and rate, with the online re-design) instead of a catch by hand",
     )
     parser.add_argument(
-        "--half-span", type=option(), metavar="M",
+        "--half-span", type=option(Range(0, 100, low_open=True, unit="m")), metavar="M",
         help="the pre-flight's safe half-span, m (default: half the simulator's travel less the rig config's travel margin; "
         "rig balance uses the device's own)",
     )
