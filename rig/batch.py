@@ -125,12 +125,19 @@ def _folder(folder: Path) -> list[Path]:
 def output_names(paths: Sequence[Path]) -> list[str]:
     """A name per recording for the files written about it: its stem, with -2, -3, ...
     for later recordings of the same stem."""
+    taken = {Path(path).stem for path in paths}  # a later free-2.csv keeps its own name
     seen: dict[str, int] = {}
-    names = []
+    names: list[str] = []
     for path in paths:
-        stem = path.stem
+        stem = Path(path).stem
         seen[stem] = seen.get(stem, 0) + 1
-        names.append(stem if seen[stem] == 1 else f"{stem}-{seen[stem]}")
+        name = stem
+        if seen[stem] > 1:
+            number = seen[stem]
+            while f"{stem}-{number}" in taken or f"{stem}-{number}" in names:
+                number += 1
+            name = f"{stem}-{number}"
+        names.append(name)
     return names
 
 
@@ -286,6 +293,16 @@ class ProgressBar:
         self.console.done()
 
 
+def report_counts(label: str, done: str, results: Sequence[Any], skipped: int, stream=None) -> None:
+    """The batch's closing line on stderr when anything failed or was skipped:
+    ``rig identify: 4 identified, 2 failed, 2 skipped (not free vibrations)``."""
+    failed = sum(isinstance(r, Failure) for r in results)
+    if failed or skipped:
+        (stream or sys.stderr).write(
+            f"rig {label}: {len(results) - failed} {done}, {failed} failed, {skipped} skipped (not free vibrations)\n"
+        )
+
+
 def report_failures(label: str, results: Sequence[Any], stream=None) -> int:
     """One line per `Failure` on stderr (``rig LABEL: error: FILE: ...``, the prefix of
     every error; a bug's traceback after its line); the exit code
@@ -310,6 +327,7 @@ __all__ = [
     "is_batch",
     "open_executor",
     "output_names",
+    "report_counts",
     "report_failures",
     "report_skipped",
     "run_batch",

@@ -173,7 +173,10 @@ def test_diagnose_over_many_recordings_writes_a_report_and_results_per_recording
     code = cli.main(["diagnose", str(files[0]), str(files[1]), str(bad), "--report", str(reports), "--out", str(results)])
     captured = capsys.readouterr()
     failures = [line for line in captured.err.splitlines() if "created the folder" not in line]
-    assert code == 2 and failures == [f"rig diagnose: error: {bad}: only 2 samples, at least 20 are needed: too short to fit"]
+    assert code == 2 and failures == [
+        f"rig diagnose: error: {bad}: only 2 samples, at least 20 are needed: too short to fit",
+        "rig diagnose: 2 diagnosed, 1 failed, 0 skipped (not free vibrations)",
+    ]
     assert sorted(p.name for p in reports.iterdir()) == ["check", "check-2"]
     assert (reports / "check" / "report.md").is_file() and (reports / "check-2" / "report.md").is_file()
     assert sorted(p.name for p in results.iterdir()) == ["check-2.yaml", "check.yaml"]
@@ -302,7 +305,7 @@ def test_a_server_that_is_not_a_scheduler_is_one_line_within_the_timeout(recordi
 def test_a_scheduler_for_one_recording_or_a_joint_fit_is_refused(recordings, capsys):
     _folder, files, _bad = recordings
     assert cli.main(["identify", str(files[0]), "--scheduler", "tcp://127.0.0.1:8786"]) == 2
-    assert "give more than one FILE" in capsys.readouterr().err
+    assert "give several FILEs, a folder or a pattern" in capsys.readouterr().err
     assert cli.main(["identify", str(files[0]), str(files[1]), "--joint", "--scheduler", "tcp://127.0.0.1:8786"]) == 2
     assert "without --joint" in capsys.readouterr().err
 

@@ -141,5 +141,6 @@ def test_diagnose_over_a_folder_skips_by_kind_too(folder, capsys):
         (folder / name).unlink()
     assert cli.main(["diagnose", str(folder), "--json", "--jobs", "1"]) == 0
     captured = capsys.readouterr()
-    assert json.loads(captured.out)["start_model"] == "linear"  # one recording left: its diagnosis
+    (entry,) = json.loads(captured.out)  # a folder is a batch: a list, of the one recording left
+    assert entry["start_model"] == "linear" and entry["source"] == str(folder / "free.csv")
     assert captured.err.count("rig diagnose: skipped ") == 4

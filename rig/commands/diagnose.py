@@ -118,7 +118,9 @@ def run(args) -> int:
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     files = [str(p) for p in expand_inputs(args.files)]
-    if is_batch(args.files, files):
+    batch = is_batch(args.files, files)  # by the arguments, before any skip: --out and --report keep one layout
+    skipped = []
+    if batch:
         files, skipped = skip_by_kind(files)
         report_skipped("diagnose", skipped)
         if not files:
@@ -126,10 +128,10 @@ def run(args) -> int:
                 f"{' '.join(args.files)}: no free vibration to diagnose among {len(skipped)} recording(s) "
                 "(each skipped, above; record one with `rig record`)"
             )
-    if len(files) > 1:
-        return _run_batch(args, files)
+    if batch:
+        return _run_batch(args, files, len(skipped))
     if args.scheduler:
-        raise UsageError("--scheduler runs several recordings on a Dask cluster: give more than one FILE")
+        raise UsageError("--scheduler runs several recordings on a Dask cluster: give several FILEs, a folder or a pattern")
     from rig.outputs import OutputPlan
 
     plan = OutputPlan("diagnose", files)
@@ -163,7 +165,7 @@ def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress
     report = str(write_report(diagnosis, report_dir)) if report_dir else None
     if out_path:
         write_results(out_path, results_for(diagnosis))
-    payload = json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain)
+    payload = json.dumps(json_safe({"source": path, **diagnosis.to_json(report)}), indent=2, allow_nan=False, default=_plain)
     return payload, _summary(diagnosis, report, out_path)
 
 
@@ -173,10 +175,10 @@ def _batch_task(path: str, options: dict, report_dir, out_path) -> tuple[str, st
     return _diagnose_one(path, options, report_dir, out_path, 1)
 
 
-def _run_batch(args, files: list[str]) -> int:
+def _run_batch(args, files: list[str], skipped: int = 0) -> int:
     from pathlib import Path
 
-    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_failures, run_batch
+    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_counts, report_failures, run_batch
     from rig.errors import UsageError
     from rig.outputs import OutputPlan
 
@@ -207,6 +209,7 @@ def _run_batch(args, files: list[str]) -> int:
         finally:
             bar.done()
     code = report_failures("diagnose", results)
+    report_counts("diagnose", "diagnosed", results, skipped)
     if args.json:
         items = [
             json.dumps({"source": r.source, "error": r.message}) if isinstance(r, Failure) else r[0] for r in results

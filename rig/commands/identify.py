@@ -87,7 +87,10 @@ def add_parser(subparsers):
         action="store_true",
         help="with --out: replace an existing results file outright (an identified drive constant is dropped)",
     )
-    parser.add_argument("--plots", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write PNG figures into DIR")
+    parser.add_argument(
+        "--plots", type=FileOption(FOLDER, "folder"), metavar="DIR",
+        help="write PNG figures into DIR (STEM_*.png; in a batch, a later recording of the same name STEM-2_*.png)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
     parser.add_argument(
@@ -156,9 +159,7 @@ def _check_args(args) -> None:
         raise UsageError(f"--start/--end: the window [{args.start}, {args.end}] s is empty")
     if args.joint and args.method == "paper":
         raise UsageError("--joint works with the default method only")
-    if args.joint and len(args.files) < 2:
-        raise UsageError("--joint needs at least two recordings")
-    if args.out and len(args.files) > 1 and not args.joint:
+    if args.out and len(args.files) > 1 and not args.joint:  # by the arguments: several files are a batch, whatever is skipped
         raise UsageError("--out with several recordings needs --joint (one parameter set to write)")
     if args.force and not args.out:
         raise UsageError("--force replaces an existing --out file: give --out RESULTS too")
@@ -167,9 +168,11 @@ def _check_args(args) -> None:
             "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
         )
     args.skipped = []
+    args.batch = False  # decided by the arguments, before any skip: a folder of one recording is a batch of one
     if args.files:
         named = list(args.files)
         args.files = [str(p) for p in expand_inputs(named)]
+        args.batch = is_batch(named, args.files) and not args.joint
         if is_batch(named, args.files):
             args.files, args.skipped = skip_by_kind(args.files)
             report_skipped("identify", args.skipped)
@@ -206,7 +209,7 @@ def _identify_one(path: str, options: dict, progress=None):
 
         if progress:
             progress(f"plotting {Path(path).name}")
-        plots = plot_identification(ident, options["plots"])
+        plots = plot_identification(ident, options["plots"], stem=options.get("plot_stem"))
     return ident, plots
 
 
@@ -264,9 +267,9 @@ def run(args) -> int:
             else:
                 for obj in objects:
                     obj["drive"] = drive.to_json()
-                payload = objects[0] if len(objects) == 1 else objects
+                payload = objects if args.batch else objects[0]
         else:
-            payload = objects[0] if len(objects) == 1 else objects
+            payload = objects if args.batch else objects[0]
         print(json.dumps(json_safe(payload), indent=2))
     else:
         for text in texts:
@@ -287,9 +290,9 @@ def _identify_all(args, options, progress):
     files = list(args.files)
     if not files:
         return [], [], None
-    if args.scheduler and (args.joint or len(files) == 1):
+    if args.scheduler and not args.batch:
         raise UsageError(
-            "--scheduler runs several recordings on a Dask cluster, each on its own: give more than one FILE, without --joint"
+            "--scheduler runs several recordings on a Dask cluster, each on its own: give several FILEs, a folder or a pattern, without --joint"
         )
     if args.joint:
         from rig.identify.models import identify_joint
@@ -304,26 +307,26 @@ def _identify_all(args, options, progress):
 
             plot_identification(ident, args.plots)
         return [ident.to_json()], [format_identification(ident)], ident
-    if len(files) == 1:
+    if len(files) == 1:  # alone, or all a batch left: its --out can be written
         ident, _plots = _identify_one(files[0], options, progress)
+        if args.skipped:
+            from rig.batch import report_counts
+
+            report_counts("identify", "identified", [ident], len(args.skipped))
         return [ident.to_json()], [format_identification(ident)], ident
     # Several files: a batch on the local pool or a Dask cluster; each failure is one line.
-    from rig.batch import Failure, ProgressBar, open_executor, report_failures, run_batch
+    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_counts, report_failures, run_batch
 
+    # --plots: one set of figures per recording, named as diagnose names its reports (free, free-2)
+    tasks = [(f, {**options, "plot_stem": name}) for f, name in zip(files, output_names([Path(f) for f in files]))]
     bar = ProgressBar("identify")
     with open_executor(len(files), scheduler=args.scheduler, jobs=args.jobs) as executor:
         try:
-            results = run_batch(_worker, [(f, options) for f in files], files, executor, progress=bar)
+            results = run_batch(_worker, tasks, files, executor, progress=bar)
         finally:
             bar.done()
     args.batch_exit_code = report_failures("identify", results)
-    failed = sum(isinstance(r, Failure) for r in results)
-    if failed or args.skipped:
-        print(
-            f"rig identify: {len(results) - failed} identified, {failed} failed, {len(args.skipped)} skipped "
-            "(not free vibrations)",
-            file=sys.stderr,
-        )
+    report_counts("identify", "identified", results, len(args.skipped))
     objects = [{"source": r.source, "error": r.message} if isinstance(r, Failure) else r[0] for r in results]
     texts = [r[1] for r in results if not isinstance(r, Failure)]
     return objects, texts, None

@@ -118,10 +118,10 @@ def figure_residuals(name: str, model, cut):
     return fig
 
 
-def plot_identification(ident, directory: str | Path) -> list[Path]:
+def plot_identification(ident, directory: str | Path, stem: str | None = None) -> list[Path]:
     """Write the figures of ``ident`` (an `Identification`) into ``directory``."""
     directory = Path(directory)
-    stem = "joint" if len(ident.sources) > 1 else _stem(ident.sources[0])
+    stem = stem or ("joint" if len(ident.sources) > 1 else _stem(ident.sources[0]))
     cut = ident.data[0]
     written = [
         save(figure_motion(ident), directory / f"{stem}_motion.png"),
