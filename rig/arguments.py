@@ -47,6 +47,20 @@ class _StoreOnce(argparse._StoreAction):
         super().__call__(parser, namespace, values, option_string)
 
 
+_ALSO = {".yaml": (".yml",)}
+
+
+def check_suffix(path, option: str, what: str, suffix: str, otherwise: str = "") -> None:
+    """`UsageError` unless the output ``path`` ends in ``suffix`` (".yaml": or ".yml"):
+    ``--out x.mcap: the CSV must be a .csv file``; ``otherwise`` is added (", or - for
+    standard output")."""
+    from rig.errors import UsageError
+
+    if Path(os.fspath(path)).suffix.lower() not in (suffix, *_ALSO.get(suffix, ())):
+        article = "an" if suffix[1:2] in tuple("aefhilmnorsx") else "a"
+        raise UsageError(f"{option} {path}: the {what} must be {article} {suffix} file{otherwise}")
+
+
 def _shown(value) -> str:
     return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
 
@@ -170,4 +184,4 @@ def _shown_path(path: Path) -> str:
         return str(path)
 
 
-__all__ = ["aliases", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]
+__all__ = ["aliases", "check_suffix", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]

@@ -226,6 +226,7 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
             parser.print_help()
             return 2
         _note_renamed(parser, chosen, sys.argv[1:] if argv is None else list(argv))
+        _check_force(_command_parser(parser, args.command), args)
         code = int(args._run(args) or 0)
         if _stopped_by and code not in (130, 143):  # raised, and swallowed on its way up
             return _stopped(_stopped_by[-1])
@@ -256,6 +257,18 @@ def _command_parser(parser: argparse.ArgumentParser, command: str | None) -> arg
         return parser
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return action.choices[command]
+
+
+def _check_force(command: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--force without --out is a usage error on every command that has both: a default
+    output name is new on every run, so --force would replace nothing and say nothing."""
+    from rig.errors import UsageError
+    out = next((a for a in command._actions if a.dest == "out" and "--out" in a.option_strings), None)
+    if out is not None and getattr(args, "force", False) and getattr(args, "out", None) is None:
+        if getattr(args, "file", None):  # rig check FILE: records nothing, writes no --out
+            raise UsageError("--force replaces an existing --out recording; checking a FILE records none: leave out --force")
+        kind = "folder's files" if getattr(out.type, "role", None) == "folder" else "file"
+        raise UsageError(f"--force replaces an existing --out {kind}: give --out {out.metavar or 'FILE'} too")
 
 
 def _note_renamed(parser: argparse.ArgumentParser, chosen: str | None, arguments: list[str]) -> None:

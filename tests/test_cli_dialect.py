@@ -147,3 +147,79 @@ def test_no_option_is_reached_by_an_abbreviation(capsys, command):
 def test_the_reviewed_abbreviations_are_refused(capsys, argv):
     err = _error(capsys, argv)
     assert err.startswith(f"rig {argv[0]}: error: unrecognized arguments: {argv[-2]}"), err
+
+
+WRONG_SUFFIX = {  # (command, option): an argv whose output has the wrong ending, and what it must say
+    ("record", "--out"): (["record", "--sim", "--duration", "1", "--out", "{tmp}/x.csv"], "must be an .mcap file"),
+    ("balance", "--out"): (["balance", "--sim", "--duration", "1", "--out", "{tmp}/x.csv"], "must be an .mcap file"),
+    ("check", "--out"): (["check", "--sim", "--baseline", "{results}", "--no-history", "--out", "{tmp}/x.csv"], "must be an .mcap file"),
+    ("recover", "--out"): (["recover", "{mcap}", "--out", "{tmp}/x.csv"], "must be an .mcap file"),
+    ("export", "--out"): (["export", "{mcap}", "--out", "{tmp}/x.mcap"], "the CSV must be a .csv file (or - for standard output)"),
+    ("identify", "--out"): (["identify", "{csv}", "--out", "{tmp}/x.csv"], "the results file must be a .yaml file"),
+    ("diagnose", "--out"): (["diagnose", "{csv}", "--out", "{tmp}/x.mcap"], "the results file must be a .yaml file"),
+}
+
+
+def test_every_output_file_option_declares_its_suffix_and_is_tried():
+    from rig.outputs import OUTPUT, file_options
+
+    for command in COMMANDS:
+        for _dest, kind, action in file_options(_parser(command)):
+            if kind.role != OUTPUT or action.help == argparse.SUPPRESS:
+                continue
+            assert kind.suffix, f"rig {command} {action.option_strings[0]}: an output without a suffix"
+            assert (command, action.option_strings[0]) in WRONG_SUFFIX, f"rig {command} {action.option_strings[0]}: not tried"
+
+
+@pytest.fixture
+def inputs(tmp_path):
+    from tests.logio.helpers import write_log
+    from tests.test_batch_skip import _free_csv
+
+    csv = _free_csv(tmp_path / "in" / "free.csv")
+    mcap = write_log(tmp_path / "in" / "free.mcap", 400).path
+    results = tmp_path / "in" / "results.yaml"
+    assert cli.main(["identify", str(csv), "--out", str(results), "--model", "coulomb"]) == 0
+    return {"csv": str(csv), "mcap": str(mcap), "results": str(results)}
+
+
+@pytest.mark.parametrize("key", sorted(WRONG_SUFFIX))
+def test_an_output_with_the_wrong_suffix_is_refused_and_nothing_is_written(capsys, tmp_path, inputs, key):
+    argv, said = WRONG_SUFFIX[key]
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    argv = [a.format(tmp=out_dir, **inputs) for a in argv]
+    capsys.readouterr()
+    err = _error(capsys, argv)
+    assert err.startswith(f"rig {argv[0]}: error: --out {out_dir}/x.") and said in err, err
+    assert list(out_dir.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv", [
+    ["record", "--sim", "--duration", "1", "--force"],
+    ["balance", "--sim", "--duration", "1", "--force"],
+    ["check", "--sim", "--baseline", "r.yaml", "--no-history", "--force"],
+    ["demo", "--force"],
+    ["export", "in.mcap", "--force"],
+    ["identify", "in.csv", "--force"],
+    ["diagnose", "in.csv", "--force"],
+])
+def test_force_without_out_is_a_usage_error_on_every_command(capsys, argv):
+    err = _error(capsys, argv)
+    assert err.startswith(f"rig {argv[0]}: error: --force replaces ") and "give --out " in err, err
+
+
+def test_every_command_with_force_is_tried_without_out():
+    tried = {"record", "balance", "check", "demo", "export", "identify", "diagnose", "recover"}  # recover: --out is required
+    for command in COMMANDS:
+        if "--force" in _parser(command)._option_string_actions:
+            assert command in tried, command
+
+
+def test_check_of_a_file_with_force_says_it_records_nothing(capsys):
+    err = _error(capsys, ["check", "rec.csv", "--baseline", "r.yaml", "--force"])
+    assert "checking a FILE records none: leave out --force" in err
+
+
+def test_force_with_out_is_accepted_by_the_parser():
+    assert _parser("record").parse_args(["--sim", "--out", "x.mcap", "--force"]).force

@@ -69,7 +69,7 @@ def add_parser(subparsers):
     parser.add_argument("--report", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write report.md and PNG figures into DIR")
     parser.add_argument(
         "--out",
-        type=FileOption(OUTPUT, "results file", "results"),
+        type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"),
         metavar="FILE",
         help=(
             "write the augmented model as a results file (YAML); an existing FILE needs --force and "
@@ -136,6 +136,10 @@ def run(args) -> int:
 
     plan = OutputPlan("diagnose", files)
     if args.out:
+        from rig.arguments import check_suffix
+
+        plan.refuse_inputs(args.out, "--out")
+        check_suffix(args.out, "--out", "results file", ".yaml")
         plan.file(args.out, "--out", force=args.force)
     elif args.force:
         raise UsageError("--force replaces an existing --out file: give --out FILE too")

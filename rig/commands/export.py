@@ -40,7 +40,7 @@ def add_parser(subparsers):
     )
     parser.add_argument("input", type=FileOption(INPUT, "recording", "mcap"), metavar="FILE.mcap", help="the recording")
     out = parser.add_argument(
-        "--out", type=FileOption(OUTPUT, "CSV"), metavar="OUT.csv",
+        "--out", type=FileOption(OUTPUT, "CSV", suffix=".csv"), metavar="OUT.csv",
         help="the CSV file to write (required), or - for standard output (the summary then goes to stderr)",
     )
     hidden_alias(parser, out, "--csv")
@@ -69,7 +69,12 @@ def run(args) -> int:
             raise LogWriteError(f"--out -: cannot write to standard output: {exc.strerror or exc}") from None
         summary = sys.stderr
     else:
-        OutputPlan("export", [args.input]).file(args.out, "--out", force=args.force)
+        from rig.arguments import check_suffix
+
+        plan = OutputPlan("export", [args.input])
+        plan.refuse_inputs(args.out, "--out")  # an input by another name is refused as such first
+        check_suffix(args.out, "--out", "CSV", ".csv", " (or - for standard output)")
+        plan.file(args.out, "--out", force=args.force)
         rows, columns = write_csv(args.input, args.out, overwrite=True, whole=args.all)
         summary = sys.stdout
     shown = "standard output" if to_stdout else args.out

@@ -80,7 +80,7 @@ def add_parser(subparsers):
     parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
     parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
     parser.add_argument(
-        "--out", type=FileOption(OUTPUT, "results file", "results"), metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
+        "--out", type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"), metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
     )
     parser.add_argument(
         "--force",
@@ -341,6 +341,10 @@ def _plan_outputs(args):
     plan = OutputPlan("identify", [*args.files, args.drive])
     out = None
     if args.out:
+        from rig.arguments import check_suffix
+
+        plan.refuse_inputs(args.out, "--out")
+        check_suffix(args.out, "--out", "results file", ".yaml")
         out = plan.file(
             args.out, "--out", force=args.force, ours=not_results_file, kind="results file",
             must_exist=None if args.files else "with --drive alone: identify a free vibration first, or give it in the same call",
