@@ -80,7 +80,8 @@ def add_parser(subparsers):
     parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
     parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
     parser.add_argument(
-        "--out", type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"), metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
+        "--out", type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"),
+        metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
     )
     parser.add_argument(
         "--force",
