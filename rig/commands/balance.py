@@ -314,9 +314,9 @@ def _estimates_text(estimates: dict) -> str:
     parts = []
     drive = estimates.get("drive_per_s") or {}
     if drive.get("value") is not None:
-        parts.append(f"a = {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
+        parts.append(f"drive {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
     else:
-        parts.append(f"a: no estimate ({drive.get('status', 'off')})")
+        parts.append(f"drive: no estimate ({drive.get('status', 'off')})")
     when = {"swinging": "while swinging", "catch": "at the catch", "balancing": "while balancing"}
     loaded = [f"{r['drive_per_s_loaded']:.4g} 1/s {when.get(r['at'], r['at'])}" for r in estimates.get("redesigns", [])]
     if loaded:
@@ -325,7 +325,7 @@ def _estimates_text(estimates: dict) -> str:
     viscous, coulomb = friction.get("viscous_per_s") or {}, friction.get("coulomb_rad_s2") or {}
     if viscous.get("value") is not None and coulomb.get("value") is not None:
         parts.append(
-            f"friction c1 {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, c2 {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
+            f"friction: viscous {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, coulomb {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
             f"rad/s^2 ({friction['windows']} half swings)"
         )
     put_off = sum((estimates.get("catches_put_off") or {}).values())

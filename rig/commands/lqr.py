@@ -128,7 +128,7 @@ def numerics_checked(params_path):
 
 
 def _plant_text(params_path) -> str:
-    """k, a and c1 of the plant the design was asked for, for a message."""
+    """Stiffness, drive and viscous friction of the plant the design was asked for, for a message."""
     try:
         if params_path:
             from rig.results import load_results
@@ -138,7 +138,7 @@ def _plant_text(params_path) -> str:
             return "nominal_plant"
     except RigError:
         return "the file's plant"
-    return f"k = {p.stiffness_per_s2:.3g} 1/s^2, a = {p.drive_per_s:.3g} 1/s, c1 = {p.viscous_per_s:.3g} 1/s"
+    return f"stiffness {p.stiffness_per_s2:.3g} 1/s^2, drive {p.drive_per_s:.3g} 1/s, viscous {p.viscous_per_s:.3g} 1/s"
 
 
 def _estimator_text(config) -> str:
@@ -255,8 +255,8 @@ def run(args) -> int:
     s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
     print(f"plant from {source}")
     print(
-        f"  k = {p.stiffness_per_s2:.4f} 1/s^2 (l = {p.equivalent_length_m:.4f} m), a = {p.drive_per_s:.4f} 1/s, "
-        f"c1 = {p.viscous_per_s:.4f} 1/s (cubic c2 = {p.cubic_s_rad2:.4f}, no effect on the linearisation)"
+        f"  stiffness {p.stiffness_per_s2:.4f} 1/s^2 (l = {p.equivalent_length_m:.4f} m), drive {p.drive_per_s:.4f} 1/s, "
+        f"viscous {p.viscous_per_s:.4f} 1/s (cubic {p.cubic_s_rad2:.4f} s/rad^2: no effect on the linearisation)"
     )
     print("state [x, x', alpha, alpha'] (m, m/s, rad, rad/s), input u = commanded cart velocity (m/s)")
     print("A =\n" + _matrix(design.A))

@@ -231,7 +231,8 @@ class BalanceConfig:
     rate_hz: float = number(1000.0, 200, MAX_RATE_HZ, unit="Hz", why="at least 200 to hold the bar; the loop runs in Python")
     telemetry_rate_hz: int | None = number(None, 1, 100_000, unit="Hz")
     duration_s: float = number(
-        10.0, 0, 86_400, low_open=True, unit="s", why="a day at most, as rig record; the loop runs in constant memory, its log grows about 1.6 MB/s",
+        10.0, 0, 86_400, low_open=True, unit="s",
+        why="a day at most, as rig record; the loop runs in constant memory, its log grows about 0.12 MB per second of run",
     )
     catch_angle_rad: float = number(0.15, 0, 1, low_open=True, unit="rad")
     catch_timeout_s: float = number(30.0, 0, 3600, low_open=True, unit="s")

@@ -111,12 +111,19 @@ class BalanceDrift:
             relative = f"{100 * d.relative:+.2g}%" if d.relative is not None else ""
             flag = " <" if d.drifted else ""
             out.append(
-                f"  {d.term + ' ' + d.unit:18} {_pm(d.baseline, d.baseline_stderr):>22} {_pm(d.now, d.now_stderr):>22} "
+                f"  {_shown_term(d.term) + ' ' + d.unit:18} {_pm(d.baseline, d.baseline_stderr):>22} {_pm(d.now, d.now_stderr):>22} "
                 f"{relative:>12} {d.z:+7.2f}{flag}"
             )
         out.append(f"  verdict: {self.text}")
         out.extend(f"  note: {note}" for note in self.notes)
         return out
+
+
+def _shown_term(field: str) -> str:
+    """A plant field as every table shows it: its parameter's name ("viscous_per_s": "viscous")."""
+    from rig.parameters import PARAMETERS
+
+    return next((p.name for p in PARAMETERS if p.field == field), field)
 
 
 MEANING = {

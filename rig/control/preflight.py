@@ -56,7 +56,7 @@ class Origin:
     """Where one design parameter came from: identified or a default."""
 
     name: str
-    text: str  # e.g. "a = 20 1/s"
+    text: str  # e.g. "drive 20 1/s"
     identified: bool
     how: str
 
@@ -167,9 +167,9 @@ class Preflight:
 def parameter_origins(params, results=None, source: str | None = None) -> tuple[Origin, ...]:
     """Where each design parameter of ``params`` came from (``results``: the results file's
     `IdentifiedParameters`, None for the balance config's nominal plant)."""
-    k_text = f"k = {params.stiffness_per_s2:.4g} 1/s^2 (l = {params.equivalent_length_m:.3f} m)"
-    a_text = f"a = {params.drive_per_s:.4g} 1/s"
-    c1_text = f"c1 = {params.viscous_per_s:.4g} 1/s"
+    k_text = f"stiffness {params.stiffness_per_s2:.4g} 1/s^2 (l = {params.equivalent_length_m:.3f} m)"
+    a_text = f"drive {params.drive_per_s:.4g} 1/s"
+    c1_text = f"viscous {params.viscous_per_s:.4g} 1/s"
     if results is None:
         nominal = "the balance config's nominal plant: no --params"
         return (Origin("length", k_text, False, nominal), Origin("drive", a_text, False, nominal), Origin("viscous", c1_text, False, nominal))

@@ -125,11 +125,11 @@ def _around(params, rate_hz, q, r, low, high, step, velocity_filter_hz) -> GainS
             Aa, Ba = augment_delay(Ad, Bd)
             K, _eig = discrete_lqr(Aa, Ba, Q, R)
         except ModelError as exc:
-            notes.append(f"a = {a:.3g} 1/s left out: {exc}")
+            notes.append(f"drive {a:.3g} 1/s left out: {exc}")
             continue
         point = ScheduledGain(float(a), K, Ad, Bd, period)
         if not np.all(np.abs(estimator_loop_eigenvalues(point, velocity_filter_hz)) < 1.0):
-            notes.append(f"a = {a:.3g} 1/s left out: the loop with its alpha' filter is unstable there")
+            notes.append(f"drive {a:.3g} 1/s left out: the loop with its alpha' filter is unstable there")
             continue
         points.append(point)
     if not points:

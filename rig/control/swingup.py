@@ -95,7 +95,9 @@ def swing_up_plant(results=None, nominal=None, source: str = "the results file")
     if results is None:
         p = nominal
         params = plant.PlantParameters(stiffness_per_s2=p.stiffness_per_s2, drive_per_s=p.drive_per_s, viscous_per_s=p.viscous_per_s)
-        return SwingUpPlant(params, "the nominal plant's k, a and viscous c1 (no --params given; its cubic term left out: anti-damping at swing-up speeds)")
+        return SwingUpPlant(
+            params, "the nominal plant's stiffness, drive and viscous friction (no --params given; its cubic term left out: anti-damping at swing-up speeds)",
+        )
     from rig.results import coulomb_friction
 
     base = results.parameters()
@@ -107,14 +109,14 @@ def swing_up_plant(results=None, nominal=None, source: str = "the results file")
             viscous_per_s=friction[0],
             coulomb_rad_s2=friction[1],
         )
-        return SwingUpPlant(params, "k and a of the plant section, friction of the Coulomb fit (fits.coulomb: c1 viscous, c2 Coulomb)")
+        return SwingUpPlant(params, "stiffness and drive of the plant section, friction of the Coulomb fit (fits.coulomb: viscous and coulomb)")
     params = plant.PlantParameters(
         stiffness_per_s2=base.stiffness_per_s2,
         drive_per_s=base.drive_per_s,
         viscous_per_s=max(base.viscous_per_s, 0.0),
         coulomb_rad_s2=max(base.coulomb_rad_s2, 0.0),
     )
-    return SwingUpPlant(params, "k, a and the viscous c1 of the plant section (no Coulomb fit in the file; cubic term left out)")
+    return SwingUpPlant(params, "stiffness, drive and viscous friction of the plant section (no Coulomb fit in the file; cubic term left out)")
 
 
 class SwingUpController:

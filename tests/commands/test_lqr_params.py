@@ -54,7 +54,7 @@ def test_a_plant_at_the_edge_gives_a_verdict_or_one_line_and_no_warning(tmp_path
     if code in (1, 2) and command == "lqr" and not captured.out:
         assert captured.err.count("\n") == 1 and captured.err.startswith(f"rig {command}: error: "), captured.err
     if "beyond what the LQR design can compute" in captured.err:
-        assert f"--params {params}: the plant (k = " in captured.err
+        assert f"--params {params}: the plant (stiffness " in captured.err
 
 
 def test_as_a_program_nothing_but_one_line_reaches_stderr(tmp_path):
@@ -63,7 +63,7 @@ def test_as_a_program_nothing_but_one_line_reaches_stderr(tmp_path):
     done = subprocess.run([sys.executable, "-m", "rig.cli", "lqr", "--params", str(params)], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 1 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and "Warning" not in done.stderr, done.stderr
-    assert "k = 1e+300 1/s^2" in done.stderr
+    assert "stiffness 1e+300 1/s^2" in done.stderr
 
 
 def test_an_ordinary_plant_still_designs(tmp_path, capsys):

@@ -41,8 +41,8 @@ def test_a_huge_duration_allocates_nothing_per_second_and_still_ends(tmp_path):
     assert result.max_abs_alpha > 0 and result.rms_alpha > 0
 
 
-def test_cli_accepts_a_huge_duration(tmp_path, capsys):
-    argv = ["balance", "--sim", "--duration", "1e9", "--fault", "link_down@0.3", "--json", "--out", str(tmp_path / "l.mcap")]
+def test_cli_accepts_a_day_long_duration(tmp_path, capsys):
+    argv = ["balance", "--sim", "--duration", "86400", "--fault", "link_down@0.3", "--json", "--out", str(tmp_path / "l.mcap")]
     assert main(argv) == 1
     result = json.loads(capsys.readouterr().out)
     assert result["reason"] == "link_lost" and set(result["period_jitter_us"]) == {"p50", "p99", "max"}

@@ -62,7 +62,7 @@ def test_a_default_drive_constant_whose_error_puts_the_margin_at_risk_is_refused
     span = (rows["as designed"].max_abs_x_m + rows["a x0.8"].max_abs_x_m) / 2 / AT_RISK_FRACTION
     found = _preflight(results, span)
     reason = found.refusal()
-    assert reason is not None and "a = 20 1/s is the default" in reason and "a x0.8" in reason
+    assert reason is not None and "drive 20 1/s is the default" in reason and "a x0.8" in reason
     assert "rig record --drive-step" in reason and "rig identify logs/free.mcap --drive drive.mcap" in reason
     # the same span: not refused when the drive was identified, nor without a results file
     _path, identified = results_file(tmp_path, drive_identified=True)
@@ -102,7 +102,7 @@ def test_rig_lqr_prints_the_preflight_and_refuses_a_default_drive_on_a_short_tra
     span = (rows["as designed"].max_abs_x_m + rows["a x0.8"].max_abs_x_m) / 2 / AT_RISK_FRACTION
     assert main(["lqr", "--params", str(path), "--half-span", f"{span:.6f}"]) == 1
     out = capsys.readouterr().out
-    assert "pre-flight:" in out and "a = 20 1/s DEFAULT" in out and "verdict: REFUSED" in out and "rig record --drive-step" in out
+    assert "pre-flight:" in out and "drive 20 1/s DEFAULT" in out and "verdict: REFUSED" in out and "rig record --drive-step" in out
     assert main(["lqr", "--params", str(path), "--half-span", f"{span:.6f}", "--json"]) == 1
     summary = json.loads(capsys.readouterr().out)
     assert summary["preflight"]["refused"] and summary["stable"] is True
@@ -122,7 +122,7 @@ def test_rig_balance_refuses_before_anything_moves_and_leaves_no_log(tmp_path, c
     log = tmp_path / "run.mcap"
     code = main(["balance", "--sim", "--sim-config", str(sim), "--params", str(path), "--duration", "1", "--out", str(log)])
     err = capsys.readouterr().err
-    assert code == 2 and "refused: a = 20 1/s is the default" in err and "rig identify logs/free.mcap --drive" in err
+    assert code == 2 and "refused: drive 20 1/s is the default" in err and "rig identify logs/free.mcap --drive" in err
     assert "pre-flight:" in err and not log.exists()
     steps, _ = results_file(tmp_path, drive_identified=True)
     assert main(["balance", "--sim", "--sim-config", str(sim), "--params", str(steps), "--duration", "1", "--out", str(log)]) == 0
