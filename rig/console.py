@@ -50,7 +50,8 @@ def terminal_width(stream: TextIO | None = None) -> int:
 
 def fit_line(text: str, width: int) -> str:
     """``text`` within ``width`` characters: whole fields left off from the end (see
-    `FIELD_SEPARATOR`); a first field longer than the width is cut at a space."""
+    `FIELD_SEPARATOR`); a first field longer than the width is cut at a space, never
+    between a number and its label or unit ("angle +1.000 rad" stays whole or goes)."""
     if len(text) <= width:
         return text
     parts = FIELD_SEPARATOR.split(text)  # field, separator, field, ...
@@ -62,8 +63,19 @@ def fit_line(text: str, width: int) -> str:
         kept = candidate
     if len(kept) <= width:
         return kept
+    words = [m for m in re.finditer(r"\S+", kept)]
+    cuts = [  # after a word that is not a number and is not the label of the number after it
+        a.end() for a, b in zip(words, words[1:])
+        if a.end() <= width and not _NUMBER.fullmatch(a.group()) and not _NUMBER.fullmatch(b.group())
+    ]
+    if cuts:
+        return kept[: cuts[-1]]
     cut = kept.rfind(" ", 0, width + 1)
     return kept[:cut].rstrip() if cut > 0 else kept[:width]
+
+
+_NUMBER = re.compile(r"[+-]?(\d[\d.,]*|\.\d+)([eE][+-]?\d+)?%?")
+"""A number as a status line writes it ("+1.000", "98%", "1e-05"): never cut from its label or unit."""
 
 
 class Console:

@@ -438,8 +438,8 @@ def run_balance(
                 if console is not None and i % status_every == 0:
                     elapsed = wake - t0
                     console.progress(
-                        f"alpha {alpha:+.3f} rad  x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:.1f} Hz  "
-                        f"misses {misses}  {machine.doing}{f'  energy {machine.energy / machine.upright:.0%}' if swing else ''}"
+                        f"{machine.doing}  alpha {alpha:+.3f} rad{f'  energy {machine.energy / machine.upright:.0%}' if swing else ''}  "
+                        f"x {estimator.x:+.3f} m  rate {i / elapsed if elapsed > 0 else 0.0:.1f} Hz  misses {misses}"
                     )
                 next_t += period
                 after = now()
