@@ -158,6 +158,20 @@ def config_value(
     return value
 
 
+def config_file_value(name: str) -> Callable[[], str]:
+    """The config file ``name`` a command reads when none is given, as --help shows it: the
+    working folder's configs/NAME.yaml, else the installed one (its full path), else the
+    built-in defaults."""
+
+    def value() -> str:
+        from rig.configuration import find_config
+
+        path = find_config(name)
+        return _shown_path(path) if path is not None else f"the built-in {name} config"
+
+    return value
+
+
 def loaded(cls: type, name: str) -> Callable[[], object]:
     """``config_value``'s loader of config ``name`` (configs/NAME.yaml) into ``cls``."""
 
@@ -184,4 +198,4 @@ def _shown_path(path: Path) -> str:
         return str(path)
 
 
-__all__ = ["aliases", "check_suffix", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]
+__all__ = ["aliases", "check_suffix", "config_file_value", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]

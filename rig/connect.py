@@ -119,12 +119,28 @@ def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
     """The shared --port/--sim/--config/--sim-config options."""
     group = parser.add_argument_group("connection")
     where = group.add_mutually_exclusive_group()
-    where.add_argument("--port", metavar="P", help="serial device or pyserial URL of the rig (e.g. /dev/ttyUSB0, a pty from `rig sim --pty`)")
+    from rig.arguments import config_file_value, config_value, loaded, shown_default
+
+    shown_default(
+        where.add_argument(
+            "--port", metavar="P",
+            help="serial device or pyserial URL of the rig (e.g. /dev/ttyUSB0, a pty from `rig sim --pty`; default: %(shown_default)s)",
+        ),
+        config_value("rig", loaded(RigConfig, "rig"), "port"),
+    )
     where.add_argument("--sim", action="store_true", help="use the simulated rig in this process (virtual time)")
-    group.add_argument("--config", type=FileOption(INPUT, "config", "config:rig"), metavar="FILE", help="rig config YAML (default configs/rig.yaml)")
-    group.add_argument(
-        "--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE",
-        help="simulated rig config YAML (default configs/sim.yaml)",
+    shown_default(
+        group.add_argument(
+            "--config", type=FileOption(INPUT, "config", "config:rig"), metavar="FILE", help="rig config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("rig"),
+    )
+    shown_default(
+        group.add_argument(
+            "--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE",
+            help="simulated rig config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("sim"),
     )
     group.add_argument(
         "--sim-firmware", choices=("python", "c"), metavar="{python,c}",

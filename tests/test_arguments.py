@@ -117,3 +117,39 @@ def test_help_computes_the_config_defaults(tmp_path, monkeypatch):
     assert "(default: 500 Hz, rate_hz in configs/balance.yaml)" in " ".join(_help("lqr").split())
     (tmp_path / "configs" / "balance.yaml").write_text("rate_hz: [1\n")
     assert "rate_hz in configs/balance.yaml (unreadable: " in " ".join(_help("lqr").split())
+
+
+@pytest.mark.parametrize("command, option, shown", [
+    ("record", "--duration", r"300 s, max_duration_s in \S*configs/record\.yaml"),
+    ("record", "--out", r"drive-step-UTCTIME\.mcap, in logs, out_dir in \S*configs/record\.yaml"),
+    ("record", "--port", r"/dev/ttyUSB0, port in \S*configs/rig\.yaml"),
+    ("balance", "--port", r"/dev/ttyUSB0, port in \S*configs/rig\.yaml"),
+    ("check", "--port", r"/dev/ttyUSB0, port in \S*configs/rig\.yaml"),
+    ("identify", "--method", r"default: default"),
+    ("lqr", "--estimator", r"filtered, estimator in \S*configs/balance\.yaml"),
+    ("balance", "--estimator", r"filtered, estimator in \S*configs/balance\.yaml"),
+    ("lqr", "--half-span", r"\d[\d.]* m, half the simulator's travel"),
+    ("lqr", "--params", r"nominal_plant in \S*configs/balance\.yaml"),
+    ("sim", "--start-angle", r"0 rad, start_angle_rad in \S*configs/sim\.yaml"),
+    ("diagnose", "--jobs", r"default: \d+, one per core"),
+    ("check", "--duration", r"1\.1 x the baseline's window \+ 0\.5 s, at most 60 s"),
+])
+def test_defaults_are_values_in_help(monkeypatch, command, option, shown):
+    monkeypatch.setenv("COLUMNS", "400")
+    monkeypatch.delenv("RIG_DIAGNOSE_JOBS", raising=False)
+    action = next(a for a in _parser(command)._actions if option in a.option_strings)
+    text = re.sub(r"\s+", " ", _parser(command)._get_formatter()._expand_help(action))
+    assert re.search(shown, text), text
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_config_paths_in_help_are_the_files_read(tmp_path, monkeypatch, command):
+    """From a folder without configs/, an option's --help names the installed configs by
+    their full path, never a bare configs/NAME.yaml that is not there."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("COLUMNS", "400")
+    parser = _parser(command)
+    for action in parser._actions:
+        if action.help and action.help != argparse.SUPPRESS:
+            text = parser._get_formatter()._expand_help(action)
+            assert not re.search(r"(?<![/\w])configs/\w+\.yaml", text), f"{action.option_strings}: {text}"

@@ -57,7 +57,7 @@ import time
 from pathlib import Path
 
 from rig import configuration
-from rig.arguments import config_value, hidden_alias, loaded, shown_default
+from rig.arguments import config_file_value, config_value, hidden_alias, loaded, shown_default
 from rig.configuration import RigConfig, SimConfig, option
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
@@ -89,9 +89,12 @@ def add_parser(subparsers):
         ),
     )
     add_connection_arguments(parser)
-    parser.add_argument(
-        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
+    shown_default(
+        parser.add_argument(
+            "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+            help="identified results file from `rig identify` (default: nominal_plant in %(shown_default)s, or --balance-config's)",
+        ),
+        config_file_value("balance"),
     )
     shown_default(
         parser.add_argument(
@@ -107,13 +110,16 @@ def add_parser(subparsers):
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
-    parser.add_argument(
-        "--fault",
-        action="append",
-        default=[],
-        metavar="NAME@T",
-        help="simulated rig only: push, link_down, encoder_stuck, estop_button or encoder_error at T s after the catch, "
-        "or NAME@start+T: after the start (repeatable; sizes and durations in configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--fault",
+            action="append",
+            default=[],
+            metavar="NAME@T",
+            help="simulated rig only: push, link_down, encoder_stuck, estop_button or encoder_error at T s after the catch, "
+            "or NAME@start+T: after the start (repeatable; sizes and durations in %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     parser.add_argument(
         "--swing-up",
@@ -124,9 +130,12 @@ def add_parser(subparsers):
         "--plots", type=FileOption(FOLDER, "folder"), metavar="DIR",
         help="write balance.png (angle, cart position, energy, phase over time) into DIR",
     )
-    parser.add_argument(
-        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
-        help="balance config YAML (default configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+            help="balance config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     add_estimator_argument(parser)
     parser.add_argument(

@@ -78,7 +78,8 @@ def add_parser(subparsers):
     where.add_argument("--no-history", action="store_true", help="do not append the session to a history")
     parser.add_argument(
         "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S",
-        help="--sim/--port: seconds to record after the release (default: a little over the baseline's window, at most 60)",
+        help="--sim/--port: seconds to record after the release (default: 1.1 x the baseline's window + 0.5 s, at most "
+        f"{MAX_CHECK_DURATION_S:g} s)",
     )
     parser.add_argument(
         "--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="FILE",

@@ -79,15 +79,20 @@ def add_parser(subparsers):
     )
     parser.add_argument("--force", action="store_true", help="replace an existing --out file")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument(
-        "--jobs",
-        type=number_option(JOBS, integer=True),
-        metavar="N",
-        help=(
-            "worker processes for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
-            "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
-            "several recordings, for the recordings (each diagnosed serially)"
+    from rig.arguments import shown_default
+
+    shown_default(
+        parser.add_argument(
+            "--jobs",
+            type=number_option(JOBS, integer=True),
+            metavar="N",
+            help=(
+                "worker processes for the candidate fits, 1 to 1024 (default: %(shown_default)s, on records long enough "
+                "to gain, else 1; give 1 while a balance loop needs the cores); with "
+                "several recordings, for the recordings (each diagnosed serially)"
+            ),
         ),
+        _jobs_value,
     )
     parser.add_argument(
         "--scheduler",
@@ -99,6 +104,16 @@ def add_parser(subparsers):
         ),
     )
     return parser
+
+
+def _jobs_value() -> str:
+    """--jobs's default as --help shows it: $RIG_DIAGNOSE_JOBS, else one per core."""
+    import os
+
+    from rig.arguments import cores_value
+
+    given = os.environ.get("RIG_DIAGNOSE_JOBS")
+    return f"{given}, RIG_DIAGNOSE_JOBS" if given else f"{cores_value()} (RIG_DIAGNOSE_JOBS unset)"
 
 
 def _progress_lines():

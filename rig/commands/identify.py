@@ -76,9 +76,16 @@ def add_parser(subparsers):
     )
     hidden_alias(parser, model, "--models")
     parser.add_argument("--length", type=option((SimPlantConfig, "length_m")), metavar="L", help="bar length in m: fixes k = 3g/(2L)")
-    parser.add_argument("--start", type=option(), metavar="S", help="window start, s (default: found)")
-    parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
-    parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
+    parser.add_argument(
+        "--start", type=option(), metavar="S", help="window start, s (default: the release, found where the bar leaves its rest)",
+    )
+    parser.add_argument(
+        "--end", type=option(), metavar="E", help="window end, s (default: where the motion has died into the noise, found)",
+    )
+    parser.add_argument(
+        "--method", default="default",
+        help="default (fast, unbiased) or paper (the fit as published); default: %(default)s",
+    )
     parser.add_argument(
         "--out", type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"),
         metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE

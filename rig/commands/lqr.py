@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from rig.arguments import config_value, loaded, shown_default
+from rig.arguments import config_file_value, config_value, loaded, shown_default
 from rig.configuration import Range, option
 from rig.control.config import BalanceConfig
 from rig.errors import ModelError, RigError, UsageError
@@ -49,9 +49,12 @@ def add_parser(subparsers):
             "stable/unstable verdict and the delay margin. Exit status 1 if unstable."
         ),
     )
-    parser.add_argument(
-        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
+    shown_default(
+        parser.add_argument(
+            "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+            help="identified results file from `rig identify` (default: nominal_plant in %(shown_default)s, or --balance-config's)",
+        ),
+        config_file_value("balance"),
     )
     shown_default(
         parser.add_argument(
@@ -60,30 +63,52 @@ def add_parser(subparsers):
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
-    parser.add_argument(
-        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
-        help="balance config YAML (default configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+            help="balance config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     add_estimator_argument(parser)
     parser.add_argument(
         "--swing-up", action="store_true",
         help="pre-flight the swing-up's catch (at its catch angle and rate, with the online re-design) instead of a catch by hand",
     )
-    parser.add_argument(
-        "--half-span", type=option(Range(0, 100, low_open=True, unit="m")), metavar="M",
-        help="the pre-flight's safe half-span, m (default: half the simulator's travel less the rig config's travel margin; "
-        "rig balance uses the device's own)",
+    shown_default(
+        parser.add_argument(
+            "--half-span", type=option(Range(0, 100, low_open=True, unit="m")), metavar="M",
+            help="the pre-flight's safe half-span, m (default: %(shown_default)s; rig balance uses the device's own)",
+        ),
+        _half_span_value,
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
+def _half_span_value() -> str:
+    """--half-span's default as --help shows it: half the simulator's travel less the rig's margin."""
+    from rig import configuration
+    from rig.configuration import RigConfig, SimConfig
+
+    try:
+        sim = configuration.load(None, SimConfig, default_name="sim")
+        margin = configuration.load(None, RigConfig, default_name="rig").travel_margin_m
+    except Exception as exc:  # noqa: BLE001 - --help shows what it can; the run reports it properly
+        return f"half the simulator's travel less the rig config's travel margin (unreadable: {str(exc).splitlines()[0][:80]})"
+    half = 0.5 * (sim.travel_max_m - sim.travel_min_m) - margin
+    return f"{half:g} m, half the simulator's travel less the rig config's travel margin"
+
+
 def add_estimator_argument(parser) -> None:
     """``--estimator filtered|kalman``, shared with `rig balance`."""
-    parser.add_argument(
-        "--estimator",
-        choices=("filtered", "kalman"),
-        help="state estimate in the loop: the filtered difference or the Kalman observer (default: estimator of the balance config)",
+    shown_default(
+        parser.add_argument(
+            "--estimator",
+            choices=("filtered", "kalman"),
+            help="state estimate in the loop: the filtered difference or the Kalman observer (default: %(shown_default)s)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "estimator"),
     )
 
 

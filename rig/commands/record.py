@@ -53,16 +53,30 @@ def add_parser(subparsers):
         ),
     )
     add_connection_arguments(parser)
-    parser.add_argument(
-        "--record-config", type=FileOption(INPUT, "config", "config:record"), metavar="FILE",
-        help="recorder config YAML (default configs/record.yaml)",
+    from rig.arguments import config_file_value, config_value, loaded, shown_default
+
+    shown_default(
+        parser.add_argument(
+            "--record-config", type=FileOption(INPUT, "config", "config:record"), metavar="FILE",
+            help="recorder config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("record"),
     )
-    parser.add_argument(
-        "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S", help="seconds to record after the release (drive steps: in total)"
+    shown_default(
+        parser.add_argument(
+            "--duration", type=option((RecordConfig, "max_duration_s")), metavar="S",
+            help="seconds to record after the release, at most (default: %(shown_default)s; the recording ends sooner once the "
+            "swing has decayed into the noise); drive steps: in total (default: the configured cycles)",
+        ),
+        config_value("record", loaded(RecordConfig, "record"), "max_duration_s", "s"),
     )
-    parser.add_argument(
-        "--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="FILE",
-        help="output .mcap (default logs/free-vibration-UTCTIME.mcap)",
+    shown_default(
+        parser.add_argument(
+            "--out", type=FileOption(OUTPUT, "recording", suffix=".mcap"), metavar="FILE",
+            help="output .mcap (default: free-vibration-UTCTIME.mcap, with --drive-step drive-step-UTCTIME.mcap, "
+            "in %(shown_default)s)",
+        ),
+        config_value("record", loaded(RecordConfig, "record"), "out_dir"),
     )
     parser.add_argument("--note", default="", type=text_option(), metavar="TEXT", help="operator's note, stored in the log's metadata")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")

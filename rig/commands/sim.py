@@ -36,8 +36,22 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the default and only mode; accepted for clarity)")
-    parser.add_argument("--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE", help="simulated rig config (default configs/sim.yaml)")
-    parser.add_argument("--start-angle", type=option((SimConfig, "start_angle_rad")), metavar="RAD", help="initial pendulum angle, rad (pi = upright)")
+    from rig.arguments import config_file_value, config_value, loaded, shown_default
+
+    shown_default(
+        parser.add_argument(
+            "--sim-config", type=FileOption(INPUT, "config", "config:sim"), metavar="FILE",
+            help="simulated rig config (default: %(shown_default)s)",
+        ),
+        config_file_value("sim"),
+    )
+    shown_default(
+        parser.add_argument(
+            "--start-angle", type=option((SimConfig, "start_angle_rad")), metavar="RAD",
+            help="initial pendulum angle, rad (pi = upright; default: %(shown_default)s)",
+        ),
+        config_value("sim", loaded(SimConfig, "sim"), "start_angle_rad", "rad"),
+    )
     parser.add_argument(
         "--firmware", choices=("python", "c"), metavar="{python,c}",
         help="the device logic behind the simulated plant: python, or c (the C firmware core of firmware/, "
