@@ -27,7 +27,7 @@ import sys
 
 from firmware_protocol.messages import Feature
 from rig import configuration
-from rig.arguments import config_value, loaded, shown_default
+from rig.arguments import config_file_value, config_value, loaded, shown_default
 from rig.configuration import number, option
 from rig.connect import add_connection_arguments, rig_from_args
 from rig.console import Console
@@ -89,9 +89,12 @@ def add_parser(subparsers):
         "--duration", type=option((TimingOptions, "duration_s")), metavar="S",
         help="with --timing: how long the loop runs (default: 3 s)",
     )
-    parser.add_argument(
-        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
-        help="with --timing: balance config YAML for the default rate and the real-time settings (default configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+            help="with --timing: balance config YAML for the default rate and the real-time settings (default: %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     return parser
 
