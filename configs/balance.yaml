@@ -19,7 +19,7 @@ encoder_stuck_s: 0.0        # --fault encoder_stuck: for this long (0: the rest 
 estop_button_s: 0.5         # --fault estop_button: the e-stop button held this long (0: until the simulator stops)
 encoder_error_s: 0.5        # --fault encoder_error: the encoder signals an error this long (0: likewise)
 status_interval_s: 0.2      # terminal status line redraw interval
-log_dir: logs               # where the per-tick MCAP logs go (unless --log)
+log_dir: logs               # where the per-tick MCAP logs go (unless --out)
 nominal_plant:              # designed on when no --params results file is given
   length_m: 0.5             # uniform bar, k = 3g/(2l)
   drive_per_s: 20.0         # a of eq. (1)

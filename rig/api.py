@@ -192,8 +192,8 @@ def identify_record(
     Returns
     -------
     rig.identify.models.Identification
-        ``.models[name]`` holds each model's ``params`` (c1, c2), ``stderr``, ``sigma``
-        (rad) and ``k`` (1/s^2); ``.to_json()`` is the ``rig identify --json`` object.
+        ``.models[name]`` holds each model's ``params`` (stiffness, viscous and coulomb or
+        cubic, as `rig.parameters` names them), ``stderr``, ``sigma`` (rad) and ``k`` (1/s^2); ``.to_json()`` is the ``rig identify --json`` object.
 
     Raises
     ------

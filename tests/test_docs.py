@@ -124,3 +124,17 @@ def test_every_example_writes_under_logs_and_reads_what_an_example_wrote():
             if word.rstrip("/") not in written and not any(fnmatch.fnmatch(w, word) or w.startswith(folder) for w in written):
                 problems.append(f"{page}: {' '.join(words)}: reads {word}, which no example writes")
     assert problems == []
+
+
+def test_no_machine_local_path_or_old_option_name_in_the_docs_and_configs():
+    """Review of main, finding 17: docs name no path of one machine, config comments no
+    renamed option, the API reference no c1/c2 keys."""
+    root = Path(__file__).resolve().parents[1]
+    texts = {p: p.read_text(encoding="utf-8") for p in [root / "README.md", *(root / "docs").rglob("*.md")]}
+    for path, text in texts.items():
+        assert "/work/" not in text, path
+    for path in (root / "configs").glob("*.yaml"):
+        assert not re.search(r"--(log|csv|out-dir|db|models)\b", path.read_text(encoding="utf-8")), path
+    import rig.api
+
+    assert "(c1, c2)" not in (rig.api.identify_record.__doc__ or "")
