@@ -96,7 +96,7 @@ def test_identify_over_a_folder_identifies_the_free_vibrations_and_names_each_sk
 
 
 def test_a_cut_off_recording_in_the_folder_stays_a_failure_with_exit_2(folder, tmp_path, capsys):
-    free = write_log(tmp_path / "whole.mcap", 400).path
+    free = write_log(tmp_path / "whole.mcap", 20000).path  # several chunks: half of it can be recovered
     _cut_off(free, folder / "killed.mcap")
     code = cli.main(["identify", str(folder), "--model", "coulomb", "--jobs", "1"])
     err = capsys.readouterr().err

@@ -117,7 +117,52 @@ def _ends_complete(stream, size: int) -> bool:
     return stream.read(len(MAGIC)) == MAGIC
 
 
+def _header_complete(path: Path) -> bool:
+    """Whether ``path`` holds at least the magic and a whole header record (what `rig
+    recover` needs to rebuild anything)."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(len(MAGIC) + 9)
+            size = os.fstat(stream.fileno()).st_size
+    except OSError:
+        return True  # the reader's own error says what is wrong
+    if len(head) < len(MAGIC) + 9:
+        return False
+    return size >= len(MAGIC) + 9 + int.from_bytes(head[len(MAGIC) + 1:], "little")
+
+
+_DRY_RUN_BYTES = 1 << 20
+"""Up to this size a cut-off file is tried with `rig recover` before an error points to it
+(a larger one holds messages to recover)."""
+
+
+def _nothing_to_recover(path: Path) -> str | None:
+    """Why `rig recover` would rebuild nothing from ``path`` (None: it would rebuild something)."""
+    if not _header_complete(path):
+        return "it is cut off inside its header (the recorder stopped before any data reached the disk)"
+    try:
+        if os.path.getsize(path) > _DRY_RUN_BYTES:
+            return None
+    except OSError:
+        return None
+    import tempfile
+
+    from rig.logio.recover import recover
+
+    with tempfile.TemporaryDirectory(prefix="rig-recover-") as folder:
+        try:
+            recover(path, Path(folder) / "dry-run.mcap")
+        except DataError as exc:
+            return str(exc).removeprefix(f"{path}: ")
+        except OSError:
+            return None
+    return None
+
+
 def _cut_off(path: Path) -> DataError:
+    why = _nothing_to_recover(path)
+    if why is not None:
+        return DataError(f"{path}: the recording is cut off, and nothing in it can be recovered: {why}; record it again")
     return DataError(
         f"{path}: the recording is cut off: the file ends before its closing records (the recorder "
         f"was killed, the machine lost power or the disk filled up); rebuild it from what reached the "

@@ -127,8 +127,9 @@ def test_a_recording_cut_anywhere_is_called_cut_off_in_our_words(tmp_path, fract
         with pytest.raises(DataError) as caught:
             read(cut)
         message = str(caught.value)
-        assert message.startswith(f"{cut}: the recording is cut off: the file ends before its closing records")
-        assert f"rig recover {cut} --out FIXED.mcap" in message
+        assert message.startswith(f"{cut}: the recording is cut off")
+        # rig recover when it can rebuild something (tests/logio/test_cut_advice.py), else why not
+        assert f"rig recover {cut} --out FIXED.mcap" in message or "nothing in it can be recovered" in message
         assert not any(word in message for word in LIBRARY_WORDS), message
 
 
