@@ -255,7 +255,7 @@ def run(args) -> int:
         from rig.records import load_record
 
         progress(f"fitting the drive constant from {Path(args.drive).name}")
-        drive = fit_drive(load_record(args.drive, require_angle=False))
+        drive = _fit_drive_steps(args.drive, fit_drive, load_record)
         if args.plots:
             from rig.identify.plots import plot_drive
 
@@ -291,6 +291,22 @@ def run(args) -> int:
         if args.out:
             print(f"parameters written to {args.out}")
     return getattr(args, "batch_exit_code", 0)
+
+
+def _fit_drive_steps(path: str, fit_drive, load_record):
+    """The drive constant fitted to the --drive recording; its errors point to what --drive takes."""
+    from rig.control.drift import is_balance_log
+    from rig.errors import DataError
+
+    hint = "--drive takes a drive-step recording (`rig record --drive-step`)"
+    if is_balance_log(path):
+        raise DataError(f"--drive {path}: a balance log from `rig balance`, not drive steps: {hint}")
+    try:
+        return fit_drive(load_record(path, require_angle=False))
+    except DataError as exc:
+        if "--drive-step" in str(exc):
+            raise
+        raise DataError(f"--drive {exc}; {hint}") from None
 
 
 def _identify_all(args, options, progress):

@@ -392,3 +392,17 @@ def test_the_papers_procedure_is_refused_on_a_window_too_long_for_it(tmp_path, c
     assert main(["identify", path, "--method", "paper", "--length", "0.5"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--method paper: the window is " in err and "at most 60 s" in err and "--start/--end" in err
+
+
+def test_drive_given_what_is_not_drive_steps_points_to_rig_record_drive_step(tmp_path, capsys):
+    """Review of main, finding 19: --drive with a balance log or a free vibration says what
+    --drive takes, not "identify from a free-vibration recording"."""
+    from tests.logio.helpers import write_balance_log, write_log
+    from tests.test_batch_skip import _free_csv
+
+    for path in (write_balance_log(tmp_path / "balance.mcap"), write_log(tmp_path / "free.mcap", 400).path,
+                 _free_csv(tmp_path / "free.csv")):
+        assert main(["identify", "--drive", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"rig identify: error: --drive {path}") and err.count("\n") == 1, err
+        assert "rig record --drive-step" in err and "identify from a free-vibration recording" not in err, err
