@@ -269,8 +269,17 @@ def parse_models(text: str | Sequence[str]) -> tuple[str, ...]:
 
 
 def cut_window(record: Record, start_s: float | None, end_s: float | None) -> tuple[Record, Window | None]:
-    """The free-vibration part of ``record``: found automatically, or [start_s, end_s]."""
+    """The free-vibration part of ``record``: found automatically, or [start_s, end_s]
+    (each given bound within the record's span, else `UsageError`)."""
     info = None
+    first, last = float(record.t[0]), float(record.t[-1])
+    step = (last - first) / max(record.t.shape[0] - 1, 1)  # a bound one sample past an end is that end ("0 to 4 s")
+    for option, value in (("--start", start_s), ("--end", end_s)):
+        if value is not None and not first - step <= value <= last + step:
+            raise UsageError(
+                f"{option} {value:g}: outside the record ({record.source} spans {first:.6g} to {last:.6g} s): "
+                "give a time within it, or leave it out to find the window"
+            )
     if start_s is None or end_s is None:
         info = find_window(record)
         if start_s is not None:

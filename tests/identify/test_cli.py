@@ -406,3 +406,23 @@ def test_drive_given_what_is_not_drive_steps_points_to_rig_record_drive_step(tmp
         err = capsys.readouterr().err
         assert err.startswith(f"rig identify: error: --drive {path}") and err.count("\n") == 1, err
         assert "rig record --drive-step" in err and "identify from a free-vibration recording" not in err, err
+
+
+@pytest.mark.parametrize("argv, option", [(["--start", "-5"], "--start -5"), (["--end", "1000"], "--end 1000"),
+                                          (["--start", "11", "--end", "12"], "--start 11"), (["--end", "-1"], "--end -1")])
+def test_a_window_bound_outside_the_record_is_refused(tmp_path, capsys, argv, option):
+    """Review of main, finding 23: --start/--end outside the record's span were accepted silently."""
+    from tests.test_batch_skip import _free_csv
+
+    path = _free_csv(tmp_path / "free.csv")  # 0 to 4 s
+    assert main(["identify", str(path), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rig identify: error: {option}: outside the record ({path} spans 0 to "), err
+
+
+def test_a_window_within_the_record_is_used(tmp_path, capsys):
+    from tests.test_batch_skip import _free_csv
+
+    path = _free_csv(tmp_path / "free.csv")
+    assert main(["identify", str(path), "--start", "0", "--end", "3.5", "--model", "coulomb"]) == 0
+    assert "window 0.000 to 3.500 s (given)" in capsys.readouterr().out
