@@ -22,7 +22,6 @@ import sys
 
 from rig.arguments import hidden_alias
 from rig.errors import LogWriteError, UsageError
-from rig.logio.export import write_csv
 from rig.outputs import INPUT, OUTPUT, FileOption
 
 
@@ -51,6 +50,7 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
+    from rig.logio.export import write_csv
     from rig.outputs import STDOUT, OutputPlan
 
     if args.out is None:
