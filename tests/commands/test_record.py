@@ -239,3 +239,12 @@ def test_ctrl_c_before_the_release_unclamps_and_leaves_no_file(tmp_path, capsys,
     assert code == 130 and "stopped before the pendulum was released" in err
     assert not out.exists() and clamp_calls == [True, False]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+
+
+@pytest.mark.parametrize("duration", ["2", "3"])
+def test_a_short_recordings_end_amplitude_is_not_its_start(tmp_path, capsys, duration):
+    """Review of main, finding 16: on a run shorter than two amplitude windows the windows
+    at the start and at the end overlapped (2 s: the same window, the same number)."""
+    assert main(["record", "--sim", "--duration", duration, "--out", str(tmp_path / "r.mcap"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["amplitude_end_rad"] < summary["amplitude_start_rad"] - 0.01, summary
