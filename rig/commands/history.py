@@ -55,7 +55,7 @@ def run(args) -> int:
     from rig.history.view import fleet_outliers, format_table, plot_series, usable_sessions
     from rig.outputs import OutputPlan
 
-    paths = args.history or [str(DEFAULT_PATH)]
+    paths = list(dict.fromkeys(str(p) for p in (args.history or [DEFAULT_PATH])))  # a database named twice is read once
     plan = OutputPlan("history")
     for path in dict.fromkeys(paths):
         plan.add_input(path)  # read (a database of an older schema is migrated in place)
@@ -86,7 +86,7 @@ def run(args) -> int:
         print(json.dumps(json_safe(payload), indent=2))
         return 0
     rigs = sorted({s.rig_id for s in sessions})
-    print(f"rig history: {', '.join(paths)}: {len(sessions)} sessions of {len(rigs)} rigs")
+    print(f"{', '.join(paths)}: {_count(len(sessions), 'session')} of {_count(len(rigs), 'rig')}")
     if shown:
         print(format_table(shown))
     else:
@@ -108,3 +108,8 @@ def _session_json(s) -> dict:
 
 
 __all__ = ["add_parser", "run"]
+
+
+def _count(n: int, thing: str) -> str:
+    """``n`` things, in the singular for one: "1 rig", "2 rigs"."""
+    return f"{n} {thing}{'' if n == 1 else 's'}"
