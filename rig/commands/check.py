@@ -68,7 +68,7 @@ def add_parser(subparsers):
     parser.add_argument("--rig", metavar="NAME", type=text_option(name=True), help="the rig's name (default: the recording's rig_id, else the baseline's)")
     parser.add_argument(
         "--recorded", metavar="UTC",
-        help="when FILE was recorded (ISO 8601), for a CSV that does not say; default: the recording's own time",
+        help="when FILE was recorded (ISO 8601), for a CSV that does not say (refused for a recording that says); default: the recording's own time",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -130,8 +130,11 @@ def run(args) -> int:
         rig_id = args.rig or configuration.load(args.config, RigConfig, default_name="rig").rig_id
         where = "--sim" if args.sim else f"--port {args.port}"
         same_rig(rig_id, baseline, where, "--rig" if args.rig else "rig_id of the rig config", given=bool(args.rig))
+    if live and recorded:
+        raise UsageError("--recorded says when a FILE made earlier was recorded; a recording made now has its own time")
     if not live:
         identity = recording_identity(args.file)
+        recorded_time(recorded, identity["recorded_utc"], args.file)  # refused before any fit
         name = _rig_of(args, identity, baseline, args.file)
     history = None if args.no_history else open_history(args.history or DEFAULT_PATH)
     try:
@@ -148,7 +151,7 @@ def run(args) -> int:
         if history is not None:
             session = check_session(
                 check, rig_id=name, firmware_id=identity["firmware_id"],
-                recorded_utc=recorded or identity["recorded_utc"],
+                recorded_utc=recorded_time(recorded, identity["recorded_utc"], path),
             )
             session_id = history.append(session)
     finally:
@@ -200,6 +203,24 @@ def iso_utc(text: str, option: str) -> str:
     if moment.tzinfo is None:
         moment = moment.replace(tzinfo=datetime.timezone.utc)
     return moment.astimezone(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def recorded_time(given: str | None, own: str | None, path) -> str | None:
+    """When the recording at ``path`` was made: its ``own`` time, or --recorded ``given``
+    (already `iso_utc`) for a recording that does not say; `UsageError` when both are
+    there and differ (--recorded never overrides a recording's own time)."""
+    if given is None or own is None:
+        return given or own
+    try:
+        same = iso_utc(own, "the recording's time") == given
+    except UsageError:
+        same = False
+    if not same:
+        raise UsageError(
+            f"--recorded {given}: {path} says it was recorded at {own}; --recorded is for a recording that "
+            "does not say (a CSV): leave it out"
+        )
+    return own
 
 
 def _record_now(args, baseline, plan) -> Path:

@@ -468,14 +468,14 @@ def _session_facts(args, ident) -> dict:
 def _history_sessions(args, files) -> list[dict]:
     """Each recording's identity for --history, checked before any fit (a CSV needs --rig)."""
     from rig.check.session import recording_identity, rig_name
-    from rig.commands.check import iso_utc
+    from rig.commands.check import iso_utc, recorded_time
 
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     found = []
     for path in files:
         identity = recording_identity(path)
         identity["rig_id"] = rig_name(args.rig, identity["rig_id"], None, str(path))
-        identity["recorded_utc"] = recorded or identity["recorded_utc"]
+        identity["recorded_utc"] = recorded_time(recorded, identity["recorded_utc"], path)
         found.append(identity)
     return found
 
