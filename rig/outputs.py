@@ -186,7 +186,7 @@ class OutputPlan:
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputRefused(f"{option} {path}: cannot create the folder {parent}: {exc.strerror or exc}") from None
-        self._say(f"created the folder {missing[-1] if missing else parent}")
+        self._say(f"created the folder {parent}")  # the one the file goes into (with every folder above it that was missing)
 
     def file(
         self,
@@ -301,14 +301,11 @@ class OutputPlan:
             if os.path.dirname(other.real) == real and any(fnmatch.fnmatch(os.path.basename(other.real), p) for p in patterns):
                 raise OutputRefused(f"{option} {path}: {other_option} {other.shown} is written there too: give them different names")
         if not path.is_dir() and not self._inputs_missing():
-            missing = path
-            while not missing.parent.exists() and missing.parent != missing:
-                missing = missing.parent
             try:
                 path.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
-                raise OutputRefused(f"{option} {path}: cannot create the folder: {exc.strerror or exc}") from None
-            self._say(f"created the folder {missing}")
+                raise OutputRefused(f"{option} {path}: cannot create the folder {path}: {exc.strerror or exc}") from None
+            self._say(f"created the folder {path}")
         if path.is_dir():
             _writable(path, path, option)
         self._planned.append((option, me))

@@ -88,9 +88,9 @@ def test_missing_folders_are_created_and_said(data, tmp_path):
     plan = OutputPlan("test", [data], say=said.append)
     plan.file("a/b/c/out.yaml", "--out")
     assert (tmp_path / "a" / "b" / "c").is_dir()
-    assert said == ["created the folder a"]
+    assert said == ["created the folder a/b/c"]  # the folder the file goes into (review finding 24)
     plan.folder("figs/x", "--plots")
-    assert (tmp_path / "figs" / "x").is_dir() and said[-1] == "created the folder figs"
+    assert (tmp_path / "figs" / "x").is_dir() and said[-1] == "created the folder figs/x"
     said.clear()
     OutputPlan("test", [data], say=said.append).file("sub/out.yaml", "--out")
     assert said == []

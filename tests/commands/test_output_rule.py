@@ -108,7 +108,7 @@ def test_diagnose_out_needs_force_and_report_is_checked(lab, capsys):
     assert main(["diagnose", "data/rec.csv", "--out", "mine.yaml", "--force", "--report", "new/report"]) == 0
     captured = capsys.readouterr()
     assert load_results(taken).model.startswith("linear")
-    assert "rig diagnose: created the folder new" in captured.err
+    assert "rig diagnose: created the folder new/report" in captured.err
     assert (lab / "new" / "report" / "report.md").is_file()
 
 
@@ -144,8 +144,8 @@ def test_a_missing_folder_is_created_and_said(argv, created, lab, capsys):
     code = main(argv)
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    first = created.split("/")[0]
-    assert f"rig {argv[0]}: created the folder {first}\n" in captured.err
+    folder = created.rsplit("/", 1)[0] if "." in created.rsplit("/", 1)[-1] else created  # the one it went into
+    assert f"rig {argv[0]}: created the folder {folder}\n" in captured.err
     assert (lab / created).exists()
 
 
@@ -196,5 +196,5 @@ def test_record_never_writes_a_config_it_reads_and_makes_its_folder(lab, capsys)
     assert main(["record", "--sim", "--duration", "0.5", "--out", "taken.mcap"]) == 2
     assert "already exists; give another name, or --force to replace it" in capsys.readouterr().err
     assert main(["record", "--sim", "--duration", "0.5", "--out", "new/run/free.mcap", "--json"]) == 0
-    assert "rig record: created the folder new\n" in capsys.readouterr().err
+    assert "rig record: created the folder new/run\n" in capsys.readouterr().err
     assert (lab / "new" / "run" / "free.mcap").stat().st_size > 0
