@@ -204,6 +204,18 @@ def cores_value() -> str:
     return f"{cores()}, one per core"
 
 
+UTC_STAMP = "%Y%m%dT%H%M%SZ"
+"""The time in every default output name (``UTCTIME`` in the help texts): ISO 8601's basic
+form in UTC, e.g. ``free-vibration-20261224T040832Z.mcap``."""
+
+
+def utc_stamp() -> str:
+    """Now as `UTC_STAMP` says."""
+    import time
+
+    return time.strftime(UTC_STAMP, time.gmtime())
+
+
 def _shown_path(path: Path) -> str:
     """``path`` relative to the working folder when it is inside it, else as it is."""
     try:
@@ -212,4 +224,16 @@ def _shown_path(path: Path) -> str:
         return str(path)
 
 
-__all__ = ["aliases", "check_suffix", "config_file_value", "config_value", "cores_value", "hidden_alias", "loaded", "renamed", "shown_default"]
+__all__ = [
+    "UTC_STAMP",
+    "aliases",
+    "check_suffix",
+    "config_file_value",
+    "config_value",
+    "cores_value",
+    "hidden_alias",
+    "loaded",
+    "renamed",
+    "shown_default",
+    "utc_stamp",
+]

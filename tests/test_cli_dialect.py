@@ -223,3 +223,22 @@ def test_check_of_a_file_with_force_says_it_records_nothing(capsys):
 
 def test_force_with_out_is_accepted_by_the_parser():
     assert _parser("record").parse_args(["--sim", "--out", "x.mcap", "--force"]).force
+
+
+def test_every_default_output_name_has_one_utc_time_style(tmp_path, monkeypatch, capsys):
+    """Review of main, finding 20: record, balance, check and demo's default names used
+    three styles (and demo local time); now all UTCTIME = 20261224T040832Z."""
+    import re
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["record", "--sim", "--duration", "1", "--json"]) == 0
+    assert cli.main(["record", "--sim", "--drive-step", "--duration", "1", "--json"]) == 0
+    assert cli.main(["balance", "--sim", "--duration", "0.5", "--json"]) == 0
+    capsys.readouterr()
+    names = sorted(p.name for p in (tmp_path / "logs").iterdir())
+    stamp = r"\d{8}T\d{6}Z"
+    assert [re.sub(stamp, "UTCTIME", n) for n in names] == [
+        "balance-UTCTIME.mcap", "drive-step-UTCTIME.mcap", "free-vibration-UTCTIME.mcap"], names
+    for command in ("record", "balance", "check", "demo"):
+        text = _parser(command).format_help()
+        assert "<UTC time>" not in text and "<local time>" not in text

@@ -17,7 +17,7 @@ up within the track and the velocity limit, or when the LQR cannot hold the catc
 ``--plots DIR`` draws angle, cart position, energy and phase over time from the log.
 ``--estimator filtered|kalman`` picks the state estimate (default: the
 config's ``estimator``). Every tick is logged to an MCAP file (``--out``, default
-``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
+``logs/balance-UTCTIME.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--out`` file is refused unless ``--force``). ``--fault NAME@T`` injects
 push, link_down, encoder_stuck, estop_button or encoder_error T seconds after the catch (``NAME@start+T``: after the
 start of the run; simulated rig only). At a terminal a status
@@ -61,7 +61,6 @@ import math
 import os
 import re
 import sys
-import time
 from pathlib import Path
 
 from rig import configuration
@@ -169,7 +168,7 @@ def add_parser(subparsers):
     out = shown_default(
         parser.add_argument(
             "--out", type=FileOption(OUTPUT, "log", suffix=".mcap"), metavar="FILE.mcap",
-            help="the MCAP tick log (default: balance-<UTC time>.mcap in %(shown_default)s); must not exist unless --force",
+            help="the MCAP tick log (default: balance-UTCTIME.mcap in %(shown_default)s); must not exist unless --force",
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "log_dir"),
     )
@@ -201,7 +200,9 @@ def _log_path(args, config) -> tuple[Path, str | None]:
             plan.refuse_inputs(args.out, "--out")  # an input by another name is refused as such first
             raise UsageError(f"--out {args.out}: the balance log must be an .mcap file (or {os.devnull}: no log)")
         return plan.file(args.out, "--out", force=args.force).path, None
-    stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    from rig.arguments import utc_stamp
+
+    stem = "balance-" + utc_stamp()
     return plan.file(_free_name(Path(config.log_dir), stem), "the log").path, stem
 
 

@@ -243,7 +243,9 @@ def _record_now(args, baseline, plan) -> Path:
     if args.out:
         out = Path(args.out)
     else:
-        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+        from rig.arguments import utc_stamp
+
+        stamp = utc_stamp()
         out = Path(record_config.out_dir) / f"check-{stamp}.mcap"
     if out.suffix.lower() != ".mcap":
         raise UsageError(f"--out {out}: the recording must be an .mcap file")

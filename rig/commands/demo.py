@@ -5,7 +5,7 @@ simulated rig in virtual time): record a free vibration and drive steps, identif
 friction models and the drive constant, design the LQR on the cubic fit, swing the
 pendulum up from hanging (energy control on the Coulomb fit), balance it through a push
 and let it down (with a plot of angle, cart position, energy and phase), and diagnose
-the recording. Everything lands in one folder (--out, default logs/demo-<local time>/),
+the recording. Everything lands in one folder (--out, default logs/demo-UTCTIME/),
 and a summary says what each step found. A step that fails is reported with its error
 and the steps that need its output are skipped; the exit code is nonzero then. Ctrl-C
 stops the demo (each step finishes its files as it would on its own). ``--live
@@ -64,7 +64,7 @@ def add_parser(subparsers):
         ),
     )
     out = parser.add_argument(
-        "--out", type=FileOption(FOLDER, "folder"), metavar="DIR", help="the folder to write into (default: logs/demo-<local time>)"
+        "--out", type=FileOption(FOLDER, "folder"), metavar="DIR", help="the folder to write into (default: logs/demo-UTCTIME)"
     )
     hidden_alias(parser, out, "--out-dir")
     parser.add_argument(
@@ -188,7 +188,9 @@ def _summarise(step: Step) -> str:
 
 
 def run(args) -> int:
-    out = Path(args.out) if args.out else Path("logs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    from rig.arguments import utc_stamp
+
+    out = Path(args.out) if args.out else Path("logs") / f"demo-{utc_stamp()}"
     _check_options(args, out)
     steps = _steps(out, args.balance_seconds)
     by_name = {s.name: s for s in steps}

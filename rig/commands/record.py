@@ -20,7 +20,6 @@ was sent and dropped.
 from __future__ import annotations
 
 import contextlib
-import datetime
 import json
 import math
 import sys
@@ -167,7 +166,9 @@ def _output_path(args, config: RecordConfig, kind: str) -> Path:
     from rig.outputs import OutputPlan
 
     if args.out is None:
-        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+        from rig.arguments import utc_stamp
+
+        stamp = utc_stamp()
         out, option = Path(config.out_dir) / f"{kind.replace('_', '-')}-{stamp}.mcap", "the recording"
     else:
         out, option = Path(args.out), "--out"

@@ -151,12 +151,12 @@ def _record_decay(session: RecordingSession, release: Release, limit_s: float, l
     if ended == limit_reason:
         end = min(session.index_at(decay.end_us) + 1, len(session.t_us))
     summary = session.common_summary("free_vibration", start, end, ended)
-    edge_n = max(1, min(window_n, (end - start) // 2))  # the two windows never overlap, even on a short run
+    end_n = max(1, min(window_n, (end - start) // 2))  # a short run's end is its second half, never the start's window
     summary.update(
         {
             "release_angle_rad": release.angle_rad,
-            "amplitude_start_rad": session.amplitude(start, min(start + edge_n, end)),
-            "amplitude_end_rad": session.amplitude(max(end - edge_n, start), end),
+            "amplitude_start_rad": session.amplitude(start, min(start + window_n, end)),
+            "amplitude_end_rad": session.amplitude(max(end - end_n, start), end),
             "noise_rad": release.noise_rad,
             "end_threshold_rad": threshold,
         }
