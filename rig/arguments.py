@@ -158,6 +158,27 @@ def config_value(
     return value
 
 
+def raw_loaded(cls: type, name: str) -> Callable[[], object]:
+    """Like `loaded`, but the file's top-level keys as they are written, over ``cls``'s
+    defaults, without building the config: for --help, where building it would import
+    NumPy (the simulator's config checks its plant)."""
+
+    def load():
+        import dataclasses
+        from types import SimpleNamespace
+
+        from rig import configuration
+
+        path = configuration.find_config(name)
+        data = configuration.load_yaml(path) if path is not None else {}
+        values = {f.name: f.default for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+        if isinstance(data, dict):
+            values.update({k: v for k, v in data.items() if k in values})
+        return SimpleNamespace(**values)
+
+    return load
+
+
 def config_file_value(name: str) -> Callable[[], str]:
     """The config file ``name`` a command reads when none is given, as --help shows it: the
     working folder's configs/NAME.yaml, else the installed one (its full path), else the
@@ -233,6 +254,7 @@ __all__ = [
     "cores_value",
     "hidden_alias",
     "loaded",
+    "raw_loaded",
     "renamed",
     "shown_default",
     "utc_stamp",

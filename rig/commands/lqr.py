@@ -86,12 +86,12 @@ def add_parser(subparsers):
 
 def _half_span_value() -> str:
     """--half-span's default as --help shows it: half the simulator's travel less the rig's margin."""
-    from rig import configuration
+    from rig.arguments import raw_loaded
     from rig.configuration import RigConfig, SimConfig
 
-    try:
-        sim = configuration.load(None, SimConfig, default_name="sim")
-        margin = configuration.load(None, RigConfig, default_name="rig").travel_margin_m
+    try:  # the files' values as written: building the sim config would import NumPy into --help
+        sim = raw_loaded(SimConfig, "sim")()
+        margin = raw_loaded(RigConfig, "rig")().travel_margin_m
     except Exception as exc:  # noqa: BLE001 - --help shows what it can; the run reports it properly
         return f"half the simulator's travel less the rig config's travel margin (unreadable: {str(exc).splitlines()[0][:80]})"
     half = 0.5 * (sim.travel_max_m - sim.travel_min_m) - margin

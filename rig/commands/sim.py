@@ -36,7 +36,7 @@ def add_parser(subparsers):
         ),
     )
     parser.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (the default and only mode; accepted for clarity)")
-    from rig.arguments import config_file_value, config_value, loaded, shown_default
+    from rig.arguments import config_file_value, config_value, raw_loaded, shown_default
 
     shown_default(
         parser.add_argument(
@@ -50,7 +50,7 @@ def add_parser(subparsers):
             "--start-angle", type=option((SimConfig, "start_angle_rad")), metavar="RAD",
             help="initial pendulum angle, rad (pi = upright; default: %(shown_default)s)",
         ),
-        config_value("sim", loaded(SimConfig, "sim"), "start_angle_rad", "rad"),
+        config_value("sim", raw_loaded(SimConfig, "sim"), "start_angle_rad", "rad"),
     )
     parser.add_argument(
         "--firmware", choices=("python", "c"), metavar="{python,c}",
