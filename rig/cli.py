@@ -129,7 +129,17 @@ COMMANDS = (
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors, as every other error of rig: ``rig balance: error:
-    argument --rate: 1e+09 is outside its range: 200 to 10000 Hz (rig balance --help)``."""
+    argument --rate: 1e+09 is outside its range: 200 to 10000 Hz (rig balance --help)``.
+
+    Abbreviated option names are refused (``allow_abbrev=False``) on every command: an
+    abbreviation would reach the hidden old names of renamed options (``--cs`` for export's
+    ``--csv``) without their note, and its errors named them (``--mod could match --model,
+    --models``); a script that abbreviates also breaks the day an option with the same
+    prefix is added."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help)\n")
@@ -209,11 +219,14 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
         parser = build_parser(chosen)
         if _stopped_by:  # raised while the command's modules were imported, and swallowed there
             return _stopped(_stopped_by[-1])
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # the command's own prefix and help hint, not the root parser's
+            _command_parser(parser, getattr(args, "command", None)).error(f"unrecognized arguments: {' '.join(extra)}")
         if not getattr(args, "_run", None):
             parser.print_help()
             return 2
         _note_renamed(parser, chosen, sys.argv[1:] if argv is None else list(argv))
+        _check_force(_command_parser(parser, args.command), args)
         code = int(args._run(args) or 0)
         if _stopped_by and code not in (130, 143):  # raised, and swallowed on its way up
             return _stopped(_stopped_by[-1])
@@ -236,6 +249,26 @@ def _run(argv: list[str] | None, chosen: str | None) -> int:
 def _prog(chosen: str | None) -> str:
     """The prefix of the command's lines: ``rig identify`` (``rig`` before a command is known)."""
     return f"rig {chosen}" if chosen else "rig"
+
+
+def _command_parser(parser: argparse.ArgumentParser, command: str | None) -> argparse.ArgumentParser:
+    """The parser of ``command`` (the root parser when no command was given)."""
+    if command is None:
+        return parser
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices[command]
+
+
+def _check_force(command: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--force without --out is a usage error on every command that has both: a default
+    output name is new on every run, so --force would replace nothing and say nothing."""
+    from rig.errors import UsageError
+    out = next((a for a in command._actions if a.dest == "out" and "--out" in a.option_strings), None)
+    if out is not None and getattr(args, "force", False) and getattr(args, "out", None) is None:
+        if getattr(args, "file", None):  # rig check FILE: records nothing, writes no --out
+            raise UsageError("--force replaces an existing --out recording; checking a FILE records none: leave out --force")
+        kind = "folder's files" if getattr(out.type, "role", None) == "folder" else "file"
+        raise UsageError(f"--force replaces an existing --out {kind}: give --out {out.metavar or 'FILE'} too")
 
 
 def _note_renamed(parser: argparse.ArgumentParser, chosen: str | None, arguments: list[str]) -> None:

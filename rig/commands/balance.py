@@ -17,7 +17,7 @@ up within the track and the velocity limit, or when the LQR cannot hold the catc
 ``--plots DIR`` draws angle, cart position, energy and phase over time from the log.
 ``--estimator filtered|kalman`` picks the state estimate (default: the
 config's ``estimator``). Every tick is logged to an MCAP file (``--out``, default
-``logs/balance-<UTC time>.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
+``logs/balance-UTCTIME.mcap``, with ``-2``, ``-3``, ... added when that name is taken;
 an existing ``--out`` file is refused unless ``--force``). ``--fault NAME@T`` injects
 push, link_down, encoder_stuck, estop_button or encoder_error T seconds after the catch (``NAME@start+T``: after the
 start of the run; simulated rig only). At a terminal a status
@@ -61,11 +61,10 @@ import math
 import os
 import re
 import sys
-import time
 from pathlib import Path
 
 from rig import configuration
-from rig.arguments import config_value, hidden_alias, loaded, shown_default
+from rig.arguments import config_file_value, config_value, hidden_alias, loaded, shown_default
 from rig.configuration import RigConfig, SimConfig, option
 from rig.connect import add_connection_arguments, open_rig
 from rig.console import Console
@@ -97,9 +96,12 @@ def add_parser(subparsers):
         ),
     )
     add_connection_arguments(parser)
-    parser.add_argument(
-        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
+    shown_default(
+        parser.add_argument(
+            "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+            help="identified results file from `rig identify` (default: nominal_plant in %(shown_default)s, or --balance-config's)",
+        ),
+        config_file_value("balance"),
     )
     shown_default(
         parser.add_argument(
@@ -115,13 +117,16 @@ def add_parser(subparsers):
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
-    parser.add_argument(
-        "--fault",
-        action="append",
-        default=[],
-        metavar="NAME@T",
-        help="simulated rig only: push, link_down, encoder_stuck, estop_button or encoder_error at T s after the catch, "
-        "or NAME@start+T: after the start (repeatable; sizes and durations in configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--fault",
+            action="append",
+            default=[],
+            metavar="NAME@T",
+            help="simulated rig only: push, link_down, encoder_stuck, estop_button or encoder_error at T s after the catch, "
+            "or NAME@start+T: after the start (repeatable; sizes and durations in %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     parser.add_argument(
         "--swing-up",
@@ -132,9 +137,12 @@ def add_parser(subparsers):
         "--plots", type=FileOption(FOLDER, "folder"), metavar="DIR",
         help="write balance.png (angle, cart position, energy, phase over time) into DIR",
     )
-    parser.add_argument(
-        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
-        help="balance config YAML (default configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+            help="balance config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     add_estimator_argument(parser)
     parser.add_argument(
@@ -160,7 +168,7 @@ def add_parser(subparsers):
     out = shown_default(
         parser.add_argument(
             "--out", type=FileOption(OUTPUT, "log", suffix=".mcap"), metavar="FILE.mcap",
-            help="the MCAP tick log (default: balance-<UTC time>.mcap in %(shown_default)s); must not exist unless --force",
+            help="the MCAP tick log (default: balance-UTCTIME.mcap in %(shown_default)s); must not exist unless --force",
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "log_dir"),
     )
@@ -192,7 +200,9 @@ def _log_path(args, config) -> tuple[Path, str | None]:
             plan.refuse_inputs(args.out, "--out")  # an input by another name is refused as such first
             raise UsageError(f"--out {args.out}: the balance log must be an .mcap file (or {os.devnull}: no log)")
         return plan.file(args.out, "--out", force=args.force).path, None
-    stem = "balance-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    from rig.arguments import utc_stamp
+
+    stem = "balance-" + utc_stamp()
     return plan.file(_free_name(Path(config.log_dir), stem), "the log").path, stem
 
 
@@ -328,9 +338,9 @@ def _estimates_text(estimates: dict) -> str:
     parts = []
     drive = estimates.get("drive_per_s") or {}
     if drive.get("value") is not None:
-        parts.append(f"a = {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
+        parts.append(f"drive {drive['value']:.4g} +- {drive['stderr']:.2g} 1/s (designed on {estimates['design_drive_per_s']:.4g})")
     else:
-        parts.append(f"a: no estimate ({drive.get('status', 'off')})")
+        parts.append(f"drive: no estimate ({drive.get('status', 'off')})")
     when = {"swinging": "while swinging", "catch": "at the catch", "balancing": "while balancing"}
     loaded = [f"{r['drive_per_s_loaded']:.4g} 1/s {when.get(r['at'], r['at'])}" for r in estimates.get("redesigns", [])]
     if loaded:
@@ -339,7 +349,7 @@ def _estimates_text(estimates: dict) -> str:
     viscous, coulomb = friction.get("viscous_per_s") or {}, friction.get("coulomb_rad_s2") or {}
     if viscous.get("value") is not None and coulomb.get("value") is not None:
         parts.append(
-            f"friction c1 {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, c2 {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
+            f"friction: viscous {viscous['value']:.3g} +- {viscous['stderr']:.2g} 1/s, coulomb {coulomb['value']:.3g} +- {coulomb['stderr']:.2g} "
             f"rad/s^2 ({friction['windows']} half swings)"
         )
     put_off = sum((estimates.get("catches_put_off") or {}).values())

@@ -69,7 +69,7 @@ def add_parser(subparsers):
     parser.add_argument("--report", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write report.md and PNG figures into DIR")
     parser.add_argument(
         "--out",
-        type=FileOption(OUTPUT, "results file", "results"),
+        type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"),
         metavar="FILE",
         help=(
             "write the augmented model as a results file (YAML); an existing FILE needs --force and "
@@ -79,15 +79,20 @@ def add_parser(subparsers):
     )
     parser.add_argument("--force", action="store_true", help="replace an existing --out file")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument(
-        "--jobs",
-        type=number_option(JOBS, integer=True),
-        metavar="N",
-        help=(
-            "threads for the candidate fits, 1 to 1024 (default: RIG_DIAGNOSE_JOBS, else one per "
-            "core on records long enough to gain; give 1 while a balance loop needs the cores); with "
-            "several recordings, worker processes for the recordings (each diagnosed on one thread)"
+    from rig.arguments import shown_default
+
+    shown_default(
+        parser.add_argument(
+            "--jobs",
+            type=number_option(JOBS, integer=True),
+            metavar="N",
+            help=(
+                "threads for the candidate fits, 1 to 1024 (default: %(shown_default)s, on records long enough "
+                "to gain, else 1; give 1 while a balance loop needs the cores); with "
+                "several recordings, worker processes for the recordings (each diagnosed on one thread)"
+            ),
         ),
+        _jobs_value,
     )
     parser.add_argument(
         "--scheduler",
@@ -99,6 +104,16 @@ def add_parser(subparsers):
         ),
     )
     return parser
+
+
+def _jobs_value() -> str:
+    """--jobs's default as --help shows it: $RIG_DIAGNOSE_JOBS, else one per core."""
+    import os
+
+    from rig.arguments import cores_value
+
+    given = os.environ.get("RIG_DIAGNOSE_JOBS")
+    return f"{given}, RIG_DIAGNOSE_JOBS" if given else f"{cores_value()} (RIG_DIAGNOSE_JOBS unset)"
 
 
 def _progress_lines():
@@ -118,7 +133,9 @@ def run(args) -> int:
     if args.length is not None and not (args.length > 0 and math.isfinite(args.length)):
         raise UsageError(f"--length must be a positive length in metres, got {args.length!r}")
     files = [str(p) for p in expand_inputs(args.files)]
-    if is_batch(args.files, files):
+    batch = is_batch(args.files, files)  # by the arguments, before any skip: --out and --report keep one layout
+    skipped = []
+    if batch:
         files, skipped = skip_by_kind(files)
         report_skipped("diagnose", skipped)
         if not files:
@@ -126,14 +143,18 @@ def run(args) -> int:
                 f"{' '.join(args.files)}: no free vibration to diagnose among {len(skipped)} recording(s) "
                 "(each skipped, above; record one with `rig record`)"
             )
-    if len(files) > 1:
-        return _run_batch(args, files)
+    if batch:
+        return _run_batch(args, files, len(skipped))
     if args.scheduler:
-        raise UsageError("--scheduler runs several recordings on a Dask cluster: give more than one FILE")
+        raise UsageError("--scheduler runs several recordings on a Dask cluster: give several FILEs, a folder or a pattern")
     from rig.outputs import OutputPlan
 
     plan = OutputPlan("diagnose", files)
     if args.out:
+        from rig.arguments import check_suffix
+
+        plan.refuse_inputs(args.out, "--out")
+        check_suffix(args.out, "--out", "results file", ".yaml")
         plan.file(args.out, "--out", force=args.force)
     elif args.force:
         raise UsageError("--force replaces an existing --out file: give --out FILE too")
@@ -166,7 +187,7 @@ def _diagnose_one(path: str, options: dict, report_dir, out_path, jobs, progress
         report = str(write_report(diagnosis, report_dir)) if report_dir else None
         if out_path:
             write_results(out_path, results_for(diagnosis))
-    payload = json.dumps(json_safe(diagnosis.to_json(report)), indent=2, allow_nan=False, default=_plain)
+    payload = json.dumps(json_safe({"source": path, **diagnosis.to_json(report)}), indent=2, allow_nan=False, default=_plain)
     return payload, _summary(diagnosis, report, out_path)
 
 
@@ -176,10 +197,10 @@ def _batch_task(path: str, options: dict, report_dir, out_path) -> tuple[str, st
     return _diagnose_one(path, options, report_dir, out_path, 1)
 
 
-def _run_batch(args, files: list[str]) -> int:
+def _run_batch(args, files: list[str], skipped: int = 0) -> int:
     from pathlib import Path
 
-    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_failures, run_batch
+    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_counts, report_failures, run_batch
     from rig.errors import UsageError
     from rig.outputs import OutputPlan
 
@@ -210,6 +231,7 @@ def _run_batch(args, files: list[str]) -> int:
         finally:
             bar.done()
     code = report_failures("diagnose", results)
+    report_counts("diagnose", "diagnosed", results, skipped)
     if args.json:
         items = [
             json.dumps({"source": r.source, "error": r.message}) if isinstance(r, Failure) else r[0] for r in results

@@ -76,18 +76,29 @@ def add_parser(subparsers):
     )
     hidden_alias(parser, model, "--models")
     parser.add_argument("--length", type=option((SimPlantConfig, "length_m")), metavar="L", help="bar length in m: fixes k = 3g/(2L)")
-    parser.add_argument("--start", type=option(), metavar="S", help="window start, s (default: found)")
-    parser.add_argument("--end", type=option(), metavar="E", help="window end, s (default: found)")
-    parser.add_argument("--method", default="default", help="default (fast, unbiased) or paper (as published)")
     parser.add_argument(
-        "--out", type=FileOption(OUTPUT, "results file", "results"), metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
+        "--start", type=option(), metavar="S", help="window start, s (default: the release, found where the bar leaves its rest)",
+    )
+    parser.add_argument(
+        "--end", type=option(), metavar="E", help="window end, s (default: where the motion has died into the noise, found)",
+    )
+    parser.add_argument(
+        "--method", default="default",
+        help="default (fast, unbiased) or paper (the fit as published); default: %(default)s",
+    )
+    parser.add_argument(
+        "--out", type=FileOption(OUTPUT, "results file", "results", suffix=".yaml"),
+        metavar="RESULTS", help="write the identified parameters (YAML) here. " + OUT_RULE
     )
     parser.add_argument(
         "--force",
         action="store_true",
         help="with --out: replace an existing results file outright (an identified drive constant is dropped)",
     )
-    parser.add_argument("--plots", type=FileOption(FOLDER, "folder"), metavar="DIR", help="write PNG figures into DIR")
+    parser.add_argument(
+        "--plots", type=FileOption(FOLDER, "folder"), metavar="DIR",
+        help="write PNG figures into DIR (STEM_*.png; in a batch, a later recording of the same name STEM-2_*.png)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--joint", action="store_true", help="one parameter set across all FILEs")
     parser.add_argument(
@@ -156,9 +167,7 @@ def _check_args(args) -> None:
         raise UsageError(f"--start/--end: the window [{args.start}, {args.end}] s is empty")
     if args.joint and args.method == "paper":
         raise UsageError("--joint works with the default method only")
-    if args.joint and len(args.files) < 2:
-        raise UsageError("--joint needs at least two recordings")
-    if args.out and len(args.files) > 1 and not args.joint:
+    if args.out and len(args.files) > 1 and not args.joint:  # by the arguments: several files are a batch, whatever is skipped
         raise UsageError("--out with several recordings needs --joint (one parameter set to write)")
     if args.force and not args.out:
         raise UsageError("--force replaces an existing --out file: give --out RESULTS too")
@@ -167,9 +176,11 @@ def _check_args(args) -> None:
             "--force with --drive alone has nothing to replace the results with: give a recording FILE too"
         )
     args.skipped = []
+    args.batch = False  # decided by the arguments, before any skip: a folder of one recording is a batch of one
     if args.files:
         named = list(args.files)
         args.files = [str(p) for p in expand_inputs(named)]
+        args.batch = is_batch(named, args.files) and not args.joint
         if is_batch(named, args.files):
             args.files, args.skipped = skip_by_kind(args.files)
             report_skipped("identify", args.skipped)
@@ -206,7 +217,7 @@ def _identify_one(path: str, options: dict, progress=None):
 
         if progress:
             progress(f"plotting {Path(path).name}")
-        plots = plot_identification(ident, options["plots"])
+        plots = plot_identification(ident, options["plots"], stem=options.get("plot_stem"))
     return ident, plots
 
 
@@ -244,7 +255,7 @@ def run(args) -> int:
         from rig.records import load_record
 
         progress(f"fitting the drive constant from {Path(args.drive).name}")
-        drive = fit_drive(load_record(args.drive, require_angle=False))
+        drive = _fit_drive_steps(args.drive, fit_drive, load_record)
         if args.plots:
             from rig.identify.plots import plot_drive
 
@@ -264,9 +275,9 @@ def run(args) -> int:
             else:
                 for obj in objects:
                     obj["drive"] = drive.to_json()
-                payload = objects[0] if len(objects) == 1 else objects
+                payload = objects if args.batch else objects[0]
         else:
-            payload = objects[0] if len(objects) == 1 else objects
+            payload = objects if args.batch else objects[0]
         print(json.dumps(json_safe(payload), indent=2))
     else:
         for text in texts:
@@ -282,14 +293,30 @@ def run(args) -> int:
     return getattr(args, "batch_exit_code", 0)
 
 
+def _fit_drive_steps(path: str, fit_drive, load_record):
+    """The drive constant fitted to the --drive recording; its errors point to what --drive takes."""
+    from rig.control.drift import is_balance_log
+    from rig.errors import DataError
+
+    hint = "--drive takes a drive-step recording (`rig record --drive-step`)"
+    if is_balance_log(path):
+        raise DataError(f"--drive {path}: a balance log from `rig balance`, not drive steps: {hint}")
+    try:
+        return fit_drive(load_record(path, require_angle=False))
+    except DataError as exc:
+        if "--drive-step" in str(exc):
+            raise
+        raise DataError(f"--drive {exc}; {hint}") from None
+
+
 def _identify_all(args, options, progress):
     """(json objects, text blocks, the Identification to write with --out or None)."""
     files = list(args.files)
     if not files:
         return [], [], None
-    if args.scheduler and (args.joint or len(files) == 1):
+    if args.scheduler and not args.batch:
         raise UsageError(
-            "--scheduler runs several recordings on a Dask cluster, each on its own: give more than one FILE, without --joint"
+            "--scheduler runs several recordings on a Dask cluster, each on its own: give several FILEs, a folder or a pattern, without --joint"
         )
     if args.joint:
         from rig.identify.models import identify_joint
@@ -304,26 +331,26 @@ def _identify_all(args, options, progress):
 
             plot_identification(ident, args.plots)
         return [ident.to_json()], [format_identification(ident)], ident
-    if len(files) == 1:
+    if len(files) == 1:  # alone, or all a batch left: its --out can be written
         ident, _plots = _identify_one(files[0], options, progress)
+        if args.skipped:
+            from rig.batch import report_counts
+
+            report_counts("identify", "identified", [ident], len(args.skipped))
         return [ident.to_json()], [format_identification(ident)], ident
     # Several files: a batch on the local pool or a Dask cluster; each failure is one line.
-    from rig.batch import Failure, ProgressBar, open_executor, report_failures, run_batch
+    from rig.batch import Failure, ProgressBar, open_executor, output_names, report_counts, report_failures, run_batch
 
+    # --plots: one set of figures per recording, named as diagnose names its reports (free, free-2)
+    tasks = [(f, {**options, "plot_stem": name}) for f, name in zip(files, output_names([Path(f) for f in files]))]
     bar = ProgressBar("identify")
     with open_executor(len(files), scheduler=args.scheduler, jobs=args.jobs) as executor:
         try:
-            results = run_batch(_worker, [(f, options) for f in files], files, executor, progress=bar)
+            results = run_batch(_worker, tasks, files, executor, progress=bar)
         finally:
             bar.done()
     args.batch_exit_code = report_failures("identify", results)
-    failed = sum(isinstance(r, Failure) for r in results)
-    if failed or args.skipped:
-        print(
-            f"rig identify: {len(results) - failed} identified, {failed} failed, {len(args.skipped)} skipped "
-            "(not free vibrations)",
-            file=sys.stderr,
-        )
+    report_counts("identify", "identified", results, len(args.skipped))
     objects = [{"source": r.source, "error": r.message} if isinstance(r, Failure) else r[0] for r in results]
     texts = [r[1] for r in results if not isinstance(r, Failure)]
     return objects, texts, None
@@ -338,6 +365,10 @@ def _plan_outputs(args):
     plan = OutputPlan("identify", [*args.files, args.drive])
     out = None
     if args.out:
+        from rig.arguments import check_suffix
+
+        plan.refuse_inputs(args.out, "--out")
+        check_suffix(args.out, "--out", "results file", ".yaml")
         out = plan.file(
             args.out, "--out", force=args.force, ours=not_results_file, kind="results file",
             must_exist=None if args.files else "with --drive alone: identify a free vibration first, or give it in the same call",
@@ -437,14 +468,14 @@ def _session_facts(args, ident) -> dict:
 def _history_sessions(args, files) -> list[dict]:
     """Each recording's identity for --history, checked before any fit (a CSV needs --rig)."""
     from rig.check.session import recording_identity, rig_name
-    from rig.commands.check import iso_utc
+    from rig.commands.check import iso_utc, recorded_time
 
     recorded = iso_utc(args.recorded, "--recorded") if args.recorded else None
     found = []
     for path in files:
         identity = recording_identity(path)
         identity["rig_id"] = rig_name(args.rig, identity["rig_id"], None, str(path))
-        identity["recorded_utc"] = recorded or identity["recorded_utc"]
+        identity["recorded_utc"] = recorded_time(recorded, identity["recorded_utc"], path)
         found.append(identity)
     return found
 

@@ -28,8 +28,8 @@ import contextlib
 import json
 import math
 
-from rig.arguments import config_value, loaded, shown_default
-from rig.configuration import option
+from rig.arguments import config_file_value, config_value, loaded, shown_default
+from rig.configuration import Range, option
 from rig.control.config import BalanceConfig
 from rig.errors import ModelError, RigError, UsageError
 from rig.jsonable import finite_or_none
@@ -47,9 +47,12 @@ def add_parser(subparsers):
             "stable/unstable verdict and the delay margin. Exit status 1 if unstable."
         ),
     )
-    parser.add_argument(
-        "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
-        help="identified results file from `rig identify` (default: nominal_plant in configs/balance.yaml, or --balance-config's)",
+    shown_default(
+        parser.add_argument(
+            "--params", type=FileOption(INPUT, "results", "results"), metavar="FILE",
+            help="identified results file from `rig identify` (default: nominal_plant in %(shown_default)s, or --balance-config's)",
+        ),
+        config_file_value("balance"),
     )
     shown_default(
         parser.add_argument(
@@ -58,30 +61,52 @@ def add_parser(subparsers):
         ),
         config_value("balance", loaded(BalanceConfig, "balance"), "rate_hz", "Hz"),
     )
-    parser.add_argument(
-        "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
-        help="balance config YAML (default configs/balance.yaml)",
+    shown_default(
+        parser.add_argument(
+            "--balance-config", type=FileOption(INPUT, "config", "config:balance"), metavar="FILE",
+            help="balance config YAML (default: %(shown_default)s)",
+        ),
+        config_file_value("balance"),
     )
     add_estimator_argument(parser)
     parser.add_argument(
         "--swing-up", action="store_true",
         help="pre-flight the swing-up's catch (at its catch angle and rate, with the online re-design) instead of a catch by hand",
     )
-    parser.add_argument(
-        "--half-span", type=option(), metavar="M",
-        help="the pre-flight's safe half-span, m (default: half the simulator's travel less the rig config's travel margin; "
-        "rig balance uses the device's own)",
+    shown_default(
+        parser.add_argument(
+            "--half-span", type=option(Range(0, 100, low_open=True, unit="m")), metavar="M",
+            help="the pre-flight's safe half-span, m (default: %(shown_default)s; rig balance uses the device's own)",
+        ),
+        _half_span_value,
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
+def _half_span_value() -> str:
+    """--half-span's default as --help shows it: half the simulator's travel less the rig's margin."""
+    from rig.arguments import raw_loaded
+    from rig.configuration import RigConfig, SimConfig
+
+    try:  # the files' values as written: building the sim config would import NumPy into --help
+        sim = raw_loaded(SimConfig, "sim")()
+        margin = raw_loaded(RigConfig, "rig")().travel_margin_m
+    except Exception as exc:  # noqa: BLE001 - --help shows what it can; the run reports it properly
+        return f"half the simulator's travel less the rig config's travel margin (unreadable: {str(exc).splitlines()[0][:80]})"
+    half = 0.5 * (sim.travel_max_m - sim.travel_min_m) - margin
+    return f"{half:g} m, half the simulator's travel less the rig config's travel margin"
+
+
 def add_estimator_argument(parser) -> None:
     """``--estimator filtered|kalman``, shared with `rig balance`."""
-    parser.add_argument(
-        "--estimator",
-        choices=("filtered", "kalman"),
-        help="state estimate in the loop: the filtered difference or the Kalman observer (default: estimator of the balance config)",
+    shown_default(
+        parser.add_argument(
+            "--estimator",
+            choices=("filtered", "kalman"),
+            help="state estimate in the loop: the filtered difference or the Kalman observer (default: %(shown_default)s)",
+        ),
+        config_value("balance", loaded(BalanceConfig, "balance"), "estimator"),
     )
 
 
@@ -130,7 +155,7 @@ def numerics_checked(params_path):
 
 
 def _plant_text(params_path) -> str:
-    """k, a and c1 of the plant the design was asked for, for a message."""
+    """Stiffness, drive and viscous friction of the plant the design was asked for, for a message."""
     try:
         if params_path:
             from rig.results import load_results
@@ -140,7 +165,7 @@ def _plant_text(params_path) -> str:
             return "nominal_plant"
     except RigError:
         return "the file's plant"
-    return f"k = {p.stiffness_per_s2:.3g} 1/s^2, a = {p.drive_per_s:.3g} 1/s, c1 = {p.viscous_per_s:.3g} 1/s"
+    return f"stiffness {p.stiffness_per_s2:.3g} 1/s^2, drive {p.drive_per_s:.3g} 1/s, viscous {p.viscous_per_s:.3g} 1/s"
 
 
 def _estimator_text(config) -> str:
@@ -263,8 +288,8 @@ def run(args) -> int:
     s_eig = design.eig_discrete_s[np.isfinite(design.eig_discrete_s)]
     print(f"plant from {source}")
     print(
-        f"  k = {p.stiffness_per_s2:.4f} 1/s^2 (l = {p.equivalent_length_m:.4f} m), a = {p.drive_per_s:.4f} 1/s, "
-        f"c1 = {p.viscous_per_s:.4f} 1/s (cubic c2 = {p.cubic_s_rad2:.4f}, no effect on the linearisation)"
+        f"  stiffness {p.stiffness_per_s2:.4f} 1/s^2 (l = {p.equivalent_length_m:.4f} m), drive {p.drive_per_s:.4f} 1/s, "
+        f"viscous {p.viscous_per_s:.4f} 1/s (cubic {p.cubic_s_rad2:.4f} s/rad^2: no effect on the linearisation)"
     )
     print("state [x, x', alpha, alpha'] (m, m/s, rad, rad/s), input u = commanded cart velocity (m/s)")
     print("A =\n" + _matrix(design.A))
