@@ -86,17 +86,18 @@ def press(ports, byte: bytes) -> None:
 def engaged_rig(ports):
     """A session with the drive enabled (faults from an earlier test cleared)."""
     rig = open_rig(port=ports["port"])
-    try:
-        rig.clear_faults()
-    except DeviceFault:
-        pass
-    rig.keepalive(True)
+    rig.keepalive(True)  # pinging first: a busy host's late first Ping must not trip the watchdog again
     rig.start_telemetry(100)
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline:
         sample, _ = rig.latest()
         if sample is not None and sample.status & Status.DRIVE_ENABLED and not sample.faults:
             return rig
+        if sample is not None and sample.faults:
+            try:
+                rig.clear_faults()
+            except DeviceFault:
+                pass
         time.sleep(0.01)
     raise AssertionError(f"the drive was not enabled: {rig.latest()[0]}")
 
