@@ -297,6 +297,26 @@ def path_error(path: str | os.PathLike, exc: OSError) -> LogPathError:
     return LogPathError(f"{path}: cannot write it: {_reason(exc)}")
 
 
+def folder_error(folder: str | os.PathLike, exc: OSError) -> str:
+    """Why ``folder`` could not be made (``exc`` from ``mkdir(parents=True)``), in words: a part
+    of it that is a file, a place that takes no new folders, permission, a read-only disk."""
+    folder = Path(folder)
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        return f"{probe} is a file, not a folder"
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return f"permission denied in {probe} (is it writable by you?)"
+    if exc.errno == errno.EROFS:
+        return f"{probe} is on a read-only file system"
+    if exc.errno == errno.ENOENT and probe.is_dir():
+        return f"{probe} exists but takes no new folders ({_reason(exc)})"
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "no space left on the device"
+    return _reason(exc)
+
+
 def _reason(exc: OSError) -> str:
     """The OS's own words for ``exc``'s errno, lower case ("no such file or directory")."""
     text = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))

@@ -185,7 +185,9 @@ class OutputPlan:
         try:
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise OutputRefused(f"{option} {path}: cannot create the folder {parent}: {exc.strerror or exc}") from None
+            from rig.files import folder_error
+
+            raise OutputRefused(f"{option} {path}: cannot create the folder {parent}: {folder_error(parent, exc)}") from None
         self._say(f"created the folder {parent}")  # the one the file goes into (with every folder above it that was missing)
 
     def file(
@@ -304,7 +306,9 @@ class OutputPlan:
             try:
                 path.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
-                raise OutputRefused(f"{option} {path}: cannot create the folder {path}: {exc.strerror or exc}") from None
+                from rig.files import folder_error
+
+                raise OutputRefused(f"{option} {path}: cannot create the folder: {folder_error(path, exc)}") from None
             self._say(f"created the folder {path}")
         if path.is_dir():
             _writable(path, path, option)

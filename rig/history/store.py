@@ -384,7 +384,9 @@ def _create(path: Path) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise HistoryError(f"{path}: cannot create the folder for the history: {exc.strerror or exc}") from None
+        from rig.files import folder_error
+
+        raise HistoryError(f"--history {path}: cannot create its folder {path.parent}: {folder_error(path.parent, exc)}") from None
     temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
         connection = sqlite3.connect(str(temporary), timeout=BUSY_TIMEOUT_S, isolation_level=None)

@@ -364,7 +364,9 @@ def plot_series(sessions: Sequence[Session], folder: str | Path) -> list[Path]:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UsageError(f"--plots {folder}: cannot create the folder: {exc.strerror or exc}") from None
+        from rig.files import folder_error
+
+        raise UsageError(f"--plots {folder}: cannot create the folder: {folder_error(folder, exc)}") from None
     written = []
     for model, term in sorted({(m, t) for _r, m, t in series(sessions)}):
         path = folder / f"{_safe(model)}-{_safe(term)}.png"
