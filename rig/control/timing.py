@@ -140,22 +140,25 @@ def _path(rate_hz: float, host: str | None = None) -> Path:
 
 def save_report(report: TimingReport) -> str | None:
     """Keep ``report`` for `warning_for`; a note when it could not be written, else None."""
+    from rig.files import writing
+
     path = _path(report.rate_hz, report.host)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(report.to_json()))
-        tmp.replace(path)
-    except OSError as exc:
-        return f"the figures were not kept for `rig balance` ({path}: {exc.strerror or exc})"
+        with writing(path) as stream:  # a unique temporary name, renamed into place
+            stream.write(json.dumps(report.to_json()).encode())
+    except (OSError, ValueError) as exc:  # ValueError: rig.files' LogPathError, which names the path
+        return f"the figures were not kept for `rig balance` ({getattr(exc, 'strerror', None) or exc})"
     return None
 
 
 def warning_for(rate_hz: float) -> str | None:
     """The warning `rig balance` prints at the start of a host-loop run when this host's
     last pre-flight at ``rate_hz`` said it misses deadlines; None otherwise (or without one)."""
-    try:
-        saved = json.loads(_path(rate_hz).read_text())
+    from rig.files import read_input
+
+    try:  # a regular file of ours only: a FIFO or a device left there is never opened
+        saved = json.loads(read_input(_path(rate_hz), "timing", OSError, max_bytes=1 << 16))
         misses, ticks = int(saved["deadline_misses"]), int(saved["ticks"])
         p999, holds = float(saved["lateness_us"]["p999"]), bool(saved["holds"])
     except (OSError, ValueError, KeyError, TypeError):

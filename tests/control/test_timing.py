@@ -69,3 +69,27 @@ def test_rig_status_timing_prints_the_figures_and_keeps_them(capsys, tmp_path):
 def test_rate_without_timing_is_refused(capsys):
     assert main(["status", "--sim", "--rate", "500"]) == 2
     assert "--rate and --duration go with --timing" in capsys.readouterr().err
+
+
+def test_the_kept_figures_follow_the_file_rule(tmp_path):
+    """Written under a unique temporary name (an unrelated NAME.tmp is left alone), read only
+    from a regular file (a FIFO left in its place is never opened, so nothing blocks)."""
+    import os
+
+    folder = tmp_path / "cache" / "timing"
+    folder.mkdir(parents=True)
+    bystander = folder / "testhost-1000hz.tmp"
+    bystander.write_text("not ours")
+    assert save_report(report(misses=50)) is None
+    assert bystander.read_text() == "not ours"
+    assert sorted(p.name for p in folder.iterdir()) == ["testhost-1000hz.json", "testhost-1000hz.tmp"]
+    kept = folder / "testhost-1000hz.json"
+    kept.unlink()
+    os.mkfifo(kept)
+    assert warning_for(1000.0) is None  # returns at once: a FIFO nobody writes would block a read
+
+
+def test_a_cache_that_cannot_be_written_is_a_note_not_an_error(tmp_path):
+    (tmp_path / "cache").write_text("a file where the cache folder should be")
+    note = save_report(report())
+    assert note is not None and note.startswith("the figures were not kept for `rig balance`")
